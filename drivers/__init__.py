@@ -1,0 +1,1 @@
+"""Device drivers behind one small interface (see drivers.base), chosen by URL."""

@@ -1,0 +1,123 @@
+"""The driver interface: open / read / close, used as a context manager.
+
+A driver turns a device or file into batches of timestamped samples on the host clock
+(``host_clock_s``, the same monotonic clock LSL uses). It never filters or fuses.
+Hardware libraries are imported lazily inside ``open`` so that a missing optional
+package is a clear ``MissingDependencyError`` and not an import failure at start-up.
+"""
+
+from __future__ import annotations
+
+import abc
+import time
+from dataclasses import dataclass, field
+from typing import ClassVar, Optional, Union
+from urllib.parse import parse_qs, urlsplit, unquote
+
+from handfuse_app.errors import UsageError
+from handfuse_app.samples import ImuStream, KinectStream
+
+Batch = Union[ImuStream, KinectStream]
+
+
+def host_clock_s() -> float:
+    """Seconds on the host's monotonic clock (CLOCK_MONOTONIC, as pylsl.local_clock)."""
+    return time.monotonic()
+
+
+@dataclass(frozen=True)
+class DriverUrl:
+    """A parsed driver URL such as ``motionnet+serial:///dev/rfcomm0?baud=115200``."""
+
+    text: str
+    scheme: str
+    netloc: str
+    path: str
+    query: dict
+
+    @classmethod
+    def parse(cls, text: str) -> "DriverUrl":
+        parts = urlsplit(text)
+        if not parts.scheme:
+            raise UsageError(f"device URL '{text}' has no scheme (e.g. sim://writing, "
+                             "motionnet+serial:///dev/rfcomm0)")
+        query = {k: v[-1] for k, v in parse_qs(parts.query, keep_blank_values=True).items()}
+        return cls(text, parts.scheme.lower(), unquote(parts.netloc), unquote(parts.path), query)
+
+    def param(self, name: str, default, kind=str):
+        """A query parameter converted with ``kind``; a bad value is a UsageError."""
+        if name not in self.query:
+            return default
+        try:
+            return kind(self.query[name])
+        except (TypeError, ValueError) as exc:
+            raise UsageError(f"device URL '{self.text}': parameter '{name}' has a bad value "
+                             f"'{self.query[name]}'") from exc
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something a recording should mark: a reconnect, a gap, a lost stream..."""
+
+    t_s: float
+    text: str
+
+
+@dataclass
+class DriverStats:
+    """Counters a driver keeps for the status line and the session header."""
+
+    samples: int = 0
+    crc_failures: int = 0
+    seq_gaps: int = 0
+    dropped_frames: int = 0
+    bad_lines: int = 0
+    reconnects: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class Driver(abc.ABC):
+    """Base class of every driver. Subclasses set ``kind`` to ``"imu"`` or ``"kinect"``."""
+
+    kind: ClassVar[str] = "imu"
+    #: URL schemes this class serves (the registry reads this).
+    schemes: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, url: DriverUrl):
+        self.url = url
+        self.stats = DriverStats()
+        self._events: list[Event] = []
+
+    @abc.abstractmethod
+    def open(self) -> None:
+        """Connect to the device and start streaming."""
+
+    @abc.abstractmethod
+    def read(self, *, timeout_s: float = 0.1) -> Optional[Batch]:
+        """New samples since the last call, or None when none arrived within timeout_s.
+
+        Raises ``EOFError`` when a finite source (replay, simulated run) is exhausted.
+        """
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Stop streaming and release the device; safe to call twice."""
+
+    @property
+    def info(self) -> dict:
+        """Device description for the session header (serial, rate_hz, units...)."""
+        return {"url": self.url.text, "kind": self.kind}
+
+    def mark(self, text: str, t_s: Optional[float] = None) -> None:
+        self._events.append(Event(host_clock_s() if t_s is None else t_s, text))
+
+    def drain_events(self) -> list[Event]:
+        events, self._events = self._events, []
+        return events
+
+    def __enter__(self) -> "Driver":
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

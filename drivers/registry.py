@@ -1,0 +1,48 @@
+"""Driver selection by URL scheme: built-ins plus entry points in group ``handfuse.drivers``.
+
+Built-ins are named as "module:Class" strings and imported only when used.
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+
+from drivers.base import Driver, DriverUrl
+from handfuse_app.errors import MissingDependencyError, UsageError
+
+ENTRY_POINT_GROUP = "handfuse.drivers"
+
+# scheme -> "module:Class"; filled in as drivers are built.
+BUILTIN: dict[str, str] = {}
+
+
+def _entry_point_drivers() -> dict[str, object]:
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def known_schemes() -> list[str]:
+    return sorted(set(BUILTIN) | set(_entry_point_drivers()))
+
+
+def driver_class(scheme: str) -> type[Driver]:
+    if scheme in BUILTIN:
+        module_name, class_name = BUILTIN[scheme].split(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name and not exc.name.startswith(("drivers", "handfuse_app")):
+                raise MissingDependencyError(exc.name, f"driver '{scheme}'") from exc
+            raise
+        return getattr(module, class_name)
+    third_party = _entry_point_drivers()
+    if scheme in third_party:
+        return third_party[scheme].load()
+    raise UsageError(f"unknown device URL scheme '{scheme}://' (known: "
+                     f"{', '.join(known_schemes()) or 'none'})")
+
+
+def open_driver(url: str) -> Driver:
+    """Build (not yet open) the driver for a URL; use it as a context manager."""
+    parsed = DriverUrl.parse(url)
+    return driver_class(parsed.scheme)(parsed)

@@ -1,0 +1,69 @@
+"""`handfuse-capture`: the command-line entry point.
+
+Each sub-command lives in ``handfuse_app/commands/<name>.py`` and provides ``HELP`` (one
+line), ``add_arguments(parser)`` and ``run(args) -> int``. Command modules import heavy
+libraries (numpy, OpenCV, ...) inside ``run`` so that ``--help`` stays fast.
+Errors are mapped to exit codes here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from handfuse_app import __version__
+from handfuse_app.errors import (EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_INTERRUPTED,
+                                 HandfuseError, one_line)
+
+# Order is the order shown in --help.
+COMMANDS = ("demo", "fuse", "export", "plot", "evaluate", "simulate", "record", "repair",
+            "devices", "calibrate", "profile")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one line and exit status 2."""
+
+    def error(self, message: str) -> None:  # pragma: no cover - exercised via CLI tests
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.exit(EXIT_BAD_INPUT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="handfuse-capture",
+                     description="Capture handwriting from a wrist IMU fused with a Kinect.")
+    parser.add_argument("--version", action="version", version=f"handfuse {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"handfuse_app.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"handfuse_app.commands.{name}":
+                continue  # command not built yet
+            raise
+        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(cmd)
+        cmd.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "_run", None) is None:
+        parser.print_help(sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        return int(args._run(args) or 0)
+    except HandfuseError as exc:
+        sys.stderr.write(f"handfuse-capture {args.command}: {one_line(exc)}\n")
+        return exc.exit_code
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted\n")
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
