@@ -1,0 +1,231 @@
+"""Interchange CSV files (DESIGN.md section 4, a contract): imu.csv, kinect.csv, trajectory.csv.
+
+Comma-separated, one header row, ``#`` comment lines allowed before it. Readers validate at
+the boundary and raise ``DataError`` with one line naming the file, row or column.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+from handfuse_app.errors import DataError
+from handfuse_app.samples import ImuStream, KinectStream, Trajectory, NOT_TRACKED
+
+IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
+IMU_OPTIONAL = ("mx", "my", "mz", "seq")
+KINECT_COLUMNS = ("t", "x", "y", "z", "state")
+TRAJECTORY_COLUMNS = ("t", "x", "y", "z")
+
+# A resting accelerometer reads 1 g; readings whose median magnitude is near 9.81 are m/s^2.
+_MS2_MEDIAN_NORM_MIN = 4.0
+# Angular rate in rad/s instead of deg/s is not detectable reliably; values above this are
+# physically implausible for a wrist in deg/s (the typical board saturates at 500-2000).
+_GYRO_MAX_DPS = 5000.0
+
+
+def _read_table(path: Path) -> tuple[list[str], list[list[str]], int]:
+    """Header, rows, and the 1-based line number of the header."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError as exc:
+        raise DataError(f"{path}: no such file") from exc
+    except IsADirectoryError as exc:
+        raise DataError(f"{path}: is a directory, expected a CSV file") from exc
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not a text CSV file ({exc.reason})") from exc
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read ({exc.strerror})") from exc
+    lines = text.splitlines()
+    header_index = 0
+    while header_index < len(lines) and (not lines[header_index].strip()
+                                         or lines[header_index].lstrip().startswith("#")):
+        header_index += 1
+    if header_index >= len(lines):
+        raise DataError(f"{path}: empty file (no header row)")
+    reader = csv.reader(io.StringIO("\n".join(lines[header_index:])))
+    header = [h.strip() for h in next(reader)]
+    rows = [row for row in reader if row and any(cell.strip() for cell in row)]
+    return header, rows, header_index + 1
+
+
+def _columns(path: Path, header: list[str], required: tuple[str, ...],
+             optional: tuple[str, ...] = ()) -> dict[str, int]:
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise DataError(f"{path}: missing column(s) {', '.join(missing)} "
+                        f"(header is: {','.join(header)}; expected {','.join(required)})")
+    duplicated = sorted({c for c in header if header.count(c) > 1})
+    if duplicated:
+        raise DataError(f"{path}: column(s) {', '.join(duplicated)} appear more than once")
+    return {c: header.index(c) for c in required + optional if c in header}
+
+
+def _parse_matrix(path: Path, rows: list[list[str]], index: dict[str, int], header_line: int,
+                  width: int, *, allow_empty: tuple[str, ...] = ()) -> np.ndarray:
+    names = list(index)
+    out = np.empty((len(rows), len(names)))
+    for r, row in enumerate(rows):
+        line = header_line + 1 + r
+        if len(row) != width:
+            raise DataError(f"{path}: row {line} has {len(row)} fields, the header has {width}")
+        for c, name in enumerate(names):
+            cell = row[index[name]].strip()
+            if cell == "" and name in allow_empty:
+                out[r, c] = math.nan
+                continue
+            try:
+                value = float(cell)
+            except ValueError:
+                raise DataError(f"{path}: row {line}, column '{name}': '{cell}' is not a number") \
+                    from None
+            if not math.isfinite(value) and name not in allow_empty:
+                raise DataError(f"{path}: row {line}, column '{name}': value is {cell}")
+            out[r, c] = value
+    return out
+
+
+def _check_times(path: Path, t_s: np.ndarray, header_line: int) -> None:
+    if t_s.size == 0:
+        raise DataError(f"{path}: no data rows after the header")
+    steps = np.diff(t_s)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        row = header_line + 2 + int(bad[0])
+        what = "duplicate" if steps[bad[0]] == 0 else "decreasing"
+        raise DataError(f"{path}: row {row}, column 't': {what} timestamp {t_s[bad[0] + 1]!r} "
+                        f"(t must be strictly increasing seconds)")
+
+
+def read_imu_csv(path) -> ImuStream:
+    path = Path(path)
+    header, rows, header_line = _read_table(path)
+    index = _columns(path, header, IMU_COLUMNS, IMU_OPTIONAL)
+    data = _parse_matrix(path, rows, index, header_line, len(header))
+    names = list(index)
+    col = {n: data[:, i] for i, n in enumerate(names)}
+    t_s = col["t"].copy()
+    _check_times(path, t_s, header_line)
+    acc_g = np.column_stack([col["ax"], col["ay"], col["az"]])
+    gyro_dps = np.column_stack([col["gx"], col["gy"], col["gz"]])
+    norm = np.median(np.linalg.norm(acc_g, axis=1))
+    if norm > _MS2_MEDIAN_NORM_MIN:
+        raise DataError(f"{path}: columns ax,ay,az look like m/s^2 (median |a| = {norm:.2f}); "
+                        "imu.csv wants acceleration in g (divide by 9.80665)")
+    peak = float(np.max(np.abs(gyro_dps)))
+    if peak > _GYRO_MAX_DPS:
+        raise DataError(f"{path}: columns gx,gy,gz reach {peak:.0f}, not plausible in deg/s "
+                        "(raw counts?)")
+    mag = None
+    if all(c in col for c in ("mx", "my", "mz")):
+        mag = np.column_stack([col["mx"], col["my"], col["mz"]])
+    seq = col["seq"].astype(np.int64) if "seq" in col else None
+    return ImuStream(t_s, acc_g, gyro_dps, mag, seq, source=str(path))
+
+
+def read_kinect_csv(path) -> KinectStream:
+    path = Path(path)
+    header, rows, header_line = _read_table(path)
+    index = _columns(path, header, KINECT_COLUMNS)
+    data = _parse_matrix(path, rows, index, header_line, len(header),
+                         allow_empty=("x", "y", "z"))
+    t_s = data[:, 0].copy()
+    _check_times(path, t_s, header_line)
+    pos_m = data[:, 1:4].copy()
+    state_raw = data[:, 4]
+    bad_state = np.flatnonzero(~np.isin(state_raw, (0, 1, 2)))
+    if bad_state.size:
+        row = header_line + 1 + int(bad_state[0]) + 1
+        raise DataError(f"{path}: row {row}, column 'state': {state_raw[bad_state[0]]!r} is not "
+                        "0 (NotTracked), 1 (Inferred) or 2 (Tracked)")
+    state = state_raw.astype(np.int8)
+    missing = (state > NOT_TRACKED) & ~np.all(np.isfinite(pos_m), axis=1)
+    if missing.any():
+        row = header_line + 1 + int(np.flatnonzero(missing)[0]) + 1
+        raise DataError(f"{path}: row {row}: state is tracked but x,y,z are empty or not finite")
+    pos_m[state == NOT_TRACKED] = np.nan
+    if not np.any(state > NOT_TRACKED):
+        raise DataError(f"{path}: no tracked sample (every row has state 0)")
+    span = np.nanmax(np.abs(pos_m))
+    if span > 20.0:
+        raise DataError(f"{path}: positions reach {span:.0f}; kinect.csv wants metres "
+                        "(millimetres?)")
+    return KinectStream(t_s, pos_m, state, source=str(path))
+
+
+def _write_rows(path: Path, header: list[str], columns: list[np.ndarray], formats: list[str],
+                comments: tuple[str, ...] = ()) -> None:
+    table = np.column_stack(columns) if columns else np.empty((0, 0))
+    with open(path, "w", encoding="utf-8", newline="\n") as out:
+        for comment in comments:
+            out.write(f"# {comment}\n")
+        out.write(",".join(header) + "\n")
+        row_format = ",".join(formats) + "\n"
+        for row in table:
+            out.write((row_format % tuple(row)).replace("nan", ""))
+
+
+def write_imu_csv(path, imu: ImuStream, *, comments: tuple[str, ...] = ()) -> None:
+    header = list(IMU_COLUMNS)
+    columns = [imu.t_s[:, None], imu.acc_g, imu.gyro_dps]
+    formats = ["%.6f"] + ["%.6f"] * 6
+    if imu.mag is not None:
+        header += ["mx", "my", "mz"]
+        columns.append(imu.mag)
+        formats += ["%.4f"] * 3
+    if imu.seq is not None:
+        header.append("seq")
+        columns.append(imu.seq[:, None])
+        formats.append("%d")
+    _write_rows(Path(path), header, columns, formats, comments)
+
+
+def write_kinect_csv(path, kinect: KinectStream, *, comments: tuple[str, ...] = ()) -> None:
+    _write_rows(Path(path), list(KINECT_COLUMNS),
+                [kinect.t_s[:, None], kinect.pos_m, kinect.state[:, None]],
+                ["%.6f", "%.6f", "%.6f", "%.6f", "%d"], comments)
+
+
+def write_trajectory_csv(path, trajectory: Trajectory, *, comments: tuple[str, ...] = ()) -> None:
+    """t,x,y,z first, then qw,qx,qy,qz, sx,sy,sz, pen and extra columns when present."""
+    header = list(TRAJECTORY_COLUMNS)
+    columns = [trajectory.t_s[:, None], trajectory.pos_m]
+    formats = ["%.6f", "%.6f", "%.6f", "%.6f"]
+    if trajectory.quat is not None:
+        header += ["qw", "qx", "qy", "qz"]
+        columns.append(trajectory.quat)
+        formats += ["%.7f"] * 4
+    if trajectory.sigma_m is not None:
+        header += ["sx", "sy", "sz"]
+        columns.append(trajectory.sigma_m)
+        formats += ["%.6f"] * 3
+    if trajectory.pen is not None:
+        header.append("pen")
+        columns.append(trajectory.pen.astype(np.int8)[:, None])
+        formats.append("%d")
+    for name, values in trajectory.extra.items():
+        header.append(name)
+        columns.append(np.asarray(values, dtype=float)[:, None])
+        formats.append("%.6g")
+    _write_rows(Path(path), header, columns, formats, comments)
+
+
+def read_trajectory_csv(path) -> Trajectory:
+    path = Path(path)
+    header, rows, header_line = _read_table(path)
+    known = ("qw", "qx", "qy", "qz", "sx", "sy", "sz", "pen")
+    extra_names = tuple(h for h in header if h not in TRAJECTORY_COLUMNS + known)
+    index = _columns(path, header, TRAJECTORY_COLUMNS, known + extra_names)
+    data = _parse_matrix(path, rows, index, header_line, len(header),
+                         allow_empty=known + extra_names)
+    col = {n: data[:, i] for i, n in enumerate(index)}
+    _check_times(path, col["t"], header_line)
+    stack = lambda names: (np.column_stack([col[n] for n in names])  # noqa: E731
+                           if all(n in col for n in names) else None)
+    pen = col["pen"].astype(bool) if "pen" in col else None
+    return Trajectory(col["t"].copy(), stack(("x", "y", "z")), stack(("qw", "qx", "qy", "qz")),
+                      stack(("sx", "sy", "sz")), pen, {n: col[n] for n in extra_names})
