@@ -1,0 +1,407 @@
+"""Handwriting pages from plane strokes: PNG, SVG and InkML.
+
+Input everywhere is ``strokes_m``: a list of (k, 2) arrays of points in metres on the
+writing plane, u to the right and v up. The renderer knows nothing about sensors.
+
+Page coordinates (SVG, InkML, ``Layout.to_page_mm``) are millimetres from the page's
+top-left corner, x to the right and y down, so all three outputs line up exactly:
+
+    x_mm = offset_x_mm + scale_mm_per_m * u_m
+    y_mm = offset_y_mm - scale_mm_per_m * v_m
+
+At true scale (``fit=False``) ``scale_mm_per_m`` is 1000 (1 m of wrist motion is 1000 mm
+on paper) and the strokes' bounding box is centred on the page; with ``fit=True`` they are
+scaled uniformly to fill the area inside the margins.
+"""
+
+from __future__ import annotations
+
+import numbers
+import os
+import struct
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+from xml.sax.saxutils import escape
+
+import numpy as np
+
+from handfuse_app.errors import DataError, UsageError
+
+PAGE_SIZES_MM = {"letter": (215.9, 279.4), "a4": (210.0, 297.0)}  # portrait (w, h)
+ORIENTATIONS = ("portrait", "landscape", "auto")
+DPI_RANGE = (10.0, 1200.0)  # 1200 dpi A4 is already ~140 Mpx
+INK_WIDTH_RANGE_MM = (0.05, 20.0)
+
+PAPER_RGB = (255, 255, 255)
+INK_RGB = (22, 34, 78)  # blue-black
+INK_HEX = "#%02x%02x%02x" % INK_RGB
+
+# Strokes may overrun the page edge by this much before we call them "outside": a
+# page-sized rectangle drawn at true scale sits exactly on the edge.
+_EDGE_TOLERANCE_MM = 0.5
+_SUBPIXEL_BITS = 4  # cv2 `shift`: coordinates in 1/16 px
+# Polyline simplification tolerance in pixels: far below what the eye (or a printer) sees,
+# and it halves the number of thick anti-aliased segments OpenCV has to fill.
+_SIMPLIFY_PX = 0.2
+# Anti-aliasing by drawing on a finer canvas: at most 4 x 4 sub-pixels, at most ~100 MB.
+_SUPERSAMPLE_MAX = 4
+_SUPERSAMPLE_BUDGET_PX = 100e6
+# Keep fixed-point coordinates inside int32 (cv2 clips lines to the image itself).
+_CLAMP_PX = 1.0e7
+
+
+@dataclass(frozen=True)
+class PageSpec:
+    """How to lay strokes out on paper. Invalid values raise UsageError naming the option."""
+
+    page: str = "letter"
+    dpi: float = 150
+    margin_mm: float = 10.0
+    fit: bool = False
+    ink_width_mm: float = 0.6
+    orientation: str = "auto"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.page, str) or self.page.lower() not in PAGE_SIZES_MM:
+            raise UsageError(f"--page: must be one of {', '.join(PAGE_SIZES_MM)}, got {self.page!r}")
+        object.__setattr__(self, "page", self.page.lower())
+        _check_number("--dpi", self.dpi, *DPI_RANGE)
+        portrait_w_mm = PAGE_SIZES_MM[self.page][0]
+        _check_number("--margin-mm", self.margin_mm, 0.0, portrait_w_mm / 2 - 1.0)
+        if not isinstance(self.fit, (bool, np.bool_)):
+            raise UsageError(f"--fit: must be true or false, got {self.fit!r}")
+        _check_number("--ink-width-mm", self.ink_width_mm, *INK_WIDTH_RANGE_MM)
+        if not isinstance(self.orientation, str) or self.orientation.lower() not in ORIENTATIONS:
+            raise UsageError(f"--orientation: must be one of {', '.join(ORIENTATIONS)}, "
+                             f"got {self.orientation!r}")
+        object.__setattr__(self, "orientation", self.orientation.lower())
+
+
+def _check_number(option: str, value, low: float, high: float) -> None:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise UsageError(f"{option}: must be a number, got {value!r}")
+    if not (low <= float(value) <= high):  # also rejects NaN
+        raise UsageError(f"{option}: must be between {low:g} and {high:g}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where strokes land on the page (millimetres, origin top-left, y down)."""
+
+    page: str
+    orientation: str  # resolved: "portrait" or "landscape"
+    page_w_mm: float
+    page_h_mm: float
+    scale_mm_per_m: float
+    offset_mm: tuple[float, float]
+    ink_bbox_mm: Optional[tuple[float, float, float, float]]  # x0, y0, x1, y1 of stroke centrelines
+    outside_page: bool
+    n_strokes: int
+    n_points: int
+    warnings: tuple[str, ...]
+
+    def to_page_mm(self, points_m: np.ndarray) -> np.ndarray:
+        """(k, 2) plane points in metres -> (k, 2) page points in mm."""
+        points_m = np.asarray(points_m, dtype=float)
+        out = np.empty_like(points_m)
+        out[:, 0] = self.offset_mm[0] + self.scale_mm_per_m * points_m[:, 0]
+        out[:, 1] = self.offset_mm[1] - self.scale_mm_per_m * points_m[:, 1]
+        return out
+
+    def size_px(self, dpi: float) -> tuple[int, int]:
+        """(width, height) of the raster page in pixels."""
+        return (max(1, round(self.page_w_mm * dpi / 25.4)),
+                max(1, round(self.page_h_mm * dpi / 25.4)))
+
+
+# ---------------------------------------------------------------------------- preparing
+
+def _clean(strokes_m, t_s_per_stroke=None):
+    """Validate, split at non-finite points, drop pieces shorter than 2 points.
+
+    Returns (strokes, times) where times is None or a list parallel to strokes.
+    """
+    if isinstance(strokes_m, np.ndarray) and strokes_m.ndim == 2:
+        raise DataError("strokes_m: expected a list of (k, 2) arrays, got one array; wrap it in a list")
+    strokes_m = list(strokes_m)
+    if t_s_per_stroke is not None:
+        t_s_per_stroke = list(t_s_per_stroke)
+        if len(t_s_per_stroke) != len(strokes_m):
+            raise DataError(f"t_s_per_stroke: {len(t_s_per_stroke)} time arrays for "
+                            f"{len(strokes_m)} strokes")
+    strokes, times = [], ([] if t_s_per_stroke is not None else None)
+    for i, raw in enumerate(strokes_m):
+        pts = np.asarray(raw, dtype=float)
+        if pts.size == 0:
+            continue
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise DataError(f"strokes_m[{i}]: expected (k, 2) points, got shape {pts.shape}")
+        ok = np.isfinite(pts).all(axis=1)
+        t = None
+        if times is not None:
+            t = np.asarray(t_s_per_stroke[i], dtype=float).reshape(-1)
+            if t.shape[0] != pts.shape[0]:
+                raise DataError(f"t_s_per_stroke[{i}]: {t.shape[0]} times for {pts.shape[0]} points")
+            ok &= np.isfinite(t)
+        if ok.all():
+            runs = [(0, len(pts))]
+        else:
+            edges = np.flatnonzero(np.diff(np.concatenate(([0], ok.astype(np.int8), [0]))))
+            runs = zip(edges[0::2], edges[1::2])
+        for start, stop in runs:
+            if stop - start >= 2:
+                strokes.append(pts[start:stop])
+                if times is not None:
+                    times.append(t[start:stop])
+    return strokes, times
+
+
+def _prepare(strokes_m, spec: PageSpec, t_s_per_stroke=None):
+    if not isinstance(spec, PageSpec):
+        raise UsageError(f"spec: expected a PageSpec, got {type(spec).__name__}")
+    strokes, times = _clean(strokes_m, t_s_per_stroke)
+    return strokes, times, _layout_clean(strokes, spec)
+
+
+def layout(strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
+    """The millimetre transform for these strokes on this page, with user-facing warnings."""
+    return _prepare(strokes_m, spec)[2]
+
+
+def _layout_clean(strokes: list[np.ndarray], spec: PageSpec) -> Layout:
+    warnings: list[str] = []
+    portrait_w_mm, portrait_h_mm = PAGE_SIZES_MM[spec.page]
+    n_points = int(sum(len(s) for s in strokes))
+    if strokes:
+        every = np.concatenate(strokes)
+        lo_m, hi_m = every.min(axis=0), every.max(axis=0)
+    else:
+        lo_m = hi_m = np.zeros(2)
+        warnings.append("no strokes with 2 or more finite points; the page is blank")
+    extent_mm = (hi_m - lo_m) * 1000.0
+
+    orientation = spec.orientation
+    if orientation == "auto":
+        wide = extent_mm[0] > extent_mm[1]
+        fits_portrait = (extent_mm[0] <= portrait_w_mm + _EDGE_TOLERANCE_MM
+                         and extent_mm[1] <= portrait_h_mm + _EDGE_TOLERANCE_MM)
+        # Fitted strokes always fit; landscape then just makes wide writing bigger.
+        orientation = "landscape" if wide and (spec.fit or not fits_portrait) else "portrait"
+    page_w_mm, page_h_mm = ((portrait_h_mm, portrait_w_mm) if orientation == "landscape"
+                            else (portrait_w_mm, portrait_h_mm))
+
+    scale = 1000.0
+    if spec.fit and strokes:
+        room_mm = np.array([page_w_mm, page_h_mm]) - 2.0 * spec.margin_mm
+        used = extent_mm > 1e-9  # a straight horizontal/vertical line has one zero extent
+        if used.any():
+            scale = 1000.0 * float(np.min(room_mm[used] / extent_mm[used]))
+
+    centre_m = (lo_m + hi_m) / 2.0
+    offset_mm = (page_w_mm / 2.0 - scale * centre_m[0], page_h_mm / 2.0 + scale * centre_m[1])
+    bbox = None
+    outside = False
+    if strokes:
+        x0, x1 = offset_mm[0] + scale * lo_m[0], offset_mm[0] + scale * hi_m[0]
+        y0, y1 = offset_mm[1] - scale * hi_m[1], offset_mm[1] - scale * lo_m[1]
+        bbox = (float(x0), float(y0), float(x1), float(y1))
+        too_wide = x1 - x0 > page_w_mm + _EDGE_TOLERANCE_MM
+        too_tall = y1 - y0 > page_h_mm + _EDGE_TOLERANCE_MM
+        outside = bool(too_wide or too_tall)  # centred, so only the size can overflow
+        name = f"{spec.page} {orientation}"
+        if too_wide and too_tall:
+            warnings.append(f"strokes are {x1 - x0:.0f} x {y1 - y0:.0f} mm, larger than the {name} "
+                            f"page ({page_w_mm:g} x {page_h_mm:g} mm); use --fit")
+        elif too_wide:
+            warnings.append(f"strokes are {x1 - x0:.0f} mm wide, wider than the {name} page "
+                            f"({page_w_mm:g} mm); use --fit")
+        elif too_tall:
+            warnings.append(f"strokes are {y1 - y0:.0f} mm tall, taller than the {name} page "
+                            f"({page_h_mm:g} mm); use --fit")
+    return Layout(page=spec.page, orientation=orientation, page_w_mm=page_w_mm,
+                  page_h_mm=page_h_mm, scale_mm_per_m=scale,
+                  offset_mm=(float(offset_mm[0]), float(offset_mm[1])), ink_bbox_mm=bbox,
+                  outside_page=outside, n_strokes=len(strokes), n_points=n_points,
+                  warnings=tuple(warnings))
+
+
+# ---------------------------------------------------------------------------- raster
+
+def _supersampling(w_px: int, h_px: int) -> int:
+    """How many sub-pixels per pixel side to draw on, within the memory budget."""
+    return int(max(1, min(_SUPERSAMPLE_MAX, (_SUPERSAMPLE_BUDGET_PX / (w_px * h_px)) ** 0.5)))
+
+
+def _coverage(strokes: list[np.ndarray], lay: Layout, spec: PageSpec) -> np.ndarray:
+    """Ink coverage 0 (paper) .. 255 (ink), anti-aliased, shape (h_px, w_px).
+
+    Strokes are filled solid on a canvas `f` times finer and box-averaged down: the union
+    of overlapping segments stays exact (OpenCV's LINE_AA blends every overlapping
+    segment edge again, which leaves dark beads at the joints) and it is faster too.
+    Pages too big for the budget are drawn at f = 1 with LINE_AA instead.
+    """
+    import cv2
+
+    w_px, h_px = lay.size_px(spec.dpi)
+    if not strokes:
+        return np.zeros((h_px, w_px), dtype=np.uint8)
+    f = _supersampling(w_px, h_px)
+    px_per_mm = spec.dpi / 25.4 * f
+    one = float(1 << _SUBPIXEL_BITS)
+    fixed = []
+    for stroke in strokes:
+        # -0.5: OpenCV's integer coordinate is a pixel centre; page mm 0 is the pixel edge.
+        px = np.clip(lay.to_page_mm(stroke) * px_per_mm - 0.5, -_CLAMP_PX, _CLAMP_PX)
+        px = px.astype(np.float32)
+        simple = cv2.approxPolyDP(px, _SIMPLIFY_PX * f, False).reshape(-1, 2)
+        if not np.array_equal(simple[-1], px[-1]):
+            simple = np.vstack([simple, px[-1:]])  # cv2 drops the end of a closed loop
+        fixed.append(np.round(simple * one).astype(np.int32))
+    thickness = max(1, int(round(spec.ink_width_mm * px_per_mm)))
+    canvas = np.zeros((h_px * f, w_px * f), dtype=np.uint8)
+    # Thick polylines in OpenCV get round caps and round joins.
+    cv2.polylines(canvas, fixed, False, 255, thickness, cv2.LINE_AA if f == 1 else cv2.LINE_8,
+                  shift=_SUBPIXEL_BITS)
+    if f == 1:
+        return canvas
+    return cv2.resize(canvas, (w_px, h_px), interpolation=cv2.INTER_AREA)
+
+
+def _palette() -> np.ndarray:
+    """256 colours from paper (0) to ink (255), RGB uint8."""
+    a = np.arange(256, dtype=float)[:, None] / 255.0
+    paper, ink = np.array(PAPER_RGB, float), np.array(INK_RGB, float)
+    return np.round(paper + (ink - paper) * a).astype(np.uint8)
+
+
+def render_png_array(strokes_m: Sequence[np.ndarray], spec: PageSpec) -> np.ndarray:
+    """The page as a BGR uint8 image (h_px, w_px, 3): white paper, blue-black ink."""
+    strokes, _, lay = _prepare(strokes_m, spec)
+    cover = _coverage(strokes, lay, spec)
+    return _palette()[:, ::-1][cover]  # RGB palette -> BGR pixels
+
+
+def write_png(path, strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
+    """Write the page as an indexed PNG with its DPI in a pHYs chunk; returns the Layout."""
+    strokes, _, lay = _prepare(strokes_m, spec)
+    cover = _coverage(strokes, lay, spec)
+    _write_atomic(path, encode_indexed_png(cover, palette_rgb=_palette(), dpi=spec.dpi), "PNG")
+    return lay
+
+
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return (struct.pack(">I", len(data)) + kind + data
+            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+
+def encode_indexed_png(index: np.ndarray, *, palette_rgb: np.ndarray, dpi: float,
+                       level: int = 3) -> bytes:
+    """PNG bytes for an 8-bit palette image (PNG colour type 3) with a pHYs chunk.
+
+    OpenCV's PNG writer cannot store a resolution and has no palette mode; a page is
+    naturally a palette image (paper-to-ink ramp), which is a third of the data of BGR.
+    pHYs stores pixels per metre (unit byte 1), so ``dpi`` is rounded to dpi / 0.0254.
+    Every row uses filter type 0 (none): mostly-white pages compress well without it.
+    """
+    index = np.ascontiguousarray(index, dtype=np.uint8)
+    h, w = index.shape
+    palette_rgb = np.asarray(palette_rgb, dtype=np.uint8).reshape(-1, 3)
+    rows = np.zeros((h, w + 1), dtype=np.uint8)  # leading 0 = filter type per row
+    rows[:, 1:] = index
+    ppm = int(round(dpi / 0.0254))
+    return b"".join((
+        b"\x89PNG\r\n\x1a\n",
+        _png_chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 3, 0, 0, 0)),
+        _png_chunk(b"pHYs", struct.pack(">IIB", ppm, ppm, 1)),
+        _png_chunk(b"PLTE", palette_rgb.tobytes()),
+        _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), level)),
+        _png_chunk(b"IEND", b""),
+    ))
+
+
+def _write_atomic(path, data, what: str) -> None:
+    """Write bytes or text via a temporary file, so a failed export leaves no half page."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        if isinstance(data, str):
+            tmp.write_text(data, encoding="utf-8")
+        else:
+            tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UsageError(f"{path}: cannot write the {what} file ({exc.strerror or exc})") from exc
+
+
+# ---------------------------------------------------------------------------- vector
+
+def _coords(points_mm: np.ndarray, sep: str, pair_sep: str) -> str:
+    """'x y<sep>x y ...' with 0.01 mm (10 um) resolution, formatted in one % call."""
+    flat = points_mm.ravel().tolist()
+    template = pair_sep.join(["%.2f" + sep + "%.2f"] * len(points_mm))
+    return template % tuple(flat)
+
+
+def _describe(lay: Layout) -> str:
+    return (f"handfuse page: {lay.page} {lay.orientation} {lay.page_w_mm:g} x {lay.page_h_mm:g} mm, "
+            f"{lay.scale_mm_per_m:.6g} mm on paper per m of wrist motion")
+
+
+def write_svg(path, strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
+    """Write the page as SVG in millimetres (one <path> per stroke); returns the Layout."""
+    strokes, _, lay = _prepare(strokes_m, spec)
+    w, h = lay.page_w_mm, lay.page_h_mm
+    parts = [
+        '<?xml version="1.0" encoding="UTF-8"?>\n',
+        f'<svg xmlns="http://www.w3.org/2000/svg" version="1.1" width="{w:g}mm" height="{h:g}mm" '
+        f'viewBox="0 0 {w:g} {h:g}">\n',
+        f"<desc>{escape(_describe(lay))}</desc>\n",
+        f'<rect x="0" y="0" width="{w:g}" height="{h:g}" fill="#ffffff"/>\n',
+        f'<g stroke="{INK_HEX}" stroke-width="{spec.ink_width_mm:g}">\n',
+    ]
+    for stroke in strokes:
+        # After "M x y" further pairs are implicit line-tos (SVG path grammar).
+        parts.append(f'<path fill="none" stroke-linecap="round" stroke-linejoin="round" '
+                     f'd="M{_coords(lay.to_page_mm(stroke), " ", " ")}"/>\n')
+    parts.append("</g>\n</svg>\n")
+    _write_atomic(path, "".join(parts), "SVG")
+    return lay
+
+
+INKML_NS = "http://www.w3.org/2003/InkML"
+
+
+def write_inkml(path, strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
+                t_s_per_stroke: Optional[Sequence[np.ndarray]] = None) -> Layout:
+    """Write W3C InkML: one <trace> per stroke, X/Y in page mm (y down), T in s if given.
+
+    ``t_s_per_stroke``, when given, is a list parallel to ``strokes_m`` of (k,) times in
+    seconds, one per point. Returns the Layout.
+    """
+    strokes, times, lay = _prepare(strokes_m, spec, t_s_per_stroke)
+    channels = ['<channel name="X" type="decimal" units="mm"/>',
+                '<channel name="Y" type="decimal" units="mm"/>']
+    if times is not None:
+        channels.append('<channel name="T" type="decimal" units="s"/>')
+    parts = [
+        '<?xml version="1.0" encoding="UTF-8"?>\n',
+        f'<ink xmlns="{INKML_NS}">\n',
+        '<definitions>\n<context xml:id="page">\n<traceFormat xml:id="xyt">\n',
+        "\n".join(channels), "\n</traceFormat>\n</context>\n",
+        f'<brush xml:id="pen"><brushProperty name="width" value="{spec.ink_width_mm:g}" units="mm"/>'
+        f'<brushProperty name="color" value="{INK_HEX}"/></brush>\n</definitions>\n',
+        f'<annotation type="description">{escape(_describe(lay))}</annotation>\n',
+    ]
+    for i, stroke in enumerate(strokes):
+        xy = lay.to_page_mm(stroke)
+        if times is None:
+            body = _coords(xy, " ", ", ")
+        else:
+            body = ", ".join(f"{x:.2f} {y:.2f} {t:.4f}" for (x, y), t in zip(xy.tolist(), times[i].tolist()))
+        parts.append(f'<trace contextRef="#page" brushRef="#pen">{body}</trace>\n')
+    parts.append("</ink>\n")
+    _write_atomic(path, "".join(parts), "InkML")
+    return lay
