@@ -1,0 +1,214 @@
+"""Where profiles live, and loading, saving (atomically), listing, deleting and choosing one.
+
+Directory: ``--profiles-dir``, else ``$HANDFUSE_PROFILES``, else ``profiles/`` in the
+per-user config directory (platformdirs). The bundled profiles (``default``: the identity)
+are found after the user's own. A calibration is named ``NAME[@SERIAL][#WHICH]``: WHICH is a
+1-based number as ``profile show`` lists it, or the start of its date; the newest is used
+otherwise.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from handfuse_app.errors import ConfigError, UsageError
+from profiles.calibration import ImuCalibration
+from profiles.schema import (ANY_DEVICE, CalibrationRecord, Profile, parse_profile,
+                             profile_to_dict)
+
+ENV_VAR = "HANDFUSE_PROFILES"
+BUNDLED_DIR = Path(__file__).resolve().parent
+SUFFIX = ".yaml"
+_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
+
+
+@dataclass(frozen=True)
+class ProfileEntry:
+    name: str
+    path: Path
+    bundled: bool
+
+
+def profiles_directory(explicit: str | os.PathLike | None = None) -> Path:
+    """The user's profile directory (not created here)."""
+    if explicit:
+        return Path(explicit).expanduser()
+    if os.environ.get(ENV_VAR):
+        return Path(os.environ[ENV_VAR]).expanduser()
+    import platformdirs
+
+    return Path(platformdirs.user_config_dir("handfuse")) / "profiles"
+
+
+def check_name(name: str) -> str:
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise UsageError(f"profile name {name!r}: use letters, digits, '_', '.', '-' "
+                         "(at most 64, not starting with '.' or '-')")
+    return name
+
+
+def parse_selector(text: str) -> tuple[str, str | None, str | None]:
+    """``NAME[@SERIAL][#WHICH]`` -> (name, serial or None, which or None)."""
+    rest, _, which = text.partition("#")
+    name, _, serial = rest.partition("@")
+    return check_name(name), (serial or None), (which or None)
+
+
+def _bundled(name: str) -> Path | None:
+    path = BUNDLED_DIR / f"{name}{SUFFIX}"
+    return path if path.is_file() else None
+
+
+def list_profiles(directory: Path) -> list[ProfileEntry]:
+    """User profiles, then bundled ones not shadowed by a user profile of the same name."""
+    entries = {}
+    if directory.is_dir():
+        for path in sorted(directory.glob(f"*{SUFFIX}")):
+            if _NAME.match(path.stem):
+                entries[path.stem] = ProfileEntry(path.stem, path, False)
+    for path in sorted(BUNDLED_DIR.glob(f"*{SUFFIX}")):
+        entries.setdefault(path.stem, ProfileEntry(path.stem, path, True))
+    return list(entries.values())
+
+
+def read_profile_file(path: Path, *, expected_name: str | None = None) -> Profile:
+    import yaml
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read profile ({exc.strerror or exc})") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: damaged profile, not valid YAML{where}") from exc
+    return parse_profile(data, source=str(path), expected_name=expected_name)
+
+
+def find_profile(name: str, directory: Path) -> ProfileEntry | None:
+    check_name(name)
+    own = directory / f"{name}{SUFFIX}"
+    if own.is_file():
+        return ProfileEntry(name, own, False)
+    bundled = _bundled(name)
+    return ProfileEntry(name, bundled, True) if bundled else None
+
+
+def load_profile(name: str, directory: Path) -> tuple[Profile, ProfileEntry]:
+    entry = find_profile(name, directory)
+    if entry is None:
+        known = ", ".join(e.name for e in list_profiles(directory)) or "none"
+        raise ConfigError(f"no profile named '{name}' in {directory} (known: {known})")
+    return read_profile_file(entry.path, expected_name=name), entry
+
+
+def write_profile(profile: Profile, directory: Path) -> Path:
+    """Write ``<directory>/<name>.yaml`` atomically: a temporary file in the same directory,
+    flushed to disk, then renamed over the old one, so a crash never leaves half a profile."""
+    import yaml
+
+    check_name(profile.name)
+    directory.mkdir(parents=True, exist_ok=True)
+    target = directory / f"{profile.name}{SUFFIX}"
+    text = yaml.safe_dump(profile_to_dict(profile), sort_keys=False, default_flow_style=None,
+                          width=100)
+    # Refuse to write what we could not read back.
+    parse_profile(yaml.safe_load(text), source=str(target), expected_name=profile.name)
+    handle, tmp_name = tempfile.mkstemp(prefix=f".{profile.name}.", suffix=".tmp",
+                                        dir=directory)
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as out:
+            out.write(text)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp_name, target)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def add_calibration(name: str, *, serial: str, record: CalibrationRecord,
+                    directory: Path) -> Path:
+    """Append a calibration for a board to a user profile (created if new); older ones stay."""
+    entry = find_profile(name, directory)
+    if entry is not None and not entry.bundled:
+        profile = read_profile_file(entry.path, expected_name=name)
+    else:
+        profile = Profile(name=name)
+    devices = dict(profile.devices)
+    devices[serial] = tuple(devices.get(serial, ())) + (record,)
+    return write_profile(replace(profile, devices=devices), directory)
+
+
+def delete_profile(name: str, directory: Path) -> Path:
+    entry = find_profile(name, directory)
+    if entry is None:
+        raise ConfigError(f"no profile named '{name}' in {directory}")
+    if entry.bundled:
+        raise ConfigError(f"profile '{name}' is bundled with handfuse ({entry.path}) and "
+                          "cannot be deleted")
+    entry.path.unlink()
+    return entry.path
+
+
+def select_record(profile: Profile, *, source: str, serial: str | None = None,
+                  which: str | None = None) -> tuple[str, int, CalibrationRecord]:
+    """(device key, 1-based number, record) of the calibration to use."""
+    devices = profile.devices
+    where = f"profile '{profile.name}' ({source})"
+    if not devices:
+        raise ConfigError(f"{where}: has no calibrations")
+    if serial is not None:
+        key = serial if serial in devices else ANY_DEVICE if ANY_DEVICE in devices else None
+        if key is None:
+            raise ConfigError(f"{where}: no calibration for device '{serial}' "
+                              f"(has: {', '.join(devices)})")
+    elif len(devices) == 1:
+        key = next(iter(devices))
+    else:
+        raise ConfigError(f"{where}: has calibrations for several devices "
+                          f"({', '.join(devices)}); name one as {profile.name}@SERIAL")
+    records = devices[key]
+    if which is None:
+        return key, len(records), records[-1]
+    if which.isdigit():
+        number = int(which)
+        if not 1 <= number <= len(records):
+            raise ConfigError(f"{where}: device '{key}' has calibrations 1..{len(records)}, "
+                              f"not #{which}")
+        return key, number, records[number - 1]
+    matches = [i for i, r in enumerate(records) if r.date.startswith(which)]
+    if not matches:
+        raise ConfigError(f"{where}: device '{key}' has no calibration dated '{which}...'")
+    return key, matches[-1] + 1, records[matches[-1]]
+
+
+def resolve_calibration(name: str | None, profiles_dir: str | None,
+                        serial: str | None = None) -> ImuCalibration:
+    """The calibration fuse / export / record apply. ``name`` is ``NAME[@SERIAL][#WHICH]``;
+    None means no profile (identity). ``serial`` is the recording's board, if known."""
+    if name is None:
+        return ImuCalibration.identity()
+    base, named_serial, which = parse_selector(name)
+    directory = profiles_directory(profiles_dir)
+    profile, entry = load_profile(base, directory)
+    _, _, record = select_record(profile, source=str(entry.path),
+                                 serial=named_serial or serial, which=which)
+    return record.calibration
+
+
+def add_profile_arguments(parser, *, required: bool = False) -> None:
+    """``--profile`` and ``--profiles-dir`` for a command that applies or writes a profile."""
+    parser.add_argument("--profile", metavar="NAME", required=required,
+                        help="calibration profile: NAME, NAME@SERIAL or NAME#N "
+                             "(the newest calibration unless one is named)")
+    parser.add_argument("--profiles-dir", metavar="DIR",
+                        help=f"profile directory (default: ${ENV_VAR} or the per-user "
+                             "config directory)")
