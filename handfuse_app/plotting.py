@@ -36,6 +36,16 @@ def _times(name: str, t_s) -> np.ndarray:
     return t
 
 
+def _timed_track(t_name: str, t_s, pos_name: str, pos_m):
+    """(times, positions in cm) of an optional track with its own clock, or (None, None)."""
+    if pos_m is None:
+        return None, None
+    if t_s is None:
+        raise DataError(f"{t_name}: needed with {pos_name}")
+    t = _times(t_name, t_s)
+    return t, _track(pos_name, pos_m, len(t))
+
+
 def _limits(columns: list[np.ndarray]) -> Optional[tuple[float, float]]:
     """y-limits covering the finite values of the reference curves, with a margin."""
     finite = [c[np.isfinite(c)] for c in columns if c is not None]
@@ -73,18 +83,8 @@ def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kin
     t = _times("t_s", t_s)
     fused = _track("fused_m", fused_m, len(t))
     imu = _track("imu_only_m", imu_only_m, len(t))
-    kinect = None
-    if kinect_m is not None:
-        if kinect_t_s is None:
-            raise DataError("kinect_t_s: needed with kinect_m")
-        kt = _times("kinect_t_s", kinect_t_s)
-        kinect = _track("kinect_m", kinect_m, len(kt))
-    truth = None
-    if truth_m is not None:
-        if truth_t_s is None:
-            raise DataError("truth_t_s: needed with truth_m")
-        tt = _times("truth_t_s", truth_t_s)
-        truth = _track("truth_m", truth_m, len(tt))
+    kt, kinect = _timed_track("kinect_t_s", kinect_t_s, "kinect_m", kinect_m)
+    tt, truth = _timed_track("truth_t_s", truth_t_s, "truth_m", truth_m)
     spans = []
     for i, span in enumerate(occlusions_s or ()):
         t0, t1 = (float(v) for v in span)
@@ -157,15 +157,14 @@ def _plane_view(ax, plane_strokes_m, fused_cm: np.ndarray, kinect_cm: Optional[n
     IMU-only track is left out here, its drift would shrink the rest to a dot.
     """
     if plane_strokes_m is not None:
-        drawn = 0
-        for i, stroke in enumerate(plane_strokes_m):
-            pts = np.asarray(stroke, dtype=float)
-            if pts.size == 0:
-                continue
-            if pts.ndim != 2 or pts.shape[1] != 2:
-                raise DataError(f"plane_strokes_m[{i}]: expected (k, 2) points, got shape {pts.shape}")
-            ax.plot(pts[:, 0] * 100.0, pts[:, 1] * 100.0, color=COLOURS["fused"], linewidth=1.2)
-            drawn += 1
+        from matplotlib.collections import LineCollection
+
+        from handfuse_app.render import clean_strokes
+
+        strokes_cm = [s * 100.0 for s in clean_strokes(plane_strokes_m, name="plane_strokes_m")]
+        drawn = len(strokes_cm)
+        ax.add_collection(LineCollection(strokes_cm, colors=COLOURS["fused"], linewidths=1.2))
+        ax.autoscale_view()
         ax.set_title(f"writing plane ({drawn} strokes)")
         ax.set_xlabel("u (cm)")
         ax.set_ylabel("v (cm)")

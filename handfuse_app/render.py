@@ -118,13 +118,21 @@ class Layout:
 
 # ---------------------------------------------------------------------------- preparing
 
-def _clean(strokes_m, t_s_per_stroke=None):
+def clean_strokes(strokes_m: Sequence[np.ndarray], *, name: str = "strokes_m") -> list[np.ndarray]:
+    """Validated float (k, 2) strokes, split at non-finite points, each of 2+ points.
+
+    ``name`` is what a DataError calls the argument.
+    """
+    return _clean(strokes_m, name=name)[0]
+
+
+def _clean(strokes_m, t_s_per_stroke=None, *, name: str = "strokes_m"):
     """Validate, split at non-finite points, drop pieces shorter than 2 points.
 
     Returns (strokes, times) where times is None or a list parallel to strokes.
     """
     if isinstance(strokes_m, np.ndarray) and strokes_m.ndim == 2:
-        raise DataError("strokes_m: expected a list of (k, 2) arrays, got one array; wrap it in a list")
+        raise DataError(f"{name}: expected a list of (k, 2) arrays, got one array; wrap it in a list")
     strokes_m = list(strokes_m)
     if t_s_per_stroke is not None:
         t_s_per_stroke = list(t_s_per_stroke)
@@ -137,7 +145,7 @@ def _clean(strokes_m, t_s_per_stroke=None):
         if pts.size == 0:
             continue
         if pts.ndim != 2 or pts.shape[1] != 2:
-            raise DataError(f"strokes_m[{i}]: expected (k, 2) points, got shape {pts.shape}")
+            raise DataError(f"{name}[{i}]: expected (k, 2) points, got shape {pts.shape}")
         ok = np.isfinite(pts).all(axis=1)
         t = None
         if times is not None:
