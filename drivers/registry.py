@@ -13,8 +13,15 @@ from handfuse_app.errors import MissingDependencyError, UsageError
 
 ENTRY_POINT_GROUP = "handfuse.drivers"
 
-# scheme -> "module:Class"; filled in as drivers are built.
-BUILTIN: dict[str, str] = {}
+# scheme -> "module:Class", imported only when used.
+BUILTIN: dict[str, str] = {
+    "motionnet+serial": "drivers.motionnet.serial_driver:MotionNetSerialDriver",
+    "motionnet+hid": "drivers.motionnet.hid_driver:MotionNetHidDriver",
+    "kinect+lsl": "drivers.kinect_lsl:KinectLslDriver",
+    "kinect+tcp": "drivers.kinect_tcp:KinectTcpDriver",
+    "replay": "drivers.replay:ReplayDriver",
+    "sim": "drivers.sim:SimDriver",
+}
 
 
 def _entry_point_drivers() -> dict[str, object]:
@@ -42,7 +49,15 @@ def driver_class(scheme: str) -> type[Driver]:
                      f"{', '.join(known_schemes()) or 'none'})")
 
 
+def class_for_url(parsed: DriverUrl) -> type[Driver]:
+    """The driver class for a parsed URL; a class may delegate on the URL (``for_url``),
+    as ``sim://`` does for ``sim://nine-pose``."""
+    cls = driver_class(parsed.scheme)
+    chooser = getattr(cls, "for_url", None)
+    return chooser(parsed) if chooser is not None else cls
+
+
 def open_driver(url: str) -> Driver:
     """Build (not yet open) the driver for a URL; use it as a context manager."""
     parsed = DriverUrl.parse(url)
-    return driver_class(parsed.scheme)(parsed)
+    return class_for_url(parsed)(parsed)

@@ -1,0 +1,141 @@
+"""``sim://...``: simulated devices, so that record / fuse can be tried without hardware.
+
+- ``sim://writing?shape=rectangle&seed=0[&stream=imu|kinect][&speed=1][&loop=1]`` plays a
+  simulated writing session (``handfuse_app.simulator.simulate_session``; a small built-in
+  rectangle if that module is absent) in real time. The IMU side is quantised to int16
+  with the typical board scales, encoded as MotionNet v1 frames and decoded by the same
+  parser and decoder as the serial / HID drivers.
+- ``sim://nine-pose`` is the calibration wizard's simulated board
+  (``drivers.sim_ninepose.NinePoseDriver``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Optional
+
+import numpy as np
+
+from drivers.base import DriverUrl
+from drivers.motionnet import protocol as p
+from drivers.motionnet.decoder import MotionNetDecoder
+from drivers.playback import RecordingPlayer
+from handfuse_app.errors import UsageError
+
+_ACC_SCALE = p.TYPICAL_ACC_LSB_PER_G
+_GYR_SCALE = p.TYPICAL_GYR_LSB_PER_DPS_X10 / 10.0
+_MAG_SCALE = p.TYPICAL_MAG_NT_PER_LSB
+
+
+class SimDriver(RecordingPlayer):
+    schemes = ("sim",)
+
+    @classmethod
+    def for_url(cls, url: DriverUrl) -> type:
+        """The class serving this sim URL (the registry asks before constructing)."""
+        if url.netloc == "nine-pose":
+            from drivers.sim_ninepose import NinePoseDriver
+            return NinePoseDriver
+        if url.netloc in ("writing", ""):
+            return cls
+        raise UsageError(f"device URL '{url.text}': unknown simulation '{url.netloc}' "
+                         "(known: writing, nine-pose)")
+
+    def __init__(self, url: DriverUrl):
+        super().__init__(url)
+        self.shape = url.param("shape", "rectangle", str)
+        self.seed = url.param("seed", 0, int)
+        self.decoder = MotionNetDecoder(source=url.text)
+        self._seq = 0
+
+    def _load(self):
+        return simulated_recording(shape=self.shape, seed=self.seed)
+
+    def _emit(self, batch):
+        if self.stream != "imu":
+            return super()._emit(batch)
+        frames = encode_imu_frames(batch, first_seq=self._seq)
+        self._seq += len(batch)
+        decoded = self.decoder.feed(frames, 0.0)
+        # the simulator's clock is exact: keep its times, take the values off the wire
+        out = replace(decoded, t_s=self._host_times(batch.t_s), source=self.url.text)
+        self.stats.samples += len(out)
+        self.stats.crc_failures = self.decoder.crc_failures
+        return out
+
+    @property
+    def info(self) -> dict:
+        out = super().info
+        out.update(device="MotionNet (simulated)" if self.stream == "imu" else "Kinect (simulated)",
+                   shape=self.shape, seed=str(self.seed))
+        if self.stream == "imu":
+            out.update(serial="SIM00001", rate_hz="200")
+        else:
+            out.update(joint="WristRight", rate_hz="30")
+        return out
+
+
+def encode_imu_frames(imu, *, first_seq: int = 0, t0_s: Optional[float] = None) -> bytes:
+    """MotionNet sample frames for an ImuStream, quantised with the typical board scales."""
+    n = len(imu)
+    acc = _quantise(imu.acc_g * _ACC_SCALE)
+    gyr = _quantise(imu.gyro_dps * _GYR_SCALE)
+    mag = (_quantise(imu.mag / _MAG_SCALE) if imu.mag is not None
+           else np.zeros((n, 3), dtype=np.int64))
+    base = imu.t_s[0] if t0_s is None else t0_s
+    t_us = np.rint((imu.t_s - base) * 1e6).astype(np.int64) & 0xFFFFFFFF
+    out = bytearray()
+    for i in range(n):
+        out += p.encode_sample(seq=(first_seq + i) & 0xFFFF, t_us=int(t_us[i]),
+                               acc=tuple(int(v) for v in acc[i]),
+                               gyr=tuple(int(v) for v in gyr[i]),
+                               mag=tuple(int(v) for v in mag[i]))
+    return bytes(out)
+
+
+def _quantise(values: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(np.nan_to_num(values)), -32768, 32767).astype(np.int64)
+
+
+def simulated_recording(*, shape: str = "rectangle", seed: int = 0):
+    """The simulator's session, or a built-in rectangle when the simulator is absent."""
+    try:
+        from handfuse_app.simulator import simulate_session
+    except ImportError:
+        if shape != "rectangle":
+            raise UsageError(f"sim://writing: shape '{shape}' needs handfuse_app.simulator "
+                             "(only 'rectangle' is built in)") from None
+        return builtin_rectangle(seed=seed)
+    return simulate_session(shape=shape, seed=seed)
+
+
+def builtin_rectangle(*, seed: int = 0, duration_s: float = 20.0, imu_rate_hz: float = 200.0,
+                      kinect_rate_hz: float = 30.0):
+    """A wrist tracing a 21.6 x 28 cm rectangle in the Kinect x-y plane, sensor axes
+    parallel to the Kinect's: enough for the drivers and the recorder to have real data."""
+    from handfuse_app.samples import TRACKED, ImuStream, KinectStream, Recording
+
+    rng = np.random.default_rng(seed)
+    corners = np.array([[0, 0], [0.216, 0], [0.216, 0.28], [0, 0.28], [0, 0]])
+
+    def position(t):
+        phase = np.clip((t - 2.0) / (duration_s - 4.0), 0, 1) * 4
+        k = np.minimum(phase.astype(int), 3)
+        u = phase - k
+        s = u * u * (3 - 2 * u)  # smooth start and stop at each corner
+        xy = corners[k] + (corners[k + 1] - corners[k]) * s[:, None]
+        return np.column_stack([xy[:, 0] - 0.1, xy[:, 1] + 0.1, np.full(t.shape, 1.5)])
+
+    t_imu = np.arange(0, duration_s, 1 / imu_rate_hz)
+    pos = position(t_imu)
+    acc_m_s2 = np.gradient(np.gradient(pos, t_imu, axis=0), t_imu, axis=0)
+    acc_g = acc_m_s2 / 9.80665 + np.array([0.0, 1.0, 0.0])  # y up: gravity reads +1 g on y
+    acc_g += rng.normal(0, 0.003, acc_g.shape)
+    gyro = rng.normal(0, 0.05, acc_g.shape)
+    mag = np.tile([20000.0, -5000.0, 40000.0], (t_imu.size, 1))
+    imu = ImuStream(t_imu, acc_g, gyro, mag, np.arange(t_imu.size), "sim")
+    t_k = np.arange(0, duration_s, 1 / kinect_rate_hz)
+    kin = KinectStream(t_k, position(t_k) + rng.normal(0, 0.002, (t_k.size, 3)),
+                       np.full(t_k.size, TRACKED, dtype=np.int8), "sim")
+    return Recording(imu=imu, kinect=kin, meta={"simulated": "builtin rectangle"},
+                     name="sim-rectangle")

@@ -1,0 +1,98 @@
+"""`handfuse-capture record`: record an IMU (and Kinects) into a crash-safe XDF session."""
+
+from __future__ import annotations
+
+HELP = "record a session from a MotionNet IMU (and a Kinect) into an XDF file"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--imu", required=True, metavar="URL",
+                        help="IMU device, e.g. motionnet+serial:///dev/rfcomm0?baud=115200, "
+                             "motionnet+hid://VID:PID, sim://writing, replay://s.xdf")
+    parser.add_argument("--kinect", action="append", default=[], metavar="URL",
+                        help="Kinect wrist stream, e.g. kinect+lsl://?type=Mocap or "
+                             "kinect+tcp://127.0.0.1:5555 (may be given more than once)")
+    parser.add_argument("--out", required=True, metavar="SESSION.xdf",
+                        help="session file to create (never overwritten)")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="stop after S seconds (default: until Ctrl-C)")
+    parser.add_argument("--profile", metavar="NAME",
+                        help="calibration profile stored with the session and used live")
+    parser.add_argument("--profiles-dir", metavar="DIR", help="profile directory")
+    parser.add_argument("--note", action="append", default=[], metavar="TEXT",
+                        help="a note for the markers stream (lines typed on stdin while "
+                             "recording become notes too)")
+    parser.add_argument("--live-page", metavar="PAGE.png",
+                        help="re-render the live fused page into this PNG once a second")
+    parser.add_argument("--quiet", action="store_true", help="no status line")
+
+
+def run(args) -> int:
+    import io
+    import os
+
+    from drivers.registry import open_driver
+    from handfuse_app.errors import EXIT_INTERRUPTED, UsageError
+    from handfuse_app.recorder import Recorder, StatusLine, stdin_for_notes
+    from handfuse_app.session_xdf import SessionWriter
+
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
+    if os.path.lexists(args.out):
+        raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        raise UsageError(f"--out {args.out}: directory {out_dir} does not exist")
+    if not os.access(out_dir, os.W_OK):
+        raise UsageError(f"--out {args.out}: directory {out_dir} is not writable")
+
+    drivers = [open_driver(args.imu)] + [open_driver(url) for url in args.kinect]
+    if drivers[0].kind != "imu":
+        raise UsageError(f"--imu {args.imu}: is a {drivers[0].kind} device, not an IMU")
+    for url, d in zip(args.kinect, drivers[1:]):
+        if d.kind != "kinect":
+            raise UsageError(f"--kinect {url}: is a {d.kind} device, not a Kinect stream")
+    opened = []
+    writer = None
+    try:
+        for d in drivers:
+            d.open()
+            opened.append(d)
+        calibration, profile_desc = _profile(args, drivers[0])
+        writer = SessionWriter(args.out, file_info={"imu_url": args.imu,
+                                                    "kinect_urls": " ".join(args.kinect)})
+        status = StatusLine(io.StringIO() if args.quiet else None)
+        recorder = Recorder(imu=drivers[0], kinects=drivers[1:], writer=writer,
+                            duration_s=args.duration, status=status, calibration=calibration,
+                            profile_desc=profile_desc, live_page=args.live_page,
+                            notes=tuple(args.note), notes_stream=stdin_for_notes())
+        summary = recorder.run()
+    except BaseException:
+        if writer is not None:
+            writer.abandon()  # what is on disk stays; 'repair' completes it
+        raise
+    finally:
+        for d in reversed(opened):
+            try:
+                d.close()
+            except Exception:  # noqa: BLE001 - closing must not hide the real error
+                pass
+    kinect = ", ".join(str(n) for n in summary.kinect_samples) or "none"
+    print(f"recorded {summary.duration_s:.1f} s to {summary.path}: {summary.imu_samples} IMU "
+          f"samples, Kinect samples {kinect}, {summary.markers} markers ({summary.stop_reason})")
+    return EXIT_INTERRUPTED if summary.stop_reason.startswith("interrupted") else 0
+
+
+def _profile(args, imu):
+    """(calibration, header description) of --profile, or (None, None) without one."""
+    if not args.profile:
+        return None, None
+    from profiles.store import resolve_calibration
+    serial = imu.info.get("serial") or None
+    cal = resolve_calibration(args.profile, args.profiles_dir, serial=serial)
+    vec = lambda a: " ".join(f"{float(x):.9g}" for x in a)  # noqa: E731
+    desc = {"name": args.profile, "serial": serial or "",
+            "accelerometer": {"offset_g": vec(cal.offset_g),
+                              "scale": vec(cal.scale.reshape(-1))},
+            "gyroscope": {"bias_dps": vec(cal.gyro_bias_dps)}}
+    return cal, desc

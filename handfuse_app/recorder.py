@@ -1,0 +1,350 @@
+"""The record loop: drivers -> session file, with markers, a status line and a live view.
+
+One thread polls the IMU driver (blocking briefly, it sets the pace) and then each Kinect
+driver (non-blocking), appends their batches to the ``SessionWriter``, turns driver
+events (reconnects, lost streams) into markers, and lets the writer flush / fsync on its
+schedule. Ctrl-C / SIGTERM end the loop; the file is then closed with footers.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import sys
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Optional, TextIO
+
+import numpy as np
+
+from drivers.base import Driver, host_clock_s
+from handfuse_app.samples import TRACKED, INFERRED, ImuStream, KinectStream
+from handfuse_app.session_xdf import IMU_CHANNELS, MOCAP_CHANNELS, SessionWriter
+
+
+@dataclass
+class RecordSummary:
+    path: str
+    duration_s: float
+    imu_samples: int
+    kinect_samples: list
+    markers: int
+    stop_reason: str
+    stats: dict = field(default_factory=dict)
+
+
+class _Rate:
+    """Samples per second over the last few seconds of host time."""
+
+    def __init__(self, window_s: float = 2.0):
+        self.window_s = window_s
+        self._hist: deque = deque()
+
+    def add(self, now_s: float, n: int) -> None:
+        self._hist.append((now_s, n))
+        while self._hist and now_s - self._hist[0][0] > self.window_s:
+            self._hist.popleft()
+
+    def rate_hz(self, now_s: float, start_s: float) -> float:
+        span = min(self.window_s, now_s - start_s)
+        return sum(n for _, n in self._hist) / span if span > 0.2 else 0.0
+
+
+class StatusLine:
+    """One status line: rewritten in place on a terminal, else printed every few seconds."""
+
+    def __init__(self, out: Optional[TextIO] = None, *, interval_s: float = 0.5,
+                 plain_interval_s: float = 5.0):
+        self.out = out if out is not None else sys.stderr
+        self.tty = hasattr(self.out, "isatty") and self.out.isatty()
+        self.interval_s = interval_s if self.tty else plain_interval_s
+        self._last_s = -1e9
+        self.last_text = ""
+
+    def show(self, now_s: float, text: str, *, force: bool = False) -> None:
+        self.last_text = text
+        if not force and now_s - self._last_s < self.interval_s:
+            return
+        self._last_s = now_s
+        if self.tty:
+            self.out.write("\r\x1b[2K" + text)
+        else:
+            self.out.write(text + "\n")
+        self.out.flush()
+
+    def message(self, text: str) -> None:
+        self.out.write(("\r\x1b[2K" if self.tty else "") + text + "\n")
+        self.out.flush()
+
+
+class _LiveView:
+    """The causal fused position (pipelines.live) and the optional live page PNG."""
+
+    def __init__(self, *, calibration, live_page: Optional[str], status: StatusLine):
+        self.fuser = None
+        self.live_page = live_page
+        self.status = status
+        self._last_page_s = -1e9
+        self._page_failed = False
+        try:
+            from pipelines.live import LiveFuser
+        except ImportError:
+            if live_page:
+                status.message("live view unavailable (pipelines.live not installed); "
+                               "recording without it")
+            return
+        try:
+            self.fuser = (LiveFuser(pipeline="live", calibration=calibration)
+                          if calibration is not None else LiveFuser(pipeline="live"))
+        except Exception as exc:  # noqa: BLE001 - the live view must never stop a recording
+            status.message(f"live view disabled: {exc}")
+
+    def push(self, batch) -> None:
+        if self.fuser is None:
+            return
+        try:
+            if isinstance(batch, ImuStream):
+                self.fuser.push_imu(batch)
+            else:
+                self.fuser.push_kinect(batch)
+        except Exception as exc:  # noqa: BLE001
+            self.status.message(f"live view disabled: {exc}")
+            self.fuser = None
+
+    def position(self):
+        if self.fuser is None:
+            return None
+        try:
+            return self.fuser.latest()
+        except Exception:  # noqa: BLE001
+            return None
+
+    def maybe_render(self, now_s: float) -> None:
+        if (self.fuser is None or not self.live_page or self._page_failed
+                or now_s - self._last_page_s < 1.0):
+            return
+        self._last_page_s = now_s
+        try:
+            from handfuse_app.render import PageSpec, write_png
+            traj = self.fuser.trajectory()
+            if len(traj) < 2:
+                return
+            strokes = _strokes(traj)
+            if strokes:
+                write_png(self.live_page, strokes, PageSpec(fit=True))
+        except Exception as exc:  # noqa: BLE001
+            self._page_failed = True
+            self.status.message(f"--live-page disabled: {exc}")
+
+
+def _strokes(traj) -> list:
+    """Pen-down runs of a trajectory (all of it when there is no pen signal)."""
+    pos = np.asarray(traj.pos_m)
+    ok = np.all(np.isfinite(pos), axis=1)
+    down = ok if traj.pen is None else ok & np.asarray(traj.pen, dtype=bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, down.astype(int), 0]))
+    return [pos[a:b] for a, b in zip(edges[::2], edges[1::2]) if b - a >= 2]
+
+
+class Recorder:
+    """Record one IMU and any number of Kinect drivers (already open) into ``writer``."""
+
+    def __init__(self, *, imu: Driver, kinects: list, writer: SessionWriter,
+                 duration_s: Optional[float] = None, status: Optional[StatusLine] = None,
+                 calibration=None, profile_desc: Optional[dict] = None,
+                 live_page: Optional[str] = None, notes: tuple = (),
+                 notes_stream: Optional[TextIO] = None):
+        self.imu = imu
+        self.kinects = list(kinects)
+        self.writer = writer
+        self.duration_s = duration_s
+        self.status = status or StatusLine()
+        self.notes = notes
+        self.notes_stream = notes_stream
+        self._stop_reason: Optional[str] = None
+        imu_info = imu.info
+        imu_desc = {"device": imu_info, "recorder": {"clock": "host monotonic (s)"}}
+        if profile_desc is not None:
+            imu_desc["handfuse_profile"] = profile_desc
+        self.imu_id = writer.add_stream(
+            name=str(imu_info.get("device", "IMU")), type="IMU", channels=IMU_CHANNELS,
+            rate_hz=float(imu_info.get("rate_hz", 200) or 200), desc=imu_desc,
+            source_id=str(imu_info.get("serial") or imu_info.get("url")))
+        self.kinect_ids = []
+        for i, k in enumerate(self.kinects):
+            info = k.info
+            self.kinect_ids.append(writer.add_stream(
+                name=str(info.get("name", f"Kinect{'' if i == 0 else i + 1}")), type="Mocap",
+                channels=MOCAP_CHANNELS, rate_hz=float(info.get("rate_hz", 30) or 30),
+                desc={"device": info, "joint": str(info.get("joint", "WristRight"))},
+                source_id=str(info.get("url"))))
+        self.marker_id = writer.add_stream(name="handfuse markers", type="Markers",
+                                           channels=[("marker", "")], rate_hz=0,
+                                           fmt="string")
+        self.live = _LiveView(calibration=calibration, live_page=live_page, status=self.status)
+        self.imu_rate = _Rate()
+        self.kinect_rates = [_Rate() for _ in self.kinects]
+        self.imu_samples = 0
+        self.kinect_samples = [0] * len(self.kinects)
+        self.kinect_tracked = [0] * len(self.kinects)
+        self.markers = 0
+
+    # -- helpers ---------------------------------------------------------------------
+    def mark(self, text: str, t_s: Optional[float] = None) -> None:
+        self.writer.append(self.marker_id, [host_clock_s() if t_s is None else t_s], [text])
+        self.markers += 1
+
+    def stop(self, reason: str) -> None:
+        self._stop_reason = reason
+
+    def _write_imu(self, batch: ImuStream) -> None:
+        n = len(batch)
+        mag = batch.mag if batch.mag is not None else np.full((n, 3), np.nan)
+        seq = batch.seq if batch.seq is not None else np.full(n, -1)
+        self.writer.append(self.imu_id, batch.t_s,
+                           np.column_stack([batch.acc_g, batch.gyro_dps, mag, seq]))
+        self.imu_samples += n
+
+    def _write_kinect(self, i: int, batch: KinectStream) -> None:
+        self.writer.append(self.kinect_ids[i], batch.t_s,
+                           np.column_stack([batch.pos_m, batch.state]))
+        self.kinect_samples[i] += len(batch)
+        self.kinect_tracked[i] += int(np.count_nonzero(batch.state >= INFERRED))
+
+    def _drain_events(self, driver: Driver, label: str) -> None:
+        for event in driver.drain_events():
+            self.mark(f"{label}: {event.text}", event.t_s)
+            if "reconnect" in event.text or "lost" in event.text or "resumed" in event.text:
+                self.status.message(f"{label}: {event.text}")
+
+    def _read_notes(self) -> None:
+        stream = self.notes_stream
+        if stream is None:
+            return
+        try:
+            ready, _, _ = select.select([stream], [], [], 0)
+        except (OSError, ValueError):
+            self.notes_stream = None
+            return
+        if ready:
+            line = stream.readline()
+            if not line:
+                self.notes_stream = None  # EOF: no more notes
+            elif line.strip():
+                self.mark(f"note: {line.strip()}")
+
+    def status_text(self, now_s: float, start_s: float) -> str:
+        elapsed = now_s - start_s
+        s = self.imu.stats
+        parts = [f"{int(elapsed // 60):02d}:{elapsed % 60:04.1f}",
+                 f"IMU {self.imu_rate.rate_hz(now_s, start_s):5.1f} Hz "
+                 f"dropped {s.dropped_frames} crc {s.crc_failures}"]
+        for i, k in enumerate(self.kinects):
+            share = self.kinect_tracked[i] / self.kinect_samples[i] if self.kinect_samples[i] else 0
+            parts.append(f"Kinect{'' if i == 0 else i + 1} "
+                         f"{self.kinect_rates[i].rate_hz(now_s, start_s):4.1f} Hz "
+                         f"tracked {100 * share:3.0f}%")
+        battery = s.extra.get("battery_mv")
+        parts.append(f"battery {battery / 1000:.2f} V" if battery else "battery --")
+        pos = self.live.position()
+        if pos is not None:
+            _, p = pos
+            parts.append("pos (" + ", ".join(f"{v:+.3f}" for v in np.asarray(p)[:3]) + ") m")
+        return " | ".join(parts)
+
+    # -- the loop --------------------------------------------------------------------
+    def run(self) -> RecordSummary:
+        start_s = host_clock_s()
+        self.mark("start", start_s)
+        for note in self.notes:
+            self.mark(f"note: {note}", start_s)
+        previous = _install_sigterm(self)
+        try:
+            while self._stop_reason is None:
+                now = host_clock_s()
+                if self.duration_s is not None and now - start_s >= self.duration_s:
+                    self.stop("duration reached")
+                    break
+                self._poll_once(now, start_s)
+        except KeyboardInterrupt:
+            self.stop("interrupted (Ctrl-C)")
+        finally:
+            _restore_sigterm(previous)
+        end_s = host_clock_s()
+        self.mark(f"stop: {self._stop_reason}", end_s)
+        self.status.show(end_s, self.status_text(end_s, start_s), force=True)
+        if self.status.tty:
+            self.status.out.write("\n")
+        self._finish()
+        return RecordSummary(self.writer.path, end_s - start_s, self.imu_samples,
+                             list(self.kinect_samples), self.markers, self._stop_reason,
+                             self._stats())
+
+    def _poll_once(self, now: float, start_s: float) -> None:
+        batch = self.imu.read(timeout_s=0.02)
+        t_read = host_clock_s()
+        if batch is not None and len(batch):
+            self._write_imu(batch)
+            self.imu_rate.add(t_read, len(batch))
+            self.live.push(batch)
+        self._drain_events(self.imu, "imu")
+        for i, k in enumerate(self.kinects):
+            kb = k.read(timeout_s=0.0)
+            if kb is not None and len(kb):
+                self._write_kinect(i, kb)
+                self.kinect_rates[i].add(t_read, len(kb))
+                self.live.push(kb)
+            self._drain_events(k, f"kinect{'' if i == 0 else i + 1}")
+        self._read_notes()
+        self.writer.poll()
+        self.status.show(t_read, self.status_text(t_read, start_s))
+        self.live.maybe_render(t_read)
+
+    def _stats(self) -> dict:
+        out = {"imu": _stats_dict(self.imu)}
+        for i, k in enumerate(self.kinects):
+            out[f"kinect{i + 1}"] = _stats_dict(k)
+        return out
+
+    def _finish(self) -> None:
+        w = self.writer
+        w.set_footer_info(self.imu_id, {"driver_stats": _stats_dict(self.imu)})
+        w.add_clock_mapping(self.imu_id, getattr(self.imu, "clock_offsets", []))
+        for sid, k in zip(self.kinect_ids, self.kinects):
+            w.set_footer_info(sid, {"driver_stats": _stats_dict(k)})
+            w.add_clock_mapping(sid, getattr(k, "clock_offsets", []))
+        w.close()
+
+
+def _stats_dict(driver: Driver) -> dict:
+    s = driver.stats
+    out = {"samples": s.samples, "crc_failures": s.crc_failures, "seq_gaps": s.seq_gaps,
+           "dropped_frames": s.dropped_frames, "bad_lines": s.bad_lines,
+           "reconnects": s.reconnects}
+    out.update({k: str(v) for k, v in s.extra.items()})
+    return out
+
+
+def _install_sigterm(recorder: Recorder):
+    try:
+        return signal.signal(signal.SIGTERM, lambda *_: recorder.stop("terminated (SIGTERM)"))
+    except ValueError:  # not the main thread
+        return None
+
+
+def _restore_sigterm(previous) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def stdin_for_notes() -> Optional[TextIO]:
+    """stdin, when it can carry notes (a terminal or a pipe; not /dev/null)."""
+    try:
+        if sys.stdin is None or sys.stdin.closed:
+            return None
+        mode = os.fstat(sys.stdin.fileno()).st_mode
+    except (OSError, ValueError):
+        return None
+    import stat
+    return sys.stdin if (stat.S_ISFIFO(mode) or sys.stdin.isatty()) else None
