@@ -48,6 +48,8 @@ _SIMPLIFY_PX = 0.2
 # Anti-aliasing by drawing on a finer canvas: at most 4 x 4 sub-pixels, at most ~100 MB.
 _SUPERSAMPLE_MAX = 4
 _SUPERSAMPLE_BUDGET_PX = 100e6
+# SVG paths keep every turn larger than 10 um, the precision they are written with.
+_SVG_TOLERANCE_MM = 0.01
 # Keep fixed-point coordinates inside int32 (cv2 clips lines to the image itself).
 _CLAMP_PX = 1.0e7
 
@@ -262,11 +264,7 @@ def _coverage(strokes: list[np.ndarray], lay: Layout, spec: PageSpec) -> np.ndar
     for stroke in strokes:
         # -0.5: OpenCV's integer coordinate is a pixel centre; page mm 0 is the pixel edge.
         px = np.clip(lay.to_page_mm(stroke) * px_per_mm - 0.5, -_CLAMP_PX, _CLAMP_PX)
-        px = px.astype(np.float32)
-        simple = cv2.approxPolyDP(px, _SIMPLIFY_PX * f, False).reshape(-1, 2)
-        if not np.array_equal(simple[-1], px[-1]):
-            simple = np.vstack([simple, px[-1:]])  # cv2 drops the end of a closed loop
-        fixed.append(np.round(simple * one).astype(np.int32))
+        fixed.append(np.round(_simplified(px, _SIMPLIFY_PX * f) * one).astype(np.int32))
     thickness = max(1, int(round(spec.ink_width_mm * px_per_mm)))
     canvas = np.zeros((h_px * f, w_px * f), dtype=np.uint8)
     # Thick polylines in OpenCV get round caps and round joins.
@@ -287,8 +285,11 @@ def _palette() -> np.ndarray:
 def render_png_array(strokes_m: Sequence[np.ndarray], spec: PageSpec) -> np.ndarray:
     """The page as a BGR uint8 image (h_px, w_px, 3): white paper, blue-black ink."""
     strokes, _, lay = _prepare(strokes_m, spec)
+    import cv2
+
     cover = _coverage(strokes, lay, spec)
-    return _palette()[:, ::-1][cover]  # RGB palette -> BGR pixels
+    lut_bgr = np.ascontiguousarray(_palette()[:, ::-1]).reshape(1, 256, 3)
+    return cv2.LUT(cv2.cvtColor(cover, cv2.COLOR_GRAY2BGR), lut_bgr)
 
 
 def write_png(path, strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
@@ -353,6 +354,17 @@ def _coords(points_mm: np.ndarray, sep: str, pair_sep: str) -> str:
     return template % tuple(flat)
 
 
+def _simplified(points: np.ndarray, tolerance: float) -> np.ndarray:
+    """Douglas-Peucker simplification that always keeps both end points."""
+    import cv2
+
+    pts = points.astype(np.float32)
+    simple = cv2.approxPolyDP(pts, tolerance, False).reshape(-1, 2)
+    if not np.array_equal(simple[-1], pts[-1]):
+        simple = np.vstack([simple, pts[-1:]])  # cv2 drops the end of a closed loop
+    return simple
+
+
 def _describe(lay: Layout) -> str:
     return (f"handfuse page: {lay.page} {lay.orientation} {lay.page_w_mm:g} x {lay.page_h_mm:g} mm, "
             f"{lay.scale_mm_per_m:.6g} mm on paper per m of wrist motion")
@@ -372,8 +384,9 @@ def write_svg(path, strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
     ]
     for stroke in strokes:
         # After "M x y" further pairs are implicit line-tos (SVG path grammar).
+        points_mm = _simplified(lay.to_page_mm(stroke), _SVG_TOLERANCE_MM)
         parts.append(f'<path fill="none" stroke-linecap="round" stroke-linejoin="round" '
-                     f'd="M{_coords(lay.to_page_mm(stroke), " ", " ")}"/>\n')
+                     f'd="M{_coords(points_mm, " ", " ")}"/>\n')
     parts.append("</g>\n</svg>\n")
     _write_atomic(path, "".join(parts), "SVG")
     return lay
@@ -397,7 +410,7 @@ def write_inkml(path, strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
     parts = [
         '<?xml version="1.0" encoding="UTF-8"?>\n',
         f'<ink xmlns="{INKML_NS}">\n',
-        '<definitions>\n<context xml:id="page">\n<traceFormat xml:id="xyt">\n',
+        '<definitions>\n<context xml:id="page">\n<traceFormat xml:id="pageFormat">\n',
         "\n".join(channels), "\n</traceFormat>\n</context>\n",
         f'<brush xml:id="pen"><brushProperty name="width" value="{spec.ink_width_mm:g}" units="mm"/>'
         f'<brushProperty name="color" value="{INK_HEX}"/></brush>\n</definitions>\n',
