@@ -225,3 +225,24 @@ def test_huge_drift_does_not_crash():
     img = render_png_array(strokes, spec)
     assert img.shape == (330, 255, 3) and ink_mask(img).any()
     assert layout(strokes, spec).warnings[0].startswith("strokes are 50000000 x 30000000 mm")
+
+
+def test_big_pages_fall_back_to_opencv_antialiasing_with_the_same_geometry(monkeypatch):
+    import handfuse_app.render as render
+
+    strokes = rectangle(0.1, 0.05)
+    supersampled = ink_mask(render_png_array(strokes, PageSpec(dpi=100)))
+    monkeypatch.setattr(render, "_SUPERSAMPLE_BUDGET_PX", 1.0)  # every page is "too big"
+    direct = render_png_array(strokes, PageSpec(dpi=100))
+    assert direct.dtype == np.uint8 and 0 < direct.min() < 128  # ink, anti-aliased edges
+    cols_a, cols_b = np.flatnonzero(supersampled[550]), np.flatnonzero(ink_mask(direct)[550])
+    assert abs(cols_a.min() - cols_b.min()) <= 1 and abs(cols_a.max() - cols_b.max()) <= 1
+
+
+def test_inkml_times_stay_with_their_points_across_a_nan_split(tmp_path):
+    stroke = np.array([[0.0, 0.0], [0.01, 0.0], [np.nan, np.nan], [0.02, 0.0], [0.03, 0.0]])
+    path = tmp_path / "split.inkml"
+    write_inkml(path, [stroke], PageSpec(), t_s_per_stroke=[np.array([0.0, 0.1, 0.2, 0.3, 0.4])])
+    traces = ET.parse(path).getroot().findall(f"{INK}trace")
+    t_values = [[float(p.split()[2]) for p in tr.text.split(",")] for tr in traces]
+    assert t_values == [[0.0, 0.1], [0.3, 0.4]]
