@@ -1,0 +1,32 @@
+"""`handfuse-capture fuse`: fuse a recording into trajectory.csv."""
+
+HELP = "fuse a recording (IMU + Kinect) into a trajectory CSV"
+
+
+def add_arguments(parser) -> None:
+    from handfuse_app.inputs import add_input_arguments
+
+    add_input_arguments(parser)
+    parser.add_argument("--out", required=True, metavar="trajectory.csv",
+                        help="where to write the fused trajectory (not overwritten unless "
+                             "--force)")
+    parser.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from handfuse_app.errors import UsageError
+    from handfuse_app.inputs import fuse_from_args
+    from handfuse_app.interchange import write_trajectory_csv
+    from handfuse_app.report import summary_line
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise UsageError(f"--out {out}: file exists (use --force to overwrite)")
+    result = fuse_from_args(args)
+    write_trajectory_csv(out, result.trajectory,
+                         comments=(f"handfuse fuse, pipeline {result.pipeline.name}, "
+                                   f"mode {result.signals.mode}",))
+    print(f"wrote {out} ({len(result.trajectory)} rows); {summary_line(result)}")
+    return 0

@@ -1,0 +1,154 @@
+"""Command-line inputs: the shared flags, loading a recording, running the pipeline.
+
+fuse, export, plot and evaluate accept the same inputs (DESIGN.md section 5):
+a SESSION (an .xdf file or a directory with imu.csv / kinect.csv), or --imu / --kinect
+interchange files, or --utd INERTIAL.mat SKELETON.mat.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from handfuse_app.errors import DataError, UsageError
+
+
+def add_input_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("session", nargs="?", metavar="SESSION",
+                        help="a session: .xdf file, or a directory with imu.csv and kinect.csv")
+    parser.add_argument("--imu", metavar="F", help="interchange imu.csv")
+    parser.add_argument("--kinect", metavar="F", help="interchange kinect.csv")
+    parser.add_argument("--utd", nargs=2, metavar=("INERTIAL.mat", "SKELETON.mat"),
+                        help="a UTD-MHAD trial (right-wrist IMU + skeleton)")
+    parser.add_argument("--pipeline", default="default", metavar="NAME|PATH",
+                        help="preset (default, thesis, live) or a pipeline YAML file "
+                             "(default: %(default)s)")
+    parser.add_argument("--mode", choices=("offline", "live"), default=None,
+                        help="offline (smoothed) or live (strictly causal); default: offline, "
+                             "or live for the live preset")
+    parser.add_argument("--profile", metavar="NAME", help="calibration profile to apply")
+    parser.add_argument("--profiles-dir", metavar="DIR",
+                        help="where profiles live (default: per-user config directory, or "
+                             "$HANDFUSE_PROFILES)")
+
+
+def load_recording_path(path) -> "Recording":  # noqa: F821
+    """A session file (.xdf) or a directory holding imu.csv and/or kinect.csv."""
+    from handfuse_app import interchange
+    from handfuse_app.samples import Recording
+
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"{path}: no such file or directory")
+    if path.is_dir():
+        simulated = path / "truth.csv"
+        if simulated.exists():
+            try:
+                from handfuse_app.simulator import load_session_dir
+            except ImportError:
+                load_session_dir = None
+            if load_session_dir is not None:
+                return load_session_dir(path)
+        imu_path, kinect_path = path / "imu.csv", path / "kinect.csv"
+        if not imu_path.exists() and not kinect_path.exists():
+            raise DataError(f"{path}: directory has neither imu.csv nor kinect.csv")
+        imu = interchange.read_imu_csv(imu_path) if imu_path.exists() else None
+        kinect = interchange.read_kinect_csv(kinect_path) if kinect_path.exists() else None
+        return Recording(imu, kinect, name=path.name)
+    if path.suffix.lower() in (".xdf", ".xdfz"):
+        from handfuse_app.session_xdf import read_session
+
+        return read_session(path)
+    if path.suffix.lower() == ".csv":
+        raise DataError(f"{path}: a single CSV is not a session; use --imu and/or --kinect")
+    raise DataError(f"{path}: unknown session format (expected .xdf or a directory with "
+                    "imu.csv / kinect.csv)")
+
+
+def load_recording(args) -> "Recording":  # noqa: F821
+    from handfuse_app import interchange
+    from handfuse_app.samples import Recording
+
+    given = [name for name, value in (("SESSION", args.session), ("--utd", args.utd))
+             if value] + (["--imu/--kinect"] if (args.imu or args.kinect) else [])
+    if len(given) > 1:
+        raise UsageError(f"give one input: {' or '.join(given)} were all given")
+    if not given:
+        raise UsageError("no input: give a SESSION, --imu/--kinect files or --utd INERTIAL "
+                         "SKELETON")
+    if args.session:
+        return load_recording_path(args.session)
+    if args.utd:
+        from handfuse_app.utd_mhad import load_utd
+
+        return load_utd(*args.utd)
+    if not args.imu:
+        raise UsageError("--kinect needs --imu as well (Kinect-only fusion has nothing to "
+                         "fuse); give --imu imu.csv")
+    imu = interchange.read_imu_csv(args.imu)
+    kinect = interchange.read_kinect_csv(args.kinect) if args.kinect else None
+    if kinect is not None:
+        _check_overlap(imu, kinect)
+    return Recording(imu, kinect, name=Path(args.imu).stem)
+
+
+def _check_overlap(imu, kinect) -> None:
+    if kinect.t_s[-1] < imu.t_s[0] or kinect.t_s[0] > imu.t_s[-1]:
+        raise DataError(f"{kinect.source}: times {kinect.t_s[0]:.3f}-{kinect.t_s[-1]:.3f} s do "
+                        f"not overlap {imu.source} ({imu.t_s[0]:.3f}-{imu.t_s[-1]:.3f} s); "
+                        "both files must use the same clock")
+
+
+@dataclass(frozen=True)
+class FusionResult:
+    recording: object
+    signals: object  # pipelines.signals.Signals after the last stage
+    pipeline: object
+
+    @property
+    def trajectory(self):
+        return self.signals.trajectory
+
+
+def resolve_mode(args, pipeline) -> str:
+    if args.mode:
+        return args.mode
+    return "live" if pipeline.name == "live" else "offline"
+
+
+def calibration_from_args(args, recording):
+    from profiles.calibration import ImuCalibration
+
+    if not getattr(args, "profile", None):
+        return ImuCalibration.identity()
+    from profiles.store import resolve_calibration
+
+    serial = recording.meta.get("serial") if recording is not None else None
+    return resolve_calibration(args.profile, args.profiles_dir, serial=serial)
+
+
+def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
+         calibration=None) -> FusionResult:
+    """Run a pipeline on a recording (the library entry point behind `fuse`)."""
+    from pipelines.engine import load_pipeline
+    from pipelines.signals import Signals
+    from profiles.calibration import ImuCalibration
+
+    pipeline = load_pipeline(pipeline_name)
+    if mode is None:
+        mode = "live" if pipeline.name == "live" else "offline"
+    if recording.imu is None:
+        raise DataError(f"{recording.name}: no IMU data; fusion needs at least imu.csv")
+    if len(recording.imu) < 10:
+        raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
+                        "need at least 10")
+    signals = Signals(recording.imu, recording.kinect, mode=mode,
+                      calibration=calibration or ImuCalibration.identity())
+    return FusionResult(recording, pipeline.run(signals), pipeline)
+
+
+def fuse_from_args(args) -> FusionResult:
+    recording = load_recording(args)
+    return fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
+                calibration=calibration_from_args(args, recording))

@@ -1,0 +1,23 @@
+"""Short human-readable summaries of a fusion run."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def summary_line(result) -> str:
+    s = result.signals
+    parts = [f"pipeline {result.pipeline.name} ({s.mode})"]
+    fit = s.diagnostics.get("alignment")
+    if isinstance(fit, str):
+        parts.append(fit)
+    elif fit is not None:
+        parts.append(f"Kinect latency {fit.latency_s * 1000:.0f} ms, alignment fit "
+                     f"{fit.score:.2f}")
+    if s.kinect is not None:
+        share = float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0
+        parts.append(f"Kinect tracked {share:.0%}")
+    traj = s.trajectory
+    if traj is not None and traj.pen is not None:
+        parts.append(f"pen down {np.mean(traj.pen):.0%}")
+    return "; ".join(parts)

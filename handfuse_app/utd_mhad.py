@@ -1,0 +1,70 @@
+"""UTD Multimodal Human Action Dataset trials: `*_inertial.mat` + `*_skeleton.mat`.
+
+Timing assumption (the files store no timestamps): the inertial sensor runs at its
+documented 50 Hz, and the skeleton frames are spread evenly over the same span. The
+documented 30 Hz Kinect rate cannot hold as well, since every trial has 2.4-3.1x more
+inertial samples than frames; the IMU-vs-Kinect acceleration fit (pipelines.alignment)
+then finds the residual offset between the two streams.
+Axes: the IMU's are arbitrary (worn on the right wrist); the skeleton is Kinect v1 camera
+space in metres, whose x points to the subject's right, as in the interchange contract.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from handfuse_app.errors import DataError
+from handfuse_app.samples import TRACKED, ImuStream, KinectStream, Recording
+
+IMU_RATE_HZ = 50.0
+RIGHT_WRIST_INDEX = 10  # joint 11 of Skeleton_joint_order.txt
+JOINTS = 20
+
+
+def _load_variable(path: Path, name: str) -> np.ndarray:
+    from scipy.io import loadmat
+
+    if not path.exists():
+        raise DataError(f"{path}: no such file")
+    try:
+        content = loadmat(str(path))
+    except Exception as exc:  # scipy raises several types for a damaged file
+        raise DataError(f"{path}: not a readable MATLAB .mat file ({exc})") from exc
+    if name not in content:
+        found = ", ".join(k for k in content if not k.startswith("__")) or "none"
+        raise DataError(f"{path}: no variable '{name}' (found: {found}); is this a "
+                        "UTD-MHAD file?")
+    return np.asarray(content[name], dtype=float)
+
+
+def load_utd(inertial_path, skeleton_path, *, joint_index: int = RIGHT_WRIST_INDEX) -> Recording:
+    inertial_path, skeleton_path = Path(inertial_path), Path(skeleton_path)
+    inertial = _load_variable(inertial_path, "d_iner")
+    if inertial.ndim != 2 or inertial.shape[1] != 6 or inertial.shape[0] < 10:
+        raise DataError(f"{inertial_path}: d_iner has shape {inertial.shape}, expected (n, 6) "
+                        "with n >= 10 (acc x,y,z in g, gyro x,y,z in deg/s)")
+    skeleton = _load_variable(skeleton_path, "d_skel")
+    if skeleton.ndim != 3 or skeleton.shape[:2] != (JOINTS, 3) or skeleton.shape[2] < 4:
+        raise DataError(f"{skeleton_path}: d_skel has shape {skeleton.shape}, expected "
+                        f"({JOINTS}, 3, frames) with at least 4 frames")
+    if not np.all(np.isfinite(inertial)):
+        raise DataError(f"{inertial_path}: d_iner contains NaN or infinite values")
+    n_imu = inertial.shape[0]
+    t_imu = np.arange(n_imu) / IMU_RATE_HZ
+    wrist = skeleton[joint_index].T.copy()
+    n_frames = wrist.shape[0]
+    t_kinect = np.linspace(0.0, t_imu[-1], n_frames)
+    state = np.full(n_frames, TRACKED, dtype=np.int8)
+    lost = ~np.all(np.isfinite(wrist), axis=1) | np.all(wrist == 0, axis=1)
+    state[lost] = 0
+    wrist[lost] = np.nan
+    imu = ImuStream(t_imu, inertial[:, :3].copy(), inertial[:, 3:].copy(),
+                    source=str(inertial_path))
+    kinect = KinectStream(t_kinect, wrist, state, source=str(skeleton_path))
+    name = inertial_path.name.replace("_inertial.mat", "")
+    meta = {"format": "utd-mhad", "imu_rate_hz": IMU_RATE_HZ,
+            "kinect_rate_hz": (n_frames - 1) / t_imu[-1],
+            "timing": "IMU 50 Hz; skeleton frames spread evenly over the IMU span"}
+    return Recording(imu, kinect, meta=meta, name=name)

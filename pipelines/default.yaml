@@ -1,0 +1,21 @@
+# The recommended pipeline: the thesis' stages with the weaknesses of DESIGN.md section 3
+# fixed. Offline it smooths the whole session; with --mode live every stage is causal.
+schema: 1
+name: default
+description: Recommended offline fusion (estimated alignment and latency, bias states, RTS).
+stages:
+  # The Kalman filter does the Kinect smoothing; a 2 Hz low-pass would round the corners.
+  - lowpass: {acc_cutoff_hz: 15.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
+  # Gyro bias from the profile, or from a still start when there is one.
+  - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
+  # Start from the tilt the accelerometer sees: no 30-s static wait.
+  - madgwick: {beta: 0.05, init: accelerometer}
+  - gravity: {}
+  # IMU-earth -> Kinect rotation and the Kinect's latency, fitted to the data.
+  - axes: {mapping: estimate}
+  # Kinect noise estimated robustly from the whole track; variance from tracking state.
+  - sync: {sigma: robust, inferred_factor: 9.0}
+  # [p, v, accelerometer bias] per axis, IMU-driven, jump-gated, RTS-smoothed.
+  - kalman: {model: bias, smoother: true}
+  - plane: {normal: fit}
+  - pen: {}

@@ -1,0 +1,213 @@
+"""Build a pipeline from YAML and run it.
+
+A pipeline file::
+
+    schema: 1
+    name: default
+    description: ...
+    stages:
+      - lowpass: {acc_cutoff_hz: 6.0}
+      - madgwick: {}
+
+Each stage is registered with ``@stage("name")`` on a class with a frozen ``Settings``
+dataclass (typed fields, defaults, a ``doc`` in the field metadata) and a method
+``run(signals) -> Signals``. Unknown stages or keys and ill-typed values are
+``ConfigError``s naming the file and the key path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Literal, get_args, get_origin
+
+import yaml
+
+from handfuse_app.errors import ConfigError
+
+SCHEMA_VERSION = 1
+PRESET_DIR = Path(__file__).resolve().parent
+PRESETS = ("default", "thesis", "live")
+# Stage modules, imported when a pipeline is built (registration is a side effect).
+STAGE_MODULES = ("lowpass", "calibrate", "orientation", "gravity", "axes", "sync", "kalman",
+                 "plane", "pen")
+
+_REGISTRY: dict[str, type] = {}
+
+
+def stage(name: str) -> Callable[[type], type]:
+    def register(cls: type) -> type:
+        cls.stage_name = name
+        _REGISTRY[name] = cls
+        return cls
+    return register
+
+
+def registry() -> dict[str, type]:
+    for module in STAGE_MODULES:
+        importlib.import_module(f"pipelines.stages.{module}")
+    return dict(_REGISTRY)
+
+
+def param(default, doc: str, **kwargs):
+    """A settings field with its documentation."""
+    return dataclasses.field(default=default, metadata={"doc": doc}, **kwargs)
+
+
+def _check_value(value: Any, kind: Any, where: str) -> Any:
+    """Validate and normalise one YAML value against a type annotation."""
+    origin = get_origin(kind)
+    if origin is Literal:
+        choices = get_args(kind)
+        if value not in choices:
+            raise ConfigError(f"{where}: {value!r} is not one of {', '.join(map(repr, choices))}")
+        return value
+    if origin is typing.Union:
+        options = get_args(kind)
+        if value is None and type(None) in options:
+            return None
+        errors = []
+        for option in options:
+            if option is type(None):
+                continue
+            try:
+                return _check_value(value, option, where)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: {value!r} has the wrong type")
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        inner = get_args(kind)
+        if len(inner) == 2 and inner[1] is Ellipsis:
+            return tuple(_check_value(v, inner[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(inner):
+            raise ConfigError(f"{where}: expected {len(inner)} values, got {len(value)}")
+        return tuple(_check_value(v, k, f"{where}[{i}]") for i, (v, k) in enumerate(zip(value, inner)))
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected a whole number, got {value!r}")
+        return value
+    if kind is float:
+        if isinstance(value, str) and value.strip().lower() in ("inf", ".inf", "infinity"):
+            return float("inf")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected text, got {value!r}")
+        return value
+    raise TypeError(f"unsupported settings type {kind!r}")  # a programming error
+
+
+def build_settings(cls: type, raw: Any, where: str):
+    """Settings dataclass instance from a YAML mapping, strictly validated."""
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: expected a mapping of parameters, got {raw!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}.{unknown[0]}: unknown parameter (known: "
+                          f"{', '.join(sorted(fields))})")
+    values = {name: _check_value(value, hints[name], f"{where}.{name}") for name, value in raw.items()}
+    settings = cls(**values)
+    check = getattr(settings, "validate", None)
+    if check is not None:
+        problem = check()
+        if problem:
+            key, message = problem
+            raise ConfigError(f"{where}.{key}: {message}")
+    return settings
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    name: str
+    description: str
+    source: str
+    stages: tuple
+
+    def run(self, signals):
+        for step in self.stages:
+            signals = step.run(signals)
+        return signals
+
+    @property
+    def stage_names(self) -> list[str]:
+        return [s.stage_name for s in self.stages]
+
+
+def parse_pipeline(document: Any, source: str) -> Pipeline:
+    if not isinstance(document, dict):
+        raise ConfigError(f"{source}: a pipeline file is a mapping with 'schema' and 'stages'")
+    allowed = {"schema", "name", "description", "stages"}
+    unknown = sorted(set(document) - allowed)
+    if unknown:
+        raise ConfigError(f"{source}: {unknown[0]}: unknown key (known: {', '.join(sorted(allowed))})")
+    schema = document.get("schema")
+    if schema is None:
+        raise ConfigError(f"{source}: schema: missing (this version reads schema {SCHEMA_VERSION})")
+    if schema != SCHEMA_VERSION:
+        raise ConfigError(f"{source}: schema: version {schema!r} is not supported "
+                          f"(this version reads schema {SCHEMA_VERSION})")
+    stages_raw = document.get("stages")
+    if not isinstance(stages_raw, list) or not stages_raw:
+        raise ConfigError(f"{source}: stages: expected a non-empty list of stages")
+    known = registry()
+    stages = []
+    for index, item in enumerate(stages_raw):
+        where = f"{source}: stages[{index}]"
+        if isinstance(item, str):
+            item = {item: {}}
+        if not isinstance(item, dict) or len(item) != 1:
+            raise ConfigError(f"{where}: each stage is 'name: {{parameters}}'")
+        (name, raw), = item.items()
+        if name not in known:
+            raise ConfigError(f"{where}: unknown stage '{name}' (known: {', '.join(sorted(known))})")
+        cls = known[name]
+        stages.append(cls(build_settings(cls.Settings, raw, f"{where}.{name}")))
+    return Pipeline(str(document.get("name", Path(source).stem)),
+                    str(document.get("description", "")), source, tuple(stages))
+
+
+def load_pipeline(name_or_path: str) -> Pipeline:
+    """A preset by name (default, thesis, live) or a user's YAML file by path."""
+    if name_or_path in PRESETS:
+        path = PRESET_DIR / f"{name_or_path}.yaml"
+    else:
+        path = Path(name_or_path)
+        if not path.exists():
+            raise ConfigError(f"pipeline '{name_or_path}': no such preset ({', '.join(PRESETS)}) "
+                              "or file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from exc
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: not valid YAML{at}") from exc
+    return parse_pipeline(document, str(path))
+
+
+def describe_stages() -> str:
+    """Human-readable list of every stage and parameter with its default (for docs/--help)."""
+    lines = []
+    for name, cls in sorted(registry().items()):
+        lines.append(f"{name}: {(cls.__doc__ or '').strip().splitlines()[0]}")
+        for f in dataclasses.fields(cls.Settings):
+            lines.append(f"  {f.name} = {f.default!r}  {f.metadata.get('doc', '')}")
+    return "\n".join(lines)

@@ -1,0 +1,308 @@
+"""Numeric kernels: the recursive loops of the pipeline, compiled with numba.
+
+Each kernel is a small pure function of arrays (state in, state out, nothing mutated
+outside its own outputs) so that a streaming caller can run it chunk by chunk, carrying
+the returned state. ``kernel.py_func`` is the same code run by the Python interpreter;
+tests compare the two.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_jit = njit(cache=True, nogil=True)
+
+
+@_jit
+def madgwick_imu(q0, gyro_rads, acc, dt_s, beta):
+    """Madgwick's 6-DOF gradient-descent orientation filter, one update per sample.
+
+    q0 (4,) the orientation before the first sample; gyro_rads (n, 3) rad/s; acc (n, 3)
+    any unit (only its direction is used); dt_s (n,) time since the previous sample;
+    beta the gain (rad/s). Returns (n, 4): the orientation after each sample.
+    A sample with zero angular rate leaves q unchanged (as the `ahrs` reference does).
+    """
+    n = gyro_rads.shape[0]
+    out = np.empty((n, 4))
+    qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
+    for i in range(n):
+        gx, gy, gz = gyro_rads[i, 0], gyro_rads[i, 1], gyro_rads[i, 2]
+        if gx == 0.0 and gy == 0.0 and gz == 0.0:
+            out[i, 0], out[i, 1], out[i, 2], out[i, 3] = qw, qx, qy, qz
+            continue
+        # rate of change from the gyroscope: 0.5 q * (0, w)
+        dw = 0.5 * (-qx * gx - qy * gy - qz * gz)
+        dx = 0.5 * (qw * gx + qy * gz - qz * gy)
+        dy = 0.5 * (qw * gy - qx * gz + qz * gx)
+        dz = 0.5 * (qw * gz + qx * gy - qy * gx)
+        ax, ay, az = acc[i, 0], acc[i, 1], acc[i, 2]
+        a_norm = math.sqrt(ax * ax + ay * ay + az * az)
+        if a_norm > 0.0:
+            ax /= a_norm
+            ay /= a_norm
+            az /= a_norm
+            q_norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            w, x, y, z = qw / q_norm, qx / q_norm, qy / q_norm, qz / q_norm
+            # predicted gravity direction in the body frame minus the measured one
+            f0 = 2.0 * (x * z - w * y) - ax
+            f1 = 2.0 * (w * x + y * z) - ay
+            f2 = 2.0 * (0.5 - x * x - y * y) - az
+            if f0 != 0.0 or f1 != 0.0 or f2 != 0.0:
+                # gradient J^T f of the objective
+                s0 = -2.0 * y * f0 + 2.0 * x * f1
+                s1 = 2.0 * z * f0 + 2.0 * w * f1 - 4.0 * x * f2
+                s2 = -2.0 * w * f0 + 2.0 * z * f1 - 4.0 * y * f2
+                s3 = 2.0 * x * f0 + 2.0 * y * f1
+                s_norm = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2 + s3 * s3)
+                if s_norm > 0.0:
+                    dw -= beta * s0 / s_norm
+                    dx -= beta * s1 / s_norm
+                    dy -= beta * s2 / s_norm
+                    dz -= beta * s3 / s_norm
+        dt = dt_s[i]
+        qw += dw * dt
+        qx += dx * dt
+        qy += dy * dt
+        qz += dz * dt
+        q_norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw /= q_norm
+        qx /= q_norm
+        qy /= q_norm
+        qz /= q_norm
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = qw, qx, qy, qz
+    return out
+
+
+@_jit
+def kalman_pva(x0, p0, pos_m, pos_var_m2, acc_mps2, acc_var, dt_s, q_sigma_acc):
+    """The thesis' per-axis Kalman filter: state [p, v, a], measurements [p, a].
+
+    F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]]; Q = q_sigma_acc^2 * G G^T with
+    G = [dt^2/2, dt, 1]; H = [[1, 0, 0], [0, 0, 1]]; R = diag(pos_var_m2[k], acc_var).
+    An infinite position variance means no position measurement at that sample.
+    x0 (3,), p0 (3, 3) are the prior at the first sample (no prediction before it).
+    Returns the filtered states (n, 3), their variances diag(P) (n, 3), and the final
+    (x, P).
+    """
+    n = pos_m.shape[0]
+    xs = np.empty((n, 3))
+    vs = np.empty((n, 3))
+    x = x0.copy()
+    P = p0.copy()
+    q2 = q_sigma_acc * q_sigma_acc
+    for k in range(n):
+        if k > 0:
+            dt = dt_s[k]
+            h = 0.5 * dt * dt
+            # x = F x
+            x0_ = x[0] + dt * x[1] + h * x[2]
+            x1_ = x[1] + dt * x[2]
+            x[0] = x0_
+            x[1] = x1_
+            # P = F P F^T + Q
+            F = np.array([[1.0, dt, h], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+            G = np.array([h, dt, 1.0])
+            P = F @ P @ F.T
+            for i in range(3):
+                for j in range(3):
+                    P[i, j] += q2 * G[i] * G[j]
+        rp = pos_var_m2[k]
+        if math.isinf(rp):
+            # acceleration only: scalar update on state 2
+            s = P[2, 2] + acc_var
+            innov = acc_mps2[k] - x[2]
+            K = P[:, 2] / s
+            x = x + K * innov
+            P = P - np.outer(K, P[2, :])
+        else:
+            # joint update with z = [p, a]
+            s00 = P[0, 0] + rp
+            s01 = P[0, 2]
+            s11 = P[2, 2] + acc_var
+            det = s00 * s11 - s01 * s01
+            i00 = s11 / det
+            i01 = -s01 / det
+            i11 = s00 / det
+            e0 = pos_m[k] - x[0]
+            e1 = acc_mps2[k] - x[2]
+            K = np.empty((3, 2))
+            for r in range(3):
+                K[r, 0] = P[r, 0] * i00 + P[r, 2] * i01
+                K[r, 1] = P[r, 0] * i01 + P[r, 2] * i11
+            for r in range(3):
+                x[r] += K[r, 0] * e0 + K[r, 1] * e1
+            KH = np.zeros((3, 3))
+            for r in range(3):
+                KH[r, 0] = K[r, 0]
+                KH[r, 2] = K[r, 1]
+            P = (np.eye(3) - KH) @ P
+        xs[k] = x
+        vs[k, 0], vs[k, 1], vs[k, 2] = P[0, 0], P[1, 1], P[2, 2]
+    return xs, vs, x, P
+
+
+# --- the recommended filter: per axis [p, v, b], IMU acceleration as the input --------
+# Symmetric 3x3 covariances are stored as 6 numbers: p00 p01 p02 p11 p12 p22.
+
+@_jit
+def _predict_cov(P, dt, q_acc2, q_vel2, q_bias2):
+    """F P F^T + Q for F = [[1, dt, -dt^2/2], [0, 1, -dt], [0, 0, 1]] (in place)."""
+    h = 0.5 * dt * dt
+    a, b, c, d, e, f = P[0], P[1], P[2], P[3], P[4], P[5]
+    r00 = a + dt * b - h * c
+    r01 = b + dt * d - h * e
+    r02 = c + dt * e - h * f
+    r11 = d - dt * e
+    r12 = e - dt * f
+    P[0] = r00 + dt * r01 - h * r02 + q_acc2 * h * h
+    P[1] = r01 - dt * r02 + q_acc2 * h * dt
+    P[2] = r02
+    P[3] = r11 - dt * r12 + q_acc2 * dt * dt + q_vel2 * dt
+    P[4] = r12
+    P[5] = f + q_bias2 * dt
+
+
+@_jit
+def _sym_to_full(P, M):
+    M[0, 0], M[0, 1], M[0, 2] = P[0], P[1], P[2]
+    M[1, 0], M[1, 1], M[1, 2] = P[1], P[3], P[4]
+    M[2, 0], M[2, 1], M[2, 2] = P[2], P[4], P[5]
+
+
+@_jit
+def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma_vel,
+                      sigma_bias, gate):
+    """Forward pass of the recommended filter, three axes at once.
+
+    Per axis the state is position, velocity and accelerometer bias; the IMU's
+    acceleration (Kinect frame) drives the prediction, the Kinect position corrects it.
+    A measurement whose normalised innovation (over the three axes) exceeds ``gate``
+    is down-weighted by inflating its variance until it sits on the gate (a jumping
+    joint pulls the track only a little). x0 (3, 3) [axis, state], p0 (3, 6).
+    Returns x (n, 3, 3), P (n, 3, 6), the normalised innovation squared (n,) (NaN where
+    there was no measurement) and the variance inflation applied (n,).
+    """
+    n = t_s.shape[0]
+    xs = np.empty((n, 3, 3))
+    ps = np.empty((n, 3, 6))
+    nis = np.full(n, np.nan)
+    inflation = np.ones(n)
+    x = x0.copy()
+    P = p0.copy()
+    qa2 = sigma_acc * sigma_acc
+    qv2 = sigma_vel * sigma_vel
+    qb2 = sigma_bias * sigma_bias
+    nu = np.empty(3)
+    S = np.empty(3)
+    for k in range(n):
+        if k > 0:
+            dt = t_s[k] - t_s[k - 1]
+            h = 0.5 * dt * dt
+            for j in range(3):
+                u = 0.5 * (acc_mps2[k - 1, j] + acc_mps2[k, j]) - x[j, 2]
+                x[j, 0] += dt * x[j, 1] + h * u
+                x[j, 1] += dt * u
+                _predict_cov(P[j], dt, qa2, qv2, qb2)
+        d2 = 0.0
+        m = 0
+        for j in range(3):
+            r = pos_var_m2[k, j]
+            if math.isfinite(r):
+                nu[j] = pos_m[k, j] - x[j, 0]
+                S[j] = P[j, 0] + r
+                d2 += nu[j] * nu[j] / S[j]
+                m += 1
+        if m > 0:
+            nis[k] = d2
+            scale = 1.0
+            if d2 > gate * gate * m:
+                scale = d2 / (gate * gate * m)
+                inflation[k] = scale
+            for j in range(3):
+                r = pos_var_m2[k, j]
+                if math.isfinite(r):
+                    s = P[j, 0] + r * scale
+                    e = pos_m[k, j] - x[j, 0]
+                    k0, k1, k2 = P[j, 0] / s, P[j, 1] / s, P[j, 2] / s
+                    x[j, 0] += k0 * e
+                    x[j, 1] += k1 * e
+                    x[j, 2] += k2 * e
+                    a, b, c = P[j, 0], P[j, 1], P[j, 2]
+                    P[j, 0] -= k0 * a
+                    P[j, 1] -= k0 * b
+                    P[j, 2] -= k0 * c
+                    P[j, 3] -= k1 * b
+                    P[j, 4] -= k1 * c
+                    P[j, 5] -= k2 * c
+        xs[k] = x
+        ps[k] = P
+    return xs, ps, nis, inflation
+
+
+@_jit
+def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias):
+    """Rauch-Tung-Striebel backward pass over kalman_pvb_filter's output.
+
+    Returns smoothed states (n, 3, 3) and position variances (n, 3).
+    """
+    n = xs.shape[0]
+    out = xs.copy()
+    var = np.empty((n, 3))
+    qa2 = sigma_acc * sigma_acc
+    qv2 = sigma_vel * sigma_vel
+    qb2 = sigma_bias * sigma_bias
+    Ps = np.empty((3, 3, 3))
+    Pf = np.empty((3, 3))
+    Pp = np.empty((3, 3))
+    F = np.eye(3)
+    pp = np.empty(6)
+    for j in range(3):
+        _sym_to_full(ps[n - 1, j], Ps[j])
+        var[n - 1, j] = ps[n - 1, j, 0]
+    for k in range(n - 2, -1, -1):
+        dt = t_s[k + 1] - t_s[k]
+        h = 0.5 * dt * dt
+        F[0, 1], F[0, 2], F[1, 2] = dt, -h, -dt
+        for j in range(3):
+            pp[:] = ps[k, j]
+            _predict_cov(pp, dt, qa2, qv2, qb2)
+            _sym_to_full(pp, Pp)
+            _sym_to_full(ps[k, j], Pf)
+            u = 0.5 * (acc_mps2[k, j] + acc_mps2[k + 1, j]) - xs[k, j, 2]
+            xp0 = xs[k, j, 0] + dt * xs[k, j, 1] + h * u
+            xp1 = xs[k, j, 1] + dt * u
+            xp2 = xs[k, j, 2]
+            C = Pf @ F.T @ np.linalg.inv(Pp)
+            d0 = out[k + 1, j, 0] - xp0
+            d1 = out[k + 1, j, 1] - xp1
+            d2 = out[k + 1, j, 2] - xp2
+            for r in range(3):
+                out[k, j, r] = xs[k, j, r] + C[r, 0] * d0 + C[r, 1] * d1 + C[r, 2] * d2
+            Ps[j] = Pf + C @ (Ps[j] - Pp) @ C.T
+            var[k, j] = Ps[j, 0, 0]
+    return out, var
+
+
+@_jit
+def predict_ahead(xs, t_s, acc_mps2, from_index):
+    """Positions at each sample i propagated with the IMU alone from state from_index[i].
+
+    Live mode with a lagging Kinect: the filter state at t - latency has seen every frame
+    that has arrived by t; carrying it forward on the IMU gives a causal estimate at t.
+    """
+    n = xs.shape[0]
+    out = np.empty((n, 3))
+    for i in range(n):
+        j0 = from_index[i]
+        for a in range(3):
+            p, v, b = xs[j0, a, 0], xs[j0, a, 1], xs[j0, a, 2]
+            for k in range(j0 + 1, i + 1):
+                dt = t_s[k] - t_s[k - 1]
+                u = 0.5 * (acc_mps2[k - 1, a] + acc_mps2[k, a]) - b
+                p += dt * v + 0.5 * dt * dt * u
+                v += dt * u
+            out[i, a] = p
+    return out

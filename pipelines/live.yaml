@@ -1,0 +1,15 @@
+# The causal pipeline used while recording: every output row depends only on input up to
+# its own time (forward filters only, block-wise estimates from past data).
+schema: 1
+name: live
+description: Strictly causal fusion for live display.
+stages:
+  - lowpass: {acc_cutoff_hz: 15.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
+  - calibrate: {gyro_bias: profile}
+  - madgwick: {beta: 0.05, init: accelerometer}
+  - gravity: {}
+  - axes: {mapping: estimate, live_first_fit_s: 6.0, live_refit_s: 10.0}
+  - sync: {sigma: robust, inferred_factor: 9.0}
+  - kalman: {model: bias, smoother: false}
+  - plane: {normal: fit}
+  - pen: {}

@@ -1,0 +1,56 @@
+"""What flows between pipeline stages: the recording plus everything derived so far.
+
+Stages take a ``Signals`` and return a new one (``dataclasses.replace``); they never
+mutate arrays they were given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from handfuse_app.samples import ImuStream, KinectStream, Trajectory
+from profiles.calibration import ImuCalibration
+
+OFFLINE = "offline"
+LIVE = "live"
+
+STANDARD_GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True)
+class Signals:
+    imu: Optional[ImuStream]
+    kinect: Optional[KinectStream]
+    mode: str = OFFLINE
+    calibration: ImuCalibration = field(default_factory=ImuCalibration.identity)
+    #: body -> IMU earth orientation per IMU sample (n, 4)
+    quat: Optional[np.ndarray] = None
+    #: linear acceleration (gravity removed), IMU earth frame, m/s^2 (n, 3)
+    acc_earth_mps2: Optional[np.ndarray] = None
+    #: linear acceleration in the Kinect frame, m/s^2 (n, 3)
+    acc_kinect_mps2: Optional[np.ndarray] = None
+    #: Kinect positions held onto the IMU clock (n, 3) and their variances (n, 3), m^2
+    #: (infinite where a sample carries no new measurement)
+    #: the Kinect's delay behind the IMU in force at each IMU sample (n,), seconds
+    latency_s: Optional[np.ndarray] = None
+    kinect_on_imu_m: Optional[np.ndarray] = None
+    kinect_var_m2: Optional[np.ndarray] = None
+    trajectory: Optional[Trajectory] = None
+    #: unit normal of the writing plane (Kinect frame), pointing to the pen-up side,
+    #: and a point on it
+    plane_normal: Optional[np.ndarray] = None
+    plane_point_m: Optional[np.ndarray] = None
+    #: named results for reports and plots (latency, rotation, innovations, ...)
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def causal(self) -> bool:
+        return self.mode == LIVE
+
+    def with_diagnostics(self, **items) -> dict:
+        merged = dict(self.diagnostics)
+        merged.update(items)
+        return merged

@@ -1,0 +1,110 @@
+"""Map IMU-earth acceleration onto the Kinect axes (thesis eqs. 7-9, or estimated)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from pipelines import alignment
+from pipelines.engine import param, stage
+from pipelines.signals import Signals
+
+# Thesis eqs. 7-9: x_kinect = -x_earth, y_kinect = -z_earth, z_kinect = y_earth.
+THESIS_MAP = np.array([[-1.0, 0.0, 0.0],
+                       [0.0, 0.0, -1.0],
+                       [0.0, 1.0, 0.0]])
+
+
+@stage("axes")
+class Axes:
+    """IMU earth -> Kinect frame: the thesis' fixed map, or rotation and latency from data."""
+
+    @dataclass(frozen=True)
+    class Settings:
+        mapping: Literal["thesis", "estimate", "identity"] = param(
+            "estimate", "thesis: eqs. 7-9 (the user keeps the axes parallel); estimate: "
+            "rotation and Kinect latency fitted to the Kinect track's acceleration")
+        lag_min_s: float = param(-0.1, "smallest Kinect latency considered")
+        lag_max_s: float = param(0.3, "largest Kinect latency considered")
+        fit_cutoff_hz: float = param(3.0, "bandwidth both accelerations are compared in")
+        min_score: float = param(0.3, "fits explaining less of the motion are not used")
+        live_first_fit_s: float = param(6.0, "live mode: first estimate after this long")
+        live_refit_s: float = param(10.0, "live mode: re-estimate this often, from past data")
+
+        def validate(self):
+            if self.lag_max_s <= self.lag_min_s:
+                return "lag_max_s", "must be larger than lag_min_s"
+            if not 0 <= self.min_score <= 1:
+                return "min_score", "must be between 0 and 1"
+            if self.fit_cutoff_hz <= 0 or self.fit_cutoff_hz >= 25:
+                return "fit_cutoff_hz", "must be between 0 and 25"
+            if self.live_first_fit_s <= 0 or self.live_refit_s <= 0:
+                return "live_refit_s", "must be > 0"
+            return None
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+
+    def _fit(self, s: Signals, t_end_s: float):
+        cfg = self.settings
+        fit = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, s.kinect, lag_min_s=cfg.lag_min_s,
+                                 lag_max_s=cfg.lag_max_s, cutoff_hz=cfg.fit_cutoff_hz,
+                                 t_end_s=t_end_s)
+        return fit if fit is not None and fit.score >= cfg.min_score else None
+
+    def run(self, s: Signals) -> Signals:
+        if s.imu is None or s.acc_earth_mps2 is None:
+            return s
+        n = len(s.imu)
+        acc_e = s.acc_earth_mps2
+        cfg = self.settings
+        if cfg.mapping == "thesis":
+            return replace(s, acc_kinect_mps2=acc_e @ THESIS_MAP.T, latency_s=np.zeros(n))
+        if cfg.mapping == "identity" or s.kinect is None:
+            return replace(s, acc_kinect_mps2=acc_e.copy(), latency_s=np.zeros(n))
+        if not s.causal:
+            fit = self._fit(s, np.inf)
+            if fit is None:
+                return replace(s, acc_kinect_mps2=np.zeros_like(acc_e), latency_s=np.zeros(n),
+                               diagnostics=s.with_diagnostics(
+                                   alignment="failed: too little motion seen by both sensors; "
+                                             "the IMU is not used for position"))
+            return replace(s, acc_kinect_mps2=acc_e @ fit.rotation.T,
+                           latency_s=np.full(n, fit.latency_s),
+                           diagnostics=s.with_diagnostics(alignment=fit))
+        return self._run_causal(s)
+
+    def _run_causal(self, s: Signals) -> Signals:
+        """Block-wise estimates, each from data up to its block start only.
+
+        Until the first estimate the IMU acceleration is not used (zero), so the filter
+        runs on the Kinect alone; the latency found first is kept (a changing delay would
+        re-order measurements), the rotation is refined at every block.
+        """
+        cfg = self.settings
+        t = s.imu.t_s
+        acc_k = np.zeros_like(s.acc_earth_mps2)
+        latency = np.zeros(t.size)
+        fits = []
+        boundary = t[0] + cfg.live_first_fit_s
+        frozen_latency = None
+        current = None
+        while boundary <= t[-1]:
+            fit = self._fit(s, boundary)
+            next_boundary = boundary + cfg.live_refit_s
+            if fit is not None:
+                current = fit
+                if frozen_latency is None:
+                    frozen_latency = fit.latency_s
+                fits.append((boundary, fit))
+            if current is not None:
+                block = (t > boundary) & (t <= next_boundary)
+                acc_k[block] = s.acc_earth_mps2[block] @ current.rotation.T
+            if frozen_latency is not None:
+                latency[t > boundary] = frozen_latency
+            boundary = next_boundary
+        return replace(s, acc_kinect_mps2=acc_k, latency_s=latency,
+                       diagnostics=s.with_diagnostics(alignment=fits[-1][1] if fits else None,
+                                                      alignment_blocks=len(fits)))

@@ -1,0 +1,65 @@
+"""Apply the accelerometer calibration and remove the gyroscope bias (thesis stage 2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from pipelines.engine import param, stage
+from pipelines.signals import Signals
+
+# A sample counts as still when the angular rate is under this and |a| is near 1 g.
+_STILL_GYRO_DPS = 3.0
+_STILL_ACC_G = 0.03
+
+
+def still_samples(acc_g: np.ndarray, gyro_dps: np.ndarray) -> np.ndarray:
+    """Mask of samples that look static (small rate, |a| close to 1 g)."""
+    rate = np.linalg.norm(gyro_dps - np.median(gyro_dps, axis=0), axis=1)
+    return (rate < _STILL_GYRO_DPS) & (np.abs(np.linalg.norm(acc_g, axis=1) - 1.0) < _STILL_ACC_G)
+
+
+@stage("calibrate")
+class Calibrate:
+    """a = S (v - O) from the profile; gyro bias from the profile or the first samples."""
+
+    @dataclass(frozen=True)
+    class Settings:
+        gyro_bias: Literal["profile", "first_samples", "still_start"] = param(
+            "profile", "profile: the profile's bias; first_samples: mean of the first "
+            "gyro_bias_samples (the thesis); still_start: mean of the leading still samples, "
+            "kept only if there are at least gyro_bias_samples of them")
+        gyro_bias_samples: int = param(200, "samples averaged for the gyro bias")
+
+        def validate(self):
+            if self.gyro_bias_samples < 1:
+                return "gyro_bias_samples", "must be >= 1"
+            return None
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+
+    def run(self, s: Signals) -> Signals:
+        if s.imu is None:
+            return s
+        cal = s.calibration
+        acc_g = cal.apply_acc(s.imu.acc_g)
+        gyro_dps = cal.apply_gyro(s.imu.gyro_dps)
+        n = self.settings.gyro_bias_samples
+        bias_dps = np.zeros(3)
+        if self.settings.gyro_bias == "first_samples":
+            bias_dps = gyro_dps[:n].mean(axis=0)
+        elif self.settings.gyro_bias == "still_start":
+            still = still_samples(acc_g, gyro_dps)
+            lead = int(np.argmin(still)) if not still.all() else still.size
+            if lead >= n:
+                bias_dps = gyro_dps[:lead].mean(axis=0)
+            if s.causal:  # live: the bias is known only once the still start is over
+                gyro_dps = gyro_dps.copy()
+                gyro_dps[lead:] -= bias_dps
+                bias_dps = np.zeros(3)
+        gyro_dps = gyro_dps - bias_dps
+        return replace(s, imu=replace(s.imu, acc_g=acc_g, gyro_dps=gyro_dps),
+                       diagnostics=s.with_diagnostics(gyro_bias_start_dps=bias_dps))

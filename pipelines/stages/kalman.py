@@ -1,0 +1,136 @@
+"""Fuse the IMU acceleration with the Kinect position (thesis stage 6, and better)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal, Optional
+
+import numpy as np
+
+from handfuse_app.errors import DataError
+from handfuse_app.samples import Trajectory
+from pipelines.engine import param, stage
+from pipelines.signals import Signals
+
+
+def _robust_sigma(x: np.ndarray) -> np.ndarray:
+    """Per-column white-noise level from first differences (MAD; motion barely shows)."""
+    d = np.diff(x, axis=0)
+    return 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)
+
+
+@stage("kalman")
+class Kalman:
+    """Per-axis Kalman filter: the thesis' [p, v, a] model or [p, v, bias] with the IMU as input."""
+
+    @dataclass(frozen=True)
+    class Settings:
+        model: Literal["thesis", "bias"] = param(
+            "bias", "thesis: state [p, v, a], measurements [Kinect p, IMU a] (eqs. 10-15); "
+            "bias: state [p, v, accelerometer bias], IMU acceleration drives the prediction")
+        smoother: bool = param(True, "offline: Rauch-Tung-Striebel smoothing of the whole "
+                               "session (ignored in live mode)")
+        # thesis model
+        sigma_samples: int = param(200, "thesis: IMU acceleration std over this many first "
+                                   "samples sets Q and R")
+        # bias model
+        acc_sigma_mps2: float = param(0.5, "bias: acceleration noise driving the prediction "
+                                      "(sensor noise plus orientation error), m/s^2")
+        vel_sigma_mps_per_sqrt_s: float = param(0.02, "bias: velocity random walk")
+        bias_sigma_mps2_per_sqrt_s: float = param(0.05, "bias: accelerometer bias random walk")
+        gate_sigma: float = param(4.0, "bias: innovations beyond this many sigmas (per axis, "
+                                  "on average) are down-weighted")
+        initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
+                                                 "the thesis)")
+
+        def validate(self):
+            for name in ("acc_sigma_mps2", "vel_sigma_mps_per_sqrt_s",
+                         "bias_sigma_mps2_per_sqrt_s", "gate_sigma"):
+                if not getattr(self, name) > 0:
+                    return name, "must be > 0"
+            if self.sigma_samples < 2:
+                return "sigma_samples", "must be >= 2"
+            return None
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+
+    def run(self, s: Signals) -> Signals:
+        if s.imu is None:
+            raise DataError("pipeline: the Kalman stage needs IMU data")
+        acc = s.acc_kinect_mps2
+        if acc is None:
+            raise DataError("pipeline: the Kalman stage needs the axes stage before it")
+        n = acc.shape[0]
+        if s.kinect_on_imu_m is None:  # IMU only: dead reckoning from the origin
+            pos = np.zeros((n, 3))
+            var = np.full((n, 3), np.inf)
+        else:
+            pos = np.nan_to_num(s.kinect_on_imu_m)
+            var = s.kinect_var_m2
+        if self.settings.model == "thesis":
+            return self._thesis(s, acc, pos, var)
+        return self._bias(s, acc, pos, var)
+
+    def _first_position(self, pos, var, causal=False):
+        if causal:  # live: nothing is known before the first frame arrives
+            return np.zeros(3)
+        measured = np.flatnonzero(np.isfinite(var[:, 0]))
+        return pos[measured[0]] if measured.size else np.zeros(3)
+
+    def _thesis(self, s, acc, pos, var) -> Signals:
+        from pipelines.kernels import kalman_pva
+
+        m = self.settings.sigma_samples
+        sigma_acc = np.maximum(np.std(acc[:m], axis=0), 1e-6)
+        t = s.imu.t_s
+        dt = np.diff(t, prepend=t[0])
+        p_init = self._first_position(pos, var)
+        out = np.empty((acc.shape[0], 3))
+        sig = np.empty((acc.shape[0], 3))
+        for axis in range(3):
+            x0 = np.array([p_init[axis], 0.0, 0.0])
+            p0 = np.eye(3) if self.settings.initial_sigma_m is None else \
+                np.diag([self.settings.initial_sigma_m ** 2, 1.0, 1.0])
+            xs, vs, _, _ = kalman_pva(x0, p0, pos[:, axis], np.ascontiguousarray(var[:, axis]),
+                                      np.ascontiguousarray(acc[:, axis]), sigma_acc[axis] ** 2,
+                                      dt, sigma_acc[axis])
+            out[:, axis] = xs[:, 0]
+            sig[:, axis] = np.sqrt(vs[:, 0])
+        return replace(s, trajectory=Trajectory(t.copy(), out, s.quat, sig),
+                       diagnostics=s.with_diagnostics(acc_sigma_mps2=sigma_acc))
+
+    def _bias(self, s, acc, pos, var) -> Signals:
+        from pipelines.kernels import kalman_pvb_filter, kalman_pvb_smooth, predict_ahead
+
+        cfg = self.settings
+        t = np.ascontiguousarray(s.imu.t_s)
+        acc = np.ascontiguousarray(acc)
+        p_init = self._first_position(pos, var, s.causal)
+        x0 = np.zeros((3, 3))
+        x0[:, 0] = p_init
+        init_var = 1.0 if cfg.initial_sigma_m is None else cfg.initial_sigma_m ** 2
+        p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
+        xs, ps, nis, inflation = kalman_pvb_filter(
+            x0, p0, t, acc, np.ascontiguousarray(pos), np.ascontiguousarray(var),
+            cfg.acc_sigma_mps2, cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
+            cfg.gate_sigma)
+        if s.causal:
+            latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
+            from_index = np.searchsorted(t, t - latency, side="right") - 1
+            from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
+            position = predict_ahead(xs, t, acc, from_index)
+            sigma = np.sqrt(ps[from_index, :, 0])
+            bias = xs[:, :, 2]
+        elif cfg.smoother:
+            smoothed, var_s = kalman_pvb_smooth(xs, ps, t, acc, cfg.acc_sigma_mps2,
+                                                cfg.vel_sigma_mps_per_sqrt_s,
+                                                cfg.bias_sigma_mps2_per_sqrt_s)
+            position, sigma, bias = smoothed[:, :, 0], np.sqrt(var_s), smoothed[:, :, 2]
+        else:
+            position, sigma, bias = xs[:, :, 0], np.sqrt(ps[:, :, 0]), xs[:, :, 2]
+        trajectory = Trajectory(t.copy(), position, s.quat, sigma)
+        return replace(s, trajectory=trajectory,
+                       diagnostics=s.with_diagnostics(
+                           innovation_nis=nis, kinect_inflation=inflation, acc_bias_mps2=bias,
+                           acc_noise_mps2=_robust_sigma(acc)))

@@ -1,0 +1,90 @@
+"""Butterworth low-pass of accelerometer, gyroscope and Kinect (thesis stage 1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy import signal as sps
+
+from pipelines.engine import param, stage
+from pipelines.signals import Signals
+
+# A Kinect gap longer than this many frame periods splits the track into segments that
+# are filtered separately (a filter must not smear across an occlusion).
+_GAP_FRAMES = 2.5
+
+
+def _butter(order: int, cutoff_hz: float, rate_hz: float):
+    nyquist_hz = 0.5 * rate_hz
+    return sps.butter(order, min(cutoff_hz / nyquist_hz, 0.99), btype="low")
+
+
+def lowpass(x: np.ndarray, *, cutoff_hz: float, rate_hz: float, order: int,
+            causal: bool) -> np.ndarray:
+    """Filter columns of x (n, k): zero-phase (filtfilt) offline, forward-only when causal.
+
+    The causal filter starts in its steady state for the first sample, so a constant
+    input passes unchanged (no start-up transient).
+    """
+    if x.shape[0] < 2 or cutoff_hz <= 0:
+        return x.copy()
+    b, a = _butter(order, cutoff_hz, rate_hz)
+    if causal:
+        zi = sps.lfilter_zi(b, a)[:, None] * x[:1]
+        return sps.lfilter(b, a, x, axis=0, zi=zi)[0]
+    padlen = min(3 * max(len(a), len(b)), x.shape[0] - 1)
+    return sps.filtfilt(b, a, x, axis=0, padlen=padlen)
+
+
+def tracked_segments(t_s: np.ndarray, tracked: np.ndarray) -> list[np.ndarray]:
+    """Index arrays of runs of tracked samples without long gaps."""
+    index = np.flatnonzero(tracked)
+    if index.size == 0:
+        return []
+    period_s = np.median(np.diff(t_s)) if t_s.size > 1 else 1.0
+    breaks = np.flatnonzero((np.diff(index) > 1) | (np.diff(t_s[index]) > _GAP_FRAMES * period_s))
+    return np.split(index, breaks + 1)
+
+
+@stage("lowpass")
+class LowPass:
+    """2nd-order Butterworth low-pass; zero-phase offline, causal in live mode."""
+
+    @dataclass(frozen=True)
+    class Settings:
+        acc_cutoff_hz: float = param(6.0, "accelerometer cutoff (0 = off)")
+        gyro_cutoff_hz: float = param(6.0, "gyroscope cutoff (0 = off)")
+        kinect_cutoff_hz: float = param(2.0, "Kinect position cutoff (0 = off)")
+        order: int = param(2, "Butterworth order")
+
+        def validate(self):
+            for name in ("acc_cutoff_hz", "gyro_cutoff_hz", "kinect_cutoff_hz"):
+                if getattr(self, name) < 0:
+                    return name, "must be >= 0"
+            if not 1 <= self.order <= 8:
+                return "order", "must be between 1 and 8"
+            return None
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+
+    def run(self, s: Signals) -> Signals:
+        cfg = self.settings
+        imu, kinect = s.imu, s.kinect
+        if imu is not None and len(imu) > 1:
+            rate_hz = imu.rate_hz
+            imu = replace(
+                imu,
+                acc_g=lowpass(imu.acc_g, cutoff_hz=cfg.acc_cutoff_hz, rate_hz=rate_hz,
+                              order=cfg.order, causal=s.causal),
+                gyro_dps=lowpass(imu.gyro_dps, cutoff_hz=cfg.gyro_cutoff_hz, rate_hz=rate_hz,
+                                 order=cfg.order, causal=s.causal))
+        if kinect is not None and len(kinect) > 1 and cfg.kinect_cutoff_hz > 0:
+            pos_m = kinect.pos_m.copy()
+            rate_hz = kinect.rate_hz
+            for seg in tracked_segments(kinect.t_s, kinect.tracked):
+                pos_m[seg] = lowpass(kinect.pos_m[seg], cutoff_hz=cfg.kinect_cutoff_hz,
+                                     rate_hz=rate_hz, order=cfg.order, causal=s.causal)
+            kinect = replace(kinect, pos_m=pos_m)
+        return replace(s, imu=imu, kinect=kinect)

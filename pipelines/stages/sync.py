@@ -1,0 +1,135 @@
+"""Put the Kinect on the IMU clock with a measurement variance per sample (thesis stage 5).
+
+Each Kinect frame is held (zero-order hold) onto the IMU samples; only the IMU sample at
+which a frame arrives carries it as a measurement, all held and occluded samples get an
+infinite variance. The frame time is first corrected for the Kinect's latency.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal, Optional
+
+import numpy as np
+
+from handfuse_app.samples import INFERRED, TRACKED
+from pipelines.engine import param, stage
+from pipelines.signals import Signals
+
+
+# Live mode: noise assumed until enough frames were seen, and how often it is re-estimated.
+_LIVE_DEFAULT_SIGMA_M = 0.01
+_LIVE_SIGMA_REFIT_S = 5.0
+
+
+def robust_noise_sigma_m(kinect) -> np.ndarray:
+    """Per-axis white-noise level of the tracked joint, from the median absolute second
+    difference of consecutive tracked frames (motion at 30 Hz contributes little)."""
+    from pipelines.stages.lowpass import tracked_segments
+
+    diffs = [np.diff(kinect.pos_m[seg], n=2, axis=0)
+             for seg in tracked_segments(kinect.t_s, kinect.state == TRACKED) if seg.size > 3]
+    if not diffs:
+        return np.full(3, 0.01)
+    d2 = np.concatenate(diffs)
+    # second difference of white noise has variance 6 sigma^2; MAD -> sigma: x 1.4826
+    return 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / np.sqrt(6.0)
+
+
+def frame_arrival_index(t_imu_s: np.ndarray, t_frames_s: np.ndarray) -> np.ndarray:
+    """First IMU sample at or after each frame time (len(t_imu) when after the end)."""
+    return np.searchsorted(t_imu_s, t_frames_s, side="left")
+
+
+@stage("sync")
+class Sync:
+    """Zero-order hold of the Kinect onto the IMU clock; variance by the chosen rule."""
+
+    @dataclass(frozen=True)
+    class Settings:
+        sigma: Literal["first_samples", "robust"] = param(
+            "robust", "Kinect noise: std of the first sigma_samples held samples (the "
+            "thesis; assumes a static start) or a robust estimate from the whole track")
+        sigma_samples: int = param(200, "IMU samples used by sigma: first_samples")
+        kinect_sigma_m: Optional[float] = param(None, "fixed Kinect noise instead of estimating")
+        min_sigma_m: float = param(0.002, "floor for the estimated Kinect noise")
+        tracked_factor: float = param(1.0, "variance multiplier while Tracked (the thesis "
+                                      "hand-tunes this far below 1)")
+        inferred_factor: float = param(9.0, "variance multiplier while Inferred")
+        use_inferred: bool = param(True, "use Inferred frames at all")
+
+        def validate(self):
+            if self.sigma_samples < 2:
+                return "sigma_samples", "must be >= 2"
+            for name in ("tracked_factor", "inferred_factor", "min_sigma_m"):
+                if not getattr(self, name) > 0:
+                    return name, "must be > 0"
+            if self.kinect_sigma_m is not None and not self.kinect_sigma_m > 0:
+                return "kinect_sigma_m", "must be > 0"
+            return None
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+
+    def _causal_sigma_m(self, kinect, t_imu: np.ndarray) -> np.ndarray:
+        """Per-IMU-sample noise estimate from the frames received so far (every 5 s)."""
+        out = np.full((t_imu.size, 3), _LIVE_DEFAULT_SIGMA_M)
+        boundary = t_imu[0] + _LIVE_SIGMA_REFIT_S
+        while boundary <= t_imu[-1]:
+            past = kinect.slice(kinect.t_s <= boundary)
+            if np.count_nonzero(past.state == TRACKED) > 30:
+                out[t_imu > boundary] = robust_noise_sigma_m(past)
+            boundary += _LIVE_SIGMA_REFIT_S
+        return out
+
+    def run(self, s: Signals) -> Signals:
+        if s.imu is None or s.kinect is None:
+            return s
+        cfg = self.settings
+        t_imu = s.imu.t_s
+        n = t_imu.size
+        kinect = s.kinect
+        latency = s.latency_s if s.latency_s is not None else np.zeros(n)
+        arrival = frame_arrival_index(t_imu, kinect.t_s)
+        lag_s = latency[np.minimum(arrival, n - 1)]
+        target = frame_arrival_index(t_imu, kinect.t_s - lag_s)
+        usable = kinect.tracked & (target < n)
+        if not cfg.use_inferred:
+            usable &= kinect.state == TRACKED
+
+        held = np.full((n, 3), np.nan)
+        is_measurement = np.zeros(n, dtype=bool)
+        state_at = np.zeros(n, dtype=np.int8)
+        frames = np.flatnonzero(usable)
+        # last frame wins where several land on one IMU sample
+        held[target[frames]] = kinect.pos_m[frames]
+        state_at[target[frames]] = kinect.state[frames]
+        is_measurement[target[frames]] = True
+        # zero-order hold forward (before the first frame: the first frame)
+        index = np.where(is_measurement, np.arange(n), 0)
+        np.maximum.accumulate(index, out=index)
+        if frames.size:
+            first = target[frames[0]]
+            index[:first] = first
+            held = held[index]
+
+        if cfg.kinect_sigma_m is not None:
+            sigma_m = np.full(3, cfg.kinect_sigma_m)
+        elif cfg.sigma == "first_samples":
+            sigma_m = np.nanstd(held[: cfg.sigma_samples], axis=0)
+        elif s.causal:
+            sigma_m = self._causal_sigma_m(kinect, t_imu)
+        else:
+            sigma_m = robust_noise_sigma_m(kinect)
+        sigma_m = np.maximum(np.nan_to_num(sigma_m, nan=cfg.min_sigma_m), cfg.min_sigma_m)
+        var_tracked = np.broadcast_to(cfg.tracked_factor * sigma_m ** 2, (n, 3))
+        var = np.full((n, 3), np.inf)
+        tracked = is_measurement & (state_at == TRACKED)
+        inferred = is_measurement & (state_at == INFERRED)
+        var[tracked] = var_tracked[tracked]
+        var[inferred] = cfg.inferred_factor * var_tracked[inferred]
+        if sigma_m.ndim == 2:
+            sigma_m = sigma_m[-1]
+        return replace(s, kinect_on_imu_m=held, kinect_var_m2=var,
+                       diagnostics=s.with_diagnostics(kinect_sigma_m=sigma_m,
+                                                      kinect_measurements=int(is_measurement.sum())))
