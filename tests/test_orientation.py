@@ -1,0 +1,60 @@
+"""Madgwick stage: oracle (the ahrs package) and physics."""
+
+import numpy as np
+import pytest
+from scipy.io import loadmat
+
+from conftest import shared_data
+from pipelines import quaternion
+from pipelines.kernels import madgwick_imu
+
+
+def _example():
+    data = loadmat(shared_data("madgwick-example", "ExampleData.mat"))
+    return data["Gyroscope"].astype(float), data["Accelerometer"].astype(float)
+
+
+def test_matches_ahrs_madgwick_on_example_data():
+    ahrs = pytest.importorskip("ahrs")
+    gyro_dps, acc_g = _example()
+    rate_hz = 256.0
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    reference = ahrs.filters.Madgwick(gyr=np.radians(gyro_dps), acc=acc_g, frequency=rate_hz,
+                                      gain=0.1, q0=q0).Q
+    ours = madgwick_imu(q0, np.radians(gyro_dps[1:]), acc_g[1:], np.full(len(acc_g) - 1,
+                        1.0 / rate_hz), 0.1)
+    assert np.max(np.abs(ours - reference[1:])) < 1e-6
+
+
+def test_compiled_kernel_equals_python_kernel():
+    gyro_dps, acc_g = _example()
+    args = (np.array([1.0, 0, 0, 0]), np.radians(gyro_dps[:2000]), acc_g[:2000],
+            np.full(2000, 1 / 256.0), 0.05)
+    assert np.allclose(madgwick_imu(*args), madgwick_imu.py_func(*args), atol=1e-12)
+
+
+def test_ninety_degree_turn_about_z():
+    # 1 s at 90 deg/s about z with gravity on z: heading turns by exactly 90 degrees
+    n = 1000
+    gyro = np.tile([0.0, 0.0, np.radians(90.0)], (n, 1))
+    acc = np.tile([0.0, 0.0, 1.0], (n, 1))
+    q = madgwick_imu(np.array([1.0, 0, 0, 0]), gyro, acc, np.full(n, 1e-3), 0.1)[-1]
+    expected = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
+    assert quaternion.angle_between_deg(q, expected) < 0.05
+
+
+def test_static_tilted_sensor_converges_from_identity():
+    # sensor tilted 30 degrees about x: accelerometer reads g in (0, sin, cos)
+    tilt = np.radians(30.0)
+    acc = np.tile([0.0, np.sin(tilt), np.cos(tilt)], (4000, 1))
+    gyro = np.tile([1e-9, 0.0, 0.0], (4000, 1))
+    q = madgwick_imu(np.array([1.0, 0, 0, 0]), gyro, acc, np.full(4000, 1 / 200.0), 0.1)[-1]
+    up_in_body = quaternion.to_matrix(q).T @ np.array([0, 0, 1.0])
+    assert np.allclose(up_in_body, acc[0], atol=1e-3)
+
+
+def test_init_from_accelerometer_is_level():
+    acc = np.array([0.3, -0.4, 0.866])
+    q = quaternion.from_gravity(acc)
+    assert np.allclose(quaternion.to_matrix(q) @ (acc / np.linalg.norm(acc)), [0, 0, 1],
+                       atol=1e-12)
