@@ -32,7 +32,7 @@ def write_truth_csv(path, truth: TruthTrack) -> None:
         formats += ["%.9f"] * 4
     comments = ["ground truth written by handfuse simulate"]
     if truth.plane_normal is not None:
-        comments.append(_NORMAL_TAG + ",".join(f"{c:.9f}" for c in truth.plane_normal))
+        comments.append(_NORMAL_TAG + ",".join(f"{c + 0.0:.9f}" for c in truth.plane_normal))
     np.savetxt(path, np.column_stack(columns), fmt=formats, delimiter=",",
                header="\n".join(f"# {c}" for c in comments) + "\n" + ",".join(header),
                comments="")

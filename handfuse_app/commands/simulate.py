@@ -1,0 +1,105 @@
+"""`handfuse-capture simulate`: write a simulated session with ground truth (or serve it live)."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+
+from handfuse_app.errors import UsageError
+
+HELP = "write a simulated session (imu.csv, kinect.csv, truth.csv, meta.json) with ground truth"
+
+_SHAPES = ("rectangle", "triangle", "star", "words")
+_PLANES = ("desk", "air", "tilted")
+_SERVE_MODULE = "handfuse_app.serve"
+
+
+def _serve_module():
+    """handfuse_app.serve when it is installed, else None (it is optional)."""
+    if importlib.util.find_spec(_SERVE_MODULE) is None:
+        return None
+    return importlib.import_module(_SERVE_MODULE)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--shape", choices=_SHAPES, default="rectangle",
+                        help="what the wrist writes (default: rectangle, a US-letter border)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", metavar="DIR", help="new or empty directory to write into")
+    parser.add_argument("--plane", choices=_PLANES, default="desk",
+                        help="desk (horizontal), air (vertical, facing the camera) or tilted")
+    parser.add_argument("--duration-s", type=float, metavar="S",
+                        help="session length; the shape repeats to fill it "
+                             "(default: one pass of the shape)")
+    parser.add_argument("--laps", type=int, default=1, help="times a shape is traced (default 1)")
+    parser.add_argument("--words", type=int, default=4, metavar="N",
+                        help="words written with --shape words (default 4)")
+    parser.add_argument("--latency-ms", type=float, default=50.0,
+                        help="Kinect lag behind the IMU (default 50)")
+    parser.add_argument("--outages", type=int, default=0, metavar="N",
+                        help="random Kinect outages (default 0)")
+    parser.add_argument("--outage-s", type=float, default=1.0, metavar="S",
+                        help="length of each outage (default 1.0)")
+    parser.add_argument("--heading-deg", type=float, metavar="DEG",
+                        help="sensor heading against the Kinect (default: random)")
+    parser.add_argument("--no-imu-errors", action="store_true",
+                        help="ideal IMU: no offset, scale, bias, noise or quantisation")
+    serve = _serve_module()
+    if serve is not None:
+        serve.add_serve_arguments(parser)
+    if "--serve" not in parser._option_string_actions:
+        parser.add_argument("--serve", action="store_true",
+                            help="serve the session live (MotionNet on a pty, Kinect on LSL/TCP)"
+                            + ("" if serve else "; not available in this installation"))
+
+
+def _check(args) -> None:
+    if args.duration_s is not None and not args.duration_s > 0:
+        raise UsageError(f"--duration-s: must be positive, got {args.duration_s:g}")
+    if args.seed < 0:
+        raise UsageError(f"--seed: must be >= 0, got {args.seed}")
+    if args.latency_ms < 0:
+        raise UsageError(f"--latency-ms: must be >= 0, got {args.latency_ms:g}")
+    if args.outages < 0:
+        raise UsageError(f"--outages: must be >= 0, got {args.outages}")
+    if not args.outage_s > 0:
+        raise UsageError(f"--outage-s: must be positive, got {args.outage_s:g}")
+    if args.laps < 1:
+        raise UsageError(f"--laps: must be >= 1, got {args.laps}")
+    if args.words < 1:
+        raise UsageError(f"--words: must be >= 1, got {args.words}")
+
+
+def run(args) -> int:
+    _check(args)
+    if getattr(args, "serve", False):
+        serve = _serve_module()
+        if serve is None:
+            raise UsageError("--serve: serving a simulated session live is not available in "
+                             "this installation (handfuse_app.serve is missing); use --out DIR")
+        return int(serve.run_serve(args) or 0)
+    if not args.out:
+        raise UsageError("--out DIR is required (where to write the session)")
+
+    from handfuse_app.simulator import simulate_session, write_session_dir
+
+    static_s = 2.0
+    if args.duration_s is not None and args.duration_s <= static_s:
+        raise UsageError(f"--duration-s: must be longer than the {static_s:g} s static start, "
+                         f"got {args.duration_s:g}")
+    recording = simulate_session(shape=args.shape, seed=args.seed, duration_s=args.duration_s,
+                                 kinect_latency_s=args.latency_ms / 1000.0,
+                                 n_random_outages=args.outages, outage_len_s=args.outage_s,
+                                 static_start_s=static_s, heading_deg=args.heading_deg,
+                                 plane=args.plane, imu_errors=not args.no_imu_errors,
+                                 laps=args.laps, n_words=args.words)
+    out = write_session_dir(args.out, recording)
+    meta = recording.meta
+    print(f"wrote {out}/ (imu.csv, kinect.csv, truth.csv, meta.json)")
+    print(f"{meta['shape']} on the {meta['plane']}, seed {meta['seed']}: "
+          f"{meta['duration_s']:.1f} s, {len(recording.imu)} IMU samples at "
+          f"{meta['imu_rate_hz']:g} Hz, {len(recording.kinect)} Kinect frames, "
+          f"{len(meta['outages_s'])} outage(s), {len(meta['kinect_outliers'])} outlier frame(s), "
+          f"heading {meta['heading_deg']:.1f} deg, latency {meta['kinect_latency_s'] * 1e3:.0f} ms"
+          + ("" if meta["imu_errors"] else ", ideal IMU"))
+    return 0
