@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from handfuse_app.calibration.assess import PoseCapture
 from handfuse_app.calibration.poses import MIN_POSE_SEPARATION_DEG, closest_pose
 from handfuse_app.calibration.static import Stillness, find_static_segments
@@ -39,8 +37,3 @@ def poses_from_recording(imu: ImuStream, *, stillness: Stillness = Stillness(),
     return FoundPoses(captures=captures, segments=len(segments),
                       duplicates=len(segments) - len(kept))
 
-
-def rescale(imu: ImuStream, *, acc_factor: float, gyro_factor: float) -> ImuStream:
-    """The stream with acceleration and rate multiplied (counts -> g, counts -> deg/s)."""
-    return ImuStream(imu.t_s, np.asarray(imu.acc_g) * acc_factor,
-                     np.asarray(imu.gyro_dps) * gyro_factor, imu.mag, imu.seq, imu.source)

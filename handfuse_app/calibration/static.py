@@ -59,7 +59,7 @@ def _rolling_std(values: np.ndarray, width: int) -> np.ndarray:
 def find_static_segments(imu: ImuStream, *, stillness: Stillness = Stillness(),
                          min_duration_s: float = 1.0, trim_s: float = 0.25,
                          gyro_std_threshold: float | None = None) -> list[StaticSegment]:
-    """Maximal runs of samples covered by still windows, at least ``min_duration_s`` long
+    """Runs of samples covered by consecutive still windows, at least ``min_duration_s`` long
     after trimming ``trim_s`` at each end (where a move begins or ends).
 
     ``gyro_std_threshold`` overrides the gyro threshold in the stream's own units (for raw
@@ -73,10 +73,11 @@ def find_static_segments(imu: ImuStream, *, stillness: Stillness = Stillness(),
     gyro_limit = stillness.gyro_std_dps if gyro_std_threshold is None else gyro_std_threshold
     acc_ok = np.all(_rolling_std(imu.acc_g, width) < stillness.acc_std_g, axis=1)
     gyro_ok = np.all(_rolling_std(imu.gyro_dps, width) < gyro_limit, axis=1)
-    window_still = (acc_ok & gyro_ok).astype(np.int64)
-    # A sample is static when some still window covers it.
-    cover = np.convolve(window_still, np.ones(width, dtype=np.int64))[:n] > 0
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], cover.astype(np.int8), [0]])))
+    window_still = (acc_ok & gyro_ok).astype(np.int8)
+    # Each run of still windows [i0, i1] covers samples [i0, i1 + width); runs split by a
+    # moving window stay apart even when their samples touch (a pose change cut out).
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], window_still, [0]])))
+    edges[1::2] += width - 1
     trim = int(round(trim_s * rate_hz))
     segments = []
     for start, stop in zip(edges[::2], edges[1::2]):

@@ -1,0 +1,116 @@
+"""`handfuse-capture calibrate (--device URL | --from FILE) --profile NAME`."""
+
+from __future__ import annotations
+
+HELP = "nine-pose accelerometer / gyro calibration into a per-user profile"
+
+EPILOG = ("Exit status 0 when a calibration was saved, 1 when nothing was saved (bad fit, "
+          "declined, quit), 2 for bad input.")
+
+
+def add_arguments(parser) -> None:
+    parser.epilog = EPILOG
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--device", metavar="URL",
+                        help="live sensor, e.g. motionnet+serial:///dev/rfcomm0 or "
+                             "sim://nine-pose?speed=10")
+    source.add_argument("--from", dest="from_file", metavar="FILE",
+                        help="a recording (imu.csv, session .xdf, or an imucal-style pose "
+                             "table); its static segments are the poses")
+    parser.add_argument("--profile", metavar="NAME", required=True,
+                        help="the user's profile the calibration is added to")
+    parser.add_argument("--profiles-dir", metavar="DIR",
+                        help="profile directory (default: $HANDFUSE_PROFILES or the per-user "
+                             "config directory)")
+    parser.add_argument("--model", choices=("auto", "frosio9", "axis6"), default="auto",
+                        help="frosio9: offset + symmetric S (9 poses); axis6: offset + scale "
+                             "per axis (6 poses); auto: frosio9 when the poses allow it")
+    parser.add_argument("--yes", action="store_true",
+                        help="answer yes to every question (save without asking)")
+    parser.add_argument("--serial", metavar="SERIAL",
+                        help="the board's serial to file the calibration under (default: "
+                             "what the device or recording says, else 'unknown')")
+    parser.add_argument("--poses", type=int, default=9, metavar="N",
+                        help="poses the wizard takes (at least 9; default 9)")
+    parser.add_argument("--capture-s", type=float, default=3.0, metavar="S",
+                        help="seconds captured per pose (default 3)")
+    parser.add_argument("--acc-lsb-per-g", type=float, metavar="X",
+                        help="--from: accelerometer counts per g (raw counts are otherwise "
+                             "detected and a standard sensitivity assumed)")
+    parser.add_argument("--gyro-lsb-per-dps", type=float, metavar="X",
+                        help="--from: gyroscope counts per deg/s, for raw counts")
+    parser.add_argument("--rate-hz", type=float, default=204.8, metavar="HZ",
+                        help="--from: sample rate of a table without a time column "
+                             "(default 204.8, imucal's)")
+
+
+def run(args) -> int:
+    from handfuse_app.calibration.console import Console
+    from handfuse_app.errors import UsageError
+    from profiles import store
+
+    store.check_name(args.profile)
+    if args.poses < 9:
+        raise UsageError(f"--poses: at least 9, got {args.poses}")
+    if not args.capture_s > 0:
+        raise UsageError(f"--capture-s: must be > 0, got {args.capture_s}")
+    directory = store.profiles_directory(args.profiles_dir)
+    console = Console()
+    if args.from_file:
+        captures, gyro_known, serial, source = _from_file(args, console)
+    else:
+        captures, serial, source = _from_device(args, console)
+        gyro_known = True
+        if captures is None:
+            return 1
+    serial = args.serial or serial or "unknown"
+
+    from handfuse_app.calibration.conclude import conclude
+
+    def save(record):
+        return store.add_calibration(args.profile, serial=serial, record=record,
+                                     directory=directory)
+
+    return conclude(captures, console=console, requested_model=args.model,
+                    gyro_calibrated=gyro_known, source=source, profile=args.profile,
+                    serial=serial, save=save, assume_yes=args.yes)
+
+
+def _from_file(args, console):
+    from handfuse_app.calibration.offline import poses_from_recording
+    from handfuse_app.calibration.source import load_calibration_source
+    from handfuse_app.calibration.static import Stillness, quiet_gyro_threshold
+
+    loaded = load_calibration_source(args.from_file, acc_lsb_per_g=args.acc_lsb_per_g,
+                                     gyro_lsb_per_dps=args.gyro_lsb_per_dps,
+                                     rate_hz=args.rate_hz)
+    for note in loaded.notes:
+        console.say(f"note: {note}")
+    imu = loaded.imu
+    stillness = Stillness()
+    gyro_threshold = None
+    if not loaded.gyro_units_known:  # counts of unknown size: judge against its own noise
+        gyro_threshold = quiet_gyro_threshold(imu.gyro_dps,
+                                              width=int(stillness.window_s * imu.rate_hz))
+    found = poses_from_recording(imu, stillness=stillness, gyro_std_threshold=gyro_threshold)
+    dropped = f", {found.duplicates} dropped as repeats of a longer one" if found.duplicates else ""
+    console.say(f"{args.from_file}: {found.segments} static segment(s){dropped}; "
+                f"{len(found.captures)} distinct pose(s):")
+    from handfuse_app.calibration.poses import describe_up
+
+    for k, capture in enumerate(found.captures, start=1):
+        console.say(f"  pose {k}: {capture.t_start_s:7.2f}-{capture.t_stop_s:7.2f} s, "
+                    f"{capture.samples} samples, {describe_up(capture.up)}")
+    return found.captures, loaded.gyro_units_known, loaded.serial, str(args.from_file)
+
+
+def _from_device(args, console):
+    from drivers.registry import open_driver
+    from handfuse_app.calibration.wizard import Wizard, WizardSettings
+
+    driver = open_driver(args.device)
+    settings = WizardSettings(poses=args.poses, capture_s=args.capture_s)
+    with driver:
+        serial = driver.info.get("serial")
+        captures = Wizard(driver, console=console, settings=settings).run()
+    return captures, serial, args.device

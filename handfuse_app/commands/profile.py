@@ -1,0 +1,98 @@
+"""`handfuse-capture profile list | show NAME [--json] | delete NAME`."""
+
+from __future__ import annotations
+
+HELP = "list, show or delete per-user calibration profiles"
+
+
+def add_arguments(parser) -> None:
+    actions = parser.add_subparsers(dest="action", metavar="ACTION")
+    actions.required = True
+    parents = []
+    for name, text in (("list", "list the profiles"),
+                       ("show", "show a profile's calibrations"),
+                       ("delete", "delete a profile (its file)")):
+        sub = actions.add_parser(name, help=text, description=text)
+        sub.add_argument("--profiles-dir", metavar="DIR",
+                         help="profile directory (default: $HANDFUSE_PROFILES or the per-user "
+                              "config directory)")
+        parents.append(sub)
+    parents[1].add_argument("name", metavar="NAME",
+                            help="NAME, NAME@SERIAL or NAME#N: the calibration that is used")
+    parents[1].add_argument("--json", action="store_true",
+                            help="machine-readable output (offset_g, scale, bias_dps)")
+    parents[2].add_argument("name", metavar="NAME")
+
+
+def run(args) -> int:
+    from profiles import store
+
+    directory = store.profiles_directory(args.profiles_dir)
+    if args.action == "list":
+        return _list(store, directory)
+    if args.action == "show":
+        return _show(store, directory, args.name, as_json=args.json)
+    path = store.delete_profile(store.check_name(args.name), directory)
+    print(f"deleted profile '{args.name}' ({path})")
+    return 0
+
+
+def _list(store, directory) -> int:
+    entries = store.list_profiles(directory)
+    print(f"profiles in {directory}" + ("" if directory.is_dir() else " (none yet)"))
+    for entry in entries:
+        profile = store.read_profile_file(entry.path, expected_name=entry.name)
+        records = [r for rs in profile.devices.values() for r in rs]
+        newest = max((r.date for r in records), default="-")
+        tag = " (bundled)" if entry.bundled else ""
+        print(f"  {entry.name}{tag}: {len(profile.devices)} device(s), {len(records)} "
+              f"calibration(s), newest {newest}")
+    return 0
+
+
+def _show(store, directory, selector: str, *, as_json: bool) -> int:
+    import json
+
+    from handfuse_app.errors import ConfigError
+    from profiles.schema import SCHEMA_VERSION, record_to_dict
+
+    name, serial, which = store.parse_selector(selector)
+    profile, entry = store.load_profile(name, directory)
+    try:
+        used = store.select_record(profile, source=str(entry.path), serial=serial, which=which)
+    except ConfigError:
+        if serial or which:
+            raise
+        used = None  # several devices and none named: list them all, mark none as used
+    if as_json:
+        out = {"schema_version": SCHEMA_VERSION, "name": profile.name, "path": str(entry.path),
+               "bundled": entry.bundled}
+        if used is not None:
+            key, number, record = used
+            block = record_to_dict(record)
+            out.update(serial=key, number=number, date=record.date,
+                       accelerometer=block["accelerometer"], gyroscope=block["gyroscope"])
+        out["devices"] = {key: [dict(record_to_dict(r), number=i + 1)
+                                for i, r in enumerate(records)]
+                          for key, records in profile.devices.items()}
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"profile '{profile.name}' ({entry.path}{', bundled' if entry.bundled else ''})")
+    if profile.description:
+        print(f"  {profile.description}")
+    for key, records in profile.devices.items():
+        print(f"  device {key}:")
+        for i, record in enumerate(records, start=1):
+            mark = "  <- used" if used is not None and used[:2] == (key, i) else ""
+            cal = record.calibration
+            print(f"    #{i} {record.date}  {record.model}, {record.poses} poses, residual "
+                  f"{record.residual_mg:.3f} mg (before {record.residual_before_mg:.2f} mg)"
+                  f"{mark}")
+            print("       offset_g " + _vec(cal.offset_g, "{:+.5f}")
+                  + "  bias_dps " + _vec(cal.gyro_bias_dps, "{:+.4f}"))
+            print("       scale    " + "  ".join(_vec(row, "{:+.5f}") for row in cal.scale))
+    return 0
+
+
+def _vec(values, fmt: str) -> str:
+    return "[" + ", ".join(fmt.format(float(v)) for v in values) + "]"
