@@ -1,0 +1,173 @@
+"""Profile files: validation on load, atomic writes, choosing a calibration, the CLI."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from handfuse_app.cli import main
+from handfuse_app.errors import ConfigError, UsageError
+from profiles import store
+from profiles.calibration import ImuCalibration
+from profiles.schema import SCHEMA_VERSION, CalibrationRecord, parse_profile
+
+
+def _record(date, offset=0.01, bias=0.5):
+    scale = np.array([[1.02, 0.004, 0.0], [0.004, 0.99, -0.002], [0.0, -0.002, 1.01]])
+    cal = ImuCalibration(np.array([offset, -0.02, 0.03]), scale, np.array([bias, -1.0, 2.0]))
+    return CalibrationRecord(date=date, calibration=cal, model="frosio9", poses=9,
+                             residual_mg=0.05, residual_before_mg=40.0, source="test")
+
+
+def _valid_doc():
+    return {"schema_version": 1, "name": "alice", "devices": {"MN1": [{
+        "date": "2026-12-01T10:00:00Z", "model": "frosio9", "poses": 9,
+        "accelerometer": {"offset_g": [0.01, 0.0, 0.0],
+                          "scale": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]},
+        "gyroscope": {"bias_dps": [0.1, 0.2, 0.3]}}]}}
+
+
+def test_add_and_resolve_round_trip_exactly(tmp_path):
+    first, second = _record("2026-12-01T10:00:00Z", 0.01), _record("2026-12-02T10:00:00Z", 0.02)
+    store.add_calibration("alice", serial="MN1", record=first, directory=tmp_path)
+    path = store.add_calibration("alice", serial="MN1", record=second, directory=tmp_path)
+    assert path == tmp_path / "alice.yaml"
+    newest = store.resolve_calibration("alice", str(tmp_path), "MN1")
+    np.testing.assert_array_equal(newest.offset_g, second.calibration.offset_g)  # float repr
+    np.testing.assert_array_equal(newest.scale, second.calibration.scale)
+    older = store.resolve_calibration("alice#1", str(tmp_path))
+    assert older.offset_g[0] == 0.01  # older calibrations are kept and can be named
+    by_date = store.resolve_calibration("alice@MN1#2026-12-01", str(tmp_path))
+    assert by_date.offset_g[0] == 0.01
+    assert not list(tmp_path.glob(".*.tmp"))  # the temporary file was renamed away
+
+
+def test_no_name_is_identity_and_unknown_name_says_where_it_looked(tmp_path):
+    assert store.resolve_calibration(None, str(tmp_path)).is_identity
+    with pytest.raises(ConfigError, match=f"'bob' in {tmp_path}"):
+        store.resolve_calibration("bob", str(tmp_path))
+
+
+def test_bundled_default_is_the_identity_for_any_board(tmp_path):
+    assert store.resolve_calibration("default", str(tmp_path), "ANY123").is_identity
+    with pytest.raises(ConfigError, match="bundled"):
+        store.delete_profile("default", tmp_path)
+
+
+def test_environment_variable_and_flag_choose_the_directory(tmp_path, monkeypatch):
+    monkeypatch.setenv(store.ENV_VAR, str(tmp_path / "env"))
+    assert store.profiles_directory(None) == tmp_path / "env"
+    assert store.profiles_directory(str(tmp_path / "flag")) == tmp_path / "flag"
+    monkeypatch.delenv(store.ENV_VAR)
+    assert store.profiles_directory(None).name == "profiles"  # platformdirs' config dir
+
+
+def test_device_choice(tmp_path):
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
+                          directory=tmp_path)
+    store.add_calibration("alice", serial="MN2", record=_record("2026-12-02T00:00:00Z", 0.04),
+                          directory=tmp_path)
+    assert store.resolve_calibration("alice", str(tmp_path), "MN2").offset_g[0] == 0.04
+    with pytest.raises(ConfigError, match="several devices"):
+        store.resolve_calibration("alice", str(tmp_path))
+    with pytest.raises(ConfigError, match="no calibration for device 'MN9'"):
+        store.resolve_calibration("alice", str(tmp_path), "MN9")
+    with pytest.raises(ConfigError, match="1..1, not #5"):
+        store.resolve_calibration("alice@MN1#5", str(tmp_path))
+
+
+@pytest.mark.parametrize("mutate, key, message", [
+    (lambda d: d.update(colour="red"), "colour", "unknown key"),
+    (lambda d: d["devices"]["MN1"][0]["accelerometer"].update(offset_g=[0.0, 0.0]),
+     "devices.MN1[0].accelerometer.offset_g", "shape"),
+    (lambda d: d["devices"]["MN1"][0]["accelerometer"].update(offset_g=[0.0, float("nan"), 0]),
+     "devices.MN1[0].accelerometer.offset_g", "not finite"),
+    (lambda d: d["devices"]["MN1"][0]["accelerometer"].update(offset_g=[0.9, 0.0, 0.0]),
+     "offset_g", "plausible"),
+    (lambda d: d["devices"]["MN1"][0]["accelerometer"].update(
+        scale=[[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]), "scale",
+     "not positive definite"),
+    (lambda d: d["devices"]["MN1"][0]["accelerometer"].update(
+        scale=[[1.9, 0.0, 0.0], [0.0, 0.6, 0.0], [0.0, 0.0, 1.0]]), "scale",
+     "badly conditioned"),
+    (lambda d: d["devices"]["MN1"][0]["accelerometer"].update(
+        scale=[[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), "scale", "not symmetric"),
+    (lambda d: d["devices"]["MN1"][0]["gyroscope"].update(drift=1), "gyroscope.drift",
+     "unknown key"),
+    (lambda d: d["devices"]["MN1"][0].pop("gyroscope"), "gyroscope", "missing"),
+    (lambda d: d.update(schema_version=SCHEMA_VERSION + 1), "schema_version", "newer"),
+])
+def test_bad_profiles_are_errors_naming_file_and_key(mutate, key, message):
+    doc = _valid_doc()
+    parse_profile(doc, source="alice.yaml")  # the unmutated document is fine
+    mutate(doc)
+    with pytest.raises(ConfigError) as info:
+        parse_profile(doc, source="alice.yaml")
+    text = str(info.value)
+    assert text.startswith("alice.yaml: ") and key in text and message in text
+
+
+def test_damaged_file_is_a_clear_error(tmp_path):
+    (tmp_path / "alice.yaml").write_text("schema_version: 1\ndevices: {MN1: [\n")
+    with pytest.raises(ConfigError, match=r"alice.yaml: damaged profile, not valid YAML"):
+        store.resolve_calibration("alice", str(tmp_path))
+
+
+def test_a_failed_write_leaves_the_old_profile_intact(tmp_path, monkeypatch):
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
+                          directory=tmp_path)
+    before = (tmp_path / "alice.yaml").read_bytes()
+
+    def crash(*_args, **_kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(OSError):
+        store.add_calibration("alice", serial="MN1", record=_record("2026-12-03T00:00:00Z"),
+                              directory=tmp_path)
+    assert (tmp_path / "alice.yaml").read_bytes() == before
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_bad_profile_name_is_a_usage_error(tmp_path):
+    with pytest.raises(UsageError, match="profile name"):
+        store.resolve_calibration("../etc/passwd", str(tmp_path))
+
+
+def test_profile_cli_list_show_json_delete(tmp_path, capsys):
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z", 0.01),
+                          directory=tmp_path)
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-02T00:00:00Z", 0.02),
+                          directory=tmp_path)
+    assert main(["profile", "list", "--profiles-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "alice: 1 device(s), 2 calibration(s)" in out and "default (bundled)" in out
+
+    assert main(["profile", "show", "alice", "--json", "--profiles-dir", str(tmp_path)]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["accelerometer"]["offset_g"] == [0.02, -0.02, 0.03]  # the newest is used
+    assert np.array(shown["accelerometer"]["scale"]).shape == (3, 3)
+    assert shown["gyroscope"]["bias_dps"] == [0.5, -1.0, 2.0]
+    assert [r["number"] for r in shown["devices"]["MN1"]] == [1, 2]
+
+    assert main(["profile", "show", "alice", "--profiles-dir", str(tmp_path)]) == 0
+    assert "#2 2026-12-02T00:00:00Z" in capsys.readouterr().out
+
+    assert main(["profile", "delete", "alice", "--profiles-dir", str(tmp_path)]) == 0
+    assert not (tmp_path / "alice.yaml").exists()
+    assert main(["profile", "show", "alice", "--profiles-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no profile named 'alice'" in err and len(err.strip().splitlines()) == 1
+
+
+def test_written_yaml_is_the_documented_schema(tmp_path):
+    path = store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
+                                 directory=tmp_path)
+    doc = yaml.safe_load(path.read_text())
+    assert doc["schema_version"] == SCHEMA_VERSION and doc["name"] == "alice"
+    rec = doc["devices"]["MN1"][0]
+    assert set(rec["accelerometer"]) == {"offset_g", "scale"}
+    assert rec["gyroscope"] == {"bias_dps": [0.5, -1.0, 2.0]}
+    assert rec["poses"] == 9 and rec["residual_mg"] == 0.05
