@@ -6,7 +6,9 @@ delivered in clumps). The mean of ``host_rx - remote`` follows that jitter; its 
 envelope* does not: within each window of ``bin_s`` some sample travels with near-minimal
 latency. We keep the minimum of ``host_rx - remote`` per bin and fit a straight line
 (offset + drift) through the last ``history_bins`` minima, so the mapping moves only with
-real clock drift. A mapped time is never later than the moment the sample was received.
+real clock drift. When the estimate drops (an early burst made the first guess too late)
+the applied offset slews down at ``slew`` seconds per second instead of jumping, so the
+mapped times never run backwards and their spacing stays >= (1 - slew) of the device's.
 """
 
 from __future__ import annotations
@@ -19,8 +21,11 @@ import numpy as np
 class EnvelopeClock:
     """Causal remote->host clock mapping; feed it arrays, read mapped host times back."""
 
-    def __init__(self, *, bin_s: float = 1.0, history_bins: int = 60):
+    def __init__(self, *, bin_s: float = 1.0, history_bins: int = 60, slew: float = 0.5):
         self.bin_s = bin_s
+        self.slew = slew
+        self._applied: float | None = None
+        self._last_remote = 0.0
         self._bins: deque = deque(maxlen=history_bins)  # (remote_s, min offset_s)
         self._bin_start: float | None = None
         self._bin_min = (0.0, np.inf)
@@ -29,7 +34,7 @@ class EnvelopeClock:
 
     def reset(self) -> None:
         """Start over (the remote restarted, e.g. after a reconnect)."""
-        self.__init__(bin_s=self.bin_s, history_bins=self._bins.maxlen)
+        self.__init__(bin_s=self.bin_s, history_bins=self._bins.maxlen, slew=self.slew)
 
     def offset_at(self, remote_s: float) -> float:
         """Current estimate of ``host - remote`` at a remote time."""
@@ -58,9 +63,16 @@ class EnvelopeClock:
                 self._bin_start = r
             if observed < self._bin_min[1]:
                 self._bin_min = (r, observed)
-            offset = self.offset_at(r)
             # the sample cannot have been taken after it arrived
-            out[i] = r + min(offset, observed)
+            target = min(self.offset_at(r), observed)
+            applied = self._applied
+            if applied is None or target >= applied:
+                applied = target
+            else:
+                applied = max(target, applied - self.slew * max(0.0, r - self._last_remote))
+            self._applied = applied
+            self._last_remote = r
+            out[i] = r + applied
         return out
 
     def _close_bin(self, host_s: float) -> None:

@@ -75,15 +75,18 @@ class SimDriver(RecordingPlayer):
         return out
 
 
-def encode_imu_frames(imu, *, first_seq: int = 0, t0_s: Optional[float] = None) -> bytes:
-    """MotionNet sample frames for an ImuStream, quantised with the typical board scales."""
+def encode_imu_frames(imu, *, first_seq: int = 0, t_us: Optional[np.ndarray] = None) -> bytes:
+    """MotionNet sample frames for an ImuStream, quantised with the typical board scales.
+
+    ``t_us`` is the device clock of each sample (default: microseconds since the first)."""
     n = len(imu)
     acc = _quantise(imu.acc_g * _ACC_SCALE)
     gyr = _quantise(imu.gyro_dps * _GYR_SCALE)
     mag = (_quantise(imu.mag / _MAG_SCALE) if imu.mag is not None
            else np.zeros((n, 3), dtype=np.int64))
-    base = imu.t_s[0] if t0_s is None else t0_s
-    t_us = np.rint((imu.t_s - base) * 1e6).astype(np.int64) & 0xFFFFFFFF
+    if t_us is None:
+        t_us = np.rint((imu.t_s - imu.t_s[0]) * 1e6)
+    t_us = np.asarray(t_us).astype(np.int64) & 0xFFFFFFFF
     out = bytearray()
     for i in range(n):
         out += p.encode_sample(seq=(first_seq + i) & 0xFFFF, t_us=int(t_us[i]),

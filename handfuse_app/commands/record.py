@@ -55,7 +55,8 @@ def run(args) -> int:
     opened = []
     writer = None
     try:
-        for d in drivers:
+        # the IMU last: what it sends while the others connect would arrive as one stale burst
+        for d in drivers[1:] + drivers[:1]:
             d.open()
             opened.append(d)
         calibration, profile_desc = _profile(args, drivers[0])

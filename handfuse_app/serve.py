@@ -1,0 +1,207 @@
+"""``simulate --serve``: simulated devices on real local transports, to try ``record``.
+
+- MotionNet frames on a pseudo-terminal (the board answers START / STOP / INFO; frames go
+  out in Bluetooth-like bursts, the device clock runs at its own offset and drift);
+- the Kinect wrist on an LSL outlet of type Mocap (``WristRight_X/_Y/_Z/_Conf``);
+- the same Kinect frames as NDJSON on a loopback TCP server.
+The simulated session loops until Ctrl-C, SIGTERM or ``--serve-for`` seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import signal
+import socket
+import sys
+import time
+
+SIM_DEVICE_DRIFT_PPM = 40.0  # a plausible crystal error, so the clock mapping has work
+LSL_CHANNELS = ("WristRight_X", "WristRight_Y", "WristRight_Z", "WristRight_Conf")
+
+
+def add_serve_arguments(parser) -> None:
+    """Flags of ``simulate --serve`` (the simulate command owns --shape / --seed)."""
+    group = parser.add_argument_group("serving simulated devices (--serve)")
+    group.add_argument("--pty-link", metavar="PATH",
+                       help="also expose the MotionNet pty under this symlink")
+    group.add_argument("--tcp-port", type=int, default=5555, metavar="N",
+                       help="loopback port of the NDJSON Kinect bridge (0: any free port; "
+                            "default 5555)")
+    group.add_argument("--lsl-name", default="handfuse-sim-kinect", metavar="NAME",
+                       help="name of the LSL Mocap outlet")
+    group.add_argument("--no-lsl", action="store_true", help="do not publish on LSL")
+    group.add_argument("--no-tcp", action="store_true", help="no TCP bridge")
+    group.add_argument("--serve-for", type=float, metavar="S",
+                       help="stop serving after S seconds (default: until Ctrl-C)")
+    group.add_argument("--burst-ms", type=float, default=20.0, metavar="MS",
+                       help="deliver IMU frames in bursts this far apart (Bluetooth-like)")
+
+
+class _TcpBridge:
+    """A loopback NDJSON server: every connected client gets every line."""
+
+    def __init__(self, port: int):
+        self.server = socket.create_server(("127.0.0.1", port), reuse_port=False)
+        self.server.setblocking(False)
+        self.port = self.server.getsockname()[1]
+        self.clients: list[socket.socket] = []
+
+    def poll(self) -> None:
+        while True:
+            try:
+                conn, _ = self.server.accept()
+            except BlockingIOError:
+                break
+            conn.setblocking(False)
+            self.clients.append(conn)
+        if self.clients:
+            readable, _, _ = select.select(self.clients, [], [], 0)
+            for c in readable:  # clients send nothing; a read of b"" means they left
+                try:
+                    if not c.recv(4096):
+                        self._drop(c)
+                except OSError:
+                    self._drop(c)
+
+    def _drop(self, conn) -> None:
+        if conn in self.clients:
+            self.clients.remove(conn)
+        conn.close()
+
+    def send(self, data: bytes) -> None:
+        for c in list(self.clients):
+            try:
+                c.sendall(data)
+            except (BlockingIOError, OSError):
+                self._drop(c)  # a client that cannot keep up is dropped, as a bridge would
+
+    def close(self) -> None:
+        for c in self.clients:
+            c.close()
+        self.server.close()
+
+
+def _lsl_outlet(name: str):
+    import pylsl
+    info = pylsl.StreamInfo(name, "Mocap", len(LSL_CHANNELS), 30.0, "float32", name)
+    chans = info.desc().append_child("channels")
+    for label in LSL_CHANNELS:
+        ch = chans.append_child("channel")
+        ch.append_child_value("label", label)
+        ch.append_child_value("unit", "normalized" if label.endswith("Conf") else "meters")
+    return pylsl.StreamOutlet(info, chunk_size=1, max_buffered=60)
+
+
+def run_serve(args) -> int:
+    import numpy as np
+
+    from drivers.base import host_clock_s
+    from drivers.motionnet import protocol as p
+    from drivers.motionnet.pty_board import PtyBoard
+    from drivers.sim import encode_imu_frames, simulated_recording
+
+    rec = simulated_recording(shape=getattr(args, "shape", None) or "rectangle",
+                              seed=getattr(args, "seed", None) or 0)
+    imu, kin = rec.imu, rec.kinect
+    t0 = min(imu.t_s[0], kin.t_s[0] if kin is not None else imu.t_s[0])
+    length_s = max(imu.t_s[-1], kin.t_s[-1] if kin is not None else 0) - t0 + 1.0 / 30
+    board = PtyBoard(link=args.pty_link, info_frame=p.encode_info(serial="SIM00001"))
+    outlet = None if args.no_lsl else _lsl_outlet(args.lsl_name)
+    bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)
+    stopping = []
+    previous = signal.signal(signal.SIGTERM, lambda *_: stopping.append("SIGTERM"))
+    print("simulated devices ready (Ctrl-C to stop):", flush=True)
+    print(f"  motionnet+serial://{board.port}", flush=True)
+    if outlet is not None:
+        print(f"  kinect+lsl://?type=Mocap&name={args.lsl_name}", flush=True)
+    if bridge is not None:
+        print(f"  kinect+tcp://127.0.0.1:{bridge.port}", flush=True)
+    rng = np.random.default_rng(1)
+    device_base_us = int(rng.integers(0, 2**32))  # the board has been on for a while
+    start_s = host_clock_s()
+    sent_imu = sent_kin = 0  # samples sent so far (over all loops)
+    next_status_s = start_s
+    try:
+        while not stopping:
+            now = host_clock_s()
+            elapsed = now - start_s
+            if args.serve_for is not None and elapsed >= args.serve_for:
+                break
+            board.poll_commands()
+            if bridge is not None:
+                bridge.poll()
+            # IMU: every sample due by now, as one burst
+            due = _due(imu.t_s - t0, elapsed, length_s)
+            if due > sent_imu:
+                idx = np.arange(sent_imu, due)
+                loop, k = np.divmod(idx, len(imu))
+                t_rel = imu.t_s[k] - t0 + loop * length_s
+                t_us = device_base_us + np.rint(t_rel * 1e6 * (1 + SIM_DEVICE_DRIFT_PPM * 1e-6))
+                board.write(encode_imu_frames(imu.slice(k), first_seq=sent_imu, t_us=t_us))
+                sent_imu = due
+            if now >= next_status_s:
+                battery_mv = int(4100 - 2 * elapsed / 60)
+                board.write(p.encode_status(battery_mv=battery_mv, flags=0))
+                next_status_s += 1.0
+            if kin is not None:
+                due = _due(kin.t_s - t0, elapsed, length_s)
+                if due > sent_kin:
+                    _send_kinect(kin, t0, length_s, sent_kin, due, start_s, outlet, bridge)
+                    sent_kin = due
+            time.sleep(max(0.001, args.burst_ms / 1000.0))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        board.close()
+        if bridge is not None:
+            bridge.close()
+        del outlet
+    print(f"served {sent_imu} IMU frames and {sent_kin} Kinect frames", flush=True)
+    return 0
+
+
+def _due(t_rel_s, elapsed_s: float, length_s: float) -> int:
+    """How many samples of the looping recording are due after ``elapsed_s``."""
+    import numpy as np
+    loops, into = divmod(elapsed_s, length_s)
+    return int(loops) * len(t_rel_s) + int(np.searchsorted(t_rel_s, into, side="right"))
+
+
+def _send_kinect(kin, t0, length_s, first, stop, start_s, outlet, bridge) -> None:
+    import numpy as np
+    idx = np.arange(first, stop)
+    loop, k = np.divmod(idx, len(kin))
+    t_rel = kin.t_s[k] - t0 + loop * length_s
+    pos = kin.pos_m[k]
+    state = kin.state[k].astype(float)
+    if outlet is not None:
+        rows = np.column_stack([np.nan_to_num(pos), state / 2.0]).astype(np.float32)
+        for row, t in zip(rows, t_rel):
+            outlet.push_sample(row.tolist(), start_s + float(t))
+    if bridge is not None:
+        lines = []
+        for row, s, t in zip(pos, state, t_rel):
+            joint = [None if not math.isfinite(v) else round(float(v), 6) for v in row]
+            if s == 0:
+                joint = [0.0, 0.0, 0.0]
+            lines.append(json.dumps({"t": round(1000.0 + float(t), 6), "body": 0,
+                                     "joints": {"WristRight": joint + [int(s)]}}))
+        bridge.send(("\n".join(lines) + "\n").encode())
+
+
+def main(argv=None) -> int:
+    """``python -m handfuse_app.serve``: the same as ``handfuse-capture simulate --serve``."""
+    import argparse
+    parser = argparse.ArgumentParser(prog="python -m handfuse_app.serve", description=__doc__)
+    parser.add_argument("--shape", default="rectangle")
+    parser.add_argument("--seed", type=int, default=0)
+    add_serve_arguments(parser)
+    return run_serve(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
