@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import time
+from typing import Callable
+
 from drivers.base import host_clock_s
+from handfuse_app.errors import DriverError
 
 
 class Backoff:
@@ -30,3 +34,25 @@ class Backoff:
         self.wait_s = self.initial_s
         self.next_try_s = 0.0
         self.attempts = 0
+
+    def lost(self) -> None:
+        """The transport just went away: first retry after the initial wait."""
+        self.succeeded()
+        self.failed()
+
+    def attempt(self, connect: Callable[[], None], *, timeout_s: float) -> bool:
+        """Wait (at most ``timeout_s``) until a retry is due, then call ``connect``.
+
+        True when it connected; a DriverError from ``connect`` lengthens the wait."""
+        wait_s = self.seconds_until_due()
+        if wait_s > timeout_s:
+            time.sleep(timeout_s)
+            return False
+        time.sleep(wait_s)
+        try:
+            connect()
+        except DriverError:
+            self.failed()
+            return False
+        self.succeeded()
+        return True

@@ -16,7 +16,6 @@ import json
 import math
 import select
 import socket
-import time
 from typing import Optional
 
 import numpy as np
@@ -76,26 +75,16 @@ class KinectTcpDriver(Driver):
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-        self._backoff.succeeded()
-        self._backoff.failed()
+        self._backoff.lost()
         self.clock.reset()  # a restarted bridge may restart its clock
         self._last_bridge_t = -math.inf
         return self.watch.declare_lost(host_clock_s(), source=self.url.text, joint=self.joint,
                                        reason=reason)
 
     def _try_reconnect(self, timeout_s: float) -> None:
-        wait_s = self._backoff.seconds_until_due()
-        if wait_s > timeout_s:
-            time.sleep(timeout_s)
-            return
-        time.sleep(wait_s)
-        try:
-            self._connect()
-        except DriverError:
-            self._backoff.failed()
+        if not self._backoff.attempt(self._connect, timeout_s=timeout_s):
             return
         self.stats.reconnects += 1
-        self._backoff.succeeded()
         self.mark(f"reconnected to the TCP bridge {self.host}:{self.port}")
 
     # -- Driver API ------------------------------------------------------------------

@@ -121,6 +121,22 @@ class PtyBoard:
         self.bytes_dropped += len(data) - n
         return n
 
+    def write_all(self, data: bytes, *, timeout_s: float = 5.0) -> int:
+        """Send every byte (waiting while the reader catches up); returns bytes sent."""
+        import time
+        deadline = time.monotonic() + timeout_s
+        view = memoryview(data)
+        sent = 0
+        while view and self.master_fd is not None and time.monotonic() < deadline:
+            try:
+                n = os.write(self.master_fd, view)
+            except BlockingIOError:
+                time.sleep(0.001)
+                continue
+            sent += n
+            view = view[n:]
+        return sent
+
     def close(self) -> None:
         self.vanish()
 

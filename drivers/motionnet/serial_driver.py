@@ -9,7 +9,6 @@ URL parameters: ``baud`` (115200), ``reconnect`` (1; 0 makes a lost port a Drive
 
 from __future__ import annotations
 
-import time
 from typing import Optional
 
 from drivers.backoff import Backoff
@@ -82,19 +81,10 @@ class MotionNetSerialDriver(Driver):
             raise DriverError(f"serial port {self.port} lost: {exc}") from exc
         self._lost_at_s = now
         self.mark(f"disconnected: serial port {self.port} lost ({exc})", now)
-        self._backoff.succeeded()
-        self._backoff.failed()
+        self._backoff.lost()
 
     def _try_reconnect(self, timeout_s: float) -> None:
-        wait_s = self._backoff.seconds_until_due()
-        if wait_s > timeout_s:
-            time.sleep(timeout_s)
-            return
-        time.sleep(wait_s)
-        try:
-            self._connect()
-        except DriverError:
-            self._backoff.failed()
+        if not self._backoff.attempt(self._connect, timeout_s=timeout_s):
             return
         now = host_clock_s()
         gap_s = now - (self._lost_at_s or now)
@@ -102,7 +92,6 @@ class MotionNetSerialDriver(Driver):
         self.decoder.new_epoch()
         self.mark(f"reconnected: serial port {self.port} after {gap_s:.3f} s gap", now)
         self._lost_at_s = None
-        self._backoff.succeeded()
 
     # -- Driver API ------------------------------------------------------------------
     def read(self, *, timeout_s: float = 0.1) -> Optional[Batch]:

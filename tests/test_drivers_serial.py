@@ -1,0 +1,197 @@
+"""motionnet+serial:// on a real pseudo-terminal: pyserial opens it like any port.
+
+Faults: garbage, flipped bytes, truncated and dropped frames, t_us wrap, the port
+vanishing and coming back under the same name.
+"""
+
+import random
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from drivers.base import DriverUrl
+from drivers.motionnet import protocol as p
+from drivers.motionnet.pty_board import PtyBoard
+from drivers.motionnet.serial_driver import MotionNetSerialDriver
+from handfuse_app.errors import DriverError
+
+
+def _frame(i, t_us=None):
+    return p.encode_sample(seq=i & 0xFFFF, t_us=(i * 5000 if t_us is None else t_us) & 0xFFFFFFFF,
+                           acc=(8192, -4096, i % 1000), gyr=(655, 0, -655), mag=(1, 2, 3))
+
+
+@pytest.fixture
+def board(tmp_path):
+    b = PtyBoard(link=str(tmp_path / "rfcomm0"), info_frame=p.encode_info(serial="MN000042"))
+    yield b
+    b.close()
+
+
+class _Feeder:
+    """Answers the host's commands and sends ``data`` once START arrived."""
+
+    def __init__(self, board, data):
+        self.board, self.data = board, data
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        deadline = time.monotonic() + 10
+        while not self.board.streaming and time.monotonic() < deadline:
+            self.board.poll_commands()
+            time.sleep(0.002)
+        for k in range(0, len(self.data), 2048):
+            self.board.write_all(self.data[k:k + 2048])
+
+
+def _open(board, query=""):
+    d = MotionNetSerialDriver(DriverUrl.parse(f"motionnet+serial://{board.port}{query}"))
+    d.open()
+    return d
+
+
+def _collect(driver, n, *, timeout_s=10.0, feeder=None):
+    """Read until ``n`` samples, the feeder is done and the port quiet, or the deadline
+    (a bound on failure, not a timing test)."""
+    out = []
+    deadline = time.monotonic() + timeout_s
+    quiet = 0
+    while sum(len(b) for b in out) < n and time.monotonic() < deadline:
+        b = driver.read(timeout_s=0.05)
+        if b is not None:
+            out.append(b)
+            quiet = 0
+        elif feeder is not None and not feeder.thread.is_alive():
+            quiet += 1
+            if quiet >= 6:
+                break
+    if not out:
+        return None, np.zeros(0, int)
+    seq = np.concatenate([b.seq for b in out])
+    return out, seq
+
+
+def test_clean_stream_is_decoded_with_info_scales(board):
+    feeder = _Feeder(board, b"".join(_frame(i) for i in range(400)))
+    d = _open(board)
+    batches, seq = _collect(d, 400)
+    d.close()
+    feeder.thread.join(5)
+    board.poll_commands()
+    assert board.commands[:2] == ["INFO", "START"] and board.commands[-1] == "STOP"
+    assert seq.tolist() == list(range(400))
+    acc = np.concatenate([b.acc_g for b in batches])
+    gyr = np.concatenate([b.gyro_dps for b in batches])
+    np.testing.assert_allclose(acc[0], [1.0, -0.5, 0.0])
+    np.testing.assert_allclose(gyr[0], [10.0, 0.0, -10.0])
+    t = np.concatenate([b.t_s for b in batches])
+    assert np.all(np.diff(t) > 0)
+    assert d.info["serial"] == "MN000042" and d.info["rate_hz"] == "200"
+    assert d.stats.crc_failures == 0 and d.stats.dropped_frames == 0
+
+
+def test_garbage_truncation_and_drops_are_survived_and_counted(board):
+    rng = random.Random(3)
+    data = b""
+    skipped = {50, 51, 52, 300}  # never sent: 2 gaps, 4 frames dropped
+    truncated = {100, 200}  # cut short: 2 more gaps of 1
+    for i in range(500):
+        if i in skipped:
+            continue
+        frame = _frame(i)
+        data += bytes(rng.randrange(256) for _ in range(rng.randrange(0, 12)))
+        data += frame[:20] if i in truncated else frame
+    feeder = _Feeder(board, data)
+    d = _open(board)
+    _, seq = _collect(d, 500 - 6, feeder=feeder)
+    d.close()
+    assert seq.tolist() == [i for i in range(500) if i not in skipped | truncated]
+    assert d.stats.dropped_frames == 6
+    assert d.stats.seq_gaps == 4
+
+
+def test_flipped_bytes_never_give_a_corrupted_sample(board):
+    rng = random.Random(11)
+    data = bytearray(b"".join(_frame(i) for i in range(3000)))
+    for k in range(len(data)):
+        if rng.random() < 0.01:
+            data[k] ^= rng.randrange(1, 256)
+    feeder = _Feeder(board, bytes(data))
+    d = _open(board)
+    batches, seq = _collect(d, 3000, feeder=feeder)
+    d.close()
+    acc = np.concatenate([b.acc_g for b in batches])
+    expected = np.column_stack([np.full(seq.size, 1.0), np.full(seq.size, -0.5),
+                                (seq % 1000) / 8192.0])
+    np.testing.assert_array_equal(acc, expected)
+    assert 2000 < seq.size < 3000
+    assert d.stats.crc_failures > 300
+    assert d.stats.dropped_frames == 3000 - seq.size - (2999 - seq[-1])
+
+
+def test_device_clock_wrap_keeps_host_time_increasing(board):
+    start = 2**32 - 100 * 5000
+    data = b"".join(_frame(i, t_us=start + i * 5000) for i in range(300))
+    _Feeder(board, data)
+    d = _open(board)
+    batches, seq = _collect(d, 300)
+    d.close()
+    t = np.concatenate([b.t_s for b in batches])
+    assert seq.size == 300
+    assert np.all(np.diff(t) > 0)
+    # device spacing is 5 ms across the wrap; the mapping keeps it (slew bound 0.5)
+    assert np.diff(t).min() >= 0.0025 - 1e-9
+
+
+def test_port_vanishing_reconnects_and_marks_the_gap(board):
+    stop = threading.Event()
+
+    def stream():
+        i = 0
+        while not stop.is_set():
+            board.poll_commands()
+            if board.streaming:
+                board.write(_frame(i))
+                i += 1
+            time.sleep(0.002)
+
+    th = threading.Thread(target=stream, daemon=True)
+    th.start()
+    d = _open(board)
+    try:
+        _, seq1 = _collect(d, 50)
+        board.vanish()
+        deadline = time.monotonic() + 5
+        while not any("disconnected" in e.text for e in d._events) and time.monotonic() < deadline:
+            d.read(timeout_s=0.05)
+        board.reappear()
+        _, seq2 = _collect(d, 50)
+    finally:
+        stop.set()
+        th.join(5)
+        d.close()
+    events = [e.text for e in d.drain_events()]
+    assert seq1.size >= 50 and seq2.size >= 50
+    assert any(e.startswith("disconnected") for e in events)
+    assert any(e.startswith("reconnected") and "gap" in e for e in events)
+    assert d.stats.reconnects == 1
+    assert board.commands.count("START") == 2  # the board was restarted after reconnecting
+
+
+def test_reconnect_disabled_makes_a_lost_port_an_error(board):
+    d = _open(board, "?reconnect=0&open_timeout_s=0")
+    board.vanish()
+    with pytest.raises(DriverError, match="lost"):
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            d.read(timeout_s=0.05)
+    d.close()
+
+
+def test_missing_port_is_a_driver_error(tmp_path):
+    d = MotionNetSerialDriver(DriverUrl.parse(f"motionnet+serial://{tmp_path}/nope"))
+    with pytest.raises(DriverError, match="cannot open serial port"):
+        d.open()
