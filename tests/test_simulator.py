@@ -273,3 +273,16 @@ def test_truth_csv_errors_name_the_file(tmp_path):
         read_truth_csv(tmp_path / "nope.csv")
     with pytest.raises(DataError, match="neither imu.csv nor kinect.csv"):
         load_session_dir(tmp_path)
+
+
+def test_kinect_drift_is_slow_and_of_the_configured_size():
+    rec = simulate_session(seed=13, duration_s=300.0, kinect_noise_m=0.0, kinect_jitter_s=0.0,
+                           kinect_outlier_rate_hz=0.0, kinect_drift_m=0.01)
+    k = rec.kinect
+    truth = np.column_stack([np.interp(k.t_s - 0.05, rec.truth.t_s, rec.truth.pos_m[:, i])
+                             for i in range(3)])
+    drift = k.pos_m - truth
+    rms = np.sqrt(np.mean(np.sum(drift ** 2, axis=1)))
+    assert 0.006 < rms < 0.014  # kinect_drift_m is the RMS length of the 3-D error
+    # slow: it hardly changes from one frame to the next
+    assert np.abs(np.diff(drift, axis=0)).max() < 0.001

@@ -75,7 +75,7 @@ class KinectModel:
     latency_s: float = 0.05
     noise_m: float = 0.004
     depth_noise_factor: float = 1.5  # depth (z) is the noisiest Kinect axis
-    drift_m: float = 0.01  # RMS per axis of the slow systematic joint error
+    drift_m: float = 0.01  # RMS length of the slow systematic joint error (3-D)
     drift_period_s: tuple = (3.0, 20.0)
     jitter_s: float = 0.004
     inferred_edge_s: float = 0.15
@@ -85,7 +85,7 @@ class KinectModel:
 
 
 def _drift(rng, t_s: np.ndarray, *, rms_m: float, period_s: tuple) -> np.ndarray:
-    """Smooth random error per axis: a sum of slow sines scaled to the wanted RMS."""
+    """Smooth random 3-D error, a sum of slow sines per axis; RMS length rms_m."""
     out = np.zeros((t_s.shape[0], 3))
     if rms_m <= 0:
         return out
@@ -93,7 +93,7 @@ def _drift(rng, t_s: np.ndarray, *, rms_m: float, period_s: tuple) -> np.ndarray
         amps = rng.uniform(0.5, 1.0, size=4)
         omegas = 2.0 * np.pi / rng.uniform(*period_s, size=4)
         phases = rng.uniform(0.0, 2.0 * np.pi, size=4)
-        amps *= rms_m / np.sqrt(np.sum(amps ** 2) / 2.0)
+        amps *= rms_m / np.sqrt(3.0 * np.sum(amps ** 2) / 2.0)
         out[:, axis] = np.sin(np.outer(t_s, omegas) + phases) @ amps
     return out
 

@@ -1,0 +1,80 @@
+"""`handfuse-capture evaluate`: accuracy of a trajectory against simulator ground truth."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from handfuse_app.errors import UsageError
+
+HELP = "compare a trajectory with ground truth: RMSE and bounding-box error vs Kinect-only"
+
+_LABELS = {"fused": "fused", "kinect_hold": "kinect hold", "kinect_cubic": "kinect cubic"}
+_ROWS = (("all", "RMSE all"), ("pen_down", "RMSE pen down"), ("outage", "RMSE in outages"))
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("trajectory", metavar="TRAJECTORY", help="trajectory.csv from fuse")
+    parser.add_argument("truth", metavar="TRUTH",
+                        help="truth.csv, or a simulated session directory (its kinect.csv is "
+                             "then used for the baselines)")
+    parser.add_argument("--kinect", metavar="CSV", help="kinect.csv for the Kinect-only baselines")
+    parser.add_argument("--json", action="store_true", help="machine-readable output")
+
+
+def _cm(value) -> str:
+    return "-" if value is None else f"{value * 100:.2f}"
+
+
+def _ratio(value) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
+def format_table(result: dict) -> str:
+    """The readable report: lengths in cm, ratios fused / baseline."""
+    methods = result["methods"]
+    names = [n for n in ("fused", "kinect_hold", "kinect_cubic") if n in methods]
+    bases = [n for n in names if n != "fused"]
+    head = f"{'':22}" + "".join(f"{_LABELS[n]:>14}" for n in names) + \
+        "".join(f"{'fused/' + _LABELS[n].split()[1]:>14}" for n in bases)
+    lines = [f"{result['n_samples']} samples, {result['t_start_s']:.2f}-{result['t_end_s']:.2f} s, "
+             f"{result['n_pen_down']} pen down, {result['n_outage']} in "
+             f"{len(result['outages_s'])} Kinect outage(s)", head]
+    for key, label in _ROWS:
+        lines.append(f"{label + ' (cm)':22}"
+                     + "".join(f"{_cm(methods[n]['rmse_m'][key]):>14}" for n in names)
+                     + "".join(f"{_ratio(result['ratios'][b][key]):>14}" for b in bases))
+    for axis in range(2):
+        lines.append(f"{'box axis ' + str(axis + 1) + ' error (cm)':22}"
+                     + "".join(f"{_cm(methods[n]['bbox_error_m'][axis]):>14}" for n in names))
+    true = result["extent_true_m"]
+    lines.append(f"{'box (cm)':22}" + "".join(
+        f"{_cm(methods[n]['extent_m'][0]) + ' x ' + _cm(methods[n]['extent_m'][1]):>14}"
+        for n in names) + f"   true {_cm(true[0])} x {_cm(true[1])}")
+    if result["pen_f1"] is not None:
+        lines.append(f"pen-down F1: {result['pen_f1']:.3f}")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from handfuse_app.interchange import read_kinect_csv, read_trajectory_csv
+    from handfuse_app.metrics import evaluate
+    from handfuse_app.simulator import read_truth_csv
+
+    truth_path = Path(args.truth)
+    kinect_path = Path(args.kinect) if args.kinect else None
+    if truth_path.is_dir():
+        if not (truth_path / "truth.csv").exists():
+            raise UsageError(f"TRUTH {truth_path}: the directory has no truth.csv")
+        if kinect_path is None and (truth_path / "kinect.csv").exists():
+            kinect_path = truth_path / "kinect.csv"
+        truth_path = truth_path / "truth.csv"
+    trajectory = read_trajectory_csv(args.trajectory)
+    truth = read_truth_csv(truth_path)
+    kinect = read_kinect_csv(kinect_path) if kinect_path is not None else None
+    result = evaluate(trajectory=trajectory, truth=truth, kinect=kinect)
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(format_table(result))
+    return 0

@@ -1,0 +1,133 @@
+"""`handfuse-capture simulate` and `evaluate` as a user runs them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from handfuse_app.cli import main
+from handfuse_app.interchange import write_trajectory_csv
+from handfuse_app.samples import Trajectory
+from handfuse_app.simulator import load_session_dir
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "session"
+    assert main(["simulate", "--shape", "rectangle", "--seed", "4", "--outages", "1",
+                 "--out", str(out)]) == 0
+    return out
+
+
+def _traj_with_offset(session, tmp_path, offset_m):
+    truth = load_session_dir(session).truth
+    path = tmp_path / "trajectory.csv"
+    write_trajectory_csv(path, Trajectory(truth.t_s, truth.pos_m + offset_m, pen=truth.pen_down))
+    return path
+
+
+def test_simulate_writes_the_session_and_says_so(session, capsys):
+    rec = load_session_dir(session)
+    assert rec.meta["shape"] == "rectangle" and rec.meta["seed"] == 4
+    assert len(rec.meta["outages_s"]) == 1
+    assert (rec.kinect.state == 0).sum() >= 28
+    out2 = session.parent / "again"
+    assert main(["simulate", "--shape", "star", "--no-imu-errors", "--latency-ms", "80",
+                 "--duration-s", "20", "--out", str(out2)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("wrote ") and "star" in lines[1] and "ideal IMU" in lines[1]
+    meta = json.loads((out2 / "meta.json").read_text())
+    assert meta["kinect_latency_s"] == pytest.approx(0.08) and meta["duration_s"] == 20.0
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["simulate", "--shape", "circle", "--out", "x"], "--shape"),
+    (["simulate", "--seed", "abc", "--out", "x"], "--seed"),
+    (["simulate", "--duration-s", "-3", "--out", "x"], "--duration-s"),
+    (["simulate", "--outages", "-1", "--out", "x"], "--outages"),
+    (["simulate", "--outages", "30", "--outage-s", "1", "--out", "x"], "--outages"),
+    (["simulate"], "--out"),
+    (["evaluate", "nope.csv"], "TRUTH"),
+])
+def test_bad_flags_exit_2_with_one_line(argv, needle, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "handfuse_app", *argv], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    err = done.stderr.strip()
+    assert done.returncode == 2
+    assert len(err.splitlines()) == 1 and needle in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_simulate_refuses_to_overwrite(session, capsys):
+    assert main(["simulate", "--out", str(session)]) == 2
+    assert "refusing to overwrite" in capsys.readouterr().err
+
+
+def test_simulate_serve_is_clear_when_unavailable(capsys, monkeypatch):
+    from handfuse_app.commands import simulate
+
+    monkeypatch.setattr(simulate, "_serve_module", lambda: None)
+    assert main(["simulate", "--serve"]) == 2
+    assert "not available" in capsys.readouterr().err
+
+
+def test_simulate_serve_dispatches_to_the_serve_module(capsys, monkeypatch):
+    from handfuse_app.commands import simulate
+
+    calls = []
+
+    class FakeServe:
+        @staticmethod
+        def add_serve_arguments(parser):
+            parser.add_argument("--serve-for", type=float)
+
+        @staticmethod
+        def run_serve(args):
+            calls.append((args.shape, args.seed, args.serve_for))
+            return 0
+
+    monkeypatch.setattr(simulate, "_serve_module", lambda: FakeServe)
+    assert main(["simulate", "--serve", "--shape", "star", "--seed", "3",
+                 "--serve-for", "0.5"]) == 0
+    assert calls == [("star", 3, 0.5)]
+
+
+def test_evaluate_a_session_dir_prints_the_table(session, tmp_path, capsys):
+    traj = _traj_with_offset(session, tmp_path, np.array([0.0, 0.0, 0.02]))
+    assert main(["evaluate", str(traj), str(session)]) == 0
+    out = capsys.readouterr().out
+    assert "RMSE all (cm)" in out and "kinect hold" in out and "fused/hold" in out
+    row = next(line for line in out.splitlines() if line.startswith("RMSE all"))
+    assert row.split()[3] == "2.00"  # the fused column: a 2 cm offset everywhere
+    assert "pen-down F1: 1.000" in out
+
+
+def test_evaluate_json_and_explicit_kinect(session, tmp_path, capsys):
+    traj = _traj_with_offset(session, tmp_path, np.array([0.01, 0.0, 0.0]))
+    assert main(["evaluate", str(traj), str(session / "truth.csv"), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["methods"]["fused"]["rmse_m"]["all"] == pytest.approx(0.01, abs=1e-6)
+    assert set(result["methods"]) == {"fused"}  # no kinect.csv given, no baselines
+    assert main(["evaluate", str(traj), str(session / "truth.csv"), "--json",
+                 "--kinect", str(session / "kinect.csv")]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result["methods"]) == {"fused", "kinect_hold", "kinect_cubic"}
+    assert result["n_outage"] > 150  # the 1-s outage at 200 Hz
+    hold = result["methods"]["kinect_hold"]["rmse_m"]
+    assert hold["outage"] > hold["all"] > 0.005  # holding is worst while the Kinect is out
+    assert result["ratios"]["kinect_hold"]["all"] == pytest.approx(0.01 / hold["all"], rel=1e-3)
+
+
+def test_evaluate_bad_inputs_exit_2(session, tmp_path, capsys):
+    traj = _traj_with_offset(session, tmp_path, np.zeros(3))
+    assert main(["evaluate", str(traj), str(tmp_path)]) == 2
+    assert "no truth.csv" in capsys.readouterr().err
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x,y\n0,1,2\n")
+    assert main(["evaluate", str(bad), str(session)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.csv" in err and "missing column" in err
