@@ -56,26 +56,19 @@ def _read_table(path: Path, *, rate_hz: float) -> ImuStream:
 
 def _read_any(path: Path, *, rate_hz: float) -> tuple[ImuStream, str | None, bool]:
     """(stream, board serial if known, whether it was a table without times)."""
-    if not path.is_file():
-        raise DataError(f"{path}: no such file")
-    with open(path, "rb") as handle:
-        head = handle.read(4096)
-    if path.suffix.lower() == ".csv" and b"acc_x" in head.split(b"\n", 1)[0]:
-        return _read_table(path, rate_hz=rate_hz), None, True
-    try:
-        from handfuse_app.inputs import load_recording_path
-    except ImportError:  # the loader of every input kind may not be built yet
-        load_recording_path = None
-    if load_recording_path is not None:
-        recording = load_recording_path(path)
-    elif path.suffix.lower() == ".csv":
+    if not path.exists():
+        raise DataError(f"{path}: no such file or directory")
+    if path.suffix.lower() == ".csv":
+        with open(path, "rb") as handle:
+            head = handle.read(4096)
+        if b"acc_x" in head:
+            return _read_table(path, rate_hz=rate_hz), None, True
         from handfuse_app.interchange import read_imu_csv
 
         return read_imu_csv(path), None, False
-    else:
-        from handfuse_app.session_xdf import read_session
+    from handfuse_app.inputs import load_recording_path
 
-        recording = read_session(path)
+    recording = load_recording_path(path)  # a session file or directory
     if recording.imu is None:
         raise DataError(f"{path}: has no IMU stream to calibrate from")
     serial = None

@@ -1,0 +1,142 @@
+"""`calibrate --from`: simulated sessions with known errors, and imucal's real session."""
+
+import io
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from handfuse_app.calibration.fit import rms_norm_error_mg
+from handfuse_app.calibration.simulate import (nine_pose_ups, random_sensor_errors,
+                                               simulate_session)
+from handfuse_app.calibration.static import find_static_segments
+from handfuse_app.cli import main
+from handfuse_app.interchange import write_imu_csv
+from profiles import store
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+IMUCAL = DATA / "imucal"
+needs_imucal = pytest.mark.skipif(not (IMUCAL / "annotated_session.csv").is_file(),
+                                  reason=f"real imucal data not found at {IMUCAL}")
+# imucal's session: a BMI160-class board, +-16 g (2048 counts/g), +-2000 deg/s (16.4 per deg/s).
+IMUCAL_GYRO_LSB_PER_DPS = 16.4
+
+
+def _typing(monkeypatch, text):
+    monkeypatch.setattr(sys, "stdin", io.StringIO(text))
+
+
+def _session_csv(tmp_path, seed, **kwargs):
+    truth = random_sensor_errors(np.random.default_rng(seed))
+    imu = simulate_session(errors=truth, ups=nine_pose_ups(extra=0, **kwargs), seed=seed,
+                           hold_s=4.0)
+    path = tmp_path / f"imu_{seed}.csv"
+    write_imu_csv(path, imu)
+    return truth, path
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_from_simulated_session_recovers_the_truth(tmp_path, capsys, seed):
+    truth, path = _session_csv(tmp_path, seed)
+    code = main(["calibrate", "--from", str(path), "--profile", "sim", "--serial", "SIM1",
+                 "--profiles-dir", str(tmp_path / "p"), "--yes"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "9 distinct pose(s)" in out and "Frosio 9-parameter" in out
+    cal = store.resolve_calibration("sim", str(tmp_path / "p"), "SIM1")
+    assert np.max(np.abs(cal.offset_g - truth.offset_g)) < 0.001
+    assert np.max(np.abs(cal.scale - truth.scale)) < 0.001
+    assert np.max(np.abs(cal.gyro_bias_dps - truth.gyro_bias_dps)) < 0.05
+
+    # The saved profile brings an unseen static recording of the same board to 1 g.
+    check = simulate_session(errors=truth, ups=list(np.random.default_rng(seed).normal(
+        size=(10, 3))), seed=seed + 100, hold_s=3.0)
+    segments = find_static_segments(check)
+    means = np.array([cal.apply_acc(check.acc_g[s.start:s.stop]).mean(axis=0)
+                      for s in segments])
+    assert len(segments) == 10 and rms_norm_error_mg(means) < 2.0
+
+
+def test_a_repeated_pose_in_a_recording_counts_once(tmp_path, capsys):
+    _, path = _session_csv(tmp_path, 13, repeat=5)
+    code = main(["calibrate", "--from", str(path), "--profile", "sim",
+                 "--profiles-dir", str(tmp_path / "p"), "--yes"])
+    out = capsys.readouterr().out
+    assert code == 0 and "10 static segment(s), 1 dropped as repeats" in out
+
+
+def test_declining_to_save_saves_nothing(tmp_path, capsys, monkeypatch):
+    _, path = _session_csv(tmp_path, 14)
+    _typing(monkeypatch, "n\n")
+    code = main(["calibrate", "--from", str(path), "--profile", "sim",
+                 "--profiles-dir", str(tmp_path / "p")])
+    assert code == 1 and "Nothing saved." in capsys.readouterr().out
+    assert not (tmp_path / "p" / "sim.yaml").exists()
+
+
+def test_missing_file_is_a_one_line_error(tmp_path, capsys):
+    code = main(["calibrate", "--from", str(tmp_path / "nope.csv"), "--profile", "x",
+                 "--profiles-dir", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and "nope.csv" in err and len(err.strip().splitlines()) == 1
+
+
+def _ferraris_comparable(cal_json, *, acc_lsb_per_g):
+    """imucal's Ferraris model, acc_ms2 = R^-1 K^-1 (counts - b), as per-axis offset in g and
+    per-axis scale on readings in g (v = counts / lsb): a_g = (lsb / grav) R^-1 K^-1 (v - b/lsb),
+    with imucal's grav = 9.81 m/s^2."""
+    k = np.array(cal_json["K_a"])
+    r = np.array(cal_json["R_a"])
+    matrix = acc_lsb_per_g / 9.81 * np.linalg.inv(r) @ np.linalg.inv(k)
+    return np.array(cal_json["b_a"]) / acc_lsb_per_g, np.diag(matrix)
+
+
+@needs_imucal
+def test_imucal_session_offers_and_matches_the_six_parameter_fit(tmp_path, capsys,
+                                                                 monkeypatch):
+    _typing(monkeypatch, "y\ny\n")
+    code = main(["calibrate", "--from", str(IMUCAL / "annotated_session.csv"),
+                 "--profile", "imucal", "--profiles-dir", str(tmp_path),
+                 "--gyro-lsb-per-dps", str(IMUCAL_GYRO_LSB_PER_DPS)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "raw counts" in out and "assuming 2048 counts per g" in out
+    assert "6 poses cannot determine the full" in out and "six-parameter" in out
+    cal = store.resolve_calibration("imucal", str(tmp_path))
+    ferraris = json.loads((IMUCAL / "example_cal.json").read_text())
+    offset_g, scale = _ferraris_comparable(ferraris, acc_lsb_per_g=2048.0)
+    # Tolerances: both fit the same six poses, but imucal averages its hand-labelled regions
+    # while we average automatically found static segments (0.25 s trimmed at each end), and
+    # Ferraris takes each axis from the +/- pose difference, neglecting the 2-3 % off-axis
+    # components of the readings that our |S (v - O)| = 1 g fit includes. Both effects are
+    # second order in the misalignment: ~0.5 mg in offset, ~5e-4 in scale; we allow twice.
+    np.testing.assert_allclose(cal.offset_g, offset_g, atol=0.001)  # 1 mg
+    np.testing.assert_allclose(np.diag(cal.scale), scale, atol=0.001)
+    assert np.count_nonzero(cal.scale - np.diag(np.diag(cal.scale))) == 0
+    # Gyro bias: both are means over the static poses; 0.01 deg/s = 0.16 counts.
+    bias_dps = np.array(ferraris["b_g"]) / IMUCAL_GYRO_LSB_PER_DPS
+    np.testing.assert_allclose(cal.gyro_bias_dps, bias_dps, atol=0.01)
+    # The uncalibrated readings are much further from imucal's answer than our fit is.
+    assert np.max(np.abs(offset_g)) > 0.01 and np.max(np.abs(scale - 1.0)) > 0.01
+
+
+@needs_imucal
+def test_imucal_session_without_gyro_units_still_calibrates_the_accelerometer(tmp_path,
+                                                                             capsys,
+                                                                             monkeypatch):
+    _typing(monkeypatch, "y\ny\n")
+    code = main(["calibrate", "--from", str(IMUCAL / "annotated_session.csv"),
+                 "--profile", "imucal", "--profiles-dir", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0 and "gyroscope in raw counts of unknown sensitivity" in out
+    assert store.resolve_calibration("imucal", str(tmp_path)).gyro_bias_dps.tolist() == [0, 0, 0]
+
+
+@needs_imucal
+def test_imucal_session_refused_for_the_nine_parameter_model(tmp_path, capsys):
+    code = main(["calibrate", "--from", str(IMUCAL / "annotated_session.csv"),
+                 "--profile", "imucal", "--profiles-dir", str(tmp_path), "--model", "frosio9"])
+    err = capsys.readouterr().err
+    assert code == 2 and "found 6 distinct static pose(s)" in err and "at least 9" in err
