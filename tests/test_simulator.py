@@ -286,3 +286,13 @@ def test_kinect_drift_is_slow_and_of_the_configured_size():
     assert 0.006 < rms < 0.014  # kinect_drift_m is the RMS length of the 3-D error
     # slow: it hardly changes from one frame to the next
     assert np.abs(np.diff(drift, axis=0)).max() < 0.001
+
+
+def test_ahrs_madgwick_follows_the_true_orientation():
+    # an independent oracle for the frame conventions: ahrs' q is body -> earth, z up
+    ahrs = pytest.importorskip("ahrs")
+    rec = simulate_session(shape="words", seed=3, imu_errors=False)
+    filt = ahrs.filters.Madgwick(gyr=np.deg2rad(rec.imu.gyro_dps), acc=rec.imu.acc_g * 9.80665,
+                                 frequency=200.0, q0=rec.truth.quat[0], gain=0.01)
+    dot = np.clip(np.abs(np.sum(filt.Q * rec.truth.quat, axis=1)), 0.0, 1.0)
+    assert np.rad2deg(2 * np.arccos(dot)).max() < 2.0
