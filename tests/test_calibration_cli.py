@@ -76,6 +76,20 @@ def test_declining_to_save_saves_nothing(tmp_path, capsys, monkeypatch):
     assert not (tmp_path / "p" / "sim.yaml").exists()
 
 
+def test_from_a_recorded_session_files_it_under_the_boards_serial(tmp_path, capsys):
+    session = tmp_path / "cal.xdf"
+    assert main(["record", "--imu", "sim://nine-pose?seed=8&extra=0&speed=50",
+                 "--out", str(session)]) == 0
+    capsys.readouterr()
+    code = main(["calibrate", "--from", str(session), "--profile", "rec", "--yes",
+                 "--profiles-dir", str(tmp_path / "p")])
+    assert code == 0, capsys.readouterr().out
+    cal = store.resolve_calibration("rec", str(tmp_path / "p"), "SIM9P008")
+    truth = random_sensor_errors(np.random.default_rng(8))
+    assert np.max(np.abs(cal.offset_g - truth.offset_g)) < 0.001
+    assert np.max(np.abs(cal.scale - truth.scale)) < 0.001
+
+
 def test_missing_file_is_a_one_line_error(tmp_path, capsys):
     code = main(["calibrate", "--from", str(tmp_path / "nope.csv"), "--profile", "x",
                  "--profiles-dir", str(tmp_path)])

@@ -137,3 +137,17 @@ def test_describe_up_in_plain_words():
     assert describe_up([0, 0, 1]) == "face up"
     assert describe_up([0, -1, 0.02]) == "bottom end up"
     assert describe_up([0.7, 0, 0.72]).startswith("face up, tilted 44 deg toward right edge")
+
+
+def test_static_poses_cut_back_to_back_are_two_segments():
+    # As in imucal's annotated session: the moves between poses were cut out.
+    rng = np.random.default_rng(8)
+    n = 600
+    acc = np.vstack([np.tile([0.0, 0.0, 1.0], (n, 1)), np.tile([1.0, 0.0, 0.0], (n, 1))])
+    acc = acc + rng.normal(0.0, 0.003, acc.shape)
+    from handfuse_app.samples import ImuStream
+
+    imu = ImuStream(np.arange(2 * n) / 200.0, acc, rng.normal(0.0, 0.1, acc.shape))
+    segments = find_static_segments(imu)
+    assert [(s.start, s.stop) for s in segments] == [(50, 550), (650, 1150)]
+    np.testing.assert_allclose(segments[1].acc_mean_g, [1.0, 0.0, 0.0], atol=0.001)

@@ -171,3 +171,13 @@ def test_written_yaml_is_the_documented_schema(tmp_path):
     assert set(rec["accelerometer"]) == {"offset_g", "scale"}
     assert rec["gyroscope"] == {"bias_dps": [0.5, -1.0, 2.0]}
     assert rec["poses"] == 9 and rec["residual_mg"] == 0.05
+
+
+def test_list_marks_a_damaged_profile_and_shows_the_rest(tmp_path, capsys):
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
+                          directory=tmp_path)
+    (tmp_path / "zed.yaml").write_text("schema_version: 99\ndevices: {}\n")
+    assert main(["profile", "list", "--profiles-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "alice: 1 device(s)" in out
+    assert "zed: DAMAGED" in out and "zed.yaml: schema_version: is 99, newer" in out

@@ -152,10 +152,13 @@ def _env(tmp_path):
     return env
 
 
-def test_pty_user_completes_the_wizard_and_saves(tmp_path):
-    url = "sim://nine-pose?seed=5&repeat=3&speed=40"
-    term = _Terminal(["calibrate", "--device", url, "--profile", "alice",
+def _calibrate(tmp_path, url, profile):
+    return _Terminal(["calibrate", "--device", url, "--profile", profile,
                       "--profiles-dir", str(tmp_path)], env=_env(tmp_path))
+
+
+def test_pty_user_completes_the_wizard_and_saves(tmp_path):
+    term = _calibrate(tmp_path, "sim://nine-pose?seed=5&repeat=3&speed=40", "alice")
     term.expect("Pose 1 of 9: Lay the sensor flat")
     term.expect("Refused: this pose")
     screen = term.expect("Save this calibration to profile 'alice' for device 'SIM9P005'?")
@@ -172,9 +175,7 @@ def test_pty_user_completes_the_wizard_and_saves(tmp_path):
 
 
 def test_pty_user_redoes_a_pose_then_quits_and_nothing_is_saved(tmp_path):
-    url = "sim://nine-pose?seed=6&speed=10"
-    term = _Terminal(["calibrate", "--device", url, "--profile", "bob",
-                      "--profiles-dir", str(tmp_path)], env=_env(tmp_path))
+    term = _calibrate(tmp_path, "sim://nine-pose?seed=6&speed=10", "bob")
     term.expect("Pose 2 captured")
     term.type("r")
     term.expect("discarded; take it again.")

@@ -40,8 +40,14 @@ def run(args) -> int:
 def _list(store, directory) -> int:
     entries = store.list_profiles(directory)
     print(f"profiles in {directory}" + ("" if directory.is_dir() else " (none yet)"))
+    from handfuse_app.errors import ConfigError
+
     for entry in entries:
-        profile = store.read_profile_file(entry.path, expected_name=entry.name)
+        try:
+            profile = store.read_profile_file(entry.path, expected_name=entry.name)
+        except ConfigError as exc:  # list the others; `show` gives the error in full
+            print(f"  {entry.name}: DAMAGED ({exc})")
+            continue
         records = [r for rs in profile.devices.values() for r in rs]
         newest = max((r.date for r in records), default="-")
         tag = " (bundled)" if entry.bundled else ""
