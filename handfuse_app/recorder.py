@@ -19,7 +19,7 @@ from typing import Optional, TextIO
 import numpy as np
 
 from drivers.base import Driver, host_clock_s
-from handfuse_app.samples import TRACKED, INFERRED, ImuStream, KinectStream
+from handfuse_app.samples import INFERRED, ImuStream, KinectStream
 from handfuse_app.session_xdf import IMU_CHANNELS, MOCAP_CHANNELS, SessionWriter
 
 
@@ -189,6 +189,7 @@ class Recorder:
         self.kinect_samples = [0] * len(self.kinects)
         self.kinect_tracked = [0] * len(self.kinects)
         self.markers = 0
+        self._ended: set = set()  # Kinect drivers whose finite source is exhausted
 
     # -- helpers ---------------------------------------------------------------------
     def mark(self, text: str, t_s: Optional[float] = None) -> None:
@@ -282,7 +283,11 @@ class Recorder:
                              self._stats())
 
     def _poll_once(self, now: float, start_s: float) -> None:
-        batch = self.imu.read(timeout_s=0.02)
+        try:
+            batch = self.imu.read(timeout_s=0.02)
+        except EOFError:
+            self.stop("the IMU source ended")
+            return
         t_read = host_clock_s()
         if batch is not None and len(batch):
             self._write_imu(batch)
@@ -290,7 +295,14 @@ class Recorder:
             self.live.push(batch)
         self._drain_events(self.imu, "imu")
         for i, k in enumerate(self.kinects):
-            kb = k.read(timeout_s=0.0)
+            if i in self._ended:
+                continue
+            try:
+                kb = k.read(timeout_s=0.0)
+            except EOFError:
+                self._ended.add(i)
+                self.mark(f"kinect{'' if i == 0 else i + 1}: the source ended")
+                continue
             if kb is not None and len(kb):
                 self._write_kinect(i, kb)
                 self.kinect_rates[i].add(t_read, len(kb))

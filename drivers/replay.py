@@ -1,0 +1,61 @@
+"""``replay://FILE?speed=1[&stream=imu|kinect][&loop=1]``: recorded data through the live path.
+
+FILE is a session ``.xdf``, a directory with ``imu.csv`` / ``kinect.csv`` (or one of those
+files), or a UTD-MHAD ``*_inertial.mat`` (its ``*_skeleton.mat`` is found next to it, or
+given as ``skeleton=PATH``). ``speed`` paces the playback (2 = twice real time, 0 = as fast
+as possible); the recorded spacing of the samples is kept either way.
+``replay://rel/path.xdf`` is relative to the working directory, ``replay:///abs/path.xdf``
+absolute.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from drivers.base import DriverUrl
+from drivers.playback import RecordingPlayer
+from handfuse_app.errors import DriverError, UsageError
+
+
+class ReplayDriver(RecordingPlayer):
+    schemes = ("replay",)
+
+    def __init__(self, url: DriverUrl):
+        super().__init__(url)
+        text = url.netloc + url.path
+        if not text:
+            raise UsageError(f"device URL '{url.text}' names no file (e.g. replay://session.xdf)")
+        self.path = Path(text)
+        self.skeleton = url.param("skeleton", None, str)
+
+    def _load(self):
+        path = self.path
+        if not path.exists():
+            raise DriverError(f"{self.url.text}: {path} does not exist")
+        name = path.name.lower()
+        if name.endswith(".mat"):
+            return self._load_utd(path)
+        if path.is_file() and name.endswith(".csv"):
+            path = path.parent  # imu.csv / kinect.csv: the pair in that directory
+        from handfuse_app.inputs import load_recording_path
+        return load_recording_path(path)
+
+    def _load_utd(self, inertial: Path):
+        from handfuse_app.utd_mhad import load_utd
+        if self.skeleton:
+            skeleton = Path(self.skeleton)
+        elif "inertial" in inertial.name:
+            skeleton = inertial.with_name(inertial.name.replace("inertial", "skeleton"))
+        else:
+            raise UsageError(f"{self.url.text}: give the skeleton file as ?skeleton=PATH")
+        if not skeleton.exists():
+            raise DriverError(f"{self.url.text}: UTD-MHAD skeleton {skeleton} does not exist")
+        return load_utd(inertial, skeleton)
+
+    @property
+    def info(self) -> dict:
+        out = super().info
+        out.update(device=f"replay of {self.path.name}", file=str(self.path))
+        if self.stream == "kinect":
+            out.setdefault("joint", "WristRight")
+        return out

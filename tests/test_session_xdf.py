@@ -1,0 +1,160 @@
+"""Session XDF: pyxdf reads what we write; crash safety, tolerant reading and repair."""
+
+import os
+import struct
+
+import numpy as np
+import pytest
+import pyxdf
+
+from handfuse_app import session_xdf as sx
+from handfuse_app.errors import UsageError
+
+
+def _write_demo(path, *, n_imu=400, n_kin=60, close=True):
+    w = sx.SessionWriter(str(path))
+    imu = w.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200,
+                       desc={"device": {"serial": "MN000042", "rate_hz": "200"},
+                             "handfuse_profile": {"name": "alice"}})
+    kin = w.add_stream(name="Kinect", type="Mocap", channels=sx.MOCAP_CHANNELS, rate_hz=30)
+    mk = w.add_stream(name="markers", type="Markers", channels=[("marker", "")], rate_hz=0,
+                      fmt="string")
+    t = 100.0 + np.arange(n_imu) / 200.0
+    vals = np.column_stack([np.tile([0.0, 0.0, 1.0], (n_imu, 1)), np.zeros((n_imu, 3)),
+                            np.zeros((n_imu, 3)), np.arange(n_imu)])
+    tk = 100.0 + np.arange(n_kin) / 30.0
+    state = np.where(np.arange(n_kin) % 10 == 0, 0, 2)
+    kvals = np.column_stack([np.tile([0.1, 0.2, 1.5], (n_kin, 1)), state])
+    w.append(mk, [100.0], ["start"])
+    for k in range(0, n_imu, 50):  # several chunks
+        w.append(imu, t[k:k + 50], vals[k:k + 50])
+        w.flush()
+    w.append(kin, tk, kvals)
+    w.append(mk, [101.0], ["note: ünïcode"])
+    w.add_clock_mapping(imu, [(100.5, 1234.5), (101.5, 1234.49)])
+    if close:
+        w.close()
+    else:
+        w.flush()
+        w.abandon()
+    return t, vals, tk, state
+
+
+def test_pyxdf_reads_streams_headers_and_footers(tmp_path):
+    path = tmp_path / "s.xdf"
+    t, vals, tk, _ = _write_demo(path)
+    streams, header = pyxdf.load_xdf(str(path))
+    by_type = {s["info"]["type"][0]: s for s in streams}
+    imu = by_type["IMU"]
+    assert imu["time_series"].shape == (400, 10)
+    np.testing.assert_allclose(imu["time_stamps"], t)
+    np.testing.assert_array_equal(imu["time_series"], vals)
+    labels = [c["label"][0] for c in imu["info"]["desc"][0]["channels"][0]["channel"]]
+    assert labels == ["ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz", "seq"]
+    assert imu["info"]["desc"][0]["device"][0]["serial"] == ["MN000042"]
+    assert imu["footer"]["info"]["sample_count"] == ["400"]
+    assert imu["footer"]["info"]["clock_mapping"][0]["offset"][0]["offset_s"] == ["1234.500000000"]
+    assert len(by_type["Mocap"]["time_stamps"]) == 60
+    assert [m[0] for m in by_type["Markers"]["time_series"]] == ["start", "note: ünïcode"]
+    assert header["info"]["recorder"] == ["handfuse"]
+
+
+def test_read_session_gives_a_recording(tmp_path):
+    path = tmp_path / "s.xdf"
+    t, vals, tk, state = _write_demo(path)
+    rec = sx.read_session(path)
+    np.testing.assert_allclose(rec.imu.t_s, t)
+    np.testing.assert_allclose(rec.imu.acc_g[:, 2], 1.0)
+    assert rec.imu.seq.tolist() == list(range(400))
+    assert rec.kinect.state.tolist() == state.tolist()
+    assert np.isnan(rec.kinect.pos_m[0]).all() and rec.kinect.pos_m[1].tolist() == [0.1, 0.2, 1.5]
+    assert rec.meta["markers"] == [(100.0, "start"), (101.0, "note: ünïcode")]
+    assert rec.meta["profile"] == {"name": "alice"}
+    assert rec.meta["devices"]["MotionNet"]["serial"] == "MN000042"
+    assert rec.meta["truncated"] is False
+
+
+def test_never_overwrites_and_names_the_file(tmp_path):
+    path = tmp_path / "s.xdf"
+    path.write_bytes(b"precious")
+    with pytest.raises(UsageError, match="already exists"):
+        sx.SessionWriter(str(path))
+    assert path.read_bytes() == b"precious"
+    with pytest.raises(UsageError, match="nodir"):
+        sx.SessionWriter(str(tmp_path / "nodir" / "s.xdf"))
+
+
+def test_at_most_the_last_second_is_unwritten(tmp_path):
+    """The flush policy, driven by a fake clock: a reader sees everything older than 1 s."""
+    now = [0.0]
+    path = tmp_path / "s.xdf"
+    w = sx.SessionWriter(str(path), clock=lambda: now[0])
+    sid = w.add_stream(name="imu", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    for k in range(2000):  # 10 s at 200 Hz, polled after every sample
+        now[0] = k / 200.0
+        w.append(sid, [now[0]], [[0.0] * 9 + [k]])
+        w.poll()
+        if k % 97 == 0:
+            seen = sx.parse_file(str(path)).streams[sid].time_stamps()
+            newest = seen[-1] if seen.size else -1.0
+            assert newest >= now[0] - 1.0
+    w.abandon()
+
+
+def test_every_truncation_reads_and_repairs(tmp_path):
+    path = tmp_path / "s.xdf"
+    _write_demo(path, n_imu=120, n_kin=20)
+    data = path.read_bytes()
+    previous = -1
+    for cut in list(range(4, len(data), 37)) + [len(data) - 1]:
+        piece = tmp_path / f"cut{cut}.xdf"
+        piece.write_bytes(data[:cut])
+        rec = sx.read_session(piece)  # never raises
+        n = 0 if rec.imu is None else len(rec.imu)
+        assert n >= previous  # more bytes never give fewer samples
+        previous = n
+        report = sx.repair(piece)
+        streams, _ = pyxdf.load_xdf(report.out)
+        imu = [s for s in streams if s["info"]["type"][0] == "IMU"]
+        got = len(imu[0]["time_stamps"]) if imu else 0
+        assert got == n
+        if imu and got:
+            assert imu[0]["footer"]["info"]["sample_count"] == [str(n)]
+        os.remove(report.out)
+    assert previous == 120
+
+
+def test_repair_keeps_the_original_and_refuses_to_overwrite(tmp_path):
+    path = tmp_path / "s.xdf"
+    _write_demo(path, close=False)  # no footers: as after SIGKILL
+    before = path.read_bytes()
+    report = sx.repair(path)
+    assert path.read_bytes() == before
+    assert report.footers_added == 3 and report.sample_counts["MotionNet"] == 400
+    with pytest.raises(UsageError, match="already exists"):
+        sx.repair(path)
+
+
+def test_a_damaged_length_byte_skips_to_the_next_boundary(tmp_path):
+    path = tmp_path / "s.xdf"
+    w = sx.SessionWriter(str(path))
+    sid = w.add_stream(name="imu", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    w.append(sid, [1.0], [[0.0] * 10])
+    w.sync()
+    damaged_at = w.bytes_written
+    w.append(sid, [2.0], [[0.0] * 10])
+    w.sync()
+    w.append(sid, [3.0], [[0.0] * 10])
+    w.close()
+    data = bytearray(path.read_bytes())
+    data[damaged_at] = 0x7F  # not a valid length width
+    path.write_bytes(bytes(data))
+    rec = sx.read_session(path)
+    assert rec.imu.t_s.tolist() == [1.0, 3.0]
+    assert rec.meta["damaged"]
+
+
+def test_varlen_and_chunk_layout_known_bytes():
+    assert sx._varlen(5) == b"\x01\x05"
+    assert sx._varlen(300) == b"\x04" + struct.pack("<I", 300)
+    assert sx._chunk(5, sx.BOUNDARY_UUID)[:4] == b"\x01\x12\x05\x00"
