@@ -1,10 +1,11 @@
 """Estimate the IMU-earth -> Kinect rotation and the Kinect's latency from the data.
 
-The IMU's linear acceleration in its earth frame, a_e(t), and the second derivative of
-the Kinect wrist track, a_k(t), describe the same motion: a_k(t + L) = R a_e(t), where R
-is a rotation (the unknown sensor heading, and any Kinect tilt) and L the Kinect's delay.
-For each candidate L the best R is Wahba's problem, solved in closed form by an SVD
-(Kabsch); L is the candidate whose fit explains the most of the acceleration energy.
+The IMU's velocity change in its earth frame (its linear acceleration integrated) and
+the Kinect wrist track's velocity describe the same motion: v_k(t + L) = R v_e(t) within
+a band that removes the integration drift, where R is a rotation (the unknown sensor
+heading, and any Kinect tilt) and L the Kinect's delay. For each candidate L the best R
+is Wahba's problem, solved in closed form by an SVD (Kabsch); L is the candidate whose
+fit explains the most of the motion.
 """
 
 from __future__ import annotations
@@ -23,6 +24,10 @@ _GRID_RATE_HZ = 50.0
 _MIN_SEGMENT_S = 0.6
 # Samples this close to a segment's ends are dropped (spline and filter end effects).
 _EDGE_S = 0.15
+# Weight of the 'level camera' prior (see _kabsch).
+_LEVEL_PRIOR = 0.1
+# The acceleration-level latency is used only when that fit explains this much.
+_ACC_LAG_MIN_SCORE = 0.3
 
 
 @dataclass(frozen=True)
@@ -33,87 +38,127 @@ class Alignment:
     samples: int  # grid samples used
 
 
-def _kabsch(a_from: np.ndarray, a_to: np.ndarray) -> tuple[np.ndarray, float]:
-    """Rotation R minimising sum |a_to - R a_from|^2, and trace(R H) (the fitted energy)."""
-    h = a_from.T @ a_to  # sum of outer products from -> to
-    u, sv, vt = np.linalg.svd(h)
+def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0
+            ) -> tuple[np.ndarray, float]:
+    """Rotation R minimising sum |a_to - R a_from|^2, and trace(R H) (the fitted energy).
+
+    prior_weight adds a pseudo-pair "earth up -> Kinect up" carrying that share of the
+    data's energy: a level camera is the likely case, and planar desk writing barely
+    excites the vertical axis.
+    """
+    h_data = a_from.T @ a_to  # sum of outer products from -> to
+    energy = np.sqrt(np.sum(a_from ** 2) * np.sum(a_to ** 2))
+    h = h_data + prior_weight * energy * np.outer([0.0, 0.0, 1.0], [0.0, 1.0, 0.0])
+    u, _, vt = np.linalg.svd(h)
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    fix = np.diag([1.0, 1.0, d])
-    rotation = vt.T @ fix @ u.T
-    return rotation, float(np.sum(sv * np.diag(fix)))
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rotation, float(np.trace(rotation @ h_data))
 
 
-def _smooth(x: np.ndarray, cutoff_hz: float) -> np.ndarray:
-    b, a = sps.butter(2, cutoff_hz / (0.5 * _GRID_RATE_HZ))
-    return sps.filtfilt(b, a, x, axis=0, padlen=min(9, x.shape[0] - 1))
+def _band(x: np.ndarray, low_hz: float, high_hz: float) -> np.ndarray:
+    """Zero-phase band-pass on the analysis grid."""
+    sos = sps.butter(2, [low_hz / (0.5 * _GRID_RATE_HZ), high_hz / (0.5 * _GRID_RATE_HZ)],
+                     btype="band", output="sos")
+    return sps.sosfiltfilt(sos, x, axis=0, padlen=min(3 * 9, x.shape[0] - 1))
 
 
-def kinect_acceleration(kinect: KinectStream, *, cutoff_hz: float,
-                        t_end_s: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
-    """Second derivative of the tracked wrist on a uniform grid: (t_s (m,), acc (m, 3))."""
+def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, derivative: int,
+                  t_end_s: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Band-passed wrist velocity (derivative 1) or acceleration (2) on a uniform grid,
+    per tracked run: (t_s (m,), values (m, 3))."""
     from pipelines.stages.lowpass import tracked_segments
 
-    times, accs = [], []
+    times, moves = [], []
     dt = 1.0 / _GRID_RATE_HZ
+    edge_s = max(_EDGE_S, 0.5 / low_hz)
     for seg in tracked_segments(kinect.t_s, kinect.tracked & (kinect.t_s <= t_end_s)):
         t_seg = kinect.t_s[seg]
-        if seg.size < 6 or t_seg[-1] - t_seg[0] < _MIN_SEGMENT_S:
+        if seg.size < 6 or t_seg[-1] - t_seg[0] < max(_MIN_SEGMENT_S, 2 * edge_s + 0.5):
             continue
         grid = np.arange(t_seg[0], t_seg[-1], dt)
-        pos = _smooth(CubicSpline(t_seg, kinect.pos_m[seg])(grid), cutoff_hz)
-        acc = np.gradient(np.gradient(pos, dt, axis=0), dt, axis=0)
-        keep = (grid > t_seg[0] + _EDGE_S) & (grid < t_seg[-1] - _EDGE_S)
+        values = _band(CubicSpline(t_seg, kinect.pos_m[seg])(grid, derivative), low_hz, high_hz)
+        keep = (grid > t_seg[0] + edge_s) & (grid < t_seg[-1] - edge_s)
         times.append(grid[keep])
-        accs.append(acc[keep])
+        moves.append(values[keep])
     if not times:
         return np.empty(0), np.empty((0, 3))
-    return np.concatenate(times), np.concatenate(accs)
+    return np.concatenate(times), np.concatenate(moves)
 
 
-def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStream, *,
-             lag_min_s: float, lag_max_s: float, cutoff_hz: float = 3.0,
-             t_end_s: float = np.inf, max_analysis_s: float = 900.0) -> Alignment | None:
-    """Best rotation and latency using data up to t_end_s (None if there is too little)."""
-    t_k, acc_k = kinect_acceleration(kinect, cutoff_hz=cutoff_hz, t_end_s=t_end_s)
-    if t_k.size < _GRID_RATE_HZ:  # under a second of usable motion
-        return None
-    if t_k[-1] - t_k[0] > max_analysis_s:  # long sessions: the most energetic stretch
-        keep = t_k <= t_k[0] + max_analysis_s
-        t_k, acc_k = t_k[keep], acc_k[keep]
-    # IMU acceleration smoothed to the same bandwidth, on a uniform grid
-    upto = t_imu_s <= t_end_s
-    t_imu, acc_e = t_imu_s[upto], acc_earth_mps2[upto]
-    if t_imu.size < 4:
-        return None
-    grid = np.arange(t_imu[0], t_imu[-1], 1.0 / _GRID_RATE_HZ)
-    acc_grid = np.column_stack([np.interp(grid, t_imu, acc_e[:, i]) for i in range(3)])
-    acc_grid = _smooth(acc_grid, cutoff_hz)
-    step_s = 1.0 / _GRID_RATE_HZ
-    lags = np.arange(lag_min_s, lag_max_s + 0.5 * step_s, step_s)
-    energy_k = np.sum(acc_k ** 2)
+def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None):
+    """Fit score (share of the motion explained) per candidate lag, and the rotations."""
     scores = np.full(lags.size, -np.inf)
-    fits = [None] * lags.size
+    rotations = [None] * lags.size
     for i, lag in enumerate(lags):
-        t_e = t_k - lag  # IMU time matching each Kinect acceleration sample
+        t_e = t_k - lag  # IMU time matching each Kinect sample
         valid = (t_e >= grid[0]) & (t_e <= grid[-1])
         if valid.sum() < _GRID_RATE_HZ:
             continue
-        a_e = np.column_stack([np.interp(t_e[valid], grid, acc_grid[:, j]) for j in range(3)])
-        a_k = acc_k[valid]
-        rotation, fitted = _kabsch(a_e, a_k)
+        a_e = np.column_stack([np.interp(t_e[valid], grid, imu_values[:, j]) for j in range(3)])
+        a_k = kinect_values[valid]
         norm = np.sqrt(np.sum(a_e ** 2) * np.sum(a_k ** 2))
-        if norm > 0:
-            scores[i] = fitted / norm
-            fits[i] = (rotation, int(valid.sum()))
+        if norm <= 0:
+            continue
+        if rotation is None:
+            rotations[i], fitted = _kabsch(a_e, a_k, _LEVEL_PRIOR)
+        else:
+            rotations[i], fitted = rotation, float(np.sum(a_k * (a_e @ rotation.T)))
+        scores[i] = fitted / norm
+    return scores, rotations
+
+
+def _best_lag(lags, scores) -> tuple[int, float]:
     best = int(np.argmax(scores))
-    if not np.isfinite(scores[best]) or energy_k <= 0:
-        return None
-    lag = lags[best]
+    lag = float(lags[best])
     if 0 < best < lags.size - 1 and np.all(np.isfinite(scores[best - 1:best + 2])):
-        # parabolic refinement between grid lags
-        y0, y1, y2 = scores[best - 1:best + 2]
+        y0, y1, y2 = scores[best - 1:best + 2]  # parabolic refinement between grid lags
         curvature = y0 - 2 * y1 + y2
         if curvature < 0:
-            lag += 0.5 * step_s * (y0 - y2) / curvature
-    rotation, used = fits[best]
-    return Alignment(rotation, float(lag), float(scores[best]), used)
+            lag += 0.5 * (lags[1] - lags[0]) * (y0 - y2) / curvature
+    return best, lag
+
+
+def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStream, *,
+             lag_min_s: float, lag_max_s: float, low_hz: float = 0.3, high_hz: float = 2.5,
+             t_end_s: float = np.inf, max_analysis_s: float = 900.0) -> Alignment | None:
+    """Best rotation and latency using data up to t_end_s (None if there is too little).
+
+    The rotation comes from velocities (the IMU's acceleration integrated once and
+    band-passed like the Kinect's velocity; the band's low edge removes the integration
+    drift). The latency is then found on accelerations with that rotation, where a
+    delay shows sharply; if the accelerations are too noisy to agree, the latency is
+    taken as zero (the velocity fit's lag is too broad to trust, and a wrong shift costs
+    more than none).
+    """
+    t_k, vel_k = kinect_motion(kinect, low_hz=low_hz, high_hz=high_hz, derivative=1,
+                               t_end_s=t_end_s)
+    if t_k.size < _GRID_RATE_HZ:  # under a second of usable motion
+        return None
+    if t_k[-1] - t_k[0] > max_analysis_s:  # long sessions: the first stretch is plenty
+        keep = t_k <= t_k[0] + max_analysis_s
+        t_k, vel_k = t_k[keep], vel_k[keep]
+    upto = t_imu_s <= min(t_end_s, t_k[-1] + lag_max_s + 1.0)
+    t_imu, acc_e = t_imu_s[upto], acc_earth_mps2[upto]
+    if t_imu.size < 4:
+        return None
+    step_s = 1.0 / _GRID_RATE_HZ
+    grid = np.arange(t_imu[0], t_imu[-1], step_s)
+    acc_grid = np.column_stack([np.interp(grid, t_imu, acc_e[:, i]) for i in range(3)])
+    vel_e = _band(np.cumsum(acc_grid, axis=0) * step_s, low_hz, high_hz)
+    lags = np.arange(lag_min_s, lag_max_s + 0.5 * step_s, step_s)
+    scores, rotations = _scan(t_k, vel_k, grid, vel_e, lags)
+    if not np.any(np.isfinite(scores)):
+        return None
+    best, _ = _best_lag(lags, scores)
+    rotation, score = rotations[best], float(scores[best])
+    # latency refined on accelerations, rotation fixed
+    acc_low_hz, acc_high_hz = 2 * low_hz, 2 * high_hz
+    t_a, acc_k = kinect_motion(kinect, low_hz=acc_low_hz, high_hz=acc_high_hz, derivative=2,
+                               t_end_s=min(t_end_s, t_k[-1]))
+    lag = 0.0
+    if t_a.size >= _GRID_RATE_HZ:
+        acc_scores, _ = _scan(t_a, acc_k, grid, _band(acc_grid, acc_low_hz, acc_high_hz), lags,
+                              rotation)
+        if np.any(np.isfinite(acc_scores)) and np.max(acc_scores) >= _ACC_LAG_MIN_SCORE:
+            _, lag = _best_lag(lags, acc_scores)
+    return Alignment(rotation, float(lag), score, int(t_k.size))

@@ -6,7 +6,7 @@ description: Strictly causal fusion for live display.
 stages:
   - lowpass: {acc_cutoff_hz: 15.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
   - calibrate: {gyro_bias: profile}
-  - madgwick: {beta: 0.05, init: accelerometer}
+  - madgwick: {beta_rad_per_s: 0.05, init: accelerometer}
   - gravity: {}
   - axes: {mapping: estimate, live_first_fit_s: 6.0, live_refit_s: 10.0}
   - sync: {sigma: robust, inferred_factor: 9.0}

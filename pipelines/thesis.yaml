@@ -12,7 +12,7 @@ stages:
   - calibrate: {gyro_bias: first_samples, gyro_bias_samples: 200}
   # Stage 3: Madgwick 6-DOF from the identity quaternion (the thesis waits 30 s static for
   # it to converge). Gain 0.1, Madgwick's usual value; the thesis does not print one.
-  - madgwick: {beta: 0.1, init: identity}
+  - madgwick: {beta_rad_per_s: 0.1, init: identity}
   # Stage 4: eqs. 5-6 (rotate to the IMU earth frame, subtract 1 g on z) ...
   - gravity: {}
   # ... and eqs. 7-9: x_K = -x_E, y_K = -z_E, z_K = y_E; the user keeps the axes parallel.

@@ -26,9 +26,10 @@ class Axes:
         mapping: Literal["thesis", "estimate", "identity"] = param(
             "estimate", "thesis: eqs. 7-9 (the user keeps the axes parallel); estimate: "
             "rotation and Kinect latency fitted to the Kinect track's acceleration")
-        lag_min_s: float = param(-0.1, "smallest Kinect latency considered")
-        lag_max_s: float = param(0.3, "largest Kinect latency considered")
-        fit_cutoff_hz: float = param(3.0, "bandwidth both accelerations are compared in")
+        lag_min_s: float = param(-0.05, "smallest Kinect latency considered")
+        lag_max_s: float = param(0.2, "largest Kinect latency considered")
+        fit_low_hz: float = param(0.3, "motion is compared in this band (low edge) ...")
+        fit_high_hz: float = param(2.5, "... to this high edge")
         min_score: float = param(0.3, "fits explaining less of the motion are not used")
         live_first_fit_s: float = param(6.0, "live mode: first estimate after this long")
         live_refit_s: float = param(10.0, "live mode: re-estimate this often, from past data")
@@ -38,8 +39,8 @@ class Axes:
                 return "lag_max_s", "must be larger than lag_min_s"
             if not 0 <= self.min_score <= 1:
                 return "min_score", "must be between 0 and 1"
-            if self.fit_cutoff_hz <= 0 or self.fit_cutoff_hz >= 25:
-                return "fit_cutoff_hz", "must be between 0 and 25"
+            if not 0 < self.fit_low_hz < self.fit_high_hz < 25:
+                return "fit_high_hz", "need 0 < fit_low_hz < fit_high_hz < 25"
             if self.live_first_fit_s <= 0 or self.live_refit_s <= 0:
                 return "live_refit_s", "must be > 0"
             return None
@@ -50,7 +51,8 @@ class Axes:
     def _fit(self, s: Signals, t_end_s: float):
         cfg = self.settings
         fit = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, s.kinect, lag_min_s=cfg.lag_min_s,
-                                 lag_max_s=cfg.lag_max_s, cutoff_hz=cfg.fit_cutoff_hz,
+                                 lag_max_s=cfg.lag_max_s, low_hz=cfg.fit_low_hz,
+                                 high_hz=cfg.fit_high_hz,
                                  t_end_s=t_end_s)
         return fit if fit is not None and fit.score >= cfg.min_score else None
 

@@ -29,15 +29,15 @@ class Madgwick:
 
     @dataclass(frozen=True)
     class Settings:
-        beta: float = param(0.1, "filter gain (rad/s); higher trusts the accelerometer more")
+        beta_rad_per_s: float = param(0.1, "filter gain (rad/s); higher trusts the accelerometer more")
         init: Literal["identity", "accelerometer"] = param(
             "accelerometer", "identity (the thesis: needs a long static wait) or the tilt "
             "seen by the first accelerometer readings")
         init_samples: int = param(20, "accelerometer samples averaged for init: accelerometer")
 
         def validate(self):
-            if self.beta < 0:
-                return "beta", "must be >= 0"
+            if self.beta_rad_per_s < 0:
+                return "beta_rad_per_s", "must be >= 0"
             if self.init_samples < 1:
                 return "init_samples", "must be >= 1"
             return None
@@ -60,5 +60,5 @@ class Madgwick:
         imu = s.imu
         q0 = self.initial_quaternion(imu.acc_g, causal=s.causal)
         quat = madgwick_imu(q0, np.radians(imu.gyro_dps), np.ascontiguousarray(imu.acc_g),
-                            sample_intervals_s(imu.t_s), self.settings.beta)
+                            sample_intervals_s(imu.t_s), self.settings.beta_rad_per_s)
         return replace(s, quat=quat)

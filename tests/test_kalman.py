@@ -1,0 +1,135 @@
+"""Kalman stages: oracle (filterpy) on identical inputs, and known behaviour."""
+
+import numpy as np
+import pytest
+
+from pipelines.kernels import kalman_pva, kalman_pvb_filter, kalman_pvb_smooth, predict_ahead
+
+
+def _inputs(seed=3, n=600):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.004, 0.006, n))
+    dt = np.diff(t, prepend=t[0])
+    truth = 0.1 * np.sin(2 * np.pi * 0.5 * t)
+    acc = -(2 * np.pi * 0.5) ** 2 * truth + rng.normal(0, 0.05, n)
+    pos = truth + rng.normal(0, 0.003, n)
+    var = np.full(n, np.inf)
+    var[::7] = 0.003 ** 2  # a Kinect frame every 7th sample, the rest held
+    var[200:300] = np.inf  # an occlusion
+    return t, dt, truth, acc, pos, var
+
+
+def test_thesis_filter_matches_filterpy():
+    filterpy = pytest.importorskip("filterpy.kalman")
+    t, dt, _, acc, pos, var = _inputs()
+    sigma_acc, acc_var = 0.3, 0.05 ** 2
+    x0, p0 = np.array([pos[0], 0.0, 0.0]), np.eye(3)
+    ours, ours_var, _, _ = kalman_pva(x0, p0, pos, var, acc, acc_var, dt, sigma_acc)
+
+    kf = filterpy.KalmanFilter(dim_x=3, dim_z=2)
+    kf.x = x0.copy()
+    kf.P = p0.copy()
+    reference = np.empty((t.size, 3))
+    for k in range(t.size):
+        if k > 0:
+            h = dt[k]
+            kf.F = np.array([[1, h, h * h / 2], [0, 1, h], [0, 0, 1]])
+            g = np.array([[h * h / 2], [h], [1.0]])
+            kf.Q = sigma_acc ** 2 * (g @ g.T)
+            kf.predict()
+        if np.isinf(var[k]):
+            kf.update(np.array([acc[k]]), R=np.array([[acc_var]]), H=np.array([[0.0, 0, 1]]))
+        else:
+            kf.update(np.array([pos[k], acc[k]]), R=np.diag([var[k], acc_var]),
+                      H=np.array([[1.0, 0, 0], [0, 0, 1]]))
+        reference[k] = kf.x.ravel()
+    assert np.max(np.abs(ours - reference)) < 1e-9
+
+
+def _bias_run(seed=3, gate=1e9):
+    t, _, truth, acc, pos, var = _inputs(seed)
+    a3 = np.column_stack([acc, acc, acc]) + np.array([0.0, 0.2, -0.1])  # biased axes
+    p3 = np.column_stack([pos, pos, pos])
+    v3 = np.column_stack([var, var, var])
+    x0 = np.zeros((3, 3))
+    x0[:, 0] = pos[0]
+    p0 = np.tile([1.0, 0, 0, 0.01, 0, 0.1], (3, 1))
+    return t, truth, a3, p3, v3, x0, p0
+
+
+def test_bias_filter_matches_filterpy_per_axis():
+    filterpy = pytest.importorskip("filterpy.kalman")
+    t, _, a3, p3, v3, x0, p0 = _bias_run()
+    sa, sv, sb = 0.5, 0.02, 0.05
+    xs, ps, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, sa, sv, sb, 1e9)
+    kf = filterpy.KalmanFilter(dim_x=3, dim_z=1, dim_u=1)
+    kf.x = x0[1].reshape(3, 1).copy()
+    kf.P = np.array([[1.0, 0, 0], [0, 0.01, 0], [0, 0, 0.1]])
+    kf.H = np.array([[1.0, 0, 0]])
+    for k in range(t.size):
+        if k > 0:
+            h = t[k] - t[k - 1]
+            kf.F = np.array([[1, h, -h * h / 2], [0, 1, -h], [0, 0, 1]])
+            kf.B = np.array([[h * h / 2], [h], [0.0]])
+            g = np.array([[h * h / 2], [h], [0.0]])
+            kf.Q = sa ** 2 * (g @ g.T) + np.diag([0, sv ** 2 * h, sb ** 2 * h])
+            kf.predict(u=np.array([[0.5 * (a3[k - 1, 1] + a3[k, 1])]]))
+        if np.isfinite(v3[k, 1]):
+            kf.update(np.array([p3[k, 1]]), R=np.array([[v3[k, 1]]]))
+        assert np.allclose(xs[k, 1], kf.x.ravel(), atol=1e-9, rtol=0)
+
+
+def test_bias_state_learns_a_constant_accelerometer_bias():
+    t, truth, a3, p3, v3, x0, p0 = _bias_run()
+    xs, ps, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, 0.5, 0.02, 0.05, 1e9)
+    sm, _ = kalman_pvb_smooth(xs, ps, t, a3, 0.5, 0.02, 0.05)
+    assert abs(np.median(sm[:, 1, 2]) - 0.2) < 0.08
+    assert abs(np.median(sm[:, 2, 2]) + 0.1) < 0.08
+
+
+def test_smoother_beats_filter_and_python_kernels_agree():
+    t, truth, a3, p3, v3, x0, p0 = _bias_run()
+    args = (x0, p0, t, a3, p3, v3, 0.5, 0.02, 0.05, 4.0)
+    xs, ps, nis, infl = kalman_pvb_filter(*args)
+    xs_py, ps_py, _, _ = kalman_pvb_filter.py_func(*args)
+    assert np.allclose(xs, xs_py, atol=1e-12) and np.allclose(ps, ps_py, atol=1e-12)
+    sm, var = kalman_pvb_smooth(xs, ps, t, a3, 0.5, 0.02, 0.05)
+    sm_py, var_py = kalman_pvb_smooth.py_func(xs, ps, t, a3, 0.5, 0.02, 0.05)
+    assert np.allclose(sm, sm_py, atol=1e-10) and np.allclose(var, var_py, atol=1e-12)
+    err_filter = np.sqrt(np.mean((xs[:, 0, 0] - truth) ** 2))
+    err_smooth = np.sqrt(np.mean((sm[:, 0, 0] - truth) ** 2))
+    assert err_smooth < 0.8 * err_filter
+    assert np.all(var[:, 0] <= ps[:, 0, 0] + 1e-15)  # smoothing never adds uncertainty
+
+
+def test_jumping_joint_is_down_weighted():
+    t, truth, a3, p3, v3, x0, p0 = _bias_run()
+    p3 = p3.copy()
+    jump = 406  # a Kinect frame (every 7th sample)
+    assert np.isfinite(v3[jump, 0])
+    p3[jump] += 0.08  # the joint jumps 8 cm for one frame
+    gated = kalman_pvb_filter(x0, p0, t, a3, p3, v3, 0.5, 0.02, 0.05, 4.0)
+    ungated = kalman_pvb_filter(x0, p0, t, a3, p3, v3, 0.5, 0.02, 0.05, 1e9)
+    pull_gated = abs(gated[0][jump, 0, 0] - truth[jump])
+    pull_ungated = abs(ungated[0][jump, 0, 0] - truth[jump])
+    assert gated[3][jump] > 10  # variance inflated
+    assert pull_gated < 0.3 * pull_ungated
+
+
+def test_predict_ahead_from_own_index_is_identity():
+    t, _, a3, p3, v3, x0, p0 = _bias_run()
+    xs, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, 0.5, 0.02, 0.05, 4.0)
+    same = predict_ahead(xs, t, a3, np.arange(t.size))
+    assert np.array_equal(same, xs[:, :, 0])
+    # from 10 samples back with zero-error inputs the propagation is exact kinematics
+    back = np.clip(np.arange(t.size) - 10, 0, None)
+    ahead = predict_ahead(xs, t, a3, back)
+    i = 300
+    j = back[i]
+    p, v, b = xs[j, 0]
+    for k in range(j + 1, i + 1):
+        dt = t[k] - t[k - 1]
+        u = 0.5 * (a3[k - 1, 0] + a3[k, 0]) - b
+        p += dt * v + 0.5 * dt * dt * u
+        v += dt * u
+    assert ahead[i, 0] == pytest.approx(p, abs=1e-12)

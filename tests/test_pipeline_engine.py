@@ -1,0 +1,65 @@
+"""Pipeline YAML: presets load, strict validation names the file and key path."""
+
+import pytest
+
+from handfuse_app.errors import ConfigError
+from pipelines.engine import PRESETS, describe_stages, load_pipeline
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_presets_load(name):
+    pipeline = load_pipeline(name)
+    assert pipeline.name == name
+    assert "kalman" in pipeline.stage_names
+
+
+def test_thesis_preset_is_the_thesis():
+    stages = {s.stage_name: s.settings for s in load_pipeline("thesis").stages}
+    assert (stages["lowpass"].acc_cutoff_hz, stages["lowpass"].gyro_cutoff_hz,
+            stages["lowpass"].kinect_cutoff_hz, stages["lowpass"].order) == (6, 6, 2, 2)
+    assert stages["madgwick"].init == "identity"
+    assert stages["axes"].mapping == "thesis"
+    assert stages["kalman"].model == "thesis" and not stages["kalman"].smoother
+    assert stages["calibrate"].gyro_bias_samples == 200
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "p.yaml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("schema: 1\nstages:\n  - nosuch: {}\n", "stages[0]: unknown stage 'nosuch'"),
+    ("schema: 1\nstages:\n  - lowpass: {acc_cutof_hz: 6}\n",
+     "stages[0].lowpass.acc_cutof_hz: unknown parameter"),
+    ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: fast}\n",
+     "stages[0].lowpass.acc_cutoff_hz: expected a number"),
+    ("schema: 1\nstages:\n  - lowpass: {order: 2.5}\n", "lowpass.order: expected a whole number"),
+    ("schema: 1\nstages:\n  - madgwick: {init: magic}\n", "madgwick.init: 'magic' is not one of"),
+    ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: -1}\n", "lowpass.acc_cutoff_hz: must be >= 0"),
+    ("schema: 2\nstages:\n  - lowpass: {}\n", "schema: version 2 is not supported"),
+    ("stages:\n  - lowpass: {}\n", "schema: missing"),
+    ("schema: 1\nstages: []\n", "stages: expected a non-empty list"),
+    ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n", "extra: unknown key"),
+    ("schema: 1\nstages: [\n", "not valid YAML"),
+])
+def test_bad_pipeline_names_file_and_key(tmp_path, text, fragment):
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_pipeline(path)
+    assert path in str(info.value)
+    assert fragment in str(info.value)
+
+
+def test_missing_pipeline_file_is_a_config_error():
+    with pytest.raises(ConfigError, match="no such preset"):
+        load_pipeline("does-not-exist.yaml")
+
+
+def test_every_parameter_is_documented_with_a_default():
+    text = describe_stages()
+    for line in text.splitlines():
+        if line.startswith("  "):
+            name, _, rest = line.strip().partition(" = ")
+            assert rest.split("  ", 1)[1].strip(), f"parameter {name} has no doc"
