@@ -296,3 +296,16 @@ def test_ahrs_madgwick_follows_the_true_orientation():
                                  frequency=200.0, q0=rec.truth.quat[0], gain=0.01)
     dot = np.clip(np.abs(np.sum(filt.Q * rec.truth.quat, axis=1)), 0.0, 1.0)
     assert np.rad2deg(2 * np.arccos(dot)).max() < 2.0
+
+
+def test_kinect_rows_are_captured_on_a_regular_clock_and_stamped_late_with_jitter():
+    rec = simulate_session(seed=14, kinect_jitter_s=0.004, kinect_noise_m=0.0,
+                           kinect_drift_m=0.0, kinect_outlier_rate_hz=0.0)
+    k, meta = rec.kinect, rec.meta
+    capture = meta["kinect_capture_t0_s"] + np.arange(len(k)) / meta["kinect_rate_hz"]
+    truth = np.column_stack([np.interp(capture, rec.truth.t_s, rec.truth.pos_m[:, i])
+                             for i in range(3)])
+    assert np.abs(k.pos_m - truth).max() < 1e-4
+    late = k.t_s - capture - meta["kinect_latency_s"]
+    assert 0.003 < late.std() < 0.005 and np.abs(late).max() <= 0.012 + 1e-12
+    assert np.all(np.diff(k.t_s) > 0)

@@ -37,9 +37,10 @@ def format_table(result: dict) -> str:
     bases = [n for n in names if n != "fused"]
     head = f"{'':22}" + "".join(f"{_LABELS[n]:>14}" for n in names) + \
         "".join(f"{'fused/' + _LABELS[n].split()[1]:>14}" for n in bases)
+    kinect = (f"{result['n_outage']} in {len(result['outages_s'])} Kinect outage(s)" if bases
+              else "no Kinect given (--kinect): no baselines, no outages")
     lines = [f"{result['n_samples']} samples, {result['t_start_s']:.2f}-{result['t_end_s']:.2f} s, "
-             f"{result['n_pen_down']} pen down, {result['n_outage']} in "
-             f"{len(result['outages_s'])} Kinect outage(s)", head]
+             f"{result['n_pen_down']} pen down, {kinect}", head]
     for key, label in _ROWS:
         lines.append(f"{label + ' (cm)':22}"
                      + "".join(f"{_cm(methods[n]['rmse_m'][key]):>14}" for n in names)

@@ -156,6 +156,11 @@ def simulate_session(*, shape: str = "rectangle", seed: int = 0, duration_s: flo
         "gravity_m_s2": GRAVITY_M_S2,
         "imu_rate_hz": float(imu_rate_hz), "imu_errors": bool(imu_errors),
         "calibration": errors.as_meta(),
+        "conventions": "Kinect camera space (x sensor's left, y up, z away), metres; "
+                       "quat body -> IMU earth (Hamilton, scalar first); IMU earth z up, yaw 0 "
+                       "at t = 0; v_kinect = R_kinect_from_earth v_earth; Kinect row i captured "
+                       "at kinect_capture_t0_s + i / kinect_rate_hz, stamped latency + jitter "
+                       "later",
         "heading_deg": heading, "R_kinect_from_earth": r_ke.tolist(),
         "plane_origin_m": origin.tolist(), "plane_u_axis": axes[:, 0].tolist(),
         "plane_v_axis": axes[:, 1].tolist(), "plane_normal": axes[:, 2].tolist(),
