@@ -1,0 +1,304 @@
+"""Exporting fused sessions to pages: one result to its files, or many sessions in parallel.
+
+`export` uses ``export_result`` for a single recording and ``run_batch`` for ``--batch``:
+each session is loaded, fused and written in a worker process, a failing session is
+reported and the others go on, and the speed-up printed is measured (the sessions' own
+summed wall time against the batch's wall time), never assumed.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+from handfuse_app.errors import EXIT_BAD_INPUT, EXIT_FAILURE, HandfuseError, UsageError, one_line
+
+FORMATS = ("png", "svg", "inkml", "csv")
+SUFFIXES = {"png": ".png", "svg": ".svg", "inkml": ".inkml", "csv": ".csv"}
+PLANES = ("fit", "x", "y", "z")
+# Points within this distance of a candidate plane support it (as the plane stage's default).
+_FIT_INLIER_M = 0.03
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """Everything but the input and output paths; picklable for worker processes."""
+
+    spec: object  # render.PageSpec
+    plane: Optional[str] = None  # None: the pipeline's plane; "fit" or an axis: override
+    all_points: bool = False
+    pipeline: str = "default"
+    mode: Optional[str] = None
+    profile: Optional[str] = None
+    profiles_dir: Optional[str] = None
+
+
+@dataclass(frozen=True)
+class ExportReport:
+    written: tuple  # ((format, path), ...)
+    warnings: tuple
+    n_strokes: int
+    layout: object  # render.Layout of the page outputs, or None with only a CSV
+
+
+def choose_plane(signals, plane: Optional[str]):
+    """(normal, point) for strokes.extract, or None for the pipeline's own plane."""
+    if plane is None:
+        return None
+    from handfuse_app import strokes
+
+    if plane == "fit":
+        from pipelines import planes
+
+        normal, point, _ = planes.fit_plane(signals.trajectory.pos_m, inlier_m=_FIT_INLIER_M)
+        return normal, point
+    if plane not in PLANES:
+        raise UsageError(f"--plane: must be one of {', '.join(PLANES)}, got {plane!r}")
+    return strokes.override_plane(signals, plane)
+
+
+def _write_csv(path: Path, result) -> None:
+    """The trajectory via a temporary file, so a failed write leaves no half file."""
+    from handfuse_app.interchange import write_trajectory_csv
+
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        write_trajectory_csv(tmp, result.trajectory,
+                             comments=(f"handfuse export, pipeline {result.pipeline.name}, "
+                                       f"mode {result.signals.mode}",))
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UsageError(f"{path}: cannot write the CSV file ({exc.strerror or exc})") from exc
+
+
+def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport:
+    """Write ``outputs`` ({format: path}) for a FusionResult."""
+    from handfuse_app import render, strokes
+
+    page = strokes.extract(result.signals, plane=choose_plane(result.signals, options.plane),
+                           all_points=options.all_points)
+    written, warnings, layout = [], [], None
+    writers = {"png": render.write_png, "svg": render.write_svg}
+    for fmt in FORMATS:
+        if fmt not in outputs:
+            continue
+        path = Path(outputs[fmt])
+        if fmt == "csv":
+            _write_csv(path, result)
+        elif fmt == "inkml":
+            layout = render.write_inkml(path, page.points_m, options.spec,
+                                        t_s_per_stroke=page.t_s)
+        else:
+            layout = writers[fmt](path, page.points_m, options.spec)
+        if layout is not None:
+            warnings.extend(w for w in layout.warnings if w not in warnings)
+        written.append((fmt, str(path)))
+    n_strokes = layout.n_strokes if layout is not None else len(page)
+    return ExportReport(tuple(written), tuple(warnings), n_strokes, layout)
+
+
+# ------------------------------------------------------------------------------ batch
+
+@dataclass(frozen=True)
+class BatchInput:
+    name: str
+    source: str  # session directory, .xdf or UTD-MHAD *_inertial.mat
+    kind: str  # "session" or "utd"
+    outputs: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class JobResult:
+    name: str
+    ok: bool
+    message: str
+    exit_code: int = 0
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+    warnings: tuple = ()
+
+
+def _is_session_dir(path: Path) -> bool:
+    return (path / "imu.csv").exists() or (path / "kinect.csv").exists()
+
+
+def _classify(path: Path) -> Optional[tuple[str, str]]:
+    """(name, kind) of one session input, or None if it is none."""
+    lower = path.name.lower()
+    if path.is_dir():
+        return (path.name, "session") if _is_session_dir(path) else None
+    if lower.endswith("_inertial.mat"):
+        return path.name[: -len("_inertial.mat")], "utd"
+    if lower.endswith((".xdf", ".xdfz")):
+        return path.stem, "session"
+    return None
+
+
+def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], list[JobResult]]:
+    """Expand directories and globs into sessions; what is not a session becomes a failure.
+
+    A directory that is not itself a session stands for the sessions directly inside it.
+    A UTD-MHAD `_skeleton.mat` is skipped when its `_inertial.mat` is beside it.
+    """
+    found: list[tuple[str, str, str]] = []
+    bad: list[JobResult] = []
+    seen: set[str] = set()
+    for pattern in patterns:
+        matches = [Path(p) for p in sorted(glob.glob(pattern))] if glob.has_magic(pattern) \
+            else [Path(pattern)]
+        if not matches or not matches[0].exists():
+            bad.append(JobResult(pattern, False, "no such file or directory", EXIT_BAD_INPUT))
+            continue
+        expanded = []
+        for path in matches:
+            if path.is_dir() and not _is_session_dir(path):
+                inside = [p for p in sorted(path.iterdir()) if _classify(p)]
+                if not inside:
+                    bad.append(JobResult(str(path), False, "directory holds no sessions "
+                                         "(imu.csv/kinect.csv, .xdf or *_inertial.mat)",
+                                         EXIT_BAD_INPUT))
+                expanded.extend(inside)
+            else:
+                expanded.append(path)
+        for path in expanded:
+            key = str(path.resolve())
+            if key in seen:
+                continue
+            seen.add(key)
+            lower = path.name.lower()
+            if lower.endswith("_skeleton.mat"):
+                partner = path.with_name(path.name[: -len("_skeleton.mat")] + "_inertial.mat")
+                if partner.exists():
+                    continue  # its trial is exported from the inertial file
+                bad.append(JobResult(str(path), False, "a UTD-MHAD skeleton without its "
+                                     f"{partner.name}", EXIT_BAD_INPUT))
+                continue
+            kind = _classify(path)
+            if kind is None:
+                bad.append(JobResult(str(path), False, "not a session (a directory with "
+                                     "imu.csv/kinect.csv, an .xdf file or a UTD-MHAD "
+                                     "*_inertial.mat)", EXIT_BAD_INPUT))
+                continue
+            found.append((kind[0], str(path), kind[1]))
+    inputs, names = [], set()
+    for name, source, kind in found:
+        unique, n = name, 2
+        while unique in names:  # two sessions with one name must not overwrite each other
+            unique, n = f"{name}-{n}", n + 1
+        names.add(unique)
+        outputs = {fmt: str(Path(out_dir) / f"{unique}{SUFFIXES[fmt]}") for fmt in formats}
+        inputs.append(BatchInput(unique, source, kind, outputs))
+    return inputs, bad
+
+
+def _load(item: BatchInput):
+    if item.kind == "utd":
+        from handfuse_app.utd_mhad import load_utd
+
+        skeleton = item.source[: -len("_inertial.mat")] + "_skeleton.mat"
+        return load_utd(item.source, skeleton)
+    from handfuse_app.inputs import load_recording_path
+
+    return load_recording_path(item.source)
+
+
+def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
+    """Load, fuse and write one session; never raises (the batch goes on)."""
+    from types import SimpleNamespace
+
+    from handfuse_app.inputs import calibration_from_args, fuse
+
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    try:
+        recording = _load(item)
+        calibration = calibration_from_args(
+            SimpleNamespace(profile=options.profile, profiles_dir=options.profiles_dir),
+            recording)
+        result = fuse(recording, pipeline_name=options.pipeline, mode=options.mode,
+                      calibration=calibration)
+        report = export_result(result, item.outputs, options)
+        names = ", ".join(Path(p).name for _, p in report.written)
+        ok, message, code, warnings = True, f"{report.n_strokes} strokes -> {names}", 0, \
+            report.warnings
+    except HandfuseError as exc:
+        ok, message, code, warnings = False, one_line(exc), exc.exit_code, ()
+    except Exception as exc:  # noqa: BLE001 - one broken session must not stop the batch
+        ok, message, code, warnings = False, f"{type(exc).__name__}: {one_line(exc)}", \
+            EXIT_FAILURE, ()
+    return JobResult(item.name, ok, message, code, time.perf_counter() - wall0,
+                     time.process_time() - cpu0, tuple(warnings))
+
+
+def _preload(options: ExportOptions) -> None:
+    """Import what every job needs (and check the pipeline) once, before workers fork."""
+    import cv2  # noqa: F401
+    import scipy.io  # noqa: F401
+
+    from handfuse_app import inputs, render, strokes, utd_mhad  # noqa: F401
+    from pipelines.engine import load_pipeline
+
+    load_pipeline(options.pipeline)
+
+
+@dataclass(frozen=True)
+class BatchSummary:
+    results: tuple
+    wall_s: float
+    jobs: int
+
+    @property
+    def failed(self) -> list:
+        return [r for r in self.results if not r.ok]
+
+    @property
+    def exit_code(self) -> int:
+        codes = {r.exit_code for r in self.failed}
+        if EXIT_BAD_INPUT in codes:
+            return EXIT_BAD_INPUT
+        return EXIT_FAILURE if codes else 0
+
+    @property
+    def summed_wall_s(self) -> float:
+        return sum(r.wall_s for r in self.results)
+
+    @property
+    def summed_cpu_s(self) -> float:
+        return sum(r.cpu_s for r in self.results)
+
+    def speed_up(self) -> float:
+        """Summed per-session wall time over the batch's wall time (both measured)."""
+        return self.summed_wall_s / self.wall_s if self.wall_s > 0 else float("nan")
+
+
+def run_batch(inputs: list[BatchInput], options: ExportOptions, *, jobs: int,
+              on_result=None) -> BatchSummary:
+    """Export every input; ``on_result(JobResult)`` is called as each one finishes."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    _preload(options)
+    workers = max(1, min(jobs, len(inputs)))
+    results = []
+    wall0 = time.perf_counter()
+    if workers == 1:
+        for item in inputs:
+            results.append(export_one(item, options))
+            if on_result:
+                on_result(results[-1])
+    else:
+        # fork: the workers inherit the imports above instead of paying for them again
+        context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(export_one, item, options) for item in inputs]
+            for future in as_completed(futures):
+                results.append(future.result())
+                if on_result:
+                    on_result(results[-1])
+    order = {item.name: i for i, item in enumerate(inputs)}
+    results.sort(key=lambda r: order.get(r.name, len(order)))
+    return BatchSummary(tuple(results), time.perf_counter() - wall0, workers)

@@ -1,0 +1,192 @@
+"""`handfuse-capture export`: fused strokes as a handwriting page (PNG, SVG, InkML) and CSV."""
+
+from __future__ import annotations
+
+HELP = "export fused strokes as a handwriting page (PNG, SVG, InkML) and/or trajectory CSV"
+
+_OUTPUT_FLAGS = {"png": "--png", "svg": "--svg", "inkml": "--inkml", "csv": "--csv"}
+
+
+def add_arguments(parser) -> None:
+    from handfuse_app.inputs import add_input_arguments
+
+    add_input_arguments(parser)
+    out = parser.add_argument_group("outputs (at least one; never overwritten without --force)")
+    out.add_argument("--png", metavar="PAGE.png", help="raster page (OpenCV, anti-aliased)")
+    out.add_argument("--svg", metavar="PAGE.svg", help="vector page in millimetres")
+    out.add_argument("--inkml", metavar="PAGE.inkml", help="W3C InkML traces (mm and seconds)")
+    out.add_argument("--csv", metavar="trajectory.csv", help="the fused trajectory")
+    out.add_argument("--force", action="store_true", help="overwrite outputs that exist")
+    page = parser.add_argument_group("page")
+    page.add_argument("--page", choices=("letter", "a4"), default="letter",
+                      help="paper size (default: %(default)s)")
+    page.add_argument("--dpi", type=float, default=150.0, metavar="N",
+                      help="PNG resolution (default: %(default)g)")
+    page.add_argument("--fit", action="store_true",
+                      help="scale the strokes to fill the page (default: true physical scale)")
+    page.add_argument("--margin-mm", type=float, default=10.0, metavar="MM",
+                      help="page margin used by --fit (default: %(default)g)")
+    page.add_argument("--ink-width-mm", type=float, default=0.6, metavar="MM",
+                      help="pen width (default: %(default)g)")
+    page.add_argument("--orientation", choices=("auto", "portrait", "landscape"),
+                      default="auto", help="page orientation (default: %(default)s)")
+    strokes = parser.add_argument_group("strokes")
+    strokes.add_argument("--plane", choices=("fit", "x", "y", "z"), default=None,
+                         help="writing plane: default the pipeline's (the default pipeline "
+                              "fits it, the thesis uses xz); fit: fit it to the fused track; "
+                              "x/y/z: the plane normal to that Kinect axis (y = xz plane)")
+    strokes.add_argument("--all-points", action="store_true",
+                         help="draw the whole track, ignoring the pen state")
+    batch = parser.add_argument_group("batch")
+    batch.add_argument("--batch", nargs="+", metavar="DIR_OR_GLOB",
+                       help="export many sessions: session directories, .xdf files, UTD-MHAD "
+                            "*_inertial.mat files, directories of them, or quoted globs")
+    batch.add_argument("--out-dir", metavar="D", help="with --batch: where <name>.png etc. go")
+    batch.add_argument("--formats", default="png,svg", metavar="LIST",
+                       help="with --batch: comma-separated of png,svg,inkml,csv "
+                            "(default: %(default)s)")
+    batch.add_argument("--jobs", type=int, default=None, metavar="N",
+                       help="with --batch: worker processes (default: all cores)")
+
+
+def _options(args):
+    from handfuse_app.batch import ExportOptions
+    from handfuse_app.render import PageSpec
+
+    spec = PageSpec(page=args.page, dpi=args.dpi, margin_mm=args.margin_mm, fit=args.fit,
+                    ink_width_mm=args.ink_width_mm, orientation=args.orientation)
+    return ExportOptions(spec=spec, plane=args.plane, all_points=args.all_points,
+                         pipeline=args.pipeline, mode=args.mode, profile=args.profile,
+                         profiles_dir=args.profiles_dir)
+
+
+def _check_outputs(outputs: dict, force: bool) -> None:
+    """Refuse to overwrite, and catch a bad directory before the (slower) fusion."""
+    from pathlib import Path
+
+    from handfuse_app.errors import UsageError
+
+    seen = {}
+    for fmt, name in outputs.items():
+        flag, path = _OUTPUT_FLAGS[fmt], Path(name)
+        key = str(path.resolve())
+        if key in seen:
+            raise UsageError(f"{flag} {path}: the same file as {seen[key]}")
+        seen[key] = flag
+        if path.is_dir():
+            raise UsageError(f"{flag} {path}: is a directory")
+        if path.exists() and not force:
+            raise UsageError(f"{flag} {path}: file exists (use --force to overwrite)")
+        if not path.parent.is_dir():
+            raise UsageError(f"{flag} {path}: directory {path.parent} does not exist")
+
+
+def _describe(fmt: str, path: str, report, spec) -> str:
+    lay = report.layout
+    if fmt == "csv" or lay is None:
+        return f"wrote {path}"
+    scale = "fitted" if spec.fit else "true scale"
+    size = ""
+    if fmt == "png":
+        w, h = lay.size_px(spec.dpi)
+        size = f", {w} x {h} px at {spec.dpi:g} dpi"
+    return (f"wrote {path} ({lay.page} {lay.orientation}{size}, {report.n_strokes} strokes, "
+            f"{scale})")
+
+
+def _run_single(args, options) -> int:
+    import sys
+
+    from handfuse_app.batch import export_result
+    from handfuse_app.errors import UsageError
+    from handfuse_app.inputs import fuse_from_args
+    from handfuse_app.report import summary_line
+
+    outputs = {fmt: getattr(args, fmt) for fmt in _OUTPUT_FLAGS if getattr(args, fmt)}
+    if not outputs:
+        raise UsageError("no output: give at least one of --png, --svg, --inkml, --csv")
+    for flag in ("out_dir", "jobs"):
+        if getattr(args, flag) is not None:
+            raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
+    _check_outputs(outputs, args.force)
+    result = fuse_from_args(args)
+    report = export_result(result, outputs, options)
+    for warning in report.warnings:
+        sys.stderr.write(f"warning: {warning}\n")
+    for fmt, path in report.written:
+        print(_describe(fmt, path, report, options.spec))
+    print(summary_line(result))
+    return 0
+
+
+def _run_batch(args, options) -> int:
+    import os
+    import sys
+    from pathlib import Path
+
+    from handfuse_app.batch import FORMATS, collect_inputs, run_batch
+    from handfuse_app.errors import UsageError
+
+    given = [flag for fmt, flag in _OUTPUT_FLAGS.items() if getattr(args, fmt)]
+    if given:
+        raise UsageError(f"{given[0]}: not used with --batch (outputs are <name>.<format> in "
+                         "--out-dir; choose them with --formats)")
+    if args.session or args.imu or args.kinect or args.utd:
+        raise UsageError("--batch: give the sessions after --batch, not as SESSION/--imu/--utd")
+    if not args.out_dir:
+        raise UsageError("--out-dir: required with --batch")
+    formats = [f.strip().lower() for f in args.formats.split(",") if f.strip()]
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown or not formats:
+        raise UsageError(f"--formats: {unknown[0] if unknown else 'empty'} is not one of "
+                         f"{', '.join(FORMATS)}")
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    if jobs < 1:
+        raise UsageError(f"--jobs: must be >= 1, got {jobs}")
+    out_dir = Path(args.out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"--out-dir {out_dir}: exists and is not a directory")
+
+    inputs, bad = collect_inputs(args.batch, formats=formats, out_dir=out_dir)
+    if not inputs and bad:
+        raise UsageError(f"--batch: {bad[0].name}: {bad[0].message}")
+    if not args.force:
+        existing = [p for item in inputs for p in item.outputs.values() if Path(p).exists()]
+        if existing:
+            more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+            raise UsageError(f"--out-dir: {existing[0]} exists{more} (use --force to overwrite)")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out-dir {out_dir}: cannot create it ({exc.strerror})") from exc
+
+    def report(result) -> None:
+        if result.ok:
+            print(f"ok {result.name}: {result.message} ({result.wall_s:.1f} s)", flush=True)
+            for warning in result.warnings:
+                sys.stderr.write(f"warning: {result.name}: {warning}\n")
+        else:
+            sys.stderr.write(f"handfuse-capture export: {result.name}: {result.message}\n")
+
+    for result in bad:
+        report(result)
+    summary = run_batch(inputs, options, jobs=jobs, on_result=report)
+    failed = len(summary.failed) + len(bad)
+    line = (f"batch: {len(inputs) + len(bad)} inputs, {len(inputs) - len(summary.failed)} "
+            f"exported, {failed} failed, into {out_dir}/ in {summary.wall_s:.2f} s wall")
+    if summary.jobs > 1:
+        line += (f" with {summary.jobs} worker processes; the sessions took "
+                 f"{summary.summed_wall_s:.2f} s wall ({summary.summed_cpu_s:.2f} s CPU) "
+                 f"summed: measured speed-up {summary.speed_up():.2f}x")
+    else:
+        line += " in one process"
+    print(line)
+    codes = [r.exit_code for r in bad] + [summary.exit_code]
+    return 2 if 2 in codes else max(codes)
+
+
+def run(args) -> int:
+    options = _options(args)
+    if args.batch:
+        return _run_batch(args, options)
+    return _run_single(args, options)

@@ -1,0 +1,92 @@
+"""`handfuse-capture plot`: the thesis-style comparison figure of a fused recording."""
+
+from __future__ import annotations
+
+HELP = "plot x, y, z over time for IMU-only, Kinect and fused, plus the writing plane"
+
+
+def add_arguments(parser) -> None:
+    from handfuse_app.inputs import add_input_arguments
+
+    add_input_arguments(parser)
+    parser.add_argument("--out", required=True, metavar="fig.png",
+                        help="the figure (.png, .svg or .pdf; not overwritten unless --force)")
+    parser.add_argument("--title", default=None,
+                        help="figure title (default: the recording's name and pipeline)")
+    parser.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+
+
+def occlusion_intervals(kinect) -> list[tuple[float, float]]:
+    """(t0_s, t1_s) spans with the joint NotTracked: from the first lost frame to the next
+    tracked one (the time with no measurement), or to the last frame at the end."""
+    import numpy as np
+
+    if kinect is None or len(kinect) == 0:
+        return []
+    try:  # prefer the metrics module's definition when it has one, so plot and report agree
+        from handfuse_app import metrics
+        shared = getattr(metrics, "outage_intervals", None)
+    except ImportError:
+        shared = None
+    if shared is not None:
+        return [(float(a), float(b)) for a, b in shared(kinect)]
+    lost = ~kinect.tracked
+    edges = np.diff(np.concatenate([[0], lost.astype(np.int8), [0]]))
+    t = kinect.t_s
+    last = len(t) - 1
+    return [(float(t[a]), float(t[min(b, last)]))
+            for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
+
+
+def write_comparison(path, result, *, title: str | None = None) -> dict:
+    """The comparison figure for a FusionResult (shared with `demo`); returns plot_comparison's
+    facts plus the number of occlusions and strokes."""
+    import numpy as np
+
+    from handfuse_app import deadreckon, strokes
+    from handfuse_app.plotting import plot_comparison
+
+    signals, recording = result.signals, result.recording
+    traj = result.trajectory
+    imu_only = deadreckon.from_signals(signals)
+    if imu_only is not None and len(imu_only) != len(traj):
+        # the trajectory is not on the IMU clock (e.g. a Kinect-rate output): resample
+        imu_t = signals.imu.t_s
+        imu_only = np.column_stack([np.interp(traj.t_s, imu_t, imu_only[:, i], left=np.nan,
+                                              right=np.nan) for i in range(3)])
+    kinect = signals.kinect
+    occlusions = occlusion_intervals(kinect)
+    page = strokes.extract(signals)
+    truth = recording.truth
+    facts = plot_comparison(
+        path, t_s=traj.t_s, fused_m=traj.pos_m, imu_only_m=imu_only,
+        kinect_t_s=None if kinect is None else kinect.t_s,
+        kinect_m=None if kinect is None else kinect.pos_m,
+        occlusions_s=occlusions, plane_strokes_m=page.points_m,
+        truth_t_s=None if truth is None else truth.t_s,
+        truth_m=None if truth is None else truth.pos_m,
+        title=title if title is not None else
+        f"{recording.name}: pipeline {result.pipeline.name} ({signals.mode})")
+    return dict(facts, occlusions=len(occlusions), strokes=len(page))
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from handfuse_app.errors import UsageError
+    from handfuse_app.inputs import fuse_from_args
+    from handfuse_app.report import summary_line
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise UsageError(f"--out {out}: unknown figure format (use .png, .svg or .pdf)")
+    if out.exists() and not args.force:
+        raise UsageError(f"--out {out}: file exists (use --force to overwrite)")
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: directory {out.parent} does not exist")
+    result = fuse_from_args(args)
+    facts = write_comparison(out, result, title=args.title)
+    note = "; IMU-only curve clipped to the axes (it drifts off)" if facts["imu_clipped"] else ""
+    print(f"wrote {out} ({facts['strokes']} strokes, {facts['occlusions']} Kinect "
+          f"occlusion(s){note}); {summary_line(result)}")
+    return 0

@@ -1,0 +1,67 @@
+"""`handfuse-capture plot` run as a user would, and the IMU-only dead reckoning behind it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import run_cli, shared_data
+from handfuse_app.deadreckon import integrate_position
+
+
+def test_dead_reckoning_constant_acceleration():
+    # p = p0 + a t^2 / 2 from rest; the trapezoid rule is exact for a linear velocity
+    t = np.linspace(0.0, 2.0, 401)
+    acc = np.tile([0.5, 0.0, -1.0], (t.size, 1))
+    pos = integrate_position(t_s=t, acc_mps2=acc, start_pos_m=[1.0, 2.0, 3.0])
+    assert pos[-1] == pytest.approx([1.0 + 0.25 * 4, 2.0, 3.0 - 0.5 * 4], abs=1e-9)
+
+
+def test_dead_reckoning_start_index_and_no_acceleration():
+    t = np.arange(10) * 0.01
+    pos = integrate_position(t_s=t, acc_mps2=None, start_pos_m=[0.1, 0.2, 0.3], start_index=4)
+    assert np.isnan(pos[:4]).all()
+    assert pos[4:] == pytest.approx(np.tile([0.1, 0.2, 0.3], (6, 1)))
+
+
+def test_plot_utd_trial(tmp_path):
+    import cv2
+
+    inertial = shared_data("utd-mhad", "a11_s1_t1_inertial.mat")
+    skeleton = shared_data("utd-mhad", "a11_s1_t1_skeleton.mat")
+    out = tmp_path / "fig.png"
+    done = run_cli("plot", "--utd", inertial, skeleton, "--out", out, "--title", "triangle")
+    assert done.returncode == 0, done.stderr
+    image = cv2.imread(str(out))
+    assert image.shape == (800, 1300, 3)  # plot_comparison's 13 x 8 in at 100 dpi
+    assert str(out) in done.stdout and "strokes" in done.stdout
+
+
+def test_plot_simulated_session_with_occlusions(tmp_path):
+    session = tmp_path / "sim"
+    made = run_cli("simulate", "--out", session, "--seed", "3", "--outages", "2")
+    assert made.returncode == 0, made.stderr
+    out = tmp_path / "fig.svg"
+    done = run_cli("plot", session, "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert "2 Kinect occlusion(s)" in done.stdout
+    text = out.read_text()
+    assert text.lstrip().startswith("<?xml") and "</svg>" in text
+
+
+def test_plot_refuses_to_overwrite_and_bad_suffix(tmp_path):
+    inertial = shared_data("utd-mhad", "a8_s1_t1_inertial.mat")
+    skeleton = shared_data("utd-mhad", "a8_s1_t1_skeleton.mat")
+    out = tmp_path / "fig.png"
+    out.write_bytes(b"keep")
+    done = run_cli("plot", "--utd", inertial, skeleton, "--out", out)
+    assert done.returncode == 2 and out.read_bytes() == b"keep"
+    assert len(done.stderr.strip().splitlines()) == 1 and "--out" in done.stderr
+    done = run_cli("plot", "--utd", inertial, skeleton, "--out", tmp_path / "fig.gif")
+    assert done.returncode == 2 and "fig.gif" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_plot_needs_out(tmp_path):
+    done = run_cli("plot", tmp_path)
+    assert done.returncode == 2 and "--out" in done.stderr
