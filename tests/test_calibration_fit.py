@@ -151,3 +151,21 @@ def test_static_poses_cut_back_to_back_are_two_segments():
     segments = find_static_segments(imu)
     assert [(s.start, s.stop) for s in segments] == [(50, 550), (650, 1150)]
     np.testing.assert_allclose(segments[1].acc_mean_g, [1.0, 0.0, 0.0], atol=0.001)
+
+
+def test_predicted_noise_error_matches_the_actual_error_and_flags_shaky_captures():
+    actual, predicted = [], []
+    for seed in range(20, 26):
+        truth = _truth(seed)
+        imu = simulate_session(errors=truth, ups=nine_pose_ups(extra=0), seed=seed, hold_s=4.0)
+        outcome = assess(poses_from_recording(imu).captures)
+        actual.append(np.abs(outcome.fit.offset_g - truth.offset_g).max() * 1000)
+        predicted.append(outcome.offset_sigma_mg)
+    # The largest of three offset errors is ~1-2 sigma of the largest element's sigma.
+    assert 0.3 < np.mean(actual) / np.mean(predicted) < 3.0
+    # 40 mg of shake, 50 samples a pose: the fit could be off by a few mg; refused.
+    shaky = [PoseCapture(acc_mean_g=u, gyro_mean_dps=np.zeros(3), samples=50,
+                         acc_std_g=np.full(3, 0.04)) for u in PLANNED_UPS]
+    outcome = assess(shaky)
+    assert outcome.offset_sigma_mg > 1.0
+    assert any("too noisy" in p and "--capture-s" in p for p in outcome.problems)

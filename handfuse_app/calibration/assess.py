@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handfuse_app.calibration.fit import AXIS6, FROSIO9, N_PARAMS, FitResult, fit_accelerometer
+from handfuse_app.calibration.fit import (AXIS6, FROSIO9, N_PARAMS, FitResult,
+                                          fit_accelerometer, parameter_sigma)
 from handfuse_app.calibration.poses import angle_deg
 from profiles.calibration import ImuCalibration
 from profiles.schema import gyro_bias_problem, offset_problem, scale_problem
@@ -17,6 +18,9 @@ from profiles.schema import gyro_bias_problem, offset_problem, scale_problem
 MAX_RESIDUAL_MG = 3.0
 #: geometry_condition_number above this: the poses are too alike to pin every parameter.
 MAX_CONDITION_NUMBER = 30.0
+#: Expected 1-sigma offset error from the readings' noise; above this the captures are too
+#: short or too shaky (with exactly nine poses the residual is always ~0 and cannot tell).
+MAX_OFFSET_SIGMA_MG = 0.5
 
 MODEL_NAMES = {FROSIO9: "Frosio 9-parameter (offset + symmetric S)",
                AXIS6: "six-parameter (offset + scale per axis)"}
@@ -31,6 +35,14 @@ class PoseCapture:
     samples: int
     t_start_s: float = float("nan")
     t_stop_s: float = float("nan")
+    acc_std_g: np.ndarray | None = None  # (3,) spread of the readings, for the noise check
+
+    @property
+    def mean_sigma_g(self) -> float:
+        """Standard error of the mean reading (largest axis); 0 when the spread is unknown."""
+        if self.acc_std_g is None:
+            return 0.0
+        return float(np.max(self.acc_std_g) / np.sqrt(max(1, self.samples)))
 
     @property
     def up(self) -> np.ndarray:
@@ -43,6 +55,8 @@ class CalibrationOutcome:
     gyro_bias_dps: np.ndarray | None  # None: gyro units unknown, not calibrated
     min_separation_deg: float
     problems: tuple[str, ...]  # empty when the calibration can be saved
+    offset_sigma_mg: float = float("nan")  # expected 1-sigma errors from the noise
+    scale_sigma: float = float("nan")
 
     @property
     def ok(self) -> bool:
@@ -66,6 +80,9 @@ class CalibrationOutcome:
             "offset_g: " + _vector(fit.offset_g, "{:+.5f}"),
             "scale S:  " + "  ".join(_vector(row, "{:+.5f}") for row in fit.scale),
         ]
+        if np.isfinite(self.offset_sigma_mg):
+            lines.insert(3, f"expected error from the noise (1 sigma): offset "
+                            f"{self.offset_sigma_mg:.3f} mg, S {self.scale_sigma:.5f}")
         if self.gyro_bias_dps is None:
             lines.append("gyro bias: not calibrated (gyroscope units unknown)")
         else:
@@ -97,6 +114,12 @@ def assess(captures: list[PoseCapture], *, model: str = FROSIO9,
     fit = fit_accelerometer(np.array([c.acc_mean_g for c in captures]), model=model)
     bias = gyro_bias_dps(captures) if gyro_calibrated else None
     separation = min_separation_deg([c.up for c in captures])
+    offset_sigma_mg = scale_sigma = float("nan")
+    if all(c.acc_std_g is not None for c in captures):
+        offset_sigma_g, scale_sigma = parameter_sigma(
+            fit, np.array([c.acc_mean_g for c in captures]),
+            np.array([c.mean_sigma_g for c in captures]))
+        offset_sigma_mg = 1000.0 * offset_sigma_g
     problems = []
     if not fit.converged:
         problems.append("the fit did not converge: redo the poses, holding each one still")
@@ -109,10 +132,15 @@ def assess(captures: list[PoseCapture], *, model: str = FROSIO9,
                         f"(conditioning {fit.condition_number:.1f}, closest poses "
                         f"{separation:.0f} deg apart): follow the pose instructions, "
                         "including the tilted ones")
+    if offset_sigma_mg > MAX_OFFSET_SIGMA_MG:
+        problems.append(f"the readings are too noisy for this fit (expected offset error "
+                        f"{offset_sigma_mg:.2f} mg): put the sensor on a steady surface, "
+                        "away from vibration, or capture longer (--capture-s)")
     for what, problem in (("scale S", scale_problem(fit.scale)),
                           ("offset", offset_problem(fit.offset_g)),
                           ("gyro bias", None if bias is None else gyro_bias_problem(bias))):
         if problem:
             problems.append(f"{what} {problem}: check the sensor's units and redo the poses")
     return CalibrationOutcome(fit=fit, gyro_bias_dps=bias, min_separation_deg=separation,
-                              problems=tuple(problems))
+                              problems=tuple(problems), offset_sigma_mg=offset_sigma_mg,
+                              scale_sigma=scale_sigma)

@@ -123,6 +123,23 @@ def geometry_condition_number(directions: np.ndarray, *, model: str = FROSIO9) -
     return float(singular[0] / singular[-1])
 
 
+def parameter_sigma(fit: FitResult, pose_means_g: np.ndarray,
+                    mean_sigma_g: np.ndarray) -> tuple[float, float]:
+    """Expected 1-sigma error of the largest offset element (g) and S element from the noise
+    of the pose means (``mean_sigma_g`` per pose: reading std / sqrt(samples)), propagated
+    through the linearised fit: cov = (J^T W J)^-1, r_k = |a_k|^2 - 1 has sigma 2 sigma_k.
+    inf when the poses do not determine the model."""
+    v_g = np.asarray(pose_means_g, float)
+    jac = _jacobian(_pack(fit.offset_g, fit.scale, fit.model), v_g, fit.model)
+    weights = 1.0 / (2.0 * np.maximum(np.asarray(mean_sigma_g, float), 1e-12)) ** 2
+    try:
+        cov = np.linalg.inv(jac.T @ (weights[:, None] * jac))
+    except np.linalg.LinAlgError:
+        return float("inf"), float("inf")
+    sigma = np.sqrt(np.abs(np.diag(cov)))
+    return float(sigma[:3].max()), float(sigma[3:].max())
+
+
 def rms_norm_error_mg(acc_g: np.ndarray) -> float:
     """RMS of |a| - 1 g in mg over rows of (n, 3) readings."""
     norm = np.linalg.norm(np.asarray(acc_g, float), axis=1)

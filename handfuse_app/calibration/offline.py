@@ -32,7 +32,8 @@ def poses_from_recording(imu: ImuStream, *, stillness: Stillness = Stillness(),
             kept.append(seg)
     kept.sort(key=lambda s: s.start)
     captures = [PoseCapture(acc_mean_g=s.acc_mean_g, gyro_mean_dps=s.gyro_mean_dps,
-                            samples=s.samples, t_start_s=s.t_start_s, t_stop_s=s.t_stop_s)
+                            samples=s.samples, t_start_s=s.t_start_s, t_stop_s=s.t_stop_s,
+                            acc_std_g=s.acc_std_g)
                 for s in kept]
     return FoundPoses(captures=captures, segments=len(segments),
                       duplicates=len(segments) - len(kept))

@@ -29,6 +29,7 @@ class StaticSegment:
     stop: int  # exclusive
     acc_mean_g: np.ndarray
     gyro_mean_dps: np.ndarray
+    acc_std_g: np.ndarray
     t_start_s: float
     t_stop_s: float
 
@@ -87,6 +88,7 @@ def find_static_segments(imu: ImuStream, *, stillness: Stillness = Stillness(),
         segments.append(StaticSegment(
             start=int(start), stop=int(stop),
             acc_mean_g=imu.acc_g[start:stop].mean(axis=0),
+            acc_std_g=imu.acc_g[start:stop].std(axis=0),
             gyro_mean_dps=imu.gyro_dps[start:stop].mean(axis=0),
             t_start_s=float(imu.t_s[start]), t_stop_s=float(imu.t_s[stop - 1])))
     return segments

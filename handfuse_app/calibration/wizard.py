@@ -146,6 +146,7 @@ class Wizard:
                     pick = samples.since(capture_start_s)
                     capture = PoseCapture(
                         acc_mean_g=samples.acc_g[pick].mean(axis=0),
+                        acc_std_g=samples.acc_g[pick].std(axis=0),
                         gyro_mean_dps=samples.gyro_dps[pick].mean(axis=0),
                         samples=int(pick.sum()), t_start_s=capture_start_s,
                         t_stop_s=samples.now_s)
