@@ -40,6 +40,9 @@ def add_arguments(parser) -> None:
                         help="random Kinect outages (default 0)")
     parser.add_argument("--outage-s", type=float, default=1.0, metavar="S",
                         help="length of each outage (default 1.0)")
+    parser.add_argument("--static-s", type=float, default=2.0, metavar="S",
+                        help="the wrist rests this long before writing (default 2; the thesis "
+                             "waited 30, real recordings may have 0)")
     parser.add_argument("--heading-deg", type=float, metavar="DEG",
                         help="sensor heading against the Kinect (default: random)")
     parser.add_argument("--no-imu-errors", action="store_true",
@@ -64,6 +67,8 @@ def _check(args) -> None:
         raise UsageError(f"--outages: must be >= 0, got {args.outages}")
     if not args.outage_s > 0:
         raise UsageError(f"--outage-s: must be positive, got {args.outage_s:g}")
+    if args.static_s < 0:
+        raise UsageError(f"--static-s: must be >= 0, got {args.static_s:g}")
     if args.laps < 1:
         raise UsageError(f"--laps: must be >= 1, got {args.laps}")
     if args.words < 1:
@@ -83,9 +88,10 @@ def run(args) -> int:
 
     from handfuse_app.simulator import simulate_session, write_session_dir
 
-    static_s = 2.0
+    static_s = args.static_s
     if args.duration_s is not None and args.duration_s <= static_s:
-        raise UsageError(f"--duration-s: must be longer than the {static_s:g} s static start, "
+        raise UsageError(f"--duration-s: must be longer than the {static_s:g} s static start "
+                         f"(--static-s), "
                          f"got {args.duration_s:g}")
     recording = simulate_session(shape=args.shape, seed=args.seed, duration_s=args.duration_s,
                                  kinect_latency_s=args.latency_ms / 1000.0,

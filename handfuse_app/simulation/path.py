@@ -222,10 +222,11 @@ def _cursive(rng, start: np.ndarray, n_letters: int, speed_m_s: tuple) -> Cursiv
     width = n_letters * letter_w
     # loop amplitude above W / (2 pi L) makes the advance run backwards at letter tops: loops
     loop = rng.uniform(1.8, 2.8) * letter_w / (2.0 * np.pi)
-    wave = tuple((rng.uniform(0.002, 0.006), rng.uniform(0.3, max(0.6, n_letters / 2.0)),
+    # letter heights within about 3-6 cm (DESIGN: handwriting done with the wrist)
+    wave = tuple((rng.uniform(0.001, 0.004), rng.uniform(0.3, max(0.6, n_letters / 2.0)),
                   rng.uniform(0.0, 2.0 * np.pi)) for _ in range(3))
     base = CursiveStroke(1.0, start, n_letters, width, loop, rng.uniform(0.1, 0.35),
-                         rng.uniform(0.036, 0.046), wave)
+                         rng.uniform(0.04, 0.045), wave)
     duration = max(0.6, _stroke_length_m(base) / rng.uniform(*speed_m_s))
     return CursiveStroke(duration, start, n_letters, width, loop, base.slant, base.height_m, wave,
                          ramp_s=min(0.25, duration / 4.0))
