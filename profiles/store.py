@@ -190,6 +190,18 @@ def select_record(profile: Profile, *, source: str, serial: str | None = None,
     return key, matches[-1] + 1, records[matches[-1]]
 
 
+def recording_serial(meta: dict) -> str | None:
+    """The IMU board's serial a recording's ``meta`` names (``serial``, or a device entry of a
+    session file's ``devices``), or None."""
+    if meta.get("serial"):
+        return str(meta["serial"])
+    for device in (meta.get("devices") or {}).values():
+        if isinstance(device, dict) and device.get("serial") and \
+                device.get("kind", "imu") == "imu":  # not the Kinect's
+            return str(device["serial"])
+    return None
+
+
 def resolve_calibration(name: str | None, profiles_dir: str | None,
                         serial: str | None = None) -> ImuCalibration:
     """The calibration fuse / export / record apply. ``name`` is ``NAME[@SERIAL][#WHICH]``;

@@ -181,3 +181,11 @@ def test_list_marks_a_damaged_profile_and_shows_the_rest(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "alice: 1 device(s)" in out
     assert "zed: DAMAGED" in out and "zed.yaml: schema_version: is 99, newer" in out
+
+
+def test_recording_serial_reads_the_imu_board_of_a_session():
+    meta = {"devices": {"Kinect": {"kind": "kinect", "serial": "K1"},
+                        "IMU": {"kind": "imu", "serial": "MN7"}}}
+    assert store.recording_serial(meta) == "MN7"
+    assert store.recording_serial({"serial": "MN8"}) == "MN8"
+    assert store.recording_serial({}) is None

@@ -71,11 +71,9 @@ def _read_any(path: Path, *, rate_hz: float) -> tuple[ImuStream, str | None, boo
     recording = load_recording_path(path)  # a session file or directory
     if recording.imu is None:
         raise DataError(f"{path}: has no IMU stream to calibrate from")
-    serial = None
-    for device in (recording.meta.get("devices") or {}).values():
-        if isinstance(device, dict) and device.get("serial"):
-            serial = str(device["serial"])
-    return recording.imu, serial, False
+    from profiles.store import recording_serial
+
+    return recording.imu, recording_serial(recording.meta), False
 
 
 def load_calibration_source(path, *, acc_lsb_per_g: float | None = None,

@@ -91,9 +91,10 @@ def _show(store, directory, selector: str, *, as_json: bool) -> int:
         for i, record in enumerate(records, start=1):
             mark = "  <- used" if used is not None and used[:2] == (key, i) else ""
             cal = record.calibration
-            print(f"    #{i} {record.date}  {record.model}, {record.poses} poses, residual "
-                  f"{record.residual_mg:.3f} mg (before {record.residual_before_mg:.2f} mg)"
-                  f"{mark}")
+            residual = ("" if record.residual_mg != record.residual_mg else  # NaN: none kept
+                        f", residual {record.residual_mg:.3f} mg (before "
+                        f"{record.residual_before_mg:.2f} mg)")
+            print(f"    #{i} {record.date}  {record.model}, {record.poses} poses{residual}{mark}")
             print("       offset_g " + _vec(cal.offset_g, "{:+.5f}")
                   + "  bias_dps " + _vec(cal.gyro_bias_dps, "{:+.4f}"))
             print("       scale    " + "  ".join(_vec(row, "{:+.5f}") for row in cal.scale))
