@@ -49,22 +49,26 @@ class EnvelopeClock:
         return 0.0 if self._fit is None else self._fit[2] * 1e6
 
     def map(self, remote_s: np.ndarray, host_rx_s: np.ndarray) -> np.ndarray:
-        """Host times for samples taken at ``remote_s`` and received at ``host_rx_s``."""
+        """Host times for samples taken at ``remote_s`` and received at ``host_rx_s``.
+
+        A batch is learnt from before it is mapped: every sample in it has arrived, so the
+        batch's least latency already bounds the offset of its earlier samples (a burst then
+        keeps the device's spacing instead of being squeezed against its arrival time).
+        """
         remote_s = np.asarray(remote_s, dtype=float)
         host_rx_s = np.asarray(host_rx_s, dtype=float)
-        out = np.empty_like(remote_s)
-        for i in range(remote_s.shape[0]):
-            r = remote_s[i]
-            observed = host_rx_s[i] - r
+        observed = host_rx_s - remote_s
+        for r, o, rx in zip(remote_s, observed, host_rx_s):
             if self._bin_start is None:
                 self._bin_start = r
             elif r - self._bin_start >= self.bin_s:
-                self._close_bin(host_rx_s[i])
+                self._close_bin(rx)
                 self._bin_start = r
-            if observed < self._bin_min[1]:
-                self._bin_min = (r, observed)
-            # the sample cannot have been taken after it arrived
-            target = min(self.offset_at(r), observed)
+            if o < self._bin_min[1]:
+                self._bin_min = (r, o)
+        out = np.empty_like(remote_s)
+        for i, r in enumerate(remote_s):
+            target = min(self.offset_at(r), self._bin_min[1])
             applied = self._applied
             if applied is None or target >= applied:
                 applied = target
