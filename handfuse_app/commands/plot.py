@@ -17,25 +17,12 @@ def add_arguments(parser) -> None:
 
 
 def occlusion_intervals(kinect) -> list[tuple[float, float]]:
-    """(t0_s, t1_s) spans with the joint NotTracked: from the first lost frame to the next
-    tracked one (the time with no measurement), or to the last frame at the end."""
-    import numpy as np
+    """(t0_s, t1_s) spans without a usable Kinect frame, as the accuracy report counts them."""
+    from handfuse_app.metrics import outage_intervals
 
     if kinect is None or len(kinect) == 0:
         return []
-    try:  # prefer the metrics module's definition when it has one, so plot and report agree
-        from handfuse_app import metrics
-        shared = getattr(metrics, "outage_intervals", None)
-    except ImportError:
-        shared = None
-    if shared is not None:
-        return [(float(a), float(b)) for a, b in shared(kinect)]
-    lost = ~kinect.tracked
-    edges = np.diff(np.concatenate([[0], lost.astype(np.int8), [0]]))
-    t = kinect.t_s
-    last = len(t) - 1
-    return [(float(t[a]), float(t[min(b, last)]))
-            for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
+    return [(float(a), float(b)) for a, b in outage_intervals(kinect)]
 
 
 def write_comparison(path, result, *, title: str | None = None) -> dict:
@@ -67,7 +54,9 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
         truth_m=None if truth is None else truth.pos_m,
         title=title if title is not None else
         f"{recording.name}: pipeline {result.pipeline.name} ({signals.mode})")
-    return dict(facts, occlusions=len(occlusions), strokes=len(page))
+    acc = signals.acc_kinect_mps2
+    flat = acc is None or not np.any(np.nan_to_num(acc))
+    return dict(facts, occlusions=len(occlusions), strokes=len(page), imu_flat=flat)
 
 
 def run(args) -> int:
@@ -87,6 +76,9 @@ def run(args) -> int:
     result = fuse_from_args(args)
     facts = write_comparison(out, result, title=args.title)
     note = "; IMU-only curve clipped to the axes (it drifts off)" if facts["imu_clipped"] else ""
+    if facts["imu_flat"]:
+        note = "; IMU-only curve is flat (no IMU acceleration in the Kinect frame: the " \
+               "pipeline found no IMU-to-Kinect alignment)"
     print(f"wrote {out} ({facts['strokes']} strokes, {facts['occlusions']} Kinect "
           f"occlusion(s){note}); {summary_line(result)}")
     return 0
