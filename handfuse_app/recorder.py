@@ -189,12 +189,14 @@ class Recorder:
         self.kinect_samples = [0] * len(self.kinects)
         self.kinect_tracked = [0] * len(self.kinects)
         self.markers = 0
+        self.marker_log: list[str] = []
         self._ended: set = set()  # Kinect drivers whose finite source is exhausted
 
     # -- helpers ---------------------------------------------------------------------
     def mark(self, text: str, t_s: Optional[float] = None) -> None:
         self.writer.append(self.marker_id, [host_clock_s() if t_s is None else t_s], [text])
         self.markers += 1
+        self.marker_log.append(text)
 
     def stop(self, reason: str) -> None:
         self._stop_reason = reason

@@ -1,0 +1,288 @@
+"""`record` end to end: simulate --serve on a pty + LSL + TCP, faults, crash safety."""
+
+import importlib.util
+import io
+import os
+import re
+import resource
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+import pyxdf
+
+from drivers.motionnet import protocol as p
+from drivers.motionnet.pty_board import PtyBoard
+from drivers.registry import open_driver
+from handfuse_app.recorder import Recorder, StatusLine
+from handfuse_app.session_xdf import SessionWriter, read_session, repair
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CLI = [sys.executable, "-m", "handfuse_app"]
+
+
+def _serve_command():
+    """`handfuse-capture simulate --serve` once the simulate command wires it, else the module."""
+    spec = importlib.util.find_spec("handfuse_app.commands.simulate")
+    if spec and spec.origin and "run_serve" in open(spec.origin).read():
+        return CLI + ["simulate", "--serve"]
+    return [sys.executable, "-m", "handfuse_app.serve"]
+
+
+def _run(args, **kw):
+    return subprocess.run(CLI + args, cwd=REPO, capture_output=True, text=True, timeout=120,
+                          stdin=subprocess.DEVNULL, **kw)
+
+
+def _wait_for(predicate, timeout_s=30.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError("condition not reached before the deadline")
+
+
+def _imu_count(path):
+    try:
+        rec = read_session(path)
+    except Exception:  # noqa: BLE001 - the file may not have its first chunk yet
+        return 0
+    return 0 if rec.imu is None else len(rec.imu)
+
+
+@pytest.fixture
+def served():
+    name = f"hf-e2e-{uuid.uuid4().hex[:8]}"
+    proc = subprocess.Popen(_serve_command() + ["--tcp-port", "0", "--lsl-name", name,
+                                                "--serve-for", "60"],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
+    urls = []
+    try:
+        for line in proc.stdout:
+            if "://" in line:
+                urls.append(line.strip())
+            if len(urls) == 3:
+                break
+        yield urls
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+
+
+def test_end_to_end_ten_seconds_from_simulate_serve(served, tmp_path):
+    imu_url, lsl_url, tcp_url = served
+    assert imu_url.startswith("motionnet+serial:///dev/pts/")
+    out = tmp_path / "session.xdf"
+    r = _run(["record", "--imu", imu_url, "--kinect", lsl_url, "--kinect", tcp_url,
+              "--out", str(out), "--duration", "10", "--note", "e2e"])
+    assert r.returncode == 0, r.stderr
+    streams, _ = pyxdf.load_xdf(str(out))
+    by_name = {s["info"]["type"][0] + str(i): s for i, s in enumerate(streams)}
+    markers = [s for s in streams if s["info"]["type"][0] == "Markers"][0]
+    texts = [m[0] for m in markers["time_series"]]
+    assert texts[0] == "start" and "note: e2e" in texts and texts[-1].startswith("stop")
+    t_start, t_stop = markers["time_stamps"][0], markers["time_stamps"][-1]
+    assert 10.0 <= t_stop - t_start < 10.5
+    imu = [s for s in streams if s["info"]["type"][0] == "IMU"][0]
+    kinects = [s for s in streams if s["info"]["type"][0] == "Mocap"]
+    assert len(kinects) == 2 and by_name
+
+    def inside(s):
+        t = s["time_stamps"]
+        return int(np.count_nonzero((t >= t_start) & (t <= t_stop)))
+
+    assert abs(inside(imu) - 2000) <= 40  # 200 Hz for 10 s
+    assert abs(imu["info"]["effective_srate"] - 200) < 2
+    for k in kinects:
+        assert abs(inside(k) - 300) <= 9  # 30 Hz for 10 s
+        assert abs(k["info"]["effective_srate"] - 30) < 0.5
+    footer = imu["footer"]["info"]
+    assert footer["driver_stats"][0]["crc_failures"] == ["0"]
+    assert footer["driver_stats"][0]["dropped_frames"] == ["0"]
+    assert imu["info"]["desc"][0]["device"][0]["serial"] == ["SIM00001"]
+    rec = read_session(out)
+    assert len(rec.imu) == len(imu["time_stamps"])
+    assert [len(k) for k in rec.meta["kinect_streams"]] == [len(k["time_stamps"]) for k in kinects]
+    assert np.all(np.diff(rec.imu.t_s) > 0)
+    # the simulated wrist is tracked and at a plausible distance from the sensor
+    assert np.mean(rec.kinect.state == 2) > 0.9
+    assert 0.3 < np.nanmedian(rec.kinect.pos_m[:, 2]) < 5.0
+
+
+def _streaming_board(board, stop):
+    i = 0
+    while not stop.is_set():
+        board.poll_commands()
+        if board.streaming:
+            board.write(p.encode_sample(seq=i & 0xFFFF, t_us=i * 5000, acc=(0, 0, 8192),
+                                        gyr=(0, 0, 0)))
+            if i % 200 == 0:
+                board.write(p.encode_status(battery_mv=3900))
+            i += 1
+        time.sleep(0.005)
+
+
+def test_recording_survives_port_vanishing_and_kinect_loss(tmp_path):
+    """In process: the pty goes away and comes back; the Kinect bridge hangs up."""
+    import socket
+    board = PtyBoard(link=str(tmp_path / "rfcomm0"))
+    server = socket.create_server(("127.0.0.1", 0))
+    stop = threading.Event()
+    threads = [threading.Thread(target=_streaming_board, args=(board, stop), daemon=True)]
+
+    def bridge():
+        server.settimeout(10)
+        for round_ in range(2):
+            conn, _ = server.accept()
+            for i in range(25):
+                if stop.is_set():
+                    break
+                conn.sendall(f'{{"t": {round_ * 100 + i / 30}, "joints": '
+                             f'{{"WristRight": [0.1, 0.2, 1.5, 2]}}}}\n'.encode())
+                time.sleep(1 / 30)
+            conn.close()
+
+    threads.append(threading.Thread(target=bridge, daemon=True))
+    for t in threads:
+        t.start()
+    imu = open_driver(f"motionnet+serial://{board.port}")
+    kin = open_driver(f"kinect+tcp://127.0.0.1:{server.getsockname()[1]}?lost_after_s=0.3")
+    kin.open()
+    imu.open()
+    out = tmp_path / "s.xdf"
+    writer = SessionWriter(str(out))
+    status = io.StringIO()
+    rec = Recorder(imu=imu, kinects=[kin], writer=writer, duration_s=None,
+                   status=StatusLine(status, plain_interval_s=0.5))
+
+    def faults():
+        _wait_for(lambda: rec.imu_samples > 100)
+        board.vanish()
+        _wait_for(lambda: any(m.startswith("imu: disconnected") for m in rec.marker_log))
+        board.reappear()
+        _wait_for(lambda: imu.stats.reconnects == 1 and kin.stats.reconnects == 1)
+        _wait_for(lambda: rec.imu_samples > 400)
+        rec.stop("test done")
+
+    f = threading.Thread(target=faults, daemon=True)
+    f.start()
+    try:
+        summary = rec.run()
+    finally:
+        stop.set()
+        imu.close()
+        kin.close()
+        board.close()
+        server.close()
+    f.join(10)
+    assert summary.stop_reason == "test done"
+    session = read_session(out)
+    texts = [m for _, m in session.meta["markers"]]
+    assert any(m.startswith("imu: disconnected") for m in texts)
+    assert any(m.startswith("imu: reconnected") and "gap" in m for m in texts)
+    assert any(m.startswith("kinect: TCP bridge lost") for m in texts)
+    assert any(m.startswith("kinect: reconnected") for m in texts)
+    assert np.max(np.diff(session.imu.t_s)) > 0.02  # the gap is in the data too
+    assert 0 in session.kinect.state.tolist() and 2 in session.kinect.state.tolist()
+    assert "battery 3.90 V" in status.getvalue() and "dropped" in status.getvalue()
+    assert "tracked" in status.getvalue()
+
+
+def test_sigkill_loses_little_and_stays_readable(tmp_path):
+    out = tmp_path / "killed.xdf"
+    proc = subprocess.Popen(CLI + ["record", "--imu", "sim://writing", "--kinect",
+                                   "sim://writing?stream=kinect", "--out", str(out), "--quiet"],
+                            cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        seen = _wait_for(lambda: _imu_count(out) >= 400)
+    finally:
+        proc.kill()
+        proc.wait()
+    rec = read_session(out)
+    assert len(rec.imu) >= seen
+    assert rec.kinect is not None and len(rec.kinect) > 0
+    report = repair(out)
+    streams, _ = pyxdf.load_xdf(report.out)
+    imu = [s for s in streams if s["info"]["type"][0] == "IMU"][0]
+    assert len(imu["time_stamps"]) == len(rec.imu)
+    assert imu["footer"]["info"]["sample_count"] == [str(len(rec.imu))]
+    markers = [s for s in streams if s["info"]["type"][0] == "Markers"][0]
+    assert markers["time_series"][0] == ["start"]
+    r = _run(["repair", str(out), "--out", str(tmp_path / "again.xdf")])
+    assert r.returncode == 0 and "wrote" in r.stdout
+
+
+def test_ctrl_c_ends_cleanly_with_footers_and_notes(tmp_path):
+    out = tmp_path / "stopped.xdf"
+    proc = subprocess.Popen(CLI + ["record", "--imu", "sim://writing", "--out", str(out)],
+                            cwd=REPO, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for(lambda: _imu_count(out) >= 200)
+        proc.stdin.write("pen lifted\n")
+        proc.stdin.flush()
+        _wait_for(lambda: any("pen lifted" in m for _, m in read_session(out).meta["markers"])
+                  if _imu_count(out) else False)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert "recorded" in stdout
+    streams, _ = pyxdf.load_xdf(str(out))
+    assert all("footer" in s for s in streams)
+    markers = [s for s in streams if s["info"]["type"][0] == "Markers"][0]
+    texts = [m[0] for m in markers["time_series"]]
+    assert "note: pen lifted" in texts and texts[-1] == "stop: interrupted (Ctrl-C)"
+    assert not read_session(out).meta["truncated"]
+
+
+def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
+    existing = tmp_path / "keep.xdf"
+    existing.write_bytes(b"keep me")
+    r = _run(["record", "--imu", "sim://writing", "--out", str(existing), "--duration", "1"])
+    assert r.returncode == 2 and "already exists" in r.stderr and str(existing) in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert existing.read_bytes() == b"keep me"
+    r = _run(["record", "--imu", "sim://writing", "--out", str(tmp_path / "no" / "s.xdf")])
+    assert r.returncode == 2 and "does not exist" in r.stderr
+    r = _run(["record", "--imu", "sim://writing?stream=kinect", "--out", str(tmp_path / "k.xdf")])
+    assert r.returncode == 2 and "not an IMU" in r.stderr
+
+
+def test_full_disk_is_a_clear_error_and_the_data_is_kept(tmp_path):
+    out = tmp_path / "full.xdf"
+    limit = 60_000  # bytes: the file-size limit stands in for a full disk
+
+    def limit_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    r = subprocess.run(CLI + ["record", "--imu", "sim://writing", "--out", str(out),
+                              "--duration", "60", "--quiet"],
+                       cwd=REPO, capture_output=True, text=True, timeout=120,
+                       stdin=subprocess.DEVNULL, preexec_fn=limit_file_size)
+    assert r.returncode == 1
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert re.search(r"full\.xdf: writing failed .*disk is full.*repair", r.stderr)
+    assert os.path.getsize(out) <= limit
+    rec = read_session(out)
+    assert len(rec.imu) > 200
+    streams, _ = pyxdf.load_xdf(repair(out).out)
+    assert len([s for s in streams if s["info"]["type"][0] == "IMU"][0]["time_stamps"]) \
+        == len(rec.imu)
