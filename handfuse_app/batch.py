@@ -3,7 +3,7 @@
 `export` uses ``export_result`` for a single recording and ``run_batch`` for ``--batch``:
 each session is loaded, fused and written in a worker process, a failing session is
 reported and the others go on, and the speed-up printed is measured (the sessions' own
-summed wall time against the batch's wall time), never assumed.
+summed CPU time against the batch's wall time), never assumed.
 """
 
 from __future__ import annotations
@@ -271,8 +271,13 @@ class BatchSummary:
         return sum(r.cpu_s for r in self.results)
 
     def speed_up(self) -> float:
-        """Summed per-session wall time over the batch's wall time (both measured)."""
-        return self.summed_wall_s / self.wall_s if self.wall_s > 0 else float("nan")
+        """Summed per-session CPU time over the batch's wall time (both measured).
+
+        The sessions are compute-bound, so their CPU time is what one process would have
+        spent on them. Their summed wall time would overstate it: a worker waiting for a
+        core (to its sibling or to anything else on the machine) still counts wall time.
+        """
+        return self.summed_cpu_s / self.wall_s if self.wall_s > 0 else float("nan")
 
 
 def run_batch(inputs: list[BatchInput], options: ExportOptions, *, jobs: int,

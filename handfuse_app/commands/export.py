@@ -175,9 +175,9 @@ def _run_batch(args, options) -> int:
     line = (f"batch: {len(inputs) + len(bad)} inputs, {len(inputs) - len(summary.failed)} "
             f"exported, {failed} failed, into {out_dir}/ in {summary.wall_s:.2f} s wall")
     if summary.jobs > 1:
-        line += (f" with {summary.jobs} worker processes; the sessions took "
-                 f"{summary.summed_wall_s:.2f} s wall ({summary.summed_cpu_s:.2f} s CPU) "
-                 f"summed: measured speed-up {summary.speed_up():.2f}x")
+        line += (f" with {summary.jobs} worker processes; the sessions used "
+                 f"{summary.summed_cpu_s:.2f} s CPU summed: speed-up {summary.speed_up():.2f}x "
+                 "(summed session CPU time / batch wall time)")
     else:
         line += " in one process"
     print(line)

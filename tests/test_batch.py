@@ -1,0 +1,129 @@
+"""`export --batch`: many sessions in worker processes, failures reported, speed-up measured."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from conftest import run_cli, shared_data
+from handfuse_app.batch import collect_inputs
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory):
+    """Two simulated sessions and one broken one."""
+    root = tmp_path_factory.mktemp("batch")
+    for seed in (1, 2):
+        done = run_cli("simulate", "--out", root / f"sim{seed}", "--seed", str(seed),
+                       "--shape", "triangle")
+        assert done.returncode == 0, done.stderr
+    broken = root / "broken"
+    broken.mkdir()
+    (broken / "imu.csv").write_text("t,ax,ay,az,gx,gy,gz\n0,0,0,1,0,0,0\n0,0,0,1,0,0,0\n")
+    return root
+
+
+def test_batch_reports_a_bad_session_and_exports_the_rest(sessions, tmp_path):
+    import cv2
+
+    out = tmp_path / "pages"
+    done = run_cli("export", "--batch", sessions / "sim1", sessions / "sim2",
+                   sessions / "broken", "--out-dir", out, "--jobs", "2", "--dpi", "50")
+    assert done.returncode == 2
+    errors = [ln for ln in done.stderr.splitlines() if not ln.startswith("warning: ")]
+    assert len(errors) == 1 and "broken" in errors[0] and "imu.csv" in errors[0]
+    assert "Traceback" not in done.stderr
+    for name in ("sim1", "sim2"):
+        image = cv2.imread(str(out / f"{name}.png"))
+        assert image is not None and image.shape[:2] in ((550, 425), (425, 550))  # letter, 50 dpi
+        ET.parse(out / f"{name}.svg")
+    assert sorted(p.name for p in out.iterdir()) == ["sim1.png", "sim1.svg", "sim2.png",
+                                                     "sim2.svg"]
+    summary = done.stdout.strip().splitlines()[-1]
+    assert "3 inputs, 2 exported, 1 failed" in summary
+    speed = re.search(r"speed-up (\d+\.\d+)x", summary)
+    assert speed and float(speed.group(1)) > 0
+
+
+def test_batch_one_job_has_no_speed_up_and_formats(sessions, tmp_path):
+    out = tmp_path / "o"
+    done = run_cli("export", "--batch", str(sessions / "sim*"), "--out-dir", out, "--jobs",
+                   "1", "--formats", "csv,inkml")
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["sim1.csv", "sim1.inkml", "sim2.csv",
+                                                     "sim2.inkml"]
+    assert "speed-up" not in done.stdout and "in one process" in done.stdout
+
+
+def test_batch_never_overwrites_without_force(sessions, tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "sim1.svg").write_text("mine")
+    done = run_cli("export", "--batch", sessions / "sim1", "--out-dir", out, "--formats", "svg")
+    assert done.returncode == 2 and "sim1.svg" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert (out / "sim1.svg").read_text() == "mine"
+    done = run_cli("export", "--batch", sessions / "sim1", "--out-dir", out, "--formats", "svg",
+                   "--force")
+    assert done.returncode == 0, done.stderr
+    assert (out / "sim1.svg").read_text().startswith("<?xml")
+
+
+@pytest.mark.parametrize("flags, named", [
+    (("--png", "x.png"), "--png"),
+    ((), "--out-dir"),
+    (("--out-dir", "{d}/o", "--jobs", "0"), "--jobs"),
+    (("--out-dir", "{d}/o", "--formats", "gif"), "--formats"),
+])
+def test_batch_bad_flags(sessions, tmp_path, flags, named):
+    done = run_cli("export", "--batch", sessions / "sim1",
+                   *[f.format(d=tmp_path) for f in flags])
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and named in lines[0]
+
+
+def test_batch_nothing_matches(tmp_path):
+    done = run_cli("export", "--batch", str(tmp_path / "none*"), "--out-dir", tmp_path / "o")
+    assert done.returncode == 2 and "none*" in done.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_batch_utd_glob(tmp_path):
+    inertial = shared_data("utd-mhad", "a10_s1_t1_inertial.mat")
+    src = tmp_path / "utd"
+    src.mkdir()
+    for trial in ("a10_s1_t1", "a11_s2_t2"):
+        for part in ("inertial", "skeleton"):
+            shutil.copy(inertial.parent / f"{trial}_{part}.mat", src)
+    out = tmp_path / "o"
+    # a glob over every .mat: the skeleton files ride along with their inertial partner
+    done = run_cli("export", "--batch", str(src / "*.mat"), "--out-dir", out, "--fit",
+                   "--formats", "svg", "--jobs", "2")
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["a10_s1_t1.svg", "a11_s2_t2.svg"]
+    for svg in out.iterdir():
+        assert ET.parse(svg).getroot().findall(".//{http://www.w3.org/2000/svg}path")
+
+
+def test_collect_inputs_names_and_skips(tmp_path):
+    for parent in ("a", "b"):
+        session = tmp_path / parent / "session"
+        session.mkdir(parents=True)
+        (session / "imu.csv").write_text("t,ax,ay,az,gx,gy,gz\n")
+    (tmp_path / "t1_inertial.mat").write_bytes(b"")
+    (tmp_path / "t1_skeleton.mat").write_bytes(b"")
+    (tmp_path / "lonely_skeleton.mat").write_bytes(b"")
+    (tmp_path / "notes.txt").write_text("")
+    inputs, bad = collect_inputs(
+        [str(tmp_path / "a" / "session"), str(tmp_path / "b" / "session"),
+         str(tmp_path / "*.mat"), str(tmp_path / "notes.txt")],
+        formats=("png",), out_dir=tmp_path / "o")
+    assert [i.name for i in inputs] == ["session", "session-2", "t1"]
+    assert [i.kind for i in inputs] == ["session", "session", "utd"]
+    assert inputs[1].outputs == {"png": str(tmp_path / "o" / "session-2.png")}
+    assert sorted(b.name for b in bad) == [str(tmp_path / "lonely_skeleton.mat"),
+                                           str(tmp_path / "notes.txt")]
