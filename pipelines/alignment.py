@@ -23,7 +23,7 @@ _GRID_RATE_HZ = 50.0
 # Tracked runs shorter than this give no usable second derivative.
 _MIN_SEGMENT_S = 0.6
 # Samples this close to a segment's ends are dropped (spline and filter end effects).
-_EDGE_S = 0.15
+_EDGE_S = 0.3
 # Weight of the 'level camera' prior (see _kabsch).
 _LEVEL_PRIOR = 0.1
 # The acceleration-level latency is used only when that fit explains this much.
@@ -70,10 +70,10 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
 
     times, moves = [], []
     dt = 1.0 / _GRID_RATE_HZ
-    edge_s = max(_EDGE_S, 0.5 / low_hz)
+    edge_s = _EDGE_S
     for seg in tracked_segments(kinect.t_s, kinect.tracked & (kinect.t_s <= t_end_s)):
         t_seg = kinect.t_s[seg]
-        if seg.size < 6 or t_seg[-1] - t_seg[0] < max(_MIN_SEGMENT_S, 2 * edge_s + 0.5):
+        if seg.size < 6 or t_seg[-1] - t_seg[0] < _MIN_SEGMENT_S:
             continue
         grid = np.arange(t_seg[0], t_seg[-1], dt)
         values = _band(CubicSpline(t_seg, kinect.pos_m[seg])(grid, derivative), low_hz, high_hz)

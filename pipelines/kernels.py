@@ -181,7 +181,9 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma
     acceleration (Kinect frame) drives the prediction, the Kinect position corrects it.
     A measurement whose normalised innovation (over the three axes) exceeds ``gate``
     is down-weighted by inflating its variance until it sits on the gate (a jumping
-    joint pulls the track only a little). x0 (3, 3) [axis, state], p0 (3, 6).
+    joint pulls the track only a little). x0 (3, 3) [axis, state], p0 (3, 6);
+    sigma_acc (n,) the acceleration noise per sample (it grows with the motion: scale and
+    alignment errors are proportional to the acceleration).
     Returns x (n, 3, 3), P (n, 3, 6), the normalised innovation squared (n,) (NaN where
     there was no measurement) and the variance inflation applied (n,).
     """
@@ -192,7 +194,6 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma
     inflation = np.ones(n)
     x = x0.copy()
     P = p0.copy()
-    qa2 = sigma_acc * sigma_acc
     qv2 = sigma_vel * sigma_vel
     qb2 = sigma_bias * sigma_bias
     nu = np.empty(3)
@@ -201,6 +202,7 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma
         if k > 0:
             dt = t_s[k] - t_s[k - 1]
             h = 0.5 * dt * dt
+            qa2 = sigma_acc[k] * sigma_acc[k]
             for j in range(3):
                 u = 0.5 * (acc_mps2[k - 1, j] + acc_mps2[k, j]) - x[j, 2]
                 x[j, 0] += dt * x[j, 1] + h * u
@@ -251,7 +253,6 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias):
     n = xs.shape[0]
     out = xs.copy()
     var = np.empty((n, 3))
-    qa2 = sigma_acc * sigma_acc
     qv2 = sigma_vel * sigma_vel
     qb2 = sigma_bias * sigma_bias
     Ps = np.empty((3, 3, 3))
@@ -265,6 +266,7 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias):
     for k in range(n - 2, -1, -1):
         dt = t_s[k + 1] - t_s[k]
         h = 0.5 * dt * dt
+        qa2 = sigma_acc[k + 1] * sigma_acc[k + 1]
         F[0, 1], F[0, 2], F[1, 2] = dt, -h, -dt
         for j in range(3):
             pp[:] = ps[k, j]

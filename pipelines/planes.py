@@ -7,8 +7,7 @@ import numpy as np
 AXIS_NORMALS = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]),
                 "z": np.array([0.0, 0.0, 1.0])}
 
-_RANSAC_POINTS = 4000
-_RANSAC_TRIALS = 200
+_PCA_POINTS = 20000
 
 
 def _orient(normal: np.ndarray, heights: np.ndarray) -> np.ndarray:
@@ -21,38 +20,33 @@ def _orient(normal: np.ndarray, heights: np.ndarray) -> np.ndarray:
     return normal if normal @ ref >= 0 else -normal
 
 
-def fit_plane(points_m: np.ndarray, *, inlier_m: float, seed: int = 0
+def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """RANSAC plane through the densest layer of points, refined by PCA on its inliers.
+    """Plane of the writing: PCA of the track, refitted without the points farthest off it.
 
-    Returns (unit normal pointing to the pen-up side, a point on the plane, inlier mask).
+    The least-variance direction of the track is the plane normal (writing spreads in
+    the plane; pen lifts and the arm's approach are short excursions off it). With trim_share > 0 one refit
+    drops that share of points farthest from the first plane. It is off by default:
+    on air-drawn UTD-MHAD tracks the two smallest variances are close, and trimming
+    flips the plane to the wrong one. The plane passes through the dense layer (the
+    median height of the kept points). Returns (unit normal pointing to the pen-up side,
+    a point on the plane, mask of points within inlier_m of it).
     """
-    pts = points_m[np.all(np.isfinite(points_m), axis=1)]
-    rng = np.random.default_rng(seed)
-    sample = pts if len(pts) <= _RANSAC_POINTS else pts[rng.choice(len(pts), _RANSAC_POINTS,
-                                                                      replace=False)]
-    best_count, best = -1, None
-    for _ in range(_RANSAC_TRIALS):
-        a, b, c = sample[rng.choice(len(sample), 3, replace=False)]
-        normal = np.cross(b - a, c - a)
-        norm = np.linalg.norm(normal)
-        if norm < 1e-9:
-            continue
-        normal /= norm
-        count = int(np.sum(np.abs((sample - a) @ normal) < inlier_m))
-        if count > best_count:
-            best_count, best = count, (normal, a)
-    if best is None:  # degenerate (all points on a line or one point)
-        return AXIS_NORMALS["y"].copy(), pts.mean(axis=0), np.ones(len(points_m), bool)
-    normal, point = best
-    for _ in range(3):  # refine: PCA of the inliers
-        inliers = np.abs((sample - point) @ normal) < inlier_m
-        centre = sample[inliers].mean(axis=0)
-        normal = np.linalg.svd(sample[inliers] - centre)[2][-1]
-        point = centre
-    heights = (pts - point) @ normal
-    normal = _orient(normal, heights)
-    mask = np.abs((points_m - point) @ normal) < inlier_m
+    finite = np.all(np.isfinite(points_m), axis=1)
+    pts = points_m[finite]
+    if len(pts) > _PCA_POINTS:  # long sessions: an even subsample is plenty
+        pts = pts[:: len(pts) // _PCA_POINTS + 1]
+    if len(pts) < 3:
+        return AXIS_NORMALS["y"].copy(), (pts.mean(axis=0) if len(pts) else np.zeros(3)), finite
+    keep = np.ones(len(pts), dtype=bool)
+    for _ in range(2 if trim_share > 0 else 1):
+        centre = pts[keep].mean(axis=0)  # PCA about the mean (a median skews it)
+        normal = np.linalg.svd(pts[keep] - centre, full_matrices=False)[2][-1]
+        distance = np.abs((pts - centre) @ normal)
+        keep = distance <= np.quantile(distance, 1.0 - trim_share)
+    point = np.median(pts[keep], axis=0)
+    normal = _orient(normal, (pts - point) @ normal)
+    mask = finite & (np.abs((np.nan_to_num(points_m) - point) @ normal) < inlier_m)
     return normal, point, mask
 
 

@@ -36,6 +36,8 @@ class Kalman:
         # bias model
         acc_sigma_mps2: float = param(0.5, "bias: acceleration noise driving the prediction "
                                       "(sensor noise plus orientation error), m/s^2")
+        acc_sigma_fraction: float = param(0.15, "bias: plus this fraction of |a| (scale and "
+                                          "alignment errors grow with the motion)")
         vel_sigma_mps_per_sqrt_s: float = param(0.02, "bias: velocity random walk")
         bias_sigma_mps2_per_sqrt_s: float = param(0.05, "bias: accelerometer bias random walk")
         gate_sigma: float = param(4.0, "bias: innovations beyond this many sigmas (per axis, "
@@ -48,6 +50,8 @@ class Kalman:
                          "bias_sigma_mps2_per_sqrt_s", "gate_sigma"):
                 if not getattr(self, name) > 0:
                     return name, "must be > 0"
+            if self.acc_sigma_fraction < 0:
+                return "acc_sigma_fraction", "must be >= 0"
             if self.sigma_samples < 2:
                 return "sigma_samples", "must be >= 2"
             return None
@@ -111,9 +115,11 @@ class Kalman:
         x0[:, 0] = p_init
         init_var = 1.0 if cfg.initial_sigma_m is None else cfg.initial_sigma_m ** 2
         p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
+        sigma_acc = np.hypot(cfg.acc_sigma_mps2,
+                             cfg.acc_sigma_fraction * np.linalg.norm(acc, axis=1))
         xs, ps, nis, inflation = kalman_pvb_filter(
             x0, p0, t, acc, np.ascontiguousarray(pos), np.ascontiguousarray(var),
-            cfg.acc_sigma_mps2, cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
+            sigma_acc, cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
             cfg.gate_sigma)
         if s.causal:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
@@ -123,7 +129,7 @@ class Kalman:
             sigma = np.sqrt(ps[from_index, :, 0])
             bias = xs[:, :, 2]
         elif cfg.smoother:
-            smoothed, var_s = kalman_pvb_smooth(xs, ps, t, acc, cfg.acc_sigma_mps2,
+            smoothed, var_s = kalman_pvb_smooth(xs, ps, t, acc, sigma_acc,
                                                 cfg.vel_sigma_mps_per_sqrt_s,
                                                 cfg.bias_sigma_mps2_per_sqrt_s)
             position, sigma, bias = smoothed[:, :, 0], np.sqrt(var_s), smoothed[:, :, 2]

@@ -56,6 +56,8 @@ class Pen:
         surface_percentile: float = param(20.0, "percentile of heights taken as the surface")
         min_gap_s: float = param(0.08, "shorter pen-ups are closed")
         min_stroke_s: float = param(0.08, "shorter strokes are dropped")
+        spread_factor: float = param(1.0, "thresholds grow to this many times the robust "
+                                     "spread of the writing layer (air writing is not flat)")
 
         def validate(self):
             if not 0 < self.down_m <= self.up_m:
@@ -99,7 +101,13 @@ class Pen:
         else:
             height = (traj.pos_m - s.plane_point_m) @ s.plane_normal
         height = height - self._surface(traj.t_s, height, s.causal)
-        pen = hysteresis(height, down_m=cfg.down_m, up_m=cfg.up_m)
+        down_m, up_m = cfg.down_m, cfg.up_m
+        if not s.causal:
+            layer = height[np.abs(height) < 5 * cfg.up_m + 3 * np.median(np.abs(height))]
+            spread_m = 1.4826 * np.median(np.abs(layer - np.median(layer))) if layer.size else 0
+            down_m = max(down_m, cfg.spread_factor * spread_m)
+            up_m = max(up_m, down_m * cfg.up_m / cfg.down_m)
+        pen = hysteresis(height, down_m=down_m, up_m=up_m)
         if not s.causal:  # both rules look ahead; live output keeps the raw hysteresis
             pen = clean_runs(pen, traj.t_s, min_gap_s=cfg.min_gap_s,
                              min_stroke_s=cfg.min_stroke_s)

@@ -19,9 +19,9 @@ class Plane:
     @dataclass(frozen=True)
     class Settings:
         normal: Literal["fit", "x", "y", "z"] = param(
-            "fit", "fit: RANSAC + PCA on the fused track; x/y/z: the plane normal to that "
+            "fit", "fit: trimmed PCA of the fused track; x/y/z: the plane normal to that "
             "Kinect axis (y = the thesis' xz plane, a level desk)")
-        inlier_m: float = param(0.03, "points this close to a candidate plane support it")
+        inlier_m: float = param(0.03, "points this close to the plane count as on it")
         live_refit_s: float = param(5.0, "live mode: refit this often, from past samples")
 
         def validate(self):

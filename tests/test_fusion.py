@@ -1,0 +1,128 @@
+"""End-to-end fusion: live mode is causal, UTD-MHAD trials fuse, IMU-only works."""
+
+import numpy as np
+import pytest
+
+from conftest import shared_data
+from handfuse_app.inputs import fuse
+from handfuse_app.samples import KinectStream, Recording
+from handfuse_app.utd_mhad import load_utd
+
+
+def _simulated(seed=1, **kw):
+    from handfuse_app.simulator import simulate_session
+
+    return simulate_session(shape="words", seed=seed, n_words=2, **kw)
+
+
+def _cut(recording: Recording, t_cut_s: float, *, perturb: bool) -> Recording:
+    """The same recording, with everything after t_cut_s replaced by different data."""
+    imu, kinect = recording.imu, recording.kinect
+    rng = np.random.default_rng(7)
+    acc = imu.acc_g.copy()
+    later = imu.t_s > t_cut_s
+    if perturb:
+        acc[later] += rng.normal(0, 0.3, (later.sum(), 3))
+    pos = kinect.pos_m.copy()
+    klater = kinect.t_s > t_cut_s
+    if perturb:
+        pos[klater] += 0.2
+    from dataclasses import replace
+
+    return replace(recording, imu=replace(imu, acc_g=acc), kinect=replace(kinect, pos_m=pos))
+
+
+@pytest.mark.parametrize("pipeline", ["live", "default"])
+def test_live_output_does_not_depend_on_later_input(pipeline):
+    rec = _simulated()
+    t_cut = rec.imu.t_s[len(rec.imu) // 2]
+    a = fuse(_cut(rec, t_cut, perturb=False), pipeline_name=pipeline, mode="live").signals
+    b = fuse(_cut(rec, t_cut, perturb=True), pipeline_name=pipeline, mode="live").signals
+    upto = a.trajectory.t_s <= t_cut
+    assert upto.sum() > 100
+    assert np.array_equal(a.trajectory.pos_m[upto], b.trajectory.pos_m[upto])
+    assert np.array_equal(a.trajectory.pen[upto], b.trajectory.pen[upto])
+    assert np.array_equal(a.trajectory.quat[upto], b.trajectory.quat[upto])
+    # and the perturbation does change what comes after (the test can fail)
+    assert not np.allclose(a.trajectory.pos_m[~upto], b.trajectory.pos_m[~upto])
+
+
+def test_offline_mode_is_not_causal():
+    rec = _simulated()
+    t_cut = rec.imu.t_s[len(rec.imu) // 2]
+    a = fuse(_cut(rec, t_cut, perturb=False), mode="offline").trajectory
+    b = fuse(_cut(rec, t_cut, perturb=True), mode="offline").trajectory
+    upto = a.t_s <= t_cut
+    assert not np.array_equal(a.pos_m[upto], b.pos_m[upto])  # the smoother looks ahead
+
+
+def test_imu_only_gives_orientation_and_dead_reckoning():
+    rec = _simulated()
+    result = fuse(Recording(rec.imu, None), pipeline_name="default")
+    traj = result.trajectory
+    assert traj.quat is not None and traj.quat.shape == (len(rec.imu), 4)
+    assert np.allclose(np.linalg.norm(traj.quat, axis=1), 1.0)
+    assert np.all(np.isfinite(traj.pos_m))
+
+
+def test_fused_track_follows_the_truth_better_than_holding_the_kinect():
+    from handfuse_app import metrics
+
+    rec = _simulated(seed=2)
+    traj = fuse(rec).trajectory
+    truth = rec.truth
+    fused = np.column_stack([np.interp(truth.t_s, traj.t_s, traj.pos_m[:, i]) for i in range(3)])
+    hold = metrics.kinect_hold(rec.kinect, truth.t_s)
+    err_fused = np.sqrt(np.mean(np.sum((fused - truth.pos_m) ** 2, axis=1)))
+    err_hold = np.sqrt(np.nanmean(np.sum((hold - truth.pos_m) ** 2, axis=1)))
+    assert err_fused < 0.85 * err_hold
+
+
+UTD_TRIALS = ["a8_s1_t1", "a9_s1_t1", "a10_s2_t3", "a11_s2_t4"]
+
+
+@pytest.mark.parametrize("trial", UTD_TRIALS)
+def test_utd_trial_fuses_and_estimates_alignment(trial):
+    inertial = shared_data("utd-mhad", f"{trial}_inertial.mat")
+    rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+    assert rec.imu.rate_hz == pytest.approx(50.0)
+    result = fuse(rec)
+    fit = result.signals.diagnostics["alignment"]
+    assert fit.score > 0.6
+    assert -0.05 <= fit.latency_s <= 0.2
+    traj = result.trajectory
+    assert len(traj) == len(rec.imu) and np.all(np.isfinite(traj.pos_m))
+    # the fused track stays with the Kinect track, once the Kinect's delay is allowed for
+    kin = np.column_stack([np.interp(traj.t_s + fit.latency_s, rec.kinect.t_s,
+                                     rec.kinect.pos_m[:, i]) for i in range(3)])
+    assert np.median(np.linalg.norm(traj.pos_m - kin, axis=1)) < 0.03
+    # these drawings are in the air in front of the camera, not on a desk
+    assert abs(result.signals.plane_normal[1]) < 0.7
+
+
+def test_utd_circles_turn_in_opposite_directions():
+    from handfuse_app.strokes import extract
+
+    def signed_area(trial):
+        inertial = shared_data("utd-mhad", f"{trial}_inertial.mat")
+        rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+        strokes = extract(fuse(rec).signals)
+        pts = max(strokes.points_m, key=len)
+        x, y = pts[:, 0], pts[:, 1]
+        return 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+
+    clockwise = [signed_area(f"a9_s1_t{i}") for i in (1, 2)]
+    counter = [signed_area(f"a10_s1_t{i}") for i in (1, 2)]
+    assert all(a < 0 for a in clockwise), clockwise
+    assert all(a > 0 for a in counter), counter
+
+
+def test_utd_timing_assumption_is_checked_by_the_alignment():
+    # The IMU at 50 Hz and the frames spread evenly over the same span: the fitted
+    # Kinect latency then stays small on every trial.
+    lat = []
+    for trial in ("a9_s1_t1", "a9_s2_t1", "a11_s1_t1"):
+        inertial = shared_data("utd-mhad", f"{trial}_inertial.mat")
+        rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+        lat.append(fuse(rec).signals.diagnostics["alignment"].latency_s)
+    assert max(abs(x) for x in lat) < 0.15, lat
