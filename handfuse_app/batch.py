@@ -20,8 +20,6 @@ from handfuse_app.errors import EXIT_BAD_INPUT, EXIT_FAILURE, HandfuseError, Usa
 FORMATS = ("png", "svg", "inkml", "csv")
 SUFFIXES = {"png": ".png", "svg": ".svg", "inkml": ".inkml", "csv": ".csv"}
 PLANES = ("fit", "x", "y", "z")
-# Points within this distance of a candidate plane support it (as the plane stage's default).
-_FIT_INLIER_M = 0.03
 
 
 @dataclass(frozen=True)
@@ -53,8 +51,11 @@ def choose_plane(signals, plane: Optional[str]):
 
     if plane == "fit":
         from pipelines import planes
+        from pipelines.stages.plane import Plane
 
-        normal, point, _ = planes.fit_plane(signals.trajectory.pos_m, inlier_m=_FIT_INLIER_M)
+        # the plane stage's own fit, on the whole track, whatever the pipeline chose
+        normal, point, _ = planes.fit_plane(signals.trajectory.pos_m,
+                                            inlier_m=Plane.Settings().inlier_m)
         return normal, point
     if plane not in PLANES:
         raise UsageError(f"--plane: must be one of {', '.join(PLANES)}, got {plane!r}")

@@ -77,6 +77,7 @@ def test_batch_never_overwrites_without_force(sessions, tmp_path):
     ((), "--out-dir"),
     (("--out-dir", "{d}/o", "--jobs", "0"), "--jobs"),
     (("--out-dir", "{d}/o", "--formats", "gif"), "--formats"),
+    (("--out-dir", "{d}/o", "--pipeline", "nosuch"), "nosuch"),
 ])
 def test_batch_bad_flags(sessions, tmp_path, flags, named):
     done = run_cli("export", "--batch", sessions / "sim1",
@@ -84,6 +85,7 @@ def test_batch_bad_flags(sessions, tmp_path, flags, named):
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and named in lines[0]
+    assert not (tmp_path / "o").exists()
 
 
 def test_batch_nothing_matches(tmp_path):

@@ -169,6 +169,7 @@ def test_existing_output_is_not_overwritten(session, tmp_path):
     (("--svg", "{d}/no/such/dir/p.svg",), "--svg"),
     (("--svg", "{d}/p.svg", "--csv", "{d}/p.svg"), "--csv"),
     (("--svg", "{d}/p.svg", "--jobs", "2"), "--jobs"),
+    (("--svg", "{d}/p.svg", "--formats", "png"), "--formats"),
 ])
 def test_bad_flags_one_line(session, tmp_path, flags, named):
     args = [f.format(d=tmp_path) for f in flags]

@@ -42,9 +42,9 @@ def add_arguments(parser) -> None:
                        help="export many sessions: session directories, .xdf files, UTD-MHAD "
                             "*_inertial.mat files, directories of them, or quoted globs")
     batch.add_argument("--out-dir", metavar="D", help="with --batch: where <name>.png etc. go")
-    batch.add_argument("--formats", default="png,svg", metavar="LIST",
+    batch.add_argument("--formats", default=None, metavar="LIST",
                        help="with --batch: comma-separated of png,svg,inkml,csv "
-                            "(default: %(default)s)")
+                            "(default: png,svg)")
     batch.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="with --batch: worker processes (default: all cores)")
 
@@ -105,7 +105,7 @@ def _run_single(args, options) -> int:
     outputs = {fmt: getattr(args, fmt) for fmt in _OUTPUT_FLAGS if getattr(args, fmt)}
     if not outputs:
         raise UsageError("no output: give at least one of --png, --svg, --inkml, --csv")
-    for flag in ("out_dir", "jobs"):
+    for flag in ("out_dir", "jobs", "formats"):
         if getattr(args, flag) is not None:
             raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
     _check_outputs(outputs, args.force)
@@ -135,7 +135,7 @@ def _run_batch(args, options) -> int:
         raise UsageError("--batch: give the sessions after --batch, not as SESSION/--imu/--utd")
     if not args.out_dir:
         raise UsageError("--out-dir: required with --batch")
-    formats = [f.strip().lower() for f in args.formats.split(",") if f.strip()]
+    formats = [f.strip().lower() for f in (args.formats or "png,svg").split(",") if f.strip()]
     unknown = [f for f in formats if f not in FORMATS]
     if unknown or not formats:
         raise UsageError(f"--formats: {unknown[0] if unknown else 'empty'} is not one of "
@@ -155,6 +155,9 @@ def _run_batch(args, options) -> int:
         if existing:
             more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
             raise UsageError(f"--out-dir: {existing[0]} exists{more} (use --force to overwrite)")
+    from pipelines.engine import load_pipeline
+
+    load_pipeline(options.pipeline)  # a bad --pipeline is one error, not one per session
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
