@@ -175,7 +175,7 @@ def test_pty_user_completes_the_wizard_and_saves(tmp_path):
 
 
 def test_pty_user_redoes_a_pose_then_quits_and_nothing_is_saved(tmp_path):
-    term = _calibrate(tmp_path, "sim://nine-pose?seed=6&speed=10", "bob")
+    term = _calibrate(tmp_path, "sim://nine-pose?seed=6&speed=5", "bob")  # slow: time to type
     term.expect("Pose 2 captured")
     term.type("r")
     term.expect("discarded; take it again.")
