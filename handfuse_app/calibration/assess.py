@@ -74,7 +74,9 @@ class CalibrationOutcome:
             f"fit: {MODEL_NAMES[fit.model]} on {fit.poses} poses"
             + ("" if fit.converged else " (did NOT converge)"),
             f"residual of |a| - 1 g: {fit.residual_before_mg:.2f} mg RMS before, "
-            f"{fit.residual_after_mg:.3f} mg RMS after",
+            f"{fit.residual_after_mg:.3f} mg RMS after"
+            + (" (as many poses as unknowns: ~0 by construction)"
+               if fit.poses == N_PARAMS[fit.model] else ""),
             f"pose conditioning: {cond} (good below {MAX_CONDITION_NUMBER:.0f}); closest two "
             f"poses {self.min_separation_deg:.0f} deg apart",
             "offset_g: " + _vector(fit.offset_g, "{:+.5f}"),
