@@ -169,3 +169,20 @@ def test_predicted_noise_error_matches_the_actual_error_and_flags_shaky_captures
     outcome = assess(shaky)
     assert outcome.offset_sigma_mg > 1.0
     assert any("too noisy" in p and "--capture-s" in p for p in outcome.problems)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_noise_free_fit_recovers_any_plausible_sensor_from_the_planned_poses(seed):
+    rng = np.random.default_rng(seed)
+    truth = random_sensor_errors(rng, max_offset_g=0.1, max_scale_error=0.08,
+                                 max_cross_axis=0.03)
+    # Planned poses as a person places them: a few degrees off.
+    ups = PLANNED_UPS + rng.normal(0.0, 0.05, PLANNED_UPS.shape)
+    ups /= np.linalg.norm(ups, axis=1, keepdims=True)
+    fit = fit_accelerometer(_raw(ups, offset_g=truth.offset_g, scale=truth.scale))
+    np.testing.assert_allclose(fit.offset_g, truth.offset_g, atol=1e-8)
+    np.testing.assert_allclose(fit.scale, truth.scale, atol=1e-8)
