@@ -2,8 +2,8 @@
 
 `export` uses ``export_result`` for a single recording and ``run_batch`` for ``--batch``:
 each session is loaded, fused and written in a worker process, a failing session is
-reported and the others go on, and the speed-up printed is measured (the sessions' own
-summed CPU time against the batch's wall time), never assumed.
+reported and the others go on, and the speed-up printed is measured (the imports plus
+the sessions' summed CPU time, against the batch's wall time), never assumed.
 """
 
 from __future__ import annotations
@@ -249,8 +249,9 @@ def _preload(options: ExportOptions) -> None:
 @dataclass(frozen=True)
 class BatchSummary:
     results: tuple
-    wall_s: float
+    wall_s: float  # the whole batch, imports included
     jobs: int
+    preload_s: float = 0.0  # imports before the first session (one process pays them too)
 
     @property
     def failed(self) -> list:
@@ -271,14 +272,19 @@ class BatchSummary:
     def summed_cpu_s(self) -> float:
         return sum(r.cpu_s for r in self.results)
 
-    def speed_up(self) -> float:
-        """Summed per-session CPU time over the batch's wall time (both measured).
+    @property
+    def one_process_s(self) -> float:
+        """What one process would have needed: the imports plus the sessions' CPU time.
 
-        The sessions are compute-bound, so their CPU time is what one process would have
-        spent on them. Their summed wall time would overstate it: a worker waiting for a
-        core (to its sibling or to anything else on the machine) still counts wall time.
+        The sessions are compute-bound, so their CPU time is what they cost. Their summed
+        wall time would overstate it: a worker waiting for a core (for its sibling or for
+        anything else on the machine) still counts wall time.
         """
-        return self.summed_cpu_s / self.wall_s if self.wall_s > 0 else float("nan")
+        return self.preload_s + self.summed_cpu_s
+
+    def speed_up(self) -> float:
+        """one_process_s over the batch's wall time (both measured in this run)."""
+        return self.one_process_s / self.wall_s if self.wall_s > 0 else float("nan")
 
 
 def run_batch(inputs: list[BatchInput], options: ExportOptions, *, jobs: int,
@@ -287,10 +293,11 @@ def run_batch(inputs: list[BatchInput], options: ExportOptions, *, jobs: int,
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    wall0 = time.perf_counter()
     _preload(options)
+    preload_s = time.perf_counter() - wall0
     workers = max(1, min(jobs, len(inputs)))
     results = []
-    wall0 = time.perf_counter()
     if workers == 1:
         for item in inputs:
             results.append(export_one(item, options))
@@ -307,4 +314,4 @@ def run_batch(inputs: list[BatchInput], options: ExportOptions, *, jobs: int,
                     on_result(results[-1])
     order = {item.name: i for i, item in enumerate(inputs)}
     results.sort(key=lambda r: order.get(r.name, len(order)))
-    return BatchSummary(tuple(results), time.perf_counter() - wall0, workers)
+    return BatchSummary(tuple(results), time.perf_counter() - wall0, workers, preload_s)

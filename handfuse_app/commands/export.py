@@ -178,9 +178,10 @@ def _run_batch(args, options) -> int:
     line = (f"batch: {len(inputs) + len(bad)} inputs, {len(inputs) - len(summary.failed)} "
             f"exported, {failed} failed, into {out_dir}/ in {summary.wall_s:.2f} s wall")
     if summary.jobs > 1:
-        line += (f" with {summary.jobs} worker processes; the sessions used "
-                 f"{summary.summed_cpu_s:.2f} s CPU summed: speed-up {summary.speed_up():.2f}x "
-                 "(summed session CPU time / batch wall time)")
+        line += (f" with {summary.jobs} worker processes; one process would have needed "
+                 f"{summary.one_process_s:.2f} s (imports {summary.preload_s:.2f} s + the "
+                 f"sessions' summed CPU {summary.summed_cpu_s:.2f} s): measured speed-up "
+                 f"{summary.speed_up():.2f}x")
     else:
         line += " in one process"
     print(line)
