@@ -204,3 +204,14 @@ def test_one_svg_path_per_pen_stroke_with_an_occlusion(tmp_path):
     assert done.returncode == 0, done.stderr
     _, paths = _svg_paths(svg)
     assert len(paths) == _pen_runs(csv)
+
+
+def test_plane_fit_matches_the_default_pipelines_plane(session, tmp_path):
+    # the default pipeline fits the plane itself; --plane fit refits it on the same track
+    extents = []
+    for flags in ((), ("--plane", "fit")):
+        svg = tmp_path / f"p{len(flags)}.svg"
+        done = run_cli("export", session, "--svg", svg, "--all-points", *flags)
+        assert done.returncode == 0, done.stderr
+        extents.append(np.ptp(_path_points(_svg_paths(svg)[1][0]), axis=0))
+    assert extents[1] == pytest.approx(extents[0], abs=0.5)
