@@ -22,6 +22,7 @@ REPORT_LEN = 64
 INPUT_REPORT_ID = 0x01
 COMMAND_REPORT_ID = 0x02
 MAX_PAYLOAD = REPORT_LEN - 2
+_MAX_REPORTS_PER_READ = 256  # drain a backlog, but return even if the device never pauses
 
 
 def unpack_report(report: bytes) -> Optional[bytes]:
@@ -116,7 +117,7 @@ class MotionNetHidDriver(MotionNetLink):
         out = bytearray()
         timeout_ms = max(0, int(timeout_s * 1000))
         try:
-            while True:
+            for _ in range(_MAX_REPORTS_PER_READ):
                 report = self._dev.read(timeout_ms)
                 if not report:
                     break

@@ -1,0 +1,291 @@
+"""The contract every driver keeps (DESIGN.md section 8), run against each of them.
+
+Live transports are real local channels (a pty, a loopback TCP bridge, an LSL outlet on
+localhost); HID uses the stand-in at the hidapi boundary; sim and replay play data.
+"""
+
+import contextlib
+import json
+import socket
+import sys
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+
+from drivers.base import Driver, DriverStats, DriverUrl, host_clock_s
+from drivers.motionnet import hid_driver, protocol as p
+from drivers.motionnet.pty_board import PtyBoard
+from drivers import registry
+from handfuse_app.errors import MissingDependencyError, UsageError
+from handfuse_app.samples import ImuStream, KinectStream
+
+
+def _frame(i):
+    return p.encode_sample(seq=i & 0xFFFF, t_us=i * 5000, acc=(0, 0, 8192), gyr=(1, 2, 3))
+
+
+@contextlib.contextmanager
+def _plain(url):
+    yield url
+
+
+@contextlib.contextmanager
+def _serial(tmp_path):
+    board = PtyBoard()
+    stop = threading.Event()
+
+    def run():
+        i = 0
+        while not stop.is_set():
+            board.poll_commands()
+            if board.streaming:
+                board.write(b"".join(_frame(i + k) for k in range(4)))
+                i += 4
+            time.sleep(0.02)
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    try:
+        yield f"motionnet+serial://{board.slave_path}"
+    finally:
+        stop.set()
+        t.join(5)
+        board.close()
+
+
+class _StreamingDongle:
+    def __init__(self, vid, pid, serial):
+        self.product, self.serial_number = "stand-in", "S"
+        self.i = 0
+        self.queue = []
+
+    def read(self, timeout_ms):
+        if not self.queue:
+            time.sleep(min(timeout_ms, 20) / 1000)
+            self.queue = hid_driver.pack_reports(b"".join(_frame(self.i + k) for k in range(4)))
+            self.i += 4
+        return self.queue.pop(0)
+
+    def write(self, report):
+        pass
+
+    def close(self):
+        pass
+
+
+@contextlib.contextmanager
+def _hid(monkeypatch):
+    monkeypatch.setattr(hid_driver.MotionNetHidDriver, "transport_factory", _StreamingDongle)
+    yield "motionnet+hid://1209:a55a?open_timeout_s=0"
+
+
+@contextlib.contextmanager
+def _tcp():
+    server = socket.create_server(("127.0.0.1", 0))
+    stop = threading.Event()
+
+    def run():
+        server.settimeout(10)
+        try:
+            conn, _ = server.accept()
+        except OSError:
+            return
+        i = 0
+        with conn:
+            while not stop.is_set():
+                state = 0 if i % 7 == 3 else 2
+                conn.sendall((json.dumps({"t": i / 30, "joints": {
+                    "WristRight": [0.1, 0.2, 1.5, state]}}) + "\n").encode())
+                i += 1
+                time.sleep(1 / 30)
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    try:
+        yield f"kinect+tcp://127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        stop.set()
+        t.join(5)
+        server.close()
+
+
+@contextlib.contextmanager
+def _lsl():
+    import pylsl
+    name = f"contract-{uuid.uuid4().hex[:8]}"
+    info = pylsl.StreamInfo(name, "Mocap", 4, 30, "float32", name)
+    chans = info.desc().append_child("channels")
+    for label in ("WristRight_X", "WristRight_Y", "WristRight_Z", "WristRight_Conf"):
+        chans.append_child("channel").append_child_value("label", label)
+    outlet = pylsl.StreamOutlet(info)
+    stop = threading.Event()
+
+    def run():
+        i = 0
+        while not stop.is_set():
+            outlet.push_sample([0.1, 0.2, 1.5, 0.0 if i % 7 == 3 else 1.0])
+            i += 1
+            time.sleep(1 / 30)
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    try:
+        yield f"kinect+lsl://?type=Mocap&name={name}"
+    finally:
+        stop.set()
+        t.join(5)
+        del outlet
+
+
+@contextlib.contextmanager
+def _replay_xdf(tmp_path, stream):
+    from handfuse_app.session_xdf import IMU_CHANNELS, MOCAP_CHANNELS, SessionWriter
+    path = tmp_path / "s.xdf"
+    if not path.exists():
+        w = SessionWriter(str(path))
+        a = w.add_stream(name="imu", type="IMU", channels=IMU_CHANNELS, rate_hz=200)
+        b = w.add_stream(name="k", type="Mocap", channels=MOCAP_CHANNELS, rate_hz=30)
+        t = np.arange(400) / 200
+        w.append(a, t, np.column_stack([np.zeros((400, 9)), np.arange(400)]))
+        tk = np.arange(60) / 30
+        w.append(b, tk, np.column_stack([np.ones((60, 3)), np.where(np.arange(60) % 5, 2, 0)]))
+        w.close()
+    yield f"replay://{path}?speed=4&stream={stream}"
+
+
+@contextlib.contextmanager
+def _replay_csv(tmp_path):
+    from handfuse_app.interchange import write_imu_csv
+    t = np.arange(300) / 200
+    write_imu_csv(tmp_path / "imu.csv", ImuStream(t, np.tile([0, 0, 1.0], (300, 1)),
+                                                  np.zeros((300, 3))))
+    yield f"replay://{tmp_path}/imu.csv?speed=0"
+
+
+@contextlib.contextmanager
+def _replay_utd(tmp_path, stream):
+    from scipy.io import savemat
+    n = 150
+    savemat(tmp_path / "a1_s1_t1_inertial.mat",
+            {"d_iner": np.column_stack([np.tile([0, 0, 1.0], (n, 1)), np.zeros((n, 3))])})
+    skel = np.zeros((20, 3, 40))
+    skel[:, 2, :] = 2.0
+    savemat(tmp_path / "a1_s1_t1_skeleton.mat", {"d_skel": skel})
+    yield f"replay://{tmp_path}/a1_s1_t1_inertial.mat?speed=0&stream={stream}"
+
+
+CASES = {
+    "sim-imu": lambda tp, mp: _plain("sim://writing?shape=rectangle"),
+    "sim-kinect": lambda tp, mp: _plain("sim://writing?shape=rectangle&stream=kinect"),
+    "sim-nine-pose": lambda tp, mp: _plain("sim://nine-pose?speed=20"),
+    "replay-xdf-imu": lambda tp, mp: _replay_xdf(tp, "imu"),
+    "replay-xdf-kinect": lambda tp, mp: _replay_xdf(tp, "kinect"),
+    "replay-csv": lambda tp, mp: _replay_csv(tp),
+    "replay-utd-imu": lambda tp, mp: _replay_utd(tp, "imu"),
+    "replay-utd-kinect": lambda tp, mp: _replay_utd(tp, "kinect"),
+    "motionnet-serial": lambda tp, mp: _serial(tp),
+    "motionnet-hid": lambda tp, mp: _hid(mp),
+    "kinect-tcp": lambda tp, mp: _tcp(),
+    "kinect-lsl": lambda tp, mp: _lsl(),
+}
+
+
+def _check_batch(batch, kind):
+    n = len(batch)
+    assert n > 0
+    assert batch.t_s.shape == (n,) and batch.t_s.dtype.kind == "f"
+    assert np.all(np.diff(batch.t_s) > 0)
+    if kind == "imu":
+        assert isinstance(batch, ImuStream)
+        assert batch.acc_g.shape == (n, 3) and batch.gyro_dps.shape == (n, 3)
+        assert np.all(np.isfinite(batch.acc_g)) and np.all(np.abs(batch.acc_g) < 20)
+    else:
+        assert isinstance(batch, KinectStream)
+        assert batch.pos_m.shape == (n, 3)
+        assert set(np.unique(batch.state)) <= {0, 1, 2}
+        untracked = batch.state == 0
+        assert np.all(np.isnan(batch.pos_m[untracked]))
+        assert np.all(np.isfinite(batch.pos_m[~untracked]))
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_driver_contract(case, tmp_path, monkeypatch):
+    with CASES[case](tmp_path, monkeypatch) as url:
+        driver = registry.open_driver(url)
+        assert isinstance(driver, Driver)
+        assert DriverUrl.parse(url).scheme in type(driver).schemes
+        assert driver.kind in ("imu", "kinect")
+        opened_s = host_clock_s()
+        got = []
+        last_t = -np.inf
+        want = 60 if driver.kind == "imu" else 20
+        with driver as d:
+            deadline = time.monotonic() + 15
+            while sum(len(b) for b in got) < want and time.monotonic() < deadline:
+                try:
+                    batch = d.read(timeout_s=0.05)
+                except EOFError:
+                    break
+                if batch is None:
+                    continue
+                _check_batch(batch, d.kind)
+                assert batch.t_s[0] > last_t  # increasing across batches too
+                last_t = batch.t_s[-1]
+                got.append(batch)
+            info = d.info
+            assert info["url"] == url and info["kind"] == d.kind
+            assert all(isinstance(k, str) for k in info)
+            assert isinstance(d.stats, DriverStats) and d.stats.samples > 0
+            assert isinstance(d.drain_events(), list) and d.drain_events() == []
+        driver.close()  # twice is fine
+        assert sum(len(b) for b in got) >= want
+        t = np.concatenate([b.t_s for b in got])
+        assert t[0] > opened_s - 30 and t[-1] < host_clock_s() + 30  # on the host clock
+
+
+def test_unknown_scheme_lists_the_known_ones():
+    with pytest.raises(UsageError, match="motionnet\\+serial"):
+        registry.open_driver("nosuch://x")
+
+
+def test_missing_optional_package_names_it(tmp_path, monkeypatch):
+    (tmp_path / "hf_fake_driver.py").write_text("import hf_not_installed_pkg\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(registry.BUILTIN, "fake", "hf_fake_driver:X")
+    with pytest.raises(MissingDependencyError, match="hf_not_installed_pkg"):
+        registry.open_driver("fake://x")
+    sys.modules.pop("hf_fake_driver", None)
+
+
+def test_third_party_drivers_come_from_the_entry_point_group(monkeypatch):
+    class EntryPoint:
+        name = "acme"
+
+        def load(self):
+            return ThirdParty
+
+    class ThirdParty(Driver):
+        schemes = ("acme",)
+
+        def open(self):
+            pass
+
+        def read(self, *, timeout_s=0.1):
+            return None
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(registry, "_entry_point_drivers", lambda: {"acme": EntryPoint()})
+    assert "acme" in registry.known_schemes()
+    assert isinstance(registry.open_driver("acme://dev"), ThirdParty)
+
+
+def test_sim_nine_pose_is_dispatched_to_its_driver():
+    from drivers.sim_ninepose import NinePoseDriver
+    assert registry.class_for_url(DriverUrl.parse("sim://nine-pose")) is NinePoseDriver
+    with pytest.raises(UsageError, match="nine-pose"):
+        registry.open_driver("sim://nonsense")
