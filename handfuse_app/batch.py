@@ -2,7 +2,7 @@
 
 `export` uses ``export_result`` for a single recording and ``run_batch`` for ``--batch``:
 each session is loaded, fused and written in a worker process, a failing session is
-reported and the others go on, and the speed-up printed is measured (the imports plus
+reported and the others go on, and the speed-up printed is measured (the start-up plus
 the sessions' summed CPU time, against the batch's wall time), never assumed.
 """
 
@@ -235,8 +235,13 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
                      time.process_time() - cpu0, tuple(warnings))
 
 
-def _preload(options: ExportOptions) -> None:
-    """Import what every job needs (and check the pipeline) once, before workers fork."""
+def _preload(options: ExportOptions, *, warm_up: bool) -> None:
+    """Import what every job needs once, before the workers fork.
+
+    With ``warm_up`` a short simulated session is fused and laid out too, so that the numba
+    kernels are loaded here and inherited, not loaded again by every worker (which would
+    also make the summed session CPU time overstate what one process needs).
+    """
     import cv2  # noqa: F401
     import scipy.io  # noqa: F401
 
@@ -244,6 +249,16 @@ def _preload(options: ExportOptions) -> None:
     from pipelines.engine import load_pipeline
 
     load_pipeline(options.pipeline)
+    if not warm_up:
+        return
+    try:
+        from handfuse_app.simulator import simulate_session
+
+        warm = simulate_session(shape="triangle", seed=0, duration_s=3.0, static_start_s=1.0)
+        result = inputs.fuse(warm, pipeline_name=options.pipeline, mode=options.mode)
+        render.layout(strokes.extract(result.signals).points_m, options.spec)
+    except Exception:  # noqa: BLE001 - only a warm-up: the real sessions report real errors
+        pass
 
 
 @dataclass(frozen=True)
@@ -251,7 +266,7 @@ class BatchSummary:
     results: tuple
     wall_s: float  # the whole batch, imports included
     jobs: int
-    preload_s: float = 0.0  # imports before the first session (one process pays them too)
+    preload_s: float = 0.0  # start-up before the first session (one process pays it too)
 
     @property
     def failed(self) -> list:
@@ -274,7 +289,7 @@ class BatchSummary:
 
     @property
     def one_process_s(self) -> float:
-        """What one process would have needed: the imports plus the sessions' CPU time.
+        """What one process would have needed: the start-up plus the sessions' CPU time.
 
         The sessions are compute-bound, so their CPU time is what they cost. Their summed
         wall time would overstate it: a worker waiting for a core (for its sibling or for
@@ -293,10 +308,10 @@ def run_batch(inputs: list[BatchInput], options: ExportOptions, *, jobs: int,
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    wall0 = time.perf_counter()
-    _preload(options)
-    preload_s = time.perf_counter() - wall0
     workers = max(1, min(jobs, len(inputs)))
+    wall0 = time.perf_counter()
+    _preload(options, warm_up=workers > 1)
+    preload_s = time.perf_counter() - wall0
     results = []
     if workers == 1:
         for item in inputs:

@@ -179,7 +179,7 @@ def _run_batch(args, options) -> int:
             f"exported, {failed} failed, into {out_dir}/ in {summary.wall_s:.2f} s wall")
     if summary.jobs > 1:
         line += (f" with {summary.jobs} worker processes; one process would have needed "
-                 f"{summary.one_process_s:.2f} s (imports {summary.preload_s:.2f} s + the "
+                 f"{summary.one_process_s:.2f} s (start-up {summary.preload_s:.2f} s + the "
                  f"sessions' summed CPU {summary.summed_cpu_s:.2f} s): measured speed-up "
                  f"{summary.speed_up():.2f}x")
     else:
