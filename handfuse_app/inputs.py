@@ -122,9 +122,9 @@ def calibration_from_args(args, recording):
 
     if not getattr(args, "profile", None):
         return ImuCalibration.identity()
-    from profiles.store import resolve_calibration
+    from profiles.store import recording_serial, resolve_calibration
 
-    serial = recording.meta.get("serial") if recording is not None else None
+    serial = recording_serial(recording.meta) if recording is not None else None
     return resolve_calibration(args.profile, args.profiles_dir, serial=serial)
 
 

@@ -34,8 +34,9 @@ _ACC_LAG_MIN_SCORE = 0.3
 class Alignment:
     rotation: np.ndarray  # (3, 3): kinect = rotation @ earth
     latency_s: float  # Kinect lags the IMU by this much
-    score: float  # share of acceleration energy explained, 0..1
+    score: float  # share of the motion explained, 0..1
     samples: int  # grid samples used
+    latency_found: bool = True  # False: the accelerations did not agree; latency_s is 0
 
 
 def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0
@@ -64,25 +65,30 @@ def _band(x: np.ndarray, low_hz: float, high_hz: float) -> np.ndarray:
 
 def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, derivative: int,
                   t_end_s: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
-    """Band-passed wrist velocity (derivative 1) or acceleration (2) on a uniform grid,
-    per tracked run: (t_s (m,), values (m, 3))."""
-    from pipelines.stages.lowpass import tracked_segments
+    """Band-passed wrist velocity (derivative 1) or acceleration (2) on a uniform grid:
+    (t_s (m,), values (m, 3)), only where the Kinect tracked the wrist.
 
-    times, moves = [], []
-    dt = 1.0 / _GRID_RATE_HZ
-    edge_s = _EDGE_S
-    for seg in tracked_segments(kinect.t_s, kinect.tracked & (kinect.t_s <= t_end_s)):
-        t_seg = kinect.t_s[seg]
-        if seg.size < 6 or t_seg[-1] - t_seg[0] < _MIN_SEGMENT_S:
-            continue
-        grid = np.arange(t_seg[0], t_seg[-1], dt)
-        values = _band(CubicSpline(t_seg, kinect.pos_m[seg])(grid, derivative), low_hz, high_hz)
-        keep = (grid > t_seg[0] + edge_s) & (grid < t_seg[-1] - edge_s)
-        times.append(grid[keep])
-        moves.append(values[keep])
-    if not times:
+    One spline runs through all tracked frames, gaps included, so the band-pass sees one
+    continuous signal like the IMU's does (filtering runs separately would give each its
+    own edge transients); the samples near a gap or an end are then left out.
+    """
+    from pipelines.stages.lowpass import _GAP_FRAMES
+
+    use = kinect.tracked & (kinect.t_s <= t_end_s)
+    t_f, pos_f = kinect.t_s[use], kinect.pos_m[use]
+    if t_f.size < 6 or t_f[-1] - t_f[0] < _MIN_SEGMENT_S:
         return np.empty(0), np.empty((0, 3))
-    return np.concatenate(times), np.concatenate(moves)
+    dt = 1.0 / _GRID_RATE_HZ
+    grid = np.arange(t_f[0], t_f[-1], dt)
+    values = _band(CubicSpline(t_f, pos_f)(grid, derivative), low_hz, high_hz)
+    margin_s = max(_EDGE_S, 0.25 / low_hz)
+    period_s = float(np.median(np.diff(kinect.t_s)))
+    steps = np.diff(t_f)
+    gaps = np.flatnonzero(steps > _GAP_FRAMES * period_s)
+    keep = (grid > t_f[0] + margin_s) & (grid < t_f[-1] - margin_s)
+    for g in gaps:
+        keep &= (grid < t_f[g] - margin_s) | (grid > t_f[g + 1] + margin_s)
+    return grid[keep], values[keep]
 
 
 def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None):
@@ -155,10 +161,11 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     acc_low_hz, acc_high_hz = 2 * low_hz, 2 * high_hz
     t_a, acc_k = kinect_motion(kinect, low_hz=acc_low_hz, high_hz=acc_high_hz, derivative=2,
                                t_end_s=min(t_end_s, t_k[-1]))
-    lag = 0.0
+    lag, found = 0.0, False
     if t_a.size >= _GRID_RATE_HZ:
         acc_scores, _ = _scan(t_a, acc_k, grid, _band(acc_grid, acc_low_hz, acc_high_hz), lags,
                               rotation)
         if np.any(np.isfinite(acc_scores)) and np.max(acc_scores) >= _ACC_LAG_MIN_SCORE:
             _, lag = _best_lag(lags, acc_scores)
-    return Alignment(rotation, float(lag), score, int(t_k.size))
+            found = True
+    return Alignment(rotation, float(lag), score, int(t_k.size), found)

@@ -289,16 +289,18 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias):
 
 
 @_jit
-def predict_ahead(xs, t_s, acc_mps2, from_index):
-    """Positions at each sample i propagated with the IMU alone from state from_index[i].
+def predict_ahead(xs, t_s, acc_mps2, from_index, to_index):
+    """Positions at samples to_index[r] propagated with the IMU alone from the filter
+    state at samples from_index[r] (<= to_index[r]; xs needs rows up to from_index only).
 
     Live mode with a lagging Kinect: the filter state at t - latency has seen every frame
     that has arrived by t; carrying it forward on the IMU gives a causal estimate at t.
     """
-    n = xs.shape[0]
+    n = to_index.shape[0]
     out = np.empty((n, 3))
-    for i in range(n):
-        j0 = from_index[i]
+    for r in range(n):
+        i = to_index[r]
+        j0 = from_index[r]
         for a in range(3):
             p, v, b = xs[j0, a, 0], xs[j0, a, 1], xs[j0, a, 2]
             for k in range(j0 + 1, i + 1):
@@ -306,5 +308,5 @@ def predict_ahead(xs, t_s, acc_mps2, from_index):
                 u = 0.5 * (acc_mps2[k - 1, a] + acc_mps2[k, a]) - b
                 p += dt * v + 0.5 * dt * dt * u
                 v += dt * u
-            out[i, a] = p
+            out[r, a] = p
     return out

@@ -100,21 +100,23 @@ def test_utd_trial_fuses_and_estimates_alignment(trial):
     assert abs(result.signals.plane_normal[1]) < 0.7
 
 
-def test_utd_circles_turn_in_opposite_directions():
+@pytest.mark.parametrize("subject", [1, 2])
+def test_utd_circles_turn_in_opposite_directions(subject):
+    """a9 is drawn clockwise, a10 counter-clockwise (as the writer sees it): the signed
+    area of the whole fused track on the writing plane has opposite signs, on every trial."""
     from handfuse_app.strokes import extract
 
     def signed_area(trial):
         inertial = shared_data("utd-mhad", f"{trial}_inertial.mat")
         rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
-        strokes = extract(fuse(rec).signals)
-        pts = max(strokes.points_m, key=len)
+        pts = extract(fuse(rec).signals, all_points=True).points_m[0]
         x, y = pts[:, 0], pts[:, 1]
         return 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
 
-    clockwise = [signed_area(f"a9_s1_t{i}") for i in (1, 2)]
-    counter = [signed_area(f"a10_s1_t{i}") for i in (1, 2)]
-    assert all(a < 0 for a in clockwise), clockwise
-    assert all(a > 0 for a in counter), counter
+    clockwise = [signed_area(f"a9_s{subject}_t{i}") for i in (1, 2, 3, 4)]
+    counter = [signed_area(f"a10_s{subject}_t{i}") for i in (1, 2, 3, 4)]
+    assert all(a < -0.05 for a in clockwise), clockwise
+    assert all(a > 0.05 for a in counter), counter
 
 
 def test_utd_timing_assumption_is_checked_by_the_alignment():

@@ -119,11 +119,11 @@ def test_jumping_joint_is_down_weighted():
 def test_predict_ahead_from_own_index_is_identity():
     t, _, a3, p3, v3, x0, p0 = _bias_run()
     xs, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0)
-    same = predict_ahead(xs, t, a3, np.arange(t.size))
+    same = predict_ahead(xs, t, a3, np.arange(t.size), np.arange(t.size))
     assert np.array_equal(same, xs[:, :, 0])
     # from 10 samples back with zero-error inputs the propagation is exact kinematics
     back = np.clip(np.arange(t.size) - 10, 0, None)
-    ahead = predict_ahead(xs, t, a3, back)
+    ahead = predict_ahead(xs, t, a3, back, np.arange(t.size))
     i = 300
     j = back[i]
     p, v, b = xs[j, 0]

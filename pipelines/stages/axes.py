@@ -82,8 +82,9 @@ class Axes:
         """Block-wise estimates, each from data up to its block start only.
 
         Until the first estimate the IMU acceleration is not used (zero), so the filter
-        runs on the Kinect alone; the latency found first is kept (a changing delay would
-        re-order measurements), the rotation is refined at every block.
+        runs on the Kinect alone; the first latency the data pins down is kept from then on
+        (a changing delay would re-order measurements), the rotation is refined at every
+        block.
         """
         cfg = self.settings
         t = s.imu.t_s
@@ -98,7 +99,7 @@ class Axes:
             next_boundary = boundary + cfg.live_refit_s
             if fit is not None:
                 current = fit
-                if frozen_latency is None:
+                if frozen_latency is None and fit.latency_found:
                     frozen_latency = fit.latency_s
                 fits.append((boundary, fit))
             if current is not None:

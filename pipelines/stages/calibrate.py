@@ -10,15 +10,24 @@ import numpy as np
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
-# A sample counts as still when the angular rate is under this and |a| is near 1 g.
+# A sample counts as still when its angular rate and |a| stay this close to the first
+# sample's (comparing with the first sample keeps the test causal, and an uncalibrated
+# bias or offset does not matter).
 _STILL_GYRO_DPS = 3.0
 _STILL_ACC_G = 0.03
 
 
 def still_samples(acc_g: np.ndarray, gyro_dps: np.ndarray) -> np.ndarray:
-    """Mask of samples that look static (small rate, |a| close to 1 g)."""
-    rate = np.linalg.norm(gyro_dps - np.median(gyro_dps, axis=0), axis=1)
-    return (rate < _STILL_GYRO_DPS) & (np.abs(np.linalg.norm(acc_g, axis=1) - 1.0) < _STILL_ACC_G)
+    """Mask of samples that look like the (resting) first sample."""
+    rate = np.linalg.norm(gyro_dps - gyro_dps[:1], axis=1)
+    norm = np.linalg.norm(acc_g, axis=1)
+    return (rate < _STILL_GYRO_DPS) & (np.abs(norm - norm[:1]) < _STILL_ACC_G)
+
+
+def still_lead(acc_g: np.ndarray, gyro_dps: np.ndarray) -> int:
+    """Number of leading still samples (all of them if the sensor never moves)."""
+    still = still_samples(acc_g, gyro_dps)
+    return int(np.argmin(still)) if not still.all() else int(still.size)
 
 
 @stage("calibrate")
@@ -52,8 +61,7 @@ class Calibrate:
         if self.settings.gyro_bias == "first_samples":
             bias_dps = gyro_dps[:n].mean(axis=0)
         elif self.settings.gyro_bias == "still_start":
-            still = still_samples(acc_g, gyro_dps)
-            lead = int(np.argmin(still)) if not still.all() else still.size
+            lead = still_lead(acc_g, gyro_dps)
             if lead >= n:
                 bias_dps = gyro_dps[:lead].mean(axis=0)
             if s.causal:  # live: the bias is known only once the still start is over

@@ -125,7 +125,7 @@ class Kalman:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
             from_index = np.searchsorted(t, t - latency, side="right") - 1
             from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
-            position = predict_ahead(xs, t, acc, from_index)
+            position = predict_ahead(xs, t, acc, from_index, np.arange(t.size))
             sigma = np.sqrt(ps[from_index, :, 0])
             bias = xs[:, :, 2]
         elif cfg.smoother:

@@ -1,0 +1,107 @@
+"""Accuracy suite: fused error next to the baselines (Kinect alone held, Kinect by cubic
+interpolation, the thesis preset), per case and as medians, all measured in this run."""
+
+from __future__ import annotations
+
+import numpy as np
+
+SEEDS = (0, 1, 2, 3, 4)
+
+
+def _rmse_cm(est, truth, mask):
+    err = np.linalg.norm(est - truth, axis=1)[mask]
+    err = err[np.isfinite(err)]
+    return float(np.sqrt(np.mean(err ** 2)) * 100) if err.size else float("nan")
+
+
+def _on(t_to, t_from, values):
+    return np.column_stack([np.interp(t_to, t_from, values[:, i]) for i in range(3)])
+
+
+def _simulated_case(shape: str, outages: int, seed: int) -> dict:
+    from handfuse_app import metrics
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
+                           duration_s=30.0 if outages else None)
+    truth = rec.truth
+    mask = truth.pen_down.copy()
+    if outages:
+        mask = metrics.in_intervals(truth.t_s, metrics.outage_intervals(rec.kinect))
+    row = {"hold": _rmse_cm(metrics.kinect_hold(rec.kinect, truth.t_s), truth.pos_m, mask),
+           "cubic": _rmse_cm(metrics.kinect_cubic(rec.kinect, truth.t_s), truth.pos_m, mask)}
+    for label, pipeline, mode in (("thesis", "thesis", "offline"), ("offline", "default", "offline"),
+                                  ("live", "live", "live")):
+        traj = fuse(rec, pipeline_name=pipeline, mode=mode).trajectory
+        row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
+        if label == "offline" and shape == "words" and not outages:
+            pen = np.interp(truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+            row["pen_f1"] = metrics.pen_f1(pen, truth.pen_down)
+    return row
+
+
+def _utd_case(inertial) -> dict:
+    """Kinect frames removed for 0.4 s at three places; error on the removed frames."""
+    from dataclasses import replace
+
+    from handfuse_app import metrics
+    from handfuse_app.inputs import fuse
+    from handfuse_app.utd_mhad import load_utd
+
+    rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+    k = rec.kinect
+    span = k.t_s[-1] - k.t_s[0]
+    removed = np.zeros(len(k), bool)
+    for frac in (0.3, 0.5, 0.7):
+        t0 = k.t_s[0] + frac * span
+        removed |= (k.t_s >= t0) & (k.t_s < t0 + 0.4)
+    state = k.state.copy()
+    state[removed] = 0
+    pos = k.pos_m.copy()
+    pos[removed] = np.nan
+    cut = replace(rec, kinect=replace(k, state=state, pos_m=pos))
+    truth_t, truth = k.t_s[removed], k.pos_m[removed]
+    all_rows = np.ones(truth_t.size, bool)
+    row = {"hold": _rmse_cm(metrics.kinect_hold(cut.kinect, truth_t), truth, all_rows),
+           "cubic": _rmse_cm(metrics.kinect_cubic(cut.kinect, truth_t), truth, all_rows)}
+    for label, pipeline, mode in (("thesis", "thesis", "offline"), ("offline", "default", "offline"),
+                                  ("live", "live", "live")):
+        result = fuse(cut, pipeline_name=pipeline, mode=mode)
+        traj = result.trajectory
+        fit = result.signals.diagnostics.get("alignment")
+        lag = getattr(fit, "latency_s", 0.0) or 0.0
+        # the Kinect frame at t shows the wrist at t - latency: compare like with like
+        row[label] = _rmse_cm(_on(truth_t - lag, traj.t_s, traj.pos_m), truth, all_rows)
+    return row
+
+
+def _table(title: str, rows: dict, baseline: str) -> None:
+    cols = ["hold", "cubic", "thesis", "offline", "live"]
+    print(f"\n{title} (RMSE cm; ratios against '{baseline}')")
+    print(f"{'case':24s}" + "".join(f"{c:>9s}" for c in cols))
+    for name, row in rows.items():
+        print(f"{name:24s}" + "".join(f"{row[c]:9.2f}" for c in cols))
+    med = {c: float(np.nanmedian([r[c] for r in rows.values()])) for c in cols}
+    print(f"{'median':24s}" + "".join(f"{med[c]:9.2f}" for c in cols))
+    print(f"{'median / ' + baseline:24s}" + "".join(f"{med[c] / med[baseline]:9.2f}" for c in cols))
+    f1 = [r["pen_f1"] for r in rows.values() if "pen_f1" in r]
+    if f1:
+        print(f"pen-down F1 (offline), median over cases: {np.median(f1):.2f}")
+
+
+def main() -> None:
+    from pathlib import Path
+
+    _table("Simulated writing, pen-down samples",
+           {f"{shape} seed {s}": _simulated_case(shape, 0, s)
+            for shape in ("rectangle", "words") for s in SEEDS}, "hold")
+    _table("Simulated writing with 1-s Kinect outages, samples inside outages",
+           {f"words seed {s}": _simulated_case("words", 3, s) for s in SEEDS}, "hold")
+    data = Path(__file__).resolve().parents[2] / "shared" / "data" / "utd-mhad"
+    trials = sorted(data.glob("a*_inertial.mat"))
+    if not trials:
+        print(f"\nUTD-MHAD: skipped ({data} is absent)")
+        return
+    _table("UTD-MHAD, Kinect removed 0.4 s at three places, error on removed frames",
+           {p.name.replace("_inertial.mat", ""): _utd_case(p) for p in trials}, "cubic")

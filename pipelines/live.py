@@ -1,0 +1,343 @@
+"""Streaming fusion for recording: samples in as they arrive, fused positions out at once.
+
+``LiveFuser`` runs the causal pipeline (``pipelines/live.yaml`` by default) incrementally:
+each kernel keeps its state between batches (filter memories, the orientation, the
+Kalman state), and the block-wise estimates (IMU -> Kinect rotation and latency, Kinect
+noise) are refitted at the same block boundaries as the batch live mode, from the same
+past data, so the stream gives the batch live answer (tests compare the two).
+
+The Kinect lags the IMU by ``L``. The Kalman filter is advanced ("committed") only up to
+``t - L``, where every frame that can concern it has arrived; the output at ``t`` is the
+committed state carried forward on the IMU alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from scipy import signal as sps
+
+from handfuse_app.samples import INFERRED, TRACKED, ImuStream, KinectStream, Trajectory
+from pipelines import alignment, quaternion
+from pipelines.engine import load_pipeline
+from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
+from pipelines.stages import calibrate as calibrate_stage
+from pipelines.stages import sync as sync_stage
+from pipelines.stages.lowpass import _butter
+from profiles.calibration import ImuCalibration
+
+
+class _Growing:
+    """An append-only array that doubles its capacity (amortised O(1) appends)."""
+
+    def __init__(self, width: tuple = (), dtype=float):
+        self._data = np.empty((1024,) + width, dtype=dtype)
+        self.size = 0
+
+    def extend(self, rows: np.ndarray) -> None:
+        need = self.size + len(rows)
+        if need > len(self._data):
+            grown = np.empty((max(need, 2 * len(self._data)),) + self._data.shape[1:],
+                             dtype=self._data.dtype)
+            grown[: self.size] = self._data[: self.size]
+            self._data = grown
+        self._data[self.size:need] = rows
+        self.size = need
+
+    @property
+    def view(self) -> np.ndarray:
+        return self._data[: self.size]
+
+
+class LiveFuser:
+    """Incremental causal fusion. Feed batches in time order; read ``latest()``."""
+
+    def __init__(self, pipeline: str = "live", *, calibration: ImuCalibration | None = None):
+        stages = {s.stage_name: s for s in load_pipeline(pipeline).stages}
+        for needed in ("madgwick", "axes", "sync", "kalman"):
+            if needed not in stages:
+                raise ValueError(f"pipeline '{pipeline}' has no '{needed}' stage")
+        if stages["kalman"].settings.model != "bias":
+            raise ValueError("live fusion needs the 'bias' Kalman model")
+        self._stages = stages
+        self.calibration = calibration or ImuCalibration.identity()
+        self._low = stages["lowpass"].settings if "lowpass" in stages else None
+        self._gyro_bias = stages["calibrate"].settings.gyro_bias if "calibrate" in stages \
+            else "profile"
+        self._axes = stages["axes"].settings
+        self._sync = stages["sync"].settings
+        self._kf = stages["kalman"].settings
+        self._beta = stages["madgwick"].settings.beta_rad_per_s
+        self._init_identity = stages["madgwick"].settings.init == "identity"
+        # histories (the block-wise fits need the past)
+        self._t = _Growing()
+        self._acc_earth = _Growing((3,))
+        self._acc_kinect = _Growing((3,))
+        self._quat = _Growing((4,))
+        self._out = _Growing((3,))
+        self._sigma = _Growing((3,))
+        self._xs = _Growing((3, 3))  # committed Kalman states
+        self._k_t = _Growing()
+        self._k_pos = _Growing((3,))
+        self._k_state = _Growing(dtype=np.int8)
+        # kernel states
+        self._zi = None
+        self._q = None
+        self._x = np.zeros((3, 3))
+        self._P = np.tile(np.array([1.0 if self._kf.initial_sigma_m is None
+                                    else self._kf.initial_sigma_m ** 2, 0, 0, 0.01, 0, 0.1]),
+                          (3, 1))
+        self._committed = 0  # IMU samples the Kalman filter has consumed
+        self._rotation = None
+        self._latency_s = 0.0
+        self._latency_frozen = False
+        self._latency_from_s = np.inf  # samples after this time use the latency
+        self._next_fit_s = None
+        # Kinect noise in force after each time: [(from_s, sigma_m)]
+        self._sigma_history = [(-np.inf, np.full(3, sync_stage._LIVE_DEFAULT_SIGMA_M))]
+        self._next_sigma_s = None
+        self.late_frames = 0  # frames that arrived after their sample was committed
+        self._pending = []  # frames not yet given a latency: (t_s, pos, state)
+        self._queued = []  # (corrected t_s, pos, var) waiting for their IMU sample
+        self._rate_hz = None
+        self._still = None  # still-start gyro bias state
+
+    # -- input ----------------------------------------------------------------------
+    def push_kinect(self, batch: KinectStream) -> None:
+        if len(batch) == 0:
+            return
+        self._k_t.extend(batch.t_s)
+        self._k_pos.extend(batch.pos_m)
+        self._k_state.extend(batch.state)
+        for t, pos, state in zip(batch.t_s, batch.pos_m, batch.state):
+            usable = state > 0 and np.all(np.isfinite(pos)) and \
+                (self._sync.use_inferred or state == TRACKED)
+            if usable:
+                self._pending.append((float(t), pos.copy(), int(state)))
+
+    def push_imu(self, batch: ImuStream):
+        """Process new IMU samples; returns their fused positions (k, 3)."""
+        if len(batch) == 0:
+            return np.empty((0, 3))
+        start = self._t.size
+        acc_g, gyro_dps = self._filter(batch)
+        acc_g = self.calibration.apply_acc(acc_g)
+        gyro_dps = self._still_start_bias(acc_g, self.calibration.apply_gyro(gyro_dps))
+        quat = self._orientation(batch.t_s, acc_g, gyro_dps)
+        acc_earth = quaternion.rotate(quat, acc_g)
+        acc_earth[:, 2] -= 1.0
+        acc_earth *= STANDARD_GRAVITY_MPS2
+        self._t.extend(batch.t_s)
+        self._quat.extend(quat)
+        self._acc_earth.extend(acc_earth)
+        self._acc_kinect.extend(np.zeros_like(acc_earth))
+        for i in range(start, self._t.size):
+            self._at_sample(i)
+        self._commit()
+        positions = self._outputs(start)
+        return positions
+
+    # -- stages -----------------------------------------------------------------------
+    def _filter(self, batch: ImuStream):
+        x = np.hstack([batch.acc_g, batch.gyro_dps])
+        if self._low is None:
+            return batch.acc_g, batch.gyro_dps
+        if self._rate_hz is None:
+            self._rate_hz = batch.rate_hz if len(batch) > 1 else 200.0
+            cut = np.array([self._low.acc_cutoff_hz] * 3 + [self._low.gyro_cutoff_hz] * 3)
+            self._coeffs = []
+            for column, cutoff in enumerate(cut):
+                if cutoff > 0:
+                    b, a = _butter(self._low.order, cutoff, self._rate_hz)
+                    self._coeffs.append((column, b, a, sps.lfilter_zi(b, a) * x[0, column]))
+        out = x.copy()
+        for n, (column, b, a, zi) in enumerate(self._coeffs):
+            out[:, column], zi = sps.lfilter(b, a, x[:, column], zi=zi)
+            self._coeffs[n] = (column, b, a, zi)
+        return out[:, :3], out[:, 3:]
+
+    def _still_start_bias(self, acc_g, gyro_dps):
+        """The calibrate stage's still_start rule, streamed: average the gyro while the
+        sensor rests from the start; subtract that from the first moving sample on."""
+        if self._gyro_bias != "still_start":
+            return gyro_dps
+        if self._still is None:
+            self._still = {"gyro0": gyro_dps[0].copy(), "norm0": np.linalg.norm(acc_g[0]),
+                           "sum": np.zeros(3), "count": 0, "bias": None}
+        st = self._still
+        out = gyro_dps.copy()
+        for k in range(len(out)):
+            if st["bias"] is None:
+                rate = np.linalg.norm(gyro_dps[k] - st["gyro0"])
+                norm = np.linalg.norm(acc_g[k])
+                if rate < calibrate_stage._STILL_GYRO_DPS and \
+                        abs(norm - st["norm0"]) < calibrate_stage._STILL_ACC_G:
+                    st["sum"] += gyro_dps[k]
+                    st["count"] += 1
+                    continue
+                enough = st["count"] >= self._stages["calibrate"].settings.gyro_bias_samples
+                st["bias"] = st["sum"] / st["count"] if enough else np.zeros(3)
+            out[k] -= st["bias"]
+        return out
+
+    def _orientation(self, t_s, acc_g, gyro_dps):
+        from pipelines.kernels import madgwick_imu
+
+        if self._q is None:
+            self._q = np.array([1.0, 0, 0, 0]) if self._init_identity \
+                else quaternion.from_gravity(acc_g[0])
+            dt = np.empty_like(t_s)
+            dt[1:] = np.diff(t_s)
+            dt[0] = np.median(dt[1:]) if t_s.size > 1 else 1.0 / 200.0
+        else:
+            dt = np.diff(t_s, prepend=self._t.view[-1])
+        quat = madgwick_imu(self._q, np.radians(gyro_dps), np.ascontiguousarray(acc_g), dt,
+                            self._beta)
+        self._q = quat[-1]
+        return quat
+
+    def _at_sample(self, i: int) -> None:
+        """Block-wise refits whose boundary sample i has just crossed, then frame lags."""
+        t = self._t.view
+        if self._next_fit_s is None:
+            self._next_fit_s = t[0] + self._axes.live_first_fit_s
+            self._next_sigma_s = t[0] + sync_stage._LIVE_SIGMA_REFIT_S
+        while t[i] > self._next_sigma_s:
+            kinect = self._kinect_upto(self._next_sigma_s)
+            if np.count_nonzero(kinect.state == TRACKED) > 30:
+                self._sigma_history.append((self._next_sigma_s,
+                                            sync_stage.robust_noise_sigma_m(kinect)))
+            self._next_sigma_s += sync_stage._LIVE_SIGMA_REFIT_S
+        while t[i] > self._next_fit_s:
+            self._refit(self._next_fit_s, i)
+            self._next_fit_s += self._axes.live_refit_s
+        if self._rotation is not None:
+            self._acc_kinect.view[i] = self._acc_earth.view[i] @ self._rotation.T
+        # frames that arrived by this sample get this sample's latency
+        lag = self._latency_s if self._latency_frozen else 0.0
+        while self._pending and self._pending[0][0] <= t[i]:
+            t_k, pos, state = self._pending.pop(0)
+            self._queued.append((t_k - lag, pos, state))
+
+    def _kinect_upto(self, t_end_s: float) -> KinectStream:
+        n = int(np.searchsorted(self._k_t.view, t_end_s, side="right"))
+        pos = self._k_pos.view[:n].copy()
+        state = self._k_state.view[:n].copy()
+        pos[state == 0] = np.nan
+        return KinectStream(self._k_t.view[:n], pos, state)
+
+    def _refit(self, boundary_s: float, i: int) -> None:
+        cfg = self._axes
+        fit = alignment.estimate(self._t.view[: i + 1], self._acc_earth.view[: i + 1],
+                                 self._kinect_upto(boundary_s), lag_min_s=cfg.lag_min_s,
+                                 lag_max_s=cfg.lag_max_s, low_hz=cfg.fit_low_hz,
+                                 high_hz=cfg.fit_high_hz, t_end_s=boundary_s)
+        if fit is not None and fit.score >= cfg.min_score:
+            self._rotation = fit.rotation
+            if not self._latency_frozen and fit.latency_found:
+                self._latency_s = fit.latency_s
+                self._latency_frozen = True
+                self._latency_from_s = boundary_s
+
+    def _lag_at(self, t_s: np.ndarray) -> np.ndarray:
+        return np.where(t_s > self._latency_from_s, self._latency_s, 0.0)
+
+    def _sigma_at(self, t_s: float) -> np.ndarray:
+        for from_s, sigma_m in reversed(self._sigma_history):
+            if t_s > from_s:
+                return sigma_m
+        return self._sigma_history[0][1]
+
+    def _commit(self) -> None:
+        """Advance the Kalman filter over samples every relevant frame has reached."""
+        from pipelines.kernels import kalman_pvb_filter
+
+        t = self._t.view
+        horizon = int(np.searchsorted(t, t[-1] - float(self._lag_at(t[-1:])[0]), side="right"))
+        if horizon <= self._committed:
+            return
+        lo, hi = self._committed, horizon
+        pos = np.zeros((hi - lo, 3))
+        var = np.full((hi - lo, 3), np.inf)
+        # each queued frame lands on the first IMU sample at/after its corrected time
+        keep = []
+        for item in self._queued:
+            j = int(np.searchsorted(t, item[0], side="left"))
+            if j >= hi:
+                keep.append(item)
+                continue
+            if j < lo:
+                self.late_frames += 1
+            else:
+                var_m2 = self._sync.tracked_factor * self._sigma_at(t[j]) ** 2
+                if item[2] == INFERRED:
+                    var_m2 = self._sync.inferred_factor * var_m2
+                pos[j - lo] = item[1]
+                var[j - lo] = var_m2
+        self._queued = keep
+        acc = self._acc_kinect.view
+        first = lo == 0
+        if first:
+            t_chunk, acc_chunk = t[lo:hi], acc[lo:hi]
+        else:  # one sample of overlap: the kernel predicts from the previous sample
+            t_chunk, acc_chunk = t[lo - 1:hi], acc[lo - 1:hi]
+            pos = np.vstack([np.zeros((1, 3)), pos])
+            var = np.vstack([np.full((1, 3), np.inf), var])
+        sigma_acc = np.hypot(self._kf.acc_sigma_mps2,
+                             self._kf.acc_sigma_fraction * np.linalg.norm(acc_chunk, axis=1))
+        x0, p0 = self._x, self._P
+        if not first:
+            x0, p0 = self._xs.view[-1], self._P_last
+        xs, ps, _, _ = kalman_pvb_filter(
+            np.ascontiguousarray(x0), np.ascontiguousarray(p0), np.ascontiguousarray(t_chunk),
+            np.ascontiguousarray(acc_chunk), pos, var, sigma_acc,
+            self._kf.vel_sigma_mps_per_sqrt_s, self._kf.bias_sigma_mps2_per_sqrt_s,
+            self._kf.gate_sigma)
+        if not first:
+            xs, ps = xs[1:], ps[1:]
+        self._xs.extend(xs)
+        self._sigma.extend(np.sqrt(ps[:, :, 0]))
+        self._P_last = ps[-1].copy()
+        self._committed = hi
+
+    def _outputs(self, start: int) -> np.ndarray:
+        from pipelines.kernels import predict_ahead
+
+        t = self._t.view
+        n = t.size
+        index = np.arange(start, n)
+        from_index = np.searchsorted(t, t[index] - self._lag_at(t[index]), side="right") - 1
+        from_index = np.clip(np.minimum(from_index, index), 0, None)
+        from_index = np.minimum(from_index, self._committed - 1)
+        if self._committed == 0:
+            positions = np.zeros((index.size, 3))
+        else:
+            lo = int(from_index.min())
+            xs = self._xs.view[lo:]
+            positions = predict_ahead(np.ascontiguousarray(xs), np.ascontiguousarray(t[lo:]),
+                                      np.ascontiguousarray(self._acc_kinect.view[lo:]),
+                                      from_index - lo, index - lo)
+        self._out.extend(positions)
+        return positions
+
+    # -- output -----------------------------------------------------------------------
+    def latest(self):
+        """(t_s, pos_m) of the newest fused sample, or None before any."""
+        if self._out.size == 0:
+            return None
+        return float(self._t.view[-1]), self._out.view[-1].copy()
+
+    def trajectory(self, *, with_pen: bool = True) -> Trajectory:
+        """Everything fused so far; with the causal plane and pen stages when asked."""
+        traj = Trajectory(self._t.view.copy(), self._out.view.copy(), self._quat.view.copy())
+        if not with_pen or "plane" not in self._stages or "pen" not in self._stages:
+            return traj
+        s = Signals(None, None, mode=LIVE, trajectory=traj)
+        s = self._stages["plane"].run(s)
+        s = self._stages["pen"].run(s)
+        return replace(s.trajectory)
+
+    @property
+    def latency_s(self) -> float:
+        return self._latency_s if self._latency_frozen else 0.0

@@ -1,0 +1,37 @@
+"""The streaming LiveFuser gives the batch live answer, sample by sample."""
+
+import numpy as np
+
+from handfuse_app.inputs import fuse
+from pipelines.live import LiveFuser
+
+
+def _stream(recording, *, imu_batch=7):
+    fuser = LiveFuser("live")
+    imu, kinect = recording.imu, recording.kinect
+    k = 0
+    for start in range(0, len(imu), imu_batch):
+        batch = imu.slice(slice(start, start + imu_batch))
+        # frames that exist by the end of this batch arrive first (as from a driver)
+        k_end = int(np.searchsorted(kinect.t_s, batch.t_s[-1], side="right"))
+        if k_end > k:
+            fuser.push_kinect(kinect.slice(slice(k, k_end)))
+            k = k_end
+        fuser.push_imu(batch)
+    return fuser
+
+
+def test_stream_equals_batch_live():
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=4, n_words=3, n_random_outages=1)
+    batch = fuse(rec, pipeline_name="live", mode="live").trajectory
+    fuser = _stream(rec)
+    stream = fuser.trajectory()
+    assert len(stream) == len(batch)
+    assert fuser.latency_s > 0  # the latency was estimated and applied
+    assert np.max(np.abs(stream.pos_m - batch.pos_m)) < 1e-6
+    assert np.array_equal(stream.pen, batch.pen)
+    assert fuser.late_frames == 0
+    t, pos = fuser.latest()
+    assert t == rec.imu.t_s[-1] and np.allclose(pos, batch.pos_m[-1], atol=1e-6)
