@@ -19,6 +19,7 @@ from typing import Optional, TextIO
 import numpy as np
 
 from drivers.base import Driver, host_clock_s
+from drivers.motionnet.decoder import concat_imu
 from handfuse_app.samples import INFERRED, ImuStream, KinectStream
 from handfuse_app.session_xdf import IMU_CHANNELS, MOCAP_CHANNELS, SessionWriter
 
@@ -62,9 +63,12 @@ class StatusLine:
         self._last_s = -1e9
         self.last_text = ""
 
+    def due(self, now_s: float) -> bool:
+        return now_s - self._last_s >= self.interval_s
+
     def show(self, now_s: float, text: str, *, force: bool = False) -> None:
         self.last_text = text
-        if not force and now_s - self._last_s < self.interval_s:
+        if not force and not self.due(now_s):
             return
         self._last_s = now_s
         if self.tty:
@@ -81,12 +85,18 @@ class StatusLine:
 class _LiveView:
     """The causal fused position (pipelines.live) and the optional live page PNG."""
 
-    def __init__(self, *, calibration, live_page: Optional[str], status: StatusLine):
+    def __init__(self, *, calibration, live_page: Optional[str], status: StatusLine,
+                 enabled: bool = True):
         self.fuser = None
         self.live_page = live_page
         self.status = status
         self._last_page_s = -1e9
         self._page_failed = False
+        self._imu: list = []
+        self._kinect: list = []
+        self._last_push_s = -1e9
+        if not enabled:
+            return
         try:
             from pipelines.live import LiveFuser
         except ImportError:
@@ -101,13 +111,22 @@ class _LiveView:
             status.message(f"live view disabled: {exc}")
 
     def push(self, batch) -> None:
+        """Queue a batch; the fuser gets them ten times a second (fewer, larger calls)."""
         if self.fuser is None:
             return
+        (self._imu if isinstance(batch, ImuStream) else self._kinect).append(batch)
+
+    def flush(self, now_s: float) -> None:
+        if self.fuser is None or now_s - self._last_push_s < 0.1:
+            return
+        self._last_push_s = now_s
+        imu, self._imu = self._imu, []
+        kinect, self._kinect = self._kinect, []
         try:
-            if isinstance(batch, ImuStream):
-                self.fuser.push_imu(batch)
-            else:
-                self.fuser.push_kinect(batch)
+            for k in kinect:  # the Kinect first: the fuser commits up to what it has seen
+                self.fuser.push_kinect(k)
+            if imu:
+                self.fuser.push_imu(concat_imu(imu))
         except Exception as exc:  # noqa: BLE001
             self.status.message(f"live view disabled: {exc}")
             self.fuser = None
@@ -120,9 +139,9 @@ class _LiveView:
         except Exception:  # noqa: BLE001
             return None
 
-    def maybe_render(self, now_s: float) -> None:
+    def maybe_render(self, now_s: float, *, force: bool = False) -> None:
         if (self.fuser is None or not self.live_page or self._page_failed
-                or now_s - self._last_page_s < 1.0):
+                or (now_s - self._last_page_s < 1.0 and not force)):
             return
         self._last_page_s = now_s
         try:
@@ -139,12 +158,19 @@ class _LiveView:
 
 
 def _strokes(traj) -> list:
-    """Pen-down runs of a trajectory (all of it when there is no pen signal)."""
+    """Pen-down runs of a trajectory (all of it without a pen signal), as (k, 2) page
+    coordinates on the writing plane fitted to the track so far."""
+    from pipelines import planes
+
     pos = np.asarray(traj.pos_m)
     ok = np.all(np.isfinite(pos), axis=1)
+    if np.count_nonzero(ok) < 3:
+        return []
+    normal, point, _ = planes.fit_plane(pos[ok], inlier_m=0.02)
+    page = planes.project(np.where(ok[:, None], pos, point), normal, point)
     down = ok if traj.pen is None else ok & np.asarray(traj.pen, dtype=bool)
     edges = np.flatnonzero(np.diff(np.r_[0, down.astype(int), 0]))
-    return [pos[a:b] for a, b in zip(edges[::2], edges[1::2]) if b - a >= 2]
+    return [page[a:b] for a, b in zip(edges[::2], edges[1::2]) if b - a >= 2]
 
 
 class Recorder:
@@ -154,7 +180,7 @@ class Recorder:
                  duration_s: Optional[float] = None, status: Optional[StatusLine] = None,
                  calibration=None, profile_desc: Optional[dict] = None,
                  live_page: Optional[str] = None, notes: tuple = (),
-                 notes_stream: Optional[TextIO] = None):
+                 notes_stream: Optional[TextIO] = None, live: bool = True):
         self.imu = imu
         self.kinects = list(kinects)
         self.writer = writer
@@ -182,7 +208,8 @@ class Recorder:
         self.marker_id = writer.add_stream(name="handfuse markers", type="Markers",
                                            channels=[("marker", "")], rate_hz=0,
                                            fmt="string")
-        self.live = _LiveView(calibration=calibration, live_page=live_page, status=self.status)
+        self.live = _LiveView(calibration=calibration, live_page=live_page, status=self.status,
+                              enabled=live)
         self.imu_rate = _Rate()
         self.kinect_rates = [_Rate() for _ in self.kinects]
         self.imu_samples = 0
@@ -276,6 +303,8 @@ class Recorder:
             _restore_sigterm(previous)
         end_s = host_clock_s()
         self.mark(f"stop: {self._stop_reason}", end_s)
+        self.live.flush(end_s + 1.0)
+        self.live.maybe_render(end_s, force=True)
         self.status.show(end_s, self.status_text(end_s, start_s), force=True)
         if self.status.tty:
             self.status.out.write("\n")
@@ -312,7 +341,9 @@ class Recorder:
             self._drain_events(k, f"kinect{'' if i == 0 else i + 1}")
         self._read_notes()
         self.writer.poll()
-        self.status.show(t_read, self.status_text(t_read, start_s))
+        self.live.flush(t_read)
+        if self.status.due(t_read):
+            self.status.show(t_read, self.status_text(t_read, start_s))
         self.live.maybe_render(t_read)
 
     def _stats(self) -> dict:

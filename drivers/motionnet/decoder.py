@@ -145,6 +145,9 @@ def concat_imu(batches: list) -> ImuStream:
     """One batch from several consecutive ones."""
     if len(batches) == 1:
         return batches[0]
-    cat = lambda name: np.concatenate([getattr(b, name) for b in batches])  # noqa: E731
+    def cat(name):
+        parts = [getattr(b, name) for b in batches]
+        return None if any(x is None for x in parts) else np.concatenate(parts)
+
     return ImuStream(cat("t_s"), cat("acc_g"), cat("gyro_dps"), cat("mag"), cat("seq"),
                      batches[0].source)

@@ -24,6 +24,8 @@ def add_arguments(parser) -> None:
                              "recording become notes too)")
     parser.add_argument("--live-page", metavar="PAGE.png",
                         help="re-render the live fused page into this PNG once a second")
+    parser.add_argument("--no-live", action="store_true",
+                        help="no live fusion (saves CPU; the status line then shows no position)")
     parser.add_argument("--quiet", action="store_true", help="no status line")
 
 
@@ -36,6 +38,8 @@ def run(args) -> int:
     from handfuse_app.recorder import Recorder, StatusLine, stdin_for_notes
     from handfuse_app.session_xdf import SessionWriter
 
+    if args.live_page and args.no_live:
+        raise UsageError("--live-page needs the live fusion; drop --no-live")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
     if os.path.lexists(args.out):
@@ -66,7 +70,8 @@ def run(args) -> int:
         recorder = Recorder(imu=drivers[0], kinects=drivers[1:], writer=writer,
                             duration_s=args.duration, status=status, calibration=calibration,
                             profile_desc=profile_desc, live_page=args.live_page,
-                            notes=tuple(args.note), notes_stream=stdin_for_notes())
+                            notes=tuple(args.note), notes_stream=stdin_for_notes(),
+                            live=not args.no_live)
         summary = recorder.run()
     except BaseException:
         if writer is not None:
