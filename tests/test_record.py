@@ -286,3 +286,29 @@ def test_full_disk_is_a_clear_error_and_the_data_is_kept(tmp_path):
     streams, _ = pyxdf.load_xdf(repair(out).out)
     assert len([s for s in streams if s["info"]["type"][0] == "IMU"][0]["time_stamps"]) \
         == len(rec.imu)
+
+
+def test_profile_is_stored_in_the_session_header(tmp_path, capsys):
+    from handfuse_app import cli
+    from profiles.calibration import ImuCalibration
+    from profiles.schema import CalibrationRecord, utc_now_iso
+    from profiles.store import add_calibration
+
+    cal = ImuCalibration(np.array([0.01, 0.02, -0.03]), np.diag([1.01, 0.99, 1.0]),
+                         np.array([0.5, -0.2, 0.1]))
+    add_calibration("alice", serial="SIM00001", directory=tmp_path / "profiles",
+                    record=CalibrationRecord(date=utc_now_iso(), calibration=cal))
+    out = tmp_path / "p.xdf"
+    assert cli.main(["record", "--imu", "sim://writing", "--out", str(out), "--duration", "0.5",
+                     "--profile", "alice", "--profiles-dir", str(tmp_path / "profiles"),
+                     "--quiet", "--no-live"]) == 0
+    profile = read_session(out).meta["profile"]
+    assert profile["name"] == "alice" and profile["serial"] == "SIM00001"
+    assert profile["accelerometer"]["offset_g"] == "0.01 0.02 -0.03"
+    assert profile["accelerometer"]["scale"].split()[0] == "1.01"
+    assert profile["gyroscope"]["bias_dps"] == "0.5 -0.2 0.1"
+    missing = tmp_path / "missing.xdf"
+    assert cli.main(["record", "--imu", "sim://writing", "--out", str(missing),
+                     "--profile", "bob", "--profiles-dir", str(tmp_path / "profiles")]) == 2
+    assert "bob" in capsys.readouterr().err
+    assert not missing.exists()  # nothing is created before the inputs are known good

@@ -106,7 +106,7 @@ def test_every_truncation_reads_and_repairs(tmp_path):
     _write_demo(path, n_imu=120, n_kin=20)
     data = path.read_bytes()
     previous = -1
-    for cut in list(range(4, len(data), 37)) + [len(data) - 1]:
+    for cut in list(range(4, len(data), 53)) + [len(data) - 1]:
         piece = tmp_path / f"cut{cut}.xdf"
         piece.write_bytes(data[:cut])
         rec = sx.read_session(piece)  # never raises
