@@ -1,6 +1,7 @@
 """``sim://...``: simulated devices, so that record / fuse can be tried without hardware.
 
-- ``sim://writing?shape=rectangle&seed=0[&stream=imu|kinect][&speed=1][&loop=1]`` plays a
+- ``sim://writing?shape=rectangle&seed=0[&stream=imu|kinect][&speed=1][&loop=1]``
+  ``[&plane=desk][&duration_s=S][&outages=N]`` plays a
   simulated writing session (``handfuse_app.simulator.simulate_session``; a small built-in
   rectangle if that module is absent) in real time. The IMU side is quantised to int16
   with the typical board scales, encoded as MotionNet v1 frames and decoded by the same
@@ -45,11 +46,15 @@ class SimDriver(RecordingPlayer):
         super().__init__(url)
         self.shape = url.param("shape", "rectangle", str)
         self.seed = url.param("seed", 0, int)
+        self.options = {key: url.param(name, None, kind) for name, key, kind in (
+            ("plane", "plane", str), ("duration_s", "duration_s", float),
+            ("outages", "n_random_outages", int), ("laps", "laps", int))
+            if name in url.query}
         self.decoder = MotionNetDecoder(source=url.text)
         self._seq = 0
 
     def _load(self):
-        return simulated_recording(shape=self.shape, seed=self.seed)
+        return simulated_recording(shape=self.shape, seed=self.seed, **self.options)
 
     def _emit(self, batch):
         if self.stream != "imu":
@@ -100,16 +105,18 @@ def _quantise(values: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(np.nan_to_num(values)), -32768, 32767).astype(np.int64)
 
 
-def simulated_recording(*, shape: str = "rectangle", seed: int = 0):
-    """The simulator's session, or a built-in rectangle when the simulator is absent."""
+def simulated_recording(*, shape: str = "rectangle", seed: int = 0, **options):
+    """The simulator's session, or a built-in rectangle when the simulator is absent.
+
+    ``options`` go to ``simulate_session`` (duration_s, plane, ...)."""
     try:
         from handfuse_app.simulator import simulate_session
     except ImportError:
-        if shape != "rectangle":
+        if shape != "rectangle" or options:
             raise UsageError(f"sim://writing: shape '{shape}' needs handfuse_app.simulator "
-                             "(only 'rectangle' is built in)") from None
+                             "(only a plain 'rectangle' is built in)") from None
         return builtin_rectangle(seed=seed)
-    return simulate_session(shape=shape, seed=seed)
+    return simulate_session(shape=shape, seed=seed, **options)
 
 
 def builtin_rectangle(*, seed: int = 0, duration_s: float = 20.0, imu_rate_hz: float = 200.0,

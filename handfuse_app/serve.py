@@ -104,7 +104,8 @@ def run_serve(args) -> int:
     from drivers.sim import encode_imu_frames, simulated_recording
 
     rec = simulated_recording(shape=getattr(args, "shape", None) or "rectangle",
-                              seed=getattr(args, "seed", None) or 0)
+                              seed=getattr(args, "seed", None) or 0,
+                              **_simulation_options(args))
     imu, kin = rec.imu, rec.kinect
     t0 = min(imu.t_s[0], kin.t_s[0] if kin is not None else imu.t_s[0])
     length_s = max(imu.t_s[-1], kin.t_s[-1] if kin is not None else 0) - t0 + 1.0 / 30
@@ -160,8 +161,25 @@ def run_serve(args) -> int:
         if bridge is not None:
             bridge.close()
         del outlet
-    print(f"served {sent_imu} IMU frames and {sent_kin} Kinect frames", flush=True)
+    print(f"played {host_clock_s() - start_s:.1f} s of the simulated session "
+          f"({sent_imu} IMU frames, {sent_kin} Kinect frames due)", flush=True)
     return 0
+
+
+#: simulate's flags -> simulate_session keywords (used when the simulate command gave them)
+_SIMULATE_OPTIONS = {"duration_s": "duration_s", "plane": "plane", "laps": "laps",
+                     "words": "n_words", "outages": "n_random_outages", "outage_s": "outage_len_s",
+                     "static_s": "static_start_s", "heading_deg": "heading_deg"}
+
+
+def _simulation_options(args) -> dict:
+    out = {key: getattr(args, flag) for flag, key in _SIMULATE_OPTIONS.items()
+           if getattr(args, flag, None) is not None}
+    if getattr(args, "latency_ms", None) is not None:
+        out["kinect_latency_s"] = args.latency_ms / 1000.0
+    if getattr(args, "no_imu_errors", False):
+        out["imu_errors"] = False
+    return out
 
 
 def _due(t_rel_s, elapsed_s: float, length_s: float) -> int:
