@@ -14,7 +14,7 @@ from pathlib import Path
 
 from drivers.base import DriverUrl
 from drivers.playback import RecordingPlayer
-from handfuse_app.errors import DriverError, UsageError
+from handfuse_app.errors import UsageError
 
 
 class ReplayDriver(RecordingPlayer):
@@ -31,7 +31,7 @@ class ReplayDriver(RecordingPlayer):
     def _load(self):
         path = self.path
         if not path.exists():
-            raise DriverError(f"{self.url.text}: {path} does not exist")
+            raise UsageError(f"{self.url.text}: {path} does not exist")
         name = path.name.lower()
         if name.endswith(".mat"):
             return self._load_utd(path)
@@ -49,7 +49,7 @@ class ReplayDriver(RecordingPlayer):
         else:
             raise UsageError(f"{self.url.text}: give the skeleton file as ?skeleton=PATH")
         if not skeleton.exists():
-            raise DriverError(f"{self.url.text}: UTD-MHAD skeleton {skeleton} does not exist")
+            raise UsageError(f"{self.url.text}: UTD-MHAD skeleton {skeleton} does not exist")
         return load_utd(inertial, skeleton)
 
     @property

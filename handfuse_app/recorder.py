@@ -21,7 +21,9 @@ import numpy as np
 from drivers.base import Driver, host_clock_s
 from drivers.motionnet.decoder import concat_imu
 from handfuse_app.samples import INFERRED, ImuStream, KinectStream
-from handfuse_app.session_xdf import IMU_CHANNELS, MOCAP_CHANNELS, SessionWriter
+from handfuse_app.errors import HandfuseError, one_line
+from handfuse_app.session_xdf import (IMU_CHANNELS, MOCAP_CHANNELS, SessionWriteError,
+                                      SessionWriter)
 
 
 @dataclass
@@ -290,6 +292,7 @@ class Recorder:
         for note in self.notes:
             self.mark(f"note: {note}", start_s)
         previous = _install_sigterm(self)
+        failure: Optional[HandfuseError] = None
         try:
             while self._stop_reason is None:
                 now = host_clock_s()
@@ -299,6 +302,12 @@ class Recorder:
                 self._poll_once(now, start_s)
         except KeyboardInterrupt:
             self.stop("interrupted (Ctrl-C)")
+        except SessionWriteError:
+            raise  # the file cannot take a footer; what is on disk stays for 'repair'
+        except HandfuseError as exc:
+            # a device failed for good: close the session properly, then report it
+            failure = exc
+            self.stop(f"error: {one_line(exc)}")
         finally:
             _restore_sigterm(previous)
         end_s = host_clock_s()
@@ -309,6 +318,8 @@ class Recorder:
         if self.status.tty:
             self.status.out.write("\n")
         self._finish()
+        if failure is not None:
+            raise failure
         return RecordSummary(self.writer.path, end_s - start_s, self.imu_samples,
                              list(self.kinect_samples), self.markers, self._stop_reason,
                              self._stats())

@@ -312,3 +312,34 @@ def test_profile_is_stored_in_the_session_header(tmp_path, capsys):
                      "--profile", "bob", "--profiles-dir", str(tmp_path / "profiles")]) == 2
     assert "bob" in capsys.readouterr().err
     assert not missing.exists()  # nothing is created before the inputs are known good
+
+
+def test_a_device_failing_for_good_still_closes_the_session(tmp_path):
+    from handfuse_app import cli
+    board = PtyBoard(link=str(tmp_path / "rfcomm0"))
+    stop = threading.Event()
+    t = threading.Thread(target=_streaming_board, args=(board, stop), daemon=True)
+    t.start()
+    out = tmp_path / "failed.xdf"
+    result = {}
+
+    def record():
+        result["rc"] = cli.main(["record", "--imu",
+                                 f"motionnet+serial://{board.port}?reconnect=0",
+                                 "--out", str(out), "--quiet", "--no-live"])
+
+    r = threading.Thread(target=record)
+    try:
+        r.start()
+        _wait_for(lambda: _imu_count(out) >= 100)
+        board.vanish()
+        r.join(30)
+    finally:
+        stop.set()
+        t.join(5)
+        board.close()
+    assert result["rc"] == 1
+    streams, _ = pyxdf.load_xdf(str(out))
+    assert all("footer" in s for s in streams)
+    markers = [s for s in streams if s["info"]["type"][0] == "Markers"][0]
+    assert markers["time_series"][-1][0].startswith("stop: error: serial port")

@@ -75,7 +75,7 @@ def run(args) -> int:
         summary = recorder.run()
     except BaseException:
         if writer is not None:
-            writer.abandon()  # what is on disk stays; 'repair' completes it
+            writer.abandon()  # closed already if the recorder could; else 'repair' completes it
         raise
     finally:
         for d in reversed(opened):
