@@ -28,8 +28,8 @@ _MS2_MEDIAN_NORM_MIN = 4.0
 _GYRO_MAX_DPS = 5000.0
 
 
-def _read_table(path: Path) -> tuple[list[str], list[list[str]], int]:
-    """Header, rows, and the 1-based line number of the header."""
+def _read_table(path: Path) -> tuple[list[str], str, int]:
+    """Header, the text of the data rows, and the 1-based line number of the header."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError as exc:
@@ -47,10 +47,9 @@ def _read_table(path: Path) -> tuple[list[str], list[list[str]], int]:
         header_index += 1
     if header_index >= len(lines):
         raise DataError(f"{path}: empty file (no header row)")
-    reader = csv.reader(io.StringIO("\n".join(lines[header_index:])))
-    header = [h.strip() for h in next(reader)]
-    rows = [row for row in reader if row and any(cell.strip() for cell in row)]
-    return header, rows, header_index + 1
+    header = [h.strip() for h in next(csv.reader([lines[header_index]]))]
+    body = "\n".join(line for line in lines[header_index + 1:] if line.strip())
+    return header, body, header_index + 1
 
 
 def _columns(path: Path, header: list[str], required: tuple[str, ...],
@@ -65,8 +64,40 @@ def _columns(path: Path, header: list[str], required: tuple[str, ...],
     return {c: header.index(c) for c in required + optional if c in header}
 
 
+def _fast_matrix(body: str, index: dict[str, int], width: int,
+                 allow_empty: tuple[str, ...]) -> np.ndarray | None:
+    """All rows parsed by numpy's C reader, or None when anything is irregular (then the
+    row-by-row parser runs and names the bad row)."""
+    if not body.strip():
+        return None
+    if allow_empty:  # empty cells read as NaN
+        body = body.replace(",,", ",nan,").replace(",,", ",nan,").replace(",\n", ",nan\n")
+        if body.endswith(","):
+            body += "nan"
+    try:
+        table = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=float,
+                           comments=None)
+    except ValueError:
+        return None
+    if table.shape[1] != width:
+        return None
+    out = table[:, [index[name] for name in index]]
+    empty_ok = [name in allow_empty for name in index]
+    finite = np.isfinite(out)
+    if not np.all(finite | np.array(empty_ok)[None, :]):
+        return None
+    return out
+
+
 def _parse_matrix(path: Path, rows: list[list[str]], index: dict[str, int], header_line: int,
-                  width: int, *, allow_empty: tuple[str, ...] = ()) -> np.ndarray:
+                  width: int, *, allow_empty: tuple[str, ...] = (), body: str | None = None
+                  ) -> np.ndarray:
+    if body is not None:
+        fast = _fast_matrix(body, index, width, allow_empty)
+        if fast is not None:
+            return fast
+    if rows is None:
+        rows = [row for row in csv.reader(io.StringIO(body)) if row and any(c.strip() for c in row)]
     names = list(index)
     out = np.empty((len(rows), len(names)))
     for r, row in enumerate(rows):
@@ -97,15 +128,15 @@ def _check_times(path: Path, t_s: np.ndarray, header_line: int) -> None:
     if bad.size:
         row = header_line + 2 + int(bad[0])
         what = "duplicate" if steps[bad[0]] == 0 else "decreasing"
-        raise DataError(f"{path}: row {row}, column 't': {what} timestamp {t_s[bad[0] + 1]!r} "
+        raise DataError(f"{path}: row {row}, column 't': {what} timestamp {float(t_s[bad[0] + 1]):g} "
                         f"(t must be strictly increasing seconds)")
 
 
 def read_imu_csv(path) -> ImuStream:
     path = Path(path)
-    header, rows, header_line = _read_table(path)
+    header, body, header_line = _read_table(path)
     index = _columns(path, header, IMU_COLUMNS, IMU_OPTIONAL)
-    data = _parse_matrix(path, rows, index, header_line, len(header))
+    data = _parse_matrix(path, None, index, header_line, len(header), body=body)
     names = list(index)
     col = {n: data[:, i] for i, n in enumerate(names)}
     t_s = col["t"].copy()
@@ -129,10 +160,10 @@ def read_imu_csv(path) -> ImuStream:
 
 def read_kinect_csv(path) -> KinectStream:
     path = Path(path)
-    header, rows, header_line = _read_table(path)
+    header, body, header_line = _read_table(path)
     index = _columns(path, header, KINECT_COLUMNS)
-    data = _parse_matrix(path, rows, index, header_line, len(header),
-                         allow_empty=("x", "y", "z"))
+    data = _parse_matrix(path, None, index, header_line, len(header),
+                         allow_empty=("x", "y", "z"), body=body)
     t_s = data[:, 0].copy()
     _check_times(path, t_s, header_line)
     pos_m = data[:, 1:4].copy()
@@ -216,12 +247,12 @@ def write_trajectory_csv(path, trajectory: Trajectory, *, comments: tuple[str, .
 
 def read_trajectory_csv(path) -> Trajectory:
     path = Path(path)
-    header, rows, header_line = _read_table(path)
+    header, body, header_line = _read_table(path)
     known = ("qw", "qx", "qy", "qz", "sx", "sy", "sz", "pen")
     extra_names = tuple(h for h in header if h not in TRAJECTORY_COLUMNS + known)
     index = _columns(path, header, TRAJECTORY_COLUMNS, known + extra_names)
-    data = _parse_matrix(path, rows, index, header_line, len(header),
-                         allow_empty=known + extra_names)
+    data = _parse_matrix(path, None, index, header_line, len(header),
+                         allow_empty=known + extra_names, body=body)
     col = {n: data[:, i] for i, n in enumerate(index)}
     _check_times(path, col["t"], header_line)
     stack = lambda names: (np.column_stack([col[n] for n in names])  # noqa: E731

@@ -245,19 +245,40 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma
 
 
 @_jit
+def _inverse_sym(P, out):
+    """Inverse of a symmetric 3x3 matrix stored as 6 numbers, into a full 3x3 array."""
+    a, b, c, d, e, f = P[0], P[1], P[2], P[3], P[4], P[5]
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    out[0, 0], out[0, 1], out[0, 2] = c00 / det, c01 / det, c02 / det
+    out[1, 0], out[1, 1], out[1, 2] = c01 / det, c11 / det, c12 / det
+    out[2, 0], out[2, 1], out[2, 2] = c02 / det, c12 / det, c22 / det
+
+
+@_jit
 def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias):
     """Rauch-Tung-Striebel backward pass over kalman_pvb_filter's output.
 
-    Returns smoothed states (n, 3, 3) and position variances (n, 3).
+    Returns smoothed states (n, 3, 3) and position variances (n, 3). The predicted
+    covariances are recomputed rather than stored (half the memory for long sessions).
     """
     n = xs.shape[0]
     out = xs.copy()
     var = np.empty((n, 3))
     qv2 = sigma_vel * sigma_vel
     qb2 = sigma_bias * sigma_bias
-    Ps = np.empty((3, 3, 3))
+    Ps = np.empty((3, 3, 3))  # smoothed covariance of the next sample, per axis
     Pf = np.empty((3, 3))
-    Pp = np.empty((3, 3))
+    Pp_inv = np.empty((3, 3))
+    A = np.empty((3, 3))
+    C = np.empty((3, 3))
+    D = np.empty((3, 3))
+    E = np.empty((3, 3))
     F = np.eye(3)
     pp = np.empty(6)
     for j in range(3):
@@ -269,21 +290,42 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias):
         qa2 = sigma_acc[k + 1] * sigma_acc[k + 1]
         F[0, 1], F[0, 2], F[1, 2] = dt, -h, -dt
         for j in range(3):
-            pp[:] = ps[k, j]
+            for m in range(6):
+                pp[m] = ps[k, j, m]
             _predict_cov(pp, dt, qa2, qv2, qb2)
-            _sym_to_full(pp, Pp)
+            _inverse_sym(pp, Pp_inv)
             _sym_to_full(ps[k, j], Pf)
             u = 0.5 * (acc_mps2[k, j] + acc_mps2[k + 1, j]) - xs[k, j, 2]
             xp0 = xs[k, j, 0] + dt * xs[k, j, 1] + h * u
             xp1 = xs[k, j, 1] + dt * u
             xp2 = xs[k, j, 2]
-            C = Pf @ F.T @ np.linalg.inv(Pp)
+            # C = Pf F^T Pp^-1
+            for r in range(3):
+                for c in range(3):
+                    A[r, c] = Pf[r, 0] * F[c, 0] + Pf[r, 1] * F[c, 1] + Pf[r, 2] * F[c, 2]
+            for r in range(3):
+                for c in range(3):
+                    C[r, c] = A[r, 0] * Pp_inv[0, c] + A[r, 1] * Pp_inv[1, c] + \
+                        A[r, 2] * Pp_inv[2, c]
             d0 = out[k + 1, j, 0] - xp0
             d1 = out[k + 1, j, 1] - xp1
             d2 = out[k + 1, j, 2] - xp2
             for r in range(3):
                 out[k, j, r] = xs[k, j, r] + C[r, 0] * d0 + C[r, 1] * d1 + C[r, 2] * d2
-            Ps[j] = Pf + C @ (Ps[j] - Pp) @ C.T
+            # Ps = Pf + C (Ps_next - Pp) C^T
+            D[0, 0] = Ps[j, 0, 0] - pp[0]
+            D[0, 1] = D[1, 0] = Ps[j, 0, 1] - pp[1]
+            D[0, 2] = D[2, 0] = Ps[j, 0, 2] - pp[2]
+            D[1, 1] = Ps[j, 1, 1] - pp[3]
+            D[1, 2] = D[2, 1] = Ps[j, 1, 2] - pp[4]
+            D[2, 2] = Ps[j, 2, 2] - pp[5]
+            for r in range(3):
+                for c in range(3):
+                    E[r, c] = C[r, 0] * D[0, c] + C[r, 1] * D[1, c] + C[r, 2] * D[2, c]
+            for r in range(3):
+                for c in range(3):
+                    Ps[j, r, c] = Pf[r, c] + E[r, 0] * C[c, 0] + E[r, 1] * C[c, 1] + \
+                        E[r, 2] * C[c, 2]
             var[k, j] = Ps[j, 0, 0]
     return out, var
 
@@ -310,3 +352,40 @@ def predict_ahead(xs, t_s, acc_mps2, from_index, to_index):
                 v += dt * u
             out[r, a] = p
     return out
+
+
+@_jit
+def earth_linear_acc(quat, acc_g, gravity_mps2):
+    """Thesis eqs. 5-6 in one pass: rotate body acceleration (g) into the earth frame with
+    q (body -> earth), subtract 1 g on earth z, convert to m/s^2. (n, 3)."""
+    n = quat.shape[0]
+    out = np.empty((n, 3))
+    for i in range(n):
+        w, x, y, z = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        ax, ay, az = acc_g[i, 0], acc_g[i, 1], acc_g[i, 2]
+        ex = (w * w + x * x - y * y - z * z) * ax + 2 * (x * y - w * z) * ay + \
+            2 * (x * z + w * y) * az
+        ey = 2 * (x * y + w * z) * ax + (w * w - x * x + y * y - z * z) * ay + \
+            2 * (y * z - w * x) * az
+        ez = 2 * (x * z - w * y) * ax + 2 * (y * z + w * x) * ay + \
+            (w * w - x * x - y * y + z * z) * az
+        out[i, 0] = ex * gravity_mps2
+        out[i, 1] = ey * gravity_mps2
+        out[i, 2] = (ez - 1.0) * gravity_mps2
+    return out
+
+
+@_jit
+def hysteresis(height_m, down_m, up_m):
+    """Pen state: down from when height drops below down_m until it rises above up_m."""
+    n = height_m.shape[0]
+    pen = np.empty(n, dtype=np.bool_)
+    state = n > 0 and height_m[0] < up_m
+    for i in range(n):
+        h = height_m[i]
+        if state and h > up_m:
+            state = False
+        elif not state and h < down_m:
+            state = True
+        pen[i] = state
+    return pen

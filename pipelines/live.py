@@ -125,9 +125,9 @@ class LiveFuser:
         acc_g = self.calibration.apply_acc(acc_g)
         gyro_dps = self._still_start_bias(acc_g, self.calibration.apply_gyro(gyro_dps))
         quat = self._orientation(batch.t_s, acc_g, gyro_dps)
-        acc_earth = quaternion.rotate(quat, acc_g)
-        acc_earth[:, 2] -= 1.0
-        acc_earth *= STANDARD_GRAVITY_MPS2
+        from pipelines.kernels import earth_linear_acc
+
+        acc_earth = earth_linear_acc(quat, np.ascontiguousarray(acc_g), STANDARD_GRAVITY_MPS2)
         self._t.extend(batch.t_s)
         self._quat.extend(quat)
         self._acc_earth.extend(acc_earth)

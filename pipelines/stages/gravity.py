@@ -7,7 +7,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from handfuse_app.errors import ConfigError
-from pipelines import quaternion
 from pipelines.engine import stage
 from pipelines.signals import STANDARD_GRAVITY_MPS2, Signals
 
@@ -29,6 +28,8 @@ class Gravity:
         if s.quat is None:
             raise ConfigError("pipeline: stage 'gravity' needs an orientation stage "
                               "(madgwick) before it")
-        acc_earth_g = quaternion.rotate(s.quat, s.imu.acc_g)
-        acc_earth_g[:, 2] -= 1.0
-        return replace(s, acc_earth_mps2=acc_earth_g * STANDARD_GRAVITY_MPS2)
+        from pipelines.kernels import earth_linear_acc
+
+        return replace(s, acc_earth_mps2=earth_linear_acc(
+            np.ascontiguousarray(s.quat), np.ascontiguousarray(s.imu.acc_g),
+            STANDARD_GRAVITY_MPS2))

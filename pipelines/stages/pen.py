@@ -13,15 +13,9 @@ from pipelines.signals import Signals
 
 def hysteresis(height_m: np.ndarray, *, down_m: float, up_m: float) -> np.ndarray:
     """True (pen down) from when height drops below down_m until it rises above up_m."""
-    pen = np.empty(height_m.size, dtype=bool)
-    state = bool(height_m.size and height_m[0] < up_m)
-    for i, h in enumerate(height_m):
-        if state and h > up_m:
-            state = False
-        elif not state and h < down_m:
-            state = True
-        pen[i] = state
-    return pen
+    from pipelines.kernels import hysteresis as kernel
+
+    return kernel(np.ascontiguousarray(height_m, dtype=float), down_m, up_m)
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:

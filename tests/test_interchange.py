@@ -1,0 +1,142 @@
+"""Interchange CSV contract: round trips, and every bad file is one clear line, exit 2."""
+
+import numpy as np
+import pytest
+
+from conftest import run_cli
+from handfuse_app.errors import DataError
+from handfuse_app.interchange import (read_imu_csv, read_kinect_csv, read_trajectory_csv,
+                                      write_imu_csv, write_kinect_csv, write_trajectory_csv)
+from handfuse_app.samples import ImuStream, KinectStream, Trajectory
+
+IMU_HEADER = "t,ax,ay,az,gx,gy,gz"
+
+
+def _imu_rows(n=50, rate_hz=200.0, acc=(0.0, 0.0, 1.0)):
+    return "\n".join(f"{i / rate_hz:.6f},{acc[0]},{acc[1]},{acc[2]},0.1,0.2,0.3"
+                     for i in range(n))
+
+
+def _kinect_rows(n=8):
+    return "\n".join(f"{i / 30:.6f},0.1,{0.01 * i},1.0,2" for i in range(n))
+
+
+def _write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_round_trip_with_optional_columns(tmp_path):
+    n = 20
+    rng = np.random.default_rng(0)
+    imu = ImuStream(np.arange(n) / 200.0, rng.normal(0, 0.1, (n, 3)) + [0, 0, 1],
+                    rng.normal(0, 5, (n, 3)), mag=rng.normal(0, 1, (n, 3)), seq=np.arange(n))
+    write_imu_csv(tmp_path / "imu.csv", imu, comments=("made by a test",))
+    back = read_imu_csv(tmp_path / "imu.csv")
+    assert np.allclose(back.acc_g, imu.acc_g, atol=1e-6) and np.array_equal(back.seq, imu.seq)
+    assert np.allclose(back.mag, imu.mag, atol=1e-4)
+    state = np.array([2, 2, 0, 1, 2], dtype=np.int8)
+    pos = rng.normal(0, 0.1, (5, 3)) + [0, 0, 1.5]
+    pos[2] = np.nan
+    kinect = KinectStream(np.arange(5) / 30.0, pos, state)
+    write_kinect_csv(tmp_path / "kinect.csv", kinect)
+    assert ",,," in (tmp_path / "kinect.csv").read_text()  # NotTracked rows leave xyz empty
+    kback = read_kinect_csv(tmp_path / "kinect.csv")
+    assert np.array_equal(kback.state, state) and np.isnan(kback.pos_m[2]).all()
+    traj = Trajectory(np.arange(4) / 200.0, rng.normal(0, 1, (4, 3)),
+                      quat=np.tile([1.0, 0, 0, 0], (4, 1)), pen=np.array([1, 0, 1, 1], bool))
+    write_trajectory_csv(tmp_path / "t.csv", traj)
+    assert (tmp_path / "t.csv").read_text().splitlines()[0] == "t,x,y,z,qw,qx,qy,qz,pen"
+    tback = read_trajectory_csv(tmp_path / "t.csv")
+    assert np.array_equal(tback.pen, traj.pen) and np.allclose(tback.pos_m, traj.pos_m, atol=1e-6)
+
+
+@pytest.mark.parametrize("name, text, fragment", [
+    ("empty", "", "empty file"),
+    ("comments only", "# nothing here\n", "empty file"),
+    ("header only", IMU_HEADER + "\n", "no data rows"),
+    ("missing column", "t,ax,ay,az,gx,gy\n0,0,0,1,0,0\n", "missing column(s) gz"),
+    ("duplicate time", IMU_HEADER + "\n0,0,0,1,0,0,0\n0,0,0,1,0,0,0\n",
+     "row 3, column 't': duplicate timestamp 0"),
+    ("decreasing time", IMU_HEADER + "\n0.01,0,0,1,0,0,0\n0.005,0,0,1,0,0,0\n",
+     "row 3, column 't': decreasing timestamp 0.005"),
+    ("nan row", IMU_HEADER + "\n0,0,0,1,0,0,0\n0.005,nan,0,1,0,0,0\n",
+     "row 3, column 'ax': value is nan"),
+    ("text cell", IMU_HEADER + "\n0,0,0,1,0,0,0\n0.005,zero,0,1,0,0,0\n",
+     "row 3, column 'ax': 'zero' is not a number"),
+    ("short row", IMU_HEADER + "\n0,0,0,1,0,0,0\n0.005,0,0,1,0\n", "row 3 has 5 fields"),
+    ("m/s^2", IMU_HEADER + "\n" + _imu_rows(acc=(0.0, 0.0, 9.81)), "look like m/s^2"),
+])
+def test_bad_imu_file_is_one_line_and_exit_2(tmp_path, name, text, fragment):
+    path = _write(tmp_path, "imu.csv", text)
+    with pytest.raises(DataError, match=None) as info:
+        read_imu_csv(path)
+    assert str(path) in str(info.value) and fragment in str(info.value), str(info.value)
+    out = tmp_path / "out.csv"
+    result = run_cli("fuse", "--imu", path, "--out", out)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0] and "Traceback" not in result.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("t,x,y,z,state\n0,,,,0\n0.033,,,,0\n", "no tracked sample"),
+    ("t,x,y,z,state\n0,0.1,0.2,1.0,3\n", "is not 0 (NotTracked)"),
+    ("t,x,y,z,state\n0,,,,2\n", "state is tracked but x,y,z are empty"),
+    ("t,x,y,z,state\n0,100,200,1000,2\n0.033,100,200,1000,2\n", "metres"),
+    ("t,x,y,state\n0,0,0,2\n", "missing column(s) z"),
+])
+def test_bad_kinect_file_is_one_line_and_exit_2(tmp_path, text, fragment):
+    imu = _write(tmp_path, "imu.csv", IMU_HEADER + "\n" + _imu_rows())
+    kinect = _write(tmp_path, "kinect.csv", text)
+    result = run_cli("fuse", "--imu", imu, "--kinect", kinect, "--out", tmp_path / "o.csv")
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0] and str(kinect) in lines[0]
+
+
+def test_streams_on_different_clocks_are_refused(tmp_path):
+    imu = _write(tmp_path, "imu.csv", IMU_HEADER + "\n" + _imu_rows())
+    kinect = _write(tmp_path, "kinect.csv", "t,x,y,z,state\n" + "\n".join(
+        f"{1000 + i / 30:.4f},0.1,0.2,1.0,2" for i in range(5)))
+    result = run_cli("fuse", "--imu", imu, "--kinect", kinect, "--out", tmp_path / "o.csv")
+    assert result.returncode == 2 and "same clock" in result.stderr
+
+
+def test_good_pair_fuses_from_the_command_line(tmp_path):
+    imu = _write(tmp_path, "imu.csv", "# a comment line before the header\n" + IMU_HEADER +
+                 "\n" + _imu_rows(n=400))
+    kinect = _write(tmp_path, "kinect.csv", "t,x,y,z,state\n" + _kinect_rows(n=60))
+    out = tmp_path / "trajectory.csv"
+    result = run_cli("fuse", "--imu", imu, "--kinect", kinect, "--out", out)
+    assert result.returncode == 0, result.stderr
+    traj = read_trajectory_csv(out)
+    assert len(traj) == 400 and traj.quat is not None
+    assert np.all(np.isfinite(traj.pos_m))
+    again = run_cli("fuse", "--imu", imu, "--kinect", kinect, "--out", out)
+    assert again.returncode == 2 and "exists" in again.stderr  # never overwritten silently
+
+
+def test_imu_only_fuse_writes_orientation(tmp_path):
+    imu = _write(tmp_path, "imu.csv", IMU_HEADER + "\n" + _imu_rows(n=300))
+    out = tmp_path / "trajectory.csv"
+    result = run_cli("fuse", "--imu", imu, "--out", out)
+    assert result.returncode == 0, result.stderr
+    header = out.read_text().splitlines()[1]
+    assert header.startswith("t,x,y,z,qw,qx,qy,qz")
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["fuse", "--out", "x.csv"], "no input"),
+    (["fuse", "--pipeline", "nosuch", "--imu", "a.csv", "--out", "x.csv"], "a.csv"),
+    (["fuse", "--mode", "sideways", "--imu", "a.csv", "--out", "x.csv"], "--mode"),
+    (["fuse", "--kinect", "k.csv", "--out", "x.csv"], "--kinect needs --imu"),
+    (["fuse", "--utd", "missing_inertial.mat", "missing_skeleton.mat", "--out", "x.csv"],
+     "no such file"),
+])
+def test_bad_flags_exit_2(tmp_path, args, fragment):
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 2
+    assert fragment in result.stderr and "Traceback" not in result.stderr
