@@ -16,7 +16,7 @@ import numpy as np
 from drivers.base import Batch, Driver, DriverUrl, host_clock_s
 from handfuse_app.errors import DriverError, UsageError
 
-#: source key -> host time at which recording time ``t0`` plays (shared by both streams)
+#: source key -> [host time at which recording time ``t0`` plays, drivers open on it]
 _EPOCHS: dict = {}
 
 
@@ -63,13 +63,13 @@ class RecordingPlayer(Driver):
         self._duration_s = float(max(s.t_s[-1] for s in (rec.imu, rec.kinect)
                                      if s is not None and len(s)) - self._t0)
         key = self._source_key()
-        now = host_clock_s()
-        # a second stream of the same source opened within a few seconds shares the epoch
-        epoch = _EPOCHS.get(key)
-        if epoch is None or now - epoch > 5.0 + self._duration_s / max(self.speed, 1e-9):
-            epoch = now
-            _EPOCHS[key] = epoch
-        self._epoch_s = epoch
+        # the other stream of a source that is playing now shares its epoch
+        shared = _EPOCHS.get(key)
+        if shared is None or shared[1] == 0:
+            shared = _EPOCHS[key] = [host_clock_s(), 0]
+        shared[1] += 1
+        self._key = key
+        self._epoch_s = shared[0]
         self._next = 0
         self._open = True
 
@@ -116,6 +116,8 @@ class RecordingPlayer(Driver):
         return out
 
     def close(self) -> None:
+        if self._open:
+            _EPOCHS[self._key][1] -= 1
         self._open = False
 
     @property

@@ -44,7 +44,12 @@ class _TcpBridge:
     """A loopback NDJSON server: every connected client gets every line."""
 
     def __init__(self, port: int):
-        self.server = socket.create_server(("127.0.0.1", port), reuse_port=False)
+        from handfuse_app.errors import UsageError
+        try:
+            self.server = socket.create_server(("127.0.0.1", port))
+        except OSError as exc:
+            raise UsageError(f"--tcp-port {port}: cannot listen on 127.0.0.1:{port} "
+                             f"({exc.strerror or exc}); choose another or 0 for any") from exc
         self.server.setblocking(False)
         self.port = self.server.getsockname()[1]
         self.clients: list[socket.socket] = []
@@ -103,15 +108,24 @@ def run_serve(args) -> int:
     from drivers.motionnet.pty_board import PtyBoard
     from drivers.sim import encode_imu_frames, simulated_recording
 
+    from handfuse_app.errors import UsageError
+    if args.pty_link and os.path.lexists(args.pty_link) and not os.path.islink(args.pty_link):
+        raise UsageError(f"--pty-link {args.pty_link}: exists and is not a symlink; "
+                         "refusing to replace it")
     rec = simulated_recording(shape=getattr(args, "shape", None) or "rectangle",
                               seed=getattr(args, "seed", None) or 0,
                               **_simulation_options(args))
     imu, kin = rec.imu, rec.kinect
     t0 = min(imu.t_s[0], kin.t_s[0] if kin is not None else imu.t_s[0])
     length_s = max(imu.t_s[-1], kin.t_s[-1] if kin is not None else 0) - t0 + 1.0 / 30
+    bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)  # fails first if busy
+    try:
+        outlet = None if args.no_lsl else _lsl_outlet(args.lsl_name)
+    except BaseException:
+        if bridge is not None:
+            bridge.close()
+        raise
     board = PtyBoard(link=args.pty_link, info_frame=p.encode_info(serial="SIM00001"))
-    outlet = None if args.no_lsl else _lsl_outlet(args.lsl_name)
-    bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)
     stopping = []
     previous = signal.signal(signal.SIGTERM, lambda *_: stopping.append("SIGTERM"))
     print("simulated devices ready (Ctrl-C to stop):", flush=True)
