@@ -158,3 +158,29 @@ def test_varlen_and_chunk_layout_known_bytes():
     assert sx._varlen(5) == b"\x01\x05"
     assert sx._varlen(300) == b"\x04" + struct.pack("<I", 300)
     assert sx._chunk(5, sx.BOUNDARY_UUID)[:4] == b"\x01\x12\x05\x00"
+
+
+def test_a_labrecorder_style_kinect_stream_is_read_by_label_with_offsets(tmp_path):
+    """Another recorder's file: LSL Kinect labels, stamps on the sender's clock + offsets."""
+    path = tmp_path / "lab.xdf"
+    labels = ["HandRight_X", "WristRight_Conf", "WristRight_Z", "WristRight_Y", "WristRight_X"]
+    header = {"name": "Kinect", "type": "Mocap", "channel_count": 5, "nominal_srate": "30",
+              "channel_format": "float32",
+              "desc": {"channels": {"channel": [{"label": lab} for lab in labels]}}}
+    t = np.arange(30) / 30
+    conf = np.where(np.arange(30) % 3 == 0, 0.5, 1.0)
+    values = np.column_stack([np.full(30, 9.0), conf, np.full(30, 2.0), np.full(30, 0.25),
+                              np.full(30, -0.5)])
+    stream = sx._Stream(7, "Kinect", "Mocap", 5, "float32", 30.0, [t], [values])
+    offsets = b"".join(sx._chunk(sx.TAG_CLOCK_OFFSET, struct.pack("<Idd", 7, tc, 0.5))
+                       for tc in (0.0, 5.0))  # sender -> recorder clock: +0.5 s
+    path.write_bytes(sx.MAGIC + sx._chunk(sx.TAG_FILE_HEADER, sx._xml("info", {"version": "1.0"}))
+                     + sx._chunk(sx.TAG_STREAM_HEADER,
+                                 struct.pack("<I", 7) + sx._xml("info", header))
+                     + sx._samples_chunk(stream) + offsets)
+    rec = sx.read_session(path)
+    np.testing.assert_allclose(rec.kinect.t_s, t + 0.5)
+    np.testing.assert_allclose(rec.kinect.pos_m[0], [-0.5, 0.25, 2.0])
+    assert rec.kinect.state[:3].tolist() == [1, 2, 2]
+    streams, _ = pyxdf.load_xdf(str(path))  # pyxdf agrees on the corrected times
+    np.testing.assert_allclose(streams[0]["time_stamps"], t + 0.5, atol=1e-9)
