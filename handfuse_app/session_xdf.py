@@ -372,6 +372,10 @@ def _decode_samples(stream: ParsedStream, body: memoryview, *, partial: bool) ->
         n, pos = _read_varlen(body, 0)
     except _Cut:
         return 0
+    if fmt in _FORMATS:
+        got = _decode_stamped_records(stream, body[pos:], n, nch, fmt, partial=partial)
+        if got is not None:
+            return got
     t = np.empty(n)
     vals: list = []
     last = stream.t_parts[-1][-1] if stream.t_parts and len(stream.t_parts[-1]) else 0.0
@@ -415,6 +419,23 @@ def _decode_samples(stream: ParsedStream, body: memoryview, *, partial: bool) ->
         stream.t_parts.append(t[:got])
         stream.v_parts.append(vals if fmt == "string" else np.vstack(vals))
     return got
+
+
+def _decode_stamped_records(stream: ParsedStream, body: memoryview, n: int, nch: int,
+                            fmt: str, *, partial: bool) -> Optional[int]:
+    """Fast path for numeric chunks whose samples all carry a timestamp (as ours do):
+    fixed-size records read in one go. None when the layout is anything else."""
+    rec = np.dtype([("tb", "u1"), ("t", "<f8"), ("v", _FORMATS[fmt], (nch,))])
+    if len(body) > n * rec.itemsize or (len(body) < n * rec.itemsize and not partial):
+        return None  # not this layout (some stamps omitted, or other content)
+    whole = len(body) // rec.itemsize
+    arr = np.frombuffer(body, dtype=rec, count=whole)
+    if not np.all(arr["tb"] == 8):
+        return None
+    if whole:
+        stream.t_parts.append(arr["t"].astype(float))
+        stream.v_parts.append(arr["v"].astype(float).reshape(whole, nch))
+    return whole
 
 
 def parse_file(path: str) -> ParsedFile:
