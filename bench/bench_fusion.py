@@ -63,7 +63,96 @@ def _reference(recording, *, seconds_cap: float) -> tuple[float, float]:
     return time.perf_counter() - start, imu.t_s[n - 1] - imu.t_s[0]
 
 
+def _write_files(recording, folder):
+    """The session as XDF (the native format) and as interchange CSV."""
+    from handfuse_app.interchange import write_imu_csv, write_kinect_csv
+    from handfuse_app.session_xdf import IMU_CHANNELS, MOCAP_CHANNELS, SessionWriter
+
+    imu, kinect = recording.imu, recording.kinect
+    xdf = folder / "hour.xdf"
+    with SessionWriter(str(xdf)) as writer:
+        imu_id = writer.add_stream(name="IMU", type="IMU", channels=IMU_CHANNELS, rate_hz=200)
+        kin_id = writer.add_stream(name="Kinect", type="Mocap", channels=MOCAP_CHANNELS,
+                                   rate_hz=30)
+        values = np.column_stack([imu.acc_g, imu.gyro_dps, np.zeros((len(imu), 3)),
+                                  np.arange(len(imu))])
+        writer.append(imu_id, imu.t_s, values)
+        writer.append(kin_id, kinect.t_s, np.column_stack([kinect.pos_m, kinect.state]))
+    write_imu_csv(folder / "imu.csv", imu)
+    write_kinect_csv(folder / "kinect.csv", kinect)
+    return xdf, folder
+
+
+def _from_file(path) -> float:
+    from handfuse_app.inputs import fuse, load_recording_path
+
+    start = time.perf_counter()
+    fuse(load_recording_path(path), pipeline_name="default")
+    return time.perf_counter() - start
+
+
+_PEAK_SCRIPT = """
+import resource, sys
+from handfuse_app.inputs import fuse, load_recording_path
+fuse(load_recording_path(sys.argv[1]), pipeline_name="default")
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def _peak_memory_mb(path) -> float:
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _PEAK_SCRIPT, str(path)], check=True,
+                         capture_output=True, text=True).stdout
+    return int(out.strip().splitlines()[-1]) / 1024.0  # ru_maxrss is KiB on Linux
+
+
+def _live_latency(recording, seconds: float = 120.0) -> tuple[np.ndarray, np.ndarray]:
+    """Per-IMU-sample processing time of the streaming fuser, and of the per-sample loop a
+    user would write with ahrs + filterpy (Madgwick update + three Kalman updates)."""
+    import ahrs
+    from filterpy.kalman import KalmanFilter
+
+    from pipelines.live import LiveFuser
+
+    imu, kinect = recording.imu, recording.kinect
+    n = int(np.searchsorted(imu.t_s, imu.t_s[0] + seconds))
+    fuser = LiveFuser("live")
+    ours = np.empty(n)
+    k = 0
+    for i in range(n):
+        k_end = int(np.searchsorted(kinect.t_s, imu.t_s[i], side="right"))
+        start = time.perf_counter()
+        if k_end > k:
+            fuser.push_kinect(kinect.slice(slice(k, k_end)))
+            k = k_end
+        fuser.push_imu(imu.slice(slice(i, i + 1)))
+        ours[i] = time.perf_counter() - start
+    madgwick = ahrs.filters.Madgwick(frequency=200.0, gain=0.05)
+    filters = []
+    dt = 1 / 200.0
+    for _ in range(3):
+        kf = KalmanFilter(dim_x=3, dim_z=1)
+        kf.F = np.array([[1, dt, dt * dt / 2], [0, 1, dt], [0, 0, 1]])
+        kf.H = np.array([[1.0, 0, 0]])
+        filters.append(kf)
+    q = np.array([1.0, 0, 0, 0])
+    reference = np.empty(n)
+    for i in range(n):
+        start = time.perf_counter()
+        q = madgwick.updateIMU(q, np.radians(imu.gyro_dps[i]), imu.acc_g[i])
+        for kf in filters:
+            kf.predict()
+            kf.update(np.array([0.0]))
+        reference[i] = time.perf_counter() - start
+    return ours, reference
+
+
 def main() -> None:
+    import tempfile
+    from pathlib import Path
+
     print("warm-up (compiles and caches the numba kernels on a first run) ...", flush=True)
     _handfuse(_session(60.0))
     hour = _session(3600.0)
@@ -74,7 +163,23 @@ def main() -> None:
           f"({3600 / wall:.0f}x real time; target <= 1 s)")
     print(f"reference ahrs + filterpy + filtfilt (measured on {ref_span:.0f} s, scaled to 1 h): "
           f"{ref_per_hour:.1f} s -> handfuse is {ref_per_hour / wall:.0f}x faster (target >= 30x)")
+    print("cost per hour of recording (in memory, default pipeline):")
     for minutes in (10, 60, 240):
         session = hour if minutes == 60 else _session(60.0 * minutes, seed=minutes)
         t = _handfuse(session)
         print(f"  {minutes:4d} min session: {t:6.2f} s, {t * 60 / minutes:5.2f} s per hour")
+    with tempfile.TemporaryDirectory() as tmp:
+        xdf, folder = _write_files(hour, Path(tmp))
+        t_xdf = min(_from_file(xdf) for _ in range(2))
+        t_csv = min(_from_file(folder) for _ in range(2))
+        print(f"1-hour session from its XDF session file: {t_xdf:.2f} s (target <= 1 s); from "
+              f"interchange CSV: {t_csv:.2f} s (target <= 2 s)")
+        print(f"peak memory, 1-hour session from XDF: {_peak_memory_mb(xdf):.0f} MB "
+              "(target <= 500 MB)")
+    ours, reference = _live_latency(hour)
+    p50, p99 = np.percentile(ours, [50, 99]) * 1e3
+    r50, r99 = np.percentile(reference, [50, 99]) * 1e3
+    print(f"live, per IMU sample (streaming LiveFuser, 120 s of samples pushed one at a time): "
+          f"p50 {p50:.3f} ms, p99 {p99:.3f} ms (target p99 <= 1 ms)")
+    print(f"  baseline per-sample ahrs Madgwick + 3 filterpy Kalman updates: p50 {r50:.3f} ms, "
+          f"p99 {r99:.3f} ms -> handfuse p99 is {r99 / p99:.1f}x lower")

@@ -24,6 +24,7 @@ _GRID_RATE_HZ = 50.0
 _MIN_SEGMENT_S = 0.6
 # Samples this close to a segment's ends are dropped (spline and filter end effects).
 _EDGE_S = 0.3
+_GAP_MARGIN_S = 0.1
 # Weight of the 'level camera' prior (see _kabsch).
 _LEVEL_PRIOR = 0.1
 # The acceleration-level latency is used only when that fit explains this much.
@@ -81,13 +82,15 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
     dt = 1.0 / _GRID_RATE_HZ
     grid = np.arange(t_f[0], t_f[-1], dt)
     values = _band(CubicSpline(t_f, pos_f)(grid, derivative), low_hz, high_hz)
-    margin_s = max(_EDGE_S, 0.25 / low_hz)
+    margin_s = _EDGE_S
+    # near a gap the spline's bridge is smooth; a short margin keeps short trials usable
+    gap_margin_s = _GAP_MARGIN_S
     period_s = float(np.median(np.diff(kinect.t_s)))
     steps = np.diff(t_f)
     gaps = np.flatnonzero(steps > _GAP_FRAMES * period_s)
     keep = (grid > t_f[0] + margin_s) & (grid < t_f[-1] - margin_s)
     for g in gaps:
-        keep &= (grid < t_f[g] - margin_s) | (grid > t_f[g + 1] + margin_s)
+        keep &= (grid < t_f[g] - gap_margin_s) | (grid > t_f[g + 1] + gap_margin_s)
     return grid[keep], values[keep]
 
 

@@ -9,7 +9,7 @@ stages:
   # Gyro bias from the profile, or from a still start when there is one.
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
   # Start from the tilt the accelerometer sees: no 30-s static wait.
-  - madgwick: {beta_rad_per_s: 0.05, init: accelerometer}
+  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
   - gravity: {}
   # IMU-earth -> Kinect rotation and the Kinect's latency, fitted to the data.
   - axes: {mapping: estimate}

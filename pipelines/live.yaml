@@ -7,7 +7,7 @@ stages:
   - lowpass: {acc_cutoff_hz: 15.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
   # The gyro bias from a still start, applied once the start is over (or the profile).
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
-  - madgwick: {beta_rad_per_s: 0.05, init: accelerometer}
+  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
   - gravity: {}
   - axes: {mapping: estimate, live_first_fit_s: 6.0, live_refit_s: 10.0}
   - sync: {sigma: robust, inferred_factor: 9.0}
