@@ -24,7 +24,7 @@ def _stream(recording, *, imu_batch=7):
 def test_stream_equals_batch_live():
     from handfuse_app.simulator import simulate_session
 
-    rec = simulate_session(shape="words", seed=4, n_words=3, n_random_outages=1)
+    rec = simulate_session(shape="words", seed=1, n_words=4, n_random_outages=1)
     batch = fuse(rec, pipeline_name="live", mode="live").trajectory
     fuser = _stream(rec)
     stream = fuser.trajectory()
