@@ -348,7 +348,8 @@ class Recorder:
             if kb is not None and len(kb):
                 self._write_kinect(i, kb)
                 self.kinect_rates[i].add(t_read, len(kb))
-                self.live.push(kb)
+                if i == 0:  # the fuser follows one Kinect: the first
+                    self.live.push(kb)
             self._drain_events(k, f"kinect{'' if i == 0 else i + 1}")
         self._read_notes()
         self.writer.poll()

@@ -89,6 +89,10 @@ def test_end_to_end_ten_seconds_from_simulate_serve(served, tmp_path):
     r = _run(["record", "--imu", imu_url, "--kinect", lsl_url, "--kinect", tcp_url,
               "--out", str(out), "--duration", "10", "--note", "e2e"])
     assert r.returncode == 0, r.stderr
+    status = [line for line in r.stderr.splitlines() if "IMU" in line and "Hz" in line]
+    assert status and "battery 4.10 V" in status[-1] and "tracked" in status[-1]
+    if importlib.util.find_spec("pipelines.live"):
+        assert "pos (" in status[-1]  # the live (causal) fused position
     streams, _ = pyxdf.load_xdf(str(out))
     by_name = {s["info"]["type"][0] + str(i): s for i, s in enumerate(streams)}
     markers = [s for s in streams if s["info"]["type"][0] == "Markers"][0]
