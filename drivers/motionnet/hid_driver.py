@@ -69,6 +69,8 @@ class HidapiTransport:
             raise MissingDependencyError("hidapi", "motionnet+hid://") from exc
         self._dev = hid.device()
         self._dev.open(vid, pid, serial)
+        # hidapi's read with timeout 0 would block forever otherwise
+        self._dev.set_nonblocking(1)
         self.product = self._dev.get_product_string() or ""
         self.serial_number = self._dev.get_serial_number_string() or ""
 

@@ -52,7 +52,8 @@ class MotionNetSerialDriver(MotionNetLink):
         serial = self._serial_mod
         port = self._serial
         try:
-            port.timeout = timeout_s
+            if port.timeout != timeout_s:  # pyserial reconfigures the port on every set
+                port.timeout = timeout_s
             data = port.read(max(1, port.in_waiting))
             if data:
                 more = port.in_waiting
