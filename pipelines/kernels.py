@@ -50,7 +50,9 @@ def madgwick_imu(q0, gyro_rads, acc, dt_s, beta):
             f0 = 2.0 * (x * z - w * y) - ax
             f1 = 2.0 * (w * x + y * z) - ay
             f2 = 2.0 * (0.5 - x * x - y * y) - az
-            if f0 != 0.0 or f1 != 0.0 or f2 != 0.0:
+            # an objective at rounding level has no meaningful gradient direction (the
+            # normalised step would be noise of full size beta)
+            if f0 * f0 + f1 * f1 + f2 * f2 > 1e-24:
                 # gradient J^T f of the objective
                 s0 = -2.0 * y * f0 + 2.0 * x * f1
                 s1 = 2.0 * z * f0 + 2.0 * w * f1 - 4.0 * x * f2

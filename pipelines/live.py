@@ -102,6 +102,7 @@ class LiveFuser:
         self._queued = []  # (corrected t_s, pos, var) waiting for their IMU sample
         self._rate_hz = None
         self._still = None  # still-start gyro bias state
+        self._horizon = 0  # samples the output has relied on so far (running maximum)
 
     # -- input ----------------------------------------------------------------------
     def push_kinect(self, batch: KinectStream) -> None:
@@ -214,11 +215,15 @@ class LiveFuser:
             self._next_fit_s += self._axes.live_refit_s
         if self._rotation is not None:
             self._acc_kinect.view[i] = self._acc_earth.view[i] @ self._rotation.T
-        # frames that arrived by this sample get this sample's latency
+        # frames that arrived by this sample get this sample's latency; the filter may
+        # already have passed their corrected time (the batch live mode drops them too)
         lag = self._latency_s if self._latency_frozen else 0.0
+        passed = self._horizon  # the furthest the filter has been allowed before sample i
+        self._horizon = max(self._horizon, int(np.searchsorted(
+            t, t[i] - float(self._lag_at(t[i:i + 1])[0]), side="right")))
         while self._pending and self._pending[0][0] <= t[i]:
             t_k, pos, state = self._pending.pop(0)
-            self._queued.append((t_k - lag, pos, state))
+            self._queued.append((t_k - lag, pos, state, passed))
 
     def _kinect_upto(self, t_end_s: float) -> KinectStream:
         n = int(np.searchsorted(self._k_t.view, t_end_s, side="right"))
@@ -267,7 +272,7 @@ class LiveFuser:
             if j >= hi:
                 keep.append(item)
                 continue
-            if j < lo:
+            if j < max(lo, item[3]):
                 self.late_frames += 1
             else:
                 var_m2 = self._sync.tracked_factor * self._sigma_at(t[j]) ** 2

@@ -30,14 +30,9 @@ def test_stream_equals_batch_live():
     stream = fuser.trajectory()
     assert len(stream) == len(batch)
     assert fuser.latency_s > 0  # the latency was estimated and applied
-    # Identical until the latency is first known. Then the stream has already committed
-    # the samples that the next few (now shifted) frames would land on, and drops those
-    # frames, which the batch can still use: a few-mm difference that dies out.
-    frozen_s = fuser._latency_from_s
-    diff = np.max(np.abs(stream.pos_m - batch.pos_m), axis=1)
-    assert np.max(diff[batch.t_s <= frozen_s]) < 1e-9
-    assert np.max(diff) < 0.005
-    assert np.max(diff[batch.t_s > batch.t_s[-1] - 1.0]) < 1e-5
+    assert np.max(np.abs(stream.pos_m - batch.pos_m)) < 1e-6
+    assert np.array_equal(stream.pen, batch.pen)
+    # the frames that arrive just as the latency becomes known are too late for both
     assert 0 < fuser.late_frames <= 3
     t, pos = fuser.latest()
     assert t == rec.imu.t_s[-1] and np.allclose(pos, batch.pos_m[-1], atol=1e-6)

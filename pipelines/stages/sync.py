@@ -94,6 +94,14 @@ class Sync:
         lag_s = latency[np.minimum(arrival, n - 1)]
         target = frame_arrival_index(t_imu, kinect.t_s - lag_s)
         usable = kinect.tracked & (target < n)
+        if s.causal:
+            # live: a frame whose (latency-corrected) sample the filter had already passed
+            # when the frame arrived is too late to use (only at the moment the latency
+            # first becomes known)
+            horizon = np.maximum.accumulate(
+                np.searchsorted(t_imu, t_imu - latency, side="right"))
+            passed = horizon[np.clip(arrival - 1, 0, n - 1)]
+            usable &= (arrival == 0) | (target >= passed)
         if not cfg.use_inferred:
             usable &= kinect.state == TRACKED
 
