@@ -43,6 +43,9 @@ class SimDriver(RecordingPlayer):
                          "(known: writing, nine-pose)")
 
     def __init__(self, url: DriverUrl):
+        if self.for_url(url) is not SimDriver:
+            raise UsageError(f"device URL '{url.text}' is served by another class; build it "
+                             "with drivers.registry.open_driver")
         super().__init__(url)
         self.shape = url.param("shape", "rectangle", str)
         self.seed = url.param("seed", 0, int)
