@@ -90,9 +90,31 @@ def _table(title: str, rows: dict, baseline: str) -> None:
         print(f"pen-down F1 (offline), median over cases: {np.median(f1):.2f}")
 
 
+def _bounding_boxes() -> None:
+    """The thesis' own measure: the pen-down bounding box of a US-letter rectangle."""
+    from handfuse_app import metrics
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+
+    errors = {"thesis": [], "default": [], "kinect_hold": []}
+    for seed in SEEDS:
+        rec = simulate_session(shape="rectangle", seed=seed)
+        for name in ("thesis", "default"):
+            ev = metrics.evaluate(trajectory=fuse(rec, pipeline_name=name).trajectory,
+                                  truth=rec.truth, kinect=rec.kinect)
+            errors[name].append(ev["methods"]["fused"]["bbox_error_m"])
+        errors["kinect_hold"].append(ev["methods"]["kinect_hold"]["bbox_error_m"])
+    print("\nUS-letter rectangle (21.6 x 27.9 cm), bounding-box error per in-plane axis, cm "
+          f"(median over seeds {SEEDS[0]}-{SEEDS[-1]}; the thesis reports about 2 cm per axis)")
+    for name, values in errors.items():
+        med = np.median(np.array(values, dtype=float), axis=0) * 100
+        print(f"  {name:12s} {med[0]:5.2f} x {med[1]:5.2f}")
+
+
 def main() -> None:
     from pathlib import Path
 
+    _bounding_boxes()
     _table("Simulated writing, pen-down samples",
            {f"{shape} seed {s}": _simulated_case(shape, 0, s)
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
