@@ -182,4 +182,5 @@ def main() -> None:
     print(f"live, per IMU sample (streaming LiveFuser, 120 s of samples pushed one at a time): "
           f"p50 {p50:.3f} ms, p99 {p99:.3f} ms (target p99 <= 1 ms)")
     print(f"  baseline per-sample ahrs Madgwick + 3 filterpy Kalman updates: p50 {r50:.3f} ms, "
-          f"p99 {r99:.3f} ms -> handfuse p99 is {r99 / p99:.1f}x lower")
+          f"p99 {r99:.3f} ms (baseline p99 / handfuse p99 = {r99 / p99:.2f}; the baseline does "
+          "no latency handling, alignment or gating)")
