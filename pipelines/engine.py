@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Literal, get_args, get_origin
 
-import yaml
 
 from handfuse_app.errors import ConfigError
 
@@ -190,17 +189,9 @@ def load_pipeline(name_or_path: str) -> Pipeline:
         if not path.exists():
             raise ConfigError(f"pipeline '{name_or_path}': no such preset ({', '.join(PRESETS)}) "
                               "or file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from exc
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: not valid YAML{at}") from exc
-    return parse_pipeline(document, str(path))
+    from handfuse_app.yamlfile import load_yaml
+
+    return parse_pipeline(load_yaml(path, what="pipeline"), str(path))
 
 
 def describe_stages() -> str:

@@ -76,19 +76,10 @@ def list_profiles(directory: Path) -> list[ProfileEntry]:
 
 
 def read_profile_file(path: Path, *, expected_name: str | None = None) -> Profile:
-    import yaml
+    from handfuse_app.yamlfile import load_yaml
 
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read profile ({exc.strerror or exc})") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: damaged profile, not valid YAML{where}") from exc
-    return parse_profile(data, source=str(path), expected_name=expected_name)
+    return parse_profile(load_yaml(path, what="profile"), source=str(path),
+                         expected_name=expected_name)
 
 
 def find_profile(name: str, directory: Path) -> ProfileEntry | None:
