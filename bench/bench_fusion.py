@@ -92,20 +92,38 @@ def _from_file(path) -> float:
 
 
 _PEAK_SCRIPT = """
-import resource, sys
+import sys
 from handfuse_app.inputs import fuse, load_recording_path
 fuse(load_recording_path(sys.argv[1]), pipeline_name="default")
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM, not ru_maxrss: Linux carries ru_maxrss over from the (large) parent across exec
+print([line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM")][0])
 """
 
 
 def _peak_memory_mb(path) -> float:
+    """Peak resident memory of a fresh process that reads and fuses the file."""
     import subprocess
     import sys
 
     out = subprocess.run([sys.executable, "-c", _PEAK_SCRIPT, str(path)], check=True,
                          capture_output=True, text=True).stdout
-    return int(out.strip().splitlines()[-1]) / 1024.0  # ru_maxrss is KiB on Linux
+    return int(out.strip().splitlines()[-1]) / 1024.0  # kB -> MB
+
+
+_IMPORT_SCRIPT = """
+import handfuse_app.inputs, pipelines.kernels, scipy.signal, scipy.interpolate
+print([line.split()[1] for line in open("/proc/self/status") if line.startswith("VmHWM")][0])
+"""
+
+
+def _import_memory_mb() -> float:
+    """The same for the imports alone (numba, scipy...): the floor of any run."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _IMPORT_SCRIPT], check=True,
+                         capture_output=True, text=True).stdout
+    return int(out.strip().splitlines()[-1]) / 1024.0
 
 
 def _live_latency(recording, seconds: float = 120.0) -> tuple[np.ndarray, np.ndarray]:
@@ -175,7 +193,7 @@ def main() -> None:
         print(f"1-hour session from its XDF session file: {t_xdf:.2f} s (target <= 1 s); from "
               f"interchange CSV: {t_csv:.2f} s (target <= 2 s)")
         print(f"peak memory, 1-hour session from XDF: {_peak_memory_mb(xdf):.0f} MB "
-              "(target <= 500 MB)")
+              f"(target <= 500 MB); of which the imports alone: {_import_memory_mb():.0f} MB")
     ours, reference = _live_latency(hour)
     p50, p99 = np.percentile(ours, [50, 99]) * 1e3
     r50, r99 = np.percentile(reference, [50, 99]) * 1e3

@@ -186,12 +186,15 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma
     joint pulls the track only a little). x0 (3, 3) [axis, state], p0 (3, 6);
     sigma_acc (n,) the acceleration noise per sample (it grows with the motion: scale and
     alignment errors are proportional to the acceleration).
-    Returns x (n, 3, 3), P (n, 3, 6), the normalised innovation squared (n,) (NaN where
-    there was no measurement) and the variance inflation applied (n,).
+    Returns x (n, 3, 3), P (n, 3, 6) (float32), the normalised innovation squared (n,)
+    (NaN where there was no measurement), the variance inflation applied (n,) and the
+    final covariance (3, 6) in full precision (to continue the filter from).
     """
     n = t_s.shape[0]
     xs = np.empty((n, 3, 3))
-    ps = np.empty((n, 3, 6))
+    # float32 storage halves the largest array of a long session; the running
+    # covariance P itself stays float64
+    ps = np.empty((n, 3, 6), dtype=np.float32)
     nis = np.full(n, np.nan)
     inflation = np.ones(n)
     x = x0.copy()
@@ -243,7 +246,7 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma
                     P[j, 5] -= k2 * c
         xs[k] = x
         ps[k] = P
-    return xs, ps, nis, inflation
+    return xs, ps, nis, inflation, P
 
 
 @_jit
@@ -263,14 +266,15 @@ def _inverse_sym(P, out):
 
 
 @_jit
-def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias):
+def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias, overwrite):
     """Rauch-Tung-Striebel backward pass over kalman_pvb_filter's output.
 
     Returns smoothed states (n, 3, 3) and position variances (n, 3). The predicted
-    covariances are recomputed rather than stored (half the memory for long sessions).
+    covariances are recomputed rather than stored, and with ``overwrite`` the smoothed
+    states replace xs in place (a caller done with the filtered states saves a copy).
     """
     n = xs.shape[0]
-    out = xs.copy()
+    out = xs if overwrite else xs.copy()
     var = np.empty((n, 3))
     qv2 = sigma_vel * sigma_vel
     qb2 = sigma_bias * sigma_bias

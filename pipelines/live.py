@@ -294,7 +294,7 @@ class LiveFuser:
         x0, p0 = self._x, self._P
         if not first:
             x0, p0 = self._xs.view[-1], self._P_last
-        xs, ps, _, _ = kalman_pvb_filter(
+        xs, ps, _, _, p_final = kalman_pvb_filter(
             np.ascontiguousarray(x0), np.ascontiguousarray(p0), np.ascontiguousarray(t_chunk),
             np.ascontiguousarray(acc_chunk), pos, var, sigma_acc,
             self._kf.vel_sigma_mps_per_sqrt_s, self._kf.bias_sigma_mps2_per_sqrt_s,
@@ -303,7 +303,7 @@ class LiveFuser:
             xs, ps = xs[1:], ps[1:]
         self._xs.extend(xs)
         self._sigma.extend(np.sqrt(ps[:, :, 0]))
-        self._P_last = ps[-1].copy()
+        self._P_last = p_final
         self._committed = hi
 
     def _outputs(self, start: int) -> np.ndarray:

@@ -61,7 +61,7 @@ def test_bias_filter_matches_filterpy_per_axis():
     filterpy = pytest.importorskip("filterpy.kalman")
     t, _, a3, p3, v3, x0, p0 = _bias_run()
     sa, sv, sb = 0.5, 0.02, 0.05
-    xs, ps, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, sa), sv, sb, 1e9)
+    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, sa), sv, sb, 1e9)
     kf = filterpy.KalmanFilter(dim_x=3, dim_z=1, dim_u=1)
     kf.x = x0[1].reshape(3, 1).copy()
     kf.P = np.array([[1.0, 0, 0], [0, 0.01, 0], [0, 0, 0.1]])
@@ -81,8 +81,8 @@ def test_bias_filter_matches_filterpy_per_axis():
 
 def test_bias_state_learns_a_constant_accelerometer_bias():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
-    xs, ps, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 1e9)
-    sm, _ = kalman_pvb_smooth(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05)
+    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 1e9)
+    sm, _ = kalman_pvb_smooth(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05, False)
     assert abs(np.median(sm[:, 1, 2]) - 0.2) < 0.08
     assert abs(np.median(sm[:, 2, 2]) + 0.1) < 0.08
 
@@ -90,16 +90,16 @@ def test_bias_state_learns_a_constant_accelerometer_bias():
 def test_smoother_beats_filter_and_python_kernels_agree():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
     args = (x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0)
-    xs, ps, nis, infl = kalman_pvb_filter(*args)
-    xs_py, ps_py, _, _ = kalman_pvb_filter.py_func(*args)
+    xs, ps, nis, infl, _ = kalman_pvb_filter(*args)
+    xs_py, ps_py, _, _, _ = kalman_pvb_filter.py_func(*args)
     assert np.allclose(xs, xs_py, atol=1e-12) and np.allclose(ps, ps_py, atol=1e-12)
-    sm, var = kalman_pvb_smooth(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05)
-    sm_py, var_py = kalman_pvb_smooth.py_func(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05)
+    sm, var = kalman_pvb_smooth(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05, False)
+    sm_py, var_py = kalman_pvb_smooth.py_func(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05, False)
     assert np.allclose(sm, sm_py, atol=1e-10) and np.allclose(var, var_py, atol=1e-12)
     err_filter = np.sqrt(np.mean((xs[:, 0, 0] - truth) ** 2))
     err_smooth = np.sqrt(np.mean((sm[:, 0, 0] - truth) ** 2))
     assert err_smooth < 0.8 * err_filter
-    assert np.all(var[:, 0] <= ps[:, 0, 0] + 1e-15)  # smoothing never adds uncertainty
+    assert np.all(var[:, 0] <= ps[:, 0, 0] * (1 + 1e-6))  # smoothing never adds uncertainty
 
 
 def test_jumping_joint_is_down_weighted():
@@ -118,7 +118,7 @@ def test_jumping_joint_is_down_weighted():
 
 def test_predict_ahead_from_own_index_is_identity():
     t, _, a3, p3, v3, x0, p0 = _bias_run()
-    xs, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0)
+    xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0)
     same = predict_ahead(xs, t, a3, np.arange(t.size), np.arange(t.size))
     assert np.array_equal(same, xs[:, :, 0])
     # from 10 samples back with zero-error inputs the propagation is exact kinematics

@@ -117,7 +117,7 @@ class Kalman:
         p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
         sigma_acc = np.hypot(cfg.acc_sigma_mps2,
                              cfg.acc_sigma_fraction * np.linalg.norm(acc, axis=1))
-        xs, ps, nis, inflation = kalman_pvb_filter(
+        xs, ps, nis, inflation, _ = kalman_pvb_filter(
             x0, p0, t, acc, np.ascontiguousarray(pos), np.ascontiguousarray(var),
             sigma_acc, cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
             cfg.gate_sigma)
@@ -131,7 +131,7 @@ class Kalman:
         elif cfg.smoother:
             smoothed, var_s = kalman_pvb_smooth(xs, ps, t, acc, sigma_acc,
                                                 cfg.vel_sigma_mps_per_sqrt_s,
-                                                cfg.bias_sigma_mps2_per_sqrt_s)
+                                                cfg.bias_sigma_mps2_per_sqrt_s, True)
             position, sigma, bias = smoothed[:, :, 0], np.sqrt(var_s), smoothed[:, :, 2]
         else:
             position, sigma, bias = xs[:, :, 0], np.sqrt(ps[:, :, 0]), xs[:, :, 2]
