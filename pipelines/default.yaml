@@ -17,5 +17,6 @@ stages:
   - sync: {sigma: robust, inferred_factor: 9.0}
   # [p, v, accelerometer bias] per axis, IMU-driven, jump-gated, RTS-smoothed.
   - kalman: {model: bias, smoother: true}
-  - plane: {normal: fit}
+  # The middle half of the session: the hand's approach and retreat do not tilt the plane.
+  - plane: {normal: fit, fit_middle_share: 0.5}
   - pen: {}

@@ -10,7 +10,7 @@ AXIS_NORMALS = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]),
 _PCA_POINTS = 20000
 
 
-def _orient(normal: np.ndarray, heights: np.ndarray) -> np.ndarray:
+def orient_to_pen_up(normal: np.ndarray, heights: np.ndarray) -> np.ndarray:
     """Point the normal to the pen-up side: where the far-off points lie; with no clear
     side, up for a desk-like plane and away from the camera for a wall-like one."""
     far = heights[np.abs(heights) > 3 * np.median(np.abs(heights)) + 1e-9]
@@ -45,7 +45,7 @@ def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0
         distance = np.abs((pts - centre) @ normal)
         keep = distance <= np.quantile(distance, 1.0 - trim_share)
     point = np.median(pts[keep], axis=0)
-    normal = _orient(normal, (pts - point) @ normal)
+    normal = orient_to_pen_up(normal, (pts - point) @ normal)
     mask = finite & (np.abs((np.nan_to_num(points_m) - point) @ normal) < inlier_m)
     return normal, point, mask
 

@@ -43,10 +43,11 @@ class Pen:
 
     @dataclass(frozen=True)
     class Settings:
-        down_m: float = param(0.008, "pen goes down when closer than this to the plane")
-        up_m: float = param(0.015, "pen goes up when farther than this from the plane")
-        surface_window_s: float = param(3.0, "the surface height is tracked as a low "
-                                        "percentile over this window (slow drift); 0 = off")
+        down_m: float = param(0.006, "pen goes down when closer than this to the plane")
+        up_m: float = param(0.008, "pen goes up when farther than this from the plane")
+        surface_window_s: float = param(0.0, "the surface height is tracked as a low "
+                                        "percentile over this window (slow drift); 0 = off "
+                                        "(on simulated words it cost pen-down F1)")
         surface_percentile: float = param(20.0, "percentile of heights taken as the surface")
         min_gap_s: float = param(0.08, "shorter pen-ups are closed")
         min_stroke_s: float = param(0.08, "shorter strokes are dropped")

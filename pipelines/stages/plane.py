@@ -22,11 +22,16 @@ class Plane:
             "fit", "fit: trimmed PCA of the fused track; x/y/z: the plane normal to that "
             "Kinect axis (y = the thesis' xz plane, a level desk)")
         inlier_m: float = param(0.03, "points this close to the plane count as on it")
+        fit_middle_share: float = param(1.0, "fit to this share of the samples in the middle "
+                                        "of the session (the approach from and return to a "
+                                        "resting hand at the ends would tilt the plane)")
         live_refit_s: float = param(5.0, "live mode: refit this often, from past samples")
 
         def validate(self):
             if not self.inlier_m > 0:
                 return "inlier_m", "must be > 0"
+            if not 0.1 <= self.fit_middle_share <= 1.0:
+                return "fit_middle_share", "must be between 0.1 and 1"
             if not self.live_refit_s > 0:
                 return "live_refit_s", "must be > 0"
             return None
@@ -45,7 +50,13 @@ class Plane:
             point = point - normal * (np.nanpercentile((pos - point) @ normal, 5))
             return replace(s, plane_normal=normal, plane_point_m=point)
         if not s.causal:
-            normal, point, _ = planes.fit_plane(pos, inlier_m=cfg.inlier_m)
+            n = len(pos)
+            cut = int(round(0.5 * (1.0 - cfg.fit_middle_share) * n))
+            middle = pos[cut:n - cut] if n - 2 * cut >= 3 else pos
+            normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
+            # the ends (approach, rest) tell best which side the pen-up side is
+            finite = np.all(np.isfinite(pos), axis=1)
+            normal = planes.orient_to_pen_up(normal, (pos[finite] - point) @ normal)
             return replace(s, plane_normal=normal, plane_point_m=point)
         # live: per-sample plane from past samples only (refit every live_refit_s)
         t = s.trajectory.t_s
