@@ -20,6 +20,8 @@ from handfuse_app.samples import KinectStream
 
 # Analysis grid rate: plenty for hand motion, cheap for hour-long sessions.
 _GRID_RATE_HZ = 50.0
+# Least usable motion (grid samples) a fit is made from: 0.6 s (short trials with gaps).
+_MIN_FIT_SAMPLES = int(0.6 * _GRID_RATE_HZ)
 # Tracked runs shorter than this give no usable second derivative.
 _MIN_SEGMENT_S = 0.6
 # Samples this close to a segment's ends are dropped (spline and filter end effects).
@@ -101,7 +103,7 @@ def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None):
     for i, lag in enumerate(lags):
         t_e = t_k - lag  # IMU time matching each Kinect sample
         valid = (t_e >= grid[0]) & (t_e <= grid[-1])
-        if valid.sum() < _GRID_RATE_HZ:
+        if valid.sum() < _MIN_FIT_SAMPLES:
             continue
         a_e = np.column_stack([np.interp(t_e[valid], grid, imu_values[:, j]) for j in range(3)])
         a_k = kinect_values[valid]
@@ -141,7 +143,7 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     """
     t_k, vel_k = kinect_motion(kinect, low_hz=low_hz, high_hz=high_hz, derivative=1,
                                t_end_s=t_end_s)
-    if t_k.size < _GRID_RATE_HZ:  # under a second of usable motion
+    if t_k.size < _MIN_FIT_SAMPLES:
         return None
     if t_k[-1] - t_k[0] > max_analysis_s:  # long sessions: the first stretch is plenty
         keep = t_k <= t_k[0] + max_analysis_s
@@ -165,7 +167,7 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     t_a, acc_k = kinect_motion(kinect, low_hz=acc_low_hz, high_hz=acc_high_hz, derivative=2,
                                t_end_s=min(t_end_s, t_k[-1]))
     lag, found = 0.0, False
-    if t_a.size >= _GRID_RATE_HZ:
+    if t_a.size >= _MIN_FIT_SAMPLES:
         acc_scores, _ = _scan(t_a, acc_k, grid, _band(acc_grid, acc_low_hz, acc_high_hz), lags,
                               rotation)
         if np.any(np.isfinite(acc_scores)) and np.max(acc_scores) >= _ACC_LAG_MIN_SCORE:

@@ -148,23 +148,48 @@ def kalman_pva(x0, p0, pos_m, pos_var_m2, acc_mps2, acc_var, dt_s, q_sigma_acc):
 
 # --- the recommended filter: per axis [p, v, b], IMU acceleration as the input --------
 # Symmetric 3x3 covariances are stored as 6 numbers: p00 p01 p02 p11 p12 p22.
+#
+# Two motion models share one transition F = [[1, f01, f02], [0, f11, f12], [0, 0, 1]]:
+# with a usable IMU, its acceleration drives the state (f01 = dt, f02 = -dt^2/2, f11 = 1,
+# f12 = -dt); without one (live mode before the first alignment, or a failed one) the
+# velocity decays towards zero and the bias is left alone (f01 = dt, f02 = 0,
+# f11 = exp(-dt / decay), f12 = 0): coasting at full speed through a Kinect gap is worse
+# for handwriting than slowing down.
 
 @_jit
-def _predict_cov(P, dt, q_acc2, q_vel2, q_bias2):
-    """F P F^T + Q for F = [[1, dt, -dt^2/2], [0, 1, -dt], [0, 0, 1]] (in place)."""
+def _transition(dt, imu_ok, decay_s):
+    """(f01, f02, f11, f12) of the transition for a step of dt."""
+    if imu_ok:
+        return dt, -0.5 * dt * dt, 1.0, -dt
+    return dt, 0.0, math.exp(-dt / decay_s), 0.0
+
+
+@_jit
+def _predict_cov(P, dt, f01, f02, f11, f12, q_acc2, q_vel2, q_bias2):
+    """F P F^T + Q in place; Q from white acceleration (q_acc2) entering as
+    g = [dt^2/2, dt, 0], plus velocity and bias random walks."""
     h = 0.5 * dt * dt
     a, b, c, d, e, f = P[0], P[1], P[2], P[3], P[4], P[5]
-    r00 = a + dt * b - h * c
-    r01 = b + dt * d - h * e
-    r02 = c + dt * e - h * f
-    r11 = d - dt * e
-    r12 = e - dt * f
-    P[0] = r00 + dt * r01 - h * r02 + q_acc2 * h * h
-    P[1] = r01 - dt * r02 + q_acc2 * h * dt
+    r00 = a + f01 * b + f02 * c
+    r01 = b + f01 * d + f02 * e
+    r02 = c + f01 * e + f02 * f
+    r11 = f11 * d + f12 * e
+    r12 = f11 * e + f12 * f
+    P[0] = r00 + f01 * r01 + f02 * r02 + q_acc2 * h * h
+    P[1] = f11 * r01 + f12 * r02 + q_acc2 * h * dt
     P[2] = r02
-    P[3] = r11 - dt * r12 + q_acc2 * dt * dt + q_vel2 * dt
+    P[3] = f11 * r11 + f12 * r12 + q_acc2 * dt * dt + q_vel2 * dt
     P[4] = r12
     P[5] = f + q_bias2 * dt
+
+
+@_jit
+def _predict_state(p, v, b, dt, acc_from, acc_to, imu_ok, decay_s):
+    """One step of the state: IMU-driven (mean acceleration over the step), or coasting."""
+    if imu_ok:
+        u = 0.5 * (acc_from + acc_to) - b
+        return p + dt * v + 0.5 * dt * dt * u, v + dt * u
+    return p + dt * v, v * math.exp(-dt / decay_s)
 
 
 @_jit
@@ -175,8 +200,8 @@ def _sym_to_full(P, M):
 
 
 @_jit
-def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma_vel,
-                      sigma_bias, gate):
+def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc, sigma_vel,
+                      sigma_bias, gate, decay_s):
     """Forward pass of the recommended filter, three axes at once.
 
     Per axis the state is position, velocity and accelerometer bias; the IMU's
@@ -185,7 +210,8 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma
     is down-weighted by inflating its variance until it sits on the gate (a jumping
     joint pulls the track only a little). x0 (3, 3) [axis, state], p0 (3, 6);
     sigma_acc (n,) the acceleration noise per sample (it grows with the motion: scale and
-    alignment errors are proportional to the acceleration).
+    alignment errors are proportional to the acceleration); imu_ok (n,) where the IMU
+    drives the prediction (elsewhere the velocity decays with time constant decay_s).
     Returns x (n, 3, 3), P (n, 3, 6) (float32), the normalised innovation squared (n,)
     (NaN where there was no measurement), the variance inflation applied (n,) and the
     final covariance (3, 6) in full precision (to continue the filter from).
@@ -206,13 +232,13 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, pos_m, pos_var_m2, sigma_acc, sigma
     for k in range(n):
         if k > 0:
             dt = t_s[k] - t_s[k - 1]
-            h = 0.5 * dt * dt
             qa2 = sigma_acc[k] * sigma_acc[k]
+            f01, f02, f11, f12 = _transition(dt, imu_ok[k], decay_s)
             for j in range(3):
-                u = 0.5 * (acc_mps2[k - 1, j] + acc_mps2[k, j]) - x[j, 2]
-                x[j, 0] += dt * x[j, 1] + h * u
-                x[j, 1] += dt * u
-                _predict_cov(P[j], dt, qa2, qv2, qb2)
+                x[j, 0], x[j, 1] = _predict_state(x[j, 0], x[j, 1], x[j, 2], dt,
+                                                  acc_mps2[k - 1, j], acc_mps2[k, j],
+                                                  imu_ok[k], decay_s)
+                _predict_cov(P[j], dt, f01, f02, f11, f12, qa2, qv2, qb2)
         d2 = 0.0
         m = 0
         for j in range(3):
@@ -266,7 +292,8 @@ def _inverse_sym(P, out):
 
 
 @_jit
-def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias, overwrite):
+def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma_bias,
+                      decay_s, overwrite):
     """Rauch-Tung-Striebel backward pass over kalman_pvb_filter's output.
 
     Returns smoothed states (n, 3, 3) and position variances (n, 3). The predicted
@@ -292,18 +319,18 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias, o
         var[n - 1, j] = ps[n - 1, j, 0]
     for k in range(n - 2, -1, -1):
         dt = t_s[k + 1] - t_s[k]
-        h = 0.5 * dt * dt
         qa2 = sigma_acc[k + 1] * sigma_acc[k + 1]
-        F[0, 1], F[0, 2], F[1, 2] = dt, -h, -dt
+        f01, f02, f11, f12 = _transition(dt, imu_ok[k + 1], decay_s)
+        F[0, 1], F[0, 2], F[1, 1], F[1, 2] = f01, f02, f11, f12
         for j in range(3):
             for m in range(6):
                 pp[m] = ps[k, j, m]
-            _predict_cov(pp, dt, qa2, qv2, qb2)
+            _predict_cov(pp, dt, f01, f02, f11, f12, qa2, qv2, qb2)
             _inverse_sym(pp, Pp_inv)
             _sym_to_full(ps[k, j], Pf)
-            u = 0.5 * (acc_mps2[k, j] + acc_mps2[k + 1, j]) - xs[k, j, 2]
-            xp0 = xs[k, j, 0] + dt * xs[k, j, 1] + h * u
-            xp1 = xs[k, j, 1] + dt * u
+            xp0, xp1 = _predict_state(xs[k, j, 0], xs[k, j, 1], xs[k, j, 2], dt,
+                                      acc_mps2[k, j], acc_mps2[k + 1, j], imu_ok[k + 1],
+                                      decay_s)
             xp2 = xs[k, j, 2]
             # C = Pf F^T Pp^-1
             for r in range(3):
@@ -337,7 +364,7 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, sigma_acc, sigma_vel, sigma_bias, o
 
 
 @_jit
-def predict_ahead(xs, t_s, acc_mps2, from_index, to_index):
+def predict_ahead(xs, t_s, acc_mps2, imu_ok, decay_s, from_index, to_index):
     """Positions at samples to_index[r] propagated with the IMU alone from the filter
     state at samples from_index[r] (<= to_index[r]; xs needs rows up to from_index only).
 
@@ -352,10 +379,8 @@ def predict_ahead(xs, t_s, acc_mps2, from_index, to_index):
         for a in range(3):
             p, v, b = xs[j0, a, 0], xs[j0, a, 1], xs[j0, a, 2]
             for k in range(j0 + 1, i + 1):
-                dt = t_s[k] - t_s[k - 1]
-                u = 0.5 * (acc_mps2[k - 1, a] + acc_mps2[k, a]) - b
-                p += dt * v + 0.5 * dt * dt * u
-                v += dt * u
+                p, v = _predict_state(p, v, b, t_s[k] - t_s[k - 1], acc_mps2[k - 1, a],
+                                      acc_mps2[k, a], imu_ok[k], decay_s)
             out[r, a] = p
     return out
 

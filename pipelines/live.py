@@ -23,6 +23,7 @@ from pipelines import alignment, quaternion
 from pipelines.engine import load_pipeline
 from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
 from pipelines.stages import calibrate as calibrate_stage
+from pipelines.stages.kalman import motion_noise
 from pipelines.stages import sync as sync_stage
 from pipelines.stages.lowpass import _butter
 from profiles.calibration import ImuCalibration
@@ -55,6 +56,7 @@ class LiveFuser:
 
     def __init__(self, pipeline: str = "live", *, calibration: ImuCalibration | None = None):
         stages = {s.stage_name: s for s in load_pipeline(pipeline).stages}
+        self._axes_stage = stages.get("axes")
         for needed in ("madgwick", "axes", "sync", "kalman"):
             if needed not in stages:
                 raise ValueError(f"pipeline '{pipeline}' has no '{needed}' stage")
@@ -212,7 +214,7 @@ class LiveFuser:
             self._next_sigma_s += sync_stage._LIVE_SIGMA_REFIT_S
         while t[i] > self._next_fit_s:
             self._refit(self._next_fit_s, i)
-            self._next_fit_s += self._axes.live_refit_s
+            self._next_fit_s = self._axes_stage.next_fit_s(t[0], self._next_fit_s)
         if self._rotation is not None:
             self._acc_kinect.view[i] = self._acc_earth.view[i] @ self._rotation.T
         # frames that arrived by this sample get this sample's latency; the filter may
@@ -240,7 +242,8 @@ class LiveFuser:
                                  high_hz=cfg.fit_high_hz, t_end_s=boundary_s)
         if fit is not None and fit.score >= cfg.min_score:
             self._rotation = fit.rotation
-            if not self._latency_frozen and fit.latency_found:
+            if not self._latency_frozen and fit.latency_found and \
+                    boundary_s - self._t.view[0] >= cfg.live_latency_after_s:
                 self._latency_s = fit.latency_s
                 self._latency_frozen = True
                 self._latency_from_s = boundary_s
@@ -289,16 +292,15 @@ class LiveFuser:
             t_chunk, acc_chunk = t[lo - 1:hi], acc[lo - 1:hi]
             pos = np.vstack([np.zeros((1, 3)), pos])
             var = np.vstack([np.full((1, 3), np.inf), var])
-        sigma_acc = np.hypot(self._kf.acc_sigma_mps2,
-                             self._kf.acc_sigma_fraction * np.linalg.norm(acc_chunk, axis=1))
+        imu_ok, sigma_acc = motion_noise(acc_chunk, self._kf)
         x0, p0 = self._x, self._P
         if not first:
             x0, p0 = self._xs.view[-1], self._P_last
         xs, ps, _, _, p_final = kalman_pvb_filter(
             np.ascontiguousarray(x0), np.ascontiguousarray(p0), np.ascontiguousarray(t_chunk),
-            np.ascontiguousarray(acc_chunk), pos, var, sigma_acc,
+            np.ascontiguousarray(acc_chunk), imu_ok, pos, var, sigma_acc,
             self._kf.vel_sigma_mps_per_sqrt_s, self._kf.bias_sigma_mps2_per_sqrt_s,
-            self._kf.gate_sigma)
+            self._kf.gate_sigma, self._kf.coast_decay_s)
         if not first:
             xs, ps = xs[1:], ps[1:]
         self._xs.extend(xs)
@@ -320,8 +322,9 @@ class LiveFuser:
         else:
             lo = int(from_index.min())
             xs = self._xs.view[lo:]
+            acc = np.ascontiguousarray(self._acc_kinect.view[lo:])
             positions = predict_ahead(np.ascontiguousarray(xs), np.ascontiguousarray(t[lo:]),
-                                      np.ascontiguousarray(self._acc_kinect.view[lo:]),
+                                      acc, np.any(acc != 0.0, axis=1), self._kf.coast_decay_s,
                                       from_index - lo, index - lo)
         self._out.extend(positions)
         return positions

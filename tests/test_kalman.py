@@ -6,6 +6,10 @@ import pytest
 from pipelines.kernels import kalman_pva, kalman_pvb_filter, kalman_pvb_smooth, predict_ahead
 
 
+def _ok(t):
+    return np.ones(t.size, dtype=bool)
+
+
 def _inputs(seed=3, n=600):
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.004, 0.006, n))
@@ -61,7 +65,7 @@ def test_bias_filter_matches_filterpy_per_axis():
     filterpy = pytest.importorskip("filterpy.kalman")
     t, _, a3, p3, v3, x0, p0 = _bias_run()
     sa, sv, sb = 0.5, 0.02, 0.05
-    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, sa), sv, sb, 1e9)
+    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, sa), sv, sb, 1e9, 0.15)
     kf = filterpy.KalmanFilter(dim_x=3, dim_z=1, dim_u=1)
     kf.x = x0[1].reshape(3, 1).copy()
     kf.P = np.array([[1.0, 0, 0], [0, 0.01, 0], [0, 0, 0.1]])
@@ -81,20 +85,20 @@ def test_bias_filter_matches_filterpy_per_axis():
 
 def test_bias_state_learns_a_constant_accelerometer_bias():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
-    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 1e9)
-    sm, _ = kalman_pvb_smooth(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05, False)
+    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 1e9, 0.15)
+    sm, _ = kalman_pvb_smooth(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, 0.05, 0.15, False)
     assert abs(np.median(sm[:, 1, 2]) - 0.2) < 0.08
     assert abs(np.median(sm[:, 2, 2]) + 0.1) < 0.08
 
 
 def test_smoother_beats_filter_and_python_kernels_agree():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
-    args = (x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0)
+    args = (x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
     xs, ps, nis, infl, _ = kalman_pvb_filter(*args)
     xs_py, ps_py, _, _, _ = kalman_pvb_filter.py_func(*args)
     assert np.allclose(xs, xs_py, atol=1e-12) and np.allclose(ps, ps_py, atol=1e-12)
-    sm, var = kalman_pvb_smooth(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05, False)
-    sm_py, var_py = kalman_pvb_smooth.py_func(xs, ps, t, a3, np.full(t.size, 0.5), 0.02, 0.05, False)
+    sm, var = kalman_pvb_smooth(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, 0.05, 0.15, False)
+    sm_py, var_py = kalman_pvb_smooth.py_func(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, 0.05, 0.15, False)
     assert np.allclose(sm, sm_py, atol=1e-10) and np.allclose(var, var_py, atol=1e-12)
     err_filter = np.sqrt(np.mean((xs[:, 0, 0] - truth) ** 2))
     err_smooth = np.sqrt(np.mean((sm[:, 0, 0] - truth) ** 2))
@@ -108,8 +112,8 @@ def test_jumping_joint_is_down_weighted():
     jump = 406  # a Kinect frame (every 7th sample)
     assert np.isfinite(v3[jump, 0])
     p3[jump] += 0.08  # the joint jumps 8 cm for one frame
-    gated = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0)
-    ungated = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 1e9)
+    gated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
+    ungated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 1e9, 0.15)
     pull_gated = abs(gated[0][jump, 0, 0] - truth[jump])
     pull_ungated = abs(ungated[0][jump, 0, 0] - truth[jump])
     assert gated[3][jump] > 10  # variance inflated
@@ -118,12 +122,12 @@ def test_jumping_joint_is_down_weighted():
 
 def test_predict_ahead_from_own_index_is_identity():
     t, _, a3, p3, v3, x0, p0 = _bias_run()
-    xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0)
-    same = predict_ahead(xs, t, a3, np.arange(t.size), np.arange(t.size))
+    xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
+    same = predict_ahead(xs, t, a3, _ok(t), 0.15, np.arange(t.size), np.arange(t.size))
     assert np.array_equal(same, xs[:, :, 0])
     # from 10 samples back with zero-error inputs the propagation is exact kinematics
     back = np.clip(np.arange(t.size) - 10, 0, None)
-    ahead = predict_ahead(xs, t, a3, back, np.arange(t.size))
+    ahead = predict_ahead(xs, t, a3, _ok(t), 0.15, back, np.arange(t.size))
     i = 300
     j = back[i]
     p, v, b = xs[j, 0]
@@ -133,3 +137,25 @@ def test_predict_ahead_from_own_index_is_identity():
         p += dt * v + 0.5 * dt * dt * u
         v += dt * u
     assert ahead[i, 0] == pytest.approx(p, abs=1e-12)
+
+
+def test_without_a_usable_imu_the_track_slows_down_in_a_gap():
+    # a wrist moving at 1 m/s, then a Kinect gap; no IMU: coasting must not fly on at 1 m/s
+    t = np.arange(400) * 0.005
+    pos = np.column_stack([1.0 * t, np.zeros_like(t), np.zeros_like(t)])
+    var = np.full((t.size, 3), np.inf)
+    var[:200:7] = 1e-6
+    acc = np.zeros((t.size, 3))
+    x0 = np.zeros((3, 3))
+    p0 = np.tile([1.0, 0, 0, 0.01, 0, 0.1], (3, 1))
+    args = (x0, p0, t, acc, np.zeros(t.size, bool), pos, var, np.full(t.size, 3.0), 0.02,
+            0.05)
+    coast = kalman_pvb_filter(*args, 4.0, 0.15)[0]
+    v_start = coast[199, 0, 1]
+    assert v_start > 0.5  # it was tracking the motion (damped between frames)
+    travelled = coast[-1, 0, 0] - coast[199, 0, 0]
+    assert travelled == pytest.approx(v_start * 0.15 * (1 - np.exp(-1.0 / 0.15)), rel=0.05)
+    smooth, _ = kalman_pvb_smooth(coast.copy(), kalman_pvb_filter(*args, 4.0, 0.15)[1], t, acc,
+                                  np.zeros(t.size, bool), np.full(t.size, 3.0), 0.02, 0.05,
+                                  0.15, False)
+    assert np.all(np.isfinite(smooth))

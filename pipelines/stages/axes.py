@@ -31,8 +31,12 @@ class Axes:
         fit_low_hz: float = param(0.3, "motion is compared in this band (low edge) ...")
         fit_high_hz: float = param(2.5, "... to this high edge")
         min_score: float = param(0.3, "fits explaining less of the motion are not used")
-        live_first_fit_s: float = param(6.0, "live mode: first estimate after this long")
-        live_refit_s: float = param(10.0, "live mode: re-estimate this often, from past data")
+        live_first_fit_s: float = param(3.0, "live mode: first estimate after this long")
+        live_latency_after_s: float = param(10.0, "live mode: the latency is fixed from the "
+                                            "first fit after this much data (early fits "
+                                            "on little motion get it wrong)")
+        live_refit_s: float = param(10.0, "live mode: re-estimate at most this far apart, "
+                                    "from past data (early on: after a quarter of the time so far)")
 
         def validate(self):
             if self.lag_max_s <= self.lag_min_s:
@@ -47,6 +51,13 @@ class Axes:
 
     def __init__(self, settings: Settings):
         self.settings = settings
+
+    def next_fit_s(self, t0_s: float, boundary_s: float) -> float:
+        """Live mode: the block boundary after boundary_s. Refits come quickly while little
+        has been seen (after a quarter of the time so far, at least 0.5 s apart), then every
+        live_refit_s."""
+        cfg = self.settings
+        return boundary_s + min(cfg.live_refit_s, max(0.5, 0.25 * (boundary_s - t0_s)))
 
     def _fit(self, s: Signals, t_end_s: float):
         cfg = self.settings
@@ -96,10 +107,11 @@ class Axes:
         current = None
         while boundary <= t[-1]:
             fit = self._fit(s, boundary)
-            next_boundary = boundary + cfg.live_refit_s
+            next_boundary = self.next_fit_s(t[0], boundary)
             if fit is not None:
                 current = fit
-                if frozen_latency is None and fit.latency_found:
+                if frozen_latency is None and fit.latency_found and \
+                        boundary - t[0] >= cfg.live_latency_after_s:
                     frozen_latency = fit.latency_s
                 fits.append((boundary, fit))
             if current is not None:

@@ -13,6 +13,18 @@ from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
 
+def motion_noise(acc_mps2: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """Where the IMU drives the bias model, and the acceleration noise per sample.
+
+    A row of exact zeros is what the axes stage writes where no IMU-to-Kinect rotation
+    is known yet (a real reading is never exactly zero on all three axes).
+    """
+    imu_ok = np.any(acc_mps2 != 0.0, axis=1)
+    sigma = np.hypot(cfg.acc_sigma_mps2, cfg.acc_sigma_fraction * np.linalg.norm(acc_mps2, axis=1))
+    sigma[~imu_ok] = cfg.coast_sigma_mps2
+    return imu_ok, sigma
+
+
 def _robust_sigma(x: np.ndarray) -> np.ndarray:
     """Per-column white-noise level from first differences (MAD; motion barely shows)."""
     d = np.diff(x, axis=0)
@@ -42,12 +54,16 @@ class Kalman:
         bias_sigma_mps2_per_sqrt_s: float = param(0.05, "bias: accelerometer bias random walk")
         gate_sigma: float = param(4.0, "bias: innovations beyond this many sigmas (per axis, "
                                   "on average) are down-weighted")
+        coast_decay_s: float = param(0.15, "bias: where the IMU is not usable (not aligned "
+                                     "yet), the velocity decays with this time constant")
+        coast_sigma_mps2: float = param(3.0, "bias: acceleration noise while coasting")
         initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
                                                  "the thesis)")
 
         def validate(self):
             for name in ("acc_sigma_mps2", "vel_sigma_mps_per_sqrt_s",
-                         "bias_sigma_mps2_per_sqrt_s", "gate_sigma"):
+                         "bias_sigma_mps2_per_sqrt_s", "gate_sigma", "coast_decay_s",
+                         "coast_sigma_mps2"):
                 if not getattr(self, name) > 0:
                     return name, "must be > 0"
             if self.acc_sigma_fraction < 0:
@@ -115,23 +131,24 @@ class Kalman:
         x0[:, 0] = p_init
         init_var = 1.0 if cfg.initial_sigma_m is None else cfg.initial_sigma_m ** 2
         p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
-        sigma_acc = np.hypot(cfg.acc_sigma_mps2,
-                             cfg.acc_sigma_fraction * np.linalg.norm(acc, axis=1))
+        imu_ok, sigma_acc = motion_noise(acc, cfg)
         xs, ps, nis, inflation, _ = kalman_pvb_filter(
-            x0, p0, t, acc, np.ascontiguousarray(pos), np.ascontiguousarray(var),
+            x0, p0, t, acc, imu_ok, np.ascontiguousarray(pos), np.ascontiguousarray(var),
             sigma_acc, cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
-            cfg.gate_sigma)
+            cfg.gate_sigma, cfg.coast_decay_s)
         if s.causal:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
             from_index = np.searchsorted(t, t - latency, side="right") - 1
             from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
-            position = predict_ahead(xs, t, acc, from_index, np.arange(t.size))
+            position = predict_ahead(xs, t, acc, imu_ok, cfg.coast_decay_s, from_index,
+                                     np.arange(t.size))
             sigma = np.sqrt(ps[from_index, :, 0])
             bias = xs[:, :, 2]
         elif cfg.smoother:
-            smoothed, var_s = kalman_pvb_smooth(xs, ps, t, acc, sigma_acc,
+            smoothed, var_s = kalman_pvb_smooth(xs, ps, t, acc, imu_ok, sigma_acc,
                                                 cfg.vel_sigma_mps_per_sqrt_s,
-                                                cfg.bias_sigma_mps2_per_sqrt_s, True)
+                                                cfg.bias_sigma_mps2_per_sqrt_s,
+                                                cfg.coast_decay_s, True)
             position, sigma, bias = smoothed[:, :, 0], np.sqrt(var_s), smoothed[:, :, 2]
         else:
             position, sigma, bias = xs[:, :, 0], np.sqrt(ps[:, :, 0]), xs[:, :, 2]
