@@ -331,7 +331,12 @@ class ParsedStream:
         if self.header.get("channel_format") == "string":
             return [v for part in self.v_parts for v in part]
         n = int(self.header.get("channel_count", 1))
-        return np.concatenate(self.v_parts) if self.v_parts else np.zeros((0, n))
+        return np.concatenate(self.v_parts, dtype=float) if self.v_parts else np.zeros((0, n))
+
+    def release(self) -> None:
+        """Drop the decoded chunks once joined (a long session holds them twice otherwise)."""
+        self.t_parts.clear()
+        self.v_parts.clear()
 
 
 @dataclass
@@ -433,8 +438,10 @@ def _decode_stamped_records(stream: ParsedStream, body: memoryview, n: int, nch:
     if not np.all(arr["tb"] == 8):
         return None
     if whole:
+        # copies in the file's own sample type (not views: those would keep the whole file
+        # buffer alive); widened to float64 once, when the parts are joined
         stream.t_parts.append(arr["t"].astype(float))
-        stream.v_parts.append(arr["v"].astype(float).reshape(whole, nch))
+        stream.v_parts.append(arr["v"].reshape(whole, nch).copy())
     return whole
 
 
@@ -546,6 +553,7 @@ def read_session(path) -> "Recording":
     for s in parsed.streams.values():
         t = _apply_clock_offsets(s.time_stamps(), s.clock_offsets)
         values = s.values()
+        s.release()
         desc = s.header.get("desc") if isinstance(s.header.get("desc"), dict) else {}
         meta["streams"].append({"name": s.header.get("name"), "type": s.type,
                                 "header": s.header, "footer": s.footer,
@@ -583,12 +591,13 @@ def _imu_from(t, values, labels, path, s, ImuStream):
         return None
     col = lambda n: _column(labels, n, path, s)  # noqa: E731
     keep = _strictly_increasing(t)
-    v = values[keep]
+    v = values if keep.all() else values[keep]
+    t = t if keep.all() else t[keep]
     acc = v[:, [col("ax"), col("ay"), col("az")]]
     gyr = v[:, [col("gx"), col("gy"), col("gz")]]
     mag = v[:, [col("mx"), col("my"), col("mz")]] if "mx" in labels else None
     seq = v[:, col("seq")].astype(np.int64) if "seq" in labels else None
-    return ImuStream(t[keep], acc, gyr, mag, seq, source=str(s.header.get("name", "imu")))
+    return ImuStream(t, acc, gyr, mag, seq, source=str(s.header.get("name", "imu")))
 
 
 def _mocap_from(t, values, labels, path, s, KinectStream, NOT_TRACKED):

@@ -200,36 +200,14 @@ def _sym_to_full(P, M):
 
 
 @_jit
-def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc, sigma_vel,
-                      sigma_bias, gate, decay_s):
-    """Forward pass of the recommended filter, three axes at once.
-
-    Per axis the state is position, velocity and accelerometer bias; the IMU's
-    acceleration (Kinect frame) drives the prediction, the Kinect position corrects it.
-    A measurement whose normalised innovation (over the three axes) exceeds ``gate``
-    is down-weighted by inflating its variance until it sits on the gate (a jumping
-    joint pulls the track only a little). x0 (3, 3) [axis, state], p0 (3, 6);
-    sigma_acc (n,) the acceleration noise per sample (it grows with the motion: scale and
-    alignment errors are proportional to the acceleration); imu_ok (n,) where the IMU
-    drives the prediction (elsewhere the velocity decays with time constant decay_s).
-    Returns x (n, 3, 3), P (n, 3, 6) (float32), the normalised innovation squared (n,)
-    (NaN where there was no measurement), the variance inflation applied (n,) and the
-    final covariance (3, 6) in full precision (to continue the filter from).
-    """
-    n = t_s.shape[0]
-    xs = np.empty((n, 3, 3))
-    # float32 storage halves the largest array of a long session; the running
-    # covariance P itself stays float64
-    ps = np.empty((n, 3, 6), dtype=np.float32)
-    nis = np.full(n, np.nan)
-    inflation = np.ones(n)
-    x = x0.copy()
-    P = p0.copy()
-    qv2 = sigma_vel * sigma_vel
-    qb2 = sigma_bias * sigma_bias
+def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc,
+                 qv2, qb2, gate, decay_s, xs, ps, offset, nis, inflation):
+    """Run the forward filter over samples k_from..k_to-1, advancing x (3, 3) and
+    P (3, 6) in place; the state after sample k goes to xs[k - offset], ps[k - offset]
+    (so a caller can keep the whole session or only one block of it)."""
     nu = np.empty(3)
     S = np.empty(3)
-    for k in range(n):
+    for k in range(k_from, k_to):
         if k > 0:
             dt = t_s[k] - t_s[k - 1]
             qa2 = sigma_acc[k] * sigma_acc[k]
@@ -270,8 +248,40 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_ac
                     P[j, 3] -= k1 * b
                     P[j, 4] -= k1 * c
                     P[j, 5] -= k2 * c
-        xs[k] = x
-        ps[k] = P
+        xs[k - offset] = x
+        ps[k - offset] = P
+
+
+@_jit
+def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc, sigma_vel,
+                      sigma_bias, gate, decay_s):
+    """Forward pass of the recommended filter, three axes at once.
+
+    Per axis the state is position, velocity and accelerometer bias; the IMU's
+    acceleration (Kinect frame) drives the prediction, the Kinect position corrects it.
+    A measurement whose normalised innovation (over the three axes) exceeds ``gate``
+    is down-weighted by inflating its variance until it sits on the gate (a jumping
+    joint pulls the track only a little). x0 (3, 3) [axis, state], p0 (3, 6);
+    sigma_acc (n,) the acceleration noise per sample (it grows with the motion: scale and
+    alignment errors are proportional to the acceleration); imu_ok (n,) where the IMU
+    drives the prediction (elsewhere the velocity decays with time constant decay_s).
+    pos_m is read only where pos_var_m2 is finite.
+    Returns x (n, 3, 3), P (n, 3, 6) (float32), the normalised innovation squared (n,)
+    (NaN where there was no measurement), the variance inflation applied (n,) and the
+    final covariance (3, 6) in full precision (to continue the filter from).
+    """
+    n = t_s.shape[0]
+    xs = np.empty((n, 3, 3))
+    # float32 storage halves the largest array of a long session; the running
+    # covariance P itself stays float64
+    ps = np.empty((n, 3, 6), dtype=np.float32)
+    nis = np.full(n, np.nan)
+    inflation = np.ones(n)
+    x = x0.copy()
+    P = p0.copy()
+    _filter_span(x, P, 0, n, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc,
+                 sigma_vel * sigma_vel, sigma_bias * sigma_bias, gate, decay_s, xs, ps, 0,
+                 nis, inflation)
     return xs, ps, nis, inflation, P
 
 
@@ -292,20 +302,19 @@ def _inverse_sym(P, out):
 
 
 @_jit
-def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma_bias,
-                      decay_s, overwrite):
-    """Rauch-Tung-Striebel backward pass over kalman_pvb_filter's output.
+def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc, qv2, qb2,
+                 decay_s, x_next, P_next, var):
+    """Rauch-Tung-Striebel steps back from sample k_from down to k_to (inclusive).
 
-    Returns smoothed states (n, 3, 3) and position variances (n, 3). The predicted
-    covariances are recomputed rather than stored, and with ``overwrite`` the smoothed
-    states replace xs in place (a caller done with the filtered states saves a copy).
+    xs[k - offset], ps[k - offset] hold the filtered state (3, 3) and covariance (3, 6) of
+    sample k; the smoothed state replaces the filtered one in place. x_next (3, 3) and
+    P_next (3, 3, 3) carry the smoothed state and covariance of the sample after the
+    span in, and of k_to out; var[k] gets the smoothed position variances. The predicted
+    covariances are recomputed rather than stored.
     """
-    n = xs.shape[0]
-    out = xs if overwrite else xs.copy()
-    var = np.empty((n, 3))
-    qv2 = sigma_vel * sigma_vel
-    qb2 = sigma_bias * sigma_bias
-    Ps = np.empty((3, 3, 3))  # smoothed covariance of the next sample, per axis
+    # local copies and scratch: arrays the compiler knows are private keep this loop fast
+    xn = x_next.copy()
+    Ps = P_next.copy()
     Pf = np.empty((3, 3))
     Pp_inv = np.empty((3, 3))
     A = np.empty((3, 3))
@@ -314,24 +323,22 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma
     E = np.empty((3, 3))
     F = np.eye(3)
     pp = np.empty(6)
-    for j in range(3):
-        _sym_to_full(ps[n - 1, j], Ps[j])
-        var[n - 1, j] = ps[n - 1, j, 0]
-    for k in range(n - 2, -1, -1):
+    for k in range(k_from, k_to - 1, -1):
+        i = k - offset
         dt = t_s[k + 1] - t_s[k]
         qa2 = sigma_acc[k + 1] * sigma_acc[k + 1]
         f01, f02, f11, f12 = _transition(dt, imu_ok[k + 1], decay_s)
         F[0, 1], F[0, 2], F[1, 1], F[1, 2] = f01, f02, f11, f12
         for j in range(3):
             for m in range(6):
-                pp[m] = ps[k, j, m]
+                pp[m] = ps[i, j, m]
             _predict_cov(pp, dt, f01, f02, f11, f12, qa2, qv2, qb2)
             _inverse_sym(pp, Pp_inv)
-            _sym_to_full(ps[k, j], Pf)
-            xp0, xp1 = _predict_state(xs[k, j, 0], xs[k, j, 1], xs[k, j, 2], dt,
+            _sym_to_full(ps[i, j], Pf)
+            xp0, xp1 = _predict_state(xs[i, j, 0], xs[i, j, 1], xs[i, j, 2], dt,
                                       acc_mps2[k, j], acc_mps2[k + 1, j], imu_ok[k + 1],
                                       decay_s)
-            xp2 = xs[k, j, 2]
+            xp2 = xs[i, j, 2]
             # C = Pf F^T Pp^-1
             for r in range(3):
                 for c in range(3):
@@ -340,11 +347,12 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma
                 for c in range(3):
                     C[r, c] = A[r, 0] * Pp_inv[0, c] + A[r, 1] * Pp_inv[1, c] + \
                         A[r, 2] * Pp_inv[2, c]
-            d0 = out[k + 1, j, 0] - xp0
-            d1 = out[k + 1, j, 1] - xp1
-            d2 = out[k + 1, j, 2] - xp2
+            d0 = xn[j, 0] - xp0
+            d1 = xn[j, 1] - xp1
+            d2 = xn[j, 2] - xp2
             for r in range(3):
-                out[k, j, r] = xs[k, j, r] + C[r, 0] * d0 + C[r, 1] * d1 + C[r, 2] * d2
+                xn[j, r] = xs[i, j, r] + C[r, 0] * d0 + C[r, 1] * d1 + C[r, 2] * d2
+                xs[i, j, r] = xn[j, r]
             # Ps = Pf + C (Ps_next - Pp) C^T
             D[0, 0] = Ps[j, 0, 0] - pp[0]
             D[0, 1] = D[1, 0] = Ps[j, 0, 1] - pp[1]
@@ -360,7 +368,92 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma
                     Ps[j, r, c] = Pf[r, c] + E[r, 0] * C[c, 0] + E[r, 1] * C[c, 1] + \
                         E[r, 2] * C[c, 2]
             var[k, j] = Ps[j, 0, 0]
+    x_next[:, :] = xn
+    P_next[:, :, :] = Ps
+
+
+@_jit
+def _smoothing_start(xs_last, ps_last, var_last):
+    """At the session's last sample the smoothed estimate is the filtered one."""
+    Ps = np.empty((3, 3, 3))
+    for j in range(3):
+        _sym_to_full(ps_last[j], Ps[j])
+        var_last[j] = ps_last[j, 0]
+    return xs_last.copy(), Ps
+
+
+@_jit
+def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma_bias,
+                      decay_s, overwrite):
+    """Rauch-Tung-Striebel backward pass over kalman_pvb_filter's stored output.
+
+    Returns smoothed states (n, 3, 3) and position variances (n, 3); with ``overwrite``
+    the smoothed states replace xs in place (a caller done with the filtered states saves
+    a copy). kalman_pvb_fused_smoothed gives the same without storing the session.
+    """
+    n = xs.shape[0]
+    out = xs if overwrite else xs.copy()
+    var = np.empty((n, 3))
+    xn, Ps = _smoothing_start(out[n - 1], ps[n - 1], var[n - 1])
+    _smooth_span(out, ps, 0, n - 2, 0, t_s, acc_mps2, imu_ok, sigma_acc,
+                 sigma_vel * sigma_vel, sigma_bias * sigma_bias, decay_s, xn, Ps, var)
     return out, var
+
+
+@_jit
+def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc,
+                              sigma_vel, sigma_bias, gate, decay_s, block):
+    """Filter and smooth a whole session without storing it: the memory-lean offline path.
+
+    The forward pass keeps only the state at the start of every ``block`` samples; the
+    backward pass re-runs the filter over one block at a time from its checkpoint (the
+    filter is deterministic, so the states are the same) and smooths back through it.
+    Costs one extra forward pass; holds O(block) instead of (n, 3, 9) numbers.
+    Returns smoothed position (n, 3), its variance (n, 3), and as float32 diagnostics
+    the smoothed accelerometer bias (n, 3), the normalised innovation squared (n,) and
+    the variance inflation (n,).
+    """
+    n = t_s.shape[0]
+    n_blocks = (n + block - 1) // block
+    x_start = np.empty((n_blocks, 3, 3))
+    p_start = np.empty((n_blocks, 3, 6))
+    nis = np.full(n, np.nan, dtype=np.float32)
+    inflation = np.ones(n, dtype=np.float32)
+    xs = np.empty((block, 3, 3))
+    ps = np.empty((block, 3, 6))
+    qv2 = sigma_vel * sigma_vel
+    qb2 = sigma_bias * sigma_bias
+    x = x0.copy()
+    P = p0.copy()
+    for b in range(n_blocks):
+        x_start[b] = x
+        p_start[b] = P
+        k0 = b * block
+        _filter_span(x, P, k0, min(n, k0 + block), t_s, acc_mps2, imu_ok, pos_m, pos_var_m2,
+                     sigma_acc, qv2, qb2, gate, decay_s, xs, ps, k0, nis, inflation)
+    position = np.empty((n, 3))
+    var = np.empty((n, 3))
+    bias = np.empty((n, 3), dtype=np.float32)
+    xn = np.empty((3, 3))
+    Ps = np.empty((3, 3, 3))
+    for b in range(n_blocks - 1, -1, -1):
+        k0 = b * block
+        k1 = min(n, k0 + block)
+        x[:, :] = x_start[b]
+        P[:, :] = p_start[b]
+        _filter_span(x, P, k0, k1, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc,
+                     qv2, qb2, gate, decay_s, xs, ps, k0, nis, inflation)
+        last = k1 - 1
+        if k1 == n:  # the session's end: smoothing starts from the filtered estimate
+            xn, Ps = _smoothing_start(xs[last - k0], ps[last - k0], var[last])
+            last -= 1
+        _smooth_span(xs, ps, k0, last, k0, t_s, acc_mps2, imu_ok, sigma_acc, qv2, qb2,
+                     decay_s, xn, Ps, var)
+        for k in range(k0, k1):
+            for j in range(3):
+                position[k, j] = xs[k - k0, j, 0]
+                bias[k, j] = xs[k - k0, j, 2]
+    return position, var, bias, nis, inflation
 
 
 @_jit

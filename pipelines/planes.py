@@ -46,7 +46,8 @@ def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0
         keep = distance <= np.quantile(distance, 1.0 - trim_share)
     point = np.median(pts[keep], axis=0)
     normal = orient_to_pen_up(normal, (pts - point) @ normal)
-    mask = finite & (np.abs((np.nan_to_num(points_m) - point) @ normal) < inlier_m)
+    # heights as one (n,) product: a long session's (n, 3) temporaries are not small
+    mask = finite & (np.abs(points_m @ normal - point @ normal) < inlier_m)
     return normal, point, mask
 
 

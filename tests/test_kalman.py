@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from pipelines.kernels import kalman_pva, kalman_pvb_filter, kalman_pvb_smooth, predict_ahead
+from pipelines.kernels import (kalman_pva, kalman_pvb_filter, kalman_pvb_fused_smoothed,
+                               kalman_pvb_smooth, predict_ahead)
 
 
 def _ok(t):
@@ -104,6 +105,29 @@ def test_smoother_beats_filter_and_python_kernels_agree():
     err_smooth = np.sqrt(np.mean((sm[:, 0, 0] - truth) ** 2))
     assert err_smooth < 0.8 * err_filter
     assert np.all(var[:, 0] <= ps[:, 0, 0] * (1 + 1e-6))  # smoothing never adds uncertainty
+
+
+@pytest.mark.parametrize("block", [1, 7, 64, 600, 1000])
+def test_block_wise_smoother_equals_the_stored_one(block):
+    # the memory-lean offline path re-runs the filter per block: same answer for any block
+    t, _, a3, p3, v3, x0, p0 = _bias_run()
+    p3 = p3.copy()
+    p3[406] += 0.08  # a jump, so the gating (coupled over axes) is exercised
+    ok = _ok(t)
+    ok[:50] = False  # and the coasting model
+    sa = np.full(t.size, 0.5)
+    args = (x0, p0, t, a3, ok, p3, v3, sa, 0.02, 0.05, 4.0, 0.15)
+    xs, ps, nis, infl, _ = kalman_pvb_filter(*args)
+    sm, var = kalman_pvb_smooth(xs, ps, t, a3, ok, sa, 0.02, 0.05, 0.15, False)
+    pos, var_b, bias, nis_b, infl_b = kalman_pvb_fused_smoothed(*args, block)
+    # the stored path keeps covariances in float32, the block-wise one in float64
+    assert np.allclose(pos, sm[:, :, 0], atol=1e-7, rtol=0)
+    assert np.allclose(bias, sm[:, :, 2], atol=1e-5, rtol=0)
+    assert np.allclose(var_b, var, rtol=1e-5, atol=0)
+    assert np.array_equal(np.isnan(nis_b), np.isnan(nis))
+    assert np.allclose(infl_b, infl, rtol=1e-6) and infl_b.max() > 10
+    whole = kalman_pvb_fused_smoothed(*args, t.size)
+    assert np.array_equal(pos, whole[0]) and np.array_equal(var_b, whole[1])
 
 
 def test_jumping_joint_is_down_weighted():

@@ -26,8 +26,15 @@ def still_samples(acc_g: np.ndarray, gyro_dps: np.ndarray) -> np.ndarray:
 
 def still_lead(acc_g: np.ndarray, gyro_dps: np.ndarray) -> int:
     """Number of leading still samples (all of them if the sensor never moves)."""
-    still = still_samples(acc_g, gyro_dps)
-    return int(np.argmin(still)) if not still.all() else int(still.size)
+    n = acc_g.shape[0]
+    window = 1024  # look at a growing prefix: an hour's session need not be scanned
+    while True:
+        still = still_samples(acc_g[:window], gyro_dps[:window])
+        if not still.all():
+            return int(np.argmin(still))
+        if window >= n:
+            return int(n)
+        window *= 4
 
 
 @stage("calibrate")
@@ -54,8 +61,9 @@ class Calibrate:
         if s.imu is None:
             return s
         cal = s.calibration
-        acc_g = cal.apply_acc(s.imu.acc_g)
-        gyro_dps = cal.apply_gyro(s.imu.gyro_dps)
+        # without a profile the readings pass through as they are (no copies of an hour)
+        acc_g = s.imu.acc_g if cal.is_identity else cal.apply_acc(s.imu.acc_g)
+        gyro_dps = s.imu.gyro_dps if cal.is_identity else cal.apply_gyro(s.imu.gyro_dps)
         n = self.settings.gyro_bias_samples
         bias_dps = np.zeros(3)
         if self.settings.gyro_bias == "first_samples":
@@ -68,6 +76,7 @@ class Calibrate:
                 gyro_dps = gyro_dps.copy()
                 gyro_dps[lead:] -= bias_dps
                 bias_dps = np.zeros(3)
-        gyro_dps = gyro_dps - bias_dps
+        if np.any(bias_dps):
+            gyro_dps = gyro_dps - bias_dps
         return replace(s, imu=replace(s.imu, acc_g=acc_g, gyro_dps=gyro_dps),
                        diagnostics=s.with_diagnostics(gyro_bias_start_dps=bias_dps))

@@ -25,10 +25,19 @@ def motion_noise(acc_mps2: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
     return imu_ok, sigma
 
 
+# the offline smoother re-runs the filter one block at a time instead of storing it all
+_SMOOTHER_BLOCK_SAMPLES = 4096
+
+
 def _robust_sigma(x: np.ndarray) -> np.ndarray:
-    """Per-column white-noise level from first differences (MAD; motion barely shows)."""
-    d = np.diff(x, axis=0)
-    return 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)
+    """Per-column white-noise level from first differences (MAD; motion barely shows).
+    One column at a time: the temporaries of a long session are not small."""
+    sigma = np.empty(x.shape[1])
+    for i in range(x.shape[1]):
+        d = np.diff(x[:, i])
+        d -= np.median(d)
+        sigma[i] = 1.4826 * np.median(np.abs(d, out=d)) / np.sqrt(2.0)
+    return sigma
 
 
 @stage("kalman")
@@ -86,8 +95,11 @@ class Kalman:
             pos = np.zeros((n, 3))
             var = np.full((n, 3), np.inf)
         else:
-            pos = np.nan_to_num(s.kinect_on_imu_m)
-            var = s.kinect_var_m2
+            # the filters read a position only where its variance is finite
+            pos, var = s.kinect_on_imu_m, s.kinect_var_m2
+            unusable = np.isfinite(var) & ~np.isfinite(pos)
+            if unusable.any():
+                var = np.where(unusable, np.inf, var)
         if self.settings.model == "thesis":
             return self._thesis(s, acc, pos, var)
         return self._bias(s, acc, pos, var)
@@ -121,7 +133,7 @@ class Kalman:
                        diagnostics=s.with_diagnostics(acc_sigma_mps2=sigma_acc))
 
     def _bias(self, s, acc, pos, var) -> Signals:
-        from pipelines.kernels import kalman_pvb_filter, kalman_pvb_smooth, predict_ahead
+        from pipelines.kernels import kalman_pvb_filter, kalman_pvb_fused_smoothed, predict_ahead
 
         cfg = self.settings
         t = np.ascontiguousarray(s.imu.t_s)
@@ -132,10 +144,15 @@ class Kalman:
         init_var = 1.0 if cfg.initial_sigma_m is None else cfg.initial_sigma_m ** 2
         p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
         imu_ok, sigma_acc = motion_noise(acc, cfg)
-        xs, ps, nis, inflation, _ = kalman_pvb_filter(
-            x0, p0, t, acc, imu_ok, np.ascontiguousarray(pos), np.ascontiguousarray(var),
-            sigma_acc, cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
-            cfg.gate_sigma, cfg.coast_decay_s)
+        inputs = (x0, p0, t, acc, imu_ok, np.ascontiguousarray(pos), np.ascontiguousarray(var),
+                  sigma_acc, cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
+                  cfg.gate_sigma, cfg.coast_decay_s)
+        if not s.causal and cfg.smoother:
+            position, var_s, bias, nis, inflation = kalman_pvb_fused_smoothed(
+                *inputs, _SMOOTHER_BLOCK_SAMPLES)
+            return self._result(s, t, acc, position, np.sqrt(var_s, out=var_s), bias, nis,
+                                inflation)
+        xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
         if s.causal:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
             from_index = np.searchsorted(t, t - latency, side="right") - 1
@@ -144,15 +161,15 @@ class Kalman:
                                      np.arange(t.size))
             sigma = np.sqrt(ps[from_index, :, 0])
             bias = xs[:, :, 2]
-        elif cfg.smoother:
-            smoothed, var_s = kalman_pvb_smooth(xs, ps, t, acc, imu_ok, sigma_acc,
-                                                cfg.vel_sigma_mps_per_sqrt_s,
-                                                cfg.bias_sigma_mps2_per_sqrt_s,
-                                                cfg.coast_decay_s, True)
-            position, sigma, bias = smoothed[:, :, 0], np.sqrt(var_s), smoothed[:, :, 2]
         else:
             position, sigma, bias = xs[:, :, 0], np.sqrt(ps[:, :, 0]), xs[:, :, 2]
-        trajectory = Trajectory(t.copy(), position, s.quat, sigma)
+        return self._result(s, t, acc, np.ascontiguousarray(position), sigma,
+                            np.ascontiguousarray(bias), nis, inflation)
+
+    @staticmethod
+    def _result(s, t, acc, position, sigma, bias, nis, inflation) -> Signals:
+        # the stage's arrays are never mutated later, so the trajectory shares the IMU clock
+        trajectory = Trajectory(t, position, s.quat, sigma)
         return replace(s, trajectory=trajectory,
                        diagnostics=s.with_diagnostics(
                            innovation_nis=nis, kinect_inflation=inflation, acc_bias_mps2=bias,

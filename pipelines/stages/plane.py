@@ -55,8 +55,8 @@ class Plane:
             middle = pos[cut:n - cut] if n - 2 * cut >= 3 else pos
             normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
             # the ends (approach, rest) tell best which side the pen-up side is
-            finite = np.all(np.isfinite(pos), axis=1)
-            normal = planes.orient_to_pen_up(normal, (pos[finite] - point) @ normal)
+            heights = pos @ normal - point @ normal
+            normal = planes.orient_to_pen_up(normal, heights[np.isfinite(heights)])
             return replace(s, plane_normal=normal, plane_point_m=point)
         # live: per-sample plane from past samples only (refit every live_refit_s)
         t = s.trajectory.t_s
