@@ -40,6 +40,9 @@ class Alignment:
     score: float  # share of the motion explained, 0..1
     samples: int  # grid samples used
     latency_found: bool = True  # False: the accelerations did not agree; latency_s is 0
+    # IMU over Kinect motion energy (RMS ratio) at the fitted lag: about 1 when both see the
+    # same motion; near 0 when the Kinect's "motion" is only noise (a still start)
+    energy_ratio: float = 1.0
 
 
 def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0
@@ -67,13 +70,20 @@ def _band(x: np.ndarray, low_hz: float, high_hz: float) -> np.ndarray:
 
 
 def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, derivative: int,
-                  t_end_s: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+                  t_end_s: float = np.inf, edge_s: float = _EDGE_S, differentiate: str = "spline"
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Band-passed wrist velocity (derivative 1) or acceleration (2) on a uniform grid:
     (t_s (m,), values (m, 3)), only where the Kinect tracked the wrist.
 
     One spline runs through all tracked frames, gaps included, so the band-pass sees one
     continuous signal like the IMU's does (filtering runs separately would give each its
     own edge transients); the samples near a gap or an end are then left out.
+
+    differentiate "spline": the derivative of an interpolating cubic spline, then the
+    band-pass; "linear": positions interpolated linearly, band-passed, then differenced.
+    An interpolating spline overshoots between noisy frames and its end slopes swing
+    wildly, which swamps slow motion (desk writing) and short fits; the band-pass alone
+    does the smoothing in "linear".
     """
     from pipelines.stages.lowpass import _GAP_FRAMES
 
@@ -83,8 +93,15 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
         return np.empty(0), np.empty((0, 3))
     dt = 1.0 / _GRID_RATE_HZ
     grid = np.arange(t_f[0], t_f[-1], dt)
-    values = _band(CubicSpline(t_f, pos_f)(grid, derivative), low_hz, high_hz)
-    margin_s = _EDGE_S
+    if differentiate == "spline":
+        values = _band(CubicSpline(t_f, pos_f)(grid, derivative), low_hz, high_hz)
+    else:
+        pos_g = np.column_stack([np.interp(grid, t_f, pos_f[:, i] - pos_f[0, i])
+                                 for i in range(3)])
+        values = _band(pos_g, low_hz, high_hz)
+        for _ in range(derivative):
+            values = np.gradient(values, dt, axis=0)
+    margin_s = edge_s
     # near a gap the spline's bridge is smooth; a short margin keeps short trials usable
     gap_margin_s = _GAP_MARGIN_S
     period_s = float(np.median(np.diff(kinect.t_s)))
@@ -97,9 +114,11 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
 
 
 def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None):
-    """Fit score (share of the motion explained) per candidate lag, and the rotations."""
+    """Fit score (share of the motion explained) per candidate lag, the rotations, and the
+    IMU / Kinect RMS ratios."""
     scores = np.full(lags.size, -np.inf)
     rotations = [None] * lags.size
+    ratios = np.full(lags.size, np.nan)
     for i, lag in enumerate(lags):
         t_e = t_k - lag  # IMU time matching each Kinect sample
         valid = (t_e >= grid[0]) & (t_e <= grid[-1])
@@ -115,7 +134,8 @@ def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None):
         else:
             rotations[i], fitted = rotation, float(np.sum(a_k * (a_e @ rotation.T)))
         scores[i] = fitted / norm
-    return scores, rotations
+        ratios[i] = np.sqrt(np.sum(a_e ** 2) / np.sum(a_k ** 2))
+    return scores, rotations, ratios
 
 
 def _best_lag(lags, scores) -> tuple[int, float]:
@@ -131,7 +151,8 @@ def _best_lag(lags, scores) -> tuple[int, float]:
 
 def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStream, *,
              lag_min_s: float, lag_max_s: float, low_hz: float = 0.3, high_hz: float = 2.5,
-             t_end_s: float = np.inf, max_analysis_s: float = 900.0) -> Alignment | None:
+             t_end_s: float = np.inf, max_analysis_s: float = 900.0, edge_s: float = _EDGE_S,
+             differentiate: str = "spline") -> Alignment | None:
     """Best rotation and latency using data up to t_end_s (None if there is too little).
 
     The rotation comes from velocities (the IMU's acceleration integrated once and
@@ -140,9 +161,12 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     delay shows sharply; if the accelerations are too noisy to agree, the latency is
     taken as zero (the velocity fit's lag is too broad to trust, and a wrong shift costs
     more than none).
+
+    edge_s: how much of the track's ends is left out (spline end effects); short live fits
+    use less. differentiate: see kinect_motion.
     """
     t_k, vel_k = kinect_motion(kinect, low_hz=low_hz, high_hz=high_hz, derivative=1,
-                               t_end_s=t_end_s)
+                               t_end_s=t_end_s, edge_s=edge_s, differentiate=differentiate)
     if t_k.size < _MIN_FIT_SAMPLES:
         return None
     if t_k[-1] - t_k[0] > max_analysis_s:  # long sessions: the first stretch is plenty
@@ -157,7 +181,7 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     acc_grid = np.column_stack([np.interp(grid, t_imu, acc_e[:, i]) for i in range(3)])
     vel_e = _band(np.cumsum(acc_grid, axis=0) * step_s, low_hz, high_hz)
     lags = np.arange(lag_min_s, lag_max_s + 0.5 * step_s, step_s)
-    scores, rotations = _scan(t_k, vel_k, grid, vel_e, lags)
+    scores, rotations, ratios = _scan(t_k, vel_k, grid, vel_e, lags)
     if not np.any(np.isfinite(scores)):
         return None
     best, _ = _best_lag(lags, scores)
@@ -165,12 +189,13 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     # latency refined on accelerations, rotation fixed
     acc_low_hz, acc_high_hz = 2 * low_hz, 2 * high_hz
     t_a, acc_k = kinect_motion(kinect, low_hz=acc_low_hz, high_hz=acc_high_hz, derivative=2,
-                               t_end_s=min(t_end_s, t_k[-1]))
+                               t_end_s=min(t_end_s, t_k[-1]), edge_s=edge_s,
+                               differentiate=differentiate)
     lag, found = 0.0, False
     if t_a.size >= _MIN_FIT_SAMPLES:
-        acc_scores, _ = _scan(t_a, acc_k, grid, _band(acc_grid, acc_low_hz, acc_high_hz), lags,
+        acc_scores, _, _ = _scan(t_a, acc_k, grid, _band(acc_grid, acc_low_hz, acc_high_hz), lags,
                               rotation)
         if np.any(np.isfinite(acc_scores)) and np.max(acc_scores) >= _ACC_LAG_MIN_SCORE:
             _, lag = _best_lag(lags, acc_scores)
             found = True
-    return Alignment(rotation, float(lag), score, int(t_k.size), found)
+    return Alignment(rotation, float(lag), score, int(t_k.size), found, float(ratios[best]))

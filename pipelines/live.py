@@ -237,10 +237,9 @@ class LiveFuser:
     def _refit(self, boundary_s: float, i: int) -> None:
         cfg = self._axes
         fit = alignment.estimate(self._t.view[: i + 1], self._acc_earth.view[: i + 1],
-                                 self._kinect_upto(boundary_s), lag_min_s=cfg.lag_min_s,
-                                 lag_max_s=cfg.lag_max_s, low_hz=cfg.fit_low_hz,
-                                 high_hz=cfg.fit_high_hz, t_end_s=boundary_s)
-        if fit is not None and fit.score >= cfg.min_score:
+                                 self._kinect_upto(boundary_s), t_end_s=boundary_s,
+                                 **self._axes_stage.fit_options(live=True))
+        if self._axes_stage.usable(fit):
             self._rotation = fit.rotation
             if not self._latency_frozen and fit.latency_found and \
                     boundary_s - self._t.view[0] >= cfg.live_latency_after_s:
@@ -262,7 +261,9 @@ class LiveFuser:
         from pipelines.kernels import kalman_pvb_filter
 
         t = self._t.view
-        horizon = int(np.searchsorted(t, t[-1] - float(self._lag_at(t[-1:])[0]), side="right"))
+        # the running maximum: when the latency first becomes known the horizon steps back,
+        # but frames for samples before the old horizon count as late (dropped) anyway
+        horizon = self._horizon
         if horizon <= self._committed:
             return
         lo, hi = self._committed, horizon

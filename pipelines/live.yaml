@@ -9,7 +9,8 @@ stages:
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
   - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
   - gravity: {}
-  - axes: {mapping: estimate, live_first_fit_s: 3.0, live_refit_s: 10.0}
+  - axes: {mapping: estimate, live_first_fit_s: 1.0, live_refit_s: 10.0, live_edge_s: 0.1,
+          kinect_derivative: linear, min_score: 0.6, min_energy_ratio: 0.7, max_energy_ratio: 1.4}
   - sync: {sigma: robust, inferred_factor: 9.0}
   - kalman: {model: bias, smoother: false}
   - plane: {normal: fit}

@@ -31,12 +31,23 @@ class Axes:
         fit_low_hz: float = param(0.3, "motion is compared in this band (low edge) ...")
         fit_high_hz: float = param(2.5, "... to this high edge")
         min_score: float = param(0.3, "fits explaining less of the motion are not used")
+        min_energy_ratio: float = param(0.0, "fits where the IMU saw less than this share "
+                                        "of the Kinect's motion (RMS velocity) are not used: "
+                                        "a still start's Kinect noise fits any rotation")
+        max_energy_ratio: float = param(np.inf, "... or more than this multiple of it")
         live_first_fit_s: float = param(3.0, "live mode: first estimate after this long")
         live_latency_after_s: float = param(10.0, "live mode: the latency is fixed from the "
                                             "first fit after this much data (early fits "
                                             "on little motion get it wrong)")
         live_refit_s: float = param(10.0, "live mode: re-estimate at most this far apart, "
                                     "from past data (early on: after a quarter of the time so far)")
+        kinect_derivative: Literal["spline", "linear"] = param(
+            "spline", "how the Kinect track is differentiated for the fit: interpolating "
+            "spline, or linear interpolation with the band-pass smoothing (robust to frame "
+            "noise; better for slow motion and short live fits)")
+        live_edge_s: float = param(0.3, "live mode: the newest track this long is left out "
+                                   "of a fit (spline end effects); less keeps short trials "
+                                   "usable early")
 
         def validate(self):
             if self.lag_max_s <= self.lag_min_s:
@@ -47,6 +58,8 @@ class Axes:
                 return "fit_high_hz", "need 0 < fit_low_hz < fit_high_hz < 25"
             if self.live_first_fit_s <= 0 or self.live_refit_s <= 0:
                 return "live_refit_s", "must be > 0"
+            if self.live_edge_s < 0:
+                return "live_edge_s", "must be >= 0"
             return None
 
     def __init__(self, settings: Settings):
@@ -59,13 +72,25 @@ class Axes:
         cfg = self.settings
         return boundary_s + min(cfg.live_refit_s, max(0.5, 0.25 * (boundary_s - t0_s)))
 
+    def fit_options(self, live: bool) -> dict:
+        """Keyword arguments of alignment.estimate for this mode."""
+        cfg = self.settings
+        options = dict(lag_min_s=cfg.lag_min_s, lag_max_s=cfg.lag_max_s, low_hz=cfg.fit_low_hz,
+                       high_hz=cfg.fit_high_hz, differentiate=cfg.kinect_derivative)
+        if live:
+            options["edge_s"] = cfg.live_edge_s
+        return options
+
     def _fit(self, s: Signals, t_end_s: float):
         cfg = self.settings
-        fit = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, s.kinect, lag_min_s=cfg.lag_min_s,
-                                 lag_max_s=cfg.lag_max_s, low_hz=cfg.fit_low_hz,
-                                 high_hz=cfg.fit_high_hz,
-                                 t_end_s=t_end_s)
-        return fit if fit is not None and fit.score >= cfg.min_score else None
+        fit = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, s.kinect, t_end_s=t_end_s,
+                                 **self.fit_options(s.causal))
+        return fit if self.usable(fit) else None
+
+    def usable(self, fit) -> bool:
+        cfg = self.settings
+        return fit is not None and fit.score >= cfg.min_score and \
+            cfg.min_energy_ratio <= fit.energy_ratio <= cfg.max_energy_ratio
 
     def run(self, s: Signals) -> Signals:
         if s.imu is None or s.acc_earth_mps2 is None:
