@@ -52,6 +52,39 @@ def _read_table(path: Path) -> tuple[list[str], str, int]:
     return header, body, header_index + 1
 
 
+def _read_header(path: Path) -> tuple[list[str], int]:
+    """The header row and its 1-based line number, reading only the top of the file."""
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            for number, line in enumerate(f, start=1):
+                if line.strip() and not line.lstrip().startswith("#"):
+                    return [h.strip() for h in next(csv.reader([line]))], number
+    except (OSError, UnicodeDecodeError):
+        pass  # _read_table says what is wrong
+    header, _, header_line = _read_table(path)
+    return header, header_line
+
+
+def _fast_file_matrix(path: Path, header_line: int, index: dict[str, int],
+                      width: int) -> np.ndarray | None:
+    """The data rows read straight from the file by numpy's C reader (no text copy of a
+    long recording in Python); None when anything is irregular."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "no data": the careful parser says it in words
+            table = np.loadtxt(path, delimiter=",", ndmin=2, dtype=float, comments=None,
+                               skiprows=header_line, encoding="utf-8-sig")
+    except (ValueError, UnicodeDecodeError, OSError):
+        return None
+    if table.shape[0] == 0 or table.shape[1] != width:
+        return None
+    out = table[:, list(index.values())] if list(index.values()) != list(range(width)) \
+        else table
+    return out if np.all(np.isfinite(out)) else None
+
+
 def _columns(path: Path, header: list[str], required: tuple[str, ...],
              optional: tuple[str, ...] = ()) -> dict[str, int]:
     missing = [c for c in required if c not in header]
@@ -134,9 +167,12 @@ def _check_times(path: Path, t_s: np.ndarray, header_line: int) -> None:
 
 def read_imu_csv(path) -> ImuStream:
     path = Path(path)
-    header, body, header_line = _read_table(path)
+    header, header_line = _read_header(path)
     index = _columns(path, header, IMU_COLUMNS, IMU_OPTIONAL)
-    data = _parse_matrix(path, None, index, header_line, len(header), body=body)
+    data = _fast_file_matrix(path, header_line, index, len(header))
+    if data is None:  # something is irregular: the careful parser names the row
+        header, body, header_line = _read_table(path)
+        data = _parse_matrix(path, None, index, header_line, len(header), body=body)
     names = list(index)
     col = {n: data[:, i] for i, n in enumerate(names)}
     t_s = col["t"].copy()

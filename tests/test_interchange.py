@@ -140,3 +140,20 @@ def test_bad_flags_exit_2(tmp_path, args, fragment):
     result = run_cli(*args, cwd=tmp_path)
     assert result.returncode == 2
     assert fragment in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("variant", ["plain", "bom_crlf_comments", "blank_lines"])
+def test_imu_file_layouts_read_the_same(tmp_path, variant):
+    # the C fast path and the careful row-by-row parser must agree on every layout
+    rows = _imu_rows(n=50)
+    text = IMU_HEADER + "\n" + rows
+    if variant == "bom_crlf_comments":
+        text = "\ufeff# made elsewhere\n\n# second comment\n" + text.replace("\n", "\r\n")
+    elif variant == "blank_lines":
+        text = text.replace("\n", "\n\n", 5)
+    (tmp_path / "imu.csv").write_bytes(text.encode("utf-8"))
+    plain = tmp_path / "plain.csv"
+    plain.write_text(IMU_HEADER + "\n" + rows)
+    got, want = read_imu_csv(tmp_path / "imu.csv"), read_imu_csv(plain)
+    assert np.array_equal(got.t_s, want.t_s) and np.array_equal(got.acc_g, want.acc_g)
+    assert np.array_equal(got.gyro_dps, want.gyro_dps) and len(got) == 50

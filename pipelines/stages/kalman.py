@@ -31,10 +31,12 @@ _SMOOTHER_BLOCK_SAMPLES = 4096
 
 def _robust_sigma(x: np.ndarray) -> np.ndarray:
     """Per-column white-noise level from first differences (MAD; motion barely shows).
-    One column at a time: the temporaries of a long session are not small."""
+    From at most ~100k of the differences, evenly spread: plenty for a median, and an
+    hour's session does not pay for sorting all of them."""
+    step = max(1, x.shape[0] // 100_000)
     sigma = np.empty(x.shape[1])
     for i in range(x.shape[1]):
-        d = np.diff(x[:, i])
+        d = np.diff(x[:, i])[::step].copy()
         d -= np.median(d)
         sigma[i] = 1.4826 * np.median(np.abs(d, out=d)) / np.sqrt(2.0)
     return sigma
