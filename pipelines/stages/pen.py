@@ -1,4 +1,11 @@
-"""Pen-down / pen-up from the height above the writing plane, with hysteresis."""
+"""Pen-down / pen-up from the height above the writing plane, with hysteresis.
+
+Offline the height is also read against the recording itself: the thresholds grow with the
+spread of the writing layer and with the split between writing and resting heights, slow drift
+of the fused height is removed, and each pen-up is widened to the moments the hand stops moving
+(a pen leaves and meets the paper when the hand is slowest, while the height is still too
+small to tell). Live output uses the plain hysteresis: the other rules look ahead.
+"""
 
 from __future__ import annotations
 
@@ -24,17 +31,102 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
 
+def _run_bounds(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
+def _fill(n: int, starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
+    """Union of the [start, stop) intervals as a mask (they may overlap)."""
+    count = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(count, starts, 1)
+    np.add.at(count, stops, -1)
+    return np.cumsum(count[:-1]) > 0
+
+
 def clean_runs(pen: np.ndarray, t_s: np.ndarray, *, min_gap_s: float,
                min_stroke_s: float) -> np.ndarray:
     """Close pen-up gaps shorter than min_gap_s, then drop strokes shorter than min_stroke_s."""
-    out = pen.copy()
-    for start, stop in _runs(~out):
-        if 0 < start and stop < out.size and t_s[stop - 1] - t_s[start] < min_gap_s:
-            out[start:stop] = True
-    for start, stop in _runs(out):
-        if t_s[stop - 1] - t_s[start] < min_stroke_s:
-            out[start:stop] = False
+    n = pen.size
+    starts, stops = _run_bounds(~pen)
+    inner = (starts > 0) & (stops < n)
+    short = inner & (t_s[np.maximum(stops - 1, 0)] - t_s[np.minimum(starts, n - 1)] < min_gap_s)
+    out = pen | _fill(n, starts[short], stops[short])
+    starts, stops = _run_bounds(out)
+    short = t_s[np.maximum(stops - 1, 0)] - t_s[np.minimum(starts, n - 1)] < min_stroke_s
+    return out & ~_fill(n, starts[short], stops[short])
+
+
+def two_cluster_split(values: np.ndarray, *, bins: int = 256) -> float:
+    """The value that best splits values into two groups (Otsu: largest between-group
+    variance); nan when there are too few finite values."""
+    values = values[np.isfinite(values)]
+    if values.size < 2 or values.min() == values.max():
+        return float("nan")
+    hist, edges = np.histogram(values, bins=bins)
+    centres = (edges[:-1] + edges[1:]) / 2.0
+    w_low = np.cumsum(hist).astype(float)
+    w_high = w_low[-1] - w_low
+    s_low = np.cumsum(hist * centres)
+    mean_low = s_low / np.maximum(w_low, 1.0)
+    mean_high = (s_low[-1] - s_low) / np.maximum(w_high, 1.0)
+    between = w_low * w_high * (mean_low - mean_high) ** 2
+    return float(edges[np.argmax(between) + 1])
+
+
+def masked_running_mean(values: np.ndarray, mask: np.ndarray, width: int) -> np.ndarray:
+    """Centred running mean of values[mask] over width samples, interpolated where a window
+    holds none of them."""
+    weight = ndimage.uniform_filter1d(mask.astype(float), width, mode="nearest")
+    total = ndimage.uniform_filter1d(np.where(mask, values, 0.0), width, mode="nearest")
+    ok = weight > 1e-6
+    if not ok.any():
+        return np.zeros_like(values)
+    out = np.empty_like(values)
+    out[ok] = total[ok] / weight[ok]
+    if not ok.all():
+        idx = np.arange(values.size)
+        out[~ok] = np.interp(idx[~ok], idx[ok], out[ok])
     return out
+
+
+def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
+                   max_s: float) -> np.ndarray:
+    """Move each pen-up edge outward to the slowest moment at most max_s away (the hand
+    slows down to put the pen on the paper and to lift it off)."""
+    n = pen.size
+    starts, ends = _run_bounds(~pen)  # pen-up runs [start, end)
+    if n < 3 or starts.size == 0 or max_s <= 0:
+        return pen
+    width = max(1, int(round(max_s / _sample_step_s(t_s))))
+    padded = np.concatenate([np.full(width, np.inf), speed_mps, np.full(width, np.inf)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, width + 1)
+    # before a start: samples start - width .. start; after an end: end - 1 .. end - 1 + width
+    # windows[i] holds speed[i - width .. i]; argmin ties go to the sample nearest the edge
+    new_starts = starts - np.argmin(windows[starts][:, ::-1], axis=1)
+    new_ends = ends + np.argmin(windows[ends - 1 + width], axis=1)
+    return pen & ~_fill(n, new_starts, new_ends)
+
+
+def _speed(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
+    """Speed (m/s) over smooth_s: the distance between the positions half of it before and
+    after each sample (one pass; noise shorter than that averages out); inf where unknown."""
+    n = pos_m.shape[0]
+    lag = min(max(1, int(round(smooth_s / (2.0 * dt_s)))), max(1, (n - 1) // 2))
+    sq = np.zeros(n - 2 * lag)
+    for axis in range(pos_m.shape[1]):
+        d = pos_m[2 * lag:, axis] - pos_m[:-2 * lag, axis]
+        sq += d * d
+    speed = np.empty(n)
+    speed[lag:n - lag] = np.sqrt(sq) / (2.0 * lag * dt_s)
+    speed[:lag], speed[n - lag:] = speed[lag], speed[n - lag - 1]
+    return np.where(np.isfinite(speed), speed, np.inf)
+
+
+def _sample_step_s(t_s: np.ndarray) -> float:
+    """Median sample spacing, from at most ~20k neighbouring pairs."""
+    k = max(1, t_s.size // 20_000)
+    return float(np.median(t_s[1::k] - t_s[:-1:k]))
 
 
 @stage("pen")
@@ -43,8 +135,8 @@ class Pen:
 
     @dataclass(frozen=True)
     class Settings:
-        down_m: float = param(0.006, "pen goes down when closer than this to the plane")
-        up_m: float = param(0.008, "pen goes up when farther than this from the plane")
+        down_m: float = param(0.008, "pen goes down when closer than this to the plane")
+        up_m: float = param(0.010, "pen goes up when farther than this from the plane")
         surface_window_s: float = param(0.0, "the surface height is tracked as a low "
                                         "percentile over this window (slow drift); 0 = off "
                                         "(on simulated words it cost pen-down F1)")
@@ -53,6 +145,17 @@ class Pen:
         min_stroke_s: float = param(0.08, "shorter strokes are dropped")
         spread_factor: float = param(1.0, "thresholds grow to this many times the robust "
                                      "spread of the writing layer (air writing is not flat)")
+        split_share: float = param(0.5, "offline: down_m grows to this share of the height "
+                                   "that splits the recording into a writing and a resting "
+                                   "group (air drawing: the arm rests far from the plane); "
+                                   "0 = off")
+        detrend_window_s: float = param(3.0, "offline: the mean pen-down height over this "
+                                        "window is taken as the surface (removes slow drift "
+                                        "of the fused height); 0 = off")
+        stop_window_s: float = param(0.6, "offline: pen-up edges move out to the nearest "
+                                     "local minimum of the hand's speed this close; 0 = off")
+        speed_smooth_s: float = param(0.05, "speed is averaged over this long before its "
+                                      "minima are looked for")
 
         def validate(self):
             if not 0 < self.down_m <= self.up_m:
@@ -61,6 +164,12 @@ class Pen:
                 return "surface_window_s", "must be >= 0"
             if not 0 <= self.surface_percentile <= 100:
                 return "surface_percentile", "must be between 0 and 100"
+            for name in ("min_gap_s", "min_stroke_s", "spread_factor", "detrend_window_s",
+                         "stop_window_s", "speed_smooth_s"):
+                if getattr(self, name) < 0:
+                    return name, "must be >= 0"
+            if not 0 <= self.split_share < 1:
+                return "split_share", "must be >= 0 and < 1"
             return None
 
     def __init__(self, settings: Settings):
@@ -84,6 +193,44 @@ class Pen:
             return base[np.arange(height_m.size) // step]
         return np.interp(np.arange(height_m.size), np.arange(0, height_m.size, step), base)
 
+    def _thresholds(self, height_m: np.ndarray) -> tuple[float, float]:
+        """Offline thresholds from the recording's own height distribution."""
+        cfg = self.settings
+        # a distribution needs no more than ~50k samples (an hour holds 720k)
+        finite = height_m[::max(1, height_m.size // 50_000)]
+        finite = finite[np.isfinite(finite)]
+        if finite.size == 0:
+            return cfg.down_m, cfg.up_m
+        layer = finite[np.abs(finite) < 5 * cfg.up_m + 3 * np.median(np.abs(finite))]
+        spread_m = 1.4826 * np.median(np.abs(layer - np.median(layer))) if layer.size else 0.0
+        down_m = max(cfg.down_m, cfg.spread_factor * spread_m)
+        if cfg.split_share > 0:
+            split_m = two_cluster_split(finite)
+            if np.isfinite(split_m):
+                down_m = max(down_m, cfg.split_share * split_m)
+        return down_m, max(cfg.up_m, down_m * cfg.up_m / cfg.down_m)
+
+    def _offline(self, t_s: np.ndarray, pos_m: np.ndarray, height_m: np.ndarray) -> np.ndarray:
+        cfg = self.settings
+        down_m, up_m = self._thresholds(height_m)
+        pen = hysteresis(height_m, down_m=down_m, up_m=up_m)
+        dt_s = _sample_step_s(t_s) if t_s.size > 1 else 1.0
+        if cfg.detrend_window_s > 0 and pen.any():
+            # the surface moves slowly: estimate it at ~20 Hz and interpolate
+            step = max(1, int(0.05 / dt_s))
+            width = max(3, int(round(cfg.detrend_window_s / (dt_s * step))))
+            coarse = np.arange(0, height_m.size, step)
+            h = height_m[coarse]
+            ok = pen[coarse] & np.isfinite(h)
+            surface_m = masked_running_mean(np.where(ok, h, 0.0), ok, width)
+            # held between coarse samples: the steps are far below the thresholds
+            surface_m = np.repeat(surface_m, step)[:height_m.size]
+            pen = hysteresis(height_m - surface_m, down_m=down_m, up_m=up_m)
+        if cfg.stop_window_s > 0 and t_s.size > 3:
+            pen = widen_to_stops(pen, t_s, _speed(pos_m, dt_s, cfg.speed_smooth_s),
+                                 max_s=cfg.stop_window_s)
+        return clean_runs(pen, t_s, min_gap_s=cfg.min_gap_s, min_stroke_s=cfg.min_stroke_s)
+
     def run(self, s: Signals) -> Signals:
         if s.trajectory is None or s.plane_normal is None:
             return s
@@ -96,16 +243,10 @@ class Pen:
         else:
             height = (traj.pos_m - s.plane_point_m) @ s.plane_normal
         height = height - self._surface(traj.t_s, height, s.causal)
-        down_m, up_m = cfg.down_m, cfg.up_m
-        if not s.causal:
-            layer = height[np.abs(height) < 5 * cfg.up_m + 3 * np.median(np.abs(height))]
-            spread_m = 1.4826 * np.median(np.abs(layer - np.median(layer))) if layer.size else 0
-            down_m = max(down_m, cfg.spread_factor * spread_m)
-            up_m = max(up_m, down_m * cfg.up_m / cfg.down_m)
-        pen = hysteresis(height, down_m=down_m, up_m=up_m)
-        if not s.causal:  # both rules look ahead; live output keeps the raw hysteresis
-            pen = clean_runs(pen, traj.t_s, min_gap_s=cfg.min_gap_s,
-                             min_stroke_s=cfg.min_stroke_s)
+        if s.causal:  # every other rule looks ahead
+            pen = hysteresis(height, down_m=cfg.down_m, up_m=cfg.up_m)
+        else:
+            pen = self._offline(traj.t_s, traj.pos_m, height)
         extra = dict(traj.extra)
         extra["height_m"] = height
         return replace(s, trajectory=replace(traj, pen=pen, extra=extra))

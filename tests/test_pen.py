@@ -1,0 +1,141 @@
+"""Pen-down / pen-up segmentation: the pen stage's rules on known answers, simulated words,
+live causality, and real air-drawn UTD-MHAD trials."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from handfuse_app import metrics
+from handfuse_app.errors import ConfigError
+from handfuse_app.inputs import fuse
+from handfuse_app.samples import Trajectory
+from handfuse_app.simulator import simulate_session
+from handfuse_app.utd_mhad import load_utd
+from pipelines.engine import build_settings
+from pipelines.signals import Signals
+from pipelines.stages import pen as pen_stage
+from tests.conftest import shared_data
+
+RATE_HZ = 200.0
+
+
+def _signals(t_s, pos_m, *, mode="offline"):
+    return Signals(None, None, mode=mode, trajectory=Trajectory(t_s, pos_m),
+                   plane_normal=np.array([0.0, 0.0, 1.0]), plane_point_m=np.zeros(3))
+
+
+def _lifted_writing(seed=0):
+    """Strokes on z = 0 that slow to a stop at both ends, joined by lifts with a smooth
+    12-mm bump, under slow height drift and noise; returns t, pos, true pen-down."""
+    rng = np.random.default_rng(seed)
+    parts_t, parts_pos, parts_pen = [], [], []
+    x, t0 = 0.0, 0.0
+    for k in range(8):
+        for down, dur in ((True, 1.5), (False, 0.7)):
+            tau = np.arange(0.0, dur, 1.0 / RATE_HZ)
+            s = tau / dur
+            # minimum-jerk advance: the hand stops where the pen touches and leaves
+            adv = 0.04 * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+            y = 0.01 * np.sin(2 * np.pi * 3 * s) if down else np.zeros_like(s)
+            z = np.zeros_like(s) if down else 0.012 * 64 * s ** 3 * (1 - s) ** 3
+            parts_t.append(t0 + tau)
+            parts_pos.append(np.column_stack([x + adv, y, z]))
+            parts_pen.append(np.full(s.size, down))
+            x += 0.04
+            t0 += dur
+    t = np.concatenate(parts_t)
+    pos = np.concatenate(parts_pos)
+    pos[:, 2] += 0.004 * np.sin(2 * np.pi * t / 9.0) + 0.001 * rng.standard_normal(t.size)
+    return t, pos, np.concatenate(parts_pen)
+
+
+def test_bad_settings_name_the_key():
+    for raw, key in (({"down_m": 0.02, "up_m": 0.01}, "up_m"), ({"split_share": 1.0}, "split_share"),
+                     ({"stop_window_s": -1.0}, "stop_window_s"),
+                     ({"detrend_window_s": -0.5}, "detrend_window_s")):
+        with pytest.raises(ConfigError, match=f"pen.{key}"):
+            build_settings(pen_stage.Pen.Settings, raw, "pen")
+
+
+def test_clean_runs_closes_short_gaps_and_drops_short_strokes():
+    t = np.arange(100) / 100.0
+    pen = np.zeros(100, bool)
+    pen[10:40] = True   # a stroke ...
+    pen[43:70] = True   # ... with a 30-ms gap: closed
+    pen[80:83] = True   # a 20-ms blip: dropped
+    out = pen_stage.clean_runs(pen, t, min_gap_s=0.05, min_stroke_s=0.05)
+    expected = np.zeros(100, bool)
+    expected[10:70] = True
+    assert np.array_equal(out, expected)
+
+
+def test_pen_up_edges_move_to_the_slowest_moment_nearby():
+    t = np.arange(200) / 100.0
+    speed = np.minimum(np.abs(t - 0.5), np.abs(t - 1.5))  # slowest at 0.5 s and 1.5 s
+    pen = np.ones(200, bool)
+    pen[70:130] = False  # up from 0.7 s to 1.3 s
+    out = pen_stage.widen_to_stops(pen, t, speed, max_s=0.4)
+    assert np.flatnonzero(~out)[[0, -1]].tolist() == [50, 150]
+    # a stop farther than max_s is out of reach: the edge moves to the slowest sample within
+    out = pen_stage.widen_to_stops(pen, t, speed, max_s=0.1)
+    assert np.flatnonzero(~out)[[0, -1]].tolist() == [60, 139]
+
+
+def test_two_cluster_split_falls_between_writing_and_resting_heights():
+    rng = np.random.default_rng(1)
+    heights = np.concatenate([rng.normal(0.0, 0.02, 3000), rng.normal(0.3, 0.03, 1000)])
+    split = pen_stage.two_cluster_split(heights)
+    assert 0.05 < split < 0.25
+    assert np.isnan(pen_stage.two_cluster_split(np.full(10, 0.1)))
+
+
+def test_offline_rules_beat_plain_hysteresis_on_lifts_with_drift():
+    t, pos, truth = _lifted_writing()
+    cfg = pen_stage.Pen.Settings()
+    pen = pen_stage.Pen(cfg).run(_signals(t, pos)).trajectory.pen
+    plain = pen_stage.hysteresis(pos[:, 2], down_m=cfg.down_m, up_m=cfg.up_m)
+    f1, f1_plain = metrics.pen_f1(pen, truth), metrics.pen_f1(plain, truth)
+    assert f1 > 0.95
+    assert f1 > f1_plain + 0.03
+    # every lift is found as its own pen-up
+    starts = np.flatnonzero(np.diff(pen.astype(int)) == 1)
+    assert starts.size == 7
+
+
+def test_live_pen_depends_only_on_past_heights():
+    t, pos, _ = _lifted_writing()
+    cut = t.size // 2
+    later = pos.copy()
+    later[cut:, 2] += 0.05 * np.sin(np.arange(t.size - cut) / 7.0)
+    a = pen_stage.Pen(pen_stage.Pen.Settings()).run(_signals(t, pos, mode="live"))
+    b = pen_stage.Pen(pen_stage.Pen.Settings()).run(_signals(t, later, mode="live"))
+    assert np.array_equal(a.trajectory.pen[:cut], b.trajectory.pen[:cut])
+    assert not np.array_equal(a.trajectory.pen[cut:], b.trajectory.pen[cut:])
+
+
+def test_simulated_words_pen_down_f1():
+    scores = []
+    for seed in range(5):
+        rec = simulate_session(shape="words", seed=seed)
+        traj = fuse(rec).trajectory
+        pen = np.interp(rec.truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+        scores.append(metrics.pen_f1(pen, rec.truth.pen_down))
+    assert np.median(scores) >= 0.9
+
+
+def _utd(trial):
+    inertial = shared_data("utd-mhad", f"{trial}_inertial.mat")
+    return load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+
+
+@pytest.mark.parametrize("trial", ["a9_s1_t1", "a10_s2_t1", "a11_s2_t3"])
+def test_air_drawn_shape_is_one_stroke_without_the_arm_raise(trial):
+    traj = fuse(_utd(trial)).trajectory
+    pen = traj.pen
+    starts = np.flatnonzero(np.diff(np.concatenate([[0], pen.astype(int)])) == 1)
+    assert starts.size == 1
+    # the arm rests by the side at both ends: those samples (and the raise) are pen-up
+    low = traj.pos_m[:, 1] < np.percentile(traj.pos_m[:, 1], 10)
+    assert not np.any(pen & low)
+    assert pen.mean() > 0.3
