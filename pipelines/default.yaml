@@ -8,8 +8,10 @@ stages:
   - lowpass: {acc_cutoff_hz: 15.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
   # Gyro bias from the profile, or from a still start when there is one.
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
-  # Start from the tilt the accelerometer sees: no 30-s static wait.
-  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
+  # Start from the tilt the accelerometer sees: no 30-s static wait. A gentle gain while
+  # writing (trust the gyroscope), a firm one whenever the sensor rests (relevels it fast
+  # after a flip the gyroscope could not follow).
+  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer, rest_beta_rad_per_s: 0.5}
   - gravity: {}
   # IMU-earth -> Kinect rotation and the Kinect's latency, fitted to the data.
   - axes: {mapping: estimate}

@@ -25,6 +25,12 @@ def madgwick_imu(q0, gyro_rads, acc, dt_s, beta):
     beta the gain (rad/s). Returns (n, 4): the orientation after each sample.
     A sample with zero angular rate leaves q unchanged (as the `ahrs` reference does).
     """
+    return madgwick_imu_varying(q0, gyro_rads, acc, dt_s, np.full(gyro_rads.shape[0], beta))
+
+
+@_jit
+def madgwick_imu_varying(q0, gyro_rads, acc, dt_s, beta):
+    """madgwick_imu with a gain per sample: beta (n,) rad/s."""
     n = gyro_rads.shape[0]
     out = np.empty((n, 4))
     qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
@@ -60,10 +66,11 @@ def madgwick_imu(q0, gyro_rads, acc, dt_s, beta):
                 s3 = 2.0 * x * f0 + 2.0 * y * f1
                 s_norm = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2 + s3 * s3)
                 if s_norm > 0.0:
-                    dw -= beta * s0 / s_norm
-                    dx -= beta * s1 / s_norm
-                    dy -= beta * s2 / s_norm
-                    dz -= beta * s3 / s_norm
+                    step = beta[i] / s_norm
+                    dw -= step * s0
+                    dx -= step * s1
+                    dy -= step * s2
+                    dz -= step * s3
         dt = dt_s[i]
         qw += dw * dt
         qx += dx * dt

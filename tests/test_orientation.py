@@ -58,3 +58,60 @@ def test_init_from_accelerometer_is_level():
     q = quaternion.from_gravity(acc)
     assert np.allclose(quaternion.to_matrix(q) @ (acc / np.linalg.norm(acc)), [0, 0, 1],
                        atol=1e-12)
+
+
+@pytest.mark.parametrize("window", [2, 5, 50])
+def test_rest_detection_looks_only_back(window):
+    from pipelines.stages.orientation import at_rest
+
+    rng = np.random.default_rng(4)
+    n = 400
+    gyro = rng.normal(0, 1.0, (n, 3))
+    gyro[100:180] += 40.0  # a movement
+    acc = np.tile([0.0, 0.0, 1.05], (n, 1)) + rng.normal(0, 0.002, (n, 3))  # 5 % scale error
+    acc[250:260, 2] += 0.2  # a knock
+    rest = at_rest(acc, gyro, window=window, gyro_max_dps=3.0 * np.sqrt(3), acc_range_g=0.02)
+    gyro_ok = np.linalg.norm(gyro, axis=1) < 3.0 * np.sqrt(3)
+    norm = np.linalg.norm(acc, axis=1)
+    for i in range(n):
+        past = slice(max(0, i - window + 1), i + 1)
+        expected = gyro_ok[past].all() and np.ptp(norm[past]) < 0.02
+        assert rest[i] == expected, i
+    assert rest[:100].mean() > 0.9 and not rest[100:180].any()
+
+
+def _flipped_sensor(n=1200, rate_hz=200.0):
+    """Resting upside-down-ish (120 degrees from level) after a flip the gyro missed."""
+    from handfuse_app.samples import ImuStream
+
+    tilt = np.radians(120.0)
+    acc = np.tile([0.0, np.sin(tilt), np.cos(tilt)], (n, 1))
+    gyro = np.tile([0.2, -0.1, 0.1], (n, 1))  # a little residual bias, deg/s
+    return ImuStream(np.arange(n) / rate_hz, acc, gyro), acc[0]
+
+
+def test_rest_gain_levels_a_flipped_sensor_in_seconds():
+    from dataclasses import replace
+
+    from pipelines.signals import Signals
+    from pipelines.stages.orientation import Madgwick
+
+    imu, up = _flipped_sensor()
+    signals = Signals(imu=imu, kinect=None)
+    errors = {}
+    for rest_beta in (0.0, 0.5):
+        stage = Madgwick(replace(Madgwick.Settings(), beta_rad_per_s=0.01, init="identity",
+                                 rest_beta_rad_per_s=rest_beta))
+        q = stage.run(signals).quat[-1]  # after 6 s at rest
+        up_est = quaternion.to_matrix(q).T @ np.array([0, 0, 1.0])
+        errors[rest_beta] = np.degrees(np.arccos(np.clip(up_est @ up, -1, 1)))
+    assert errors[0.5] < 2.0  # levelled
+    assert errors[0.0] > 100.0  # the writing gain alone has hardly started
+
+
+def test_rest_gain_settings_are_validated():
+    from pipelines.engine import parse_pipeline
+    from handfuse_app.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="rest_window_s"):
+        parse_pipeline({"schema": 1, "stages": [{"madgwick": {"rest_window_s": 0}}]}, "p.yaml")

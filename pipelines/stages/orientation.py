@@ -23,6 +23,24 @@ def sample_intervals_s(t_s: np.ndarray) -> np.ndarray:
     return dt
 
 
+def at_rest(acc_g: np.ndarray, gyro_dps: np.ndarray, *, window: int, gyro_max_dps: float,
+            acc_range_g: float) -> np.ndarray:
+    """Samples that end a window of rest: the angular rate stayed below gyro_max_dps and
+    |a| within acc_range_g over the last `window` samples (only past samples: causal).
+
+    The spread of |a|, not its distance from 1 g, so an uncalibrated accelerometer that
+    reads 1.05 g at rest still counts as resting.
+    """
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    trailing = {"size": window, "origin": (window - 1) // 2, "mode": "nearest"}
+    slow = np.linalg.norm(gyro_dps, axis=1) < gyro_max_dps
+    norm = np.linalg.norm(acc_g, axis=1)
+    spread = maximum_filter1d(norm, **trailing) - minimum_filter1d(norm, **trailing)
+    return minimum_filter1d(slow.view(np.uint8), **trailing).astype(bool) & \
+        (spread < acc_range_g)
+
+
 @stage("madgwick")
 class Madgwick:
     """Madgwick gradient-descent filter on accelerometer + gyroscope; quaternion output."""
@@ -34,12 +52,24 @@ class Madgwick:
             "accelerometer", "identity (the thesis: needs a long static wait) or the tilt "
             "seen by the first accelerometer readings")
         init_samples: int = param(20, "accelerometer samples averaged for init: accelerometer")
+        # While the sensor rests its accelerometer measures gravity alone, so the tilt can
+        # be pulled in fast: after a fast flip the gyroscope saturates and a writing-sized
+        # gain would take minutes to level the sensor again.
+        rest_beta_rad_per_s: float = param(0.0, "gain while the sensor rests (0: the same "
+                                           "as beta_rad_per_s)")
+        rest_window_s: float = param(0.25, "rest: this long with ...")
+        rest_gyro_dps: float = param(3.0, "... angular rate below this and ...")
+        rest_acc_range_g: float = param(0.02, "... |a| varying less than this")
 
         def validate(self):
-            if self.beta_rad_per_s < 0:
-                return "beta_rad_per_s", "must be >= 0"
+            for name in ("beta_rad_per_s", "rest_beta_rad_per_s"):
+                if getattr(self, name) < 0:
+                    return name, "must be >= 0"
             if self.init_samples < 1:
                 return "init_samples", "must be >= 1"
+            for name in ("rest_window_s", "rest_gyro_dps", "rest_acc_range_g"):
+                if not getattr(self, name) > 0:
+                    return name, "must be > 0"
             return None
 
     def __init__(self, settings: Settings):
@@ -55,10 +85,17 @@ class Madgwick:
     def run(self, s: Signals) -> Signals:
         if s.imu is None:
             return s
-        from pipelines.kernels import madgwick_imu
+        from pipelines.kernels import madgwick_imu_varying
 
+        cfg = self.settings
         imu = s.imu
         q0 = self.initial_quaternion(imu.acc_g, causal=s.causal)
-        quat = madgwick_imu(q0, np.radians(imu.gyro_dps), np.ascontiguousarray(imu.acc_g),
-                            sample_intervals_s(imu.t_s), self.settings.beta_rad_per_s)
+        beta = np.full(len(imu), cfg.beta_rad_per_s)
+        if cfg.rest_beta_rad_per_s > 0 and len(imu) > 1:
+            window = max(2, int(round(cfg.rest_window_s * imu.rate_hz)))
+            beta[at_rest(imu.acc_g, imu.gyro_dps, window=window, gyro_max_dps=cfg.rest_gyro_dps,
+                         acc_range_g=cfg.rest_acc_range_g)] = cfg.rest_beta_rad_per_s
+        quat = madgwick_imu_varying(q0, np.radians(imu.gyro_dps),
+                                    np.ascontiguousarray(imu.acc_g),
+                                    sample_intervals_s(imu.t_s), beta)
         return replace(s, quat=quat)
