@@ -43,6 +43,7 @@ class Alignment:
     # IMU over Kinect motion energy (RMS ratio) at the fitted lag: about 1 when both see the
     # same motion; near 0 when the Kinect's "motion" is only noise (a still start)
     energy_ratio: float = 1.0
+    latency_score: float = 0.0  # share of the acceleration explained at latency_s
 
 
 def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0
@@ -191,11 +192,12 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     t_a, acc_k = kinect_motion(kinect, low_hz=acc_low_hz, high_hz=acc_high_hz, derivative=2,
                                t_end_s=min(t_end_s, t_k[-1]), edge_s=edge_s,
                                differentiate=differentiate)
-    lag, found = 0.0, False
+    lag, found, lag_score = 0.0, False, 0.0
     if t_a.size >= _MIN_FIT_SAMPLES:
         acc_scores, _, _ = _scan(t_a, acc_k, grid, _band(acc_grid, acc_low_hz, acc_high_hz), lags,
                               rotation)
         if np.any(np.isfinite(acc_scores)) and np.max(acc_scores) >= _ACC_LAG_MIN_SCORE:
             _, lag = _best_lag(lags, acc_scores)
-            found = True
-    return Alignment(rotation, float(lag), score, int(t_k.size), found, float(ratios[best]))
+            found, lag_score = True, float(np.max(acc_scores))
+    return Alignment(rotation, float(lag), score, int(t_k.size), found, float(ratios[best]),
+                     lag_score)

@@ -92,6 +92,7 @@ class LiveFuser:
                           (3, 1))
         self._committed = 0  # IMU samples the Kalman filter has consumed
         self._rotation = None
+        self._previous_fit = None  # the last usable alignment fit
         self._latency_s = 0.0
         self._latency_frozen = False
         self._latency_from_s = np.inf  # samples after this time use the latency
@@ -235,17 +236,17 @@ class LiveFuser:
         return KinectStream(self._k_t.view[:n], pos, state)
 
     def _refit(self, boundary_s: float, i: int) -> None:
-        cfg = self._axes
         fit = alignment.estimate(self._t.view[: i + 1], self._acc_earth.view[: i + 1],
                                  self._kinect_upto(boundary_s), t_end_s=boundary_s,
                                  **self._axes_stage.fit_options(live=True))
         if self._axes_stage.usable(fit):
             self._rotation = fit.rotation
-            if not self._latency_frozen and fit.latency_found and \
-                    boundary_s - self._t.view[0] >= cfg.live_latency_after_s:
+            if not self._latency_frozen and self._axes_stage.latency_settles(
+                    self._t.view[0], boundary_s, fit, self._previous_fit):
                 self._latency_s = fit.latency_s
                 self._latency_frozen = True
                 self._latency_from_s = boundary_s
+            self._previous_fit = fit
 
     def _lag_at(self, t_s: np.ndarray) -> np.ndarray:
         return np.where(t_s > self._latency_from_s, self._latency_s, 0.0)

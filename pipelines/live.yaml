@@ -9,8 +9,11 @@ stages:
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
   - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
   - gravity: {}
-  - axes: {mapping: estimate, live_first_fit_s: 1.0, live_refit_s: 10.0, live_edge_s: 0.1,
-          kinect_derivative: linear, min_score: 0.6, min_energy_ratio: 0.7, max_energy_ratio: 1.4}
+  # Fits from 1 s of data on; a fit counts only when the IMU and the Kinect saw about the same
+  # amount of motion; the latency is fixed once two successive fits agree on it.
+  - axes: {mapping: estimate, kinect_derivative: linear, live_first_fit_s: 1.0,
+           live_refit_s: 10.0, live_edge_s: 0.1, min_score: 0.6, min_energy_ratio: 0.7,
+           max_energy_ratio: 1.4, live_latency_after_s: 1.0, live_latency_agree_s: 0.01}
   - sync: {sigma: robust, inferred_factor: 9.0}
   - kalman: {model: bias, smoother: false}
   - plane: {normal: fit}

@@ -56,3 +56,19 @@ def test_linear_differentiation_beats_the_spline_on_slow_motion(session):
     # the interpolating spline's overshoot between noisy frames dominates desk-writing speeds
     assert linear.score > spline.score
     assert _angle_deg(linear.rotation, truth) < _angle_deg(spline.rotation, truth)
+
+
+def test_latency_is_fixed_only_once_two_fits_agree():
+    axes = _live_axes()
+    agree = axes.settings.live_latency_agree_s
+    assert np.isfinite(agree)
+    first = alignment.Alignment(np.eye(3), 0.09, 0.9, 100)
+    close = alignment.Alignment(np.eye(3), 0.09 + 0.5 * agree, 0.9, 100)
+    far = alignment.Alignment(np.eye(3), 0.09 + 3 * agree, 0.9, 100)
+    unknown = alignment.Alignment(np.eye(3), 0.0, 0.9, 100, latency_found=False)
+    late = axes.settings.live_latency_after_s + 1.0
+    assert not axes.latency_settles(0.0, late, first, None)
+    assert not axes.latency_settles(0.0, late, far, first)
+    assert not axes.latency_settles(0.0, late, close, unknown)
+    assert axes.latency_settles(0.0, late, close, first)
+    assert not axes.latency_settles(0.0, 0.5 * axes.settings.live_latency_after_s, close, first)

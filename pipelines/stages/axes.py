@@ -39,6 +39,9 @@ class Axes:
         live_latency_after_s: float = param(10.0, "live mode: the latency is fixed from the "
                                             "first fit after this much data (early fits "
                                             "on little motion get it wrong)")
+        live_latency_agree_s: float = param(np.inf, "live mode: ... and only once two "
+                                            "successive fits' latencies agree this closely "
+                                            "(a latency once fixed stays)")
         live_refit_s: float = param(10.0, "live mode: re-estimate at most this far apart, "
                                     "from past data (early on: after a quarter of the time so far)")
         kinect_derivative: Literal["spline", "linear"] = param(
@@ -80,6 +83,17 @@ class Axes:
         if live:
             options["edge_s"] = cfg.live_edge_s
         return options
+
+    def latency_settles(self, t0_s: float, boundary_s: float, fit, previous) -> bool:
+        """Live mode: whether the latency of this usable fit (the one before: previous)
+        is to be fixed from now on."""
+        cfg = self.settings
+        if not fit.latency_found or boundary_s - t0_s < cfg.live_latency_after_s:
+            return False
+        if not np.isfinite(cfg.live_latency_agree_s):
+            return True
+        return previous is not None and previous.latency_found and \
+            abs(fit.latency_s - previous.latency_s) <= cfg.live_latency_agree_s
 
     def _fit(self, s: Signals, t_end_s: float):
         cfg = self.settings
@@ -129,15 +143,16 @@ class Axes:
         fits = []
         boundary = t[0] + cfg.live_first_fit_s
         frozen_latency = None
+        previous = None
         current = None
         while boundary <= t[-1]:
             fit = self._fit(s, boundary)
             next_boundary = self.next_fit_s(t[0], boundary)
             if fit is not None:
                 current = fit
-                if frozen_latency is None and fit.latency_found and \
-                        boundary - t[0] >= cfg.live_latency_after_s:
+                if frozen_latency is None and self.latency_settles(t[0], boundary, fit, previous):
                     frozen_latency = fit.latency_s
+                previous = fit
                 fits.append((boundary, fit))
             if current is not None:
                 block = (t > boundary) & (t <= next_boundary)
