@@ -32,7 +32,7 @@ def _lifted_writing(seed=0):
     parts_t, parts_pos, parts_pen = [], [], []
     x, t0 = 0.0, 0.0
     for k in range(8):
-        for down, dur in ((True, 1.5), (False, 0.7)):
+        for down, dur in ((True, 1.5), (False, 0.7))[:1 if k == 7 else 2]:
             tau = np.arange(0.0, dur, 1.0 / RATE_HZ)
             s = tau / dur
             # minimum-jerk advance: the hand stops where the pen touches and leaves
@@ -82,6 +82,30 @@ def test_pen_up_edges_move_to_the_slowest_moment_nearby():
     assert np.flatnonzero(~out)[[0, -1]].tolist() == [60, 139]
 
 
+def test_widening_leaves_part_of_a_short_stroke():
+    t = np.arange(300) / 100.0
+    speed = np.abs(t - 1.5) + 0.1  # slowest in the middle of the short stroke
+    pen = np.zeros(300, bool)
+    pen[140:160] = True
+    out = pen_stage.widen_to_stops(pen, t, speed, max_s=0.5, max_share=0.4)
+    assert 4 <= out.sum() < 20
+    assert out[148:152].all()
+    # without the limit the stroke is swallowed
+    assert not pen_stage.widen_to_stops(pen, t, speed, max_s=0.5, max_share=1.0).any()
+
+
+def test_still_hand_before_writing_is_pen_up_even_on_the_plane():
+    t, pos, truth = _lifted_writing()
+    wait = int(RATE_HZ)  # 1 s still, estimated right on the plane, before the first stroke
+    t = np.concatenate([np.arange(wait) / RATE_HZ, t + wait / RATE_HZ])
+    pos = np.concatenate([np.repeat(pos[:1], wait, axis=0), pos])
+    pen = pen_stage.Pen(pen_stage.Pen.Settings()).run(_signals(t, pos)).trajectory.pen
+    assert not pen[:wait].any()
+    assert pen[wait + 40:wait + 250].all()
+    off = pen_stage.Pen(pen_stage.Pen.Settings(rest_speed_mps=0.0))
+    assert off.run(_signals(t, pos)).trajectory.pen[:wait].all()
+
+
 def test_two_cluster_split_falls_between_writing_and_resting_heights():
     rng = np.random.default_rng(1)
     heights = np.concatenate([rng.normal(0.0, 0.02, 3000), rng.normal(0.3, 0.03, 1000)])
@@ -98,9 +122,8 @@ def test_offline_rules_beat_plain_hysteresis_on_lifts_with_drift():
     f1, f1_plain = metrics.pen_f1(pen, truth), metrics.pen_f1(plain, truth)
     assert f1 > 0.95
     assert f1 > f1_plain + 0.03
-    # every lift is found as its own pen-up
-    starts = np.flatnonzero(np.diff(pen.astype(int)) == 1)
-    assert starts.size == 7
+    # every stroke comes out whole, on its own
+    assert len(pen_stage._runs(pen)) == len(pen_stage._runs(truth)) == 8
 
 
 def test_live_pen_depends_only_on_past_heights():

@@ -91,9 +91,10 @@ def masked_running_mean(values: np.ndarray, mask: np.ndarray, width: int) -> np.
 
 
 def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
-                   max_s: float) -> np.ndarray:
+                   max_s: float, max_share: float = 1.0) -> np.ndarray:
     """Move each pen-up edge outward to the slowest moment at most max_s away (the hand
-    slows down to put the pen on the paper and to lift it off)."""
+    slows down to put the pen on the paper and to lift it off), taking at most max_share of
+    the pen-down run on that side (so that no stroke is swallowed whole)."""
     n = pen.size
     starts, ends = _run_bounds(~pen)  # pen-up runs [start, end)
     if n < 3 or starts.size == 0 or max_s <= 0:
@@ -101,10 +102,18 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     width = max(1, int(round(max_s / _sample_step_s(t_s))))
     padded = np.concatenate([np.full(width, np.inf), speed_mps, np.full(width, np.inf)])
     windows = np.lib.stride_tricks.sliding_window_view(padded, width + 1)
-    # before a start: samples start - width .. start; after an end: end - 1 .. end - 1 + width
+    # pen-down runs before each start and after each end
+    down_before = starts - np.concatenate([[0], ends[:-1]])
+    down_after = np.concatenate([starts[1:], [n]]) - ends
+    reach = np.arange(width + 1)
     # windows[i] holds speed[i - width .. i]; argmin ties go to the sample nearest the edge
-    new_starts = starts - np.argmin(windows[starts][:, ::-1], axis=1)
-    new_ends = ends + np.argmin(windows[ends - 1 + width], axis=1)
+    back = windows[starts][:, ::-1]
+    back = np.where(reach <= np.floor(max_share * down_before)[:, None], back, np.inf)
+    new_starts = starts - np.argmin(back, axis=1)
+    ahead = windows[ends - 1 + width]
+    # the last pen-up sample may move max_share of the run after it
+    ahead = np.where(reach <= np.floor(max_share * down_after)[:, None], ahead, np.inf)
+    new_ends = ends + np.argmin(ahead, axis=1)
     return pen & ~_fill(n, new_starts, new_ends)
 
 
@@ -121,6 +130,18 @@ def _speed(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
     speed[lag:n - lag] = np.sqrt(sq) / (2.0 * lag * dt_s)
     speed[:lag], speed[n - lag:] = speed[lag], speed[n - lag - 1]
     return np.where(np.isfinite(speed), speed, np.inf)
+
+
+def _resting_ends(speed_mps: np.ndarray, rest_speed_mps: float) -> np.ndarray:
+    """The samples before the hand first moves faster than rest_speed_mps and after it
+    last does (the hand waiting to write, or done)."""
+    moving = np.flatnonzero(speed_mps >= rest_speed_mps)
+    rest = np.zeros(speed_mps.size, dtype=bool)
+    if moving.size == 0:
+        return ~rest
+    rest[:moving[0]] = True
+    rest[moving[-1] + 1:] = True
+    return rest
 
 
 def _sample_step_s(t_s: np.ndarray) -> float:
@@ -145,7 +166,7 @@ class Pen:
         min_stroke_s: float = param(0.08, "shorter strokes are dropped")
         spread_factor: float = param(1.0, "thresholds grow to this many times the robust "
                                      "spread of the writing layer (air writing is not flat)")
-        split_share: float = param(0.5, "offline: down_m grows to this share of the height "
+        split_share: float = param(0.75, "offline: down_m grows to this share of the height "
                                    "that splits the recording into a writing and a resting "
                                    "group (air drawing: the arm rests far from the plane); "
                                    "0 = off")
@@ -154,6 +175,12 @@ class Pen:
                                         "of the fused height); 0 = off")
         stop_window_s: float = param(0.6, "offline: pen-up edges move out to the nearest "
                                      "local minimum of the hand's speed this close; 0 = off")
+        stop_max_share: float = param(0.4, "offline: widening takes at most this share of "
+                                      "the stroke on either side")
+        rest_speed_mps: float = param(0.03, "offline: the hand slower than this from the "
+                                      "start until it first moves (and after it last "
+                                      "moves) is waiting, pen up (a hover can be "
+                                      "estimated too low); 0 = off")
         speed_smooth_s: float = param(0.05, "speed is averaged over this long before its "
                                       "minima are looked for")
 
@@ -165,11 +192,13 @@ class Pen:
             if not 0 <= self.surface_percentile <= 100:
                 return "surface_percentile", "must be between 0 and 100"
             for name in ("min_gap_s", "min_stroke_s", "spread_factor", "detrend_window_s",
-                         "stop_window_s", "speed_smooth_s"):
+                         "stop_window_s", "speed_smooth_s", "rest_speed_mps"):
                 if getattr(self, name) < 0:
                     return name, "must be >= 0"
             if not 0 <= self.split_share < 1:
                 return "split_share", "must be >= 0 and < 1"
+            if not 0 <= self.stop_max_share <= 0.5:
+                return "stop_max_share", "must be between 0 and 0.5"
             return None
 
     def __init__(self, settings: Settings):
@@ -226,9 +255,11 @@ class Pen:
             # held between coarse samples: the steps are far below the thresholds
             surface_m = np.repeat(surface_m, step)[:height_m.size]
             pen = hysteresis(height_m - surface_m, down_m=down_m, up_m=up_m)
-        if cfg.stop_window_s > 0 and t_s.size > 3:
-            pen = widen_to_stops(pen, t_s, _speed(pos_m, dt_s, cfg.speed_smooth_s),
-                                 max_s=cfg.stop_window_s)
+        if t_s.size > 3 and (cfg.stop_window_s > 0 or cfg.rest_speed_mps > 0):
+            speed = _speed(pos_m, dt_s, cfg.speed_smooth_s)
+            pen = pen & ~_resting_ends(speed, cfg.rest_speed_mps)
+            pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
+                                 max_share=cfg.stop_max_share)
         return clean_runs(pen, t_s, min_gap_s=cfg.min_gap_s, min_stroke_s=cfg.min_stroke_s)
 
     def run(self, s: Signals) -> Signals:
