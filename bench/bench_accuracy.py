@@ -18,13 +18,13 @@ def _on(t_to, t_from, values):
     return np.column_stack([np.interp(t_to, t_from, values[:, i]) for i in range(3)])
 
 
-def _simulated_case(shape: str, outages: int, seed: int) -> dict:
+def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01) -> dict:
     from handfuse_app import metrics
     from handfuse_app.inputs import fuse
     from handfuse_app.simulator import simulate_session
 
     rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
-                           duration_s=30.0 if outages else None)
+                           duration_s=30.0 if outages else None, kinect_drift_m=drift_m)
     truth = rec.truth
     mask = truth.pen_down.copy()
     if outages:
@@ -69,11 +69,18 @@ def _utd_case(inertial) -> dict:
                                   ("live", "live", "live")):
         result = fuse(cut, pipeline_name=pipeline, mode=mode)
         traj = result.trajectory
-        fit = result.signals.diagnostics.get("alignment")
-        lag = getattr(fit, "latency_s", 0.0) or 0.0
+        lag = _latency_applied_s(result.signals)
         # the Kinect frame at t shows the wrist at t - latency: compare like with like
         row[label] = _rmse_cm(_on(truth_t - lag, traj.t_s, traj.pos_m), truth, all_rows)
     return row
+
+
+def _latency_applied_s(signals) -> float:
+    """The Kinect latency the pipeline applied (the latency stage's, else the axes')."""
+    if "latency_s" in signals.diagnostics:
+        return float(signals.diagnostics["latency_s"])
+    fit = signals.diagnostics.get("alignment")
+    return float(getattr(fit, "latency_s", 0.0) or 0.0)
 
 
 def _table(title: str, rows: dict, baseline: str) -> None:
@@ -96,19 +103,23 @@ def _bounding_boxes() -> None:
     from handfuse_app.inputs import fuse
     from handfuse_app.simulator import simulate_session
 
-    errors = {"thesis": [], "default": [], "kinect_hold": []}
-    for seed in SEEDS:
-        rec = simulate_session(shape="rectangle", seed=seed)
-        for name in ("thesis", "default"):
-            ev = metrics.evaluate(trajectory=fuse(rec, pipeline_name=name).trajectory,
-                                  truth=rec.truth, kinect=rec.kinect)
-            errors[name].append(ev["methods"]["fused"]["bbox_error_m"])
-        errors["kinect_hold"].append(ev["methods"]["kinect_hold"]["bbox_error_m"])
     print("\nUS-letter rectangle (21.6 x 27.9 cm), bounding-box error per in-plane axis, cm "
           f"(median over seeds {SEEDS[0]}-{SEEDS[-1]}; the thesis reports about 2 cm per axis)")
-    for name, values in errors.items():
-        med = np.median(np.array(values, dtype=float), axis=0) * 100
-        print(f"  {name:12s} {med[0]:5.2f} x {med[1]:5.2f}")
+    for drift_m, label in ((0.01, "Kinect with its slow systematic error (1 cm RMS)"),
+                           (0.0, "the same Kinect without that error (what fusion alone "
+                            "can fix)")):
+        errors = {"thesis": [], "default": [], "kinect_hold": []}
+        for seed in SEEDS:
+            rec = simulate_session(shape="rectangle", seed=seed, kinect_drift_m=drift_m)
+            for name in ("thesis", "default"):
+                ev = metrics.evaluate(trajectory=fuse(rec, pipeline_name=name).trajectory,
+                                      truth=rec.truth, kinect=rec.kinect)
+                errors[name].append(ev["methods"]["fused"]["bbox_error_m"])
+            errors["kinect_hold"].append(ev["methods"]["kinect_hold"]["bbox_error_m"])
+        print(f"  {label}:")
+        for name, values in errors.items():
+            med = np.median(np.array(values, dtype=float), axis=0) * 100
+            print(f"    {name:12s} {med[0]:5.2f} x {med[1]:5.2f}")
 
 
 def main() -> None:
@@ -117,6 +128,9 @@ def main() -> None:
     _bounding_boxes()
     _table("Simulated writing, pen-down samples",
            {f"{shape} seed {s}": _simulated_case(shape, 0, s)
+            for shape in ("rectangle", "words") for s in SEEDS}, "hold")
+    _table("The same without the Kinect's slow systematic error (a floor no IMU removes)",
+           {f"{shape} seed {s}": _simulated_case(shape, 0, s, drift_m=0.0)
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("Simulated writing with 1-s Kinect outages, samples inside outages",
            {f"words seed {s}": _simulated_case("words", 3, s) for s in SEEDS}, "hold")

@@ -12,7 +12,8 @@ def summary_line(result) -> str:
     if isinstance(fit, str):
         parts.append(fit)
     elif fit is not None:
-        parts.append(f"Kinect latency {fit.latency_s * 1000:.0f} ms, alignment fit "
+        latency_s = s.diagnostics.get("latency_s", fit.latency_s)  # the latency stage's, if any
+        parts.append(f"Kinect latency {latency_s * 1000:.0f} ms, alignment fit "
                      f"{fit.score:.2f}")
     if s.kinect is not None:
         share = float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0

@@ -15,6 +15,9 @@ stages:
   - gravity: {}
   # IMU-earth -> Kinect rotation and the Kinect's latency, fitted to the data.
   - axes: {mapping: estimate}
+  # The latency checked by the filter itself over candidate delays (kept where the motion
+  # does not pin it down).
+  - latency: {}
   # Kinect noise estimated robustly from the whole track; variance from tracking state.
   - sync: {sigma: robust, inferred_factor: 9.0}
   # [p, v, accelerometer bias] per axis, IMU-driven, jump-gated, RTS-smoothed.

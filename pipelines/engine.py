@@ -31,8 +31,8 @@ SCHEMA_VERSION = 1
 PRESET_DIR = Path(__file__).resolve().parent
 PRESETS = ("default", "thesis", "live")
 # Stage modules, imported when a pipeline is built (registration is a side effect).
-STAGE_MODULES = ("lowpass", "calibrate", "orientation", "gravity", "axes", "sync", "kalman",
-                 "plane", "pen")
+STAGE_MODULES = ("lowpass", "calibrate", "orientation", "gravity", "axes", "latency", "sync",
+                 "kalman", "plane", "pen")
 
 _REGISTRY: dict[str, type] = {}
 

@@ -1,0 +1,125 @@
+"""The Kinect's latency behind the IMU, chosen by how well the filter predicts the Kinect.
+
+The axes stage finds the latency by matching band-passed accelerations, which fails when
+the motion is slow and smooth (a drawn rectangle: a few tenths of m/s^2 at 0.3 Hz). This
+stage asks the fusion filter itself: for each candidate latency, run the forward filter
+over the first stretch of the session and average the normalised innovations of the
+Kinect frames. The latency under which the IMU-driven prediction meets the frames best is
+the most likely one; a flat curve (no motion that pins it down) changes nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from handfuse_app.samples import INFERRED, TRACKED
+from pipelines.engine import param, stage
+from pipelines.signals import Signals
+
+# Innovations above this (a jumping joint) are clipped so one outlier cannot pick the lag.
+_NIS_CLIP = 50.0
+# The filter's first second (convergence from the prior) is left out of the score.
+_SETTLE_S = 1.0
+
+
+def _measurements(t_imu_s, kinect, lag_s, var_m2, inferred_factor):
+    """Kinect frames on the IMU clock for one candidate latency: position and variance per
+    IMU sample (infinite where no frame lands)."""
+    n = t_imu_s.size
+    use = (kinect.state == TRACKED) | (kinect.state == INFERRED)
+    target = np.searchsorted(t_imu_s, kinect.t_s - lag_s, side="left")
+    use &= (target < n) & (kinect.t_s - lag_s >= t_imu_s[0])
+    pos = np.zeros((n, 3))
+    var = np.full((n, 3), np.inf)
+    frames = np.flatnonzero(use)
+    pos[target[frames]] = kinect.pos_m[frames]
+    factor = np.where(kinect.state[frames] == INFERRED, inferred_factor, 1.0)
+    var[target[frames]] = var_m2 * factor[:, None]
+    return pos, var
+
+
+def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_factor=9.0):
+    """Mean clipped normalised innovation of the Kinect frames per candidate latency."""
+    from pipelines.kernels import kalman_pvb_filter
+    from pipelines.stages.kalman import Kalman, motion_noise
+
+    cfg = Kalman.Settings()  # the recommended filter's noise model is the yardstick
+    imu_ok, sigma_acc = motion_noise(acc_mps2, cfg)
+    t = np.ascontiguousarray(t_imu_s)
+    acc = np.ascontiguousarray(acc_mps2)
+    settled = t >= t[0] + _SETTLE_S
+    p0 = np.tile(np.array([1.0, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
+    scores = np.full(len(lags_s), np.nan)
+    for i, lag in enumerate(lags_s):
+        pos, var = _measurements(t, kinect, lag, sigma_m ** 2, inferred_factor)
+        measured = np.flatnonzero(np.isfinite(var[:, 0]))
+        if measured.size < 10:
+            continue
+        x0 = np.zeros((3, 3))
+        x0[:, 0] = pos[measured[0]]
+        _, _, nis, _, _ = kalman_pvb_filter(
+            x0, p0, t, acc, imu_ok, pos, var, sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
+            cfg.bias_sigma_mps2_per_sqrt_s, cfg.gate_sigma, cfg.coast_decay_s)
+        nis = nis[settled]
+        nis = nis[np.isfinite(nis)]
+        if nis.size:
+            scores[i] = float(np.mean(np.minimum(nis, _NIS_CLIP)))
+    return scores
+
+
+@stage("latency")
+class Latency:
+    """Kinect latency refined by the filter's innovations over candidate delays."""
+
+    @dataclass(frozen=True)
+    class Settings:
+        lag_min_s: float = param(-0.02, "smallest Kinect latency considered")
+        lag_max_s: float = param(0.16, "largest Kinect latency considered")
+        lag_step_s: float = param(0.01, "spacing of the candidates (refined between them)")
+        scan_s: float = param(120.0, "the first this many seconds of the session are used")
+        min_contrast: float = param(0.3, "the best candidate must beat the worst by this "
+                                    "share of its score, else the axes stage's latency stays")
+
+        def validate(self):
+            if not self.lag_max_s > self.lag_min_s:
+                return "lag_max_s", "must be > lag_min_s"
+            for name in ("lag_step_s", "scan_s", "min_contrast"):
+                if not getattr(self, name) > 0:
+                    return name, "must be > 0"
+            return None
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+
+    def run(self, s: Signals) -> Signals:
+        # live mode keeps the axes stage's causal estimate: this scan looks ahead
+        if s.causal or s.imu is None or s.kinect is None or s.acc_kinect_mps2 is None:
+            return s
+        from pipelines.stages.sync import robust_noise_sigma_m
+
+        cfg = self.settings
+        t = s.imu.t_s
+        window = t <= t[0] + cfg.scan_s
+        if not np.any(s.acc_kinect_mps2[window] != 0.0):  # no alignment: nothing to compare
+            return s
+        lags = np.arange(cfg.lag_min_s, cfg.lag_max_s + 0.5 * cfg.lag_step_s, cfg.lag_step_s)
+        kinect = s.kinect.slice(s.kinect.t_s <= t[window][-1] + cfg.lag_max_s)
+        sigma_m = np.maximum(robust_noise_sigma_m(kinect), 0.002)
+        scores = innovation_scores(t[window], s.acc_kinect_mps2[window], kinect, lags,
+                                   sigma_m=sigma_m)
+        diagnostics = {"latency_scan": (lags, scores)}
+        if np.isfinite(scores).sum() >= 3:
+            best = int(np.nanargmin(scores))
+            contrast = (np.nanmax(scores) - scores[best]) / scores[best]
+            if contrast >= cfg.min_contrast and 0 < best < lags.size - 1:
+                lag = float(lags[best])
+                y0, y1, y2 = scores[best - 1:best + 2]
+                curvature = y0 - 2.0 * y1 + y2
+                if np.isfinite(curvature) and curvature > 0:  # parabola through the minimum
+                    lag += 0.5 * cfg.lag_step_s * (y0 - y2) / curvature
+                diagnostics["latency_s"] = lag
+                return replace(s, latency_s=np.full(t.size, lag),
+                               diagnostics=s.with_diagnostics(**diagnostics))
+        return replace(s, diagnostics=s.with_diagnostics(**diagnostics))

@@ -1,0 +1,70 @@
+"""Latency stage: the Kinect delay chosen by the filter's innovations."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from handfuse_app.errors import ConfigError
+from handfuse_app.inputs import fuse
+from pipelines.engine import parse_pipeline
+from pipelines.stages.latency import Latency
+
+
+def _words(latency_s, seed=2):
+    from handfuse_app.simulator import simulate_session
+
+    return simulate_session(shape="words", seed=seed, kinect_latency_s=latency_s)
+
+
+def _before_latency_stage(recording, mode="offline"):
+    """Signals as the latency stage receives them in the default pipeline."""
+    from pipelines.engine import load_pipeline
+    from pipelines.signals import Signals
+
+    signals = Signals(imu=recording.imu, kinect=recording.kinect, mode=mode)
+    for step in load_pipeline("default").stages:
+        if step.stage_name == "latency":
+            return signals
+        signals = step.run(signals)
+    raise AssertionError("the default pipeline has no latency stage")
+
+
+@pytest.mark.parametrize("latency_s", [0.03, 0.09])
+def test_latency_found_even_where_the_axes_stage_gave_up(latency_s):
+    signals = _before_latency_stage(_words(latency_s))
+    signals = replace(signals, latency_s=np.zeros(len(signals.imu)))  # as if none was found
+    out = Latency(Latency.Settings()).run(signals)
+    found = out.diagnostics["latency_s"]
+    assert abs(found - latency_s) < 0.015
+    assert np.all(out.latency_s == found)
+    lags, scores = out.diagnostics["latency_scan"]
+    assert scores[np.argmin(np.abs(lags - latency_s))] < 0.8 * np.nanmax(scores)
+
+
+def test_a_still_wrist_leaves_the_latency_alone():
+    rec = _words(0.05)
+    k = rec.kinect
+    still = replace(k, pos_m=np.tile(np.nanmedian(k.pos_m, axis=0), (len(k), 1)))
+    signals = _before_latency_stage(replace(rec, kinect=still))
+    marked = replace(signals, latency_s=np.full(len(signals.imu), 0.123))
+    out = Latency(Latency.Settings()).run(marked)
+    assert "latency_s" not in out.diagnostics and np.all(out.latency_s == 0.123)
+
+
+def test_live_mode_passes_through():
+    signals = _before_latency_stage(_words(0.05), mode="live")
+    assert Latency(Latency.Settings()).run(signals) is signals
+
+
+def test_default_pipeline_reports_the_latency_it_applied():
+    result = fuse(_words(0.07), pipeline_name="default")
+    assert abs(result.signals.diagnostics["latency_s"] - 0.07) < 0.015
+
+
+@pytest.mark.parametrize("settings, key", [({"lag_min_s": 0.2, "lag_max_s": 0.1}, "lag_max_s"),
+                                           ({"lag_step_s": 0}, "lag_step_s"),
+                                           ({"min_contrast": -1}, "min_contrast")])
+def test_settings_are_validated(settings, key):
+    with pytest.raises(ConfigError, match=key):
+        parse_pipeline({"schema": 1, "stages": [{"latency": settings}]}, "p.yaml")
