@@ -23,22 +23,30 @@ def sample_intervals_s(t_s: np.ndarray) -> np.ndarray:
     return dt
 
 
+def _trailing_sum(x: np.ndarray, window: int) -> np.ndarray:
+    """Sum of x over the last `window` samples (fewer at the start): causal, O(n)."""
+    c = np.cumsum(x)
+    out = c.copy()
+    out[window:] -= c[:-window]
+    return out
+
+
 def at_rest(acc_g: np.ndarray, gyro_dps: np.ndarray, *, window: int, gyro_max_dps: float,
-            acc_range_g: float) -> np.ndarray:
+            acc_std_g: float) -> np.ndarray:
     """Samples that end a window of rest: the angular rate stayed below gyro_max_dps and
-    |a| within acc_range_g over the last `window` samples (only past samples: causal).
+    |a| steady (standard deviation below acc_std_g) over the last `window` samples (only
+    past samples: causal).
 
     The spread of |a|, not its distance from 1 g, so an uncalibrated accelerometer that
     reads 1.05 g at rest still counts as resting.
     """
-    from scipy.ndimage import maximum_filter1d, minimum_filter1d
-
-    trailing = {"size": window, "origin": (window - 1) // 2, "mode": "nearest"}
-    slow = np.linalg.norm(gyro_dps, axis=1) < gyro_max_dps
+    fast = np.linalg.norm(gyro_dps, axis=1) >= gyro_max_dps
     norm = np.linalg.norm(acc_g, axis=1)
-    spread = maximum_filter1d(norm, **trailing) - minimum_filter1d(norm, **trailing)
-    return minimum_filter1d(slow.view(np.uint8), **trailing).astype(bool) & \
-        (spread < acc_range_g)
+    norm -= norm[0]  # small numbers keep the running sums exact enough
+    count = np.minimum(np.arange(1, norm.size + 1), window)
+    mean = _trailing_sum(norm, window) / count
+    var = _trailing_sum(norm * norm, window) / count - mean * mean
+    return (_trailing_sum(fast.astype(np.float64), window) == 0) & (var < acc_std_g ** 2)
 
 
 @stage("madgwick")
@@ -59,7 +67,7 @@ class Madgwick:
                                            "as beta_rad_per_s)")
         rest_window_s: float = param(0.25, "rest: this long with ...")
         rest_gyro_dps: float = param(3.0, "... angular rate below this and ...")
-        rest_acc_range_g: float = param(0.02, "... |a| varying less than this")
+        rest_acc_std_g: float = param(0.01, "... |a| steady within this standard deviation")
 
         def validate(self):
             for name in ("beta_rad_per_s", "rest_beta_rad_per_s"):
@@ -67,7 +75,7 @@ class Madgwick:
                     return name, "must be >= 0"
             if self.init_samples < 1:
                 return "init_samples", "must be >= 1"
-            for name in ("rest_window_s", "rest_gyro_dps", "rest_acc_range_g"):
+            for name in ("rest_window_s", "rest_gyro_dps", "rest_acc_std_g"):
                 if not getattr(self, name) > 0:
                     return name, "must be > 0"
             return None
@@ -94,7 +102,7 @@ class Madgwick:
         if cfg.rest_beta_rad_per_s > 0 and len(imu) > 1:
             window = max(2, int(round(cfg.rest_window_s * imu.rate_hz)))
             beta[at_rest(imu.acc_g, imu.gyro_dps, window=window, gyro_max_dps=cfg.rest_gyro_dps,
-                         acc_range_g=cfg.rest_acc_range_g)] = cfg.rest_beta_rad_per_s
+                         acc_std_g=cfg.rest_acc_std_g)] = cfg.rest_beta_rad_per_s
         quat = madgwick_imu_varying(q0, np.radians(imu.gyro_dps),
                                     np.ascontiguousarray(imu.acc_g),
                                     sample_intervals_s(imu.t_s), beta)
