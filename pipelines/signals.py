@@ -32,10 +32,11 @@ class Signals:
     acc_earth_mps2: Optional[np.ndarray] = None
     #: linear acceleration in the Kinect frame, m/s^2 (n, 3)
     acc_kinect_mps2: Optional[np.ndarray] = None
-    #: Kinect positions held onto the IMU clock (n, 3) and their variances (n, 3), m^2
-    #: (infinite where a sample carries no new measurement)
     #: the Kinect's delay behind the IMU in force at each IMU sample (n,), seconds
     latency_s: Optional[np.ndarray] = None
+    #: Kinect positions held onto the IMU clock (n, 3) and their variances (n, 3), m^2
+    #: (infinite where a sample carries no new measurement). The Kalman stage consumes
+    #: them: its output no longer carries them (an hour's session holds 35 MB of them).
     kinect_on_imu_m: Optional[np.ndarray] = None
     kinect_var_m2: Optional[np.ndarray] = None
     trajectory: Optional[Trajectory] = None

@@ -132,6 +132,7 @@ class Kalman:
             out[:, axis] = xs[:, 0]
             sig[:, axis] = np.sqrt(vs[:, 0])
         return replace(s, trajectory=Trajectory(t.copy(), out, s.quat, sig),
+                       kinect_on_imu_m=None, kinect_var_m2=None,
                        diagnostics=s.with_diagnostics(acc_sigma_mps2=sigma_acc))
 
     def _bias(self, s, acc, pos, var) -> Signals:
@@ -172,7 +173,7 @@ class Kalman:
     def _result(s, t, acc, position, sigma, bias, nis, inflation) -> Signals:
         # the stage's arrays are never mutated later, so the trajectory shares the IMU clock
         trajectory = Trajectory(t, position, s.quat, sigma)
-        return replace(s, trajectory=trajectory,
+        return replace(s, trajectory=trajectory, kinect_on_imu_m=None, kinect_var_m2=None,
                        diagnostics=s.with_diagnostics(
                            innovation_nis=nis, kinect_inflation=inflation, acc_bias_mps2=bias,
                            acc_noise_mps2=_robust_sigma(acc)))
