@@ -4,7 +4,8 @@ schema: 1
 name: live
 description: Strictly causal fusion for live display.
 stages:
-  - lowpass: {acc_cutoff_hz: 15.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
+  # 10 Hz on the accelerometer: less noise into the outage dead reckoning, little delay.
+  - lowpass: {acc_cutoff_hz: 10.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
   # The gyro bias from a still start, applied once the start is over (or the profile).
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
   - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
@@ -15,6 +16,8 @@ stages:
            live_refit_s: 10.0, live_edge_s: 0.1, min_score: 0.6, min_energy_ratio: 0.7,
            max_energy_ratio: 1.4, live_latency_after_s: 1.0, live_latency_agree_s: 0.01}
   - sync: {sigma: robust, inferred_factor: 9.0}
-  - kalman: {model: bias, smoother: false}
+  # Until the IMU is aligned the filter follows the Kinect closely (high coasting noise): a
+  # sluggish Kinect-only track lags more than holding the last frame does.
+  - kalman: {model: bias, smoother: false, coast_sigma_mps2: 20.0, coast_decay_s: 0.25}
   - plane: {normal: fit}
   - pen: {}

@@ -48,6 +48,8 @@ class Axes:
             "spline", "how the Kinect track is differentiated for the fit: interpolating "
             "spline, or linear interpolation with the band-pass smoothing (robust to frame "
             "noise; better for slow motion and short live fits)")
+        live_min_refit_s: float = param(0.5, "live mode: early re-estimates at least this "
+                                        "far apart")
         live_edge_s: float = param(0.3, "live mode: the newest track this long is left out "
                                    "of a fit (spline end effects); less keeps short trials "
                                    "usable early")
@@ -59,7 +61,7 @@ class Axes:
                 return "min_score", "must be between 0 and 1"
             if not 0 < self.fit_low_hz < self.fit_high_hz < 25:
                 return "fit_high_hz", "need 0 < fit_low_hz < fit_high_hz < 25"
-            if self.live_first_fit_s <= 0 or self.live_refit_s <= 0:
+            if min(self.live_first_fit_s, self.live_refit_s, self.live_min_refit_s) <= 0:
                 return "live_refit_s", "must be > 0"
             if self.live_edge_s < 0:
                 return "live_edge_s", "must be >= 0"
@@ -70,10 +72,11 @@ class Axes:
 
     def next_fit_s(self, t0_s: float, boundary_s: float) -> float:
         """Live mode: the block boundary after boundary_s. Refits come quickly while little
-        has been seen (after a quarter of the time so far, at least 0.5 s apart), then every
-        live_refit_s."""
+        has been seen (after a quarter of the time so far, at least live_min_refit_s apart),
+        then every live_refit_s."""
         cfg = self.settings
-        return boundary_s + min(cfg.live_refit_s, max(0.5, 0.25 * (boundary_s - t0_s)))
+        return boundary_s + min(cfg.live_refit_s,
+                                max(cfg.live_min_refit_s, 0.25 * (boundary_s - t0_s)))
 
     def fit_options(self, live: bool) -> dict:
         """Keyword arguments of alignment.estimate for this mode."""
