@@ -26,27 +26,44 @@ def _signals(t_s, pos_m, *, mode="offline"):
 
 
 def _lifted_writing(seed=0):
-    """Strokes on z = 0 that slow to a stop at both ends, joined by lifts with a smooth
-    12-mm bump, under slow height drift and noise; returns t, pos, true pen-down."""
+    """A hover, the approach, then strokes on z = 0 that slow to a stop at both ends, joined
+    by lifts with a smooth 20-mm bump, all under slow height drift and smooth noise;
+    returns t, pos, true pen-down."""
     rng = np.random.default_rng(seed)
     parts_t, parts_pos, parts_pen = [], [], []
     x, t0 = 0.0, 0.0
+
+    def add(dur, down, pos_of_s):
+        nonlocal t0
+        tau = np.arange(0.0, dur, 1.0 / RATE_HZ)
+        parts_t.append(t0 + tau)
+        parts_pos.append(pos_of_s(tau / dur))
+        parts_pen.append(np.full(tau.size, down))
+        t0 += dur
+
+    def min_jerk(s):
+        return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+
+    def flat(s):
+        return np.zeros_like(s)
+
+    add(1.0, False, lambda s: np.column_stack([flat(s), flat(s), flat(s) + 0.02]))
+    add(0.6, False, lambda s: np.column_stack([flat(s), flat(s), 0.02 * (1 - min_jerk(s))]))
     for k in range(8):
-        for down, dur in ((True, 1.5), (False, 0.7))[:1 if k == 7 else 2]:
-            tau = np.arange(0.0, dur, 1.0 / RATE_HZ)
-            s = tau / dur
-            # minimum-jerk advance: the hand stops where the pen touches and leaves
-            adv = 0.04 * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
-            y = 0.01 * np.sin(2 * np.pi * 3 * s) if down else np.zeros_like(s)
-            z = np.zeros_like(s) if down else 0.012 * 64 * s ** 3 * (1 - s) ** 3
-            parts_t.append(t0 + tau)
-            parts_pos.append(np.column_stack([x + adv, y, z]))
-            parts_pen.append(np.full(s.size, down))
-            x += 0.04
-            t0 += dur
+        # the stroke's loops fade in and out: the hand stops where the pen touches and leaves
+        add(1.5, True, lambda s, x=x: np.column_stack(
+            [x + 0.06 * min_jerk(s), 0.01 * np.sin(6 * np.pi * s) * np.sin(np.pi * s) ** 2,
+             flat(s)]))
+        x += 0.06
+        if k < 7:
+            add(0.7, False, lambda s, x=x: np.column_stack(
+                [x + 0.02 * min_jerk(s), flat(s), 0.02 * 64 * s ** 3 * (1 - s) ** 3]))
+            x += 0.02
     t = np.concatenate(parts_t)
     pos = np.concatenate(parts_pos)
-    pos[:, 2] += 0.004 * np.sin(2 * np.pi * t / 9.0) + 0.001 * rng.standard_normal(t.size)
+    # fused noise is smooth (the smoother leaves no sample-to-sample jitter)
+    noise = np.convolve(rng.standard_normal(t.size), np.ones(40) / 40.0, mode="same")
+    pos[:, 2] += 0.004 * np.sin(2 * np.pi * t / 9.0) + 0.003 * noise
     return t, pos, np.concatenate(parts_pen)
 
 
@@ -82,6 +99,18 @@ def test_pen_up_edges_move_to_the_slowest_moment_nearby():
     assert np.flatnonzero(~out)[[0, -1]].tolist() == [60, 139]
 
 
+def test_widening_stops_at_the_first_real_stop_not_at_a_wiggle_or_a_slower_corner():
+    t = np.arange(300) / 100.0
+    # pen up from 2.0 s; going back: a shallow wiggle at 1.8 s, the stop at 1.5 s (0.1 m/s),
+    # and a corner of the shape at 1.0 s that is slower still
+    speed = np.interp(t, [0.0, 1.0, 1.25, 1.5, 1.7, 1.8, 1.9, 2.0, 3.0],
+                      [1.0, 0.05, 1.0, 0.1, 1.0, 0.9, 1.0, 0.8, 0.8])
+    pen = np.ones(300, bool)
+    pen[200:] = False
+    out = pen_stage.widen_to_stops(pen, t, speed, max_s=1.2, dip_share=0.5)
+    assert np.flatnonzero(~out)[0] == 150
+
+
 def test_widening_leaves_part_of_a_short_stroke():
     t = np.arange(300) / 100.0
     speed = np.abs(t - 1.5) + 0.1  # slowest in the middle of the short stroke
@@ -96,14 +125,14 @@ def test_widening_leaves_part_of_a_short_stroke():
 
 def test_still_hand_before_writing_is_pen_up_even_on_the_plane():
     t, pos, truth = _lifted_writing()
-    wait = int(RATE_HZ)  # 1 s still, estimated right on the plane, before the first stroke
-    t = np.concatenate([np.arange(wait) / RATE_HZ, t + wait / RATE_HZ])
-    pos = np.concatenate([np.repeat(pos[:1], wait, axis=0), pos])
+    hover = int(1.6 * RATE_HZ)  # hover and approach, here estimated right on the plane
+    pos[:hover, 2] = 0.001
     pen = pen_stage.Pen(pen_stage.Pen.Settings()).run(_signals(t, pos)).trajectory.pen
-    assert not pen[:wait].any()
-    assert pen[wait + 40:wait + 250].all()
+    assert not pen[:hover].any()
+    first = pen_stage._runs(truth)[0]
+    assert pen[first[0] + 40:first[1] - 40].all()
     off = pen_stage.Pen(pen_stage.Pen.Settings(rest_speed_mps=0.0))
-    assert off.run(_signals(t, pos)).trajectory.pen[:wait].all()
+    assert off.run(_signals(t, pos)).trajectory.pen[:hover].all()
 
 
 def test_two_cluster_split_falls_between_writing_and_resting_heights():

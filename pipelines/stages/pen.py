@@ -38,10 +38,8 @@ def _run_bounds(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _fill(n: int, starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
     """Union of the [start, stop) intervals as a mask (they may overlap)."""
-    count = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(count, starts, 1)
-    np.add.at(count, stops, -1)
-    return np.cumsum(count[:-1]) > 0
+    count = np.bincount(starts, minlength=n + 1) - np.bincount(stops, minlength=n + 1)
+    return np.cumsum(count[:n]) > 0
 
 
 def clean_runs(pen: np.ndarray, t_s: np.ndarray, *, min_gap_s: float,
@@ -51,10 +49,10 @@ def clean_runs(pen: np.ndarray, t_s: np.ndarray, *, min_gap_s: float,
     starts, stops = _run_bounds(~pen)
     inner = (starts > 0) & (stops < n)
     short = inner & (t_s[np.maximum(stops - 1, 0)] - t_s[np.minimum(starts, n - 1)] < min_gap_s)
-    out = pen | _fill(n, starts[short], stops[short])
+    out = pen | _fill(n, starts[short], stops[short]) if short.any() else pen.copy()
     starts, stops = _run_bounds(out)
     short = t_s[np.maximum(stops - 1, 0)] - t_s[np.minimum(starts, n - 1)] < min_stroke_s
-    return out & ~_fill(n, starts[short], stops[short])
+    return out & ~_fill(n, starts[short], stops[short]) if short.any() else out
 
 
 def two_cluster_split(values: np.ndarray, *, bins: int = 256) -> float:
@@ -90,30 +88,45 @@ def masked_running_mean(values: np.ndarray, mask: np.ndarray, width: int) -> np.
     return out
 
 
+def _first_stop(outward: np.ndarray, dip_share: float) -> np.ndarray:
+    """Per row (speeds from an edge outward): the first local minimum past the edge that is
+    at most dip_share of the fastest speed before it, or the slowest sample when there is
+    none (inf marks samples out of reach)."""
+    mid = outward[:, 1:-1]
+    fastest = np.maximum.accumulate(outward, axis=1)[:, 1:-1]
+    minimum = (mid <= outward[:, :-2]) & (mid < outward[:, 2:]) & (mid <= dip_share * fastest)
+    first = np.argmax(minimum, axis=1) + 1
+    return np.where(minimum.any(axis=1), first, np.argmin(outward, axis=1))
+
+
 def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
-                   max_s: float, max_share: float = 1.0) -> np.ndarray:
-    """Move each pen-up edge outward to the slowest moment at most max_s away (the hand
-    slows down to put the pen on the paper and to lift it off), taking at most max_share of
-    the pen-down run on that side (so that no stroke is swallowed whole)."""
+                   max_s: float, max_share: float = 1.0, dip_share: float = 0.5) -> np.ndarray:
+    """Move each pen-up edge outward to where the hand next slows down to a stop, at most
+    max_s away (the hand slows to put the pen on the paper and to lift it off; the first
+    such dip, not the slowest moment, since a corner of the shape can be slower still; a
+    stop is a speed minimum at most dip_share of the fastest speed between it and the
+    edge), taking at most max_share of the pen-down run on that side (no stroke is
+    swallowed whole)."""
     n = pen.size
     starts, ends = _run_bounds(~pen)  # pen-up runs [start, end)
     if n < 3 or starts.size == 0 or max_s <= 0:
         return pen
-    width = max(1, int(round(max_s / _sample_step_s(t_s))))
+    dt_s = _sample_step_s(t_s)
+    width = max(2, int(round(max_s / dt_s)))
+    # every ~10 ms is fine enough for a stop, and halves the work at 200 Hz
+    step = max(1, int(round(0.01 / dt_s)))
+    reach = np.arange(0, width + 1, step)
     padded = np.concatenate([np.full(width, np.inf), speed_mps, np.full(width, np.inf)])
-    windows = np.lib.stride_tricks.sliding_window_view(padded, width + 1)
     # pen-down runs before each start and after each end
     down_before = starts - np.concatenate([[0], ends[:-1]])
     down_after = np.concatenate([starts[1:], [n]]) - ends
-    reach = np.arange(width + 1)
-    # windows[i] holds speed[i - width .. i]; argmin ties go to the sample nearest the edge
-    back = windows[starts][:, ::-1]
-    back = np.where(reach <= np.floor(max_share * down_before)[:, None], back, np.inf)
-    new_starts = starts - np.argmin(back, axis=1)
-    ahead = windows[ends - 1 + width]
-    # the last pen-up sample may move max_share of the run after it
-    ahead = np.where(reach <= np.floor(max_share * down_after)[:, None], ahead, np.inf)
-    new_ends = ends + np.argmin(ahead, axis=1)
+    # speeds going back from each start and ahead from each run's last sample
+    back = padded[(starts + width)[:, None] - reach]
+    back[reach > np.floor(max_share * down_before)[:, None]] = np.inf
+    new_starts = starts - reach[_first_stop(back, dip_share)]
+    ahead = padded[(ends - 1 + width)[:, None] + reach]
+    ahead[reach > np.floor(max_share * down_after)[:, None]] = np.inf
+    new_ends = ends + reach[_first_stop(ahead, dip_share)]
     return pen & ~_fill(n, new_starts, new_ends)
 
 
@@ -122,14 +135,12 @@ def _speed(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
     after each sample (one pass; noise shorter than that averages out); inf where unknown."""
     n = pos_m.shape[0]
     lag = min(max(1, int(round(smooth_s / (2.0 * dt_s)))), max(1, (n - 1) // 2))
-    sq = np.zeros(n - 2 * lag)
-    for axis in range(pos_m.shape[1]):
-        d = pos_m[2 * lag:, axis] - pos_m[:-2 * lag, axis]
-        sq += d * d
+    d = pos_m[2 * lag:] - pos_m[:-2 * lag]
     speed = np.empty(n)
-    speed[lag:n - lag] = np.sqrt(sq) / (2.0 * lag * dt_s)
+    speed[lag:n - lag] = np.sqrt(np.einsum("ij,ij->i", d, d)) / (2.0 * lag * dt_s)
     speed[:lag], speed[n - lag:] = speed[lag], speed[n - lag - 1]
-    return np.where(np.isfinite(speed), speed, np.inf)
+    speed[~np.isfinite(speed)] = np.inf
+    return speed
 
 
 def _resting_ends(speed_mps: np.ndarray, rest_speed_mps: float) -> np.ndarray:
@@ -173,10 +184,13 @@ class Pen:
         detrend_window_s: float = param(3.0, "offline: the mean pen-down height over this "
                                         "window is taken as the surface (removes slow drift "
                                         "of the fused height); 0 = off")
-        stop_window_s: float = param(0.6, "offline: pen-up edges move out to the nearest "
+        stop_window_s: float = param(1.0, "offline: pen-up edges move out to the nearest "
                                      "local minimum of the hand's speed this close; 0 = off")
         stop_max_share: float = param(0.4, "offline: widening takes at most this share of "
                                       "the stroke on either side")
+        stop_dip_share: float = param(0.5, "offline: a stop is a speed minimum at most this "
+                                      "share of the fastest speed between it and the edge "
+                                      "(smaller wiggles are passed over)")
         rest_speed_mps: float = param(0.03, "offline: the hand slower than this from the "
                                       "start until it first moves (and after it last "
                                       "moves) is waiting, pen up (a hover can be "
@@ -197,6 +211,8 @@ class Pen:
                     return name, "must be >= 0"
             if not 0 <= self.split_share < 1:
                 return "split_share", "must be >= 0 and < 1"
+            if not 0 < self.stop_dip_share <= 1:
+                return "stop_dip_share", "must be > 0 and <= 1"
             if not 0 <= self.stop_max_share <= 0.5:
                 return "stop_max_share", "must be between 0 and 0.5"
             return None
@@ -259,7 +275,7 @@ class Pen:
             speed = _speed(pos_m, dt_s, cfg.speed_smooth_s)
             pen = pen & ~_resting_ends(speed, cfg.rest_speed_mps)
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
-                                 max_share=cfg.stop_max_share)
+                                 max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share)
         return clean_runs(pen, t_s, min_gap_s=cfg.min_gap_s, min_stroke_s=cfg.min_stroke_s)
 
     def run(self, s: Signals) -> Signals:
