@@ -131,7 +131,7 @@ def test_still_hand_before_writing_is_pen_up_even_on_the_plane():
     assert not pen[:hover].any()
     first = pen_stage._runs(truth)[0]
     assert pen[first[0] + 40:first[1] - 40].all()
-    off = pen_stage.Pen(pen_stage.Pen.Settings(rest_speed_mps=0.0))
+    off = pen_stage.Pen(pen_stage.Pen.Settings(rest_speed_mps=0.0, rest_share=0.0))
     assert off.run(_signals(t, pos)).trajectory.pen[:hover].all()
 
 

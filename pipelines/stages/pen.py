@@ -195,6 +195,9 @@ class Pen:
                                       "start until it first moves (and after it last "
                                       "moves) is waiting, pen up (a hover can be "
                                       "estimated too low); 0 = off")
+        rest_share: float = param(0.1, "offline: ... or slower than this share of its fast "
+                                  "(95th percentile) speed: an arm at rest after air "
+                                  "drawing still sways at 0.1-0.3 m/s; 0 = off")
         speed_smooth_s: float = param(0.05, "speed is averaged over this long before its "
                                       "minima are looked for")
 
@@ -206,7 +209,7 @@ class Pen:
             if not 0 <= self.surface_percentile <= 100:
                 return "surface_percentile", "must be between 0 and 100"
             for name in ("min_gap_s", "min_stroke_s", "spread_factor", "detrend_window_s",
-                         "stop_window_s", "speed_smooth_s", "rest_speed_mps"):
+                         "stop_window_s", "speed_smooth_s", "rest_speed_mps", "rest_share"):
                 if getattr(self, name) < 0:
                     return name, "must be >= 0"
             if not 0 <= self.split_share < 1:
@@ -271,9 +274,17 @@ class Pen:
             # held between coarse samples: the steps are far below the thresholds
             surface_m = np.repeat(surface_m, step)[:height_m.size]
             pen = hysteresis(height_m - surface_m, down_m=down_m, up_m=up_m)
-        if t_s.size > 3 and (cfg.stop_window_s > 0 or cfg.rest_speed_mps > 0):
+        if t_s.size > 3 and (cfg.stop_window_s > 0 or cfg.rest_speed_mps > 0
+                             or cfg.rest_share > 0):
             speed = _speed(pos_m, dt_s, cfg.speed_smooth_s)
-            pen = pen & ~_resting_ends(speed, cfg.rest_speed_mps)
+            rest_mps = cfg.rest_speed_mps
+            if cfg.rest_share > 0:
+                fast = speed[::max(1, speed.size // 50_000)]
+                fast = fast[np.isfinite(fast)]
+                if fast.size:
+                    rest_mps = max(rest_mps, cfg.rest_share * float(np.percentile(fast, 95)))
+            if rest_mps > 0:
+                pen = pen & ~_resting_ends(speed, rest_mps)
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
                                  max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share)
         return clean_runs(pen, t_s, min_gap_s=cfg.min_gap_s, min_stroke_s=cfg.min_stroke_s)
