@@ -111,6 +111,19 @@ def test_widening_stops_at_the_first_real_stop_not_at_a_wiggle_or_a_slower_corne
     assert np.flatnonzero(~out)[0] == 150
 
 
+def test_a_slow_phase_is_one_stop_at_its_slowest():
+    t = np.arange(300) / 100.0
+    # going back from the pen-up at 2.0 s: a dip at 1.7 s, a shallow bump, slower at 1.4 s
+    speed = np.interp(t, [0.0, 1.0, 1.4, 1.6, 1.7, 2.0, 3.0],
+                      [2.0, 2.0, 0.27, 0.38, 0.31, 1.0, 1.0])
+    pen = np.ones(300, bool)
+    pen[200:] = False
+    out = pen_stage.widen_to_stops(pen, t, speed, max_s=1.0, max_share=0.5, phase_factor=1.5)
+    assert np.flatnonzero(~out)[0] == 140
+    out = pen_stage.widen_to_stops(pen, t, speed, max_s=1.0, max_share=0.5, phase_factor=1.0)
+    assert np.flatnonzero(~out)[0] == 170
+
+
 def test_widening_leaves_part_of_a_short_stroke():
     t = np.arange(300) / 100.0
     speed = np.abs(t - 1.5) + 0.1  # slowest in the middle of the short stroke
@@ -191,3 +204,13 @@ def test_air_drawn_shape_is_one_stroke_without_the_arm_raise(trial):
     low = traj.pos_m[:, 1] < np.percentile(traj.pos_m[:, 1], 10)
     assert not np.any(pen & low)
     assert pen.mean() > 0.3
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 40])
+def test_short_and_partly_unknown_tracks_get_a_pen_state_per_row(n):
+    t = np.arange(n) / RATE_HZ
+    pos = np.column_stack([np.linspace(0, 0.01, n), np.zeros(n), np.full(n, 0.001)])
+    pos[n // 2:n // 2 + 2] = np.nan
+    for mode in ("offline", "live"):
+        pen = pen_stage.Pen(pen_stage.Pen.Settings()).run(_signals(t, pos, mode=mode))
+        assert pen.trajectory.pen.dtype == bool and pen.trajectory.pen.shape == (n,)

@@ -88,24 +88,35 @@ def masked_running_mean(values: np.ndarray, mask: np.ndarray, width: int) -> np.
     return out
 
 
-def _first_stop(outward: np.ndarray, dip_share: float) -> np.ndarray:
+def _first_stop(outward: np.ndarray, dip_share: float, phase_factor: float) -> np.ndarray:
     """Per row (speeds from an edge outward): the first local minimum past the edge that is
     at most dip_share of the fastest speed before it, or the slowest sample when there is
-    none (inf marks samples out of reach)."""
+    none (inf marks samples out of reach). A slow phase that goes on past that minimum
+    (speed below phase_factor times it) counts as one stop at its slowest sample."""
     mid = outward[:, 1:-1]
     fastest = np.maximum.accumulate(outward, axis=1)[:, 1:-1]
     minimum = (mid <= outward[:, :-2]) & (mid < outward[:, 2:]) & (mid <= dip_share * fastest)
+    found = minimum.any(axis=1)
     first = np.argmax(minimum, axis=1) + 1
-    return np.where(minimum.any(axis=1), first, np.argmin(outward, axis=1))
+    rows = np.arange(outward.shape[0])
+    cols = np.arange(outward.shape[1])
+    # the slow phase ends where the speed first climbs past phase_factor times the stop's
+    ends = (cols > first[:, None]) & (outward >= outward[rows, first][:, None] * phase_factor)
+    phase_end = np.where(ends.any(axis=1), np.argmax(ends, axis=1), outward.shape[1])
+    in_phase = (cols >= first[:, None]) & (cols < phase_end[:, None])
+    slowest = np.argmin(np.where(in_phase, outward, np.inf), axis=1)
+    return np.where(found, slowest, np.argmin(outward, axis=1))
 
 
 def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
-                   max_s: float, max_share: float = 1.0, dip_share: float = 0.5) -> np.ndarray:
+                   max_s: float, max_share: float = 1.0, dip_share: float = 0.5,
+                   phase_factor: float = 1.5) -> np.ndarray:
     """Move each pen-up edge outward to where the hand next slows down to a stop, at most
     max_s away (the hand slows to put the pen on the paper and to lift it off; the first
     such dip, not the slowest moment, since a corner of the shape can be slower still; a
     stop is a speed minimum at most dip_share of the fastest speed between it and the
-    edge), taking at most max_share of the pen-down run on that side (no stroke is
+    edge; a slow phase going on past it, below phase_factor times its speed, is one stop at
+    its slowest), taking at most max_share of the pen-down run on that side (no stroke is
     swallowed whole)."""
     n = pen.size
     starts, ends = _run_bounds(~pen)  # pen-up runs [start, end)
@@ -123,10 +134,10 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     # speeds going back from each start and ahead from each run's last sample
     back = padded[(starts + width)[:, None] - reach]
     back[reach > np.floor(max_share * down_before)[:, None]] = np.inf
-    new_starts = starts - reach[_first_stop(back, dip_share)]
+    new_starts = starts - reach[_first_stop(back, dip_share, phase_factor)]
     ahead = padded[(ends - 1 + width)[:, None] + reach]
     ahead[reach > np.floor(max_share * down_after)[:, None]] = np.inf
-    new_ends = ends + reach[_first_stop(ahead, dip_share)]
+    new_ends = ends + reach[_first_stop(ahead, dip_share, phase_factor)]
     return pen & ~_fill(n, new_starts, new_ends)
 
 
@@ -191,6 +202,9 @@ class Pen:
         stop_dip_share: float = param(0.5, "offline: a stop is a speed minimum at most this "
                                       "share of the fastest speed between it and the edge "
                                       "(smaller wiggles are passed over)")
+        stop_phase_factor: float = param(1.5, "offline: a slow phase that goes on past the "
+                                         "stop (speed below this many times the stop's) "
+                                         "counts as one stop at its slowest moment")
         rest_speed_mps: float = param(0.03, "offline: the hand slower than this from the "
                                       "start until it first moves (and after it last "
                                       "moves) is waiting, pen up (a hover can be "
@@ -214,6 +228,8 @@ class Pen:
                     return name, "must be >= 0"
             if not 0 <= self.split_share < 1:
                 return "split_share", "must be >= 0 and < 1"
+            if not self.stop_phase_factor >= 1:
+                return "stop_phase_factor", "must be >= 1"
             if not 0 < self.stop_dip_share <= 1:
                 return "stop_dip_share", "must be > 0 and <= 1"
             if not 0 <= self.stop_max_share <= 0.5:
@@ -286,7 +302,8 @@ class Pen:
             if rest_mps > 0:
                 pen = pen & ~_resting_ends(speed, rest_mps)
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
-                                 max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share)
+                                 max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share,
+                                 phase_factor=cfg.stop_phase_factor)
         return clean_runs(pen, t_s, min_gap_s=cfg.min_gap_s, min_stroke_s=cfg.min_stroke_s)
 
     def run(self, s: Signals) -> Signals:
