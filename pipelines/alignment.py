@@ -153,7 +153,8 @@ def _best_lag(lags, scores) -> tuple[int, float]:
 def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStream, *,
              lag_min_s: float, lag_max_s: float, low_hz: float = 0.3, high_hz: float = 2.5,
              t_end_s: float = np.inf, max_analysis_s: float = 900.0, edge_s: float = _EDGE_S,
-             differentiate: str = "spline") -> Alignment | None:
+             differentiate: str = "spline", lag_low_hz: float | None = None,
+             lag_high_hz: float | None = None) -> Alignment | None:
     """Best rotation and latency using data up to t_end_s (None if there is too little).
 
     The rotation comes from velocities (the IMU's acceleration integrated once and
@@ -164,7 +165,8 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     more than none).
 
     edge_s: how much of the track's ends is left out (spline end effects); short live fits
-    use less. differentiate: see kinect_motion.
+    use less. differentiate: see kinect_motion. lag_low_hz / lag_high_hz: the band of the
+    acceleration-level latency fit (default twice the velocity band).
     """
     t_k, vel_k = kinect_motion(kinect, low_hz=low_hz, high_hz=high_hz, derivative=1,
                                t_end_s=t_end_s, edge_s=edge_s, differentiate=differentiate)
@@ -188,7 +190,8 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     best, _ = _best_lag(lags, scores)
     rotation, score = rotations[best], float(scores[best])
     # latency refined on accelerations, rotation fixed
-    acc_low_hz, acc_high_hz = 2 * low_hz, 2 * high_hz
+    acc_low_hz = 2 * low_hz if lag_low_hz is None else lag_low_hz
+    acc_high_hz = 2 * high_hz if lag_high_hz is None else lag_high_hz
     t_a, acc_k = kinect_motion(kinect, low_hz=acc_low_hz, high_hz=acc_high_hz, derivative=2,
                                t_end_s=min(t_end_s, t_k[-1]), edge_s=edge_s,
                                differentiate=differentiate)

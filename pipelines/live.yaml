@@ -11,10 +11,12 @@ stages:
   - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
   - gravity: {}
   # Fits from 1 s of data on; a fit counts only when the IMU and the Kinect saw about the same
-  # amount of motion; the latency is fixed once two successive fits agree on it.
+  # amount of motion; the latency is fixed once two successive fits agree on it, fitted on
+  # accelerations below 3 Hz (slow strokes such as a rectangle's show no latency above).
   - axes: {mapping: estimate, kinect_derivative: linear, live_first_fit_s: 1.0,
            live_refit_s: 10.0, live_edge_s: 0.1, min_score: 0.6, min_energy_ratio: 0.7,
-           max_energy_ratio: 1.4, live_latency_after_s: 1.0, live_latency_agree_s: 0.01}
+           max_energy_ratio: 1.4, live_latency_after_s: 1.0, live_latency_agree_s: 0.01,
+           lag_fit_low_hz: 0.3, lag_fit_high_hz: 3.0}
   - sync: {sigma: robust, inferred_factor: 9.0}
   # Until the IMU is aligned the filter follows the Kinect closely (high coasting noise): a
   # sluggish Kinect-only track lags more than holding the last frame does.

@@ -72,3 +72,17 @@ def test_latency_is_fixed_only_once_two_fits_agree():
     assert not axes.latency_settles(0.0, late, close, unknown)
     assert axes.latency_settles(0.0, late, close, first)
     assert not axes.latency_settles(0.0, 0.5 * axes.settings.live_latency_after_s, close, first)
+
+
+def test_slow_strokes_give_a_latency_in_the_low_acceleration_band():
+    rec = simulate_session(shape="rectangle", seed=0)  # Kinect 50 ms behind
+    s = fuse(rec, pipeline_name="live", mode="live").signals
+    options = _live_axes().fit_options(live=True)
+    live = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, rec.kinect, **options)
+    doubled = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, rec.kinect,
+                                 **dict(options, lag_low_hz=None, lag_high_hz=None))
+    # a rectangle's straight strokes carry little acceleration above 3 Hz
+    assert not doubled.latency_found
+    # the IMU's causal 10-Hz low-pass delays it by about 20 ms of the 50
+    assert live.latency_found and 0.0 < live.latency_s < 0.08
+    assert s.latency_s[-1] > 0  # and the live run fixed one

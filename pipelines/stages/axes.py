@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, Optional
 
 import numpy as np
 
@@ -30,6 +30,11 @@ class Axes:
         lag_max_s: float = param(0.2, "largest Kinect latency considered")
         fit_low_hz: float = param(0.3, "motion is compared in this band (low edge) ...")
         fit_high_hz: float = param(2.5, "... to this high edge")
+        lag_fit_low_hz: Optional[float] = param(None, "the latency is fitted on accelerations "
+                                                 "in this band (low edge; None: twice "
+                                                 "fit_low_hz) ...")
+        lag_fit_high_hz: Optional[float] = param(None, "... to this high edge (None: twice "
+                                                  "fit_high_hz)")
         min_score: float = param(0.3, "fits explaining less of the motion are not used")
         min_energy_ratio: float = param(0.0, "fits where the IMU saw less than this share "
                                         "of the Kinect's motion (RMS velocity) are not used: "
@@ -61,6 +66,11 @@ class Axes:
                 return "min_score", "must be between 0 and 1"
             if not 0 < self.fit_low_hz < self.fit_high_hz < 25:
                 return "fit_high_hz", "need 0 < fit_low_hz < fit_high_hz < 25"
+            lag_low = 2 * self.fit_low_hz if self.lag_fit_low_hz is None else self.lag_fit_low_hz
+            lag_high = 2 * self.fit_high_hz if self.lag_fit_high_hz is None \
+                else self.lag_fit_high_hz
+            if not 0 < lag_low < lag_high < 25:
+                return "lag_fit_high_hz", "need 0 < lag_fit_low_hz < lag_fit_high_hz < 25"
             if min(self.live_first_fit_s, self.live_refit_s, self.live_min_refit_s) <= 0:
                 return "live_refit_s", "must be > 0"
             if self.live_edge_s < 0:
@@ -82,7 +92,8 @@ class Axes:
         """Keyword arguments of alignment.estimate for this mode."""
         cfg = self.settings
         options = dict(lag_min_s=cfg.lag_min_s, lag_max_s=cfg.lag_max_s, low_hz=cfg.fit_low_hz,
-                       high_hz=cfg.fit_high_hz, differentiate=cfg.kinect_derivative)
+                       high_hz=cfg.fit_high_hz, differentiate=cfg.kinect_derivative,
+                       lag_low_hz=cfg.lag_fit_low_hz, lag_high_hz=cfg.lag_fit_high_hz)
         if live:
             options["edge_s"] = cfg.live_edge_s
         return options
