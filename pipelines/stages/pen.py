@@ -2,9 +2,11 @@
 
 Offline the height is also read against the recording itself: the thresholds grow with the
 spread of the writing layer and with the split between writing and resting heights, slow drift
-of the fused height is removed, and each pen-up is widened to the moments the hand stops moving
-(a pen leaves and meets the paper when the hand is slowest, while the height is still too
-small to tell). Live output uses the plain hysteresis: the other rules look ahead.
+of the fused height is removed, the resting hand before the first and after the last movement
+is pen-up, and each pen-up is widened to where the hand stops (a pen leaves and meets the paper
+when the hand is slowest, while the height is still too small to tell; in air drawing the arm
+raise and drop end and start there). Live output uses the plain hysteresis: the other rules
+look ahead.
 """
 
 from __future__ import annotations
@@ -174,7 +176,8 @@ def _sample_step_s(t_s: np.ndarray) -> float:
 
 @stage("pen")
 class Pen:
-    """Pen state from height above the plane: down below down_m, up above up_m."""
+    """Pen state from height above the plane: down below down_m, up above up_m (offline
+    with the thresholds, drift, rest and stop rules of the module docstring)."""
 
     @dataclass(frozen=True)
     class Settings:
@@ -195,10 +198,11 @@ class Pen:
         detrend_window_s: float = param(3.0, "offline: the mean pen-down height over this "
                                         "window is taken as the surface (removes slow drift "
                                         "of the fused height); 0 = off")
-        stop_window_s: float = param(1.0, "offline: pen-up edges move out to the nearest "
-                                     "local minimum of the hand's speed this close; 0 = off")
+        stop_window_s: float = param(1.0, "offline: pen-up edges move out to where the hand "
+                                     "next stops, at most this far; 0 = off")
         stop_max_share: float = param(0.4, "offline: widening takes at most this share of "
-                                      "the stroke on either side")
+                                      "the stroke on either side (at most 0.5: every "
+                                      "stroke keeps a part)")
         stop_dip_share: float = param(0.5, "offline: a stop is a speed minimum at most this "
                                       "share of the fastest speed between it and the edge "
                                       "(smaller wiggles are passed over)")
@@ -209,9 +213,10 @@ class Pen:
                                       "start until it first moves (and after it last "
                                       "moves) is waiting, pen up (a hover can be "
                                       "estimated too low); 0 = off")
-        rest_share: float = param(0.1, "offline: ... or slower than this share of its fast "
-                                  "(95th percentile) speed: an arm at rest after air "
-                                  "drawing still sways at 0.1-0.3 m/s; 0 = off")
+        rest_share: float = param(0.1, "offline: the resting hand is also what is slower "
+                                  "than this share of the session's fast (95th "
+                                  "percentile) speed (an arm hanging after air drawing "
+                                  "still sways at 0.1-0.3 m/s); 0 = off")
         speed_smooth_s: float = param(0.05, "speed is averaged over this long before its "
                                       "minima are looked for")
 
@@ -280,7 +285,7 @@ class Pen:
         pen = hysteresis(height_m, down_m=down_m, up_m=up_m)
         dt_s = _sample_step_s(t_s) if t_s.size > 1 else 1.0
         if cfg.detrend_window_s > 0 and pen.any():
-            # the surface moves slowly: estimate it at ~20 Hz and interpolate
+            # the surface moves slowly: estimate it at ~20 Hz
             step = max(1, int(0.05 / dt_s))
             width = max(3, int(round(cfg.detrend_window_s / (dt_s * step))))
             coarse = np.arange(0, height_m.size, step)
