@@ -106,6 +106,7 @@ class LiveFuser:
         self._rate_hz = None
         self._still = None  # still-start gyro bias state
         self._horizon = 0  # samples the output has relied on so far (running maximum)
+        self._held = None  # a lone first IMU sample waiting for the next
 
     # -- input ----------------------------------------------------------------------
     def push_kinect(self, batch: KinectStream) -> None:
@@ -121,9 +122,24 @@ class LiveFuser:
                 self._pending.append((float(t), pos.copy(), int(state)))
 
     def push_imu(self, batch: ImuStream):
-        """Process new IMU samples; returns their fused positions (k, 3)."""
+        """Process new IMU samples; returns their fused positions (k, 3).
+
+        A lone first sample is held back until the next batch (the filters need the sample
+        rate, which one sample does not tell); its position is returned as zeros, and the
+        trajectory gets its real value once it has been processed.
+        """
         if len(batch) == 0:
             return np.empty((0, 3))
+        if self._t.size == 0 and self._held is None and len(batch) == 1:
+            self._held = batch
+            return np.zeros((1, 3))
+        held = 0
+        if self._held is not None:
+            first, self._held = self._held, None
+            held = 1
+            batch = ImuStream(np.concatenate([first.t_s, batch.t_s]),
+                              np.vstack([first.acc_g, batch.acc_g]),
+                              np.vstack([first.gyro_dps, batch.gyro_dps]))
         start = self._t.size
         acc_g, gyro_dps = self._filter(batch)
         acc_g = self.calibration.apply_acc(acc_g)
@@ -140,7 +156,7 @@ class LiveFuser:
             self._at_sample(i)
         self._commit()
         positions = self._outputs(start)
-        return positions
+        return positions[held:]
 
     # -- stages -----------------------------------------------------------------------
     def _filter(self, batch: ImuStream):

@@ -36,3 +36,17 @@ def test_stream_equals_batch_live():
     assert 0 < fuser.late_frames <= 3
     t, pos = fuser.latest()
     assert t == rec.imu.t_s[-1] and np.allclose(pos, batch.pos_m[-1], atol=1e-6)
+
+
+def test_stream_of_single_samples_at_50_hz_equals_batch_live():
+    """One sample per push, as a slow link delivers them: the first push alone does not
+    tell the sample rate (the filters must not assume one)."""
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=2, n_words=2, imu_rate_hz=50.0)
+    batch = fuse(rec, pipeline_name="live", mode="live").trajectory
+    fuser = _stream(rec, imu_batch=1)
+    stream = fuser.trajectory(with_pen=False)
+    assert len(stream) == len(batch)
+    assert np.max(np.abs(stream.pos_m - batch.pos_m)) < 1e-5
+    assert np.ptp(batch.pos_m[:, 0]) > 0.05  # it did fuse a moving track
