@@ -168,6 +168,19 @@ def test_offline_rules_beat_plain_hysteresis_on_lifts_with_drift():
     assert len(pen_stage._runs(pen)) == len(pen_stage._runs(truth)) == 8
 
 
+def test_a_hand_resting_far_from_the_desk_does_not_hide_the_lifts():
+    t, pos, truth = _lifted_writing()
+    # then the hand goes 25 cm up off the page in 1 s and rests there for 5 s
+    s = np.minimum(np.arange(1, int(6 * RATE_HZ)) / RATE_HZ, 1.0)
+    away = pos[-1] + np.outer(0.25 * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5), [0.0, 0.0, 1.0])
+    t = np.concatenate([t, t[-1] + np.arange(1, s.size + 1) / RATE_HZ])
+    pos = np.concatenate([pos, away])
+    truth = np.concatenate([truth, np.zeros(s.size, bool)])
+    pen = pen_stage.Pen(pen_stage.Pen.Settings()).run(_signals(t, pos)).trajectory.pen
+    assert metrics.pen_f1(pen, truth) > 0.93
+    assert len(pen_stage._runs(pen)) == 8
+
+
 def test_live_pen_depends_only_on_past_heights():
     t, pos, _ = _lifted_writing()
     cut = t.size // 2

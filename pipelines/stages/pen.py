@@ -195,6 +195,13 @@ class Pen:
                                    "that splits the recording into a writing and a resting "
                                    "group (air drawing: the arm rests far from the plane); "
                                    "0 = off")
+        split_min_speed_mps: float = param(1.0, "offline: the split sets the pen threshold "
+                                           "only when the hand's 95th-percentile speed is "
+                                           "at least this (an arm drawing in the air, 2-3 "
+                                           "m/s); slower (handwriting on a desk, about "
+                                           "0.25 m/s) it only finds the layer whose drift is "
+                                           "removed: a hand resting far away must not hide "
+                                           "the pen lifts")
         detrend_window_s: float = param(3.0, "offline: the mean pen-down height over this "
                                         "window is taken as the surface (removes slow drift "
                                         "of the fused height); 0 = off")
@@ -228,7 +235,8 @@ class Pen:
             if not 0 <= self.surface_percentile <= 100:
                 return "surface_percentile", "must be between 0 and 100"
             for name in ("min_gap_s", "min_stroke_s", "spread_factor", "detrend_window_s",
-                         "stop_window_s", "speed_smooth_s", "rest_speed_mps", "rest_share"):
+                         "stop_window_s", "speed_smooth_s", "rest_speed_mps", "rest_share",
+                         "split_min_speed_mps"):
                 if getattr(self, name) < 0:
                     return name, "must be >= 0"
             if not 0 <= self.split_share < 1:
@@ -262,28 +270,41 @@ class Pen:
             return base[np.arange(height_m.size) // step]
         return np.interp(np.arange(height_m.size), np.arange(0, height_m.size, step), base)
 
-    def _thresholds(self, height_m: np.ndarray) -> tuple[float, float]:
-        """Offline thresholds from the recording's own height distribution."""
+    def _thresholds(self, height_m: np.ndarray) -> tuple[float, float, float]:
+        """Offline thresholds from the recording's own height distribution: (down_m from
+        the layer's spread, the same from the split between writing and resting heights,
+        up_m / down_m)."""
         cfg = self.settings
+        ratio = cfg.up_m / cfg.down_m
         # a distribution needs no more than ~50k samples (an hour holds 720k)
         finite = height_m[::max(1, height_m.size // 50_000)]
         finite = finite[np.isfinite(finite)]
         if finite.size == 0:
-            return cfg.down_m, cfg.up_m
+            return cfg.down_m, cfg.down_m, ratio
         layer = finite[np.abs(finite) < 5 * cfg.up_m + 3 * np.median(np.abs(finite))]
         spread_m = 1.4826 * np.median(np.abs(layer - np.median(layer))) if layer.size else 0.0
         down_m = max(cfg.down_m, cfg.spread_factor * spread_m)
-        if cfg.split_share > 0:
-            split_m = two_cluster_split(finite)
-            if np.isfinite(split_m):
-                down_m = max(down_m, cfg.split_share * split_m)
-        return down_m, max(cfg.up_m, down_m * cfg.up_m / cfg.down_m)
+        split_m = two_cluster_split(finite) if cfg.split_share > 0 else float("nan")
+        split_down_m = max(down_m, cfg.split_share * split_m) if np.isfinite(split_m) else down_m
+        return down_m, split_down_m, ratio
 
     def _offline(self, t_s: np.ndarray, pos_m: np.ndarray, height_m: np.ndarray) -> np.ndarray:
         cfg = self.settings
-        down_m, up_m = self._thresholds(height_m)
-        pen = hysteresis(height_m, down_m=down_m, up_m=up_m)
         dt_s = _sample_step_s(t_s) if t_s.size > 1 else 1.0
+        speed = _speed(pos_m, dt_s, cfg.speed_smooth_s) if t_s.size > 3 else None
+        fast_mps = 0.0
+        if speed is not None:
+            fast = speed[::max(1, speed.size // 50_000)]
+            fast = fast[np.isfinite(fast)]
+            fast_mps = float(np.percentile(fast, 95)) if fast.size else 0.0
+        down_m, split_down_m, ratio = self._thresholds(height_m)
+        # the split finds the writing layer however thick it is (air drawing, a tilted
+        # plane); on a desk the pen lifts lie below a split with a hand resting far away,
+        # so there it only finds the layer the drift is measured on
+        air = fast_mps >= cfg.split_min_speed_mps
+        pen = hysteresis(height_m, down_m=split_down_m, up_m=split_down_m * ratio)
+        if air:
+            down_m = split_down_m
         if cfg.detrend_window_s > 0 and pen.any():
             # the surface moves slowly: estimate it at ~20 Hz
             step = max(1, int(0.05 / dt_s))
@@ -293,17 +314,10 @@ class Pen:
             ok = pen[coarse] & np.isfinite(h)
             surface_m = masked_running_mean(np.where(ok, h, 0.0), ok, width)
             # held between coarse samples: the steps are far below the thresholds
-            surface_m = np.repeat(surface_m, step)[:height_m.size]
-            pen = hysteresis(height_m - surface_m, down_m=down_m, up_m=up_m)
-        if t_s.size > 3 and (cfg.stop_window_s > 0 or cfg.rest_speed_mps > 0
-                             or cfg.rest_share > 0):
-            speed = _speed(pos_m, dt_s, cfg.speed_smooth_s)
-            rest_mps = cfg.rest_speed_mps
-            if cfg.rest_share > 0:
-                fast = speed[::max(1, speed.size // 50_000)]
-                fast = fast[np.isfinite(fast)]
-                if fast.size:
-                    rest_mps = max(rest_mps, cfg.rest_share * float(np.percentile(fast, 95)))
+            height_m = height_m - np.repeat(surface_m, step)[:height_m.size]
+        pen = hysteresis(height_m, down_m=down_m, up_m=down_m * ratio)
+        if speed is not None:
+            rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
             if rest_mps > 0:
                 pen = pen & ~_resting_ends(speed, rest_mps)
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
