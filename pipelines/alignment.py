@@ -114,7 +114,7 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
     return grid[keep], values[keep]
 
 
-def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None):
+def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None, prior=_LEVEL_PRIOR):
     """Fit score (share of the motion explained) per candidate lag, the rotations, and the
     IMU / Kinect RMS ratios."""
     scores = np.full(lags.size, -np.inf)
@@ -131,7 +131,7 @@ def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None):
         if norm <= 0:
             continue
         if rotation is None:
-            rotations[i], fitted = _kabsch(a_e, a_k, _LEVEL_PRIOR)
+            rotations[i], fitted = _kabsch(a_e, a_k, prior)
         else:
             rotations[i], fitted = rotation, float(np.sum(a_k * (a_e @ rotation.T)))
         scores[i] = fitted / norm
@@ -154,7 +154,8 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
              lag_min_s: float, lag_max_s: float, low_hz: float = 0.3, high_hz: float = 2.5,
              t_end_s: float = np.inf, max_analysis_s: float = 900.0, edge_s: float = _EDGE_S,
              differentiate: str = "spline", lag_low_hz: float | None = None,
-             lag_high_hz: float | None = None) -> Alignment | None:
+             lag_high_hz: float | None = None, level_prior: float = _LEVEL_PRIOR
+             ) -> Alignment | None:
     """Best rotation and latency using data up to t_end_s (None if there is too little).
 
     The rotation comes from velocities (the IMU's acceleration integrated once and
@@ -166,7 +167,8 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
 
     edge_s: how much of the track's ends is left out (spline end effects); short live fits
     use less. differentiate: see kinect_motion. lag_low_hz / lag_high_hz: the band of the
-    acceleration-level latency fit (default twice the velocity band).
+    acceleration-level latency fit (default twice the velocity band). level_prior: weight
+    of the level-camera prior (see _kabsch).
     """
     t_k, vel_k = kinect_motion(kinect, low_hz=low_hz, high_hz=high_hz, derivative=1,
                                t_end_s=t_end_s, edge_s=edge_s, differentiate=differentiate)
@@ -184,7 +186,7 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     acc_grid = np.column_stack([np.interp(grid, t_imu, acc_e[:, i]) for i in range(3)])
     vel_e = _band(np.cumsum(acc_grid, axis=0) * step_s, low_hz, high_hz)
     lags = np.arange(lag_min_s, lag_max_s + 0.5 * step_s, step_s)
-    scores, rotations, ratios = _scan(t_k, vel_k, grid, vel_e, lags)
+    scores, rotations, ratios = _scan(t_k, vel_k, grid, vel_e, lags, prior=level_prior)
     if not np.any(np.isfinite(scores)):
         return None
     best, _ = _best_lag(lags, scores)

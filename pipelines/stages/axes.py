@@ -35,6 +35,9 @@ class Axes:
                                                  "fit_low_hz) ...")
         lag_fit_high_hz: Optional[float] = param(None, "... to this high edge (None: twice "
                                                   "fit_high_hz)")
+        level_prior: float = param(0.1, "weight of the 'level camera' prior in the rotation "
+                                   "fit, as a share of the motion's energy (it steadies "
+                                   "fits from little or planar motion)")
         min_score: float = param(0.3, "fits explaining less of the motion are not used")
         min_energy_ratio: float = param(0.0, "fits where the IMU saw less than this share "
                                         "of the Kinect's motion (RMS velocity) are not used: "
@@ -62,6 +65,8 @@ class Axes:
         def validate(self):
             if self.lag_max_s <= self.lag_min_s:
                 return "lag_max_s", "must be larger than lag_min_s"
+            if self.level_prior < 0:
+                return "level_prior", "must be >= 0"
             if not 0 <= self.min_score <= 1:
                 return "min_score", "must be between 0 and 1"
             if not 0 < self.fit_low_hz < self.fit_high_hz < 25:
@@ -93,7 +98,8 @@ class Axes:
         cfg = self.settings
         options = dict(lag_min_s=cfg.lag_min_s, lag_max_s=cfg.lag_max_s, low_hz=cfg.fit_low_hz,
                        high_hz=cfg.fit_high_hz, differentiate=cfg.kinect_derivative,
-                       lag_low_hz=cfg.lag_fit_low_hz, lag_high_hz=cfg.lag_fit_high_hz)
+                       lag_low_hz=cfg.lag_fit_low_hz, lag_high_hz=cfg.lag_fit_high_hz,
+                       level_prior=cfg.level_prior)
         if live:
             options["edge_s"] = cfg.live_edge_s
         return options
