@@ -133,13 +133,17 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     # pen-down runs before each start and after each end
     down_before = starts - np.concatenate([[0], ends[:-1]])
     down_after = np.concatenate([starts[1:], [n]]) - ends
-    # speeds going back from each start and ahead from each run's last sample
-    back = padded[(starts + width)[:, None] - reach]
-    back[reach > np.floor(max_share * down_before)[:, None]] = np.inf
-    new_starts = starts - reach[_first_stop(back, dip_share, phase_factor)]
-    ahead = padded[(ends - 1 + width)[:, None] + reach]
-    ahead[reach > np.floor(max_share * down_after)[:, None]] = np.inf
-    new_ends = ends + reach[_first_stop(ahead, dip_share, phase_factor)]
+    new_starts, new_ends = starts.copy(), ends.copy()
+    # in blocks of edges: a flickering track has many, and each row is a window of speeds
+    for lo in range(0, starts.size, 2048):
+        part = slice(lo, lo + 2048)
+        # speeds going back from each start and ahead from each run's last sample
+        back = padded[(starts[part] + width)[:, None] - reach]
+        back[reach > np.floor(max_share * down_before[part])[:, None]] = np.inf
+        new_starts[part] -= reach[_first_stop(back, dip_share, phase_factor)]
+        ahead = padded[(ends[part] - 1 + width)[:, None] + reach]
+        ahead[reach > np.floor(max_share * down_after[part])[:, None]] = np.inf
+        new_ends[part] += reach[_first_stop(ahead, dip_share, phase_factor)]
     return pen & ~_fill(n, new_starts, new_ends)
 
 
