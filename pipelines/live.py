@@ -23,6 +23,7 @@ from pipelines import alignment, quaternion
 from pipelines.engine import load_pipeline
 from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
 from pipelines.stages import calibrate as calibrate_stage
+from pipelines.stages import orientation as orientation_stage
 from pipelines.stages.kalman import motion_noise
 from pipelines.stages import sync as sync_stage
 from pipelines.stages.lowpass import _butter
@@ -70,7 +71,8 @@ class LiveFuser:
         self._axes = stages["axes"].settings
         self._sync = stages["sync"].settings
         self._kf = stages["kalman"].settings
-        self._beta = stages["madgwick"].settings.beta_rad_per_s
+        self._madgwick = stages["madgwick"].settings
+        self._beta = self._madgwick.beta_rad_per_s
         self._init_identity = stages["madgwick"].settings.init == "identity"
         # histories (the block-wise fits need the past)
         self._t = _Growing()
@@ -105,6 +107,7 @@ class LiveFuser:
         self._queued = []  # (corrected t_s, pos, var) waiting for their IMU sample
         self._rate_hz = None
         self._still = None  # still-start gyro bias state
+        self._rest = None  # rest detection: window, reference |a|, the last samples' |a|, fast
         self._horizon = 0  # samples the output has relied on so far (running maximum)
         self._held = None  # a lone first IMU sample waiting for the next
 
@@ -202,7 +205,7 @@ class LiveFuser:
         return out
 
     def _orientation(self, t_s, acc_g, gyro_dps):
-        from pipelines.kernels import madgwick_imu
+        from pipelines.kernels import madgwick_imu_varying
 
         if self._q is None:
             self._q = np.array([1.0, 0, 0, 0]) if self._init_identity \
@@ -212,10 +215,33 @@ class LiveFuser:
             dt[0] = np.median(dt[1:]) if t_s.size > 1 else 1.0 / 200.0
         else:
             dt = np.diff(t_s, prepend=self._t.view[-1])
-        quat = madgwick_imu(self._q, np.radians(gyro_dps), np.ascontiguousarray(acc_g), dt,
-                            self._beta)
+        quat = madgwick_imu_varying(self._q, np.radians(gyro_dps), np.ascontiguousarray(acc_g),
+                                    dt, self._gains(t_s, acc_g, gyro_dps))
         self._q = quat[-1]
         return quat
+
+    def _gains(self, t_s, acc_g, gyro_dps) -> np.ndarray:
+        """The madgwick stage's gain per sample, its rest rule streamed."""
+        cfg = self._madgwick
+        beta = np.full(t_s.size, cfg.beta_rad_per_s)
+        if cfg.rest_beta_rad_per_s <= 0:
+            return beta
+        norm = np.linalg.norm(acc_g, axis=1)
+        fast = np.linalg.norm(gyro_dps, axis=1) >= cfg.rest_gyro_dps
+        if self._rest is None:  # the first batch holds at least two samples
+            window = orientation_stage.rest_window_samples(cfg, t_s, causal=True)
+            self._rest = {"window": window, "reference": float(norm[0]),
+                          "norm": np.empty(0), "fast": np.empty(0, dtype=bool)}
+        st = self._rest
+        norm_all = np.concatenate([st["norm"], norm])
+        fast_all = np.concatenate([st["fast"], fast])
+        rest = orientation_stage.rest_flags(norm_all, fast_all, window=st["window"],
+                                            acc_std_g=cfg.rest_acc_std_g,
+                                            reference_g=st["reference"])[st["norm"].size:]
+        keep = st["window"] - 1
+        st["norm"], st["fast"] = norm_all[-keep:], fast_all[-keep:]
+        beta[rest] = cfg.rest_beta_rad_per_s
+        return beta
 
     def _at_sample(self, i: int) -> None:
         """Block-wise refits whose boundary sample i has just crossed, then frame lags."""

@@ -8,7 +8,8 @@ stages:
   - lowpass: {acc_cutoff_hz: 10.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
   # The gyro bias from a still start, applied once the start is over (or the profile).
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
-  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
+  # A firm gain whenever the sensor rests (the default's rule; it looks only back).
+  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer, rest_beta_rad_per_s: 0.5}
   - gravity: {}
   # Fits from 1 s of data on; a fit counts only when the IMU and the Kinect saw about the same
   # amount of motion; the latency is fixed once two successive fits agree on it, fitted on

@@ -50,3 +50,27 @@ def test_stream_of_single_samples_at_50_hz_equals_batch_live():
     assert len(stream) == len(batch)
     assert np.max(np.abs(stream.pos_m - batch.pos_m)) < 1e-5
     assert np.ptp(batch.pos_m[:, 0]) > 0.05  # it did fuse a moving track
+
+
+def test_streamed_rest_gain_equals_the_batch_stage():
+    # a sensor put down tilted after a flip: the rest gain relevels it the same either way
+    from dataclasses import replace
+
+    from handfuse_app.simulator import simulate_session
+    from pipelines.quaternion import to_matrix
+
+    rec = simulate_session(shape="words", seed=3, n_words=2)
+    imu = rec.imu
+    tilted = np.tile([0.0, 0.87, -0.5], (800, 1))  # 120 degrees from level, resting
+    t_rest = imu.t_s[-1] + (1 + np.arange(800)) / imu.rate_hz
+    imu = replace(imu, t_s=np.concatenate([imu.t_s, t_rest]),
+                  acc_g=np.concatenate([imu.acc_g, tilted]),
+                  gyro_dps=np.concatenate([imu.gyro_dps, np.zeros((800, 3)) + 0.1]),
+                  seq=None)
+    rec = replace(rec, imu=imu)
+    batch = fuse(rec, pipeline_name="live", mode="live").signals.quat
+    fuser = _stream(rec, imu_batch=5)
+    stream = fuser._quat.view
+    assert np.allclose(stream, batch, atol=1e-9)
+    up = to_matrix(stream[-1]).T @ [0.0, 0.0, 1.0]
+    assert np.degrees(np.arccos(np.clip(up @ tilted[0] / np.linalg.norm(tilted[0]), -1, 1))) < 3

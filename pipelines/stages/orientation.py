@@ -31,6 +31,18 @@ def _trailing_sum(x: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
+def rest_flags(norm_g: np.ndarray, fast: np.ndarray, *, window: int, acc_std_g: float,
+               reference_g: float) -> np.ndarray:
+    """at_rest from |a| (g) and 'turning fast' per sample; reference_g is subtracted from
+    |a| first (small numbers keep the running sums exact enough). A streaming caller
+    passes the last window - 1 samples before the new ones and keeps the new flags."""
+    norm = norm_g - reference_g
+    count = np.minimum(np.arange(1, norm.size + 1), window)
+    mean = _trailing_sum(norm, window) / count
+    var = _trailing_sum(norm * norm, window) / count - mean * mean
+    return (_trailing_sum(fast.astype(np.float64), window) == 0) & (var < acc_std_g ** 2)
+
+
 def at_rest(acc_g: np.ndarray, gyro_dps: np.ndarray, *, window: int, gyro_max_dps: float,
             acc_std_g: float) -> np.ndarray:
     """Samples that end a window of rest: the angular rate stayed below gyro_max_dps and
@@ -40,13 +52,16 @@ def at_rest(acc_g: np.ndarray, gyro_dps: np.ndarray, *, window: int, gyro_max_dp
     The spread of |a|, not its distance from 1 g, so an uncalibrated accelerometer that
     reads 1.05 g at rest still counts as resting.
     """
-    fast = np.linalg.norm(gyro_dps, axis=1) >= gyro_max_dps
     norm = np.linalg.norm(acc_g, axis=1)
-    norm -= norm[0]  # small numbers keep the running sums exact enough
-    count = np.minimum(np.arange(1, norm.size + 1), window)
-    mean = _trailing_sum(norm, window) / count
-    var = _trailing_sum(norm * norm, window) / count - mean * mean
-    return (_trailing_sum(fast.astype(np.float64), window) == 0) & (var < acc_std_g ** 2)
+    return rest_flags(norm, np.linalg.norm(gyro_dps, axis=1) >= gyro_max_dps, window=window,
+                      acc_std_g=acc_std_g, reference_g=float(norm[0]) if norm.size else 0.0)
+
+
+def rest_window_samples(settings, t_s: np.ndarray, *, causal: bool) -> int:
+    """The rest window in samples: from the median interval offline, from the first
+    interval in live mode (known from the second sample on)."""
+    step_s = float(t_s[1] - t_s[0]) if causal else float(np.median(np.diff(t_s)))
+    return max(2, int(round(settings.rest_window_s / step_s)))
 
 
 @stage("madgwick")
@@ -100,7 +115,7 @@ class Madgwick:
         q0 = self.initial_quaternion(imu.acc_g, causal=s.causal)
         beta = np.full(len(imu), cfg.beta_rad_per_s)
         if cfg.rest_beta_rad_per_s > 0 and len(imu) > 1:
-            window = max(2, int(round(cfg.rest_window_s * imu.rate_hz)))
+            window = rest_window_samples(cfg, imu.t_s, causal=s.causal)
             beta[at_rest(imu.acc_g, imu.gyro_dps, window=window, gyro_max_dps=cfg.rest_gyro_dps,
                          acc_std_g=cfg.rest_acc_std_g)] = cfg.rest_beta_rad_per_s
         quat = madgwick_imu_varying(q0, np.radians(imu.gyro_dps),
