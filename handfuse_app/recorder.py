@@ -12,6 +12,7 @@ import os
 import select
 import signal
 import sys
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Optional, TextIO
@@ -24,6 +25,11 @@ from handfuse_app.samples import INFERRED, ImuStream, KinectStream
 from handfuse_app.errors import HandfuseError, one_line
 from handfuse_app.session_xdf import (IMU_CHANNELS, MOCAP_CHANNELS, SessionWriteError,
                                       SessionWriter)
+
+# The loop reads its devices at most this often. Reading whenever a byte arrives (a
+# 200 Hz board) costs several times more per second in per-read overhead, and the OS
+# buffers hold far more than this; samples carry their own time stamps.
+_POLL_PERIOD_S = 0.05
 
 
 @dataclass
@@ -300,6 +306,9 @@ class Recorder:
                     self.stop("duration reached")
                     break
                 self._poll_once(now, start_s)
+                rest_s = _POLL_PERIOD_S - (host_clock_s() - now)
+                if rest_s > 0 and self._stop_reason is None:
+                    time.sleep(rest_s)
         except KeyboardInterrupt:
             self.stop("interrupted (Ctrl-C)")
         except SessionWriteError:

@@ -107,7 +107,7 @@ class LiveFuser:
         self._queued = []  # (corrected t_s, pos, var) waiting for their IMU sample
         self._rate_hz = None
         self._still = None  # still-start gyro bias state
-        self._rest = None  # rest detection: window, reference |a|, the last samples' |a|, fast
+        self._rest = None  # rest detection: window, reference, the last samples' acc and fast
         self._horizon = 0  # samples the output has relied on so far (running maximum)
         self._held = None  # a lone first IMU sample waiting for the next
 
@@ -226,20 +226,19 @@ class LiveFuser:
         beta = np.full(t_s.size, cfg.beta_rad_per_s)
         if cfg.rest_beta_rad_per_s <= 0:
             return beta
-        norm = np.linalg.norm(acc_g, axis=1)
         fast = np.linalg.norm(gyro_dps, axis=1) >= cfg.rest_gyro_dps
         if self._rest is None:  # the first batch holds at least two samples
             window = orientation_stage.rest_window_samples(cfg, t_s, causal=True)
-            self._rest = {"window": window, "reference": float(norm[0]),
-                          "norm": np.empty(0), "fast": np.empty(0, dtype=bool)}
+            self._rest = {"window": window, "reference": acc_g[0].copy(),
+                          "acc": np.empty((0, 3)), "fast": np.empty(0, dtype=bool)}
         st = self._rest
-        norm_all = np.concatenate([st["norm"], norm])
+        acc_all = np.concatenate([st["acc"], acc_g])
         fast_all = np.concatenate([st["fast"], fast])
-        rest = orientation_stage.rest_flags(norm_all, fast_all, window=st["window"],
+        rest = orientation_stage.rest_flags(acc_all, fast_all, window=st["window"],
                                             acc_std_g=cfg.rest_acc_std_g,
-                                            reference_g=st["reference"])[st["norm"].size:]
+                                            reference_g=st["reference"])[st["fast"].size:]
         keep = st["window"] - 1
-        st["norm"], st["fast"] = norm_all[-keep:], fast_all[-keep:]
+        st["acc"], st["fast"] = acc_all[-keep:], fast_all[-keep:]
         beta[rest] = cfg.rest_beta_rad_per_s
         return beta
 

@@ -8,8 +8,11 @@ stages:
   - lowpass: {acc_cutoff_hz: 10.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
   # The gyro bias from a still start, applied once the start is over (or the profile).
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
-  # A firm gain whenever the sensor rests (the default's rule; it looks only back).
-  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer, rest_beta_rad_per_s: 0.5}
+  # No firm gain at rest here (the default has one): without a calibration profile it pulls
+  # the tilt onto the accelerometer's offset at every pause, and the forward filter then
+  # carries the changed gravity leak through an outage (live outage error 0.44x -> 0.54x
+  # hold). The LiveFuser streams the rule when a pipeline sets it.
+  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
   - gravity: {}
   # Fits from 1 s of data on; a fit counts only when the IMU and the Kinect saw about the same
   # amount of motion; the latency is fixed once two successive fits agree on it, fitted on

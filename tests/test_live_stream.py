@@ -1,13 +1,15 @@
 """The streaming LiveFuser gives the batch live answer, sample by sample."""
 
+from pathlib import Path
+
 import numpy as np
 
 from handfuse_app.inputs import fuse
 from pipelines.live import LiveFuser
 
 
-def _stream(recording, *, imu_batch=7):
-    fuser = LiveFuser("live")
+def _stream(recording, *, imu_batch=7, pipeline="live"):
+    fuser = LiveFuser(pipeline)
     imu, kinect = recording.imu, recording.kinect
     k = 0
     for start in range(0, len(imu), imu_batch):
@@ -52,12 +54,18 @@ def test_stream_of_single_samples_at_50_hz_equals_batch_live():
     assert np.ptp(batch.pos_m[:, 0]) > 0.05  # it did fuse a moving track
 
 
-def test_streamed_rest_gain_equals_the_batch_stage():
+def test_streamed_rest_gain_equals_the_batch_stage(tmp_path):
     # a sensor put down tilted after a flip: the rest gain relevels it the same either way
     from dataclasses import replace
 
     from handfuse_app.simulator import simulate_session
     from pipelines.quaternion import to_matrix
+
+    preset = (Path(__file__).resolve().parents[1] / "pipelines" / "live.yaml").read_text()
+    assert "rest_beta_rad_per_s" not in preset
+    pipeline = tmp_path / "live_rest.yaml"
+    pipeline.write_text(preset.replace("init: accelerometer}",
+                                       "init: accelerometer, rest_beta_rad_per_s: 0.5}"))
 
     rec = simulate_session(shape="words", seed=3, n_words=2)
     imu = rec.imu
@@ -68,8 +76,8 @@ def test_streamed_rest_gain_equals_the_batch_stage():
                   gyro_dps=np.concatenate([imu.gyro_dps, np.zeros((800, 3)) + 0.1]),
                   seq=None)
     rec = replace(rec, imu=imu)
-    batch = fuse(rec, pipeline_name="live", mode="live").signals.quat
-    fuser = _stream(rec, imu_batch=5)
+    batch = fuse(rec, pipeline_name=str(pipeline), mode="live").signals.quat
+    fuser = _stream(rec, imu_batch=5, pipeline=str(pipeline))
     stream = fuser._quat.view
     assert np.allclose(stream, batch, atol=1e-9)
     up = to_matrix(stream[-1]).T @ [0.0, 0.0, 1.0]

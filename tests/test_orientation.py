@@ -72,10 +72,10 @@ def test_rest_detection_looks_only_back(window):
     acc[250:260, 2] += 0.2  # a knock
     rest = at_rest(acc, gyro, window=window, gyro_max_dps=3.0 * np.sqrt(3), acc_std_g=0.01)
     gyro_ok = np.linalg.norm(gyro, axis=1) < 3.0 * np.sqrt(3)
-    norm = np.linalg.norm(acc, axis=1)
     for i in range(n):
         past = slice(max(0, i - window + 1), i + 1)
-        expected = gyro_ok[past].all() and np.std(norm[past]) < 0.01
+        spread = np.sqrt(np.sum(np.var(acc[past], axis=0)))
+        expected = gyro_ok[past].all() and spread < 0.01
         assert rest[i] == expected, i
     assert rest[:100].mean() > 0.9 and not rest[100:180].any()
 

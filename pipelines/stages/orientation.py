@@ -31,30 +31,34 @@ def _trailing_sum(x: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
-def rest_flags(norm_g: np.ndarray, fast: np.ndarray, *, window: int, acc_std_g: float,
-               reference_g: float) -> np.ndarray:
-    """at_rest from |a| (g) and 'turning fast' per sample; reference_g is subtracted from
-    |a| first (small numbers keep the running sums exact enough). A streaming caller
-    passes the last window - 1 samples before the new ones and keeps the new flags."""
-    norm = norm_g - reference_g
-    count = np.minimum(np.arange(1, norm.size + 1), window)
-    mean = _trailing_sum(norm, window) / count
-    var = _trailing_sum(norm * norm, window) / count - mean * mean
+def rest_flags(acc_g: np.ndarray, fast: np.ndarray, *, window: int, acc_std_g: float,
+               reference_g: np.ndarray) -> np.ndarray:
+    """at_rest from the accelerometer (n, 3) and 'turning fast' per sample; reference_g
+    (3,) is subtracted first (small numbers keep the running sums exact enough). A
+    streaming caller passes the last window - 1 samples before the new ones and keeps
+    the new flags."""
+    count = np.minimum(np.arange(1, acc_g.shape[0] + 1), window)
+    var = np.zeros(acc_g.shape[0])
+    for axis in range(3):
+        a = acc_g[:, axis] - reference_g[axis]
+        mean = _trailing_sum(a, window) / count
+        var += _trailing_sum(a * a, window) / count - mean * mean
     return (_trailing_sum(fast.astype(np.float64), window) == 0) & (var < acc_std_g ** 2)
 
 
 def at_rest(acc_g: np.ndarray, gyro_dps: np.ndarray, *, window: int, gyro_max_dps: float,
             acc_std_g: float) -> np.ndarray:
     """Samples that end a window of rest: the angular rate stayed below gyro_max_dps and
-    |a| steady (standard deviation below acc_std_g) over the last `window` samples (only
-    past samples: causal).
+    the accelerometer steady (its vector's standard deviation below acc_std_g) over the
+    last `window` samples (only past samples: causal).
 
-    The spread of |a|, not its distance from 1 g, so an uncalibrated accelerometer that
-    reads 1.05 g at rest still counts as resting.
+    The vector's spread, not |a| against 1 g: an uncalibrated accelerometer that reads
+    1.05 g at rest still counts as resting, and a hand gliding without turning does not
+    (its acceleration swings the reading's direction).
     """
-    norm = np.linalg.norm(acc_g, axis=1)
-    return rest_flags(norm, np.linalg.norm(gyro_dps, axis=1) >= gyro_max_dps, window=window,
-                      acc_std_g=acc_std_g, reference_g=float(norm[0]) if norm.size else 0.0)
+    reference = acc_g[0] if acc_g.shape[0] else np.zeros(3)
+    return rest_flags(acc_g, np.linalg.norm(gyro_dps, axis=1) >= gyro_max_dps,
+                      window=window, acc_std_g=acc_std_g, reference_g=reference)
 
 
 def rest_window_samples(settings, t_s: np.ndarray, *, causal: bool) -> int:
@@ -82,7 +86,8 @@ class Madgwick:
                                            "as beta_rad_per_s)")
         rest_window_s: float = param(0.25, "rest: this long with ...")
         rest_gyro_dps: float = param(3.0, "... angular rate below this and ...")
-        rest_acc_std_g: float = param(0.01, "... |a| steady within this standard deviation")
+        rest_acc_std_g: float = param(0.01, "... the accelerometer steady within this "
+                                      "standard deviation (of its vector)")
 
         def validate(self):
             for name in ("beta_rad_per_s", "rest_beta_rad_per_s"):
