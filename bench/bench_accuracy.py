@@ -84,14 +84,10 @@ def _latency_applied_s(signals) -> float:
 
 
 def _table(title: str, rows: dict, baseline: str) -> None:
-    cols = ["hold", "cubic", "thesis", "offline", "live"]
-    print(f"\n{title} (RMSE cm; ratios against '{baseline}')")
-    print(f"{'case':24s}" + "".join(f"{c:>9s}" for c in cols))
-    for name, row in rows.items():
-        print(f"{name:24s}" + "".join(f"{row[c]:9.2f}" for c in cols))
-    med = {c: float(np.nanmedian([r[c] for r in rows.values()])) for c in cols}
-    print(f"{'median':24s}" + "".join(f"{med[c]:9.2f}" for c in cols))
-    print(f"{'median / ' + baseline:24s}" + "".join(f"{med[c] / med[baseline]:9.2f}" for c in cols))
+    from bench.tables import print_table
+
+    print_table(f"{title} (RMSE cm; ratios against '{baseline}')", rows,
+                ["hold", "cubic", "thesis", "offline", "live"], baseline)
     f1 = [r["pen_f1"] for r in rows.values() if "pen_f1" in r]
     if f1:
         print(f"pen-down F1 (offline), median over cases: {np.median(f1):.2f}")

@@ -97,15 +97,11 @@ def _imucal_static(folder) -> dict | None:
 
 
 def _table(title: str, rows: dict) -> None:
-    names = list(next(iter(rows.values())))
-    print(f"\n{title} (tilt error RMS, degrees; ratios against 'ahrs (its defaults)')")
-    print(f"{'case':28s}" + "".join(f"{n:>22s}" for n in names))
-    for case, row in rows.items():
-        print(f"{case:28s}" + "".join(f"{row[n]:22.3f}" for n in names))
-    med = {n: float(np.median([r[n] for r in rows.values()])) for n in names}
-    print(f"{'median':28s}" + "".join(f"{med[n]:22.3f}" for n in names))
-    base = med["ahrs (its defaults)"]
-    print(f"{'median / ahrs defaults':28s}" + "".join(f"{med[n] / base:22.2f}" for n in names))
+    from bench.tables import print_table
+
+    baseline = "ahrs (its defaults)"
+    print_table(f"{title} (tilt error RMS, degrees; ratios against '{baseline}')", rows,
+                list(next(iter(rows.values()))), baseline, case_width=28, width=22, digits=3)
 
 
 def main() -> None:
