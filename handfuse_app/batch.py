@@ -144,7 +144,7 @@ def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], lis
     """Expand directories and globs into sessions; what is not a session becomes a failure.
 
     A directory that is not itself a session stands for the sessions directly inside it.
-    A UTD-MHAD `_skeleton.mat` is skipped when its `_inertial.mat` is beside it.
+    A UTD-MHAD `_skeleton.mat` stands for its trial (exported once, from the pair).
     """
     found: list[tuple[str, str, str]] = []
     bad: list[JobResult] = []
@@ -167,18 +167,17 @@ def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], lis
             else:
                 expanded.append(path)
         for path in expanded:
+            if path.name.lower().endswith("_skeleton.mat"):
+                partner = path.with_name(path.name[: -len("_skeleton.mat")] + "_inertial.mat")
+                if not partner.exists():
+                    bad.append(JobResult(str(path), False, "a UTD-MHAD skeleton without its "
+                                         f"{partner.name}", EXIT_BAD_INPUT))
+                    continue
+                path = partner  # either file of a pair stands for the trial
             key = str(path.resolve())
             if key in seen:
                 continue
             seen.add(key)
-            lower = path.name.lower()
-            if lower.endswith("_skeleton.mat"):
-                partner = path.with_name(path.name[: -len("_skeleton.mat")] + "_inertial.mat")
-                if partner.exists():
-                    continue  # its trial is exported from the inertial file
-                bad.append(JobResult(str(path), False, "a UTD-MHAD skeleton without its "
-                                     f"{partner.name}", EXIT_BAD_INPUT))
-                continue
             kind = _classify(path)
             if kind is None:
                 bad.append(JobResult(str(path), False, "not a session (a directory with "
@@ -210,6 +209,8 @@ def _load(item: BatchInput):
 
 def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
     """Load, fuse and write one session; never raises (the batch goes on)."""
+    from handfuse_app.report import count
+
     from types import SimpleNamespace
 
     from handfuse_app.inputs import calibration_from_args, fuse
@@ -224,8 +225,8 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
                       calibration=calibration)
         report = export_result(result, item.outputs, options)
         names = ", ".join(Path(p).name for _, p in report.written)
-        ok, message, code, warnings = True, f"{report.n_strokes} strokes -> {names}", 0, \
-            report.warnings
+        message = f"{count(report.n_strokes, 'stroke')} -> {names}"
+        ok, code, warnings = True, 0, report.warnings
     except HandfuseError as exc:
         ok, message, code, warnings = False, one_line(exc), exc.exit_code, ()
     except Exception as exc:  # noqa: BLE001 - one broken session must not stop the batch

@@ -136,6 +136,11 @@ def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
     from profiles.calibration import ImuCalibration
 
     pipeline = load_pipeline(pipeline_name)
+    if "kalman" not in pipeline.stage_names:  # the only stage that makes a trajectory
+        from handfuse_app.errors import ConfigError
+
+        raise ConfigError(f"{pipeline.source}: stages: no 'kalman' stage, so the pipeline "
+                          "would produce no trajectory")
     if mode is None:
         mode = "live" if pipeline.name == "live" else "offline"
     if recording.imu is None:
@@ -148,7 +153,26 @@ def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
     return FusionResult(recording, pipeline.run(signals), pipeline)
 
 
+def input_warnings(recording) -> list[str]:
+    """What a user should know about the input before trusting the output."""
+    warnings = []
+    meta = recording.meta or {}
+    if meta.get("truncated"):
+        path = meta.get("path", recording.name)
+        warnings.append(f"{path}: the session file is cut off (a recorder stopped abruptly); "
+                        f"its whole samples were read ('handfuse-capture repair {path}' "
+                        "writes a closed copy)")
+    if recording.kinect is None:
+        warnings.append(f"{recording.name}: no Kinect track: positions are IMU dead reckoning "
+                        "and drift within seconds (orientation is reliable)")
+    return warnings
+
+
 def fuse_from_args(args) -> FusionResult:
+    import sys
+
     recording = load_recording(args)
+    for warning in input_warnings(recording):
+        sys.stderr.write(f"warning: {warning}\n")
     return fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
                 calibration=calibration_from_args(args, recording))

@@ -156,6 +156,8 @@ def _plane_view(ax, plane_strokes_m, fused_cm: np.ndarray, kinect_cm: Optional[n
     Without strokes, the fused (and Kinect) tracks projected on the Kinect xz plane; the
     IMU-only track is left out here, its drift would shrink the rest to a dot.
     """
+    from handfuse_app.report import count
+
     if plane_strokes_m is not None:
         from matplotlib.collections import LineCollection
 
@@ -165,7 +167,7 @@ def _plane_view(ax, plane_strokes_m, fused_cm: np.ndarray, kinect_cm: Optional[n
         drawn = len(strokes_cm)
         ax.add_collection(LineCollection(strokes_cm, colors=COLOURS["fused"], linewidths=1.2))
         ax.autoscale_view()
-        ax.set_title(f"writing plane ({drawn} strokes)")
+        ax.set_title(f"writing plane ({count(drawn, 'stroke')})")
         ax.set_xlabel("u (cm)")
         ax.set_ylabel("v (cm)")
         if not drawn:

@@ -22,3 +22,8 @@ def summary_line(result) -> str:
     if traj is not None and traj.pen is not None:
         parts.append(f"pen down {np.mean(traj.pen):.0%}")
     return "; ".join(parts)
+
+
+def count(n: int, noun: str) -> str:
+    """'1 stroke', '3 strokes'."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"

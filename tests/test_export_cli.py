@@ -119,7 +119,7 @@ def test_utd_trial_paths_match_pen_strokes(tmp_path):
     assert image.shape == (842, 595, 3)  # A4 at 72 dpi
     _, paths = _svg_paths(svg)
     assert len(paths) == _pen_runs(csv) >= 1
-    assert f"{len(paths)} strokes" in done.stdout
+    assert f"{len(paths)} stroke{'' if len(paths) == 1 else 's'}," in done.stdout
 
 
 def test_plane_override_and_page_warning(session, tmp_path):

@@ -34,7 +34,7 @@ def test_plot_utd_trial(tmp_path):
     assert done.returncode == 0, done.stderr
     image = cv2.imread(str(out))
     assert image.shape == (800, 1300, 3)  # plot_comparison's 13 x 8 in at 100 dpi
-    assert str(out) in done.stdout and "strokes" in done.stdout
+    assert str(out) in done.stdout and " stroke" in done.stdout
 
 
 def test_plot_simulated_session_with_occlusions(tmp_path):

@@ -104,6 +104,8 @@ def accuracy_line(result: dict) -> str:
 
 
 def run(args) -> int:
+    from handfuse_app.report import count
+
     import sys
     from pathlib import Path
 
@@ -154,7 +156,8 @@ def run(args) -> int:
     print(f"  session:     {session}/ (imu.csv, kinect.csv, truth.csv, meta.json)")
     print(f"  trajectory:  {out / 'trajectory.csv'}")
     print(f"  page:        {out / 'page.png'}  {out / 'page.svg'}  (letter, fitted at "
-          f"{report.layout.scale_mm_per_m / 10:.0f}% of true size, {report.n_strokes} strokes)")
+          f"{report.layout.scale_mm_per_m / 10:.0f}% of true size, "
+          f"{count(report.n_strokes, 'stroke')})")
     print(f"  comparison:  {out / 'comparison.png'}")
     for warning in report.warnings:
         sys.stderr.write(f"warning: {warning}\n")

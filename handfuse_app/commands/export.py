@@ -60,11 +60,12 @@ def _options(args):
                          profiles_dir=args.profiles_dir)
 
 
-def _check_outputs(outputs: dict, force: bool) -> None:
+def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
     """Refuse to overwrite, and catch a bad directory before the (slower) fusion."""
     from pathlib import Path
 
     from handfuse_app.errors import UsageError
+    from handfuse_app.outputs import check_output
 
     seen = {}
     for fmt, name in outputs.items():
@@ -73,15 +74,12 @@ def _check_outputs(outputs: dict, force: bool) -> None:
         if key in seen:
             raise UsageError(f"{flag} {path}: the same file as {seen[key]}")
         seen[key] = flag
-        if path.is_dir():
-            raise UsageError(f"{flag} {path}: is a directory")
-        if path.exists() and not force:
-            raise UsageError(f"{flag} {path}: file exists (use --force to overwrite)")
-        if not path.parent.is_dir():
-            raise UsageError(f"{flag} {path}: directory {path.parent} does not exist")
+        check_output(flag, path, force=force, inputs=inputs)
 
 
 def _describe(fmt: str, path: str, report, spec) -> str:
+    from handfuse_app.report import count
+
     lay = report.layout
     if fmt == "csv" or lay is None:
         return f"wrote {path}"
@@ -90,7 +88,8 @@ def _describe(fmt: str, path: str, report, spec) -> str:
     if fmt == "png":
         w, h = lay.size_px(spec.dpi)
         size = f", {w} x {h} px at {spec.dpi:g} dpi"
-    return (f"wrote {path} ({lay.page} {lay.orientation}{size}, {report.n_strokes} strokes, "
+    return (f"wrote {path} ({lay.page} {lay.orientation}{size}, "
+            f"{count(report.n_strokes, 'stroke')}, "
             f"{scale})")
 
 
@@ -108,7 +107,9 @@ def _run_single(args, options) -> int:
     for flag in ("out_dir", "jobs", "formats"):
         if getattr(args, flag) is not None:
             raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
-    _check_outputs(outputs, args.force)
+    from handfuse_app.outputs import input_files
+
+    _check_outputs(outputs, args.force, input_files(args))
     result = fuse_from_args(args)
     report = export_result(result, outputs, options)
     for warning in report.warnings:
@@ -150,6 +151,8 @@ def _run_batch(args, options) -> int:
     inputs, bad = collect_inputs(args.batch, formats=formats, out_dir=out_dir)
     if not inputs and bad:
         raise UsageError(f"--batch: {bad[0].name}: {bad[0].message}")
+    if not inputs:
+        raise UsageError("--batch: no sessions found in what was given")
     if not args.force:
         existing = [p for item in inputs for p in item.outputs.values() if Path(p).exists()]
         if existing:

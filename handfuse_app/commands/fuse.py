@@ -14,16 +14,12 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
-    from handfuse_app.errors import UsageError
     from handfuse_app.inputs import fuse_from_args
     from handfuse_app.interchange import write_trajectory_csv
+    from handfuse_app.outputs import check_output, input_files
     from handfuse_app.report import summary_line
 
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise UsageError(f"--out {out}: file exists (use --force to overwrite)")
+    out = check_output("--out", args.out, force=args.force, inputs=input_files(args))
     result = fuse_from_args(args)
     write_trajectory_csv(out, result.trajectory,
                          comments=(f"handfuse fuse, pipeline {result.pipeline.name}, "

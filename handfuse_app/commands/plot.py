@@ -64,21 +64,19 @@ def run(args) -> int:
 
     from handfuse_app.errors import UsageError
     from handfuse_app.inputs import fuse_from_args
-    from handfuse_app.report import summary_line
+    from handfuse_app.outputs import check_output, input_files
+    from handfuse_app.report import count, summary_line
 
     out = Path(args.out)
     if out.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise UsageError(f"--out {out}: unknown figure format (use .png, .svg or .pdf)")
-    if out.exists() and not args.force:
-        raise UsageError(f"--out {out}: file exists (use --force to overwrite)")
-    if not out.parent.is_dir():
-        raise UsageError(f"--out {out}: directory {out.parent} does not exist")
+    check_output("--out", out, force=args.force, inputs=input_files(args))
     result = fuse_from_args(args)
     facts = write_comparison(out, result, title=args.title)
     note = "; IMU-only curve clipped to the axes (it drifts off)" if facts["imu_clipped"] else ""
     if facts["imu_flat"]:
         note = "; IMU-only curve is flat (no IMU acceleration in the Kinect frame: the " \
                "pipeline found no IMU-to-Kinect alignment)"
-    print(f"wrote {out} ({facts['strokes']} strokes, {facts['occlusions']} Kinect "
+    print(f"wrote {out} ({count(facts['strokes'], 'stroke')}, {facts['occlusions']} Kinect "
           f"occlusion(s){note}); {summary_line(result)}")
     return 0

@@ -1,0 +1,44 @@
+"""Checks on output paths, made before any (slow) work: a clear refusal, never a lost file.
+
+A recording is never overwritten, not even with --force: an output that is one of the
+command's input files is refused outright.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from handfuse_app.errors import UsageError
+
+# What a session directory's loader reads (inputs.load_recording_path, simulation files).
+_SESSION_DIR_FILES = ("imu.csv", "kinect.csv", "truth.csv", "meta.json")
+
+
+def input_files(args) -> set[Path]:
+    """Resolved paths of every file the shared input flags read (see inputs.py)."""
+    names = [getattr(args, "imu", None), getattr(args, "kinect", None)]
+    names += list(getattr(args, "utd", None) or [])
+    session = getattr(args, "session", None)
+    files = {Path(n).resolve() for n in names if n}
+    if session:
+        path = Path(session)
+        if path.is_dir():
+            files |= {(path / name).resolve() for name in _SESSION_DIR_FILES}
+        else:
+            files.add(path.resolve())
+    return files
+
+
+def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset()) -> Path:
+    """Refuse an output path that would fail, or destroy something, once written."""
+    path = Path(path)
+    if path.resolve() in inputs:
+        raise UsageError(f"{flag} {path}: is one of the inputs (a recording is never "
+                         "overwritten, not even with --force)")
+    if path.is_dir():
+        raise UsageError(f"{flag} {path}: is a directory (give a file name)")
+    if not path.parent.is_dir():
+        raise UsageError(f"{flag} {path}: directory {path.parent} does not exist")
+    if path.exists() and not force:
+        raise UsageError(f"{flag} {path}: file exists (use --force to overwrite)")
+    return path
