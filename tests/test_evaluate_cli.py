@@ -49,6 +49,7 @@ def test_simulate_writes_the_session_and_says_so(session, capsys):
     (["simulate", "--seed", "abc", "--out", "x"], "--seed"),
     (["simulate", "--duration-s", "-3", "--out", "x"], "--duration-s"),
     (["simulate", "--outages", "-1", "--out", "x"], "--outages"),
+    (["simulate", "--latency-ms", "1e9", "--out", "x"], "--latency-ms"),
     (["simulate", "--outages", "30", "--outage-s", "1", "--out", "x"], "--outages"),
     (["simulate"], "--out"),
     (["evaluate", "nope.csv"], "TRUTH"),

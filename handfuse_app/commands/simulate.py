@@ -61,8 +61,8 @@ def _check(args) -> None:
         raise UsageError(f"--duration-s: must be positive, got {args.duration_s:g}")
     if args.seed < 0:
         raise UsageError(f"--seed: must be >= 0, got {args.seed}")
-    if args.latency_ms < 0:
-        raise UsageError(f"--latency-ms: must be >= 0, got {args.latency_ms:g}")
+    if not 0 <= args.latency_ms <= 1000:  # a Kinect lags by tens of milliseconds
+        raise UsageError(f"--latency-ms: must be between 0 and 1000, got {args.latency_ms:g}")
     if args.outages < 0:
         raise UsageError(f"--outages: must be >= 0, got {args.outages}")
     if not args.outage_s > 0:
