@@ -132,3 +132,16 @@ def test_evaluate_bad_inputs_exit_2(session, tmp_path, capsys):
     assert main(["evaluate", str(bad), str(session)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "bad.csv" in err and "missing column" in err
+
+
+def test_evaluating_against_another_session_warns(tmp_path):
+    for name, shape in (("a", "words"), ("b", "rectangle")):
+        assert main(["simulate", "--shape", shape, "--out", str(tmp_path / name)]) == 0
+    traj = tmp_path / "a.csv"
+    assert main(["fuse", str(tmp_path / "a"), "--out", str(traj)]) == 0
+    same = subprocess.run([sys.executable, "-m", "handfuse_app", "evaluate", str(traj),
+                           str(tmp_path / "a")], capture_output=True, text=True, timeout=120)
+    other = subprocess.run([sys.executable, "-m", "handfuse_app", "evaluate", str(traj),
+                            str(tmp_path / "b")], capture_output=True, text=True, timeout=120)
+    assert same.returncode == 0 and "warning" not in same.stderr
+    assert other.returncode == 0 and "not the same session?" in other.stderr

@@ -57,6 +57,17 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _warn_if_other_session(traj_path, t_traj_s, truth_path, t_truth_s) -> None:
+    """A trajectory scored against another session's truth gives numbers, not an error:
+    say so when the two spans differ in length."""
+    import sys
+
+    span_traj_s, span_truth_s = t_traj_s[-1] - t_traj_s[0], t_truth_s[-1] - t_truth_s[0]
+    if abs(span_traj_s - span_truth_s) > 0.05 * max(span_traj_s, span_truth_s):
+        sys.stderr.write(f"warning: {traj_path} spans {span_traj_s:.1f} s, {truth_path} "
+                         f"{span_truth_s:.1f} s: not the same session?\n")
+
+
 def run(args) -> int:
     from handfuse_app.interchange import read_kinect_csv, read_trajectory_csv
     from handfuse_app.metrics import evaluate
@@ -73,6 +84,7 @@ def run(args) -> int:
     trajectory = read_trajectory_csv(args.trajectory)
     truth = read_truth_csv(truth_path)
     kinect = read_kinect_csv(kinect_path) if kinect_path is not None else None
+    _warn_if_other_session(args.trajectory, trajectory.t_s, truth_path, truth.t_s)
     result = evaluate(trajectory=trajectory, truth=truth, kinect=kinect)
     if args.json:
         print(json.dumps(result, indent=1))
