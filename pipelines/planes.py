@@ -20,6 +20,17 @@ def orient_to_pen_up(normal: np.ndarray, heights: np.ndarray) -> np.ndarray:
     return normal if normal @ ref >= 0 else -normal
 
 
+def rest_contrast(heights_m: np.ndarray, resting: np.ndarray, writing: np.ndarray) -> float:
+    """How far the resting hand lies off the writing layer: the gap between their median
+    heights in robust spreads of the layer (0 when either is empty)."""
+    rest, layer = heights_m[resting], heights_m[writing]
+    rest, layer = rest[np.isfinite(rest)], layer[np.isfinite(layer)]
+    if rest.size == 0 or layer.size == 0:
+        return 0.0
+    spread = 1.4826 * np.median(np.abs(layer - np.median(layer)))
+    return float(abs(np.median(rest) - np.median(layer)) / max(spread, 1e-6))
+
+
 def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Plane of the writing: PCA of the track, refitted without the points farthest off it.

@@ -227,3 +227,102 @@ def test_short_and_partly_unknown_tracks_get_a_pen_state_per_row(n):
     for mode in ("offline", "live"):
         pen = pen_stage.Pen(pen_stage.Pen.Settings()).run(_signals(t, pos, mode=mode))
         assert pen.trajectory.pen.dtype == bool and pen.trajectory.pen.shape == (n,)
+
+
+def _air_circle_with_rest_in_its_plane(tilt_deg=35.0):
+    """A still hand, the arm's raise, two fast loops of a 25-cm circle on a plane tilted
+    tilt_deg from the camera's x-y plane, the drop and the still hand again; the resting
+    hand lies in that tilted plane (below and behind the circle), 30 cm behind it along the
+    camera's axis. Returns t, pos, the tilted plane's normal."""
+    a = np.deg2rad(tilt_deg)
+    normal = np.array([0.0, np.sin(a), np.cos(a)])
+    u, w = np.array([1.0, 0.0, 0.0]), np.array([0.0, np.cos(a), -np.sin(a)])
+    centre = np.array([0.1, 0.2, 2.5])
+    rest = centre - 0.55 * w
+    top = centre + 0.25 * w
+
+    def tau(dur):
+        return np.arange(0.0, dur, 1.0 / RATE_HZ) / dur
+
+    def glide(p, q, dur):
+        s = tau(dur)
+        s = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+        return p + np.outer(s, q - p)
+
+    loops = 2 * np.pi * 2 * tau(2.0)
+    circle = centre + 0.25 * (np.outer(np.sin(loops), u) + np.outer(np.cos(loops), w))
+    pos = np.concatenate([np.repeat(rest[None], int(RATE_HZ), axis=0), glide(rest, top, 0.5),
+                          circle, glide(top, rest, 0.5),
+                          np.repeat(rest[None], int(RATE_HZ), axis=0)])
+    return np.arange(len(pos)) / RATE_HZ, pos, normal
+
+
+def test_air_plane_faces_the_camera_when_the_resting_hand_lies_in_the_fit():
+    from pipelines.stages.plane import Plane
+
+    t, pos, tilted = _air_circle_with_rest_in_its_plane()
+    signals = Signals(None, None, mode="offline", trajectory=Trajectory(t, pos))
+    fitted = Plane(Plane.Settings(fit_middle_share=0.5, air_speed_mps=0.0)).run(signals)
+    assert abs(fitted.plane_normal @ tilted) > 0.99  # the fit alone: the tilted plane
+    chosen = Plane(Plane.Settings(fit_middle_share=0.5)).run(signals)
+    assert abs(chosen.plane_normal[2]) > 0.999  # the camera's plane: the hand rests off it
+    # the same motion at handwriting speed is no air drawing: the fit is kept
+    slow = Signals(None, None, mode="offline", trajectory=Trajectory(t * 10.0, pos))
+    kept = Plane(Plane.Settings(fit_middle_share=0.5)).run(slow)
+    assert abs(kept.plane_normal @ tilted) > 0.99
+
+
+def test_rest_contrast_measures_the_resting_hand_in_layer_spreads():
+    from pipelines import planes
+
+    heights = np.concatenate([np.tile([-0.01, 0.0, 0.01], 100), np.full(50, 0.3)])
+    writing = np.arange(heights.size) < 300
+    assert planes.rest_contrast(heights, ~writing, writing) == pytest.approx(
+        0.3 / (1.4826 * 0.01))
+    assert planes.rest_contrast(heights, np.zeros(heights.size, bool), writing) == 0.0
+
+
+def test_an_axis_plane_lies_on_the_low_layer():
+    from pipelines.stages.plane import Plane
+
+    rng = np.random.default_rng(2)
+    t = np.arange(2000) / RATE_HZ
+    pos = np.column_stack([rng.uniform(-0.1, 0.1, t.size), np.zeros(t.size),
+                           rng.uniform(0.9, 1.1, t.size)])
+    pos[800:, 1] = 0.03  # most of the time the hand hovers 3 cm above the desk
+    signals = Signals(None, None, mode="offline", trajectory=Trajectory(t, pos))
+    out = Plane(Plane.Settings(normal="y")).run(signals)
+    heights = (pos - out.plane_point_m) @ out.plane_normal
+    assert np.allclose(heights[:800], 0.0) and np.allclose(heights[800:], 0.03)
+
+
+def _page_descents(trial):
+    """Pen-down page track of a UTD trial: (longest descent going right, longest going left)
+    as shares of the pen-down height, the pen-down height (m), fused trajectory."""
+    from pipelines import planes
+
+    signals = fuse(_utd(trial)).signals
+    traj = signals.trajectory
+    page = planes.project(traj.pos_m, signals.plane_normal, signals.plane_point_m)
+    height = np.ptp(page[traj.pen, 1])
+    step = np.diff(page, axis=0)
+    down = traj.pen[1:] & traj.pen[:-1] & (step[:, 1] < 0)
+    longest = []
+    for side in (1, -1):
+        best = 0.0
+        for start, stop in pen_stage._runs(down & (np.sign(step[:, 0]) == side)):
+            best = max(best, -step[start:stop, 1].sum())
+        longest.append(best / height)
+    return longest[0], longest[1], height, traj
+
+
+@pytest.mark.parametrize("trial", ["a8_s1_t1", "a8_s1_t2", "a8_s1_t3", "a8_s2_t1", "a8_s2_t2",
+                                   "a8_s2_t3", "a8_s2_t4"])
+def test_air_drawn_x_has_both_crossing_strokes(trial):
+    # both diagonals of the X run down most of its height (subject 1's strokes tilted the
+    # fitted plane until the arm's raise lay within it and most of the X was cut)
+    right, left, height, traj = _page_descents(trial)
+    assert height > 0.3
+    assert right > 0.45 and left > 0.45
+    low = traj.pos_m[:, 1] < np.percentile(traj.pos_m[:, 1], 10)
+    assert not np.any(traj.pen & low)  # the arm hanging by the side is pen-up

@@ -2,11 +2,11 @@
 
 Offline the height is also read against the recording itself: the thresholds grow with the
 spread of the writing layer and with the split between writing and resting heights, slow drift
-of the fused height is removed, the resting hand before the first and after the last movement
-is pen-up, and each pen-up is widened to where the hand stops (a pen leaves and meets the paper
-when the hand is slowest, while the height is still too small to tell; in air drawing the arm
-raise and drop end and start there). Live output uses the plain hysteresis: the other rules
-look ahead.
+of the fused height is removed (not in the air, where the strokes themselves swing in depth),
+the resting hand before the first and after the last movement is pen-up, and each pen-up is
+widened to where the hand stops (a pen leaves and meets the paper when the hand is slowest,
+while the height is still too small to tell; in air drawing the arm raise and drop end and
+start there). Live output uses the plain hysteresis: the other rules look ahead.
 """
 
 from __future__ import annotations
@@ -72,6 +72,22 @@ def two_cluster_split(values: np.ndarray, *, bins: int = 256) -> float:
     mean_high = (s_low[-1] - s_low) / np.maximum(w_high, 1.0)
     between = w_low * w_high * (mean_low - mean_high) ** 2
     return float(edges[np.argmax(between) + 1])
+
+
+def sampled_speed_mps(t_s: np.ndarray, pos_m: np.ndarray, smooth_s: float, *,
+                      max_samples: int = 50_000) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, speeds) of the hand's speed over smooth_s (as _speed) at an even subsample
+    of at most ~max_samples (an hour holds 720k; a speed distribution needs no more)."""
+    n = t_s.size
+    if n < 4:
+        return np.zeros(0, dtype=int), np.zeros(0)
+    dt_s = _sample_step_s(t_s)
+    lag = min(max(1, int(round(smooth_s / (2.0 * dt_s)))), max(1, (n - 1) // 2))
+    idx = np.arange(lag, n - lag, max(1, n // max_samples))
+    d = pos_m[idx + lag] - pos_m[idx - lag]
+    speed = np.sqrt(np.einsum("ij,ij->i", d, d)) / (2.0 * lag * dt_s)
+    speed[~np.isfinite(speed)] = np.inf
+    return idx, speed
 
 
 def masked_running_mean(values: np.ndarray, mask: np.ndarray, width: int) -> np.ndarray:
@@ -160,7 +176,7 @@ def _speed(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
     return speed
 
 
-def _resting_ends(speed_mps: np.ndarray, rest_speed_mps: float) -> np.ndarray:
+def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float) -> np.ndarray:
     """The samples before the hand first moves faster than rest_speed_mps and after it
     last does (the hand waiting to write, or done)."""
     moving = np.flatnonzero(speed_mps >= rest_speed_mps)
@@ -214,9 +230,10 @@ class Pen:
         stop_max_share: float = param(0.4, "offline: widening takes at most this share of "
                                       "the stroke on either side (at most 0.5: every "
                                       "stroke keeps a part)")
-        stop_dip_share: float = param(0.5, "offline: a stop is a speed minimum at most this "
+        stop_dip_share: float = param(0.6, "offline: a stop is a speed minimum at most this "
                                       "share of the fastest speed between it and the edge "
-                                      "(smaller wiggles are passed over)")
+                                      "(smaller wiggles are passed over; an arm's raise can "
+                                      "flow into the first stroke, slowing to only 55 %)")
         stop_phase_factor: float = param(1.5, "offline: a slow phase that goes on past the "
                                          "stop (speed below this many times the stop's) "
                                          "counts as one stop at its slowest moment")
@@ -309,7 +326,10 @@ class Pen:
         pen = hysteresis(height_m, down_m=split_down_m, up_m=split_down_m * ratio)
         if air:
             down_m = split_down_m
-        if cfg.detrend_window_s > 0 and pen.any():
+        # in the air the strokes' own depth swings (tens of cm within a second) are no
+        # drift, and at the ends of a short session the running mean would carry them onto
+        # the resting hand; the fused drift is far below the split there anyway
+        if cfg.detrend_window_s > 0 and pen.any() and not air:
             # the surface moves slowly: estimate it at ~20 Hz
             step = max(1, int(0.05 / dt_s))
             width = max(3, int(round(cfg.detrend_window_s / (dt_s * step))))
@@ -323,7 +343,7 @@ class Pen:
         if speed is not None:
             rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
             if rest_mps > 0:
-                pen = pen & ~_resting_ends(speed, rest_mps)
+                pen = pen & ~resting_ends(speed, rest_mps)
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
                                  max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share,
                                  phase_factor=cfg.stop_phase_factor)

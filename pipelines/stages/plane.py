@@ -9,6 +9,7 @@ import numpy as np
 
 from pipelines import planes
 from pipelines.engine import param, stage
+from pipelines.stages import pen as pen_stage
 from pipelines.signals import Signals
 
 
@@ -26,6 +27,21 @@ class Plane:
                                         "of the session (the approach from and return to a "
                                         "resting hand at the ends would tilt the plane)")
         live_refit_s: float = param(5.0, "live mode: refit this often, from past samples")
+        air_speed_mps: float = param(
+            1.0, "offline fit: when the hand's fast (95th-percentile) speed is at least this "
+            "(an arm drawing in the air, 2-3 m/s; handwriting about 0.25 m/s) and the "
+            "resting hand lies within air_rest_spreads of the fitted plane, the plane facing "
+            "the camera is kept instead if the hand rests farther off it (the arm's large "
+            "strokes can tilt the fit until the resting hand and the raise lie in it, and "
+            "the pen stage tells them from the drawing by height); 0 = off")
+        air_rest_spreads: float = param(2.5, "offline fit: the fitted plane is kept while "
+                                        "the resting hand lies at least this many robust "
+                                        "spreads of the drawing's heights off it (UTD-MHAD: "
+                                        "3.6-48 where the fit works, 0.5-1.5 where not)")
+        rest_share: float = param(0.1, "offline fit: the hand slower than this share of "
+                                  "its fast speed before it first moves and after it last "
+                                  "moves is resting (as the pen stage's rest_share)")
+        speed_smooth_s: float = param(0.05, "speed is measured over this long")
 
         def validate(self):
             if not self.inlier_m > 0:
@@ -34,10 +50,35 @@ class Plane:
                 return "fit_middle_share", "must be between 0.1 and 1"
             if not self.live_refit_s > 0:
                 return "live_refit_s", "must be > 0"
+            for name in ("air_speed_mps", "air_rest_spreads", "rest_share", "speed_smooth_s"):
+                if getattr(self, name) < 0:
+                    return name, "must be >= 0"
             return None
 
     def __init__(self, settings: Settings):
         self.settings = settings
+
+    def _air_normal(self, t_s: np.ndarray, pos_m: np.ndarray, cut: int,
+                    normal: np.ndarray) -> np.ndarray:
+        """The fitted normal, or for a hand drawing in the air whose resting hand lies in
+        that plane the camera's axis if it rests farther off the camera's plane (from an
+        even subsample of the track)."""
+        cfg = self.settings
+        idx, speed = pen_stage.sampled_speed_mps(t_s, pos_m, cfg.speed_smooth_s)
+        finite = speed[np.isfinite(speed)]
+        fast_mps = float(np.percentile(finite, 95)) if finite.size else 0.0
+        if fast_mps < cfg.air_speed_mps:
+            return normal
+        resting = pen_stage.resting_ends(speed, cfg.rest_share * fast_mps)
+        # the writing layer: the samples the plane was fitted to, the rest left out
+        writing = (idx >= cut) & (idx < t_s.size - cut) & ~resting
+        pts = pos_m[idx]
+        fitted = planes.rest_contrast(pts @ normal, resting, writing)
+        if fitted >= cfg.air_rest_spreads:
+            return normal
+        camera = planes.AXIS_NORMALS["z"]
+        return camera.copy() if planes.rest_contrast(pts @ camera, resting, writing) > fitted \
+            else normal
 
     def run(self, s: Signals) -> Signals:
         if s.trajectory is None:
@@ -47,13 +88,17 @@ class Plane:
         if cfg.normal != "fit":
             normal = planes.AXIS_NORMALS[cfg.normal].copy()
             point = np.nanmedian(pos, axis=0)
-            point = point - normal * (np.nanpercentile((pos - point) @ normal, 5))
+            # on the low layer (the 5th percentile of heights): a desk under the hand
+            point = point + normal * (np.nanpercentile((pos - point) @ normal, 5))
             return replace(s, plane_normal=normal, plane_point_m=point)
         if not s.causal:
             n = len(pos)
             cut = int(round(0.5 * (1.0 - cfg.fit_middle_share) * n))
-            middle = pos[cut:n - cut] if n - 2 * cut >= 3 else pos
+            cut = cut if n - 2 * cut >= 3 else 0
+            middle = pos[cut:n - cut]
             normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
+            if cfg.air_speed_mps > 0:
+                normal = self._air_normal(s.trajectory.t_s, pos, cut, normal)
             # the ends (approach, rest) tell best which side the pen-up side is
             heights = pos @ normal - point @ normal
             normal = planes.orient_to_pen_up(normal, heights[np.isfinite(heights)])
