@@ -1,8 +1,9 @@
 """CPU share of `record` at 200 Hz IMU + 30 Hz Kinect (target < 5 % of one core).
 
 Devices come from `simulate --serve` (MotionNet on a pty, Kinect on LSL). The CPU time of
-the measured process is read from /proc between 2 s and 2 + WINDOW_S s of its run, so
-interpreter start-up is left out. Baseline, measured in the same run on the same
+the measured process is read from /proc between WARMUP_S and WARMUP_S + WINDOW_S of its
+run, so start-up is left out (the interpreter, imports, and loading the compiled kernels on
+the first live-fusion call: together about 3 s of a 2-core machine). Baseline, measured in the same run on the same
 devices: a bare reader (pyserial read + pylsl pull, no parsing, no file) — the floor any
 recorder pays to receive the data.
 """
@@ -17,7 +18,8 @@ import tempfile
 import time
 import uuid
 
-WINDOW_S = 8.0
+WARMUP_S = 5.0
+WINDOW_S = 15.0
 TARGET_SHARE = 0.05
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -45,7 +47,7 @@ def _share(cmd: list[str]) -> float:
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             stdin=subprocess.DEVNULL)
     try:
-        time.sleep(2.0)
+        time.sleep(WARMUP_S)
         c0, t0 = _cpu_s(proc.pid), time.monotonic()
         time.sleep(WINDOW_S)
         c1, t1 = _cpu_s(proc.pid), time.monotonic()
@@ -63,7 +65,7 @@ def main() -> None:
         urls = [serve.stdout.readline() for _ in range(3)][1:]
         imu_url, lsl_url = (u.strip() for u in urls)
         port = imu_url.split("://", 1)[1]
-        run_s = str(WINDOW_S + 3.0)
+        run_s = str(WARMUP_S + WINDOW_S + 1.0)
         bare = _share([sys.executable, "-c", BARE_READER, port, name, run_s])
         with tempfile.TemporaryDirectory() as tmp:
             record = [sys.executable, "-m", "handfuse_app", "record", "--imu", imu_url,
