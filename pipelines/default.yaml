@@ -13,8 +13,10 @@ stages:
   # after a flip the gyroscope could not follow).
   - madgwick: {beta_rad_per_s: 0.01, init: accelerometer, rest_beta_rad_per_s: 0.5}
   - gravity: {}
-  # IMU-earth -> Kinect rotation and the Kinect's latency, fitted to the data.
-  - axes: {mapping: estimate}
+  # IMU-earth -> Kinect rotation and the Kinect's latency, fitted to the data. The Kinect
+  # track is differentiated after a band-pass (a spline through noisy 30-Hz frames invents
+  # more motion than slow desk writing has: the demo's rectangle fitted 0.35 instead of 0.88).
+  - axes: {mapping: estimate, kinect_derivative: linear}
   # The latency checked by the filter itself over candidate delays (kept where the motion
   # does not pin it down).
   - latency: {}
