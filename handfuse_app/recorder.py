@@ -29,7 +29,9 @@ from handfuse_app.session_xdf import (IMU_CHANNELS, MOCAP_CHANNELS, SessionWrite
 # The loop reads its devices at most this often. Reading whenever a byte arrives (a
 # 200 Hz board) costs several times more per second in per-read overhead, and the OS
 # buffers hold far more than this; samples carry their own time stamps.
-_POLL_PERIOD_S = 0.05
+_POLL_PERIOD_S = 0.1
+# The live fuser gets what arrived this often.
+_LIVE_PUSH_PERIOD_S = 0.2
 
 
 @dataclass
@@ -119,13 +121,14 @@ class _LiveView:
             status.message(f"live view disabled: {exc}")
 
     def push(self, batch) -> None:
-        """Queue a batch; the fuser gets them ten times a second (fewer, larger calls)."""
+        """Queue a batch; the fuser gets them five times a second (fewer, larger calls;
+        the live page is drawn once a second)."""
         if self.fuser is None:
             return
         (self._imu if isinstance(batch, ImuStream) else self._kinect).append(batch)
 
     def flush(self, now_s: float) -> None:
-        if self.fuser is None or now_s - self._last_push_s < 0.1:
+        if self.fuser is None or now_s - self._last_push_s < _LIVE_PUSH_PERIOD_S:
             return
         self._last_push_s = now_s
         imu, self._imu = self._imu, []
