@@ -51,9 +51,26 @@ def registry() -> dict[str, type]:
     return dict(_REGISTRY)
 
 
-def param(default, doc: str, **kwargs):
-    """A settings field with its documentation."""
-    return dataclasses.field(default=default, metadata={"doc": doc}, **kwargs)
+def param(default, doc: str, *, above: float | None = None, at_least: float | None = None,
+          **kwargs):
+    """A settings field with its documentation; `above` / `at_least` bound a number (None
+    passes: an optional setting left unset)."""
+    return dataclasses.field(default=default, metadata={"doc": doc, "above": above,
+                                                        "at_least": at_least}, **kwargs)
+
+
+def _bound_problem(settings) -> tuple[str, str] | None:
+    """The first field outside the bounds its param() declares."""
+    for f in dataclasses.fields(settings):
+        value = getattr(settings, f.name)
+        if value is None or isinstance(value, bool):
+            continue
+        above, at_least = f.metadata.get("above"), f.metadata.get("at_least")
+        if above is not None and not value > above:
+            return f.name, f"must be > {above:g}"
+        if at_least is not None and not value >= at_least:
+            return f.name, f"must be >= {at_least:g}"
+    return None
 
 
 def _check_value(value: Any, kind: Any, where: str) -> Any:
@@ -121,12 +138,13 @@ def build_settings(cls: type, raw: Any, where: str):
                           f"{', '.join(sorted(fields))})")
     values = {name: _check_value(value, hints[name], f"{where}.{name}") for name, value in raw.items()}
     settings = cls(**values)
+    problem = _bound_problem(settings)
     check = getattr(settings, "validate", None)
-    if check is not None:
+    if problem is None and check is not None:
         problem = check()
-        if problem:
-            key, message = problem
-            raise ConfigError(f"{where}.{key}: {message}")
+    if problem:
+        key, message = problem
+        raise ConfigError(f"{where}.{key}: {message}")
     return settings
 
 

@@ -1,9 +1,10 @@
 """Pipeline YAML: presets load, strict validation names the file and key path."""
 
 import pytest
+import yaml
 
 from handfuse_app.errors import ConfigError
-from pipelines.engine import PRESETS, describe_stages, load_pipeline
+from pipelines.engine import PRESETS, describe_stages, load_pipeline, parse_pipeline
 
 
 @pytest.mark.parametrize("name", PRESETS)
@@ -63,3 +64,20 @@ def test_every_parameter_is_documented_with_a_default():
         if line.startswith("  "):
             name, _, rest = line.strip().partition(" = ")
             assert rest.split("  ", 1)[1].strip(), f"parameter {name} has no doc"
+
+
+@pytest.mark.parametrize("stage, value, message", [
+    ("kalman: {gate_sigma: 0}", "gate_sigma", "must be > 0"),
+    ("sync: {kinect_sigma_m: -0.01}", "kinect_sigma_m", "must be > 0"),
+    ("sync: {sigma_samples: 1}", "sigma_samples", "must be >= 2"),
+    ("axes: {live_edge_s: -0.1}", "live_edge_s", "must be >= 0"),
+    ("pen: {stop_phase_factor: 0.5}", "stop_phase_factor", "must be >= 1"),
+])
+def test_declared_bounds_are_enforced(stage, value, message):
+    with pytest.raises(ConfigError, match=f"{value}: {message}"):
+        parse_pipeline(yaml.safe_load(f"schema: 1\nstages:\n  - {stage}\n"), "p.yaml")
+
+
+def test_an_unset_optional_bounded_setting_passes():
+    pipeline = parse_pipeline(yaml.safe_load("schema: 1\nstages:\n  - sync: {}\n"), "p.yaml")
+    assert pipeline.stages[0].settings.kinect_sigma_m is None

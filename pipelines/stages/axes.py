@@ -37,13 +37,13 @@ class Axes:
                                                   "fit_high_hz)")
         level_prior: float = param(0.1, "weight of the 'level camera' prior in the rotation "
                                    "fit, as a share of the motion's energy (it steadies "
-                                   "fits from little or planar motion)")
+                                   "fits from little or planar motion)", at_least=0)
         min_score: float = param(0.3, "fits explaining less of the motion are not used")
         min_energy_ratio: float = param(0.0, "fits where the IMU saw less than this share "
                                         "of the Kinect's motion (RMS velocity) are not used: "
                                         "a still start's Kinect noise fits any rotation")
         max_energy_ratio: float = param(np.inf, "... or more than this multiple of it")
-        live_first_fit_s: float = param(3.0, "live mode: first estimate after this long")
+        live_first_fit_s: float = param(3.0, "live mode: first estimate after this long", above=0)
         live_latency_after_s: float = param(10.0, "live mode: the latency is fixed from the "
                                             "first fit after this much data (early fits "
                                             "on little motion get it wrong)")
@@ -51,22 +51,21 @@ class Axes:
                                             "successive fits' latencies agree this closely "
                                             "(a latency once fixed stays)")
         live_refit_s: float = param(10.0, "live mode: re-estimate at most this far apart, "
-                                    "from past data (early on: after a quarter of the time so far)")
+                                    "from past data (early on: after a quarter of the time so far)",
+                                    above=0)
         kinect_derivative: Literal["spline", "linear"] = param(
             "spline", "how the Kinect track is differentiated for the fit: interpolating "
             "spline, or linear interpolation with the band-pass smoothing (robust to frame "
             "noise; better for slow motion and short live fits)")
         live_min_refit_s: float = param(0.5, "live mode: early re-estimates at least this "
-                                        "far apart")
+                                        "far apart", above=0)
         live_edge_s: float = param(0.3, "live mode: the newest track this long is left out "
                                    "of a fit (spline end effects); less keeps short trials "
-                                   "usable early")
+                                   "usable early", at_least=0)
 
         def validate(self):
             if self.lag_max_s <= self.lag_min_s:
                 return "lag_max_s", "must be larger than lag_min_s"
-            if self.level_prior < 0:
-                return "level_prior", "must be >= 0"
             if not 0 <= self.min_score <= 1:
                 return "min_score", "must be between 0 and 1"
             if not 0 < self.fit_low_hz < self.fit_high_hz < 25:
@@ -76,10 +75,6 @@ class Axes:
                 else self.lag_fit_high_hz
             if not 0 < lag_low < lag_high < 25:
                 return "lag_fit_high_hz", "need 0 < lag_fit_low_hz < lag_fit_high_hz < 25"
-            if min(self.live_first_fit_s, self.live_refit_s, self.live_min_refit_s) <= 0:
-                return "live_refit_s", "must be > 0"
-            if self.live_edge_s < 0:
-                return "live_edge_s", "must be >= 0"
             return None
 
     def __init__(self, settings: Settings):

@@ -47,12 +47,7 @@ class Calibrate:
             "profile", "profile: the profile's bias; first_samples: mean of the first "
             "gyro_bias_samples (the thesis); still_start: mean of the leading still samples, "
             "kept only if there are at least gyro_bias_samples of them")
-        gyro_bias_samples: int = param(200, "samples averaged for the gyro bias")
-
-        def validate(self):
-            if self.gyro_bias_samples < 1:
-                return "gyro_bias_samples", "must be >= 1"
-            return None
+        gyro_bias_samples: int = param(200, "samples averaged for the gyro bias", at_least=1)
 
     def __init__(self, settings: Settings):
         self.settings = settings

@@ -55,33 +55,22 @@ class Kalman:
                                "session (ignored in live mode)")
         # thesis model
         sigma_samples: int = param(200, "thesis: IMU acceleration std over this many first "
-                                   "samples sets Q and R")
+                                   "samples sets Q and R", at_least=2)
         # bias model
         acc_sigma_mps2: float = param(0.5, "bias: acceleration noise driving the prediction "
-                                      "(sensor noise plus orientation error), m/s^2")
+                                      "(sensor noise plus orientation error), m/s^2", above=0)
         acc_sigma_fraction: float = param(0.15, "bias: plus this fraction of |a| (scale and "
-                                          "alignment errors grow with the motion)")
-        vel_sigma_mps_per_sqrt_s: float = param(0.02, "bias: velocity random walk")
-        bias_sigma_mps2_per_sqrt_s: float = param(0.05, "bias: accelerometer bias random walk")
+                                          "alignment errors grow with the motion)", at_least=0)
+        vel_sigma_mps_per_sqrt_s: float = param(0.02, "bias: velocity random walk", above=0)
+        bias_sigma_mps2_per_sqrt_s: float = param(0.05, "bias: accelerometer bias random walk",
+                                                  above=0)
         gate_sigma: float = param(4.0, "bias: innovations beyond this many sigmas (per axis, "
-                                  "on average) are down-weighted")
+                                  "on average) are down-weighted", above=0)
         coast_decay_s: float = param(0.15, "bias: where the IMU is not usable (not aligned "
-                                     "yet), the velocity decays with this time constant")
-        coast_sigma_mps2: float = param(3.0, "bias: acceleration noise while coasting")
+                                     "yet), the velocity decays with this time constant", above=0)
+        coast_sigma_mps2: float = param(3.0, "bias: acceleration noise while coasting", above=0)
         initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
                                                  "the thesis)")
-
-        def validate(self):
-            for name in ("acc_sigma_mps2", "vel_sigma_mps_per_sqrt_s",
-                         "bias_sigma_mps2_per_sqrt_s", "gate_sigma", "coast_decay_s",
-                         "coast_sigma_mps2"):
-                if not getattr(self, name) > 0:
-                    return name, "must be > 0"
-            if self.acc_sigma_fraction < 0:
-                return "acc_sigma_fraction", "must be >= 0"
-            if self.sigma_samples < 2:
-                return "sigma_samples", "must be >= 2"
-            return None
 
     def __init__(self, settings: Settings):
         self.settings = settings

@@ -77,17 +77,15 @@ class Latency:
     class Settings:
         lag_min_s: float = param(-0.02, "smallest Kinect latency considered")
         lag_max_s: float = param(0.16, "largest Kinect latency considered")
-        lag_step_s: float = param(0.01, "spacing of the candidates (refined between them)")
-        scan_s: float = param(120.0, "the first this many seconds of the session are used")
+        lag_step_s: float = param(0.01, "spacing of the candidates (refined between them)", above=0)
+        scan_s: float = param(120.0, "the first this many seconds of the session are used", above=0)
         min_contrast: float = param(0.3, "the best candidate must beat the worst by this "
-                                    "share of its score, else the axes stage's latency stays")
+                                    "share of its score, else the axes stage's latency stays",
+                                    above=0)
 
         def validate(self):
             if not self.lag_max_s > self.lag_min_s:
                 return "lag_max_s", "must be > lag_min_s"
-            for name in ("lag_step_s", "scan_s", "min_contrast"):
-                if not getattr(self, name) > 0:
-                    return name, "must be > 0"
             return None
 
     def __init__(self, settings: Settings):

@@ -53,15 +53,12 @@ class LowPass:
 
     @dataclass(frozen=True)
     class Settings:
-        acc_cutoff_hz: float = param(6.0, "accelerometer cutoff (0 = off)")
-        gyro_cutoff_hz: float = param(6.0, "gyroscope cutoff (0 = off)")
-        kinect_cutoff_hz: float = param(2.0, "Kinect position cutoff (0 = off)")
+        acc_cutoff_hz: float = param(6.0, "accelerometer cutoff (0 = off)", at_least=0)
+        gyro_cutoff_hz: float = param(6.0, "gyroscope cutoff (0 = off)", at_least=0)
+        kinect_cutoff_hz: float = param(2.0, "Kinect position cutoff (0 = off)", at_least=0)
         order: int = param(2, "Butterworth order")
 
         def validate(self):
-            for name in ("acc_cutoff_hz", "gyro_cutoff_hz", "kinect_cutoff_hz"):
-                if getattr(self, name) < 0:
-                    return name, "must be >= 0"
             if not 1 <= self.order <= 8:
                 return "order", "must be between 1 and 8"
             return None

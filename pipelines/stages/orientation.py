@@ -74,31 +74,22 @@ class Madgwick:
 
     @dataclass(frozen=True)
     class Settings:
-        beta_rad_per_s: float = param(0.1, "filter gain (rad/s); higher trusts the accelerometer more")
+        beta_rad_per_s: float = param(0.1, "filter gain (rad/s); higher trusts the accelerometer more",
+                                      at_least=0)
         init: Literal["identity", "accelerometer"] = param(
             "accelerometer", "identity (the thesis: needs a long static wait) or the tilt "
             "seen by the first accelerometer readings")
-        init_samples: int = param(20, "accelerometer samples averaged for init: accelerometer")
+        init_samples: int = param(20, "accelerometer samples averaged for init: accelerometer",
+                                  at_least=1)
         # While the sensor rests its accelerometer measures gravity alone, so the tilt can
         # be pulled in fast: after a fast flip the gyroscope saturates and a writing-sized
         # gain would take minutes to level the sensor again.
         rest_beta_rad_per_s: float = param(0.0, "gain while the sensor rests (0: the same "
-                                           "as beta_rad_per_s)")
-        rest_window_s: float = param(0.25, "rest: this long with ...")
-        rest_gyro_dps: float = param(3.0, "... angular rate below this and ...")
+                                           "as beta_rad_per_s)", at_least=0)
+        rest_window_s: float = param(0.25, "rest: this long with ...", above=0)
+        rest_gyro_dps: float = param(3.0, "... angular rate below this and ...", above=0)
         rest_acc_std_g: float = param(0.01, "... the accelerometer steady within this "
-                                      "standard deviation (of its vector)")
-
-        def validate(self):
-            for name in ("beta_rad_per_s", "rest_beta_rad_per_s"):
-                if getattr(self, name) < 0:
-                    return name, "must be >= 0"
-            if self.init_samples < 1:
-                return "init_samples", "must be >= 1"
-            for name in ("rest_window_s", "rest_gyro_dps", "rest_acc_std_g"):
-                if not getattr(self, name) > 0:
-                    return name, "must be > 0"
-            return None
+                                      "standard deviation (of its vector)", above=0)
 
     def __init__(self, settings: Settings):
         self.settings = settings

@@ -205,12 +205,13 @@ class Pen:
         up_m: float = param(0.010, "pen goes up when farther than this from the plane")
         surface_window_s: float = param(0.0, "the surface height is tracked as a low "
                                         "percentile over this window (slow drift); 0 = off "
-                                        "(on simulated words it cost pen-down F1)")
+                                        "(on simulated words it cost pen-down F1)", at_least=0)
         surface_percentile: float = param(20.0, "percentile of heights taken as the surface")
-        min_gap_s: float = param(0.08, "shorter pen-ups are closed")
-        min_stroke_s: float = param(0.08, "shorter strokes are dropped")
+        min_gap_s: float = param(0.08, "shorter pen-ups are closed", at_least=0)
+        min_stroke_s: float = param(0.08, "shorter strokes are dropped", at_least=0)
         spread_factor: float = param(1.0, "thresholds grow to this many times the robust "
-                                     "spread of the writing layer (air writing is not flat)")
+                                     "spread of the writing layer (air writing is not flat)",
+                                     at_least=0)
         split_share: float = param(0.75, "offline: down_m grows to this share of the height "
                                    "that splits the recording into a writing and a resting "
                                    "group (air drawing: the arm rests far from the plane); "
@@ -221,12 +222,12 @@ class Pen:
                                            "m/s); slower (handwriting on a desk, about "
                                            "0.25 m/s) it only finds the layer whose drift is "
                                            "removed: a hand resting far away must not hide "
-                                           "the pen lifts")
+                                           "the pen lifts", at_least=0)
         detrend_window_s: float = param(3.0, "offline: the mean pen-down height over this "
                                         "window is taken as the surface (removes slow drift "
-                                        "of the fused height); 0 = off")
+                                        "of the fused height); 0 = off", at_least=0)
         stop_window_s: float = param(1.0, "offline: pen-up edges move out to where the hand "
-                                     "next stops, at most this far; 0 = off")
+                                     "next stops, at most this far; 0 = off", at_least=0)
         stop_max_share: float = param(0.4, "offline: widening takes at most this share of "
                                       "the stroke on either side (at most 0.5: every "
                                       "stroke keeps a part)")
@@ -236,34 +237,25 @@ class Pen:
                                       "flow into the first stroke, slowing to only 55 %)")
         stop_phase_factor: float = param(1.5, "offline: a slow phase that goes on past the "
                                          "stop (speed below this many times the stop's) "
-                                         "counts as one stop at its slowest moment")
+                                         "counts as one stop at its slowest moment", at_least=1)
         rest_speed_mps: float = param(0.03, "offline: the hand slower than this from the "
                                       "start until it first moves (and after it last "
                                       "moves) is waiting, pen up (a hover can be "
-                                      "estimated too low); 0 = off")
+                                      "estimated too low); 0 = off", at_least=0)
         rest_share: float = param(0.1, "offline: the resting hand is also what is slower "
                                   "than this share of the session's fast (95th "
                                   "percentile) speed (an arm hanging after air drawing "
-                                  "still sways at 0.1-0.3 m/s); 0 = off")
+                                  "still sways at 0.1-0.3 m/s); 0 = off", at_least=0)
         speed_smooth_s: float = param(0.05, "speed is averaged over this long before its "
-                                      "minima are looked for")
+                                      "minima are looked for", at_least=0)
 
         def validate(self):
             if not 0 < self.down_m <= self.up_m:
                 return "up_m", "need 0 < down_m <= up_m"
-            if self.surface_window_s < 0:
-                return "surface_window_s", "must be >= 0"
             if not 0 <= self.surface_percentile <= 100:
                 return "surface_percentile", "must be between 0 and 100"
-            for name in ("min_gap_s", "min_stroke_s", "spread_factor", "detrend_window_s",
-                         "stop_window_s", "speed_smooth_s", "rest_speed_mps", "rest_share",
-                         "split_min_speed_mps"):
-                if getattr(self, name) < 0:
-                    return name, "must be >= 0"
             if not 0 <= self.split_share < 1:
                 return "split_share", "must be >= 0 and < 1"
-            if not self.stop_phase_factor >= 1:
-                return "stop_phase_factor", "must be >= 1"
             if not 0 < self.stop_dip_share <= 1:
                 return "stop_dip_share", "must be > 0 and <= 1"
             if not 0 <= self.stop_max_share <= 0.5:

@@ -22,37 +22,31 @@ class Plane:
         normal: Literal["fit", "x", "y", "z"] = param(
             "fit", "fit: trimmed PCA of the fused track; x/y/z: the plane normal to that "
             "Kinect axis (y = the thesis' xz plane, a level desk)")
-        inlier_m: float = param(0.03, "points this close to the plane count as on it")
+        inlier_m: float = param(0.03, "points this close to the plane count as on it", above=0)
         fit_middle_share: float = param(1.0, "fit to this share of the samples in the middle "
                                         "of the session (the approach from and return to a "
                                         "resting hand at the ends would tilt the plane)")
-        live_refit_s: float = param(5.0, "live mode: refit this often, from past samples")
+        live_refit_s: float = param(5.0, "live mode: refit this often, from past samples", above=0)
         air_speed_mps: float = param(
             1.0, "offline fit: when the hand's fast (95th-percentile) speed is at least this "
             "(an arm drawing in the air, 2-3 m/s; handwriting about 0.25 m/s) and the "
             "resting hand lies within air_rest_spreads of the fitted plane, the plane facing "
             "the camera is kept instead if the hand rests farther off it (the arm's large "
             "strokes can tilt the fit until the resting hand and the raise lie in it, and "
-            "the pen stage tells them from the drawing by height); 0 = off")
+            "the pen stage tells them from the drawing by height); 0 = off", at_least=0)
         air_rest_spreads: float = param(2.5, "offline fit: the fitted plane is kept while "
                                         "the resting hand lies at least this many robust "
                                         "spreads of the drawing's heights off it (UTD-MHAD: "
-                                        "3.6-48 where the fit works, 0.5-1.5 where not)")
+                                        "3.6-48 where the fit works, 0.5-1.5 where not)",
+                                        at_least=0)
         rest_share: float = param(0.1, "offline fit: the hand slower than this share of "
                                   "its fast speed before it first moves and after it last "
-                                  "moves is resting (as the pen stage's rest_share)")
-        speed_smooth_s: float = param(0.05, "speed is measured over this long")
+                                  "moves is resting (as the pen stage's rest_share)", at_least=0)
+        speed_smooth_s: float = param(0.05, "speed is measured over this long", at_least=0)
 
         def validate(self):
-            if not self.inlier_m > 0:
-                return "inlier_m", "must be > 0"
             if not 0.1 <= self.fit_middle_share <= 1.0:
                 return "fit_middle_share", "must be between 0.1 and 1"
-            if not self.live_refit_s > 0:
-                return "live_refit_s", "must be > 0"
-            for name in ("air_speed_mps", "air_rest_spreads", "rest_share", "speed_smooth_s"):
-                if getattr(self, name) < 0:
-                    return name, "must be >= 0"
             return None
 
     def __init__(self, settings: Settings):

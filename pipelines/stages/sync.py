@@ -50,23 +50,14 @@ class Sync:
         sigma: Literal["first_samples", "robust"] = param(
             "robust", "Kinect noise: std of the first sigma_samples held samples (the "
             "thesis; assumes a static start) or a robust estimate from the whole track")
-        sigma_samples: int = param(200, "IMU samples used by sigma: first_samples")
-        kinect_sigma_m: Optional[float] = param(None, "fixed Kinect noise instead of estimating")
-        min_sigma_m: float = param(0.002, "floor for the estimated Kinect noise")
+        sigma_samples: int = param(200, "IMU samples used by sigma: first_samples", at_least=2)
+        kinect_sigma_m: Optional[float] = param(None, "fixed Kinect noise instead of estimating",
+                                                above=0)
+        min_sigma_m: float = param(0.002, "floor for the estimated Kinect noise", above=0)
         tracked_factor: float = param(1.0, "variance multiplier while Tracked (the thesis "
-                                      "hand-tunes this far below 1)")
-        inferred_factor: float = param(9.0, "variance multiplier while Inferred")
+                                      "hand-tunes this far below 1)", above=0)
+        inferred_factor: float = param(9.0, "variance multiplier while Inferred", above=0)
         use_inferred: bool = param(True, "use Inferred frames at all")
-
-        def validate(self):
-            if self.sigma_samples < 2:
-                return "sigma_samples", "must be >= 2"
-            for name in ("tracked_factor", "inferred_factor", "min_sigma_m"):
-                if not getattr(self, name) > 0:
-                    return name, "must be > 0"
-            if self.kinect_sigma_m is not None and not self.kinect_sigma_m > 0:
-                return "kinect_sigma_m", "must be > 0"
-            return None
 
     def __init__(self, settings: Settings):
         self.settings = settings
