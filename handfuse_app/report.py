@@ -15,6 +15,11 @@ def summary_line(result) -> str:
         latency_s = s.diagnostics.get("latency_s", fit.latency_s)  # the latency stage's, if any
         parts.append(f"Kinect latency {latency_s * 1000:.0f} ms, alignment fit "
                      f"{fit.score:.2f}")
+    learnt = s.diagnostics.get("gyro_bias_learnt_dps")
+    if s.gyro_bias_unknown_from is not None and learnt is not None:
+        # worth knowing: a second of stillness before writing gives a better live track
+        parts.append(f"no still start: gyro bias learnt while moving "
+                     f"({np.linalg.norm(learnt):.1f} deg/s)")
     if s.kinect is not None:
         share = float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0
         parts.append(f"Kinect tracked {share:.0%}")

@@ -11,7 +11,8 @@ stages:
   # Start from the tilt the accelerometer sees: no 30-s static wait. A gentle gain while
   # writing (trust the gyroscope), a firm one whenever the sensor rests (relevels it fast
   # after a flip the gyroscope could not follow).
-  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer, rest_beta_rad_per_s: 0.5}
+  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer, rest_beta_rad_per_s: 0.5,
+               gyro_bias_gain_rad_per_s2: 0.05}
   - gravity: {}
   # IMU-earth -> Kinect rotation and the Kinect's latency, fitted to the data. The Kinect
   # track is differentiated after a band-pass (a spline through noisy 30-Hz frames invents

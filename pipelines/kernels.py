@@ -32,18 +32,37 @@ def madgwick_imu(q0, gyro_rads, acc, dt_s, beta):
 def madgwick_imu_varying(q0, gyro_rads, acc, dt_s, beta):
     """madgwick_imu with a gain per sample: beta (n,) rad/s."""
     n = gyro_rads.shape[0]
+    return madgwick_imu_bias(q0, np.zeros(3), gyro_rads, acc, dt_s, beta, np.zeros(n))[0]
+
+
+@_jit
+def madgwick_imu_bias(q0, bias0_rads, gyro_rads, acc, dt_s, beta, bias_gain):
+    """madgwick_imu_varying that also learns the gyroscope bias where bias_gain (n,) > 0.
+
+    The bias estimate integrates the tilt error (measured gravity direction x predicted
+    one, body frame) with gain bias_gain (rad/s^2 per unit error) and is subtracted from
+    the rate; only the components that are horizontal at some time are observable. A
+    streaming caller passes the returned bias (3,) back as bias0_rads. Returns
+    ((n, 4) orientations, (3,) the bias after the last sample, rad/s).
+    """
+    n = gyro_rads.shape[0]
     out = np.empty((n, 4))
     qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
+    bx, by, bz = bias0_rads[0], bias0_rads[1], bias0_rads[2]
     for i in range(n):
         gx, gy, gz = gyro_rads[i, 0], gyro_rads[i, 1], gyro_rads[i, 2]
         if gx == 0.0 and gy == 0.0 and gz == 0.0:
             out[i, 0], out[i, 1], out[i, 2], out[i, 3] = qw, qx, qy, qz
             continue
+        gx -= bx
+        gy -= by
+        gz -= bz
         # rate of change from the gyroscope: 0.5 q * (0, w)
         dw = 0.5 * (-qx * gx - qy * gy - qz * gz)
         dx = 0.5 * (qw * gx + qy * gz - qz * gy)
         dy = 0.5 * (qw * gy - qx * gz + qz * gx)
         dz = 0.5 * (qw * gz + qx * gy - qy * gx)
+        dt = dt_s[i]
         ax, ay, az = acc[i, 0], acc[i, 1], acc[i, 2]
         a_norm = math.sqrt(ax * ax + ay * ay + az * az)
         if a_norm > 0.0:
@@ -52,10 +71,11 @@ def madgwick_imu_varying(q0, gyro_rads, acc, dt_s, beta):
             az /= a_norm
             q_norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
             w, x, y, z = qw / q_norm, qx / q_norm, qy / q_norm, qz / q_norm
-            # predicted gravity direction in the body frame minus the measured one
-            f0 = 2.0 * (x * z - w * y) - ax
-            f1 = 2.0 * (w * x + y * z) - ay
-            f2 = 2.0 * (0.5 - x * x - y * y) - az
+            # predicted gravity direction in the body frame
+            vx = 2.0 * (x * z - w * y)
+            vy = 2.0 * (w * x + y * z)
+            vz = 2.0 * (0.5 - x * x - y * y)
+            f0, f1, f2 = vx - ax, vy - ay, vz - az
             # an objective at rounding level has no meaningful gradient direction (the
             # normalised step would be noise of full size beta)
             if f0 * f0 + f1 * f1 + f2 * f2 > 1e-24:
@@ -71,7 +91,12 @@ def madgwick_imu_varying(q0, gyro_rads, acc, dt_s, beta):
                     dx -= step * s1
                     dy -= step * s2
                     dz -= step * s3
-        dt = dt_s[i]
+            k = bias_gain[i] * dt
+            if k > 0.0:
+                # a rate bias tilts the estimate away from the measurement about this axis
+                bx -= k * (ay * vz - az * vy)
+                by -= k * (az * vx - ax * vz)
+                bz -= k * (ax * vy - ay * vx)
         qw += dw * dt
         qx += dx * dt
         qy += dy * dt
@@ -82,7 +107,9 @@ def madgwick_imu_varying(q0, gyro_rads, acc, dt_s, beta):
         qy /= q_norm
         qz /= q_norm
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = qw, qx, qy, qz
-    return out
+    bias = np.empty(3)
+    bias[0], bias[1], bias[2] = bx, by, bz
+    return out, bias
 
 
 @_jit

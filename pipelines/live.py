@@ -88,6 +88,7 @@ class LiveFuser:
         # kernel states
         self._zi = None
         self._q = None
+        self._gyro_bias_rads = np.zeros(3)  # learnt while no still start gave it
         self._x = np.zeros((3, 3))
         self._P = np.tile(np.array([1.0 if self._kf.initial_sigma_m is None
                                     else self._kf.initial_sigma_m ** 2, 0, 0, 0.01, 0, 0.1]),
@@ -146,8 +147,9 @@ class LiveFuser:
         start = self._t.size
         acc_g, gyro_dps = self._filter(batch)
         acc_g = self.calibration.apply_acc(acc_g)
-        gyro_dps = self._still_start_bias(acc_g, self.calibration.apply_gyro(gyro_dps))
-        quat = self._orientation(batch.t_s, acc_g, gyro_dps)
+        gyro_dps, bias_unknown = self._still_start_bias(acc_g,
+                                                        self.calibration.apply_gyro(gyro_dps))
+        quat = self._orientation(batch.t_s, acc_g, gyro_dps, bias_unknown)
         from pipelines.kernels import earth_linear_acc
 
         acc_earth = earth_linear_acc(quat, np.ascontiguousarray(acc_g), STANDARD_GRAVITY_MPS2)
@@ -182,14 +184,17 @@ class LiveFuser:
 
     def _still_start_bias(self, acc_g, gyro_dps):
         """The calibrate stage's still_start rule, streamed: average the gyro while the
-        sensor rests from the start; subtract that from the first moving sample on."""
+        sensor rests from the start; subtract that from the first moving sample on.
+        Returns the corrected rates and which samples' bias is still unknown."""
         if self._gyro_bias != "still_start":
-            return gyro_dps
+            unknown = self._gyro_bias == "profile" and not np.any(self.calibration.gyro_bias_dps)
+            return gyro_dps, np.full(len(gyro_dps), unknown)
         if self._still is None:
             self._still = {"gyro0": gyro_dps[0].copy(), "norm0": np.linalg.norm(acc_g[0]),
-                           "sum": np.zeros(3), "count": 0, "bias": None}
+                           "sum": np.zeros(3), "count": 0, "bias": None, "unknown": False}
         st = self._still
         out = gyro_dps.copy()
+        unknown = np.zeros(len(out), dtype=bool)
         for k in range(len(out)):
             if st["bias"] is None:
                 rate = np.linalg.norm(gyro_dps[k] - st["gyro0"])
@@ -201,11 +206,13 @@ class LiveFuser:
                     continue
                 enough = st["count"] >= self._stages["calibrate"].settings.gyro_bias_samples
                 st["bias"] = st["sum"] / st["count"] if enough else np.zeros(3)
+                st["unknown"] = not enough
             out[k] -= st["bias"]
-        return out
+            unknown[k] = st["unknown"]
+        return out, unknown
 
-    def _orientation(self, t_s, acc_g, gyro_dps):
-        from pipelines.kernels import madgwick_imu_varying
+    def _orientation(self, t_s, acc_g, gyro_dps, bias_unknown):
+        from pipelines.kernels import madgwick_imu_bias
 
         if self._q is None:
             self._q = np.array([1.0, 0, 0, 0]) if self._init_identity \
@@ -215,8 +222,10 @@ class LiveFuser:
             dt[0] = np.median(dt[1:]) if t_s.size > 1 else 1.0 / 200.0
         else:
             dt = np.diff(t_s, prepend=self._t.view[-1])
-        quat = madgwick_imu_varying(self._q, np.radians(gyro_dps), np.ascontiguousarray(acc_g),
-                                    dt, self._gains(t_s, acc_g, gyro_dps))
+        bias_gain = np.where(bias_unknown, self._madgwick.gyro_bias_gain_rad_per_s2, 0.0)
+        quat, self._gyro_bias_rads = madgwick_imu_bias(
+            self._q, self._gyro_bias_rads, np.radians(gyro_dps), np.ascontiguousarray(acc_g), dt,
+            self._gains(t_s, acc_g, gyro_dps), bias_gain)
         self._q = quat[-1]
         return quat
 

@@ -12,7 +12,7 @@ stages:
   # the tilt onto the accelerometer's offset at every pause, and the forward filter then
   # carries the changed gravity leak through an outage (live outage error 0.44x -> 0.54x
   # hold). The LiveFuser streams the rule when a pipeline sets it.
-  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer}
+  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer, gyro_bias_gain_rad_per_s2: 0.4}
   - gravity: {}
   # Fits from 1 s of data on; a fit counts only when the IMU and the Kinect saw about the same
   # amount of motion; the latency is fixed once two successive fits agree on it, fitted on

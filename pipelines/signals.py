@@ -32,6 +32,9 @@ class Signals:
     acc_earth_mps2: Optional[np.ndarray] = None
     #: linear acceleration in the Kinect frame, m/s^2 (n, 3)
     acc_kinect_mps2: Optional[np.ndarray] = None
+    #: first IMU sample whose gyroscope bias no profile or still start gave (None: known
+    #: throughout); the orientation stage may learn it from there on
+    gyro_bias_unknown_from: Optional[int] = None
     #: the Kinect's delay behind the IMU in force at each IMU sample (n,), seconds
     latency_s: Optional[np.ndarray] = None
     #: Kinect positions held onto the IMU clock (n, 3) and their variances (n, 3), m^2

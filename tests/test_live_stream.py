@@ -64,8 +64,9 @@ def test_streamed_rest_gain_equals_the_batch_stage(tmp_path):
     preset = (Path(__file__).resolve().parents[1] / "pipelines" / "live.yaml").read_text()
     assert "rest_beta_rad_per_s" not in preset
     pipeline = tmp_path / "live_rest.yaml"
-    pipeline.write_text(preset.replace("init: accelerometer}",
-                                       "init: accelerometer, rest_beta_rad_per_s: 0.5}"))
+    assert "init: accelerometer," in preset
+    pipeline.write_text(preset.replace("init: accelerometer,",
+                                       "init: accelerometer, rest_beta_rad_per_s: 0.5,"))
 
     rec = simulate_session(shape="words", seed=3, n_words=2)
     imu = rec.imu
@@ -82,3 +83,18 @@ def test_streamed_rest_gain_equals_the_batch_stage(tmp_path):
     assert np.allclose(stream, batch, atol=1e-9)
     up = to_matrix(stream[-1]).T @ [0.0, 0.0, 1.0]
     assert np.degrees(np.arccos(np.clip(up @ tilted[0] / np.linalg.norm(tilted[0]), -1, 1))) < 3
+
+
+def test_streamed_gyro_bias_learning_equals_batch_live():
+    # no still start: the live preset learns the gyro bias, streamed the same as in batch
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=0, n_words=2, static_start_s=0.0)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    # the wrist starts moving before the 100 still samples the bias needs
+    assert 0 <= result.signals.gyro_bias_unknown_from < 100
+    fuser = _stream(rec, imu_batch=9)
+    assert np.allclose(fuser._quat.view, result.signals.quat, atol=1e-9)
+    assert np.allclose(np.degrees(fuser._gyro_bias_rads),
+                       result.signals.diagnostics["gyro_bias_learnt_dps"], atol=1e-9)
+    assert np.max(np.abs(fuser.trajectory().pos_m - result.trajectory.pos_m)) < 1e-5

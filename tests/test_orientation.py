@@ -6,7 +6,7 @@ from scipy.io import loadmat
 
 from conftest import shared_data
 from pipelines import quaternion
-from pipelines.kernels import madgwick_imu
+from pipelines.kernels import madgwick_imu, madgwick_imu_bias
 
 
 def _example():
@@ -115,3 +115,59 @@ def test_rest_gain_settings_are_validated():
 
     with pytest.raises(ConfigError, match="rest_window_s"):
         parse_pipeline({"schema": 1, "stages": [{"madgwick": {"rest_window_s": 0}}]}, "p.yaml")
+
+
+def _biased_turns(bias_dps, seconds=60.0, rate_hz=200.0):
+    """A level sensor turning back and forth about up, then pitching: gyro reads rate + bias."""
+    t = np.arange(int(seconds * rate_hz)) / rate_hz
+    yaw_rate = np.radians(40.0) * np.sin(2 * np.pi * 0.2 * t)
+    gyro_true = np.column_stack([np.zeros_like(t), np.zeros_like(t), yaw_rate])
+    acc = np.tile([0.0, 0.0, 1.0], (t.size, 1))
+    return gyro_true + np.radians(bias_dps), acc, np.full(t.size, 1.0 / rate_hz)
+
+
+def _tilt_deg(q):
+    up_in_body = np.einsum("nji,j->ni", quaternion.to_matrix(q), [0.0, 0.0, 1.0])
+    return np.degrees(np.arccos(np.clip(up_in_body[:, 2], -1, 1)))
+
+
+def test_bias_learning_holds_the_tilt_a_gyro_bias_runs_away_with():
+    bias_dps = np.array([1.5, -2.0, 0.7])
+    gyro, acc, dt = _biased_turns(bias_dps)
+    n = len(dt)
+    q0 = np.array([1.0, 0, 0, 0])
+    plain = madgwick_imu(q0, gyro, acc, dt, 0.01)
+    learnt, bias_rads = madgwick_imu_bias(q0, np.zeros(3), gyro, acc, dt, np.full(n, 0.01),
+                                          np.full(n, 0.4))
+    # 2.5 deg/s of horizontal bias against a 0.57 deg/s gain: the plain filter tilts away
+    assert _tilt_deg(plain)[-1] > 20
+    assert np.max(_tilt_deg(learnt)[n // 2:]) < 1.0
+    # the horizontal components are observable (up is body z here), the vertical is not
+    assert np.allclose(np.degrees(bias_rads[:2]), bias_dps[:2], atol=0.05)
+
+
+def test_bias_learning_off_is_plain_madgwick_and_compiles_alike():
+    gyro, acc, dt = _biased_turns([0.5, 0.5, 0.5], seconds=5.0)
+    n = len(dt)
+    q0 = np.array([1.0, 0, 0, 0])
+    off, bias = madgwick_imu_bias(q0, np.zeros(3), gyro, acc, dt, np.full(n, 0.05), np.zeros(n))
+    assert np.array_equal(off, madgwick_imu(q0, gyro, acc, dt, 0.05)) and not np.any(bias)
+    args = (q0, np.zeros(3), gyro, acc, dt, np.full(n, 0.05), np.full(n, 0.3))
+    (q_jit, b_jit), (q_py, b_py) = madgwick_imu_bias(*args), madgwick_imu_bias.py_func(*args)
+    assert np.allclose(q_jit, q_py, atol=1e-12) and np.allclose(b_jit, b_py, atol=1e-12)
+
+
+def test_stream_in_chunks_carries_the_learnt_bias():
+    gyro, acc, dt = _biased_turns([1.0, -1.0, 0.0], seconds=10.0)
+    n = len(dt)
+    beta, gain = np.full(n, 0.01), np.full(n, 0.4)
+    whole, bias_whole = madgwick_imu_bias(np.array([1.0, 0, 0, 0]), np.zeros(3), gyro, acc, dt,
+                                          beta, gain)
+    q, b, parts = np.array([1.0, 0, 0, 0]), np.zeros(3), []
+    for start in range(0, n, 333):
+        part = slice(start, start + 333)
+        out, b = madgwick_imu_bias(q, b, gyro[part], acc[part], dt[part], beta[part], gain[part])
+        q = out[-1]
+        parts.append(out)
+    assert np.allclose(np.concatenate(parts), whole, atol=1e-12)
+    assert np.allclose(b, bias_whole, atol=1e-12)

@@ -61,12 +61,19 @@ class Calibrate:
         gyro_dps = s.imu.gyro_dps if cal.is_identity else cal.apply_gyro(s.imu.gyro_dps)
         n = self.settings.gyro_bias_samples
         bias_dps = np.zeros(3)
+        unknown_from = None
         if self.settings.gyro_bias == "first_samples":
             bias_dps = gyro_dps[:n].mean(axis=0)
+        elif self.settings.gyro_bias == "profile":
+            unknown_from = None if np.any(cal.gyro_bias_dps) else 0
         elif self.settings.gyro_bias == "still_start":
             lead = still_lead(acc_g, gyro_dps)
             if lead >= n:
                 bias_dps = gyro_dps[:lead].mean(axis=0)
+            elif lead < len(s.imu):
+                # too short a rest: not even a profile's bias is today's (it changes with
+                # every power-up and with temperature), so it is learnt from here on
+                unknown_from = lead
             if s.causal:  # live: the bias is known only once the still start is over
                 gyro_dps = gyro_dps.copy()
                 gyro_dps[lead:] -= bias_dps
@@ -74,4 +81,4 @@ class Calibrate:
         if np.any(bias_dps):
             gyro_dps = gyro_dps - bias_dps
         return replace(s, imu=replace(s.imu, acc_g=acc_g, gyro_dps=gyro_dps),
-                       diagnostics=s.with_diagnostics(gyro_bias_start_dps=bias_dps))
+                       gyro_bias_unknown_from=unknown_from, diagnostics=s.with_diagnostics(gyro_bias_start_dps=bias_dps))

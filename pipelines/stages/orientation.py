@@ -91,8 +91,22 @@ class Madgwick:
         rest_acc_std_g: float = param(0.01, "... the accelerometer steady within this "
                                       "standard deviation (of its vector)", above=0)
 
+        # Without a still start the gyroscope's bias (up to a few deg/s on MEMS parts) is
+        # more than a writing-sized gain can hold the tilt against: it runs away by tens
+        # of degrees within seconds, and the gravity it leaks swamps the IMU's motion.
+        gyro_bias_gain_rad_per_s2: float = param(
+            0.0, "where the calibrate stage found no gyro bias (no still start), learn it "
+            "from the tilt error with this gain (0: off)", at_least=0)
+
     def __init__(self, settings: Settings):
         self.settings = settings
+
+    def bias_gains(self, n: int, unknown_from) -> np.ndarray:
+        """The gyro-bias learning gain per sample (rad/s^2)."""
+        gains = np.zeros(n)
+        if unknown_from is not None and self.settings.gyro_bias_gain_rad_per_s2 > 0:
+            gains[unknown_from:] = self.settings.gyro_bias_gain_rad_per_s2
+        return gains
 
     def initial_quaternion(self, acc_g: np.ndarray, *, causal: bool) -> np.ndarray:
         if self.settings.init == "identity" or acc_g.shape[0] == 0:
@@ -104,7 +118,7 @@ class Madgwick:
     def run(self, s: Signals) -> Signals:
         if s.imu is None:
             return s
-        from pipelines.kernels import madgwick_imu_varying
+        from pipelines.kernels import madgwick_imu_bias
 
         cfg = self.settings
         imu = s.imu
@@ -114,7 +128,8 @@ class Madgwick:
             window = rest_window_samples(cfg, imu.t_s, causal=s.causal)
             beta[at_rest(imu.acc_g, imu.gyro_dps, window=window, gyro_max_dps=cfg.rest_gyro_dps,
                          acc_std_g=cfg.rest_acc_std_g)] = cfg.rest_beta_rad_per_s
-        quat = madgwick_imu_varying(q0, np.radians(imu.gyro_dps),
-                                    np.ascontiguousarray(imu.acc_g),
-                                    sample_intervals_s(imu.t_s), beta)
-        return replace(s, quat=quat)
+        quat, bias_rads = madgwick_imu_bias(
+            q0, np.zeros(3), np.radians(imu.gyro_dps), np.ascontiguousarray(imu.acc_g),
+            sample_intervals_s(imu.t_s), beta, self.bias_gains(len(imu), s.gyro_bias_unknown_from))
+        return replace(s, quat=quat, diagnostics=s.with_diagnostics(
+            gyro_bias_learnt_dps=np.degrees(bias_rads)))
