@@ -18,19 +18,26 @@ def _on(t_to, t_from, values):
     return np.column_stack([np.interp(t_to, t_from, values[:, i]) for i in range(3)])
 
 
-def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01) -> dict:
+def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
+                    static_start_s: float = 2.0) -> dict:
     from handfuse_app import metrics
     from handfuse_app.inputs import fuse
+    from handfuse_app.simulation.sensors import systematic_error_m
     from handfuse_app.simulator import simulate_session
 
     rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
-                           duration_s=30.0 if outages else None, kinect_drift_m=drift_m)
+                           duration_s=30.0 if outages else None, kinect_drift_m=drift_m,
+                           static_start_s=static_start_s)
     truth = rec.truth
     mask = truth.pen_down.copy()
     if outages:
         mask = metrics.in_intervals(truth.t_s, metrics.outage_intervals(rec.kinect))
+    # what an estimate exact but for the Kinect's systematic error would show: the IMU
+    # cannot see an error this slow, so no Kinect-anchored fusion goes below it
+    floor = systematic_error_m(rec.meta["kinect_drift_sines"], truth.t_s)
     row = {"hold": _rmse_cm(metrics.kinect_hold(rec.kinect, truth.t_s), truth.pos_m, mask),
-           "cubic": _rmse_cm(metrics.kinect_cubic(rec.kinect, truth.t_s), truth.pos_m, mask)}
+           "cubic": _rmse_cm(metrics.kinect_cubic(rec.kinect, truth.t_s), truth.pos_m, mask),
+           "floor": _rmse_cm(floor, np.zeros_like(floor), mask)}
     for label, pipeline, mode in (("thesis", "thesis", "offline"), ("offline", "default", "offline"),
                                   ("live", "live", "live")):
         traj = fuse(rec, pipeline_name=pipeline, mode=mode).trajectory
@@ -86,8 +93,10 @@ def _latency_applied_s(signals) -> float:
 def _table(title: str, rows: dict, baseline: str) -> None:
     from bench.tables import print_table
 
-    print_table(f"{title} (RMSE cm; ratios against '{baseline}')", rows,
-                ["hold", "cubic", "thesis", "offline", "live"], baseline)
+    columns = ["hold", "cubic", "thesis", "offline", "live"]
+    if any(r.get("floor", 0) > 0 for r in rows.values()):
+        columns.append("floor")
+    print_table(f"{title} (RMSE cm; ratios against '{baseline}')", rows, columns, baseline)
     f1 = [r["pen_f1"] for r in rows.values() if "pen_f1" in r]
     if f1:
         print(f"pen-down F1 (offline), median over cases: {np.median(f1):.2f}")
@@ -130,6 +139,10 @@ def main() -> None:
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("Simulated writing with 1-s Kinect outages, samples inside outages",
            {f"words seed {s}": _simulated_case("words", 3, s) for s in SEEDS}, "hold")
+    _table("Simulated words without a still start (the gyro bias is learnt while writing), "
+           "pen-down samples",
+           {f"words seed {s}": _simulated_case("words", 0, s, static_start_s=0.0)
+            for s in SEEDS}, "hold")
     data = Path(__file__).resolve().parents[2] / "shared" / "data" / "utd-mhad"
     trials = sorted(data.glob("a*_inertial.mat"))
     if not trials:

@@ -286,6 +286,11 @@ def test_kinect_drift_is_slow_and_of_the_configured_size():
     assert 0.006 < rms < 0.014  # kinect_drift_m is the RMS length of the 3-D error
     # slow: it hardly changes from one frame to the next
     assert np.abs(np.diff(drift, axis=0)).max() < 0.001
+    # the meta describes it exactly (the accuracy bench's floor is computed from it)
+    from handfuse_app.simulation.sensors import systematic_error_m
+
+    described = systematic_error_m(rec.meta["kinect_drift_sines"], k.t_s - 0.05)  # no jitter
+    assert np.max(np.abs(described - drift)) < 2e-4  # the truth's interpolation between samples
 
 
 def test_ahrs_madgwick_follows_the_true_orientation():

@@ -84,17 +84,27 @@ class KinectModel:
     outlier_m: tuple = (0.03, 0.08)
 
 
-def _drift(rng, t_s: np.ndarray, *, rms_m: float, period_s: tuple) -> np.ndarray:
-    """Smooth random 3-D error, a sum of slow sines per axis; RMS length rms_m."""
+def _drift_sines(rng, *, rms_m: float, period_s: tuple) -> dict:
+    """A smooth random 3-D error: four slow sines per axis with RMS length rms_m."""
+    amps, omegas, phases = np.zeros((3, 4)), np.ones((3, 4)), np.zeros((3, 4))
+    if rms_m > 0:
+        for axis in range(3):
+            amp = rng.uniform(0.5, 1.0, size=4)
+            omegas[axis] = 2.0 * np.pi / rng.uniform(*period_s, size=4)
+            phases[axis] = rng.uniform(0.0, 2.0 * np.pi, size=4)
+            amps[axis] = amp * rms_m / np.sqrt(3.0 * np.sum(amp ** 2) / 2.0)
+    return {"amplitude_m": amps.tolist(), "omega_rad_s": omegas.tolist(),
+            "phase_rad": phases.tolist()}
+
+
+def systematic_error_m(sines: dict, t_s: np.ndarray) -> np.ndarray:
+    """(n, 3) the slow systematic joint error described by sines (meta
+    'kinect_drift_sines') at the capture times t_s."""
+    t_s = np.asarray(t_s, dtype=float)
     out = np.zeros((t_s.shape[0], 3))
-    if rms_m <= 0:
-        return out
     for axis in range(3):
-        amps = rng.uniform(0.5, 1.0, size=4)
-        omegas = 2.0 * np.pi / rng.uniform(*period_s, size=4)
-        phases = rng.uniform(0.0, 2.0 * np.pi, size=4)
-        amps *= rms_m / np.sqrt(3.0 * np.sum(amps ** 2) / 2.0)
-        out[:, axis] = np.sin(np.outer(t_s, omegas) + phases) @ amps
+        angles = np.outer(t_s, sines["omega_rad_s"][axis]) + np.asarray(sines["phase_rad"][axis])
+        out[:, axis] = np.sin(angles) @ np.asarray(sines["amplitude_m"][axis])
     return out
 
 
@@ -117,8 +127,8 @@ def kinect_frames(*, truth_at: Callable[[np.ndarray], np.ndarray], duration_s: f
     capture, stamp = capture[keep], stamp[keep]
     n = stamp.shape[0]
 
-    pos = truth_at(capture) + _drift(rng, capture, rms_m=model.drift_m,
-                                     period_s=model.drift_period_s)
+    sines = _drift_sines(rng, rms_m=model.drift_m, period_s=model.drift_period_s)
+    pos = truth_at(capture) + systematic_error_m(sines, capture)
     sigma = model.noise_m * np.array([1.0, 1.0, model.depth_noise_factor])
     noise = rng.normal(0.0, 1.0, size=(n, 3)) * sigma
 
@@ -144,5 +154,5 @@ def kinect_frames(*, truth_at: Callable[[np.ndarray], np.ndarray], duration_s: f
             outliers += [{"t_s": float(stamp[r]), "offset_m": offset.tolist()} for r in rows]
     pos[state == NOT_TRACKED] = np.nan
     facts = {"kinect_capture_t0_s": float(capture[0]) if n else None,
-             "kinect_outliers": outliers}
+             "kinect_outliers": outliers, "kinect_drift_sines": sines}
     return KinectStream(stamp, pos, state, source="simulator"), facts
