@@ -71,6 +71,8 @@ def _matplotlib_writer(strokes_m: list[np.ndarray], spec: PageSpec):
 
 def main() -> None:
     strokes = session_strokes()
+    # the export path passes each point's time (200 Hz): strokes are drawn as curves in time
+    t_s = [2.0 * i + np.arange(POINTS_PER_STROKE) / 200.0 for i in range(N_STROKES)]
     spec = PageSpec(page="letter", dpi=DPI)
     n_points = sum(len(s) for s in strokes)
     print(f"case: {n_points} points in {len(strokes)} strokes, letter page at {DPI} dpi")
@@ -81,6 +83,10 @@ def main() -> None:
             "render_png_array": _best_s(lambda: render_png_array(strokes, spec)),
             "write_png": _best_s(lambda: write_png(out / "page.png", strokes, spec)),
             "write_svg": _best_s(lambda: write_svg(out / "page.svg", strokes, spec)),
+            "write_png with times": _best_s(lambda: write_png(out / "timed.png", strokes, spec,
+                                                              t_s_per_stroke=t_s)),
+            "write_svg with times": _best_s(lambda: write_svg(out / "timed.svg", strokes, spec,
+                                                              t_s_per_stroke=t_s)),
             "write_inkml": _best_s(lambda: write_inkml(out / "page.inkml", strokes, spec)),
             "matplotlib PNG (baseline)": _best_s(lambda: baseline(out / "mpl.png")),
             "matplotlib SVG (baseline)": _best_s(lambda: baseline(out / "mpl.svg")),

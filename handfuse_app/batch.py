@@ -95,7 +95,7 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
             layout = render.write_inkml(path, page.points_m, options.spec,
                                         t_s_per_stroke=page.t_s)
         else:
-            layout = writers[fmt](path, page.points_m, options.spec)
+            layout = writers[fmt](path, page.points_m, options.spec, t_s_per_stroke=page.t_s)
         if layout is not None:
             warnings.extend(w for w in layout.warnings if w not in warnings)
         written.append((fmt, str(path)))

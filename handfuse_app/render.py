@@ -45,6 +45,10 @@ _SUBPIXEL_BITS = 4  # cv2 `shift`: coordinates in 1/16 px
 # Polyline simplification tolerance in pixels: far below what the eye (or a printer) sees,
 # and it halves the number of thick anti-aliased segments OpenCV has to fill.
 _SIMPLIFY_PX = 0.2
+# Strokes with times are drawn as a curve through their samples with chords at most this
+# long on paper: 50-Hz air drawing put on a page is otherwise visibly faceted.
+_CURVE_STEP_MM = 0.4
+_CURVE_MAX_PIECES = 32
 # Anti-aliasing by drawing on a finer canvas: at most 4 x 4 sub-pixels, at most ~100 MB.
 _SUPERSAMPLE_MAX = 4
 _SUPERSAMPLE_BUDGET_PX = 100e6
@@ -175,6 +179,30 @@ def _prepare(strokes_m, spec: PageSpec, t_s_per_stroke=None):
     return strokes, times, _layout_clean(strokes, spec)
 
 
+def _through_samples(strokes: list, times: Optional[list], lay: "Layout") -> list:
+    """Strokes as curves in time through their samples (a C2 cubic spline per stroke,
+    so the wrist's velocity stays continuous), split into chords of at most
+    _CURVE_STEP_MM on paper. Without times a stroke's points are corners (a polygon
+    stays a polygon); a stroke whose times do not increase is left as it is."""
+    if times is None:
+        return strokes
+    from scipy.interpolate import CubicSpline
+
+    out = []
+    for pts, t in zip(strokes, times):
+        chord_mm = np.linalg.norm(np.diff(pts, axis=0), axis=1) * lay.scale_mm_per_m
+        pieces = np.clip(np.ceil(chord_mm / _CURVE_STEP_MM), 1, _CURVE_MAX_PIECES).astype(int)
+        if len(pts) < 3 or np.all(pieces == 1) or np.any(np.diff(t) <= 0):
+            out.append(pts)
+            continue
+        # each sample interval i gets pieces[i] sub-steps; the samples themselves are kept
+        fraction = np.concatenate([np.arange(k) / k for k in pieces])
+        interval = np.repeat(np.arange(len(pieces)), pieces)
+        t_new = np.append(t[interval] + fraction * np.diff(t)[interval], t[-1])
+        out.append(CubicSpline(t, pts, axis=0)(t_new))
+    return out
+
+
 def layout(strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
     """The millimetre transform for these strokes on this page, with user-facing warnings."""
     return _prepare(strokes_m, spec)[2]
@@ -282,20 +310,24 @@ def _palette() -> np.ndarray:
     return np.round(paper + (ink - paper) * a).astype(np.uint8)
 
 
-def render_png_array(strokes_m: Sequence[np.ndarray], spec: PageSpec) -> np.ndarray:
-    """The page as a BGR uint8 image (h_px, w_px, 3): white paper, blue-black ink."""
-    strokes, _, lay = _prepare(strokes_m, spec)
+def render_png_array(strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
+                     t_s_per_stroke: Optional[Sequence[np.ndarray]] = None) -> np.ndarray:
+    """The page as a BGR uint8 image (h_px, w_px, 3): white paper, blue-black ink.
+    With t_s_per_stroke (times per point) strokes are drawn as curves in time."""
+    strokes, times, lay = _prepare(strokes_m, spec, t_s_per_stroke)
     import cv2
 
-    cover = _coverage(strokes, lay, spec)
+    cover = _coverage(_through_samples(strokes, times, lay), lay, spec)
     lut_bgr = np.ascontiguousarray(_palette()[:, ::-1]).reshape(1, 256, 3)
     return cv2.LUT(cv2.cvtColor(cover, cv2.COLOR_GRAY2BGR), lut_bgr)
 
 
-def write_png(path, strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
-    """Write the page as an indexed PNG with its DPI in a pHYs chunk; returns the Layout."""
-    strokes, _, lay = _prepare(strokes_m, spec)
-    cover = _coverage(strokes, lay, spec)
+def write_png(path, strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
+              t_s_per_stroke: Optional[Sequence[np.ndarray]] = None) -> Layout:
+    """Write the page as an indexed PNG with its DPI in a pHYs chunk; returns the Layout.
+    With t_s_per_stroke (times per point) strokes are drawn as curves in time."""
+    strokes, times, lay = _prepare(strokes_m, spec, t_s_per_stroke)
+    cover = _coverage(_through_samples(strokes, times, lay), lay, spec)
     _write_atomic(path, encode_indexed_png(cover, palette_rgb=_palette(), dpi=spec.dpi), "PNG")
     return lay
 
@@ -370,9 +402,12 @@ def _describe(lay: Layout) -> str:
             f"{lay.scale_mm_per_m:.6g} mm on paper per m of wrist motion")
 
 
-def write_svg(path, strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
-    """Write the page as SVG in millimetres (one <path> per stroke); returns the Layout."""
-    strokes, _, lay = _prepare(strokes_m, spec)
+def write_svg(path, strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
+              t_s_per_stroke: Optional[Sequence[np.ndarray]] = None) -> Layout:
+    """Write the page as SVG in millimetres (one <path> per stroke); returns the Layout.
+    With t_s_per_stroke (times per point) strokes are drawn as curves in time."""
+    strokes, times, lay = _prepare(strokes_m, spec, t_s_per_stroke)
+    strokes = _through_samples(strokes, times, lay)
     w, h = lay.page_w_mm, lay.page_h_mm
     parts = [
         '<?xml version="1.0" encoding="UTF-8"?>\n',

@@ -246,3 +246,56 @@ def test_inkml_times_stay_with_their_points_across_a_nan_split(tmp_path):
     traces = ET.parse(path).getroot().findall(f"{INK}trace")
     t_values = [[float(p.split()[2]) for p in tr.text.split(",")] for tr in traces]
     assert t_values == [[0.0, 0.1], [0.3, 0.4]]
+
+
+def _coarse_circle(radius_m=0.05, samples=16, rate_hz=50.0):
+    """A circle sampled like 50-Hz air drawing: 16 samples per turn, times given."""
+    t = np.arange(samples + 1) / rate_hz
+    angle = 2 * np.pi * t / t[-1]
+    return [radius_m * np.column_stack([np.cos(angle), np.sin(angle)])], [t]
+
+
+def _svg_points_mm(path) -> np.ndarray:
+    d = ET.parse(path).getroot().find(f"{SVG_NS}g").find(f"{SVG_NS}path").get("d")
+    return np.array(d[1:].split(), dtype=float).reshape(-1, 2)
+
+
+def test_timed_strokes_are_drawn_as_curves_through_their_samples(tmp_path):
+    strokes, times = _coarse_circle()
+    spec = PageSpec()
+    write_svg(tmp_path / "plain.svg", strokes, spec)
+    write_svg(tmp_path / "timed.svg", strokes, spec, t_s_per_stroke=times)
+    plain = _svg_points_mm(tmp_path / "plain.svg")
+    curve = _svg_points_mm(tmp_path / "timed.svg")
+    centre = np.array(layout(strokes, spec).to_page_mm(np.zeros((1, 2))))[0]
+
+    def radius_error_mm(points, between):
+        # chords: the midpoints between samples are where a polyline cuts inside the circle
+        pts = (points[:-1] + points[1:]) / 2 if between else points
+        return np.max(np.abs(np.linalg.norm(pts - centre, axis=1) - 50.0))
+
+    assert len(plain) == 17 and radius_error_mm(plain, between=True) > 0.9  # faceted
+    assert len(curve) > 100 and radius_error_mm(curve, between=True) < 0.1
+    # the samples themselves are on the curve, unchanged
+    assert all(np.min(np.linalg.norm(curve - p, axis=1)) < 0.01 for p in plain)
+
+
+def test_strokes_without_times_keep_their_corners(tmp_path):
+    # a polygon is a polygon: only points with times are joined by a curve
+    write_svg(tmp_path / "r.svg", rectangle(0.1, 0.1), PageSpec())
+    assert len(_svg_points_mm(tmp_path / "r.svg")) == 5
+
+
+def test_png_of_timed_strokes_has_ink_on_the_curve_not_the_chords():
+    strokes, times = _coarse_circle()
+    spec = PageSpec(dpi=300)
+    lay = layout(strokes, spec)
+    img = render_png_array(strokes, spec, t_s_per_stroke=times)
+    # the middle of an arc between two samples: on the circle, 0.96 mm outside the chord
+    angle = np.pi / 16
+    on_arc = lay.to_page_mm(np.array([[0.05 * np.cos(angle), 0.05 * np.sin(angle)]]))[0]
+    on_chord = lay.to_page_mm(np.array([[0.05 * np.cos(angle) * np.cos(angle),
+                                         0.05 * np.sin(angle) * np.cos(angle)]]))[0]
+    ink = ink_mask(img)
+    row_col = [tuple(np.floor(mm * 300 / 25.4).astype(int))[::-1] for mm in (on_arc, on_chord)]
+    assert ink[row_col[0]] and not ink[row_col[1]]
