@@ -114,6 +114,16 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
     return grid[keep], values[keep]
 
 
+def _imu_motion(t_imu_s, acc_earth_mps2, low_hz, high_hz):
+    """The IMU's earth-frame acceleration on the analysis grid and its velocity change,
+    band-passed like the Kinect's velocity: (grid_s, acc (m, 3), vel (m, 3))."""
+    step_s = 1.0 / _GRID_RATE_HZ
+    grid = np.arange(t_imu_s[0], t_imu_s[-1], step_s)
+    acc_grid = np.column_stack([np.interp(grid, t_imu_s, acc_earth_mps2[:, i])
+                                for i in range(3)])
+    return grid, acc_grid, _band(np.cumsum(acc_grid, axis=0) * step_s, low_hz, high_hz)
+
+
 def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None, prior=_LEVEL_PRIOR):
     """Fit score (share of the motion explained) per candidate lag, the rotations, and the
     IMU / Kinect RMS ratios."""
@@ -178,13 +188,10 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
         keep = t_k <= t_k[0] + max_analysis_s
         t_k, vel_k = t_k[keep], vel_k[keep]
     upto = t_imu_s <= min(t_end_s, t_k[-1] + lag_max_s + 1.0)
-    t_imu, acc_e = t_imu_s[upto], acc_earth_mps2[upto]
-    if t_imu.size < 4:
+    if np.count_nonzero(upto) < 4:
         return None
+    grid, acc_grid, vel_e = _imu_motion(t_imu_s[upto], acc_earth_mps2[upto], low_hz, high_hz)
     step_s = 1.0 / _GRID_RATE_HZ
-    grid = np.arange(t_imu[0], t_imu[-1], step_s)
-    acc_grid = np.column_stack([np.interp(grid, t_imu, acc_e[:, i]) for i in range(3)])
-    vel_e = _band(np.cumsum(acc_grid, axis=0) * step_s, low_hz, high_hz)
     lags = np.arange(lag_min_s, lag_max_s + 0.5 * step_s, step_s)
     scores, rotations, ratios = _scan(t_k, vel_k, grid, vel_e, lags, prior=level_prior)
     if not np.any(np.isfinite(scores)):
@@ -206,3 +213,76 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
             found, lag_score = True, float(np.max(acc_scores))
     return Alignment(rotation, float(lag), score, int(t_k.size), found, float(ratios[best]),
                      lag_score)
+
+
+def heading_drift(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStream, *,
+                  rotation: np.ndarray, latency_s: float, window_s: float | None, low_hz: float,
+                  high_hz: float, differentiate: str = "spline", t_start_s: float = -np.inf,
+                  t_end_s: float = np.inf, edge_s: float = _EDGE_S, min_score: float = 0.5
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """How far the IMU's earth frame has turned about its vertical since `rotation` was
+    fitted: (window centres_s (k,), heading_rad (k,)), one per half-overlapping window of
+    window_s between t_start_s and t_end_s, so that kinect = rotation @ Rz(heading) @ earth.
+
+    Without a magnetometer nothing holds the heading: a gyro bias of 0.01 deg/s left over
+    from the still start turns it by 18 degrees in half an hour. Per window the best
+    turn about the vertical has a closed form (the velocities' 2-D cross-covariance);
+    windows whose turned fit explains less than min_score of the motion are left out.
+    window_s None: one window over all the data in the span.
+    """
+    t_k, vel_k = kinect_motion(kinect, low_hz=low_hz, high_hz=high_hz, derivative=1,
+                               t_end_s=t_end_s, edge_s=edge_s, differentiate=differentiate)
+    keep = t_k >= t_start_s
+    t_k, vel_k = t_k[keep], vel_k[keep]
+    empty = (np.empty(0), np.empty(0))
+    if t_k.size < _MIN_FIT_SAMPLES:
+        return empty
+    upto = (t_imu_s >= t_k[0] - latency_s - 1.0) & (t_imu_s <= min(t_end_s, t_k[-1] + 1.0))
+    if np.count_nonzero(upto) < 4:
+        return empty
+    grid, _, vel_e = _imu_motion(t_imu_s[upto], acc_earth_mps2[upto], low_hz, high_hz)
+    t_e = t_k - latency_s
+    valid = (t_e >= grid[0]) & (t_e <= grid[-1])
+    t_k, vel_k, t_e = t_k[valid], vel_k[valid], t_e[valid]
+    a = np.column_stack([np.interp(t_e, grid, vel_e[:, j]) for j in range(3)])  # earth
+    b = vel_k @ rotation  # the Kinect's velocity brought back to the earth frame
+    # per sample terms of sum b . Rz(h) a = cos h * sum(cc) + sin h * sum(cs) + sum(zz)
+    terms = np.column_stack([b[:, 0] * a[:, 0] + b[:, 1] * a[:, 1],
+                             b[:, 1] * a[:, 0] - b[:, 0] * a[:, 1], b[:, 2] * a[:, 2],
+                             np.sum(a * a, axis=1), np.sum(b * b, axis=1)])
+    running = np.vstack([np.zeros(5), np.cumsum(terms, axis=0)])
+    if window_s is None:
+        window_s = t_k[-1] - t_k[0] + 1e-9
+    starts = np.arange(t_k[0], t_k[-1] - window_s + 1e-6, window_s / 2)
+    lo = np.searchsorted(t_k, starts)
+    hi = np.searchsorted(t_k, starts + window_s)
+    sums = running[hi] - running[lo]
+    heading = np.arctan2(sums[:, 1], sums[:, 0])
+    explained = np.hypot(sums[:, 0], sums[:, 1]) + sums[:, 2]
+    norm = np.sqrt(np.maximum(sums[:, 3] * sums[:, 4], 1e-300))
+    good = (hi - lo >= _MIN_FIT_SAMPLES) & (explained / norm >= min_score)
+    return (starts + window_s / 2)[good], np.unwrap(heading[good])
+
+
+def about_vertical(heading_rad: float) -> np.ndarray:
+    """Rz(heading): the turn about the IMU earth frame's vertical."""
+    c, s = np.cos(heading_rad), np.sin(heading_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def to_kinect_turning(acc_earth_mps2: np.ndarray, t_s: np.ndarray, rotation: np.ndarray,
+                      centres_s: np.ndarray, heading_rad: np.ndarray,
+                      step_s: float = 1.0) -> np.ndarray:
+    """rotation @ Rz(heading(t)) @ a per sample, the heading interpolated between window
+    centres and held for step_s at a time (it turns by a fraction of a degree per second:
+    one 3x3 product per step is as good as one per sample, and far cheaper)."""
+    out = np.empty_like(acc_earth_mps2)
+    bounds = np.searchsorted(t_s, np.arange(t_s[0], t_s[-1] + step_s, step_s))
+    bounds = np.append(np.unique(bounds), t_s.size)
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        if hi <= lo:
+            continue
+        h = float(np.interp(0.5 * (t_s[lo] + t_s[hi - 1]), centres_s, heading_rad))
+        turned = rotation @ about_vertical(h)
+        np.matmul(acc_earth_mps2[lo:hi], turned.T, out=out[lo:hi])
+    return out

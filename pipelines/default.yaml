@@ -17,7 +17,9 @@ stages:
   # IMU-earth -> Kinect rotation and the Kinect's latency, fitted to the data. The Kinect
   # track is differentiated after a band-pass (a spline through noisy 30-Hz frames invents
   # more motion than slow desk writing has: the demo's rectangle fitted 0.35 instead of 0.88).
-  - axes: {mapping: estimate, kinect_derivative: linear}
+  # In sessions over 2 minutes the heading is re-fitted minute by minute: it drifted ~100 deg
+  # in a simulated half hour (outage error in the last 6 minutes 0.71x -> 0.27x hold).
+  - axes: {mapping: estimate, heading_window_s: 60.0, kinect_derivative: linear}
   # The latency checked by the filter itself over candidate delays (kept where the motion
   # does not pin it down).
   - latency: {}

@@ -95,6 +95,7 @@ class LiveFuser:
                           (3, 1))
         self._committed = 0  # IMU samples the Kalman filter has consumed
         self._rotation = None
+        self._current_fit = None  # the latest usable alignment fit
         self._previous_fit = None  # the last usable alignment fit
         self._latency_s = 0.0
         self._latency_frozen = False
@@ -286,17 +287,21 @@ class LiveFuser:
         return KinectStream(self._k_t.view[:n], pos, state)
 
     def _refit(self, boundary_s: float, i: int) -> None:
-        fit = alignment.estimate(self._t.view[: i + 1], self._acc_earth.view[: i + 1],
-                                 self._kinect_upto(boundary_s), t_end_s=boundary_s,
+        t, acc_earth = self._t.view[: i + 1], self._acc_earth.view[: i + 1]
+        kinect = self._kinect_upto(boundary_s)
+        fit = alignment.estimate(t, acc_earth, kinect, t_end_s=boundary_s,
                                  **self._axes_stage.fit_options(live=True))
         if self._axes_stage.usable(fit):
-            self._rotation = fit.rotation
+            self._current_fit = fit
             if not self._latency_frozen and self._axes_stage.latency_settles(
                     self._t.view[0], boundary_s, fit, self._previous_fit):
                 self._latency_s = fit.latency_s
                 self._latency_frozen = True
                 self._latency_from_s = boundary_s
             self._previous_fit = fit
+        if self._current_fit is not None:
+            self._rotation = self._axes_stage.live_rotation(t, acc_earth, kinect, boundary_s,
+                                                            self._current_fit)
 
     def _lag_at(self, t_s: np.ndarray) -> np.ndarray:
         return np.where(t_s > self._latency_from_s, self._latency_s, 0.0)

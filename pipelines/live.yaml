@@ -17,9 +17,10 @@ stages:
   # Fits from 1 s of data on; a fit counts only when the IMU and the Kinect saw about the same
   # amount of motion; the latency is fixed once two successive fits agree on it, fitted on
   # accelerations below 3 Hz (slow strokes such as a rectangle's show no latency above); a
-  # firmer level-camera prior steadies the first fits from a second of motion.
-  - axes: {mapping: estimate, kinect_derivative: linear, live_first_fit_s: 1.0,
-           live_refit_s: 10.0, live_edge_s: 0.1, min_score: 0.5, min_energy_ratio: 0.7,
+  # firmer level-camera prior steadies the first fits from a second of motion. After 2
+  # minutes each block's heading comes from the latest minute (the heading drifts).
+  - axes: {mapping: estimate, heading_window_s: 60.0, kinect_derivative: linear,
+           live_first_fit_s: 1.0, live_refit_s: 10.0, live_edge_s: 0.1, min_score: 0.5, min_energy_ratio: 0.7,
            max_energy_ratio: 1.6, live_latency_after_s: 1.0, live_latency_agree_s: 0.01,
            lag_fit_low_hz: 0.3, lag_fit_high_hz: 3.0, level_prior: 0.3}
   - sync: {sigma: robust, inferred_factor: 9.0}

@@ -98,3 +98,17 @@ def test_streamed_gyro_bias_learning_equals_batch_live():
     assert np.allclose(np.degrees(fuser._gyro_bias_rads),
                        result.signals.diagnostics["gyro_bias_learnt_dps"], atol=1e-9)
     assert np.max(np.abs(fuser.trajectory().pos_m - result.trajectory.pos_m)) < 1e-5
+
+
+def test_streamed_heading_windows_equal_batch_live():
+    # past two heading windows (2 min) each block's heading comes from the latest minute
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=4, duration_s=150.0)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    fuser = _stream(rec, imu_batch=50)
+    assert np.max(np.abs(fuser.trajectory(with_pen=False).pos_m - result.trajectory.pos_m)) < 1e-5
+    axes = fuser._axes_stage
+    turned = axes.live_rotation(rec.imu.t_s, result.signals.acc_earth_mps2, rec.kinect,
+                                rec.imu.t_s[-1], fuser._current_fit)
+    assert not np.allclose(turned, fuser._current_fit.rotation)  # the heading was re-fitted

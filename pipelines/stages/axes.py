@@ -62,6 +62,11 @@ class Axes:
         live_edge_s: float = param(0.3, "live mode: the newest track this long is left out "
                                    "of a fit (spline end effects); less keeps short trials "
                                    "usable early", at_least=0)
+        heading_window_s: float = param(0.0, "the IMU's heading, which nothing holds without "
+                                        "a magnetometer, is re-fitted about the vertical over "
+                                        "windows this long (live: the latest one) in sessions "
+                                        "longer than two of them (0: one rotation throughout)",
+                                        at_least=0)
 
         def validate(self):
             if self.lag_max_s <= self.lag_min_s:
@@ -110,6 +115,40 @@ class Axes:
         return previous is not None and previous.latency_found and \
             abs(fit.latency_s - previous.latency_s) <= cfg.live_latency_agree_s
 
+    def _heading(self, t_imu_s, acc_earth_mps2, kinect, fit, **span):
+        cfg = self.settings
+        return alignment.heading_drift(
+            t_imu_s, acc_earth_mps2, kinect, rotation=fit.rotation, latency_s=fit.latency_s,
+            low_hz=cfg.fit_low_hz, high_hz=cfg.fit_high_hz, differentiate=cfg.kinect_derivative,
+            min_score=cfg.min_score, **span)
+
+    def to_kinect(self, s: Signals, fit) -> tuple[np.ndarray, dict]:
+        """Offline: the earth-frame acceleration in the Kinect frame, the heading re-fitted
+        window by window in long sessions; and diagnostics."""
+        cfg = self.settings
+        t, acc_e = s.imu.t_s, s.acc_earth_mps2
+        if cfg.heading_window_s > 0 and t[-1] - t[0] > 2 * cfg.heading_window_s:
+            centres, heading = self._heading(t, acc_e, s.kinect, fit,
+                                             window_s=cfg.heading_window_s)
+            if centres.size:
+                acc_k = alignment.to_kinect_turning(acc_e, t, fit.rotation, centres, heading)
+                return acc_k, {"heading_drift_deg": (centres, np.degrees(heading))}
+        return acc_e @ fit.rotation.T, {}
+
+    def live_rotation(self, t_imu_s, acc_earth_mps2, kinect, boundary_s: float, fit):
+        """Live mode: the rotation for the block after boundary_s: the fit's, turned by the
+        heading drift over the latest heading window once a session is that long."""
+        cfg = self.settings
+        t0 = t_imu_s[0]
+        if not cfg.heading_window_s > 0 or boundary_s - t0 <= 2 * cfg.heading_window_s:
+            return fit.rotation
+        centres, heading = self._heading(t_imu_s, acc_earth_mps2, kinect, fit, window_s=None,
+                                         t_start_s=boundary_s - cfg.heading_window_s,
+                                         t_end_s=boundary_s, edge_s=cfg.live_edge_s)
+        if not centres.size:
+            return fit.rotation
+        return fit.rotation @ alignment.about_vertical(heading[-1])
+
     def _fit(self, s: Signals, t_end_s: float):
         cfg = self.settings
         fit = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, s.kinect, t_end_s=t_end_s,
@@ -138,9 +177,9 @@ class Axes:
                                diagnostics=s.with_diagnostics(
                                    alignment="failed: too little motion seen by both sensors; "
                                              "the IMU is not used for position"))
-            return replace(s, acc_kinect_mps2=acc_e @ fit.rotation.T,
-                           latency_s=np.full(n, fit.latency_s),
-                           diagnostics=s.with_diagnostics(alignment=fit))
+            acc_k, heading = self.to_kinect(s, fit)
+            return replace(s, acc_kinect_mps2=acc_k, latency_s=np.full(n, fit.latency_s),
+                           diagnostics=s.with_diagnostics(alignment=fit, **heading))
         return self._run_causal(s)
 
     def _run_causal(self, s: Signals) -> Signals:
@@ -171,7 +210,8 @@ class Axes:
                 fits.append((boundary, fit))
             if current is not None:
                 block = (t > boundary) & (t <= next_boundary)
-                acc_k[block] = s.acc_earth_mps2[block] @ current.rotation.T
+                rotation = self.live_rotation(t, s.acc_earth_mps2, s.kinect, boundary, current)
+                acc_k[block] = s.acc_earth_mps2[block] @ rotation.T
             if frozen_latency is not None:
                 latency[t > boundary] = frozen_latency
             boundary = next_boundary

@@ -1,0 +1,79 @@
+"""The IMU heading, which nothing holds without a magnetometer, re-fitted over long sessions."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from handfuse_app import metrics
+from handfuse_app.inputs import fuse
+from handfuse_app.simulator import simulate_session
+from pipelines import alignment
+
+PIPELINES = Path(__file__).resolve().parents[1] / "pipelines"
+EXTRA_YAW_BIAS_DPS = 0.3  # on top of what the still start left: 90 degrees in 5 minutes
+
+
+@pytest.fixture(scope="module")
+def drifting():
+    """5 minutes of words whose gyro reads 0.3 deg/s too much about the sensor's z (close to
+    vertical while writing) after the still start: the still-start bias misses it."""
+    rec = simulate_session(shape="words", seed=2, duration_s=300.0, n_random_outages=12)
+    gyro = rec.imu.gyro_dps.copy()
+    gyro[rec.imu.t_s > 2.0, 2] += EXTRA_YAW_BIAS_DPS
+    return rec, replace(rec, imu=replace(rec.imu, gyro_dps=gyro))
+
+
+def _without_heading(tmp_path, name):
+    text = (PIPELINES / f"{name}.yaml").read_text()
+    assert "heading_window_s: 60.0, " in text
+    path = tmp_path / f"{name}_fixed_heading.yaml"
+    path.write_text(text.replace("heading_window_s: 60.0, ", ""))
+    return str(path)
+
+
+def _slope_deg_per_s(diagnostics):
+    centres, heading_deg = diagnostics["heading_drift_deg"]
+    return np.polyfit(centres, heading_deg, 1)[0]
+
+
+def test_heading_windows_measure_the_extra_turn(drifting):
+    plain, biased = (fuse(r).signals.diagnostics for r in drifting)
+    extra = _slope_deg_per_s(biased) - _slope_deg_per_s(plain)
+    # the wrist is tilted 5-20 degrees: most of the body-z bias turns the heading
+    assert 0.8 * EXTRA_YAW_BIAS_DPS < abs(extra) < 1.05 * EXTRA_YAW_BIAS_DPS
+
+
+@pytest.mark.parametrize("name, mode", [("default", "offline"), ("live", "live")])
+def test_heading_windows_keep_late_outages_bridged(drifting, tmp_path, name, mode):
+    rec = drifting[1]
+    truth = rec.truth
+    late = metrics.in_intervals(truth.t_s, metrics.outage_intervals(rec.kinect)) & \
+        (truth.t_s > 150.0)
+
+    def late_rmse_m(pipeline):
+        traj = fuse(rec, pipeline_name=pipeline, mode=mode).trajectory
+        est = np.column_stack([np.interp(truth.t_s, traj.t_s, traj.pos_m[:, i])
+                               for i in range(3)])
+        return np.sqrt(np.mean(np.sum((est - truth.pos_m)[late] ** 2, axis=1)))
+
+    assert late_rmse_m(name) < 0.8 * late_rmse_m(_without_heading(tmp_path, name))
+
+
+def test_short_sessions_keep_one_rotation():
+    rec = simulate_session(shape="words", seed=1)  # ~25 s: shorter than two windows
+    assert "heading_drift_deg" not in fuse(rec).signals.diagnostics
+
+
+def test_turning_by_steps_equals_turning_every_sample():
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 10, 0.005)
+    acc = rng.normal(size=(t.size, 3))
+    rotation = alignment.about_vertical(0.3) @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    centres, heading = np.array([0.0, 10.0]), np.array([0.0, np.radians(2.0)])
+    stepped = alignment.to_kinect_turning(acc, t, rotation, centres, heading, step_s=1.0)
+    exact = np.stack([rotation @ alignment.about_vertical(h) @ a
+                      for h, a in zip(np.interp(t, centres, heading), acc)])
+    # held for 1 s, the heading is at most 0.1 degree off: 0.2 % of the acceleration
+    assert np.max(np.linalg.norm(stepped - exact, axis=1) / np.linalg.norm(acc, axis=1)) < 2e-3
