@@ -17,6 +17,10 @@ THESIS_MAP = np.array([[-1.0, 0.0, 0.0],
                        [0.0, 1.0, 0.0]])
 
 
+# Kinect track before a live heading window that its band-pass runs in on
+_HEADING_LEAD_IN_S = 5.0
+
+
 @stage("axes")
 class Axes:
     """IMU earth -> Kinect frame: the thesis' fixed map, or rotation and latency from data."""
@@ -142,9 +146,13 @@ class Axes:
         t0 = t_imu_s[0]
         if not cfg.heading_window_s > 0 or boundary_s - t0 <= 2 * cfg.heading_window_s:
             return fit.rotation
-        centres, heading = self._heading(t_imu_s, acc_earth_mps2, kinect, fit, window_s=None,
-                                         t_start_s=boundary_s - cfg.heading_window_s,
-                                         t_end_s=boundary_s, edge_s=cfg.live_edge_s)
+        t_start_s = boundary_s - cfg.heading_window_s
+        # the latest minute and a lead-in for the band-pass, not the whole history
+        recent = kinect.slice(slice(int(np.searchsorted(
+            kinect.t_s, t_start_s - _HEADING_LEAD_IN_S)), None))
+        centres, heading = self._heading(t_imu_s, acc_earth_mps2, recent, fit, window_s=None,
+                                         t_start_s=t_start_s, t_end_s=boundary_s,
+                                         edge_s=cfg.live_edge_s)
         if not centres.size:
             return fit.rotation
         return fit.rotation @ alignment.about_vertical(heading[-1])

@@ -81,4 +81,5 @@ class Calibrate:
         if np.any(bias_dps):
             gyro_dps = gyro_dps - bias_dps
         return replace(s, imu=replace(s.imu, acc_g=acc_g, gyro_dps=gyro_dps),
-                       gyro_bias_unknown_from=unknown_from, diagnostics=s.with_diagnostics(gyro_bias_start_dps=bias_dps))
+                       gyro_bias_unknown_from=unknown_from,
+                       diagnostics=s.with_diagnostics(gyro_bias_start_dps=bias_dps))

@@ -128,8 +128,9 @@ class Madgwick:
             window = rest_window_samples(cfg, imu.t_s, causal=s.causal)
             beta[at_rest(imu.acc_g, imu.gyro_dps, window=window, gyro_max_dps=cfg.rest_gyro_dps,
                          acc_std_g=cfg.rest_acc_std_g)] = cfg.rest_beta_rad_per_s
+        bias_gain = self.bias_gains(len(imu), s.gyro_bias_unknown_from)
         quat, bias_rads = madgwick_imu_bias(
             q0, np.zeros(3), np.radians(imu.gyro_dps), np.ascontiguousarray(imu.acc_g),
-            sample_intervals_s(imu.t_s), beta, self.bias_gains(len(imu), s.gyro_bias_unknown_from))
+            sample_intervals_s(imu.t_s), beta, bias_gain)
         return replace(s, quat=quat, diagnostics=s.with_diagnostics(
             gyro_bias_learnt_dps=np.degrees(bias_rads)))
