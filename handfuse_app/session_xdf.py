@@ -637,15 +637,21 @@ class RepairReport:
     sample_counts: dict
 
 
-def repair(path, *, out: Optional[str] = None) -> RepairReport:
+def repair(path, *, out: Optional[str] = None,
+           require_samples: bool = False) -> RepairReport:
     """Write a complete copy of a cut-off session: complete chunks as they are, whole
     samples of a cut-off last chunk re-packed, then boundary and stream footers.
 
     The original is never modified; ``out`` defaults to ``<name>.repaired.xdf`` and is
-    never overwritten.
+    never overwritten. ``require_samples``: raise DataError, writing nothing, when no
+    stream holds a single sample (a copy would only pretend to be a session).
     """
     path = str(path)
     parsed = parse_file(path)
+    if require_samples and not any(p.size for s in parsed.streams.values() for p in s.t_parts):
+        what = "no stream header" if not parsed.streams else "no samples in any stream"
+        raise DataError(f"{path}: nothing to salvage ({what} in its {parsed.size_bytes} "
+                        "bytes); no repaired copy written")
     out = out or (path[:-4] if path.endswith(".xdf") else path) + ".repaired.xdf"
     with open(path, "rb") as f:
         prefix = f.read(parsed.complete_bytes)

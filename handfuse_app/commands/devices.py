@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from handfuse_app.errors import UsageError
+
 HELP = "list serial ports, HID devices and LSL streams visible now, with their device URLs"
+MAX_LSL_WAIT_S = 60.0  # pylsl waits forever for a negative time
 
 
 def add_arguments(parser) -> None:
@@ -74,6 +77,10 @@ def _probe(what: str, fn, problems: list):
 
 def run(args) -> int:
     import json
+
+    if not 0 <= args.lsl_wait <= MAX_LSL_WAIT_S:  # also refuses nan
+        raise UsageError(f"--lsl-wait: must be between 0 and {MAX_LSL_WAIT_S:g} s, "
+                         f"got {args.lsl_wait:g}")
 
     problems: list[str] = []
     found = {"serial": _probe("serial ports", serial_ports, problems),

@@ -14,7 +14,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from handfuse_app.session_xdf import repair
 
-    report = repair(args.session, out=args.out)
+    report = repair(args.session, out=args.out, require_samples=True)
     counts = ", ".join(f"{name} {n}" for name, n in report.sample_counts.items()) or "complete"
     print(f"wrote {report.out}: kept {report.kept_bytes} bytes, dropped "
           f"{report.dropped_bytes} cut-off bytes, salvaged {report.salvaged_samples} samples, "

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import math
+import signal
 
 from handfuse_app.errors import UsageError
 
@@ -56,23 +58,58 @@ def add_arguments(parser) -> None:
                             + ("" if serve else "; not available in this installation"))
 
 
+# Upper bounds keep a typo (1e9) from allocating tens of GB: the benchmarks simulate up to
+# 4 h, a star lap takes at most ~14 s and a word ~6 s, so every bound stays within 6 h.
+MAX_DURATION_S = 6 * 3600.0
+MAX_STATIC_S = 600.0
+MAX_LAPS = 1000
+MAX_WORDS = 2000
+MAX_OUTAGES = 1000  # each needs its length plus 1 s of tracking; placing them is quadratic
+
+_FLOAT_FLAGS = ("duration_s", "latency_ms", "outage_s", "static_s", "heading_deg")
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def _shown(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)  # ints in full
+
+
+def _at_most(dest: str, value, limit, unit: str = "") -> None:
+    if value > limit:
+        raise UsageError(f"{_flag(dest)}: at most {_shown(limit)}{unit}, got {_shown(value)}")
+
+
 def _check(args) -> None:
+    for dest in _FLOAT_FLAGS:  # inf / nan would write a broken session
+        value = getattr(args, dest)
+        if value is not None and not math.isfinite(value):
+            raise UsageError(f"{_flag(dest)}: must be a finite number, got {value:g}")
     if args.duration_s is not None and not args.duration_s > 0:
         raise UsageError(f"--duration-s: must be positive, got {args.duration_s:g}")
+    if args.duration_s is not None:
+        _at_most("duration_s", args.duration_s, MAX_DURATION_S, " s (6 h)")
     if args.seed < 0:
         raise UsageError(f"--seed: must be >= 0, got {args.seed}")
     if not 0 <= args.latency_ms <= 1000:  # a Kinect lags by tens of milliseconds
         raise UsageError(f"--latency-ms: must be between 0 and 1000, got {args.latency_ms:g}")
     if args.outages < 0:
         raise UsageError(f"--outages: must be >= 0, got {args.outages}")
+    _at_most("outages", args.outages, MAX_OUTAGES)
     if not args.outage_s > 0:
         raise UsageError(f"--outage-s: must be positive, got {args.outage_s:g}")
+    _at_most("outage_s", args.outage_s, MAX_DURATION_S, " s (6 h)")
     if args.static_s < 0:
         raise UsageError(f"--static-s: must be >= 0, got {args.static_s:g}")
+    _at_most("static_s", args.static_s, MAX_STATIC_S, " s (10 min)")
     if args.laps < 1:
         raise UsageError(f"--laps: must be >= 1, got {args.laps}")
+    _at_most("laps", args.laps, MAX_LAPS)
     if args.words < 1:
         raise UsageError(f"--words: must be >= 1, got {args.words}")
+    _at_most("words", args.words, MAX_WORDS)
 
 
 def run(args) -> int:
@@ -85,14 +122,28 @@ def run(args) -> int:
         return int(serve.run_serve(args) or 0)
     if not args.out:
         raise UsageError("--out DIR is required (where to write the session)")
-
-    from handfuse_app.simulator import simulate_session, write_session_dir
-
     static_s = args.static_s
     if args.duration_s is not None and args.duration_s <= static_s:
         raise UsageError(f"--duration-s: must be longer than the {static_s:g} s static start "
                          f"(--static-s), "
                          f"got {args.duration_s:g}")
+    # `timeout` and service managers stop with SIGTERM: unwind as on Ctrl-C so that the
+    # half-written session is removed rather than left behind (under its hidden name)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return _write(args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _write(args) -> int:
+    from handfuse_app.simulator import simulate_session, write_session_dir
+
+    static_s = args.static_s
     recording = simulate_session(shape=args.shape, seed=args.seed, duration_s=args.duration_s,
                                  kinect_latency_s=args.latency_ms / 1000.0,
                                  n_random_outages=args.outages, outage_len_s=args.outage_s,

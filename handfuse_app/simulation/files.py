@@ -8,11 +8,14 @@ comment carries the writing-plane normal.
 from __future__ import annotations
 
 import json
+import os
+import secrets
+import stat
 from pathlib import Path
 
 import numpy as np
 
-from handfuse_app.errors import DataError, UsageError
+from handfuse_app.errors import DataError, HandfuseError, UsageError
 from handfuse_app.interchange import (read_imu_csv, read_kinect_csv, write_imu_csv,
                                       write_kinect_csv)
 from handfuse_app.samples import Recording, TruthTrack
@@ -81,26 +84,87 @@ def read_truth_csv(path) -> TruthTrack:
                       col["pen"] > 0.5, quat=quat, plane_normal=normal)
 
 
+SESSION_FILES = ("imu.csv", "kinect.csv", "truth.csv", "meta.json")
+
+
 def write_session_dir(path, recording: Recording) -> Path:
-    """Write the session files into a new (or empty) directory and return its path."""
+    """Write the session files into a new (or empty) directory and return its path.
+
+    The files go into a hidden sibling first, renamed into place once all are written, so
+    an interrupted run never leaves a half session that would read back as a whole one.
+    """
     path = Path(path)
     if path.exists() and (not path.is_dir() or any(path.iterdir())):
         raise UsageError(f"--out {path}: already exists and is not an empty directory "
                          "(refusing to overwrite)")
+    # through a symlink to an empty directory: replace the directory, keep the link
+    target = path.resolve() if path.is_symlink() else path
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.parent / f".{target.name}.{os.getpid()}-{secrets.token_hex(4)}.partial"
+        os.mkdir(partial)  # fails rather than reuse an existing name
     except OSError as exc:
         raise UsageError(f"--out {path}: cannot create the directory ({exc.strerror})") from exc
+    try:
+        if target.is_dir():  # the empty directory replaced keeps its permissions
+            os.chmod(partial, stat.S_IMODE(target.stat().st_mode))
+        try:
+            _write_files(partial, recording)
+        except OSError as exc:  # a full disk, say: not bad input, but still one line
+            raise HandfuseError(f"--out {path}: writing the session failed "
+                                f"({exc.strerror or exc}); nothing was written there") from exc
+        _move_into_place(partial, target, shown=path)
+    except BaseException:
+        _remove_partial(partial)
+        raise
+    return path
+
+
+def _write_files(directory: Path, recording: Recording) -> None:
     comment = (f"simulated by handfuse: {recording.name}",)
     if recording.imu is not None:
-        write_imu_csv(path / "imu.csv", recording.imu, comments=comment)
+        write_imu_csv(directory / "imu.csv", recording.imu, comments=comment)
     if recording.kinect is not None:
-        write_kinect_csv(path / "kinect.csv", recording.kinect, comments=comment)
+        write_kinect_csv(directory / "kinect.csv", recording.kinect, comments=comment)
     if recording.truth is not None:
-        write_truth_csv(path / "truth.csv", recording.truth)
-    (path / "meta.json").write_text(json.dumps(recording.meta, indent=1) + "\n",
-                                    encoding="utf-8")
-    return path
+        write_truth_csv(directory / "truth.csv", recording.truth)
+    (directory / "meta.json").write_text(json.dumps(recording.meta, indent=1) + "\n",
+                                         encoding="utf-8")
+
+
+def _move_into_place(partial: Path, target: Path, *, shown: Path) -> None:
+    """rename(2) replaces an empty directory and refuses a non-empty one, so nothing that
+    appeared at ``target`` meanwhile can be lost; where rename will not replace a directory
+    at all (Windows), rmdir it first: rmdir too removes only an empty directory."""
+    try:
+        os.rename(partial, target)
+        return
+    except OSError as exc:
+        if not (isinstance(exc, FileExistsError) and target.is_dir()):
+            raise _not_placed(shown, exc) from exc
+    try:
+        os.rmdir(target)
+        os.rename(partial, target)
+    except OSError as exc:
+        raise _not_placed(shown, exc) from exc
+
+
+def _not_placed(shown: Path, exc: OSError) -> UsageError:
+    return UsageError(f"--out {shown}: cannot put the session in place ({exc.strerror or exc}); "
+                      "was something written there meanwhile?")
+
+
+def _remove_partial(partial: Path) -> None:
+    """Remove only what this run wrote; anything else keeps the directory (and is kept)."""
+    for name in SESSION_FILES:
+        try:
+            (partial / name).unlink()
+        except OSError:
+            pass
+    try:
+        partial.rmdir()
+    except OSError:
+        pass
 
 
 def load_session_dir(path) -> Recording:

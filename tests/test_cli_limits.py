@@ -1,0 +1,190 @@
+"""Flag limits and half-written output, as a new user meets them: exit 2 and one stderr line
+naming the flag or file; an interrupted simulate leaves no session that looks whole."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import REPO, run_cli
+from handfuse_app import session_xdf as sx
+from handfuse_app.cli import main
+from handfuse_app.simulation import files
+
+
+def _fails(capsys, *argv: str) -> str:
+    """Run the CLI in-process; it must exit 2 with exactly one stderr line, returned."""
+    assert main(list(argv)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    return err.strip()
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--duration-s", "1e9", "--duration-s: at most 21600 s (6 h), got 1e+09"),
+    ("--duration-s", "21600.5", "--duration-s: at most 21600 s (6 h), got 21600.5"),
+    ("--laps", "1000000", "--laps: at most 1000, got 1000000"),
+    ("--words", "2001", "--words: at most 2000, got 2001"),
+    ("--outages", "100000", "--outages: at most 1000, got 100000"),
+    ("--outage-s", "1e7", "--outage-s: at most 21600 s (6 h), got 1e+07"),
+    ("--static-s", "1e6", "--static-s: at most 600 s (10 min), got 1e+06"),
+])
+def test_simulate_refuses_huge_values(capsys, tmp_path, flag, value, message):
+    out = tmp_path / "s"
+    assert _fails(capsys, "simulate", "--out", str(out), f"{flag}={value}") == \
+        f"handfuse-capture simulate: {message}"
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("flag", ["--duration-s", "--latency-ms", "--outage-s", "--static-s",
+                                  "--heading-deg"])
+@pytest.mark.parametrize("value", ["inf", "-inf", "nan"])
+def test_simulate_float_flags_must_be_finite(capsys, tmp_path, flag, value):
+    out = tmp_path / "s"
+    assert _fails(capsys, "simulate", "--out", str(out), f"{flag}={value}") == \
+        f"handfuse-capture simulate: {flag}: must be a finite number, got {value}"
+    assert not out.exists()
+
+
+def test_simulate_accepts_the_largest_small_values(tmp_path):
+    """The bounds are inclusive and a finite heading still works (a fast 1-lap session)."""
+    out = tmp_path / "s"
+    assert main(["simulate", "--out", str(out), "--heading-deg", "-720", "--outage-s",
+                 "21600"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(files.SESSION_FILES)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_devices_lsl_wait_is_bounded(capsys):
+    for value in ("-1", "61", "nan", "inf"):
+        assert _fails(capsys, "devices", "--no-lsl", f"--lsl-wait={value}") == \
+            f"handfuse-capture devices: --lsl-wait: must be between 0 and 60 s, got {value}"
+
+
+def test_devices_lsl_wait_minus_one_exits_at_once():
+    """The reported hang, as a user runs it: a fresh interpreter, not the in-process main."""
+    started = time.monotonic()
+    result = run_cli("devices", "--lsl-wait", "-1", timeout=60)
+    assert result.returncode == 2
+    assert result.stderr == ("handfuse-capture devices: --lsl-wait: must be between 0 and "
+                             "60 s, got -1\n")
+    assert time.monotonic() - started < 30
+
+
+# --- an interrupted simulate ------------------------------------------------------------
+
+def _leftovers(parent):
+    return sorted(p.name for p in parent.iterdir())
+
+
+def test_interrupted_write_leaves_nothing(capsys, tmp_path, monkeypatch):
+    def interrupted(*_args, **_kw):  # as Ctrl-C (or SIGTERM, mapped to it) between files
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(files, "write_truth_csv", interrupted)
+    assert main(["simulate", "--out", str(tmp_path / "s")]) == 130
+    assert capsys.readouterr().err == "interrupted\n"
+    assert _leftovers(tmp_path) == []  # no session, no hidden partial directory
+
+
+def test_a_failed_write_into_an_empty_directory_keeps_it_empty(capsys, tmp_path, monkeypatch):
+    out = tmp_path / "s"
+    out.mkdir()
+    monkeypatch.setattr(files, "write_truth_csv",
+                        lambda *a, **k: (_ for _ in ()).throw(OSError(28, "No space left")))
+    assert main(["simulate", "--out", str(out)]) == 1
+    assert capsys.readouterr().err == (f"handfuse-capture simulate: --out {out}: writing the "
+                                       "session failed (No space left); nothing was written "
+                                       "there\n")
+    assert _leftovers(tmp_path) == ["s"] and _leftovers(out) == []
+
+
+def test_an_empty_directory_is_replaced_keeping_its_permissions(tmp_path):
+    out = tmp_path / "s"
+    out.mkdir()
+    os.chmod(out, 0o750)
+    assert main(["simulate", "--out", str(out)]) == 0
+    assert out.stat().st_mode & 0o777 == 0o750
+    assert sorted(p.name for p in out.iterdir()) == sorted(files.SESSION_FILES)
+    assert _leftovers(tmp_path) == ["s"]
+
+
+def test_a_file_put_in_the_empty_directory_meanwhile_is_kept(capsys, tmp_path, monkeypatch):
+    out = tmp_path / "s"
+    out.mkdir()
+    real = files.write_truth_csv
+
+    def user_saves_a_file(path, truth):
+        (out / "notes.txt").write_text("mine")
+        real(path, truth)
+
+    monkeypatch.setattr(files, "write_truth_csv", user_saves_a_file)
+    err = _fails(capsys, "simulate", "--out", str(out))
+    assert err.startswith(f"handfuse-capture simulate: --out {out}: cannot put the session "
+                          "in place")
+    assert _leftovers(out) == ["notes.txt"] and (out / "notes.txt").read_text() == "mine"
+    assert _leftovers(tmp_path) == ["s"]
+
+
+def test_sigterm_while_writing_leaves_no_session(tmp_path):
+    """`timeout` stops simulate with SIGTERM while imu.csv is being written."""
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "handfuse_app", "simulate", "--out",
+                             str(out), "--duration-s", "3600"], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        partial = []
+        while not partial and time.monotonic() < deadline and proc.poll() is None:
+            partial = [p for p in tmp_path.glob(".s.*.partial") if (p / "imu.csv").exists()]
+            time.sleep(0.02)
+        assert partial, "simulate never started writing"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130 and err == "interrupted\n"
+    assert _leftovers(tmp_path) == []
+
+
+# --- repair of a file with nothing in it --------------------------------------------------
+
+def test_repair_of_a_file_with_no_stream_header(capsys, tmp_path):
+    path = tmp_path / "t2.xdf"
+    path.write_bytes(b"XDF:" + bytes(6))
+    assert _fails(capsys, "repair", str(path)) == (
+        f"handfuse-capture repair: {path}: nothing to salvage (no stream header in its "
+        "10 bytes); no repaired copy written")
+    assert _leftovers(tmp_path) == ["t2.xdf"]
+
+
+def test_repair_of_streams_without_samples(capsys, tmp_path):
+    path = tmp_path / "empty.xdf"
+    writer = sx.SessionWriter(str(path))
+    writer.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    writer.flush()
+    writer.abandon()  # cut off before the first sample
+    err = _fails(capsys, "repair", str(path))
+    assert err.endswith("nothing to salvage (no samples in any stream in its "
+                        f"{path.stat().st_size} bytes); no repaired copy written")
+    assert _leftovers(tmp_path) == ["empty.xdf"]
+
+
+def test_repair_still_writes_a_copy_when_one_sample_survives(capsys, tmp_path):
+    path = tmp_path / "one.xdf"
+    writer = sx.SessionWriter(str(path))
+    imu = writer.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    writer.append(imu, [1.0], np.zeros((1, len(sx.IMU_CHANNELS))))
+    writer.flush()
+    writer.abandon()
+    assert main(["repair", str(path)]) == 0
+    assert "MotionNet 1" in capsys.readouterr().out
+    assert (tmp_path / "one.repaired.xdf").stat().st_size > path.stat().st_size
