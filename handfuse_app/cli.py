@@ -47,9 +47,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _settle_pipeline(args) -> None:
+    """--mode live without --pipeline means the live preset (the default preset run
+    causally gives a rougher track: its settings are made for smoothing)."""
+    if getattr(args, "pipeline", "") is None:
+        args.pipeline = "live" if getattr(args, "mode", None) == "live" else "default"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _settle_pipeline(args)
     if getattr(args, "_run", None) is None:
         parser.print_help(sys.stderr)
         return EXIT_BAD_INPUT

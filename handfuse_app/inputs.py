@@ -21,9 +21,9 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--kinect", metavar="F", help="interchange kinect.csv")
     parser.add_argument("--utd", nargs=2, metavar=("INERTIAL.mat", "SKELETON.mat"),
                         help="a UTD-MHAD trial (right-wrist IMU + skeleton)")
-    parser.add_argument("--pipeline", default="default", metavar="NAME|PATH",
+    parser.add_argument("--pipeline", default=None, metavar="NAME|PATH",
                         help="preset (default, thesis, live) or a pipeline YAML file "
-                             "(default: %(default)s)")
+                             "(default: default, or live with --mode live)")
     parser.add_argument("--mode", choices=("offline", "live"), default=None,
                         help="offline (smoothed) or live (strictly causal); default: offline, "
                              "or live for the live preset")

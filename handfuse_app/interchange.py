@@ -287,12 +287,14 @@ def read_trajectory_csv(path) -> Trajectory:
     known = ("qw", "qx", "qy", "qz", "sx", "sy", "sz", "pen")
     extra_names = tuple(h for h in header if h not in TRAJECTORY_COLUMNS + known)
     index = _columns(path, header, TRAJECTORY_COLUMNS, known + extra_names)
+    # x,y,z are empty where the position is not known (live mode, before the first
+    # Kinect frame reached the filter)
     data = _parse_matrix(path, None, index, header_line, len(header),
-                         allow_empty=known + extra_names, body=body)
+                         allow_empty=("x", "y", "z") + known + extra_names, body=body)
     col = {n: data[:, i] for i, n in enumerate(index)}
     _check_times(path, col["t"], header_line)
     stack = lambda names: (np.column_stack([col[n] for n in names])  # noqa: E731
                            if all(n in col for n in names) else None)
-    pen = col["pen"].astype(bool) if "pen" in col else None
+    pen = np.nan_to_num(col["pen"]) > 0.5 if "pen" in col else None
     return Trajectory(col["t"].copy(), stack(("x", "y", "z")), stack(("qw", "qx", "qy", "qz")),
                       stack(("sx", "sy", "sz")), pen, {n: col[n] for n in extra_names})

@@ -289,7 +289,7 @@ class Recorder:
         battery = s.extra.get("battery_mv")
         parts.append(f"battery {battery / 1000:.2f} V" if battery else "battery --")
         pos = self.live.position()
-        if pos is not None:
+        if pos is not None and np.all(np.isfinite(pos[1])):
             _, p = pos
             parts.append("pos (" + ", ".join(f"{v:+.3f}" for v in np.asarray(p)[:3]) + ") m")
         return " | ".join(parts)

@@ -94,6 +94,7 @@ class LiveFuser:
                                     else self._kf.initial_sigma_m ** 2, 0, 0, 0.01, 0, 0.1]),
                           (3, 1))
         self._committed = 0  # IMU samples the Kalman filter has consumed
+        self._first_measured = np.inf  # the first IMU sample a Kinect frame landed on
         self._rotation = None
         self._current_fit = None  # the latest usable alignment fit
         self._previous_fit = None  # the last usable alignment fit
@@ -340,6 +341,7 @@ class LiveFuser:
                     var_m2 = self._sync.inferred_factor * var_m2
                 pos[j - lo] = item[1]
                 var[j - lo] = var_m2
+                self._first_measured = min(self._first_measured, j)
         self._queued = keep
         acc = self._acc_kinect.view
         first = lo == 0
@@ -383,12 +385,15 @@ class LiveFuser:
             positions = predict_ahead(np.ascontiguousarray(xs), np.ascontiguousarray(t[lo:]),
                                       acc, np.any(acc != 0.0, axis=1), self._kf.coast_decay_s,
                                       from_index - lo, index - lo)
+        # before the filter has had a Kinect frame, where the wrist is is not known
+        positions[from_index < self._first_measured] = np.nan
         self._out.extend(positions)
         return positions
 
     # -- output -----------------------------------------------------------------------
     def latest(self):
-        """(t_s, pos_m) of the newest fused sample, or None before any."""
+        """(t_s, pos_m) of the newest fused sample, or None before any (pos_m is NaN
+        until the first Kinect frame has reached the filter)."""
         if self._out.size == 0:
             return None
         return float(self._t.view[-1]), self._out.view[-1].copy()

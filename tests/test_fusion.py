@@ -40,7 +40,7 @@ def test_live_output_does_not_depend_on_later_input(pipeline):
     b = fuse(_cut(rec, t_cut, perturb=True), pipeline_name=pipeline, mode="live").signals
     upto = a.trajectory.t_s <= t_cut
     assert upto.sum() > 100
-    assert np.array_equal(a.trajectory.pos_m[upto], b.trajectory.pos_m[upto])
+    assert np.array_equal(a.trajectory.pos_m[upto], b.trajectory.pos_m[upto], equal_nan=True)
     assert np.array_equal(a.trajectory.pen[upto], b.trajectory.pen[upto])
     assert np.array_equal(a.trajectory.quat[upto], b.trajectory.quat[upto])
     # and the perturbation does change what comes after (the test can fail)

@@ -23,6 +23,13 @@ def _stream(recording, *, imu_batch=7, pipeline="live"):
     return fuser
 
 
+def _same_track(a_m, b_m, atol_m=1e-5) -> bool:
+    """Unknown (NaN, before the first Kinect frame) in the same rows, close elsewhere."""
+    known = np.isfinite(a_m[:, 0])
+    return np.array_equal(known, np.isfinite(b_m[:, 0])) and \
+        np.max(np.abs(a_m[known] - b_m[known])) < atol_m
+
+
 def test_stream_equals_batch_live():
     from handfuse_app.simulator import simulate_session
 
@@ -32,7 +39,7 @@ def test_stream_equals_batch_live():
     stream = fuser.trajectory()
     assert len(stream) == len(batch)
     assert fuser.latency_s > 0  # the latency was estimated and applied
-    assert np.max(np.abs(stream.pos_m - batch.pos_m)) < 1e-5  # chunked vs whole-array rounding
+    assert _same_track(stream.pos_m, batch.pos_m)  # chunked vs whole-array rounding
     assert np.array_equal(stream.pen, batch.pen)
     # the frames that arrive just as the latency becomes known are too late for both
     assert 0 < fuser.late_frames <= 3
@@ -50,8 +57,8 @@ def test_stream_of_single_samples_at_50_hz_equals_batch_live():
     fuser = _stream(rec, imu_batch=1)
     stream = fuser.trajectory(with_pen=False)
     assert len(stream) == len(batch)
-    assert np.max(np.abs(stream.pos_m - batch.pos_m)) < 1e-5
-    assert np.ptp(batch.pos_m[:, 0]) > 0.05  # it did fuse a moving track
+    assert _same_track(stream.pos_m, batch.pos_m)
+    assert np.nanmax(batch.pos_m[:, 0]) - np.nanmin(batch.pos_m[:, 0]) > 0.05  # a moving track
 
 
 def test_streamed_rest_gain_equals_the_batch_stage(tmp_path):
@@ -97,7 +104,7 @@ def test_streamed_gyro_bias_learning_equals_batch_live():
     assert np.allclose(fuser._quat.view, result.signals.quat, atol=1e-9)
     assert np.allclose(np.degrees(fuser._gyro_bias_rads),
                        result.signals.diagnostics["gyro_bias_learnt_dps"], atol=1e-9)
-    assert np.max(np.abs(fuser.trajectory().pos_m - result.trajectory.pos_m)) < 1e-5
+    assert _same_track(fuser.trajectory().pos_m, result.trajectory.pos_m)
 
 
 def test_streamed_heading_windows_equal_batch_live():
@@ -107,8 +114,29 @@ def test_streamed_heading_windows_equal_batch_live():
     rec = simulate_session(shape="words", seed=4, duration_s=150.0)
     result = fuse(rec, pipeline_name="live", mode="live")
     fuser = _stream(rec, imu_batch=50)
-    assert np.max(np.abs(fuser.trajectory(with_pen=False).pos_m - result.trajectory.pos_m)) < 1e-5
+    assert _same_track(fuser.trajectory(with_pen=False).pos_m, result.trajectory.pos_m)
     axes = fuser._axes_stage
     turned = axes.live_rotation(rec.imu.t_s, result.signals.acc_earth_mps2, rec.kinect,
                                 rec.imu.t_s[-1], fuser._current_fit)
     assert not np.allclose(turned, fuser._current_fit.rotation)  # the heading was re-fitted
+
+
+def test_position_is_unknown_until_the_first_kinect_frame(tmp_path):
+    # not the camera's origin: a page drawn from it had a 1-m line from there to the desk
+    from handfuse_app.interchange import read_trajectory_csv, write_trajectory_csv
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=0, n_words=1)
+    traj = fuse(rec, pipeline_name="live", mode="live").trajectory
+    first_frame_s = rec.kinect.t_s[0]
+    before = traj.t_s < first_frame_s
+    assert before.any() and np.all(np.isnan(traj.pos_m[before]))
+    assert not traj.pen[before].any()
+    assert np.all(np.isfinite(traj.pos_m[traj.t_s > first_frame_s + 0.1]))
+    fuser = _stream(rec)
+    assert _same_track(fuser.trajectory().pos_m, traj.pos_m)
+    # and trajectory.csv carries it as empty x,y,z that read back as unknown
+    write_trajectory_csv(tmp_path / "t.csv", traj)
+    back = read_trajectory_csv(tmp_path / "t.csv")
+    assert np.array_equal(np.isnan(back.pos_m), np.isnan(traj.pos_m))
+    assert not back.pen[before].any()

@@ -42,6 +42,12 @@ def _robust_sigma(x: np.ndarray) -> np.ndarray:
     return sigma
 
 
+def first_measured(var_m2: np.ndarray) -> int:
+    """Index of the first IMU sample carrying a Kinect measurement (n if none does)."""
+    measured = np.isfinite(var_m2[:, 0])
+    return int(np.argmax(measured)) if measured.any() else var_m2.shape[0]
+
+
 @stage("kalman")
 class Kalman:
     """Per-axis Kalman filter: the thesis' [p, v, a] model or [p, v, bias] with the IMU as input."""
@@ -151,6 +157,8 @@ class Kalman:
             from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
             position = predict_ahead(xs, t, acc, imu_ok, cfg.coast_decay_s, from_index,
                                      np.arange(t.size))
+            # before the filter has had a Kinect frame, where the wrist is is not known
+            position[from_index < first_measured(var)] = np.nan
             sigma = np.sqrt(ps[from_index, :, 0])
             bias = xs[:, :, 2]
         else:
