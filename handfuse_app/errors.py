@@ -42,6 +42,13 @@ class DriverError(HandfuseError):
     exit_code = EXIT_FAILURE
 
 
+class DeviceNotFoundError(DriverError):
+    """The device a URL names is not there at all: the URL is what is wrong (exit 2).
+    Drivers that reconnect treat it like any other DriverError while retrying."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
 class MissingDependencyError(DriverError):
     """An optional package a driver needs is not installed."""
 

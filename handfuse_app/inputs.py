@@ -11,6 +11,8 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from handfuse_app.errors import DataError, UsageError
 
 
@@ -165,7 +167,21 @@ def input_warnings(recording) -> list[str]:
     if recording.kinect is None:
         warnings.append(f"{recording.name}: no Kinect track: positions are IMU dead reckoning "
                         "and drift within seconds (orientation is reliable)")
+    if recording.imu is not None and _gyro_looks_like_rad_s(recording.imu):
+        warnings.append(f"{recording.imu.source}: the hand moves but the gyroscope never "
+                        "reads 3: it looks like rad/s, and imu.csv wants deg/s (multiply by "
+                        "57.2958)")
     return warnings
+
+
+def _gyro_looks_like_rad_s(imu) -> bool:
+    """The accelerometer sees the hand move while the angular rate stays tiny: a gyroscope
+    in rad/s (a wrist writing turns at 10-20 deg/s, which reads 0.2-0.3 in rad/s; a
+    sensor at rest reads its noise on both)."""
+    if len(imu) < 20:
+        return False
+    moving_g = np.percentile(np.linalg.norm(imu.acc_g - np.median(imu.acc_g, axis=0), axis=1), 99)
+    return bool(moving_g > 0.05 and np.percentile(np.linalg.norm(imu.gyro_dps, axis=1), 99.9) < 3.0)
 
 
 def fuse_from_args(args) -> FusionResult:

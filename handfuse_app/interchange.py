@@ -21,6 +21,10 @@ IMU_OPTIONAL = ("mx", "my", "mz", "seq")
 KINECT_COLUMNS = ("t", "x", "y", "z", "state")
 TRAJECTORY_COLUMNS = ("t", "x", "y", "z")
 
+# Median sample steps beyond these are not a wrist IMU (>= 10 Hz) or a Kinect (>= 2 Hz)
+# timed in seconds.
+_IMU_MAX_STEP_S = 0.1
+_KINECT_MAX_STEP_S = 0.5
 # A resting accelerometer reads 1 g; readings whose median magnitude is near 9.81 are m/s^2.
 _MS2_MEDIAN_NORM_MIN = 4.0
 # Angular rate in rad/s instead of deg/s is not detectable reliably; values above this are
@@ -165,6 +169,17 @@ def _check_times(path: Path, t_s: np.ndarray, header_line: int) -> None:
                         f"(t must be strictly increasing seconds)")
 
 
+def _check_seconds(path: Path, t_s: np.ndarray, *, max_step_s: float, what: str) -> None:
+    """A median step far longer than the device's sample period means the times are not
+    in seconds (milliseconds are the usual mistake)."""
+    if t_s.size < 3:
+        return
+    step = float(np.median(np.diff(t_s)))
+    if step > max_step_s:
+        raise DataError(f"{path}: column 't': {what} samples are {step:g} apart (median); t must "
+                        f"be in seconds (milliseconds? divide by 1000)")
+
+
 def read_imu_csv(path) -> ImuStream:
     path = Path(path)
     header, header_line = _read_header(path)
@@ -177,6 +192,7 @@ def read_imu_csv(path) -> ImuStream:
     col = {n: data[:, i] for i, n in enumerate(names)}
     t_s = col["t"].copy()
     _check_times(path, t_s, header_line)
+    _check_seconds(path, t_s, max_step_s=_IMU_MAX_STEP_S, what="IMU")
     acc_g = np.column_stack([col["ax"], col["ay"], col["az"]])
     gyro_dps = np.column_stack([col["gx"], col["gy"], col["gz"]])
     norm = np.median(np.linalg.norm(acc_g, axis=1))
@@ -202,13 +218,14 @@ def read_kinect_csv(path) -> KinectStream:
                          allow_empty=("x", "y", "z"), body=body)
     t_s = data[:, 0].copy()
     _check_times(path, t_s, header_line)
+    _check_seconds(path, t_s, max_step_s=_KINECT_MAX_STEP_S, what="Kinect")
     pos_m = data[:, 1:4].copy()
     state_raw = data[:, 4]
     bad_state = np.flatnonzero(~np.isin(state_raw, (0, 1, 2)))
     if bad_state.size:
         row = header_line + 1 + int(bad_state[0]) + 1
-        raise DataError(f"{path}: row {row}, column 'state': {state_raw[bad_state[0]]!r} is not "
-                        "0 (NotTracked), 1 (Inferred) or 2 (Tracked)")
+        raise DataError(f"{path}: row {row}, column 'state': {float(state_raw[bad_state[0]]):g} "
+                        "is not 0 (NotTracked), 1 (Inferred) or 2 (Tracked)")
     state = state_raw.astype(np.int8)
     missing = (state > NOT_TRACKED) & ~np.all(np.isfinite(pos_m), axis=1)
     if missing.any():

@@ -116,6 +116,8 @@ def _check_value(value: Any, kind: Any, where: str) -> Any:
             return float("inf")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
+        if value != value:  # YAML's .nan: no setting means anything with it
+            raise ConfigError(f"{where}: expected a number, got .nan")
         return float(value)
     if kind is str:
         if not isinstance(value, str):

@@ -15,7 +15,8 @@ from drivers.base import DriverUrl
 from drivers.motionnet import protocol as p
 from drivers.motionnet.pty_board import PtyBoard
 from drivers.motionnet.serial_driver import MotionNetSerialDriver
-from handfuse_app.errors import DriverError
+from conftest import run_cli
+from handfuse_app.errors import DeviceNotFoundError, DriverError
 
 
 def _frame(i, t_us=None):
@@ -191,7 +192,22 @@ def test_reconnect_disabled_makes_a_lost_port_an_error(board):
     d.close()
 
 
-def test_missing_port_is_a_driver_error(tmp_path):
+def test_missing_port_is_a_bad_url_exit_2(tmp_path):
+    # the URL names no device at all: the user's input is wrong, not the device
     d = MotionNetSerialDriver(DriverUrl.parse(f"motionnet+serial://{tmp_path}/nope"))
-    with pytest.raises(DriverError, match="cannot open serial port"):
+    with pytest.raises(DeviceNotFoundError, match="nope: no such serial port") as info:
         d.open()
+    assert isinstance(info.value, DriverError) and info.value.exit_code == 2
+    result = run_cli("record", "--imu", f"motionnet+serial://{tmp_path}/nope",
+                     "--out", tmp_path / "s.xdf", "--duration", "1")
+    assert result.returncode == 2 and "no such serial port" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "s.xdf").exists()
+
+
+def test_port_that_cannot_be_opened_is_a_driver_error(tmp_path):
+    not_a_tty = tmp_path / "plain_file"
+    not_a_tty.write_text("")
+    d = MotionNetSerialDriver(DriverUrl.parse(f"motionnet+serial://{not_a_tty}"))
+    with pytest.raises(DriverError, match="cannot open serial port") as info:
+        d.open()
+    assert info.value.exit_code == 1

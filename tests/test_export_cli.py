@@ -170,9 +170,12 @@ def test_existing_output_is_not_overwritten(session, tmp_path):
     (("--svg", "{d}/p.svg", "--csv", "{d}/p.svg"), "--csv"),
     (("--svg", "{d}/p.svg", "--jobs", "2"), "--jobs"),
     (("--svg", "{d}/p.svg", "--formats", "png"), "--formats"),
+    (("--png", "{d}/page.jpg",), "--png {d}/page.jpg: the file would hold PNG; name it page.png"),
+    (("--svg", "{d}/page.png",), "--svg"),
 ])
 def test_bad_flags_one_line(session, tmp_path, flags, named):
     args = [f.format(d=tmp_path) for f in flags]
+    named = named.format(d=tmp_path)
     done = run_cli("export", session, *args)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()

@@ -67,6 +67,8 @@ def test_round_trip_with_optional_columns(tmp_path):
      "row 3, column 'ax': 'zero' is not a number"),
     ("short row", IMU_HEADER + "\n0,0,0,1,0,0,0\n0.005,0,0,1,0\n", "row 3 has 5 fields"),
     ("m/s^2", IMU_HEADER + "\n" + _imu_rows(acc=(0.0, 0.0, 9.81)), "look like m/s^2"),
+    ("milliseconds", IMU_HEADER + "\n" + _imu_rows(rate_hz=0.2),
+     "column 't': IMU samples are 5 apart (median); t must be in seconds (milliseconds?"),
 ])
 def test_bad_imu_file_is_one_line_and_exit_2(tmp_path, name, text, fragment):
     path = _write(tmp_path, "imu.csv", text)
@@ -83,7 +85,9 @@ def test_bad_imu_file_is_one_line_and_exit_2(tmp_path, name, text, fragment):
 
 @pytest.mark.parametrize("text, fragment", [
     ("t,x,y,z,state\n0,,,,0\n0.033,,,,0\n", "no tracked sample"),
-    ("t,x,y,z,state\n0,0.1,0.2,1.0,3\n", "is not 0 (NotTracked)"),
+    ("t,x,y,z,state\n0,0.1,0.2,1.0,3\n", "'state': 3 is not 0 (NotTracked)"),
+    ("t,x,y,z,state\n0,0.1,0.2,1.0,2\n33,0.1,0.2,1.0,2\n67,0.1,0.2,1.0,2\n",
+     "Kinect samples are 33.5 apart (median); t must be in seconds"),
     ("t,x,y,z,state\n0,,,,2\n", "state is tracked but x,y,z are empty"),
     ("t,x,y,z,state\n0,100,200,1000,2\n0.033,100,200,1000,2\n", "metres"),
     ("t,x,y,state\n0,0,0,2\n", "missing column(s) z"),
@@ -157,3 +161,17 @@ def test_imu_file_layouts_read_the_same(tmp_path, variant):
     got, want = read_imu_csv(tmp_path / "imu.csv"), read_imu_csv(plain)
     assert np.array_equal(got.t_s, want.t_s) and np.array_equal(got.acc_g, want.acc_g)
     assert np.array_equal(got.gyro_dps, want.gyro_dps) and len(got) == 50
+
+
+def test_a_gyroscope_in_rad_s_is_warned_about(tmp_path):
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=0, n_words=1)
+    imu = rec.imu
+    for name, gyro in (("deg", imu.gyro_dps), ("rad", np.radians(imu.gyro_dps))):
+        write_imu_csv(tmp_path / f"{name}.csv", ImuStream(imu.t_s, imu.acc_g, gyro))
+        write_kinect_csv(tmp_path / "kinect.csv", rec.kinect)
+        result = run_cli("fuse", "--imu", tmp_path / f"{name}.csv", "--kinect",
+                         tmp_path / "kinect.csv", "--out", tmp_path / f"{name}_out.csv")
+        assert result.returncode == 0, result.stderr
+        assert ("looks like rad/s" in result.stderr) == (name == "rad"), result.stderr

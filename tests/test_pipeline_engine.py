@@ -39,6 +39,8 @@ def _write(tmp_path, text):
     ("schema: 1\nstages:\n  - lowpass: {order: 2.5}\n", "lowpass.order: expected a whole number"),
     ("schema: 1\nstages:\n  - madgwick: {init: magic}\n", "madgwick.init: 'magic' is not one of"),
     ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: -1}\n", "lowpass.acc_cutoff_hz: must be >= 0"),
+    ("schema: 1\nstages:\n  - sync: {inferred_factor: .nan}\n",
+     "sync.inferred_factor: expected a number, got .nan"),
     ("schema: 2\nstages:\n  - lowpass: {}\n", "schema: version 2 is not supported"),
     ("stages:\n  - lowpass: {}\n", "schema: missing"),
     ("schema: 1\nstages: []\n", "stages: expected a non-empty list"),

@@ -9,9 +9,11 @@ URL parameters: ``baud`` (115200), ``reconnect`` (1; 0 makes a lost port a Drive
 
 from __future__ import annotations
 
+import os
+
 from drivers.base import DriverUrl
 from drivers.motionnet.link import LinkLost, MotionNetLink
-from handfuse_app.errors import DriverError, MissingDependencyError, UsageError
+from handfuse_app.errors import DeviceNotFoundError, DriverError, MissingDependencyError, UsageError
 
 
 class MotionNetSerialDriver(MotionNetLink):
@@ -45,7 +47,11 @@ class MotionNetSerialDriver(MotionNetLink):
             port = serial.Serial(self.port, baudrate=self.baud, timeout=0, write_timeout=0.5)
             port.reset_input_buffer()
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise DriverError(f"cannot open serial port {self.port}: {exc}") from exc
+            if self.port.startswith("/") and not os.path.exists(self.port):
+                raise DeviceNotFoundError(f"{self.port}: no such serial port ('handfuse-capture "
+                                          "devices' lists the ones here)") from exc
+            raise DriverError(f"cannot open serial port {self.port}: "
+                              f"{getattr(exc, 'strerror', None) or exc}") from exc
         self._serial = port
 
     def _read_bytes(self, timeout_s: float) -> bytes:

@@ -5,6 +5,7 @@ from __future__ import annotations
 HELP = "export fused strokes as a handwriting page (PNG, SVG, InkML) and/or trajectory CSV"
 
 _OUTPUT_FLAGS = {"png": "--png", "svg": "--svg", "inkml": "--inkml", "csv": "--csv"}
+_SUFFIXES = {"png": (".png",), "svg": (".svg",), "inkml": (".inkml", ".xml")}
 
 
 def add_arguments(parser) -> None:
@@ -74,6 +75,10 @@ def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
         if key in seen:
             raise UsageError(f"{flag} {path}: the same file as {seen[key]}")
         seen[key] = flag
+        # other programs pick the format by the name: PNG bytes in page.jpg mislead them
+        if fmt in _SUFFIXES and path.suffix.lower() not in _SUFFIXES[fmt]:
+            raise UsageError(f"{flag} {path}: the file would hold {fmt.upper()}; name it "
+                             f"{path.with_suffix(_SUFFIXES[fmt][0]).name}")
         check_output(flag, path, force=force, inputs=inputs)
 
 
