@@ -27,6 +27,9 @@ _MIN_SEGMENT_S = 0.6
 # Samples this close to a segment's ends are dropped (spline and filter end effects).
 _EDGE_S = 0.3
 _GAP_MARGIN_S = 0.1
+# The rotation and latency are fitted on this much of a session (the heading drift over
+# the rest is followed by heading_drift).
+MAX_ANALYSIS_S = 900.0
 # Weight of the 'level camera' prior (see _kabsch).
 _LEVEL_PRIOR = 0.1
 # The acceleration-level latency is used only when that fit explains this much.
@@ -162,7 +165,8 @@ def _best_lag(lags, scores) -> tuple[int, float]:
 
 def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStream, *,
              lag_min_s: float, lag_max_s: float, low_hz: float = 0.3, high_hz: float = 2.5,
-             t_end_s: float = np.inf, max_analysis_s: float = 900.0, edge_s: float = _EDGE_S,
+             t_end_s: float = np.inf, max_analysis_s: float = MAX_ANALYSIS_S,
+             edge_s: float = _EDGE_S,
              differentiate: str = "spline", lag_low_hz: float | None = None,
              lag_high_hz: float | None = None, level_prior: float = _LEVEL_PRIOR
              ) -> Alignment | None:

@@ -290,8 +290,10 @@ class LiveFuser:
     def _refit(self, boundary_s: float, i: int) -> None:
         t, acc_earth = self._t.view[: i + 1], self._acc_earth.view[: i + 1]
         kinect = self._kinect_upto(boundary_s)
-        fit = alignment.estimate(t, acc_earth, kinect, t_end_s=boundary_s,
-                                 **self._axes_stage.fit_options(live=True))
+        fit = None
+        if self._axes_stage.refit_due(t[0], boundary_s, self._current_fit):
+            fit = alignment.estimate(t, acc_earth, kinect, t_end_s=boundary_s,
+                                     **self._axes_stage.fit_options(live=True))
         if self._axes_stage.usable(fit):
             self._current_fit = fit
             if not self._latency_frozen and self._axes_stage.latency_settles(

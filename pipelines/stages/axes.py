@@ -157,6 +157,13 @@ class Axes:
             return fit.rotation
         return fit.rotation @ alignment.about_vertical(heading[-1])
 
+    def refit_due(self, t0_s: float, boundary_s: float, current) -> bool:
+        """Live mode: whether a block boundary calls for a new fit. Once the fit has seen
+        all the data it analyses (alignment.MAX_ANALYSIS_S), it would only come out the
+        same again: the heading windows follow the drift from then on."""
+        return current is None or boundary_s - t0_s <= alignment.MAX_ANALYSIS_S + \
+            self.settings.live_refit_s
+
     def _fit(self, s: Signals, t_end_s: float):
         cfg = self.settings
         fit = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, s.kinect, t_end_s=t_end_s,
@@ -208,7 +215,7 @@ class Axes:
         previous = None
         current = None
         while boundary <= t[-1]:
-            fit = self._fit(s, boundary)
+            fit = self._fit(s, boundary) if self.refit_due(t[0], boundary, current) else None
             next_boundary = self.next_fit_s(t[0], boundary)
             if fit is not None:
                 current = fit
@@ -216,12 +223,13 @@ class Axes:
                     frozen_latency = fit.latency_s
                 previous = fit
                 fits.append((boundary, fit))
+            # the block (boundary, next_boundary], by index: a mask per block is O(n) each
+            block = slice(*np.searchsorted(t, [boundary, next_boundary], side="right"))
             if current is not None:
-                block = (t > boundary) & (t <= next_boundary)
                 rotation = self.live_rotation(t, s.acc_earth_mps2, s.kinect, boundary, current)
                 acc_k[block] = s.acc_earth_mps2[block] @ rotation.T
             if frozen_latency is not None:
-                latency[t > boundary] = frozen_latency
+                latency[block] = frozen_latency
             boundary = next_boundary
         return replace(s, acc_kinect_mps2=acc_k, latency_s=latency,
                        diagnostics=s.with_diagnostics(alignment=fits[-1][1] if fits else None,
