@@ -20,8 +20,12 @@ from handfuse_app.samples import KinectStream
 
 # Analysis grid rate: plenty for hand motion, cheap for hour-long sessions.
 _GRID_RATE_HZ = 50.0
-# Least usable motion (grid samples) a fit is made from: 0.6 s (short trials with gaps).
-_MIN_FIT_SAMPLES = int(0.6 * _GRID_RATE_HZ)
+# Least usable motion a fit is made from: 0.6 s (short trials with gaps).
+_MIN_FIT_S = 0.6
+_MIN_FIT_SAMPLES = int(_MIN_FIT_S * _GRID_RATE_HZ)
+# The heading drifts by a fraction of a degree per second: its windows are analysed on a
+# coarser grid (the band-passed velocities stay below its Nyquist frequency).
+_HEADING_GRID_RATE_HZ = 10.0
 # Tracked runs shorter than this give no usable second derivative.
 _MIN_SEGMENT_S = 0.6
 # Samples this close to a segment's ends are dropped (spline and filter end effects).
@@ -66,16 +70,17 @@ def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0
     return rotation, float(np.trace(rotation @ h_data))
 
 
-def _band(x: np.ndarray, low_hz: float, high_hz: float) -> np.ndarray:
+def _band(x: np.ndarray, low_hz: float, high_hz: float,
+          rate_hz: float = _GRID_RATE_HZ) -> np.ndarray:
     """Zero-phase band-pass on the analysis grid."""
-    sos = sps.butter(2, [low_hz / (0.5 * _GRID_RATE_HZ), high_hz / (0.5 * _GRID_RATE_HZ)],
+    sos = sps.butter(2, [low_hz / (0.5 * rate_hz), high_hz / (0.5 * rate_hz)],
                      btype="band", output="sos")
     return sps.sosfiltfilt(sos, x, axis=0, padlen=min(3 * 9, x.shape[0] - 1))
 
 
 def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, derivative: int,
-                  t_end_s: float = np.inf, edge_s: float = _EDGE_S, differentiate: str = "spline"
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  t_end_s: float = np.inf, edge_s: float = _EDGE_S, differentiate: str = "spline",
+                  rate_hz: float = _GRID_RATE_HZ) -> tuple[np.ndarray, np.ndarray]:
     """Band-passed wrist velocity (derivative 1) or acceleration (2) on a uniform grid:
     (t_s (m,), values (m, 3)), only where the Kinect tracked the wrist.
 
@@ -95,14 +100,14 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
     t_f, pos_f = kinect.t_s[use], kinect.pos_m[use]
     if t_f.size < 6 or t_f[-1] - t_f[0] < _MIN_SEGMENT_S:
         return np.empty(0), np.empty((0, 3))
-    dt = 1.0 / _GRID_RATE_HZ
+    dt = 1.0 / rate_hz
     grid = np.arange(t_f[0], t_f[-1], dt)
     if differentiate == "spline":
-        values = _band(CubicSpline(t_f, pos_f)(grid, derivative), low_hz, high_hz)
+        values = _band(CubicSpline(t_f, pos_f)(grid, derivative), low_hz, high_hz, rate_hz)
     else:
         pos_g = np.column_stack([np.interp(grid, t_f, pos_f[:, i] - pos_f[0, i])
                                  for i in range(3)])
-        values = _band(pos_g, low_hz, high_hz)
+        values = _band(pos_g, low_hz, high_hz, rate_hz)
         for _ in range(derivative):
             values = np.gradient(values, dt, axis=0)
     margin_s = edge_s
@@ -234,17 +239,26 @@ def heading_drift(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: Kinec
     windows whose turned fit explains less than min_score of the motion are left out.
     window_s None: one window over all the data in the span.
     """
+    rate_hz = _HEADING_GRID_RATE_HZ
+    min_samples = int(_MIN_FIT_S * rate_hz)
     t_k, vel_k = kinect_motion(kinect, low_hz=low_hz, high_hz=high_hz, derivative=1,
-                               t_end_s=t_end_s, edge_s=edge_s, differentiate=differentiate)
+                               t_end_s=t_end_s, edge_s=edge_s, differentiate=differentiate,
+                               rate_hz=rate_hz)
     keep = t_k >= t_start_s
     t_k, vel_k = t_k[keep], vel_k[keep]
     empty = (np.empty(0), np.empty(0))
-    if t_k.size < _MIN_FIT_SAMPLES:
+    if t_k.size < min_samples:
         return empty
     upto = (t_imu_s >= t_k[0] - latency_s - 1.0) & (t_imu_s <= min(t_end_s, t_k[-1] + 1.0))
     if np.count_nonzero(upto) < 4:
         return empty
-    grid, _, vel_e = _imu_motion(t_imu_s[upto], acc_earth_mps2[upto], low_hz, high_hz)
+    t_imu, acc_e = t_imu_s[upto], acc_earth_mps2[upto]
+    # integrated at the IMU's own rate, then sampled: velocity is smooth enough for a
+    # coarse grid, acceleration is not
+    vel_imu = np.cumsum(acc_e * np.diff(t_imu, prepend=t_imu[0])[:, None], axis=0)
+    grid = np.arange(t_imu[0], t_imu[-1], 1.0 / rate_hz)
+    vel_e = _band(np.column_stack([np.interp(grid, t_imu, vel_imu[:, i]) for i in range(3)]),
+                  low_hz, high_hz, rate_hz)
     t_e = t_k - latency_s
     valid = (t_e >= grid[0]) & (t_e <= grid[-1])
     t_k, vel_k, t_e = t_k[valid], vel_k[valid], t_e[valid]
@@ -264,7 +278,7 @@ def heading_drift(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: Kinec
     heading = np.arctan2(sums[:, 1], sums[:, 0])
     explained = np.hypot(sums[:, 0], sums[:, 1]) + sums[:, 2]
     norm = np.sqrt(np.maximum(sums[:, 3] * sums[:, 4], 1e-300))
-    good = (hi - lo >= _MIN_FIT_SAMPLES) & (explained / norm >= min_score)
+    good = (hi - lo >= min_samples) & (explained / norm >= min_score)
     return (starts + window_s / 2)[good], np.unwrap(heading[good])
 
 
