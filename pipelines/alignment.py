@@ -290,7 +290,7 @@ def about_vertical(heading_rad: float) -> np.ndarray:
 
 def to_kinect_turning(acc_earth_mps2: np.ndarray, t_s: np.ndarray, rotation: np.ndarray,
                       centres_s: np.ndarray, heading_rad: np.ndarray,
-                      step_s: float = 1.0) -> np.ndarray:
+                      step_s: float = 2.0) -> np.ndarray:
     """rotation @ Rz(heading(t)) @ a per sample, the heading interpolated between window
     centres and held for step_s at a time (it turns by a fraction of a degree per second:
     one 3x3 product per step is as good as one per sample, and far cheaper)."""
