@@ -14,6 +14,8 @@ import numpy as np
 from numba import njit
 
 _jit = njit(cache=True, nogil=True)
+# madgwick_imu_bias learns only from samples whose |acc| is this close to 1 g
+_BIAS_LEARN_MAX_DEV_G = 0.1
 
 
 @_jit
@@ -40,8 +42,9 @@ def madgwick_imu_bias(q0, bias0_rads, gyro_rads, acc, dt_s, beta, bias_gain):
     """madgwick_imu_varying that also learns the gyroscope bias where bias_gain (n,) > 0.
 
     The bias estimate integrates the tilt error (measured gravity direction x predicted
-    one, body frame) with gain bias_gain (rad/s^2 per unit error) and is subtracted from
-    the rate; only the components that are horizontal at some time are observable. A
+    one, body frame) with gain bias_gain (rad/s^2 per unit error) while |acc| is within
+    _BIAS_LEARN_MAX_DEV_G of 1 (acc in g), and is subtracted from the rate; only the
+    components that are horizontal at some time are observable. A
     streaming caller passes the returned bias (3,) back as bias0_rads. Returns
     ((n, 4) orientations, (3,) the bias after the last sample, rad/s).
     """
@@ -92,7 +95,9 @@ def madgwick_imu_bias(q0, bias0_rads, gyro_rads, acc, dt_s, beta, bias_gain):
                     dy -= step * s2
                     dz -= step * s3
             k = bias_gain[i] * dt
-            if k > 0.0:
+            # only while the hand is nearly unaccelerated: the tilt error is then the
+            # gyro's, not the motion's (air drawing swings the reading by tens of degrees)
+            if k > 0.0 and abs(a_norm - 1.0) < _BIAS_LEARN_MAX_DEV_G:
                 # a rate bias tilts the estimate away from the measurement about this axis
                 bx -= k * (ay * vz - az * vy)
                 by -= k * (az * vx - ax * vz)

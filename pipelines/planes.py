@@ -62,6 +62,19 @@ def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0
     return normal, point, mask
 
 
+def flatness(points_m: np.ndarray) -> tuple[float, float]:
+    """(least / middle spread, middle spread in m) of the finite points: a plane is only
+    pinned down when the track spreads in two directions and far less in the third (a
+    first stroke or two is a line, and any plane through it fits)."""
+    pts = points_m[np.all(np.isfinite(points_m), axis=1)]
+    if len(pts) > _PCA_POINTS:
+        pts = pts[:: len(pts) // _PCA_POINTS + 1]
+    if len(pts) < 3:
+        return 1.0, 0.0
+    spreads = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False) / np.sqrt(len(pts))
+    return float(spreads[2] / max(spreads[1], 1e-12)), float(spreads[1])
+
+
 def page_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """In-plane unit axes (u to the writer's right, v away from / up for the writer).
 

@@ -171,3 +171,13 @@ def test_stream_in_chunks_carries_the_learnt_bias():
         parts.append(out)
     assert np.allclose(np.concatenate(parts), whole, atol=1e-12)
     assert np.allclose(b, bias_whole, atol=1e-12)
+
+
+def test_bias_learning_ignores_samples_with_the_hand_accelerating():
+    # a reading 0.3 g off 1 g is the motion's, not gravity's: the bias stays unlearnt
+    gyro, acc, dt = _biased_turns([1.5, -2.0, 0.0], seconds=20.0)
+    n = len(dt)
+    accelerating = acc * 1.3
+    _, bias = madgwick_imu_bias(np.array([1.0, 0, 0, 0]), np.zeros(3), gyro, accelerating, dt,
+                                np.full(n, 0.01), np.full(n, 0.4))
+    assert not np.any(bias)

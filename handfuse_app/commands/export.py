@@ -75,11 +75,11 @@ def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
         if key in seen:
             raise UsageError(f"{flag} {path}: the same file as {seen[key]}")
         seen[key] = flag
+        check_output(flag, path, force=force, inputs=inputs)
         # other programs pick the format by the name: PNG bytes in page.jpg mislead them
         if fmt in _SUFFIXES and path.suffix.lower() not in _SUFFIXES[fmt]:
             raise UsageError(f"{flag} {path}: the file would hold {fmt.upper()}; name it "
                              f"{path.with_suffix(_SUFFIXES[fmt][0]).name}")
-        check_output(flag, path, force=force, inputs=inputs)
 
 
 def _describe(fmt: str, path: str, report, spec) -> str:

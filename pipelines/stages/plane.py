@@ -13,6 +13,15 @@ from pipelines.stages import pen as pen_stage
 from pipelines.signals import Signals
 
 
+# Live mode: the first fit after this much known track, early refits at least this far apart
+_LIVE_FIRST_FIT_S = 1.0
+_LIVE_MIN_REFIT_S = 0.5
+# ... and a fit replaces the plane in force only when the track pins one down: spread
+# at least this much in its second direction, and this much less in the third
+_LIVE_MIN_SPREAD_M = 0.02
+_LIVE_MAX_FLATNESS = 0.35
+
+
 @stage("plane")
 class Plane:
     """Writing plane: a fixed Kinect plane (the thesis' xz) or fitted to the track."""
@@ -97,16 +106,24 @@ class Plane:
             heights = pos @ normal - point @ normal
             normal = planes.orient_to_pen_up(normal, heights[np.isfinite(heights)])
             return replace(s, plane_normal=normal, plane_point_m=point)
-        # live: per-sample plane from past samples only (refit every live_refit_s)
+        # live: per-sample plane from past samples only. Until the first fit: a level desk
+        # through the first known position (the hand waiting on it); refits come quickly
+        # while little has been seen (after a quarter of the time so far, at least
+        # _LIVE_MIN_REFIT_S apart), then every live_refit_s.
         t = s.trajectory.t_s
         normals = np.tile(planes.AXIS_NORMALS["y"], (t.size, 1))
-        points = np.repeat(pos[:1], t.size, axis=0)
-        boundary = t[0] + cfg.live_refit_s
+        known = np.flatnonzero(np.all(np.isfinite(pos), axis=1))
+        if known.size == 0:
+            return s
+        points = np.repeat(pos[known[:1]], t.size, axis=0)
+        boundary = t[known[0]] + _LIVE_FIRST_FIT_S
         while boundary <= t[-1]:
-            past = t <= boundary
-            normal, point, _ = planes.fit_plane(pos[past], inlier_m=cfg.inlier_m)
-            later = t > boundary
-            normals[later], points[later] = normal, point
-            boundary += cfg.live_refit_s
+            upto = int(np.searchsorted(t, boundary, side="right"))
+            ratio, spread_m = planes.flatness(pos[:upto])
+            if ratio <= _LIVE_MAX_FLATNESS and spread_m >= _LIVE_MIN_SPREAD_M:
+                normal, point, _ = planes.fit_plane(pos[:upto], inlier_m=cfg.inlier_m)
+                normals[upto:], points[upto:] = normal, point
+            boundary += min(cfg.live_refit_s,
+                            max(_LIVE_MIN_REFIT_S, 0.25 * (boundary - t[known[0]])))
         return replace(s, plane_normal=normals[-1], plane_point_m=points[-1],
                        diagnostics=s.with_diagnostics(plane_normals=normals, plane_points=points))
