@@ -24,6 +24,7 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
     from handfuse_app.inputs import fuse
     from handfuse_app.simulation.sensors import systematic_error_m
     from handfuse_app.simulator import simulate_session
+    from pipelines.live_page import pipeline_page
 
     rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
                            duration_s=30.0 if outages else None, kinect_drift_m=drift_m,
@@ -40,12 +41,22 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
            "floor": _rmse_cm(floor, np.zeros_like(floor), mask)}
     for label, pipeline, mode in (("thesis", "thesis", "offline"), ("offline", "default", "offline"),
                                   ("live", "live", "live")):
-        traj = fuse(rec, pipeline_name=pipeline, mode=mode).trajectory
+        result = fuse(rec, pipeline_name=pipeline, mode=mode)
+        traj = result.trajectory
         row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
-        if label == "offline" and shape == "words" and not outages:
-            pen = np.interp(truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
-            row["pen_f1"] = metrics.pen_f1(pen, truth.pen_down)
+        if shape == "words" and not outages and label != "thesis":
+            if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
+                row["pen_f1_live_rows"] = _pen_f1(traj, truth)
+                traj = pipeline_page(traj, result.pipeline).trajectory
+            row[f"pen_f1_{label}"] = _pen_f1(traj, truth)
     return row
+
+
+def _pen_f1(traj, truth) -> float:
+    from handfuse_app import metrics
+
+    pen = np.interp(truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+    return metrics.pen_f1(pen, truth.pen_down)
 
 
 def _utd_case(inertial) -> dict:
@@ -97,9 +108,11 @@ def _table(title: str, rows: dict, baseline: str) -> None:
     if any(r.get("floor", 0) > 0 for r in rows.values()):
         columns.append("floor")
     print_table(f"{title} (RMSE cm; ratios against '{baseline}')", rows, columns, baseline)
-    f1 = [r["pen_f1"] for r in rows.values() if "pen_f1" in r]
-    if f1:
-        print(f"pen-down F1 (offline), median over cases: {np.median(f1):.2f}")
+    for key, what in (("pen_f1_offline", "offline"), ("pen_f1_live", "live page"),
+                      ("pen_f1_live_rows", "live, causal rows")):
+        f1 = [r[key] for r in rows.values() if key in r]
+        if f1:
+            print(f"pen-down F1 ({what}), median over cases: {np.median(f1):.2f}")
 
 
 def _bounding_boxes() -> None:

@@ -81,7 +81,12 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
     """Write ``outputs`` ({format: path}) for a FusionResult."""
     from handfuse_app import render, strokes
 
-    page = strokes.extract(result.signals, plane=choose_plane(result.signals, options.plane),
+    signals = result.signals
+    if signals.causal:  # a page is drawn from the whole track, as record --live-page does
+        from pipelines.live_page import pipeline_page
+
+        signals = pipeline_page(result.trajectory, result.pipeline)
+    page = strokes.extract(signals, plane=choose_plane(signals, options.plane),
                            all_points=options.all_points)
     written, warnings, layout = [], [], None
     writers = {"png": render.write_png, "svg": render.write_svg}

@@ -156,32 +156,19 @@ class _LiveView:
             return
         self._last_page_s = now_s
         try:
+            from handfuse_app import strokes
             from handfuse_app.render import PageSpec, write_png
-            traj = self.fuser.trajectory()
-            if len(traj) < 2:
+
+            page = self.fuser.page()
+            if len(page.trajectory) < 2:
                 return
-            strokes = _strokes(traj)
-            if strokes:
-                write_png(self.live_page, strokes, PageSpec(fit=True))
+            drawn = strokes.extract(page)
+            if len(drawn):
+                write_png(self.live_page, drawn.points_m, PageSpec(fit=True),
+                          t_s_per_stroke=drawn.t_s)
         except Exception as exc:  # noqa: BLE001
             self._page_failed = True
             self.status.message(f"--live-page disabled: {exc}")
-
-
-def _strokes(traj) -> list:
-    """Pen-down runs of a trajectory (all of it without a pen signal), as (k, 2) page
-    coordinates on the writing plane fitted to the track so far."""
-    from pipelines import planes
-
-    pos = np.asarray(traj.pos_m)
-    ok = np.all(np.isfinite(pos), axis=1)
-    if np.count_nonzero(ok) < 3:
-        return []
-    normal, point, _ = planes.fit_plane(pos[ok], inlier_m=0.02)
-    page = planes.project(np.where(ok[:, None], pos, point), normal, point)
-    down = ok if traj.pen is None else ok & np.asarray(traj.pen, dtype=bool)
-    edges = np.flatnonzero(np.diff(np.r_[0, down.astype(int), 0]))
-    return [page[a:b] for a, b in zip(edges[::2], edges[1::2]) if b - a >= 2]
 
 
 class Recorder:

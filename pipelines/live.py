@@ -410,6 +410,14 @@ class LiveFuser:
         s = self._stages["pen"].run(s)
         return replace(s.trajectory)
 
+    def page(self) -> Signals:
+        """Everything fused so far as a page shows it (pipelines.live_page): smoothed
+        positions, plane and pen strokes from the whole past."""
+        from pipelines.live_page import page_signals
+
+        return page_signals(self.trajectory(with_pen=False), self._stages.get("plane"),
+                            self._stages.get("pen"))
+
     @property
     def latency_s(self) -> float:
         return self._latency_s if self._latency_frozen else 0.0
