@@ -32,6 +32,11 @@ from handfuse_app.session_xdf import (IMU_CHANNELS, MOCAP_CHANNELS, SessionWrite
 _POLL_PERIOD_S = 0.1
 # The live fuser gets what arrived this often.
 _LIVE_PUSH_PERIOD_S = 0.2
+# The live page is redrawn once a second, or less often once drawing it (from the whole
+# session so far) costs more than this share of the time between redraws: an hour's page
+# must not take the recorder's CPU.
+_PAGE_PERIOD_S = 1.0
+_PAGE_MAX_CPU_SHARE = 0.05
 
 
 @dataclass
@@ -101,6 +106,7 @@ class _LiveView:
         self.live_page = live_page
         self.status = status
         self._last_page_s = -1e9
+        self._page_period_s = _PAGE_PERIOD_S
         self._page_failed = False
         self._imu: list = []
         self._kinect: list = []
@@ -152,9 +158,10 @@ class _LiveView:
 
     def maybe_render(self, now_s: float, *, force: bool = False) -> None:
         if (self.fuser is None or not self.live_page or self._page_failed
-                or (now_s - self._last_page_s < 1.0 and not force)):
+                or (now_s - self._last_page_s < self._page_period_s and not force)):
             return
         self._last_page_s = now_s
+        started_s = time.thread_time()
         try:
             from handfuse_app import strokes
             from handfuse_app.render import PageSpec, write_png
@@ -166,6 +173,8 @@ class _LiveView:
             if len(drawn):
                 write_png(self.live_page, drawn.points_m, PageSpec(fit=True),
                           t_s_per_stroke=drawn.t_s)
+            cost_s = time.thread_time() - started_s
+            self._page_period_s = max(_PAGE_PERIOD_S, cost_s / _PAGE_MAX_CPU_SHARE)
         except Exception as exc:  # noqa: BLE001
             self._page_failed = True
             self.status.message(f"--live-page disabled: {exc}")

@@ -1,6 +1,8 @@
 """A live page is drawn from the whole causal track so far: smooth ink, the offline
 plane and pen rules, and nothing from after its own time."""
 
+import io
+
 import numpy as np
 import pytest
 
@@ -75,3 +77,24 @@ def test_export_in_live_mode_draws_the_page_view(words, tmp_path):
     page = strokes.extract(pipeline_page(result.trajectory, result.pipeline))
     causal = strokes.extract(result.signals)
     assert report.n_strokes == len(page) != len(causal)
+
+
+def test_live_page_is_redrawn_less_often_once_drawing_it_is_costly(words, tmp_path,
+                                                                    monkeypatch):
+    from handfuse_app import recorder
+    from handfuse_app.recorder import StatusLine, _LiveView
+
+    rec, _ = words
+    view = _LiveView(calibration=None, live_page=str(tmp_path / "live.png"),
+                     status=StatusLine(io.StringIO()))
+    view.fuser.push_kinect(rec.kinect)
+    view.fuser.push_imu(rec.imu)
+    drawn = []
+    page = view.fuser.page
+    view.fuser.page = lambda: drawn.append(1) or page()
+    # each drawing costs 0.2 s of the thread's CPU time: 4 s apart keeps it at 5 %
+    cpu = iter(np.arange(0.0, 10.0, 0.1))
+    monkeypatch.setattr(recorder.time, "thread_time", lambda: next(cpu) * 2)
+    for now_s in (0.0, 1.0, 3.9, 4.1):
+        view.maybe_render(now_s)
+    assert len(drawn) == 2 and (tmp_path / "live.png").stat().st_size > 1000

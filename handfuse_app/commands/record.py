@@ -23,7 +23,8 @@ def add_arguments(parser) -> None:
                         help="a note for the markers stream (lines typed on stdin while "
                              "recording become notes too)")
     parser.add_argument("--live-page", metavar="PAGE.png",
-                        help="re-render the live fused page into this PNG once a second")
+                        help="re-render the live fused page into this PNG once a second "
+                             "(less often once drawing it takes more than 5%% of a core)")
     parser.add_argument("--no-live", action="store_true",
                         help="no live fusion (saves CPU; the status line then shows no position)")
     parser.add_argument("--quiet", action="store_true", help="no status line")
