@@ -59,7 +59,7 @@ def _share(cmd: list[str]) -> float:
 def main() -> None:
     name = f"bench-{uuid.uuid4().hex[:6]}"
     serve = subprocess.Popen([sys.executable, "-m", "handfuse_app.serve", "--no-tcp",
-                              "--lsl-name", name, "--serve-for", "120"], cwd=REPO,
+                              "--lsl-name", name, "--serve-for", "150"], cwd=REPO,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         urls = [serve.stdout.readline() for _ in range(3)][1:]
@@ -72,12 +72,16 @@ def main() -> None:
                       "--kinect", lsl_url, "--duration", run_s, "--quiet"]
             ours = _share(record + ["--out", os.path.join(tmp, "a.xdf")])
             no_live = _share(record + ["--out", os.path.join(tmp, "b.xdf"), "--no-live"])
+            with_page = _share(record + ["--out", os.path.join(tmp, "c.xdf"), "--live-page",
+                                         os.path.join(tmp, "live.png")])
     finally:
         serve.send_signal(signal.SIGTERM)
         serve.wait(10)
     print(f"record (200 Hz MotionNet on a pty + 30 Hz LSL Kinect): {100 * ours:5.2f} % "
           f"of one core (target < {100 * TARGET_SHARE:.0f} %)")
     print(f"record --no-live (recording only, no live fusion): {100 * no_live:5.2f} %")
+    print(f"record --live-page (the page redrawn from the whole session, about once a "
+          f"second): {100 * with_page:5.2f} %")
     print(f"baseline bare reader (pyserial + pylsl, no parsing, no file): {100 * bare:5.2f} %")
     ratio = (lambda x: x / bare if bare > 0 else float("inf"))  # noqa: E731
     print(f"record / bare reader: {ratio(ours):.2f}x; record --no-live / bare reader: "
