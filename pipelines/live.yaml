@@ -20,8 +20,9 @@ stages:
   # firmer level-camera prior steadies the first fits from a second of motion. After 2
   # minutes each block's heading comes from the latest minute (the heading drifts).
   - axes: {mapping: estimate, heading_window_s: 60.0, kinect_derivative: linear,
-           live_first_fit_s: 1.0, live_refit_s: 10.0, live_edge_s: 0.1, min_score: 0.5, min_energy_ratio: 0.7,
-           max_energy_ratio: 1.6, live_latency_after_s: 1.0, live_latency_agree_s: 0.01,
+           live_first_fit_s: 1.0, live_refit_s: 10.0, live_edge_s: 0.1, min_score: 0.5,
+           min_energy_ratio: 0.7, max_energy_ratio: 1.6, live_latency_after_s: 1.0,
+           live_latency_agree_s: 0.01,
            lag_fit_low_hz: 0.3, lag_fit_high_hz: 3.0, level_prior: 0.3}
   - sync: {sigma: robust, inferred_factor: 9.0}
   # Until the IMU is aligned the filter follows the Kinect closely (high coasting noise): a

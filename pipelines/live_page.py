@@ -21,8 +21,8 @@ from pipelines.signals import OFFLINE, Signals
 from pipelines.stages.lowpass import lowpass
 
 # Handwriting's strokes have little above ~4 Hz at the wrist; the sawtooth of the filter's
-# corrections sits at the Kinect's 30 Hz (simulated words: pen-down F1 of the page 0.92 ->
-# 0.93 and the jagged edges gone; 6 Hz keeps visible wobble, offline pages use the RTS).
+# corrections sits at the Kinect's 30 Hz. On simulated words the page's pen-down F1 is 0.92
+# unsmoothed and 0.93 at 4 Hz, and the jagged edges are gone; 6 Hz leaves a visible wobble.
 PAGE_SMOOTH_HZ = 4.0
 _SMOOTH_ORDER = 2
 # a zero-phase filter needs a few samples more than its own length
