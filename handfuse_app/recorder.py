@@ -107,6 +107,7 @@ class _LiveView:
         self.status = status
         self._last_page_s = -1e9
         self._page_period_s = _PAGE_PERIOD_S
+        self.pages_written = 0
         self._page_failed = False
         self._imu: list = []
         self._kinect: list = []
@@ -167,12 +168,13 @@ class _LiveView:
             from handfuse_app.render import PageSpec, write_png
 
             page = self.fuser.page()
-            if len(page.trajectory) < 2:
-                return
+            if np.count_nonzero(np.all(np.isfinite(page.trajectory.pos_m), axis=1)) < 3:
+                return  # no Kinect position has reached the fuser yet
             drawn = strokes.extract(page)
             if len(drawn):
                 write_png(self.live_page, drawn.points_m, PageSpec(fit=True),
                           t_s_per_stroke=drawn.t_s)
+                self.pages_written += 1
             cost_s = time.thread_time() - started_s
             self._page_period_s = max(_PAGE_PERIOD_S, cost_s / _PAGE_MAX_CPU_SHARE)
         except Exception as exc:  # noqa: BLE001

@@ -48,9 +48,12 @@ def smoothed_positions(trajectory: Trajectory, cutoff_hz: float = PAGE_SMOOTH_HZ
 def page_signals(trajectory: Trajectory, plane_stage, pen_stage) -> Signals:
     """The page's view of a live trajectory: smoothed positions, with the plane and pen
     state of the given stages run offline over it (plane_stage / pen_stage may be None:
-    the track then keeps no pen state and strokes.extract falls back to the xz plane)."""
+    the track then keeps no pen state and strokes.extract falls back to the xz plane).
+    Before the first known position there is no plane: plane_normal stays None."""
     smooth = replace(trajectory, pos_m=smoothed_positions(trajectory), pen=None, extra={})
     s = Signals(None, None, mode=OFFLINE, trajectory=smooth)
+    if np.count_nonzero(np.all(np.isfinite(smooth.pos_m), axis=1)) < _MIN_SAMPLES:
+        return s
     for stage in (plane_stage, pen_stage):
         if stage is not None:
             s = stage.run(s)

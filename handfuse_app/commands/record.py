@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
+from handfuse_app.errors import UsageError
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
 HELP = "record a session from a MotionNet IMU (and a Kinect) into an XDF file"
 
 
@@ -32,10 +38,10 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     import io
-    import os
+    import sys
 
     from drivers.registry import open_driver
-    from handfuse_app.errors import EXIT_INTERRUPTED, UsageError
+    from handfuse_app.errors import EXIT_INTERRUPTED
     from handfuse_app.recorder import Recorder, StatusLine, stdin_for_notes
     from handfuse_app.session_xdf import SessionWriter
 
@@ -45,11 +51,12 @@ def run(args) -> int:
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
     if os.path.lexists(args.out):
         raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it")
-    out_dir = os.path.dirname(os.path.abspath(args.out))
-    if not os.path.isdir(out_dir):
-        raise UsageError(f"--out {args.out}: directory {out_dir} does not exist")
-    if not os.access(out_dir, os.W_OK):
-        raise UsageError(f"--out {args.out}: directory {out_dir} is not writable")
+    if not args.out.lower().endswith(".xdf"):  # other programs pick the format by the name
+        raise UsageError(f"--out {args.out}: the file would hold XDF; name it "
+                         f"{os.path.splitext(args.out)[0]}.xdf")
+    _check_directory("--out", args.out)
+    if args.live_page:
+        _check_live_page(args.live_page, args.out)
 
     drivers = [open_driver(args.imu)] + [open_driver(url) for url in args.kinect]
     if drivers[0].kind != "imu":
@@ -84,6 +91,9 @@ def run(args) -> int:
                 d.close()
             except Exception:  # noqa: BLE001 - closing must not hide the real error
                 pass
+    if args.live_page and recorder.live.pages_written == 0:
+        sys.stderr.write(f"warning: --live-page {args.live_page}: no page was drawn (no "
+                         "Kinect position reached the live fusion)\n")
     kinect = ", ".join(str(n) for n in summary.kinect_samples) or "none"
     print(f"recorded {summary.duration_s:.1f} s to {summary.path}: {summary.imu_samples} IMU "
           f"samples, Kinect samples {kinect}, {summary.markers} markers ({summary.stop_reason})")
@@ -103,3 +113,29 @@ def _profile(args, imu):
                               "scale": vec(cal.scale.reshape(-1))},
             "gyroscope": {"bias_dps": vec(cal.gyro_bias_dps)}}
     return cal, desc
+
+
+def _check_directory(flag: str, path: str) -> None:
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise UsageError(f"{flag} {path}: directory {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise UsageError(f"{flag} {path}: directory {directory} is not writable")
+
+
+def _check_live_page(page: str, out: str) -> None:
+    """The live page is rewritten once a second: it may replace an earlier page (a PNG),
+    never anything else, least of all the recording."""
+    if os.path.abspath(page) == os.path.abspath(out):
+        raise UsageError(f"--live-page {page}: is the recording (--out)")
+    if not page.lower().endswith(".png"):
+        raise UsageError(f"--live-page {page}: the file would hold PNG; name it "
+                         f"{os.path.splitext(page)[0]}.png")
+    _check_directory("--live-page", page)
+    if os.path.lexists(page):
+        if os.path.isdir(page):
+            raise UsageError(f"--live-page {page}: is a directory")
+        with open(page, "rb") as f:
+            if f.read(len(_PNG_SIGNATURE)) != _PNG_SIGNATURE:
+                raise UsageError(f"--live-page {page}: exists and is not a PNG image; "
+                                 "refusing to overwrite it")

@@ -1,0 +1,61 @@
+"""record's output paths: the session and the live page never replace what a user has."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "handfuse_app"]
+WORDS = "sim://writing?shape=words&seed=3"
+
+
+def _record(*args, timeout=60):
+    return subprocess.run(CLI + ["record", *args, "--quiet"], cwd=REPO, capture_output=True,
+                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def _one_line_exit_2(r, *needles):
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert all(n in r.stderr for n in needles), r.stderr
+
+
+def test_live_page_never_replaces_the_recording_or_another_file(tmp_path):
+    session = tmp_path / "s.xdf"
+    r = _record("--imu", WORDS, "--out", str(session), "--duration", "1",
+                "--live-page", str(session))
+    _one_line_exit_2(r, "--live-page", "is the recording")
+    assert not session.exists()
+    victim = tmp_path / "old.xdf.png"
+    victim.write_bytes(b"XDF:not a picture")
+    r = _record("--imu", WORDS, "--out", str(session), "--duration", "1",
+                "--live-page", str(victim))
+    _one_line_exit_2(r, "not a PNG image")
+    assert victim.read_bytes() == b"XDF:not a picture" and not session.exists()
+    r = _record("--imu", WORDS, "--out", str(session), "--duration", "1",
+                "--live-page", str(tmp_path / "page.svg"))
+    _one_line_exit_2(r, "--live-page", "name it")
+    r = _record("--imu", WORDS, "--out", str(session), "--duration", "1",
+                "--live-page", str(tmp_path / "nodir" / "page.png"))
+    _one_line_exit_2(r, "--live-page", "does not exist")
+
+
+def test_out_must_be_named_xdf(tmp_path):
+    r = _record("--imu", WORDS, "--out", str(tmp_path / "s.csv"), "--duration", "1")
+    _one_line_exit_2(r, "--out", "s.xdf")
+    assert not (tmp_path / "s.csv").exists()
+
+
+def test_live_page_replaces_an_earlier_page_and_says_when_there_is_nothing_to_draw(tmp_path):
+    page = tmp_path / "live.png"
+    page.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 100)  # an earlier run's page
+    r = _record("--imu", WORDS, "--kinect", WORDS + "&stream=kinect",
+                "--out", str(tmp_path / "a.xdf"), "--duration", "4", "--live-page", str(page))
+    assert r.returncode == 0, r.stderr
+    assert page.stat().st_size > 1000  # drawn anew
+    r = _record("--imu", WORDS, "--out", str(tmp_path / "b.xdf"), "--duration", "2",
+                "--live-page", str(tmp_path / "none.png"))
+    assert r.returncode == 0
+    assert r.stderr.strip().splitlines() == [
+        f"warning: --live-page {tmp_path / 'none.png'}: no page was drawn (no Kinect position "
+        "reached the live fusion)"]
