@@ -24,7 +24,7 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
     from handfuse_app.inputs import fuse
     from handfuse_app.simulation.sensors import systematic_error_m
     from handfuse_app.simulator import simulate_session
-    from pipelines.live_page import pipeline_page
+    from pipelines.live_page import result_page
 
     rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
                            duration_s=30.0 if outages else None, kinect_drift_m=drift_m,
@@ -47,7 +47,7 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
         if shape == "words" and not outages and label != "thesis":
             if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
                 row["pen_f1_live_rows"] = _pen_f1(traj, truth)
-                traj = pipeline_page(traj, result.pipeline).trajectory
+                traj = result_page(result.signals, result.pipeline).trajectory
             row[f"pen_f1_{label}"] = _pen_f1(traj, truth)
     return row
 

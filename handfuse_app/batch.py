@@ -83,9 +83,9 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
 
     signals = result.signals
     if signals.causal:  # a page is drawn from the whole track, as record --live-page does
-        from pipelines.live_page import pipeline_page
+        from pipelines.live_page import result_page
 
-        signals = pipeline_page(result.trajectory, result.pipeline)
+        signals = result_page(signals, result.pipeline)
     page = strokes.extract(signals, plane=choose_plane(signals, options.plane),
                            all_points=options.all_points)
     written, warnings, layout = [], [], None

@@ -82,6 +82,8 @@ class LiveFuser:
         self._out = _Growing((3,))
         self._sigma = _Growing((3,))
         self._xs = _Growing((3, 3))  # committed Kalman states
+        self._meas_pos = _Growing((3,))  # the Kinect measurements they took, per sample
+        self._meas_var = _Growing((3,))
         self._k_t = _Growing()
         self._k_pos = _Growing((3,))
         self._k_state = _Growing(dtype=np.int8)
@@ -345,6 +347,8 @@ class LiveFuser:
                 var[j - lo] = var_m2
                 self._first_measured = min(self._first_measured, j)
         self._queued = keep
+        self._meas_pos.extend(pos)  # kept for the page (pipelines.live_page)
+        self._meas_var.extend(var)
         acc = self._acc_kinect.view
         first = lo == 0
         if first:
@@ -411,12 +415,16 @@ class LiveFuser:
         return replace(s.trajectory)
 
     def page(self) -> Signals:
-        """Everything fused so far as a page shows it (pipelines.live_page): smoothed
-        positions, plane and pen strokes from the whole past."""
-        from pipelines.live_page import page_signals
+        """Everything fused so far as a page shows it (pipelines.live_page): the filter's
+        inputs smoothed over the whole past, plane and pen strokes from all of it."""
+        from pipelines.live_page import FilterInputs, page_signals
 
-        return page_signals(self.trajectory(with_pen=False), self._stages.get("plane"),
-                            self._stages.get("pen"))
+        # samples the filter has not reached yet carry no measurement (as in batch live)
+        waiting = self._t.size - self._committed
+        inputs = FilterInputs(self._t.view, self._acc_kinect.view,
+                              np.vstack([self._meas_pos.view, np.zeros((waiting, 3))]),
+                              np.vstack([self._meas_var.view, np.full((waiting, 3), np.inf)]))
+        return page_signals(self.trajectory(with_pen=False), inputs, self._stages)
 
     @property
     def latency_s(self) -> float:

@@ -1,5 +1,5 @@
-"""A live page is drawn from the whole causal track so far: smooth ink, the offline
-plane and pen rules, and nothing from after its own time."""
+"""A live page is drawn from the whole causal run so far: the filter's own inputs smoothed
+offline, the offline plane and pen rules, and nothing from after its own time."""
 
 import io
 
@@ -10,60 +10,65 @@ from handfuse_app import metrics, strokes
 from handfuse_app.inputs import fuse
 from handfuse_app.simulator import simulate_session
 from pipelines.live import LiveFuser
-from pipelines.live_page import pipeline_page, smoothed_positions
+from pipelines.live_page import result_page
 
 
 @pytest.fixture(scope="module")
 def words():
-    rec = simulate_session(shape="words", seed=3)
+    rec = simulate_session(shape="words", seed=1, n_random_outages=2)
     return rec, fuse(rec, pipeline_name="live", mode="live")
 
 
-def _pen_on_truth(traj, truth):
-    return np.interp(truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+def _on_truth(traj, truth, values):
+    return np.column_stack([np.interp(truth.t_s, traj.t_s, v) for v in np.atleast_2d(values.T)])
 
 
-def _wiggle_m(pos_m, mask):
+def _pen_f1(traj, truth):
+    pen = _on_truth(traj, truth, traj.pen.astype(float))[:, 0] > 0.5
+    return metrics.pen_f1(pen, truth.pen_down)
+
+
+def _pen_down_rmse_m(traj, truth):
+    err = np.linalg.norm(_on_truth(traj, truth, traj.pos_m) - truth.pos_m, axis=1)
+    return float(np.sqrt(np.nanmean(err[truth.pen_down] ** 2)))
+
+
+def _wiggle_m(pos_m):
     """Mean size of the second difference: the sawtooth of per-frame corrections."""
-    d2 = np.linalg.norm(np.diff(pos_m, n=2, axis=0), axis=1)
-    return float(np.nanmean(d2[mask[1:-1]]))
+    return float(np.nanmean(np.linalg.norm(np.diff(pos_m, n=2, axis=0), axis=1)))
 
 
-def test_page_finds_the_strokes_the_causal_pen_state_misses(words):
+def test_page_is_closer_to_the_truth_than_the_causal_rows(words):
     rec, result = words
-    page = pipeline_page(result.trajectory, result.pipeline)
-    f1_causal = metrics.pen_f1(_pen_on_truth(result.trajectory, rec.truth), rec.truth.pen_down)
-    f1_page = metrics.pen_f1(_pen_on_truth(page.trajectory, rec.truth), rec.truth.pen_down)
-    assert f1_page >= 0.85 and f1_page > f1_causal + 0.05
-    # the causal rows themselves are left as they were
-    assert result.trajectory.pen is not None and page.trajectory.pen is not result.trajectory.pen
-
-
-def test_page_ink_is_smooth_and_unknown_rows_stay_unknown(words):
-    _, result = words
-    raw = result.trajectory.pos_m
-    smooth = smoothed_positions(result.trajectory)
-    known = np.all(np.isfinite(raw), axis=1)
-    assert not known[0] and np.array_equal(known, np.all(np.isfinite(smooth), axis=1))
-    assert _wiggle_m(smooth, known) < 0.2 * _wiggle_m(raw, known)
-    # smoothing, not moving: the ink stays on the track (a few mm at most)
-    assert np.percentile(np.linalg.norm(smooth[known] - raw[known], axis=1), 95) < 0.006
+    page = result_page(result.signals, result.pipeline).trajectory
+    rows = result.trajectory
+    assert _pen_f1(page, rec.truth) >= 0.9 and _pen_f1(page, rec.truth) > _pen_f1(rows, rec.truth)
+    # two outages bend the causal track; the smoothed page bridges them from both sides
+    assert _pen_down_rmse_m(page, rec.truth) < 0.85 * _pen_down_rmse_m(rows, rec.truth)
+    assert _wiggle_m(page.pos_m) < 0.2 * _wiggle_m(rows.pos_m)
+    # unknown before the first Kinect frame, on the page as in the rows
+    known = np.all(np.isfinite(rows.pos_m), axis=1)
+    assert not known[0] and np.array_equal(known, np.all(np.isfinite(page.pos_m), axis=1))
+    assert result.trajectory.pen is not page.pen  # the causal rows keep their own pen state
 
 
 def test_streamed_page_uses_only_the_past(words):
-    """The page the recorder draws mid-session is the page of the track up to then."""
-    rec, result = words
+    """The page the recorder draws mid-session is the page of the run up to then."""
+    rec, _ = words
+    half_s = 10.0
     fuser = LiveFuser("live")
-    half = int(np.searchsorted(rec.imu.t_s, 10.0))
-    fuser.push_kinect(rec.kinect.slice(rec.kinect.t_s <= rec.imu.t_s[half - 1]))
-    fuser.push_imu(rec.imu.slice(slice(0, half)))
+    fuser.push_kinect(rec.kinect.slice(rec.kinect.t_s <= half_s))
+    fuser.push_imu(rec.imu.slice(rec.imu.t_s <= half_s))
     mid = fuser.page()
-    assert len(mid.trajectory) == half
-    cut = result.trajectory
-    expected = pipeline_page(type(cut)(cut.t_s[:half], cut.pos_m[:half], cut.quat[:half]),
-                             result.pipeline)
-    known = np.isfinite(expected.trajectory.pos_m[:, 0])
-    assert np.max(np.abs(mid.trajectory.pos_m[known] - expected.trajectory.pos_m[known])) < 1e-4
+    first_half = type(rec)(rec.imu.slice(rec.imu.t_s <= half_s),
+                           rec.kinect.slice(rec.kinect.t_s <= half_s), name="first half")
+    batch = fuse(first_half, pipeline_name="live", mode="live")
+    expected = result_page(batch.signals, batch.pipeline).trajectory
+    assert len(mid.trajectory) == len(expected)
+    # the newest rows no frame has reached yet are the causal rows in both
+    known = np.isfinite(expected.pos_m[:, 0])
+    assert np.array_equal(known, np.isfinite(mid.trajectory.pos_m[:, 0]))
+    assert np.max(np.abs(mid.trajectory.pos_m[known] - expected.pos_m[known])) < 1e-4
     assert len(strokes.extract(mid)) >= 3
 
 
@@ -74,7 +79,7 @@ def test_export_in_live_mode_draws_the_page_view(words, tmp_path):
     _, result = words
     report = export_result(result, {"svg": str(tmp_path / "p.svg")},
                            ExportOptions(spec=PageSpec()))
-    page = strokes.extract(pipeline_page(result.trajectory, result.pipeline))
+    page = strokes.extract(result_page(result.signals, result.pipeline))
     causal = strokes.extract(result.signals)
     assert report.n_strokes == len(page) != len(causal)
 
@@ -97,4 +102,5 @@ def test_live_page_is_redrawn_less_often_once_drawing_it_is_costly(words, tmp_pa
     monkeypatch.setattr(recorder.time, "thread_time", lambda: next(cpu) * 2)
     for now_s in (0.0, 1.0, 3.9, 4.1):
         view.maybe_render(now_s)
-    assert len(drawn) == 2 and (tmp_path / "live.png").stat().st_size > 1000
+    assert len(drawn) == 2 and view.pages_written == 2
+    assert (tmp_path / "live.png").stat().st_size > 1000

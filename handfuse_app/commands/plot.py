@@ -43,7 +43,12 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
                                               right=np.nan) for i in range(3)])
     kinect = signals.kinect
     occlusions = occlusion_intervals(kinect)
-    page = strokes.extract(signals)
+    if signals.causal:  # the plane panel shows the page, as export draws it
+        from pipelines.live_page import result_page
+
+        page = strokes.extract(result_page(signals, result.pipeline))
+    else:
+        page = strokes.extract(signals)
     truth = recording.truth
     facts = plot_comparison(
         path, t_s=traj.t_s, fused_m=traj.pos_m, imu_only_m=imu_only,

@@ -48,6 +48,34 @@ def first_measured(var_m2: np.ndarray) -> int:
     return int(np.argmax(measured)) if measured.any() else var_m2.shape[0]
 
 
+def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, cfg, *, causal: bool) -> tuple:
+    """The arguments of the bias-model kernels (kalman_pvb_filter, and with a block size
+    kalman_pvb_fused_smoothed) for settings cfg: the prior at the first Kinect position
+    (at the origin when causal: nothing is known before a frame arrives)."""
+    x0 = np.zeros((3, 3))
+    measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
+    if not causal and measured.size:
+        x0[:, 0] = pos_m[measured[0]]
+    init_var = 1.0 if cfg.initial_sigma_m is None else cfg.initial_sigma_m ** 2
+    p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
+    acc = np.ascontiguousarray(acc_mps2)
+    imu_ok, sigma_acc = motion_noise(acc, cfg)
+    return (x0, p0, np.ascontiguousarray(t_s), acc, imu_ok, np.ascontiguousarray(pos_m),
+            np.ascontiguousarray(var_m2), sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
+            cfg.bias_sigma_mps2_per_sqrt_s, cfg.gate_sigma, cfg.coast_decay_s)
+
+
+def smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg) -> tuple:
+    """The offline filter and RTS smoother of the bias model over given inputs:
+    (position (n, 3), variance (n, 3), bias, nis, inflation); see
+    kernels.kalman_pvb_fused_smoothed."""
+    from pipelines.kernels import kalman_pvb_fused_smoothed
+
+    return kalman_pvb_fused_smoothed(
+        *bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, cfg, causal=False),
+        _SMOOTHER_BLOCK_SAMPLES)
+
+
 @stage("kalman")
 class Kalman:
     """Per-axis Kalman filter: the thesis' [p, v, a] model or [p, v, bias] with the IMU as input."""
@@ -131,25 +159,17 @@ class Kalman:
                        diagnostics=s.with_diagnostics(acc_sigma_mps2=sigma_acc))
 
     def _bias(self, s, acc, pos, var) -> Signals:
-        from pipelines.kernels import kalman_pvb_filter, kalman_pvb_fused_smoothed, predict_ahead
+        from pipelines.kernels import kalman_pvb_filter, predict_ahead
 
         cfg = self.settings
         t = np.ascontiguousarray(s.imu.t_s)
         acc = np.ascontiguousarray(acc)
-        p_init = self._first_position(pos, var, s.causal)
-        x0 = np.zeros((3, 3))
-        x0[:, 0] = p_init
-        init_var = 1.0 if cfg.initial_sigma_m is None else cfg.initial_sigma_m ** 2
-        p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
-        imu_ok, sigma_acc = motion_noise(acc, cfg)
-        inputs = (x0, p0, t, acc, imu_ok, np.ascontiguousarray(pos), np.ascontiguousarray(var),
-                  sigma_acc, cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
-                  cfg.gate_sigma, cfg.coast_decay_s)
         if not s.causal and cfg.smoother:
-            position, var_s, bias, nis, inflation = kalman_pvb_fused_smoothed(
-                *inputs, _SMOOTHER_BLOCK_SAMPLES)
+            position, var_s, bias, nis, inflation = smoothed_bias_model(t, acc, pos, var, cfg)
             return self._result(s, t, acc, position, np.sqrt(var_s, out=var_s), bias, nis,
                                 inflation)
+        inputs = bias_filter_inputs(t, acc, pos, var, cfg, causal=s.causal)
+        imu_ok = inputs[4]
         xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
         if s.causal:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
@@ -160,6 +180,10 @@ class Kalman:
             # before the filter has had a Kinect frame, where the wrist is is not known
             position[from_index < first_measured(var)] = np.nan
             sigma = np.sqrt(ps[from_index, :, 0])
+            # what the filter consumed: a page of the whole track smooths over it
+            # (pipelines.live_page)
+            s = replace(s, diagnostics=s.with_diagnostics(live_measurements=(inputs[5],
+                                                                             inputs[6])))
             bias = xs[:, :, 2]
         else:
             position, sigma, bias = xs[:, :, 0], np.sqrt(ps[:, :, 0]), xs[:, :, 2]
