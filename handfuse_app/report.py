@@ -13,7 +13,9 @@ def summary_line(result) -> str:
         parts.append(fit)
     elif fit is not None:
         latency_s = s.diagnostics.get("latency_s", fit.latency_s)  # the latency stage's, if any
-        parts.append(f"Kinect latency {latency_s * 1000:.0f} ms, alignment fit "
+        assumed = " (assumed: the motion does not show it)" \
+            if s.diagnostics.get("latency_assumed") else ""
+        parts.append(f"Kinect latency {latency_s * 1000:.0f} ms{assumed}, alignment fit "
                      f"{fit.score:.2f}")
     learnt = s.diagnostics.get("gyro_bias_learnt_dps")
     if s.gyro_bias_unknown_from is not None and learnt is not None:

@@ -20,8 +20,10 @@ stages:
   # In sessions over 2 minutes the heading is re-fitted minute by minute: it drifted ~100 deg
   # in a simulated half hour (outage error in the last 6 minutes 0.71x -> 0.27x hold).
   - axes: {mapping: estimate, heading_window_s: 60.0, kinect_derivative: linear}
-  # The latency checked by the filter itself over candidate delays (kept where the motion
-  # does not pin it down).
+  # The latency checked by the filter itself over candidate delays; where the motion pins
+  # none down (a slowly drawn rectangle) a typical 50 ms is assumed, not none: the corners
+  # then come out where they were drawn (simulated rectangles 0.8 -> 0.25 cm off the truth
+  # without the Kinect's own slow error).
   - latency: {}
   # Kinect noise estimated robustly from the whole track; variance from tracking state.
   - sync: {sigma: robust, inferred_factor: 9.0}

@@ -68,3 +68,44 @@ def test_default_pipeline_reports_the_latency_it_applied():
 def test_settings_are_validated(settings, key):
     with pytest.raises(ConfigError, match=key):
         parse_pipeline({"schema": 1, "stages": [{"latency": settings}]}, "p.yaml")
+
+
+def test_a_typical_latency_is_assumed_where_the_motion_shows_none():
+    """A slowly drawn rectangle pins no latency down (the acceleration fit and the scan
+    both give up): the prior is applied and said to be assumed; where the motion shows
+    the latency, it is the measured one."""
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+
+    # without the simulated Kinect's slow error, which no latency can remove
+    rectangle = simulate_session(shape="rectangle", seed=1, kinect_latency_s=0.05,
+                                 kinect_drift_m=0.0)
+    signals = _before_latency_stage(rectangle)
+    assert not signals.diagnostics["alignment"].latency_found
+    out = Latency(Latency.Settings()).run(signals)
+    assert out.diagnostics["latency_assumed"] and np.all(out.latency_s == 0.05)
+    assert "latency 50 ms (assumed" in summary_line(fuse(rectangle))
+    none = Latency(Latency.Settings(prior_s=0.0)).run(signals)
+    assert "latency_assumed" not in none.diagnostics and np.all(none.latency_s == 0.0)
+    # the corners come out where they were drawn: pen-down error falls with the prior
+    truth = rectangle.truth
+
+    def pen_down_rmse_m(pipeline):
+        traj = fuse(rectangle, pipeline_name=pipeline).trajectory
+        est = np.column_stack([np.interp(truth.t_s, traj.t_s, traj.pos_m[:, i])
+                               for i in range(3)])
+        err = np.linalg.norm(est - truth.pos_m, axis=1)[truth.pen_down]
+        return float(np.sqrt(np.mean(err ** 2)))
+
+    assert "latency_assumed" not in fuse(_words(0.05)).signals.diagnostics
+    import tempfile
+    from pathlib import Path
+
+    from pipelines.engine import PRESET_DIR
+
+    with tempfile.TemporaryDirectory() as tmp:
+        text = (PRESET_DIR / "default.yaml").read_text().replace("latency: {}",
+                                                                 "latency: {prior_s: 0.0}")
+        no_prior = Path(tmp) / "no_prior.yaml"
+        no_prior.write_text(text)
+        assert pen_down_rmse_m("default") < 0.5 * pen_down_rmse_m(str(no_prior))

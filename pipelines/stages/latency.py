@@ -5,7 +5,8 @@ the motion is slow and smooth (a drawn rectangle: a few tenths of m/s^2 at 0.3 H
 stage asks the fusion filter itself: for each candidate latency, run the forward filter
 over the first stretch of the session and average the normalised innovations of the
 Kinect frames. The latency under which the IMU-driven prediction meets the frames best is
-the most likely one; a flat curve (no motion that pins it down) changes nothing.
+the most likely one. Where the curve is flat and the axes stage's acceleration fit found
+no latency either (slow, smooth motion pins none down), a typical Kinect latency is assumed.
 """
 
 from __future__ import annotations
@@ -82,6 +83,11 @@ class Latency:
         min_contrast: float = param(0.3, "the best candidate must beat the worst by this "
                                     "share of its score, else the axes stage's latency stays",
                                     above=0)
+        prior_s: float = param(0.05, "the latency assumed when neither this scan nor the "
+                               "axes stage's acceleration fit pins it down (slow, smooth "
+                               "strokes such as a drawn rectangle): about what the "
+                               "motion shows on the UTD-MHAD trials (median 51 ms) and "
+                               "what is reported for the Kinect's skeleton; 0 = none")
 
         def validate(self):
             if not self.lag_max_s > self.lag_min_s:
@@ -120,4 +126,11 @@ class Latency:
                 diagnostics["latency_s"] = lag
                 return replace(s, latency_s=np.full(t.size, lag),
                                diagnostics=s.with_diagnostics(**diagnostics))
+        fit = s.diagnostics.get("alignment")
+        if cfg.prior_s and not getattr(fit, "latency_found", True):
+            # no latency shows in the motion: a typical one is nearer the truth than none
+            # (a rectangle drawn 50 ms late has a hook at every corner)
+            diagnostics.update(latency_s=cfg.prior_s, latency_assumed=True)
+            return replace(s, latency_s=np.full(t.size, cfg.prior_s),
+                           diagnostics=s.with_diagnostics(**diagnostics))
         return replace(s, diagnostics=s.with_diagnostics(**diagnostics))
