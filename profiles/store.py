@@ -34,14 +34,22 @@ class ProfileEntry:
 
 
 def profiles_directory(explicit: str | os.PathLike | None = None) -> Path:
-    """The user's profile directory (not created here)."""
+    """The user's profile directory (not created here); a path that exists and is not a
+    directory is refused, naming where it came from."""
     if explicit:
-        return Path(explicit).expanduser()
+        return _directory_or_absent(Path(explicit).expanduser(), "--profiles-dir")
     if os.environ.get(ENV_VAR):
-        return Path(os.environ[ENV_VAR]).expanduser()
+        return _directory_or_absent(Path(os.environ[ENV_VAR]).expanduser(), ENV_VAR)
     import platformdirs
 
-    return Path(platformdirs.user_config_dir("handfuse")) / "profiles"
+    return _directory_or_absent(Path(platformdirs.user_config_dir("handfuse")) / "profiles",
+                                "the profile directory")
+
+
+def _directory_or_absent(path: Path, origin: str) -> Path:
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{origin} {path}: is a file, not a directory of profiles")
+    return path
 
 
 def check_name(name: str) -> str:

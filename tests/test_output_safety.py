@@ -1,8 +1,11 @@
-"""record's output paths: the session and the live page never replace what a user has."""
+"""Outputs never replace what a user has, and failing to write one is one clear line."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "handfuse_app"]
@@ -59,3 +62,21 @@ def test_live_page_replaces_an_earlier_page_and_says_when_there_is_nothing_to_dr
     assert r.stderr.strip().splitlines() == [
         f"warning: --live-page {tmp_path / 'none.png'}: no page was drawn (no Kinect position "
         "reached the live fusion)"]
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux)")
+def test_a_full_disk_and_a_file_as_profile_directory_are_one_line_each(tmp_path):
+    session = tmp_path / "w"
+    assert subprocess.run(CLI + ["simulate", "--shape", "words", "--words", "1", "--out",
+                                 str(session)], cwd=REPO, capture_output=True).returncode == 0
+    r = subprocess.run(CLI + ["fuse", str(session), "--out", "/dev/full", "--force"], cwd=REPO,
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and r.stderr.strip().splitlines() == [
+        "handfuse-capture fuse: /dev/full: writing failed (No space left on device)"]
+    a_file = tmp_path / "profiles.txt"
+    a_file.write_text("not a directory")
+    r = subprocess.run(CLI + ["profile", "list", "--profiles-dir", str(a_file)], cwd=REPO,
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "is a file, not a directory of profiles" in r.stderr
+    assert a_file.read_text() == "not a directory"
