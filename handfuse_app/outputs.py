@@ -38,6 +38,8 @@ def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset(
     if path.is_dir():
         raise UsageError(f"{flag} {path}: is a directory (give a file name)")
     if not path.parent.is_dir():
+        if path.parent.exists():
+            raise UsageError(f"{flag} {path}: {path.parent} is a file, not a directory")
         raise UsageError(f"{flag} {path}: directory {path.parent} does not exist")
     if path.exists() and not force:
         raise UsageError(f"{flag} {path}: file exists (use --force to overwrite)")

@@ -43,8 +43,11 @@ def test_an_xdf_recording_is_not_overwritten_by_its_own_export(tmp_path, session
 
 
 @pytest.mark.parametrize("out, fragment", [("{t}/nowhere/x.csv", "does not exist"),
-                                           ("{t}", "is a directory")])
+                                           ("{t}", "is a directory"),
+                                           ("{t}/a_file/x.csv", "a_file is a file, not a "
+                                                                "directory")])
 def test_fuse_output_that_cannot_be_written(session, tmp_path, out, fragment):
+    (tmp_path / "a_file").write_text("keep")
     for force in ([], ["--force"]):
         result = run_cli("fuse", session, "--out", out.format(t=tmp_path), *force)
         _one_line_exit_2(result, fragment)
