@@ -27,9 +27,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--shape", choices=_SHAPES, default="rectangle",
                         help="what the wrist writes (default: rectangle, a US-letter border)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--out", metavar="DIR", help="new or empty directory to write into")
+    parser.add_argument("--out", metavar="DIR", help="new or empty directory to write into "
+                                                      "(required unless --serve)")
     parser.add_argument("--plane", choices=_PLANES, default="desk",
-                        help="desk (horizontal), air (vertical, facing the camera) or tilted")
+                        help="desk (horizontal; the default), air (vertical, facing the "
+                             "camera) or tilted")
     parser.add_argument("--duration-s", type=float, metavar="S",
                         help="session length; the shape repeats to fill it "
                              "(default: one pass of the shape)")
