@@ -183,3 +183,12 @@ def test_pty_user_redoes_a_pose_then_quits_and_nothing_is_saved(tmp_path):
     term.expect("Quit: nothing saved.")
     assert term.finish() == 1
     assert not (tmp_path / "bob.yaml").exists()
+
+
+def test_progress_into_a_log_is_one_line_per_capture_not_a_pile_of_redraws():
+    out = io.StringIO()  # not a terminal
+    console = Console(stdin=io.StringIO(""), stdout=out)
+    for k in range(31):
+        console.progress(k / 30, "capturing")
+    console.say("done")
+    assert out.getvalue() == f"\r  [{'#' * 30}] 100% capturing\ndone\n"

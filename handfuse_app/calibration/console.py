@@ -32,16 +32,23 @@ class Console:
     def interactive(self) -> bool:
         return self._fd is not None and os.isatty(self._fd)
 
+    def _to_terminal(self) -> bool:
+        isatty = getattr(self.stdout, "isatty", None)
+        return bool(isatty and isatty())
+
     def say(self, text: str = "") -> None:
         self._close_bar()
         self.stdout.write(text + "\n")
         self.stdout.flush()
 
     def progress(self, fraction: float, label: str = "") -> None:
-        """A bar redrawn in place (carriage return); finished by the next ``say``."""
+        """A bar redrawn in place (carriage return); finished by the next ``say``. Into a
+        log (no terminal) only the full bar is written: redraws would pile up on one line."""
         filled = int(round(max(0.0, min(1.0, fraction)) * _BAR_WIDTH))
         if self._bar_open and filled == self._bar_filled:
             return  # redraw only when the bar grows
+        if filled < _BAR_WIDTH and not self._to_terminal():
+            return
         self._bar_filled = filled
         bar = "#" * filled + "." * (_BAR_WIDTH - filled)
         self.stdout.write(f"\r  [{bar}] {100 * filled / _BAR_WIDTH:3.0f}% {label}")
