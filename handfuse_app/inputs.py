@@ -155,15 +155,23 @@ def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
     return FusionResult(recording, pipeline.run(signals), pipeline)
 
 
-def input_warnings(recording) -> list[str]:
-    """What a user should know about the input before trusting the output."""
+def session_file_warnings(recording) -> list[str]:
+    """A session file read only in part: cut off at the end, or damaged bytes skipped."""
     warnings = []
     meta = recording.meta or {}
+    if meta.get("damage_warning"):
+        warnings.append(meta["damage_warning"])
     if meta.get("truncated"):
         path = meta.get("path", recording.name)
         warnings.append(f"{path}: the session file is cut off (a recorder stopped abruptly); "
                         f"its whole samples were read ('handfuse-capture repair {path}' "
                         "writes a closed copy)")
+    return warnings
+
+
+def input_warnings(recording) -> list[str]:
+    """What a user should know about the input before trusting the output."""
+    warnings = session_file_warnings(recording)
     if recording.kinect is None:
         warnings.append(f"{recording.name}: no Kinect track: positions are IMU dead reckoning "
                         "and drift within seconds (orientation is reliable)")

@@ -18,7 +18,9 @@ Tags: 1 FileHeader, 2 StreamHeader, 3 Samples, 4 ClockOffset, 5 Boundary, 6 Stre
 
 from __future__ import annotations
 
+import bisect
 import errno
+import functools
 import os
 import struct
 import time
@@ -28,6 +30,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from handfuse_app import session_checks
 from handfuse_app.errors import DataError, HandfuseError, UsageError
 
 MAGIC = b"XDF:"
@@ -308,6 +311,7 @@ class ParsedStream:
     t_parts: list = field(default_factory=list)
     v_parts: list = field(default_factory=list)
     clock_offsets: list = field(default_factory=list)
+    parts: list = field(default_factory=list)  # _Part: where each t_parts entry came from
 
     @property
     def type(self) -> str:
@@ -325,18 +329,23 @@ class ParsedStream:
         return [str(c.get("label", "")) if isinstance(c, dict) else "" for c in chans]
 
     def time_stamps(self) -> np.ndarray:
+        if len(self.t_parts) == 1:
+            return self.t_parts[0]
         return np.concatenate(self.t_parts) if self.t_parts else np.zeros(0)
 
     def values(self) -> np.ndarray | list:
         if self.header.get("channel_format") == "string":
             return [v for part in self.v_parts for v in part]
         n = int(self.header.get("channel_count", 1))
+        if len(self.v_parts) == 1 and self.v_parts[0].dtype == float:
+            return self.v_parts[0]  # already joined by the reader
         return np.concatenate(self.v_parts, dtype=float) if self.v_parts else np.zeros((0, n))
 
     def release(self) -> None:
         """Drop the decoded chunks once joined (a long session holds them twice otherwise)."""
         self.t_parts.clear()
         self.v_parts.clear()
+        self.parts.clear()
 
 
 @dataclass
@@ -346,15 +355,24 @@ class ParsedFile:
     complete_bytes: int  # length of the prefix made of complete chunks
     size_bytes: int
     salvaged_samples: int = 0  # complete samples recovered from a cut-off Samples chunk
-    damaged: bool = False
+    salvaged: Optional[tuple] = None  # (stream id, t, values) of those samples
+    damage: list = field(default_factory=list)  # session_checks.Damage, in file order
 
     @property
     def truncated(self) -> bool:
         return self.complete_bytes < self.size_bytes
 
+    @property
+    def damaged(self) -> bool:
+        return bool(self.damage)
+
 
 class _Cut(Exception):
     """The data ended inside a chunk."""
+
+
+class _Bad(Exception):
+    """A chunk's content contradicts its header (sample count against length, ...)."""
 
 
 def _read_varlen(buf: memoryview, pos: int) -> tuple[int, int]:
@@ -368,22 +386,55 @@ def _read_varlen(buf: memoryview, pos: int) -> tuple[int, int]:
     return int.from_bytes(buf[pos + 1:pos + 1 + width], "little"), pos + 1 + width
 
 
-def _decode_samples(stream: ParsedStream, body: memoryview, *, partial: bool) -> int:
-    """Samples of one chunk body (after the stream id); with ``partial`` keep what is whole."""
+def _rate_hz(stream: ParsedStream) -> float:
+    try:
+        return max(float(stream.header.get("nominal_srate", 0) or 0), 0.0)
+    except ValueError:
+        return 0.0
+
+
+@dataclass(frozen=True)
+class _Part:
+    """Where one Samples chunk's samples (one entry of t_parts / v_parts) came from."""
+
+    span: tuple  # the chunk's bytes (start, end)
+    records_at: int  # file offset of its first record
+    record_bytes: int  # fixed record size (0: a variable layout)
+    stamped: Optional[np.ndarray]  # which records carry a stamp byte; None: all of them
+    cut: bool = False  # the chunk the file ends in
+
+
+def _decode_samples(stream: ParsedStream, body: memoryview, *, partial: bool):
+    """(t, values, stamped, record_bytes, records_at) of one chunk body (after the stream
+    id); with ``partial`` (a chunk the file ends in) its whole samples. Raises _Bad when
+    the sample count and the chunk length disagree."""
     fmt = stream.header.get("channel_format", "double64")
     nch = int(stream.header.get("channel_count", 1))
-    srate = float(stream.header.get("nominal_srate", 0) or 0)
     try:
         n, pos = _read_varlen(body, 0)
     except _Cut:
-        return 0
+        if partial:
+            return np.zeros(0), [], None, 0, 0
+        raise _Bad
+    except ValueError as exc:
+        raise _Bad from exc
+    if n > len(body) and not partial:  # every sample takes at least one byte
+        raise _Bad
     if fmt in _FORMATS:
-        got = _decode_stamped_records(stream, body[pos:], n, nch, fmt, partial=partial)
+        got = _decode_stamped_records(body, pos, n, nch, fmt, partial=partial)
         if got is not None:
-            return got
+            return (*got, pos)
+    t, values = _decode_sample_by_sample(stream, body, pos, min(n, len(body)), nch, fmt,
+                                         partial=partial)
+    return t, values, None, 0, pos
+
+
+def _decode_sample_by_sample(stream, body, pos, n, nch, fmt, *, partial):
+    """Any layout XDF allows (stamps omitted, strings), one sample at a time."""
     t = np.empty(n)
     vals: list = []
     last = stream.t_parts[-1][-1] if stream.t_parts and len(stream.t_parts[-1]) else 0.0
+    srate = _rate_hz(stream)
     step = 1.0 / srate if srate > 0 else 0.0
     itemsize = np.dtype(_FORMATS.get(fmt, "<f8")).itemsize if fmt != "string" else 0
     got = 0
@@ -396,9 +447,11 @@ def _decode_samples(stream: ParsedStream, body: memoryview, *, partial: bool) ->
                     raise _Cut
                 stamp = struct.unpack_from("<d", body, pos + 1)[0]
                 pos += 9
-            else:
+            elif body[pos] == 0:
                 stamp = last + step
                 pos += 1
+            else:  # a stamp byte is 0 (omitted) or 8
+                raise _Bad
             if fmt == "string":
                 row = []
                 for _ in range(nch):
@@ -419,34 +472,172 @@ def _decode_samples(stream: ParsedStream, body: memoryview, *, partial: bool) ->
             got = k + 1
     except _Cut:
         if not partial:
-            raise
-    if got:
-        stream.t_parts.append(t[:got])
-        stream.v_parts.append(vals if fmt == "string" else np.vstack(vals))
-    return got
+            raise _Bad
+    except ValueError as exc:  # a length width that is none
+        raise _Bad from exc
+    if not partial and pos != len(body):
+        raise _Bad  # bytes left over: the count and the length disagree
+    values = vals if fmt == "string" else (np.vstack(vals) if vals else np.zeros((0, nch)))
+    return t[:got], values
 
 
-def _decode_stamped_records(stream: ParsedStream, body: memoryview, n: int, nch: int,
-                            fmt: str, *, partial: bool) -> Optional[int]:
+@functools.lru_cache(maxsize=64)
+def _record_dtype(fmt: str, nch: int) -> np.dtype:
+    return np.dtype([("tb", "u1"), ("t", "<f8"), ("v", _FORMATS[fmt], (nch,))])
+
+
+def _decode_stamped_records(body: memoryview, pos: int, n: int, nch: int, fmt: str, *,
+                            partial: bool):
     """Fast path for numeric chunks whose samples all carry a timestamp (as ours do):
     fixed-size records read in one go. None when the layout is anything else."""
-    rec = np.dtype([("tb", "u1"), ("t", "<f8"), ("v", _FORMATS[fmt], (nch,))])
-    if len(body) > n * rec.itemsize or (len(body) < n * rec.itemsize and not partial):
+    rec = _record_dtype(fmt, nch)
+    size = len(body) - pos
+    if size > n * rec.itemsize or (size < n * rec.itemsize and not partial):
         return None  # not this layout (some stamps omitted, or other content)
-    whole = len(body) // rec.itemsize
-    arr = np.frombuffer(body, dtype=rec, count=whole)
-    if not np.all(arr["tb"] == 8):
+    whole = size // rec.itemsize
+    arr = np.frombuffer(body[pos:], dtype=rec, count=whole)
+    stamped = arr["tb"] == 8
+    if stamped.all():
+        stamped = None
+    elif partial:
+        return None  # a cut-off chunk of another layout (its length cannot tell)
+    # else a chunk exactly n stamped records long: its unstamped records are damage
+    # (omitted stamps would have made it shorter)
+    # copies in the file's own sample type (not views: those would keep the whole file
+    # buffer alive); widened to float64 once, when the parts are joined
+    return arr["t"].astype(float), arr["v"].reshape(whole, nch).copy(), stamped, rec.itemsize
+
+
+@dataclass(frozen=True)
+class _Head:
+    tag: int
+    content: int  # offset of the content (after the tag)
+    end: int  # offset after the chunk; may lie past the end of a cut-off file
+
+
+_FIXED_LENGTH = {TAG_BOUNDARY: 2 + len(BOUNDARY_UUID), TAG_CLOCK_OFFSET: 2 + 4 + 16}
+_STREAM_TAGS = (TAG_STREAM_HEADER, TAG_SAMPLES, TAG_CLOCK_OFFSET, TAG_STREAM_FOOTER)
+
+
+def _chunk_head(buf: memoryview, pos: int, streams: dict) -> Optional[_Head]:
+    """The chunk header at ``pos`` if it is plausible: a length width XDF allows, a known
+    tag, a length its tag can have, and (for samples, offsets, footers) a declared stream."""
+    try:
+        length, body_start = _read_varlen(buf, pos)
+    except (_Cut, ValueError):
         return None
-    if whole:
-        # copies in the file's own sample type (not views: those would keep the whole file
-        # buffer alive); widened to float64 once, when the parts are joined
-        stream.t_parts.append(arr["t"].astype(float))
-        stream.v_parts.append(arr["v"].reshape(whole, nch).copy())
-    return whole
+    if length < 2 or body_start + 2 > len(buf):
+        return None
+    tag = buf[body_start] | buf[body_start + 1] << 8
+    if tag in _FIXED_LENGTH and length != _FIXED_LENGTH[tag]:
+        return None
+    if tag in _STREAM_TAGS:
+        if length < 6 or body_start + 6 > len(buf):
+            return None
+        sid = struct.unpack_from("<I", buf, body_start + 2)[0]
+        if (sid in streams) != (tag != TAG_STREAM_HEADER):
+            return None  # a second header for a stream, or data of an undeclared one
+    elif tag not in (TAG_FILE_HEADER, TAG_BOUNDARY):
+        return None
+    return _Head(tag, body_start + 2, body_start + length)
+
+
+def _plausible_chunk_at(buf: memoryview, pos: int, streams: dict) -> bool:
+    """A complete chunk at ``pos`` whose content fits its header, followed by the end of
+    the file or another plausible header: where reading can resume after damage."""
+    head = _chunk_head(buf, pos, streams)
+    if head is None or head.end > len(buf):
+        return False
+    content = buf[head.content:head.end]
+    if head.tag == TAG_BOUNDARY and bytes(content) != BOUNDARY_UUID:
+        return False
+    if head.tag == TAG_SAMPLES:
+        stream = streams[struct.unpack_from("<I", content)[0]]
+        try:
+            t, _, stamped, _, _ = _decode_samples(stream, content[4:], partial=False)
+        except (_Bad, ValueError):
+            return False
+        if stamped is not None or not np.isfinite(t).all():
+            return False
+    return head.end == len(buf) or _chunk_head(buf, head.end, streams) is not None
+
+
+def _next_chunk(data: bytes, buf: memoryview, start: int, streams: dict) -> int:
+    """Offset of the first plausible chunk after ``start``, or -1. Looks for the bytes a
+    chunk of each kind starts its content with (tag and stream id, or the boundary's
+    UUID) and checks the header in front of them."""
+    patterns = [(struct.pack("<H", TAG_BOUNDARY) + BOUNDARY_UUID, (2,))]
+    for sid in streams:
+        for tag in (TAG_SAMPLES, TAG_CLOCK_OFFSET, TAG_STREAM_FOOTER):
+            # the tag follows a 1-, 4- or 8-byte length and its width byte
+            patterns.append((struct.pack("<HI", tag, sid), (2, 5, 9)))
+    best = -1
+    for pattern, backs in patterns:
+        found = data.find(pattern, start)
+        while found >= 0 and (best < 0 or found - 9 < best):
+            good = [found - back for back in backs
+                    if found - back >= start and _plausible_chunk_at(buf, found - back, streams)]
+            if good:
+                best = min(good + ([best] if best >= 0 else []))
+                break
+            found = data.find(pattern, found + 1)
+    return best
+
+
+def _take_chunk(head: _Head, pos: int, buf: memoryview, parsed: ParsedFile) -> bool:
+    """Read one complete chunk into ``parsed``; False if its content is not plausible."""
+    content = buf[head.content:head.end]
+    streams = parsed.streams
+    try:
+        if head.tag == TAG_SAMPLES:
+            stream = streams[struct.unpack_from("<I", content)[0]]
+            t, values, stamped, record_bytes, at = _decode_samples(stream, content[4:],
+                                                                   partial=False)
+            _add_part(stream, t, values, _Part((pos, head.end), head.content + 4 + at,
+                                               record_bytes, stamped))
+        elif head.tag == TAG_FILE_HEADER:
+            parsed.header = _xml_to_dict(ET.fromstring(bytes(content)))
+        elif head.tag in (TAG_STREAM_HEADER, TAG_STREAM_FOOTER):
+            sid = struct.unpack_from("<I", content)[0]
+            info = _xml_to_dict(ET.fromstring(bytes(content[4:])))
+            info = info if isinstance(info, dict) else {}
+            if head.tag == TAG_STREAM_HEADER:
+                _check_stream_header(info)
+                streams[sid] = ParsedStream(sid, info)
+            else:
+                streams[sid].footer = info
+        elif head.tag == TAG_CLOCK_OFFSET:
+            sid, t_c, value = struct.unpack_from("<Idd", content)
+            if not (np.isfinite(t_c) and np.isfinite(value)):
+                return False
+            streams[sid].clock_offsets.append((t_c, value))
+        elif bytes(content) != BOUNDARY_UUID:
+            return False
+    except (ET.ParseError, struct.error, ValueError, KeyError, _Bad, _Cut):
+        return False
+    return True
+
+
+def _add_part(stream: ParsedStream, t, values, part: _Part) -> None:
+    if len(t):
+        stream.t_parts.append(t)
+        stream.v_parts.append(values)
+        stream.parts.append(part)
+
+
+def _check_stream_header(info: dict) -> None:
+    """ValueError unless the header says how to read its samples."""
+    fmt = info.get("channel_format", "double64")
+    if fmt != "string" and fmt not in _FORMATS:
+        raise ValueError(f"unknown channel_format {fmt!r}")
+    if not 1 <= int(info.get("channel_count", 1)) <= 100_000:
+        raise ValueError("implausible channel_count")
 
 
 def parse_file(path: str) -> ParsedFile:
-    """Read every complete chunk; keep whole samples of a cut-off last chunk."""
+    """Read every complete chunk; keep whole samples of a cut-off last chunk; skip damaged
+    bytes (implausible chunk headers, implausible samples) and resume at the next
+    plausible chunk, noting each skip in ``damage``."""
     try:
         with open(path, "rb") as f:
             data = f.read()
@@ -455,60 +646,117 @@ def parse_file(path: str) -> ParsedFile:
     if data[:4] != MAGIC:
         raise DataError(f"{path}: not an XDF file (no 'XDF:' magic)")
     buf = memoryview(data)
-    streams: dict[int, ParsedStream] = {}
-    header: dict = {}
+    parsed = ParsedFile({}, {}, 4, len(data))
     pos = 4
-    complete = 4
-    salvaged = 0
-    damaged = False
     while pos < len(buf):
-        try:
-            length, body_start = _read_varlen(buf, pos)
-        except _Cut:
-            break
-        except ValueError:
-            damaged = True
-            found = data.find(BOUNDARY_UUID, pos + 1)
-            if found < 0:
-                break
-            pos = found + len(BOUNDARY_UUID)
-            complete = pos
+        head = _chunk_head(buf, pos, parsed.streams)
+        if head is not None and head.end <= len(buf) and _take_chunk(head, pos, buf, parsed):
+            pos = parsed.complete_bytes = head.end
             continue
-        end = body_start + length
-        if length < 2 or body_start + 2 > len(buf):
+        resume = _next_chunk(data, buf, pos + 1, parsed.streams)
+        if resume < 0:  # nothing readable follows: the file was cut off here
+            if head is not None and head.end > len(buf) and head.tag == TAG_SAMPLES:
+                _add_cut_chunk(buf, pos, head, parsed.streams)
             break
-        tag = struct.unpack_from("<H", buf, body_start)[0]
-        content = buf[body_start + 2:min(end, len(buf))]
-        cut = end > len(buf)
-        try:
-            if tag == TAG_SAMPLES and len(content) >= 4:
-                sid = struct.unpack_from("<I", content)[0]
-                if sid in streams:
-                    got = _decode_samples(streams[sid], content[4:], partial=cut)
-                    if cut:
-                        salvaged += got
-            elif cut:
-                pass
-            elif tag == TAG_FILE_HEADER:
-                header = _xml_to_dict(ET.fromstring(bytes(content)))
-            elif tag in (TAG_STREAM_HEADER, TAG_STREAM_FOOTER):
-                sid = struct.unpack_from("<I", content)[0]
-                parsed = _xml_to_dict(ET.fromstring(bytes(content[4:])))
-                if tag == TAG_STREAM_HEADER:
-                    streams[sid] = ParsedStream(sid, parsed if isinstance(parsed, dict) else {})
-                elif sid in streams:
-                    streams[sid].footer = parsed if isinstance(parsed, dict) else {}
-            elif tag == TAG_CLOCK_OFFSET:
-                sid, t_c, value = struct.unpack_from("<Idd", content)
-                if sid in streams:
-                    streams[sid].clock_offsets.append((t_c, value))
-        except (ET.ParseError, struct.error, ValueError, KeyError, _Cut):
-            damaged = True
-        if cut:
-            break
-        pos = end
-        complete = end
-    return ParsedFile(header, streams, complete, len(data), salvaged, damaged)
+        parsed.damage.append(session_checks.Damage(pos, resume - pos, (pos, resume), b""))
+        pos = parsed.complete_bytes = resume
+    _check_samples(parsed)
+    return parsed
+
+
+def _add_cut_chunk(buf: memoryview, pos: int, head: _Head, streams: dict) -> None:
+    """Whole samples of the Samples chunk the file ends in."""
+    content = buf[head.content:]
+    stream = streams[struct.unpack_from("<I", content)[0]]
+    try:
+        t, values, stamped, record_bytes, at = _decode_samples(stream, content[4:],
+                                                               partial=True)
+    except (_Bad, ValueError):
+        return
+    _add_part(stream, t, values,
+              _Part((pos, len(buf)), head.content + 4 + at, record_bytes, stamped, cut=True))
+
+
+# -- plausibility of the samples read (after the whole file: one check per stream) -------
+def _check_samples(parsed: ParsedFile) -> None:
+    """Drop implausible samples, stream by stream: a clean stream costs one vectorised
+    check of all its samples; a stream that fails it is checked chunk by chunk, and its
+    bad samples become damage. Also fills the salvage counts and the seconds lost."""
+    bounds = {}  # stream id -> (chunk ends, good samples before each chunk end, stamps)
+    for sid, s in parsed.streams.items():
+        if not s.parts:
+            continue
+        numeric = s.header.get("channel_format") != "string"
+        t = np.concatenate(s.t_parts) if len(s.t_parts) > 1 else s.t_parts[0]
+        v = ((np.concatenate(s.v_parts) if len(s.v_parts) > 1 else s.v_parts[0])
+             if numeric else None)
+        stamped = (None if all(p.stamped is None for p in s.parts)
+                   else np.concatenate([np.ones(len(x), bool) if p.stamped is None
+                                        else p.stamped for x, p in zip(s.t_parts, s.parts)]))
+        clean = session_checks.implausible_records(t, v, stamped, last_t_s=None,
+                                                   rate_hz=_rate_hz(s)) is None
+        if not clean:
+            _drop_implausible(sid, s, parsed.damage)
+            t = s.time_stamps()
+        if s.parts[-1].cut:
+            parsed.salvaged_samples = len(s.t_parts[-1])
+            parsed.salvaged = (sid, s.t_parts[-1], s.v_parts[-1])
+        bounds[sid] = ([p.span[1] for p in s.parts],
+                       np.cumsum([len(x) for x in s.t_parts]), t)
+        if clean and numeric:  # joined once here, not again by the caller
+            s.t_parts, s.v_parts = [t], [v]
+    rates = {sid: _rate_hz(s) for sid, s in parsed.streams.items()}
+    for event in parsed.damage:
+        if event.lost_s is None:
+            event.lost_s = _gap_at(event.offset, bounds, rates)
+
+
+def _drop_implausible(sid: int, s: ParsedStream, damage: list) -> None:
+    t_parts, v_parts = [], []
+    last = None
+    for t, values, part in zip(s.t_parts, s.v_parts, s.parts):
+        numeric = not isinstance(values, list)
+        drop = session_checks.implausible_records(t, values if numeric else None, part.stamped,
+                                                  last_t_s=last, rate_hz=_rate_hz(s))
+        if drop is not None:
+            keep = ~drop
+            size = part.record_bytes
+            t = t[keep]
+            values = values[keep] if numeric else [x for x, k in zip(values, keep) if k]
+            rate_hz = _rate_hz(s)
+            damage.append(session_checks.Damage(
+                part.records_at + int(np.argmax(drop)) * size if size else part.span[0],
+                int(drop.sum()) * size if size else part.span[1] - part.span[0],
+                part.span, b"" if part.cut else _repacked(sid, s, t, values),
+                lost_s=float(drop.sum()) / rate_hz if rate_hz > 0 else 0.0))
+        if len(t):
+            last = float(t[-1])
+        t_parts.append(t)
+        v_parts.append(values)
+    s.t_parts, s.v_parts = t_parts, v_parts
+    damage.sort(key=lambda d: d.offset)
+
+
+def _gap_at(offset: int, bounds: dict, rates: dict) -> float:
+    """Seconds of samples skipped bytes held: the widest gap they left in any stream
+    (from the newest stamp before them to the next one, less one sample period)."""
+    lost = 0.0
+    for sid, (ends, counts, t) in bounds.items():
+        k = bisect.bisect_right(ends, offset)
+        before = int(counts[k - 1]) if k else 0
+        if rates[sid] > 0 and 0 < before < t.size:
+            lost = max(lost, float(t[before] - t[before - 1]) - 1.0 / rates[sid])
+    return max(lost, 0.0)
+
+
+def _repacked(sid: int, stream: ParsedStream, t: np.ndarray, values) -> bytes:
+    """A Samples chunk holding just these samples (what repair writes for a damaged one)."""
+    if not len(t):
+        return b""
+    fmt = stream.header.get("channel_format", "double64")
+    tmp = _Stream(sid, "", stream.type, int(stream.header.get("channel_count", 1)), fmt, 0.0,
+                  [t], [values if fmt == "string" else np.asarray(values, dtype=_FORMATS[fmt])])
+    return _samples_chunk(tmp)
 
 
 def _apply_clock_offsets(t: np.ndarray, offsets: list) -> np.ndarray:
@@ -534,11 +782,13 @@ def _strictly_increasing(t: np.ndarray) -> np.ndarray:
 
 
 def read_session(path) -> "Recording":
-    """A session file as a Recording; tolerant of a cut-off end (a killed recorder).
+    """A session file as a Recording; tolerant of a cut-off end (a killed recorder) and
+    of damaged bytes (skipped; see parse_file).
 
     ``meta`` carries: ``streams`` (headers and footers by type), ``markers`` [(t_s, text)],
     ``kinect_streams`` (every Mocap stream, the first is ``kinect``), ``truncated``,
-    ``salvaged_samples``, ``profile`` and ``devices`` when the recorder stored them.
+    ``salvaged_samples``, ``damaged`` and ``damage_warning`` (one line, None for a clean
+    file), ``profile`` and ``devices`` when the recorder stored them.
     """
     from handfuse_app.samples import NOT_TRACKED, ImuStream, KinectStream, Recording
 
@@ -549,6 +799,8 @@ def read_session(path) -> "Recording":
     markers: list = []
     meta: dict = {"path": path, "file_header": parsed.header, "truncated": parsed.truncated,
                   "salvaged_samples": parsed.salvaged_samples, "damaged": parsed.damaged,
+                  "damage_warning": (session_checks.damage_warning(path, parsed.damage)
+                                     if parsed.damage else None),
                   "streams": [], "devices": {}}
     for s in parsed.streams.values():
         t = _apply_clock_offsets(s.time_stamps(), s.clock_offsets)
@@ -635,12 +887,15 @@ class RepairReport:
     salvaged_samples: int
     footers_added: int
     sample_counts: dict
+    damaged_bytes: int = 0  # implausible bytes left out of the copy
+    damaged_places: int = 0
 
 
 def repair(path, *, out: Optional[str] = None,
            require_samples: bool = False) -> RepairReport:
-    """Write a complete copy of a cut-off session: complete chunks as they are, whole
-    samples of a cut-off last chunk re-packed, then boundary and stream footers.
+    """Write a complete copy of a cut-off or damaged session: complete chunks as they
+    are, damaged stretches left out (the good samples of a damaged chunk re-packed),
+    whole samples of a cut-off last chunk re-packed, then boundary and stream footers.
 
     The original is never modified; ``out`` defaults to ``<name>.repaired.xdf`` and is
     never overwritten. ``require_samples``: raise DataError, writing nothing, when no
@@ -654,8 +909,7 @@ def repair(path, *, out: Optional[str] = None,
                         "bytes); no repaired copy written")
     out = out or (path[:-4] if path.endswith(".xdf") else path) + ".repaired.xdf"
     with open(path, "rb") as f:
-        prefix = f.read(parsed.complete_bytes)
-    tail = b""
+        prefix = _without_damage(f.read(parsed.complete_bytes), parsed.damage)
     # whole samples of a cut-off chunk: the parser appended them as the last part
     salvage = _salvaged_chunk(path, parsed)
     footers = []
@@ -681,25 +935,27 @@ def repair(path, *, out: Optional[str] = None,
         f.write(prefix + tail)
         f.flush()
         os.fsync(f.fileno())
-    return RepairReport(path, out, parsed.complete_bytes,
+    return RepairReport(path, out, len(prefix),
                         parsed.size_bytes - parsed.complete_bytes, parsed.salvaged_samples,
-                        len(footers), counts)
+                        len(footers), counts,
+                        damaged_bytes=sum(d.skipped_bytes for d in parsed.damage),
+                        damaged_places=len(parsed.damage))
+
+
+def _without_damage(prefix: bytes, damage: list) -> bytes:
+    """The complete chunks with every damaged stretch replaced by its good samples."""
+    pieces, at = [], 0
+    for event in sorted(damage, key=lambda d: d.span[0]):
+        start, end = event.span
+        pieces += [prefix[at:start], event.replacement]
+        at = end
+    pieces.append(prefix[at:])
+    return b"".join(pieces)
 
 
 def _salvaged_chunk(path: str, parsed: ParsedFile) -> bytes:
     """Re-encode the whole samples of the cut-off chunk (if any) as a complete chunk."""
-    if not parsed.salvaged_samples:
+    if parsed.salvaged is None:
         return b""
-    with open(path, "rb") as f:
-        f.seek(parsed.complete_bytes)
-        rest = memoryview(f.read())
-    _, body_start = _read_varlen(rest, 0)
-    sid = struct.unpack_from("<I", rest, body_start + 2)[0]
-    s = parsed.streams[sid]
-    t = s.t_parts[-1]
-    v = s.v_parts[-1]
-    tmp = _Stream(sid, "", s.type, int(s.header.get("channel_count", 1)),
-                  s.header.get("channel_format", "double64"), 0.0, [t], [v])
-    if tmp.fmt != "string":
-        tmp.pending_v = [np.asarray(v, dtype=_FORMATS[tmp.fmt])]
-    return _samples_chunk(tmp)
+    sid, t, values = parsed.salvaged
+    return _repacked(sid, parsed.streams[sid], t, values)

@@ -184,3 +184,89 @@ def test_a_labrecorder_style_kinect_stream_is_read_by_label_with_offsets(tmp_pat
     assert rec.kinect.state[:3].tolist() == [1, 2, 2]
     streams, _ = pyxdf.load_xdf(str(path))  # pyxdf agrees on the corrected times
     np.testing.assert_allclose(streams[0]["time_stamps"], t + 0.5, atol=1e-9)
+
+
+# --- bytes overwritten in the middle (XDF has no checksums) --------------------------------
+
+def _overwrite(path, at, garbage):
+    data = bytearray(path.read_bytes())
+    data[at:at + len(garbage)] = garbage
+    path.write_bytes(bytes(data))
+
+
+def _assert_only_written_samples(rec, t, vals):
+    index = np.searchsorted(t, rec.imu.t_s)
+    assert np.all(index < len(t)) and np.array_equal(t[index], rec.imu.t_s)
+    np.testing.assert_array_equal(rec.imu.acc_g, vals[index, :3])
+    np.testing.assert_array_equal(rec.imu.seq, vals[index, 9])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_bytes_in_the_middle_are_skipped_not_read_as_samples(tmp_path, seed):
+    path = tmp_path / "s.xdf"
+    t, vals, _, _ = _write_demo(path)
+    rng = np.random.default_rng(seed)
+    middle = path.stat().st_size // 2 + int(rng.integers(-2000, 2000))
+    _overwrite(path, middle, rng.bytes(200))
+    rec = sx.read_session(path)  # never raises
+    _assert_only_written_samples(rec, t, vals)
+    assert len(rec.imu) >= 400 - 50 - 3  # at most one 50-sample chunk and the bytes' own
+    assert rec.meta["damaged"] and not rec.meta["truncated"]
+    warning = rec.meta["damage_warning"]
+    assert "\n" not in warning and f"{path}: damaged data skipped: " in warning
+    assert " bytes at byte " in warning and " s of samples lost" in warning
+    assert f"handfuse-capture repair {path}" in warning
+    # the repaired copy holds exactly what was read, and pyxdf reads only those samples
+    report = sx.repair(path)
+    assert report.damaged_places >= 1
+    again = sx.read_session(report.out)
+    assert not again.meta["damaged"]
+    np.testing.assert_array_equal(again.imu.t_s, rec.imu.t_s)
+    streams, _ = pyxdf.load_xdf(report.out, dejitter_timestamps=False)
+    imu = next(s for s in streams if s["info"]["type"][0] == "IMU")
+    np.testing.assert_array_equal(imu["time_stamps"], rec.imu.t_s)
+
+
+def test_damage_inside_one_long_chunk_costs_only_its_own_samples(tmp_path):
+    path = tmp_path / "one-chunk.xdf"
+    with sx.SessionWriter(str(path)) as w:
+        sid = w.add_stream(name="imu", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+        t = 50.0 + np.arange(4000) / 200.0
+        vals = np.column_stack([np.tile([0.0, 0.0, 1.0], (4000, 1)), np.zeros((4000, 6)),
+                                np.arange(4000)])
+        w.append(sid, t, vals)
+    _overwrite(path, path.stat().st_size // 2, np.random.default_rng(7).bytes(200))
+    rec = sx.read_session(path)
+    _assert_only_written_samples(rec, t, vals)
+    assert 4000 - 4 <= len(rec.imu) < 4000  # 200 bytes span at most 4 records of 89 bytes
+    assert "about 0.0" in rec.meta["damage_warning"]
+
+
+def test_a_chunk_length_pointing_past_the_end_is_damage_not_a_cut_off_file(tmp_path):
+    """A length field overwritten with a large value once read as 'the file ends in
+    this chunk': everything after it was lost."""
+    path = tmp_path / "s.xdf"
+    t, vals, _, _ = _write_demo(path)
+    parsed = sx.parse_file(str(path))
+    imu_part = parsed.streams[1].parts[3]  # the fourth IMU chunk
+    start = imu_part.span[0]
+    _overwrite(path, start, b"\x04" + struct.pack("<I", 10 ** 9))
+    rec = sx.read_session(path)
+    assert not rec.meta["truncated"] and rec.meta["damaged"]
+    _assert_only_written_samples(rec, t, vals)
+    assert len(rec.imu) == 350  # only that chunk's 50 samples are gone
+    assert f"at byte {start}" in rec.meta["damage_warning"]
+    assert "about 0.250 s of samples lost" in rec.meta["damage_warning"]
+    assert len(rec.kinect) == 60 and len(rec.meta["markers"]) == 2  # later chunks are read
+
+
+def test_fuse_of_a_damaged_session_warns_once(tmp_path, capsys):
+    from handfuse_app.cli import main
+
+    path = tmp_path / "s.xdf"
+    _write_demo(path, n_imu=2000)
+    _overwrite(path, path.stat().st_size // 2, np.random.default_rng(3).bytes(200))
+    assert main(["fuse", str(path), "--out", str(tmp_path / "t.csv")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    damaged = [line for line in err if "damaged" in line]
+    assert len(damaged) == 1 and damaged[0].startswith(f"warning: {path}: damaged data skipped")

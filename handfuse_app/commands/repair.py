@@ -1,8 +1,10 @@
-"""`handfuse-capture repair`: complete a session cut off by a crash (the original is kept)."""
+"""`handfuse-capture repair`: complete a session cut off by a crash, or leave out its damaged
+bytes (the original is kept)."""
 
 from __future__ import annotations
 
-HELP = "repair a session file cut off by a crash or a full disk (writes a new file)"
+HELP = ("repair a session file cut off by a crash or a full disk, or with damaged bytes "
+        "(writes a new file)")
 
 
 def add_arguments(parser) -> None:
@@ -16,7 +18,9 @@ def run(args) -> int:
 
     report = repair(args.session, out=args.out, require_samples=True)
     counts = ", ".join(f"{name} {n}" for name, n in report.sample_counts.items()) or "complete"
-    print(f"wrote {report.out}: kept {report.kept_bytes} bytes, dropped "
+    damaged = (f"left out {report.damaged_bytes} damaged bytes at {report.damaged_places} "
+               "place(s), " if report.damaged_places else "")
+    print(f"wrote {report.out}: kept {report.kept_bytes} bytes, {damaged}dropped "
           f"{report.dropped_bytes} cut-off bytes, salvaged {report.salvaged_samples} samples, "
           f"added {report.footers_added} footers ({counts})")
     return 0
