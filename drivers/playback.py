@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 
 from drivers.base import Batch, Driver, DriverUrl, host_clock_s
-from handfuse_app.errors import DriverError, UsageError
+from handfuse_app.errors import DataError, DriverError, UsageError
 
 #: source key -> [host time at which recording time ``t0`` plays, drivers open on it]
 _EPOCHS: dict = {}
@@ -54,8 +54,8 @@ class RecordingPlayer(Driver):
     def open(self) -> None:
         rec = self._load()
         data = rec.imu if self.stream == "imu" else rec.kinect
-        if data is None or len(data) == 0:
-            raise DriverError(f"{self.url.text}: the source has no {self.stream} samples")
+        if data is None or len(data) == 0:  # the file's fault, not the device's: exit 2
+            raise DataError(f"{self.url.text}: the source has no {self.stream} samples")
         self.recording = rec
         self._data = data
         starts = [s.t_s[0] for s in (rec.imu, rec.kinect) if s is not None and len(s)]

@@ -145,11 +145,7 @@ def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
                           "would produce no trajectory")
     if mode is None:
         mode = "live" if pipeline.name == "live" else "offline"
-    if recording.imu is None:
-        raise DataError(f"{recording.name}: no IMU data; fusion needs at least imu.csv")
-    if len(recording.imu) < 10:
-        raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
-                        "need at least 10")
+    require_imu(recording)
     signals = Signals(recording.imu, recording.kinect, mode=mode,
                       calibration=calibration or ImuCalibration.identity())
     return FusionResult(recording, pipeline.run(signals), pipeline)
@@ -167,6 +163,29 @@ def session_file_warnings(recording) -> list[str]:
                         f"its whole samples were read ('handfuse-capture repair {path}' "
                         "writes a closed copy)")
     return warnings
+
+
+def require_imu(recording) -> None:
+    """DataError unless the recording has the IMU samples fusion needs; a session file
+    is named with what it does hold."""
+    meta = recording.meta or {}
+    if recording.imu is None:
+        if "path" in meta:  # a session file
+            raise DataError(f"{meta['path']}: no IMU samples to fuse ({_session_holds(meta)})")
+        raise DataError(f"{recording.name}: no IMU data; fusion needs at least imu.csv")
+    if len(recording.imu) < 10:
+        raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
+                        "need at least 10")
+
+
+def _session_holds(meta: dict) -> str:
+    streams = meta.get("streams") or []
+    if not streams:
+        size = meta.get("size_bytes")
+        return f"no stream header in its {size} bytes" if size is not None else \
+            "no stream header"
+    return "streams: " + ", ".join(f"{s.get('type') or '?'} {s.get('sample_count', 0)} samples"
+                                   for s in streams)
 
 
 def input_warnings(recording) -> list[str]:
@@ -196,6 +215,7 @@ def fuse_from_args(args) -> FusionResult:
     import sys
 
     recording = load_recording(args)
+    require_imu(recording)  # before the warnings: an unusable input is one error line
     for warning in input_warnings(recording):
         sys.stderr.write(f"warning: {warning}\n")
     return fuse(recording, pipeline_name=args.pipeline, mode=args.mode,

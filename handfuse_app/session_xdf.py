@@ -797,7 +797,8 @@ def read_session(path) -> "Recording":
     imu = None
     kinects = []
     markers: list = []
-    meta: dict = {"path": path, "file_header": parsed.header, "truncated": parsed.truncated,
+    meta: dict = {"path": path, "size_bytes": parsed.size_bytes,
+                  "file_header": parsed.header, "truncated": parsed.truncated,
                   "salvaged_samples": parsed.salvaged_samples, "damaged": parsed.damaged,
                   "damage_warning": (session_checks.damage_warning(path, parsed.damage)
                                      if parsed.damage else None),

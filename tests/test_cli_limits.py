@@ -188,3 +188,34 @@ def test_repair_still_writes_a_copy_when_one_sample_survives(capsys, tmp_path):
     assert main(["repair", str(path)]) == 0
     assert "MotionNet 1" in capsys.readouterr().out
     assert (tmp_path / "one.repaired.xdf").stat().st_size > path.stat().st_size
+
+
+# --- a session file of 10 bytes, given to every command that reads one --------------------
+
+@pytest.mark.parametrize("command", ["fuse", "export", "plot", "repair", "evaluate",
+                                     "evaluate-truth", "record", "calibrate", "batch"])
+def test_a_ten_byte_session_is_one_error_line_for_every_command(capsys, tmp_path, command):
+    tiny = tmp_path / "tiny.xdf"
+    tiny.write_bytes(b"XDF:\x01\x05\x01\x00<?")  # `head -c 10` of a real session
+    (tmp_path / "traj.csv").write_text("t,x,y,z\n0,0,0,0\n1,0,0,0\n")
+    (tmp_path / "truth.csv").write_text("t,x,y,z,pen\n0,0,0,0,1\n1,0,0,0,1\n")
+    argv = {"fuse": ["fuse", str(tiny), "--out", str(tmp_path / "t.csv")],
+            "export": ["export", str(tiny), "--png", str(tmp_path / "p.png")],
+            "plot": ["plot", str(tiny), "--out", str(tmp_path / "f.png")],
+            "repair": ["repair", str(tiny)],
+            "evaluate": ["evaluate", str(tiny), str(tmp_path / "truth.csv")],
+            "evaluate-truth": ["evaluate", str(tmp_path / "traj.csv"), str(tiny)],
+            "record": ["record", "--imu", f"replay://{tiny}?speed=0", "--out",
+                       str(tmp_path / "r.xdf"), "--duration", "1"],
+            "calibrate": ["calibrate", "--from", str(tiny), "--profile", "p",
+                          "--profiles-dir", str(tmp_path / "profiles")],
+            "batch": ["export", "--batch", str(tiny), "--out-dir", str(tmp_path / "pages")],
+            }[command]
+    if command == "batch":  # one line per failed session, then the batch's summary
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and err.count(str(tiny)) == 1
+        return
+    err = _fails(capsys, *argv)
+    assert str(tiny) in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.xdf", "traj.csv", "truth.csv"]

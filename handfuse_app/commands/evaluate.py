@@ -75,6 +75,9 @@ def run(args) -> int:
 
     truth_path = Path(args.truth)
     kinect_path = Path(args.kinect) if args.kinect else None
+    if truth_path.suffix.lower() in (".xdf", ".xdfz", ".mat"):
+        raise UsageError(f"TRUTH {truth_path}: a recording holds no ground truth; give a "
+                         "simulated session's directory or its truth.csv")
     if truth_path.is_dir():
         if not (truth_path / "truth.csv").exists():
             raise UsageError(f"TRUTH {truth_path}: the directory has no truth.csv")
