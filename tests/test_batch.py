@@ -129,3 +129,27 @@ def test_collect_inputs_names_and_skips(tmp_path):
     assert inputs[1].outputs == {"png": str(tmp_path / "o" / "session-2.png")}
     assert sorted(b.name for b in bad) == [str(tmp_path / "lonely_skeleton.mat"),
                                            str(tmp_path / "notes.txt")]
+
+
+@pytest.mark.parametrize("jobs", ["100000", "1025", "-1"])
+def test_batch_refuses_absurd_jobs(sessions, tmp_path, jobs):
+    done = run_cli("export", "--batch", sessions / "sim1", "--out-dir", tmp_path / "o",
+                   "--jobs", jobs)
+    assert done.returncode == 2
+    assert done.stderr == f"handfuse-capture export: --jobs: must be between 1 and 1024, got {jobs}\n"
+    assert not (tmp_path / "o").exists()
+
+
+def test_batch_jobs_are_capped_at_the_sessions_silently_and_per_core_with_a_note(
+        capsys, monkeypatch):
+    import os
+
+    from handfuse_app.commands import export
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    assert export._worker_count(None, 31) == 2  # default: all cores
+    assert export._worker_count(1024, 3) == 3  # no more workers than sessions
+    assert capsys.readouterr().err == ""
+    assert export._worker_count(1000, 50) == 8  # 4 per core, said in one line
+    assert capsys.readouterr().err == ("note: --jobs 1000: using 8 worker processes (at most "
+                                       "4 per core; this machine has 2)\n")

@@ -6,6 +6,10 @@ HELP = "export fused strokes as a handwriting page (PNG, SVG, InkML) and/or traj
 
 _OUTPUT_FLAGS = {"png": "--png", "svg": "--svg", "inkml": "--inkml", "csv": "--csv"}
 _SUFFIXES = {"png": (".png",), "svg": (".svg",), "inkml": (".inkml", ".xml")}
+# --batch --jobs: a bound beyond which a value is a typo, and the most workers per core
+# that still help (each is a forked process holding a session of its own)
+MAX_JOBS = 1024
+JOBS_PER_CORE = 4
 
 
 def add_arguments(parser) -> None:
@@ -47,7 +51,9 @@ def add_arguments(parser) -> None:
                        help="with --batch: comma-separated of png,svg,inkml,csv "
                             "(default: png,svg)")
     batch.add_argument("--jobs", type=int, default=None, metavar="N",
-                       help="with --batch: worker processes (default: all cores)")
+                       help=f"with --batch: worker processes, 1 to {MAX_JOBS} (default: all "
+                            f"cores); never more than the sessions, nor than "
+                            f"{JOBS_PER_CORE} per core (a note says so)")
 
 
 def _options(args):
@@ -146,9 +152,8 @@ def _run_batch(args, options) -> int:
     if unknown or not formats:
         raise UsageError(f"--formats: {unknown[0] if unknown else 'empty'} is not one of "
                          f"{', '.join(FORMATS)}")
-    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
-    if jobs < 1:
-        raise UsageError(f"--jobs: must be >= 1, got {jobs}")
+    if args.jobs is not None and not 1 <= args.jobs <= MAX_JOBS:
+        raise UsageError(f"--jobs: must be between 1 and {MAX_JOBS}, got {args.jobs}")
     out_dir = Path(args.out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise UsageError(f"--out-dir {out_dir}: exists and is not a directory")
@@ -181,7 +186,8 @@ def _run_batch(args, options) -> int:
 
     for result in bad:
         report(result)
-    summary = run_batch(inputs, options, jobs=jobs, on_result=report)
+    summary = run_batch(inputs, options, jobs=_worker_count(args.jobs, len(inputs)),
+                        on_result=report)
     failed = len(summary.failed) + len(bad)
     line = (f"batch: {len(inputs) + len(bad)} inputs, {len(inputs) - len(summary.failed)} "
             f"exported, {failed} failed, into {out_dir}/ in {summary.wall_s:.2f} s wall")
@@ -195,6 +201,23 @@ def _run_batch(args, options) -> int:
     print(line)
     codes = [r.exit_code for r in bad] + [summary.exit_code]
     return 2 if 2 in codes else max(codes)
+
+
+def _worker_count(requested, n_sessions: int) -> int:
+    """Workers for the batch: --jobs (default all cores), no more than the sessions
+    (silently: the rest would idle), nor than JOBS_PER_CORE per core (with a note:
+    more only add memory and switching)."""
+    import os
+    import sys
+
+    cores = os.cpu_count() or 1
+    wanted = min(cores if requested is None else requested, n_sessions)
+    cap = JOBS_PER_CORE * cores
+    if wanted > cap:
+        sys.stderr.write(f"note: --jobs {requested}: using {cap} worker processes (at most "
+                         f"{JOBS_PER_CORE} per core; this machine has {cores})\n")
+        return cap
+    return max(wanted, 1)
 
 
 def run(args) -> int:
