@@ -154,3 +154,42 @@ def test_imucal_session_refused_for_the_nine_parameter_model(tmp_path, capsys):
                  "--profile", "imucal", "--profiles-dir", str(tmp_path), "--model", "frosio9"])
     err = capsys.readouterr().err
     assert code == 2 and "found 6 distinct static pose(s)" in err and "at least 9" in err
+
+
+def _one_stderr_line(capsys):
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and "Traceback" not in captured.err, captured.err
+    return captured.out, captured.err.strip()
+
+
+@needs_imucal
+def test_six_poses_without_accepting_the_smaller_fit_is_bad_input(tmp_path, capsys,
+                                                                  monkeypatch):
+    """No answer (a script, stdin at its end): the six-pose session supports no fit the
+    user accepted; exit 2, one line saying what is missing and what to do."""
+    _typing(monkeypatch, "")
+    source = IMUCAL / "annotated_session.csv"
+    code = main(["calibrate", "--from", str(source), "--profile", "imucal",
+                 "--profiles-dir", str(tmp_path)])
+    out, err = _one_stderr_line(capsys)
+    assert code == 2
+    assert err.startswith(f"handfuse-capture calibrate: {source}: 6 poses cannot determine")
+    assert "nothing saved" in err and "nine or more" in err and "--model axis6" in err
+    assert "pose 6:" in out and "six-parameter" in out  # what was found is still shown
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_fit_too_poor_to_save_is_bad_input(tmp_path, capsys):
+    truth = random_sensor_errors(np.random.default_rng(21))
+    imu = simulate_session(errors=truth, ups=nine_pose_ups(extra=3), seed=21, hold_s=4.0)
+    segments = find_static_segments(imu)
+    moved = segments[3]  # one of 12 poses reads 3 % too much: no ellipsoid fits them all
+    imu.acc_g[moved.start:moved.stop] *= 1.03
+    path = tmp_path / "imu.csv"
+    write_imu_csv(path, imu)
+    code = main(["calibrate", "--from", str(path), "--profile", "sim", "--yes",
+                 "--profiles-dir", str(tmp_path / "p")])
+    out, err = _one_stderr_line(capsys)
+    assert code == 2 and "This calibration is NOT saved:" in out
+    assert err.startswith(f"handfuse-capture calibrate: {path}: calibration not saved: ")
+    assert not (tmp_path / "p" / "sim.yaml").exists()

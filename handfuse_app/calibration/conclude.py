@@ -1,5 +1,9 @@
 """The end of a calibration, shared by the wizard and ``--from``: choose the model, fit,
-report, and save only when the fit is good and the user agrees."""
+report, and save only when the fit is good and the user agrees.
+
+Poses that cannot support a fit are a problem with the input: DataError (exit 2), one
+line saying what is missing and what to do, after the report that explains it. Only the
+user declining to save a good fit is "nothing saved" (exit 1)."""
 
 from __future__ import annotations
 
@@ -14,13 +18,13 @@ from profiles.schema import CalibrationRecord, utc_now_iso
 
 AUTO = "auto"
 MODEL_CHOICES = (AUTO, FROSIO9, AXIS6)
-#: Exit status when nothing was saved (bad fit, declined, quit).
+#: Exit status when the user declined to save a good fit (or quit the wizard).
 NOT_SAVED = 1
 
 
 def choose_model(captures: list[PoseCapture], *, requested: str, console: Console,
-                 assume_yes: bool, source: str) -> str | None:
-    """The model to fit, None when the user declines the fallback."""
+                 assume_yes: bool, source: str) -> str:
+    """The model to fit; DataError when the poses support none the user accepts."""
     n = len(captures)
     if n < N_PARAMS[AXIS6] or (requested == FROSIO9 and n < N_PARAMS[FROSIO9]):
         need = N_PARAMS[FROSIO9 if requested == FROSIO9 else AXIS6]
@@ -39,8 +43,9 @@ def choose_model(captures: list[PoseCapture], *, requested: str, console: Consol
     console.say(f"A {MODEL_NAMES[AXIS6]} fit can be made instead.")
     if console.confirm("Use the six-parameter fit?", assume_yes=assume_yes):
         return AXIS6
-    console.say("Nothing saved.")
-    return None
+    raise DataError(f"{source}: {why}, and the {MODEL_NAMES[AXIS6]} fit was not accepted; "
+                    "nothing saved (record nine or more well-spread poses, tilted ones "
+                    "among them, or accept the smaller fit with --model axis6 or --yes)")
 
 
 def conclude(captures: list[PoseCapture], *, console: Console, requested_model: str,
@@ -49,8 +54,6 @@ def conclude(captures: list[PoseCapture], *, console: Console, requested_model: 
     """Fit, report and (after asking) save; the command's exit status."""
     model = choose_model(captures, requested=requested_model, console=console,
                          assume_yes=assume_yes, source=source)
-    if model is None:
-        return NOT_SAVED
     outcome = assess(captures, model=model, gyro_calibrated=gyro_calibrated)
     for line in outcome.report_lines():
         console.say("  " + line)
@@ -58,7 +61,9 @@ def conclude(captures: list[PoseCapture], *, console: Console, requested_model: 
         console.say("This calibration is NOT saved:")
         for problem in outcome.problems:
             console.say(f"  - {problem}")
-        return NOT_SAVED
+        more = len(outcome.problems) - 1
+        raise DataError(f"{source}: calibration not saved: {outcome.problems[0]}"
+                        + (f" (and {more} more problem(s), listed above)" if more else ""))
     if not console.confirm(f"Save this calibration to profile '{profile}' for device "
                            f"'{serial}'?", assume_yes=assume_yes):
         console.say("Nothing saved.")

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 HELP = "nine-pose accelerometer / gyro calibration into a per-user profile"
 
-EPILOG = ("Exit status 0 when a calibration was saved, 1 when nothing was saved (bad fit, "
-          "declined, quit), 2 for bad input.")
+EPILOG = ("Exit status 0 when a calibration was saved; 2 for bad input, including a "
+          "recording or poses that cannot support a fit (one line says what is missing); "
+          "1 when you decline to save a good fit or quit the wizard.")
 
 
 def add_arguments(parser) -> None:
