@@ -213,7 +213,8 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
 
     from types import SimpleNamespace
 
-    from handfuse_app.inputs import calibration_from_args, fuse, session_file_warnings
+    from handfuse_app.inputs import (calibration_from_args, fuse, session_file_warnings,
+                                     stage_warnings)
 
     wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
@@ -227,7 +228,8 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
         names = ", ".join(Path(p).name for _, p in report.written)
         message = f"{count(report.n_strokes, 'stroke')} -> {names}"
         ok, code = True, 0
-        warnings = [*session_file_warnings(recording), *report.warnings]
+        warnings = [*session_file_warnings(recording), *stage_warnings(result),
+                    *report.warnings]
     except HandfuseError as exc:
         ok, message, code, warnings = False, one_line(exc), exc.exit_code, ()
     except Exception as exc:  # noqa: BLE001 - one broken session must not stop the batch

@@ -218,5 +218,13 @@ def fuse_from_args(args) -> FusionResult:
     require_imu(recording)  # before the warnings: an unusable input is one error line
     for warning in input_warnings(recording):
         sys.stderr.write(f"warning: {warning}\n")
-    return fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
-                calibration=calibration_from_args(args, recording))
+    result = fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
+                  calibration=calibration_from_args(args, recording))
+    for warning in stage_warnings(result):
+        sys.stderr.write(f"warning: {warning}\n")
+    return result
+
+
+def stage_warnings(result: FusionResult) -> list[str]:
+    """What the pipeline's stages had to say, each naming the pipeline file."""
+    return [f"{result.pipeline.source}: {w}" for w in result.signals.warnings]

@@ -58,3 +58,13 @@ class Signals:
         merged = dict(self.diagnostics)
         merged.update(items)
         return merged
+
+    @property
+    def warnings(self) -> tuple:
+        """One-line messages stages left for the user (the commands print them)."""
+        return tuple(self.diagnostics.get("warnings", ()))
+
+    def with_warning(self, text: str) -> dict:
+        """Diagnostics with ``text`` added to the warnings (a stage adds at most one per
+        run: its run() is called once per pipeline run)."""
+        return self.with_diagnostics(warnings=(*self.warnings, text))

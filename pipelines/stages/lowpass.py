@@ -15,9 +15,33 @@ from pipelines.signals import Signals
 _GAP_FRAMES = 2.5
 
 
+# A digital Butterworth needs its cutoff below the Nyquist frequency; above this fraction
+# of it the filter is designed at the fraction instead.
+_MAX_NYQUIST_FRACTION = 0.99
+
+
 def _butter(order: int, cutoff_hz: float, rate_hz: float):
     nyquist_hz = 0.5 * rate_hz
-    return sps.butter(order, min(cutoff_hz / nyquist_hz, 0.99), btype="low")
+    return sps.butter(order, min(cutoff_hz / nyquist_hz, _MAX_NYQUIST_FRACTION), btype="low")
+
+
+def _clamped_cutoff_hz(cutoff_hz: float, rate_hz: float) -> float | None:
+    """The cutoff _butter really uses when it is not the one asked for, else None."""
+    usable_hz = _MAX_NYQUIST_FRACTION * 0.5 * rate_hz
+    return usable_hz if cutoff_hz > usable_hz else None
+
+
+def _nyquist_warning(cutoffs: list[tuple[str, float, float, str]]) -> str | None:
+    """One line for every setting whose cutoff the recording's rate cannot carry:
+    (setting, cutoff_hz, rate_hz, what was recorded at that rate)."""
+    parts = []
+    for name, cutoff_hz, rate_hz, what in cutoffs:
+        used_hz = _clamped_cutoff_hz(cutoff_hz, rate_hz) if cutoff_hz > 0 else None
+        if used_hz is not None:
+            parts.append(f"{name} {cutoff_hz:g} Hz is above the Nyquist frequency of the "
+                         f"{rate_hz:.4g}-Hz {what} ({0.5 * rate_hz:.4g} Hz); filtering at "
+                         f"{used_hz:.4g} Hz")
+    return "lowpass: " + "; ".join(parts) if parts else None
 
 
 def lowpass(x: np.ndarray, *, cutoff_hz: float, rate_hz: float, order: int,
@@ -69,6 +93,14 @@ class LowPass:
     def run(self, s: Signals) -> Signals:
         cfg = self.settings
         imu, kinect = s.imu, s.kinect
+        cutoffs = []
+        if imu is not None and len(imu) > 1:
+            cutoffs += [("acc_cutoff_hz", cfg.acc_cutoff_hz, imu.rate_hz, "IMU recording"),
+                        ("gyro_cutoff_hz", cfg.gyro_cutoff_hz, imu.rate_hz, "IMU recording")]
+        if kinect is not None and len(kinect) > 1:
+            cutoffs.append(("kinect_cutoff_hz", cfg.kinect_cutoff_hz, kinect.rate_hz,
+                            "Kinect track"))
+        warning = _nyquist_warning(cutoffs)
         if imu is not None and len(imu) > 1:
             rate_hz = imu.rate_hz
             imu = replace(
@@ -84,4 +116,5 @@ class LowPass:
                 pos_m[seg] = lowpass(kinect.pos_m[seg], cutoff_hz=cfg.kinect_cutoff_hz,
                                      rate_hz=rate_hz, order=cfg.order, causal=s.causal)
             kinect = replace(kinect, pos_m=pos_m)
-        return replace(s, imu=imu, kinect=kinect)
+        diagnostics = s.with_warning(warning) if warning else s.diagnostics
+        return replace(s, imu=imu, kinect=kinect, diagnostics=diagnostics)
