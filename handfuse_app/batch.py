@@ -62,24 +62,10 @@ def choose_plane(signals, plane: Optional[str]):
     return strokes.override_plane(signals, plane)
 
 
-def _write_csv(path: Path, result) -> None:
-    """The trajectory via a temporary file, so a failed write leaves no half file."""
-    from handfuse_app.interchange import write_trajectory_csv
-
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        write_trajectory_csv(tmp, result.trajectory,
-                             comments=(f"handfuse export, pipeline {result.pipeline.name}, "
-                                       f"mode {result.signals.mode}",))
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise UsageError(f"{path}: cannot write the CSV file ({exc.strerror or exc})") from exc
-
-
 def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport:
     """Write ``outputs`` ({format: path}) for a FusionResult."""
     from handfuse_app import render, strokes
+    from handfuse_app.outputs import write_trajectory_output
 
     page = strokes.extract(result.signals, plane=choose_plane(result.signals, options.plane),
                            all_points=options.all_points)
@@ -90,7 +76,7 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
             continue
         path = Path(outputs[fmt])
         if fmt == "csv":
-            _write_csv(path, result)
+            write_trajectory_output(path, result, command="export")
         elif fmt == "inkml":
             layout = render.write_inkml(path, page.points_m, options.spec,
                                         t_s_per_stroke=page.t_s)

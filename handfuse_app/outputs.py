@@ -6,6 +6,7 @@ command's input files is refused outright.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from handfuse_app.errors import UsageError
@@ -42,3 +43,19 @@ def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset(
     if path.exists() and not force:
         raise UsageError(f"{flag} {path}: file exists (use --force to overwrite)")
     return path
+
+
+def write_trajectory_output(path: Path, result, *, command: str) -> None:
+    """The fused trajectory via a temporary file, so a failed write leaves no half file
+    (and an existing file that --force was to replace stays whole)."""
+    from handfuse_app.interchange import write_trajectory_csv
+
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        write_trajectory_csv(tmp, result.trajectory,
+                             comments=(f"handfuse {command}, pipeline {result.pipeline.name}, "
+                                       f"mode {result.signals.mode}",))
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UsageError(f"{path}: cannot write the CSV file ({exc.strerror or exc})") from exc

@@ -34,14 +34,21 @@ class ProfileEntry:
 
 
 def profiles_directory(explicit: str | os.PathLike | None = None) -> Path:
-    """The user's profile directory (not created here)."""
+    """The user's profile directory (not created here); a file in its place is named as
+    the flag or variable that gave it."""
     if explicit:
-        return Path(explicit).expanduser()
+        return _not_a_file(Path(explicit).expanduser(), "--profiles-dir")
     if os.environ.get(ENV_VAR):
-        return Path(os.environ[ENV_VAR]).expanduser()
+        return _not_a_file(Path(os.environ[ENV_VAR]).expanduser(), f"${ENV_VAR}")
     import platformdirs
 
     return Path(platformdirs.user_config_dir("handfuse")) / "profiles"
+
+
+def _not_a_file(path: Path, given_by: str) -> Path:
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{given_by} {path}: is not a directory")
+    return path
 
 
 def check_name(name: str) -> str:

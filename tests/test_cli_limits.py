@@ -219,3 +219,46 @@ def test_a_ten_byte_session_is_one_error_line_for_every_command(capsys, tmp_path
     err = _fails(capsys, *argv)
     assert str(tiny) in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.xdf", "traj.csv", "truth.csv"]
+
+
+# --- more of a new user's bad inputs ------------------------------------------------------
+
+def test_a_failed_trajectory_write_keeps_the_old_file_and_is_one_line(capsys, tmp_path,
+                                                                       monkeypatch):
+    from handfuse_app import interchange
+
+    session, out = tmp_path / "s", tmp_path / "t.csv"
+    assert main(["simulate", "--out", str(session), "--duration-s", "5"]) == 0
+    out.write_text("the user's earlier trajectory\n")
+    real = interchange.write_trajectory_csv
+
+    def disk_fills_up(path, *args, **kwargs):
+        real(path, *args, **kwargs)  # half written, then the disk is full
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(interchange, "write_trajectory_csv", disk_fills_up)
+    capsys.readouterr()
+    assert _fails(capsys, "fuse", str(session), "--out", str(out), "--force") == (
+        f"handfuse-capture fuse: {out}: cannot write the CSV file (No space left on device)")
+    assert out.read_text() == "the user's earlier trajectory\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s", "t.csv"]  # no temporary
+
+
+@pytest.mark.parametrize("argv", [["profile", "list"], ["profile", "show", "x"]])
+def test_profiles_dir_that_is_a_file_is_named(capsys, tmp_path, argv):
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("")
+    assert _fails(capsys, *argv, "--profiles-dir", str(a_file)) == (
+        f"handfuse-capture profile: --profiles-dir {a_file}: is not a directory")
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--poses", "1000000", "--poses: between 9 and 100, got 1000000"),
+    ("--poses", "8", "--poses: between 9 and 100, got 8"),
+    ("--capture-s", "inf", "--capture-s: must be > 0 and at most 600 s, got inf"),
+    ("--capture-s", "nan", "--capture-s: must be > 0 and at most 600 s, got nan"),
+])
+def test_calibrate_wizard_flags_are_bounded(capsys, tmp_path, flag, value, message):
+    assert _fails(capsys, "calibrate", "--device", "sim://nine-pose", "--profile", "p",
+                  "--profiles-dir", str(tmp_path), flag, value) == \
+        f"handfuse-capture calibrate: {message}"

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 HELP = "nine-pose accelerometer / gyro calibration into a per-user profile"
 
+# A wizard session a person can sit through: more is a typo, not a plan.
+MAX_POSES = 100
+MAX_CAPTURE_S = 600.0
+
 EPILOG = ("Exit status 0 when a calibration was saved; 2 for bad input, including a "
           "recording or poses that cannot support a fit (one line says what is missing); "
           "1 when you decline to save a good fit or quit the wizard.")
@@ -34,9 +38,9 @@ def add_arguments(parser) -> None:
                         help="the board's serial to file the calibration under (default: "
                              "what the device or recording says, else 'unknown')")
     parser.add_argument("--poses", type=int, default=9, metavar="N",
-                        help="poses the wizard takes (at least 9; default 9)")
+                        help=f"poses the wizard takes (9 to {MAX_POSES}; default 9)")
     parser.add_argument("--capture-s", type=float, default=3.0, metavar="S",
-                        help="seconds captured per pose (default 3)")
+                        help=f"seconds captured per pose (at most {MAX_CAPTURE_S:g}; default 3)")
     parser.add_argument("--acc-lsb-per-g", type=float, metavar="X",
                         help="--from: accelerometer counts per g (raw counts are otherwise "
                              "detected and a standard sensitivity assumed)")
@@ -53,10 +57,11 @@ def run(args) -> int:
     from profiles import store
 
     store.check_name(args.profile)
-    if args.poses < 9:
-        raise UsageError(f"--poses: at least 9, got {args.poses}")
-    if not args.capture_s > 0:
-        raise UsageError(f"--capture-s: must be > 0, got {args.capture_s}")
+    if not 9 <= args.poses <= MAX_POSES:
+        raise UsageError(f"--poses: between 9 and {MAX_POSES}, got {args.poses}")
+    if not 0 < args.capture_s <= MAX_CAPTURE_S:  # also refuses nan and inf
+        raise UsageError(f"--capture-s: must be > 0 and at most {MAX_CAPTURE_S:g} s, got "
+                         f"{args.capture_s}")
     directory = store.profiles_directory(args.profiles_dir)
     console = Console()
     if args.from_file:

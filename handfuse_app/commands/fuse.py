@@ -15,14 +15,11 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from handfuse_app.inputs import fuse_from_args
-    from handfuse_app.interchange import write_trajectory_csv
-    from handfuse_app.outputs import check_output, input_files
+    from handfuse_app.outputs import check_output, input_files, write_trajectory_output
     from handfuse_app.report import summary_line
 
     out = check_output("--out", args.out, force=args.force, inputs=input_files(args))
     result = fuse_from_args(args)
-    write_trajectory_csv(out, result.trajectory,
-                         comments=(f"handfuse fuse, pipeline {result.pipeline.name}, "
-                                   f"mode {result.signals.mode}",))
+    write_trajectory_output(out, result, command="fuse")
     print(f"wrote {out} ({len(result.trajectory)} rows); {summary_line(result)}")
     return 0
