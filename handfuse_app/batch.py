@@ -62,24 +62,10 @@ def choose_plane(signals, plane: Optional[str]):
     return strokes.override_plane(signals, plane)
 
 
-def _write_csv(path: Path, result) -> None:
-    """The trajectory via a temporary file, so a failed write leaves no half file."""
-    from handfuse_app.interchange import write_trajectory_csv
-
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        write_trajectory_csv(tmp, result.trajectory,
-                             comments=(f"handfuse export, pipeline {result.pipeline.name}, "
-                                       f"mode {result.signals.mode}",))
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise UsageError(f"{path}: cannot write the CSV file ({exc.strerror or exc})") from exc
-
-
 def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport:
     """Write ``outputs`` ({format: path}) for a FusionResult."""
     from handfuse_app import render, strokes
+    from handfuse_app.outputs import write_trajectory_output
 
     signals = result.signals
     if signals.causal:  # a page is drawn from the whole track, as record --live-page does
@@ -95,7 +81,7 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
             continue
         path = Path(outputs[fmt])
         if fmt == "csv":
-            _write_csv(path, result)
+            write_trajectory_output(path, result, command="export")
         elif fmt == "inkml":
             layout = render.write_inkml(path, page.points_m, options.spec,
                                         t_s_per_stroke=page.t_s)
@@ -218,7 +204,8 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
 
     from types import SimpleNamespace
 
-    from handfuse_app.inputs import calibration_from_args, fuse
+    from handfuse_app.inputs import (calibration_from_args, fuse, session_file_warnings,
+                                     stage_warnings)
 
     wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
@@ -231,7 +218,9 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
         report = export_result(result, item.outputs, options)
         names = ", ".join(Path(p).name for _, p in report.written)
         message = f"{count(report.n_strokes, 'stroke')} -> {names}"
-        ok, code, warnings = True, 0, report.warnings
+        ok, code = True, 0
+        warnings = [*session_file_warnings(recording), *stage_warnings(result),
+                    *report.warnings]
     except HandfuseError as exc:
         ok, message, code, warnings = False, one_line(exc), exc.exit_code, ()
     except Exception as exc:  # noqa: BLE001 - one broken session must not stop the batch

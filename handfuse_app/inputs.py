@@ -145,25 +145,52 @@ def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
                           "would produce no trajectory")
     if mode is None:
         mode = "live" if pipeline.name == "live" else "offline"
-    if recording.imu is None:
-        raise DataError(f"{recording.name}: no IMU data; fusion needs at least imu.csv")
-    if len(recording.imu) < 10:
-        raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
-                        "need at least 10")
+    require_imu(recording)
     signals = Signals(recording.imu, recording.kinect, mode=mode,
                       calibration=calibration or ImuCalibration.identity())
     return FusionResult(recording, pipeline.run(signals), pipeline)
 
 
-def input_warnings(recording) -> list[str]:
-    """What a user should know about the input before trusting the output."""
+def session_file_warnings(recording) -> list[str]:
+    """A session file read only in part: cut off at the end, or damaged bytes skipped."""
     warnings = []
     meta = recording.meta or {}
+    if meta.get("damage_warning"):
+        warnings.append(meta["damage_warning"])
     if meta.get("truncated"):
         path = meta.get("path", recording.name)
         warnings.append(f"{path}: the session file is cut off (a recorder stopped abruptly); "
                         f"its whole samples were read ('handfuse-capture repair {path}' "
                         "writes a closed copy)")
+    return warnings
+
+
+def require_imu(recording) -> None:
+    """DataError unless the recording has the IMU samples fusion needs; a session file
+    is named with what it does hold."""
+    meta = recording.meta or {}
+    if recording.imu is None:
+        if "path" in meta:  # a session file
+            raise DataError(f"{meta['path']}: no IMU samples to fuse ({_session_holds(meta)})")
+        raise DataError(f"{recording.name}: no IMU data; fusion needs at least imu.csv")
+    if len(recording.imu) < 10:
+        raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
+                        "need at least 10")
+
+
+def _session_holds(meta: dict) -> str:
+    streams = meta.get("streams") or []
+    if not streams:
+        size = meta.get("size_bytes")
+        return f"no stream header in its {size} bytes" if size is not None else \
+            "no stream header"
+    return "streams: " + ", ".join(f"{s.get('type') or '?'} {s.get('sample_count', 0)} samples"
+                                   for s in streams)
+
+
+def input_warnings(recording) -> list[str]:
+    """What a user should know about the input before trusting the output."""
+    warnings = session_file_warnings(recording)
     if recording.kinect is None:
         warnings.append(f"{recording.name}: no Kinect track: positions are IMU dead reckoning "
                         "and drift within seconds (orientation is reliable)")
@@ -188,7 +215,16 @@ def fuse_from_args(args) -> FusionResult:
     import sys
 
     recording = load_recording(args)
+    require_imu(recording)  # before the warnings: an unusable input is one error line
     for warning in input_warnings(recording):
         sys.stderr.write(f"warning: {warning}\n")
-    return fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
-                calibration=calibration_from_args(args, recording))
+    result = fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
+                  calibration=calibration_from_args(args, recording))
+    for warning in stage_warnings(result):
+        sys.stderr.write(f"warning: {warning}\n")
+    return result
+
+
+def stage_warnings(result: FusionResult) -> list[str]:
+    """What the pipeline's stages had to say, each naming the pipeline file."""
+    return [f"{result.pipeline.source}: {w}" for w in result.signals.warnings]

@@ -6,6 +6,7 @@ command's input files is refused outright.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from handfuse_app.errors import UsageError
@@ -44,3 +45,35 @@ def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset(
     if path.exists() and not force:
         raise UsageError(f"{flag} {path}: file exists (use --force to overwrite)")
     return path
+
+
+def replace_safely(path, write) -> None:
+    """Call write(p) for a temporary file renamed over path, so a failed write leaves no half
+    file and keeps the old one; or straight into path when that is not a regular file (a
+    device such as /dev/stdout, a FIFO), which a rename would replace with a file. A
+    symbolic link's target is written; the link stays."""
+    path = Path(path)
+    if path.exists() and not path.is_file():  # (through any link) a device, a FIFO
+        write(path)
+        return
+    target = path.resolve() if path.is_symlink() else path
+    tmp = target.with_name(f".{target.name}.tmp{os.getpid()}")
+    try:
+        write(tmp)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_trajectory_output(path: Path, result, *, command: str) -> None:
+    """The fused trajectory CSV, written by replace_safely."""
+    from handfuse_app.interchange import write_trajectory_csv
+
+    comments = (f"handfuse {command}, pipeline {result.pipeline.name}, "
+                f"mode {result.signals.mode}",)
+    try:
+        replace_safely(path, lambda p: write_trajectory_csv(p, result.trajectory,
+                                                            comments=comments))
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot write the CSV file ({exc.strerror or exc})") from exc

@@ -17,7 +17,6 @@ scaled uniformly to fill the area inside the margins.
 from __future__ import annotations
 
 import numbers
-import os
 import struct
 import zlib
 from dataclasses import dataclass
@@ -364,16 +363,17 @@ def encode_indexed_png(index: np.ndarray, *, palette_rgb: np.ndarray, dpi: float
 
 def _write_atomic(path, data, what: str) -> None:
     """Write bytes or text via a temporary file, so a failed export leaves no half page."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
+    from handfuse_app.outputs import replace_safely
+
+    def write(target: Path) -> None:
         if isinstance(data, str):
-            tmp.write_text(data, encoding="utf-8")
+            target.write_text(data, encoding="utf-8")
         else:
-            tmp.write_bytes(data)
-        os.replace(tmp, path)
+            target.write_bytes(data)
+
+    try:
+        replace_safely(path, write)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise UsageError(f"{path}: cannot write the {what} file ({exc.strerror or exc})") from exc
 
 

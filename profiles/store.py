@@ -34,21 +34,21 @@ class ProfileEntry:
 
 
 def profiles_directory(explicit: str | os.PathLike | None = None) -> Path:
-    """The user's profile directory (not created here); a path that exists and is not a
-    directory is refused, naming where it came from."""
+    """The user's profile directory (not created here); a file in its place is named as
+    the flag or variable that gave it."""
     if explicit:
-        return _directory_or_absent(Path(explicit).expanduser(), "--profiles-dir")
+        return _not_a_file(Path(explicit).expanduser(), "--profiles-dir")
     if os.environ.get(ENV_VAR):
-        return _directory_or_absent(Path(os.environ[ENV_VAR]).expanduser(), ENV_VAR)
+        return _not_a_file(Path(os.environ[ENV_VAR]).expanduser(), f"${ENV_VAR}")
     import platformdirs
 
-    return _directory_or_absent(Path(platformdirs.user_config_dir("handfuse")) / "profiles",
-                                "the profile directory")
+    return _not_a_file(Path(platformdirs.user_config_dir("handfuse")) / "profiles",
+                       "the profile directory")
 
 
-def _directory_or_absent(path: Path, origin: str) -> Path:
+def _not_a_file(path: Path, given_by: str) -> Path:
     if path.exists() and not path.is_dir():
-        raise UsageError(f"{origin} {path}: is a file, not a directory of profiles")
+        raise UsageError(f"{given_by} {path}: is not a directory")
     return path
 
 

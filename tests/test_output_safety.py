@@ -1,6 +1,7 @@
 """Outputs never replace what a user has, and failing to write one is one clear line."""
 
 import os
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -73,10 +74,24 @@ def test_a_full_disk_and_a_file_as_profile_directory_are_one_line_each(tmp_path)
                        capture_output=True, text=True)
     assert r.returncode == 1 and r.stderr.strip().splitlines() == [
         "handfuse-capture fuse: /dev/full: writing failed (No space left on device)"]
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)  # written into, not renamed over
     a_file = tmp_path / "profiles.txt"
     a_file.write_text("not a directory")
     r = subprocess.run(CLI + ["profile", "list", "--profiles-dir", str(a_file)], cwd=REPO,
                        capture_output=True, text=True)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
-    assert "is a file, not a directory of profiles" in r.stderr
+    assert "is not a directory" in r.stderr
     assert a_file.read_text() == "not a directory"
+
+
+def test_a_symlinked_output_writes_its_target_and_keeps_the_link(tmp_path):
+    session = tmp_path / "w"
+    assert subprocess.run(CLI + ["simulate", "--shape", "words", "--words", "1", "--out",
+                                 str(session)], cwd=REPO, capture_output=True).returncode == 0
+    link, target = tmp_path / "link.csv", tmp_path / "elsewhere.csv"
+    link.symlink_to(target)
+    for _ in range(2):  # first the link dangles, then it points at the file it made
+        r = subprocess.run(CLI + ["fuse", str(session), "--out", str(link), "--force"],
+                           cwd=REPO, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert link.is_symlink() and target.read_text().startswith("# handfuse fuse")
