@@ -191,6 +191,8 @@ def _session_holds(meta: dict) -> str:
 def input_warnings(recording) -> list[str]:
     """What a user should know about the input before trusting the output."""
     warnings = session_file_warnings(recording)
+    if (recording.meta or {}).get("trial_mismatch"):
+        warnings.append(recording.meta["trial_mismatch"])
     if recording.kinect is None:
         warnings.append(f"{recording.name}: no Kinect track: positions are IMU dead reckoning "
                         "and drift within seconds (orientation is reliable)")

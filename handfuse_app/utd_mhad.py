@@ -67,4 +67,10 @@ def load_utd(inertial_path, skeleton_path, *, joint_index: int = RIGHT_WRIST_IND
     meta = {"format": "utd-mhad", "imu_rate_hz": IMU_RATE_HZ,
             "kinect_rate_hz": (n_frames - 1) / t_imu[-1],
             "timing": "IMU 50 Hz; skeleton frames spread evenly over the IMU span"}
+    other = skeleton_path.name.replace("_skeleton.mat", "")
+    if name != inertial_path.name and other != skeleton_path.name and other != name:
+        # the dataset's own names: aA_sS_tT_inertial.mat with aA_sS_tT_skeleton.mat
+        meta["trial_mismatch"] = (f"{inertial_path.name} and {skeleton_path.name} name "
+                                  f"different trials ({name} and {other}); the skeleton is "
+                                  "spread over the inertial recording's span regardless")
     return Recording(imu, kinect, meta=meta, name=name)
