@@ -1,7 +1,6 @@
 """The UTD-MHAD loader: what it says about the files it is given."""
 
 
-
 def test_utd_files_of_different_trials_are_named_in_a_warning(tmp_path):
     import numpy as np
     from scipy.io import savemat
