@@ -145,3 +145,16 @@ def test_evaluating_against_another_session_warns(tmp_path):
                             str(tmp_path / "b")], capture_output=True, text=True, timeout=120)
     assert same.returncode == 0 and "warning" not in same.stderr
     assert other.returncode == 0 and "not the same session?" in other.stderr
+
+
+def test_a_failing_evaluation_is_one_line_without_the_span_warning(session, tmp_path, capsys):
+    """Scored against a session whose times it does not overlap: the error alone."""
+    truth = load_session_dir(session).truth
+    later = tmp_path / "later.csv"
+    half = len(truth.t_s) // 2  # and half as long: the spans differ too
+    write_trajectory_csv(later, Trajectory(truth.t_s[:half] + 1000.0, truth.pos_m[:half],
+                                           pen=truth.pen_down[:half]))
+    capsys.readouterr()
+    assert main(["evaluate", str(later), str(session)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "warning" not in err, err

@@ -87,8 +87,9 @@ def run(args) -> int:
     trajectory = read_trajectory_csv(args.trajectory)
     truth = read_truth_csv(truth_path)
     kinect = read_kinect_csv(kinect_path) if kinect_path is not None else None
-    _warn_if_other_session(args.trajectory, trajectory.t_s, truth_path, truth.t_s)
     result = evaluate(trajectory=trajectory, truth=truth, kinect=kinect)
+    # after the scoring: if it fails, its error is the one line a user gets
+    _warn_if_other_session(args.trajectory, trajectory.t_s, truth_path, truth.t_s)
     if args.json:
         print(json.dumps(result, indent=1))
     else:

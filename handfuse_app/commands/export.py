@@ -147,11 +147,13 @@ def _run_batch(args, options) -> int:
         raise UsageError("--batch: give the sessions after --batch, not as SESSION/--imu/--utd")
     if not args.out_dir:
         raise UsageError("--out-dir: required with --batch")
-    formats = [f.strip().lower() for f in (args.formats or "png,svg").split(",") if f.strip()]
+    given = "png,svg" if args.formats is None else args.formats
+    formats = [f.strip().lower() for f in given.split(",") if f.strip()]
     unknown = [f for f in formats if f not in FORMATS]
-    if unknown or not formats:
-        raise UsageError(f"--formats: {unknown[0] if unknown else 'empty'} is not one of "
-                         f"{', '.join(FORMATS)}")
+    if unknown:
+        raise UsageError(f"--formats: {unknown[0]} is not one of {', '.join(FORMATS)}")
+    if not formats:
+        raise UsageError(f"--formats: give at least one of {', '.join(FORMATS)}")
     if args.jobs is not None and not 1 <= args.jobs <= MAX_JOBS:
         raise UsageError(f"--jobs: must be between 1 and {MAX_JOBS}, got {args.jobs}")
     out_dir = Path(args.out_dir)
