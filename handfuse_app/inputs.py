@@ -176,6 +176,12 @@ def require_imu(recording) -> None:
     if len(recording.imu) < 10:
         raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
                         "need at least 10")
+    for what, values in (("accelerometer", recording.imu.acc_g),
+                         ("gyroscope", recording.imu.gyro_dps)):
+        if not np.isfinite(values).all():  # every reader refuses these; a last guard
+            row = int(np.argmax(~np.all(np.isfinite(values), axis=1)))
+            raise DataError(f"{recording.imu.source}: IMU sample {row}: the {what} reading "
+                            "is not a finite number")
 
 
 def _session_holds(meta: dict) -> str:

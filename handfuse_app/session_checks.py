@@ -5,8 +5,9 @@ samples unless something looks at them. What a reader can check without slowing 
 clean file: every record carries its timestamp byte (our writer always stamps), stamps
 are finite and do not run backwards, a stamp has a neighbour close in time (a garbage
 double almost never lands within seconds of a real one), and values are of a physical
-size. NaN passes: the recorder writes it for "no value" (untracked Kinect rows, no
-magnetometer); infinities and absurd magnitudes do not.
+size. NaN passes where the recorder writes it for "no value" (untracked Kinect rows, no
+magnetometer), not in an IMU's accelerometer and gyroscope channels; infinities and absurd
+magnitudes never do.
 """
 
 from __future__ import annotations
@@ -42,10 +43,20 @@ def _neighbour_gap_s(rate_hz: float) -> float:
     return max(NEIGHBOUR_GAP_S, NEIGHBOUR_GAP_PERIODS / rate_hz) if rate_hz > 0 else np.inf
 
 
-def _values_look_clean(values: np.ndarray) -> bool:
-    """One pass each for the largest and smallest value (NaN ignored)."""
+def _applies(required: Optional[np.ndarray], values: np.ndarray) -> bool:
+    """A channel mask that matches the records (a stream without channel labels has none)."""
+    return (required is not None and values.ndim == 2 and required.size == values.shape[1]
+            and bool(required.any()))
+
+
+def _values_look_clean(values: np.ndarray, required: Optional[np.ndarray]) -> bool:
+    """One pass each for the largest and smallest value (NaN ignored), and one for NaN in
+    the ``required`` channels."""
     if values.size == 0 or values.dtype.kind != "f":
         return True
+    # per channel first: a boolean pass, no copy of the required columns (an hour is 720k rows)
+    if _applies(required, values) and np.isnan(values).any(axis=0)[required].any():
+        return False
     top = np.fmax.reduce(values, axis=None)
     bottom = np.fmin.reduce(values, axis=None)
     if np.isnan(top):  # every value NaN: nothing to judge
@@ -55,23 +66,28 @@ def _values_look_clean(values: np.ndarray) -> bool:
     return bool(-MAX_ABS_VALUE <= bottom and top <= MAX_ABS_VALUE)
 
 
-def _bad_values(values: np.ndarray) -> np.ndarray:
-    """Per record: some value infinite or of an absurd size."""
+def _bad_values(values: np.ndarray, required: Optional[np.ndarray]) -> np.ndarray:
+    """Per record: some value infinite or of an absurd size, or a required one NaN."""
     if values.dtype.kind != "f":
         return np.zeros(values.shape[0], dtype=bool)
     magnitude = np.abs(values.reshape(values.shape[0], -1))
     bad = (magnitude > MAX_ABS_VALUE) | ((magnitude < MIN_ABS_NONZERO) & (magnitude > 0))
+    if _applies(required, values):
+        bad[:, required] |= np.isnan(magnitude[:, required])
     return bad.any(axis=1)
 
 
 def implausible_records(t_s: np.ndarray, values: Optional[np.ndarray],
                         stamped: Optional[np.ndarray], *, last_t_s: Optional[float],
-                        rate_hz: float) -> Optional[np.ndarray]:
+                        rate_hz: float, required: Optional[np.ndarray] = None
+                        ) -> Optional[np.ndarray]:
     """None when every record is plausible (the cheap check a clean file pays);
     otherwise a boolean mask of the records to drop.
 
     ``stamped``: which records carry their own timestamp byte (None: all); ``last_t_s``:
-    the stream's newest good stamp before these; ``values`` None for string streams.
+    the stream's newest good stamp before these; ``values`` None for string streams;
+    ``required``: per channel, whether NaN there is damage (an IMU reading always has its
+    accelerometer and gyroscope values; a Kinect row may be NaN: not tracked).
     """
     gap_s = _neighbour_gap_s(rate_hz)
     with np.errstate(invalid="ignore", over="ignore"):
@@ -79,15 +95,16 @@ def implausible_records(t_s: np.ndarray, values: Optional[np.ndarray],
         start_ok = last_t_s is None or t_s[0] >= last_t_s - BACKWARDS_TOLERANCE_S
         if ((stamped is None or stamped.all()) and np.isfinite(t_s).all() and start_ok
                 and np.all((step_s >= -BACKWARDS_TOLERANCE_S) & (step_s <= gap_s))
-                and (values is None or _values_look_clean(values))):
+                and (values is None or _values_look_clean(values, required))):
             return None
-        return _drop_mask(t_s, values, stamped, last_t_s=last_t_s, gap_s=gap_s)
+        return _drop_mask(t_s, values, stamped, last_t_s=last_t_s, gap_s=gap_s,
+                          required=required)
 
 
-def _drop_mask(t_s, values, stamped, *, last_t_s, gap_s) -> np.ndarray:
+def _drop_mask(t_s, values, stamped, *, last_t_s, gap_s, required) -> np.ndarray:
     candidate = np.isfinite(t_s) if stamped is None else stamped & np.isfinite(t_s)
     if values is not None:
-        candidate &= ~_bad_values(values)
+        candidate &= ~_bad_values(values, required)
     index = np.flatnonzero(candidate)
     stamps = t_s[index]
     # a stamp with a close neighbour is real; an isolated one is garbage

@@ -694,7 +694,8 @@ def _check_samples(parsed: ParsedFile) -> None:
                    else np.concatenate([np.ones(len(x), bool) if p.stamped is None
                                         else p.stamped for x, p in zip(s.t_parts, s.parts)]))
         clean = session_checks.implausible_records(t, v, stamped, last_t_s=None,
-                                                   rate_hz=_rate_hz(s)) is None
+                                                   rate_hz=_rate_hz(s),
+                                                   required=_nan_is_damage(s)) is None
         if not clean:
             _drop_implausible(sid, s, parsed.damage)
             t = s.time_stamps()
@@ -711,13 +712,25 @@ def _check_samples(parsed: ParsedFile) -> None:
             event.lost_s = _gap_at(event.offset, bounds, rates)
 
 
+# an IMU reading always has these (the magnetometer may be NaN: absent)
+_IMU_REQUIRED_CHANNELS = ("ax", "ay", "az", "gx", "gy", "gz", "seq")
+
+
+def _nan_is_damage(s: ParsedStream) -> Optional[np.ndarray]:
+    """Per channel: whether NaN there can only be damaged bytes (None: nowhere)."""
+    if s.type != "IMU":
+        return None
+    return np.array([label.lower() in _IMU_REQUIRED_CHANNELS for label in s.labels], bool)
+
+
 def _drop_implausible(sid: int, s: ParsedStream, damage: list) -> None:
     t_parts, v_parts = [], []
     last = None
     for t, values, part in zip(s.t_parts, s.v_parts, s.parts):
         numeric = not isinstance(values, list)
         drop = session_checks.implausible_records(t, values if numeric else None, part.stamped,
-                                                  last_t_s=last, rate_hz=_rate_hz(s))
+                                                  last_t_s=last, rate_hz=_rate_hz(s),
+                                                  required=_nan_is_damage(s))
         if drop is not None:
             keep = ~drop
             size = part.record_bytes

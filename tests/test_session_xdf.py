@@ -270,3 +270,22 @@ def test_fuse_of_a_damaged_session_warns_once(tmp_path, capsys):
     err = capsys.readouterr().err.splitlines()
     damaged = [line for line in err if "damaged" in line]
     assert len(damaged) == 1 and damaged[0].startswith(f"warning: {path}: damaged data skipped")
+
+
+def test_bytes_that_read_as_nan_in_an_imu_reading_are_damage(tmp_path):
+    """0xff bytes decode as NaN: a Kinect row may be NaN (not tracked), an IMU reading's
+    accelerometer and gyroscope never are; such records are dropped and repaired away."""
+    path = tmp_path / "one-chunk.xdf"
+    with sx.SessionWriter(str(path)) as w:
+        sid = w.add_stream(name="imu", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+        t = 50.0 + np.arange(4000) / 200.0
+        vals = np.column_stack([np.tile([0.0, 0.0, 1.0], (4000, 1)), np.zeros((4000, 6)),
+                                np.arange(4000)])
+        vals[:, 6:9] = np.nan  # no magnetometer: NaN is its "no value"
+        w.append(sid, t, vals)
+    _overwrite(path, path.stat().st_size // 2, b"\xff" * 64)
+    rec = sx.read_session(path)
+    assert np.isfinite(rec.imu.acc_g).all() and np.isfinite(rec.imu.gyro_dps).all()
+    assert 4000 - 3 <= len(rec.imu) < 4000 and rec.meta["damaged"]
+    again = sx.read_session(sx.repair(path).out)
+    assert not again.meta["damaged"] and len(again.imu) == len(rec.imu)
