@@ -227,14 +227,22 @@ def test_random_bytes_in_the_middle_are_skipped_not_read_as_samples(tmp_path, se
     np.testing.assert_array_equal(imu["time_stamps"], rec.imu.t_s)
 
 
-def test_damage_inside_one_long_chunk_costs_only_its_own_samples(tmp_path):
-    path = tmp_path / "one-chunk.xdf"
+def _one_chunk_session(path, *, magnetometer=True):
+    """4000 IMU samples in one chunk (NaN magnetometer without one, as the recorder writes)."""
     with sx.SessionWriter(str(path)) as w:
         sid = w.add_stream(name="imu", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
         t = 50.0 + np.arange(4000) / 200.0
         vals = np.column_stack([np.tile([0.0, 0.0, 1.0], (4000, 1)), np.zeros((4000, 6)),
                                 np.arange(4000)])
+        if not magnetometer:
+            vals[:, 6:9] = np.nan
         w.append(sid, t, vals)
+    return t, vals
+
+
+def test_damage_inside_one_long_chunk_costs_only_its_own_samples(tmp_path):
+    path = tmp_path / "one-chunk.xdf"
+    t, vals = _one_chunk_session(path)
     _overwrite(path, path.stat().st_size // 2, np.random.default_rng(7).bytes(200))
     rec = sx.read_session(path)
     _assert_only_written_samples(rec, t, vals)
@@ -276,13 +284,7 @@ def test_bytes_that_read_as_nan_in_an_imu_reading_are_damage(tmp_path):
     """0xff bytes decode as NaN: a Kinect row may be NaN (not tracked), an IMU reading's
     accelerometer and gyroscope never are; such records are dropped and repaired away."""
     path = tmp_path / "one-chunk.xdf"
-    with sx.SessionWriter(str(path)) as w:
-        sid = w.add_stream(name="imu", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
-        t = 50.0 + np.arange(4000) / 200.0
-        vals = np.column_stack([np.tile([0.0, 0.0, 1.0], (4000, 1)), np.zeros((4000, 6)),
-                                np.arange(4000)])
-        vals[:, 6:9] = np.nan  # no magnetometer: NaN is its "no value"
-        w.append(sid, t, vals)
+    _one_chunk_session(path, magnetometer=False)
     _overwrite(path, path.stat().st_size // 2, b"\xff" * 64)
     rec = sx.read_session(path)
     assert np.isfinite(rec.imu.acc_g).all() and np.isfinite(rec.imu.gyro_dps).all()
