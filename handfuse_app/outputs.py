@@ -13,6 +13,7 @@ from handfuse_app.errors import UsageError
 
 # What a session directory's loader reads (inputs.load_recording_path, simulation files).
 _SESSION_DIR_FILES = ("imu.csv", "kinect.csv", "truth.csv", "meta.json")
+_XDF_MAGIC = b"XDF:"
 
 
 def input_files(args) -> set[Path]:
@@ -22,12 +23,34 @@ def input_files(args) -> set[Path]:
     session = getattr(args, "session", None)
     files = {Path(n).resolve() for n in names if n}
     if session:
-        path = Path(session)
-        if path.is_dir():
-            files |= {(path / name).resolve() for name in _SESSION_DIR_FILES}
-        else:
-            files.add(path.resolve())
+        files |= input_files_of(session)
     return files
+
+
+def input_files_of(source) -> set[Path]:
+    """Resolved paths of the files one session (a directory, an .xdf file, or a UTD-MHAD
+    *_inertial.mat with its *_skeleton.mat) is read from."""
+    path = Path(source)
+    if path.is_dir():
+        return {(path / name).resolve() for name in _SESSION_DIR_FILES}
+    files = {path.resolve()}
+    if path.name.lower().endswith("_inertial.mat"):
+        files.add(path.with_name(path.name[: -len("_inertial.mat")] + "_skeleton.mat").resolve())
+    return files
+
+
+def is_recording(path: Path) -> bool:
+    """An existing file that holds a recording: a session file (XDF), or one of a session
+    directory's files (the recorded or simulated data beside imu.csv)."""
+    if not path.is_file():
+        return False
+    if path.name in _SESSION_DIR_FILES and (path.parent / "imu.csv").is_file():
+        return True
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(_XDF_MAGIC)) == _XDF_MAGIC
+    except OSError:
+        return False
 
 
 def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset()) -> Path:
@@ -35,6 +58,9 @@ def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset(
     path = Path(path)
     if path.resolve() in inputs:
         raise UsageError(f"{flag} {path}: is one of the inputs (a recording is never "
+                         "overwritten, not even with --force)")
+    if is_recording(path):
+        raise UsageError(f"{flag} {path}: holds a recording (a recording is never "
                          "overwritten, not even with --force)")
     if path.is_dir():
         raise UsageError(f"{flag} {path}: is a directory (give a file name)")
@@ -77,3 +103,14 @@ def write_trajectory_output(path: Path, result, *, command: str) -> None:
                                                             comments=comments))
     except OSError as exc:
         raise UsageError(f"{path}: cannot write the CSV file ({exc.strerror or exc})") from exc
+
+
+def check_csv_name(flag: str, path) -> None:
+    """CSV outputs are named .csv (other programs pick the format by the name); a device
+    or FIFO (/dev/stdout) is written into whatever its name."""
+    path = Path(path)
+    if path.exists() and not path.is_file():
+        return
+    if path.suffix.lower() != ".csv":
+        raise UsageError(f"{flag} {path}: the file would hold CSV; name it "
+                         f"{path.with_suffix('.csv').name}")

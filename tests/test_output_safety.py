@@ -1,6 +1,7 @@
 """Outputs never replace what a user has, and failing to write one is one clear line."""
 
 import os
+import shutil
 import stat
 import subprocess
 import sys
@@ -95,3 +96,28 @@ def test_a_symlinked_output_writes_its_target_and_keeps_the_link(tmp_path):
                            cwd=REPO, capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         assert link.is_symlink() and target.read_text().startswith("# handfuse fuse")
+
+
+def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
+    session = tmp_path / "w"
+    assert subprocess.run(CLI + ["simulate", "--shape", "words", "--words", "1", "--out",
+                                 str(session)], cwd=REPO, capture_output=True).returncode == 0
+    other = tmp_path / "other.xdf"
+    other.write_bytes(b"XDF:" + b"\0" * 100)  # another recording
+    imu_before = (session / "imu.csv").read_bytes()
+    named_imu = tmp_path / "imu"
+    shutil.copytree(session, named_imu)
+    for args in (["fuse", str(session), "--out", str(other)],
+                 ["export", str(session), "--csv", str(other)],
+                 ["export", str(tmp_path / "other.xdf"), "--csv", str(session / "imu.csv")],
+                 # a session directory named imu: its CSV output would be its own imu.csv
+                 ["export", "--batch", str(named_imu), "--out-dir", str(named_imu),
+                  "--formats", "csv"]):
+        r = subprocess.run(CLI + args + ["--force"], cwd=REPO, capture_output=True, text=True)
+        _one_line_exit_2(r, "recording is never overwritten")
+    assert other.read_bytes() == b"XDF:" + b"\0" * 100
+    assert (session / "imu.csv").read_bytes() == imu_before
+    assert (named_imu / "imu.csv").read_bytes() == imu_before
+    r = subprocess.run(CLI + ["fuse", str(session), "--out", str(tmp_path / "t.png")], cwd=REPO,
+                       capture_output=True, text=True)
+    _one_line_exit_2(r, "--out", "name it t.csv")

@@ -5,7 +5,7 @@ from __future__ import annotations
 HELP = "export fused strokes as a handwriting page (PNG, SVG, InkML) and/or trajectory CSV"
 
 _OUTPUT_FLAGS = {"png": "--png", "svg": "--svg", "inkml": "--inkml", "csv": "--csv"}
-_SUFFIXES = {"png": (".png",), "svg": (".svg",), "inkml": (".inkml", ".xml")}
+_SUFFIXES = {"png": (".png",), "svg": (".svg",), "inkml": (".inkml", ".xml"), "csv": (".csv",)}
 # --batch --jobs: a bound beyond which a value is a typo, and the most workers per core
 # that still help (each is a forked process holding a session of its own)
 MAX_JOBS = 1024
@@ -83,7 +83,8 @@ def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
         seen[key] = flag
         check_output(flag, path, force=force, inputs=inputs)
         # other programs pick the format by the name: PNG bytes in page.jpg mislead them
-        if fmt in _SUFFIXES and path.suffix.lower() not in _SUFFIXES[fmt]:
+        special = path.exists() and not path.is_file()  # /dev/stdout: written into
+        if fmt in _SUFFIXES and path.suffix.lower() not in _SUFFIXES[fmt] and not special:
             raise UsageError(f"{flag} {path}: the file would hold {fmt.upper()}; name it "
                              f"{path.with_suffix(_SUFFIXES[fmt][0]).name}")
 
@@ -165,6 +166,7 @@ def _run_batch(args, options) -> int:
         raise UsageError(f"--batch: {bad[0].name}: {bad[0].message}")
     if not inputs:
         raise UsageError("--batch: no sessions found in what was given")
+    _refuse_overwriting_inputs(inputs)
     if not args.force:
         existing = [p for item in inputs for p in item.outputs.values() if Path(p).exists()]
         if existing:
@@ -227,3 +229,19 @@ def run(args) -> int:
     if args.batch:
         return _run_batch(args, options)
     return _run_single(args, options)
+
+
+def _refuse_overwriting_inputs(inputs) -> None:
+    """A batch output that is one of the batch's input files, or any other recording, is
+    refused before anything is written (even with --force)."""
+    from pathlib import Path
+
+    from handfuse_app.errors import UsageError
+    from handfuse_app.outputs import input_files_of, is_recording
+
+    read = set().union(*(input_files_of(item.source) for item in inputs))
+    for item in inputs:
+        for name in item.outputs.values():
+            if Path(name).resolve() in read or is_recording(Path(name)):
+                raise UsageError(f"--out-dir: {name} would replace a recording (a recording "
+                                 "is never overwritten, not even with --force)")
