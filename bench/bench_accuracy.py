@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-SEEDS = (0, 1, 2, 3, 4)
+# ten seeds per case: medians over five moved by up to a third between seed sets
+SEEDS = tuple(range(10))
 
 
 def _rmse_cm(est, truth, mask):
