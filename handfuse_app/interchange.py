@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from handfuse_app.errors import DataError, HandfuseError
+from handfuse_app.errors import DataError
 from handfuse_app.samples import ImuStream, KinectStream, Trajectory, NOT_TRACKED
 
 IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
@@ -244,16 +244,13 @@ def read_kinect_csv(path) -> KinectStream:
 def _write_rows(path: Path, header: list[str], columns: list[np.ndarray], formats: list[str],
                 comments: tuple[str, ...] = ()) -> None:
     table = np.column_stack(columns) if columns else np.empty((0, 0))
-    try:
-        with open(path, "w", encoding="utf-8", newline="\n") as out:
-            for comment in comments:
-                out.write(f"# {comment}\n")
-            out.write(",".join(header) + "\n")
-            row_format = ",".join(formats) + "\n"
-            for row in table:
-                out.write((row_format % tuple(row)).replace("nan", ""))
-    except OSError as exc:  # a full disk, say: one line, not a traceback
-        raise HandfuseError(f"{path}: writing failed ({exc.strerror or exc})") from exc
+    with open(path, "w", encoding="utf-8", newline="\n") as out:
+        for comment in comments:
+            out.write(f"# {comment}\n")
+        out.write(",".join(header) + "\n")
+        row_format = ",".join(formats) + "\n"
+        for row in table:
+            out.write((row_format % tuple(row)).replace("nan", ""))
 
 
 def write_imu_csv(path, imu: ImuStream, *, comments: tuple[str, ...] = ()) -> None:

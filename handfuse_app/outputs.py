@@ -6,10 +6,11 @@ command's input files is refused outright.
 
 from __future__ import annotations
 
+import errno
 import os
 from pathlib import Path
 
-from handfuse_app.errors import UsageError
+from handfuse_app.errors import HandfuseError, UsageError
 
 # What a session directory's loader reads (inputs.load_recording_path, simulation files).
 _SESSION_DIR_FILES = ("imu.csv", "kinect.csv", "truth.csv", "meta.json")
@@ -101,8 +102,18 @@ def write_trajectory_output(path: Path, result, *, command: str) -> None:
     try:
         replace_safely(path, lambda p: write_trajectory_csv(p, result.trajectory,
                                                             comments=comments))
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot write the CSV file ({exc.strerror or exc})") from exc
+    except OSError as exc:  # named as the user gave it, not the temporary file
+        raise write_error(path, "CSV", exc) from exc
+
+
+def write_error(path, what: str, exc: OSError) -> HandfuseError:
+    """One line for an output that could not be written: a full disk or a file-size limit
+    is a failure of the machine (exit 1), anything else a path that cannot be written
+    (exit 2)."""
+    reason = exc.strerror or str(exc)
+    if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+        return HandfuseError(f"{path}: writing the {what} file failed ({reason})")
+    return UsageError(f"{path}: cannot write the {what} file ({reason})")
 
 
 def check_csv_name(flag: str, path) -> None:

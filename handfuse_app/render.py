@@ -363,7 +363,7 @@ def encode_indexed_png(index: np.ndarray, *, palette_rgb: np.ndarray, dpi: float
 
 def _write_atomic(path, data, what: str) -> None:
     """Write bytes or text via a temporary file, so a failed export leaves no half page."""
-    from handfuse_app.outputs import replace_safely
+    from handfuse_app.outputs import replace_safely, write_error
 
     def write(target: Path) -> None:
         if isinstance(data, str):
@@ -374,7 +374,7 @@ def _write_atomic(path, data, what: str) -> None:
     try:
         replace_safely(path, write)
     except OSError as exc:
-        raise UsageError(f"{path}: cannot write the {what} file ({exc.strerror or exc})") from exc
+        raise write_error(path, what, exc) from exc
 
 
 # ---------------------------------------------------------------------------- vector

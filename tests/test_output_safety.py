@@ -74,7 +74,8 @@ def test_a_full_disk_and_a_file_as_profile_directory_are_one_line_each(tmp_path)
     r = subprocess.run(CLI + ["fuse", str(session), "--out", "/dev/full", "--force"], cwd=REPO,
                        capture_output=True, text=True)
     assert r.returncode == 1 and r.stderr.strip().splitlines() == [
-        "handfuse-capture fuse: /dev/full: writing failed (No space left on device)"]
+        "handfuse-capture fuse: /dev/full: writing the CSV file failed (No space left on "
+        "device)"]
     assert stat.S_ISCHR(os.stat("/dev/full").st_mode)  # written into, not renamed over
     a_file = tmp_path / "profiles.txt"
     a_file.write_text("not a directory")
