@@ -421,9 +421,11 @@ class LiveFuser:
 
         # samples the filter has not reached yet carry no measurement (as in batch live)
         waiting = self._t.size - self._committed
+        rotation = None if self._current_fit is None else self._current_fit.rotation
         inputs = FilterInputs(self._t.view, self._acc_kinect.view,
                               np.vstack([self._meas_pos.view, np.zeros((waiting, 3))]),
-                              np.vstack([self._meas_var.view, np.full((waiting, 3), np.inf)]))
+                              np.vstack([self._meas_var.view, np.full((waiting, 3), np.inf)]),
+                              self._acc_earth.view, rotation)
         return page_signals(self.trajectory(with_pen=False), inputs, self._stages)
 
     @property

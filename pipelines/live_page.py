@@ -14,6 +14,7 @@ only on data up to T; the trajectory rows stay causal.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Optional
 
 import numpy as np
 
@@ -27,12 +28,31 @@ _MIN_KNOWN = 12
 @dataclass(frozen=True)
 class FilterInputs:
     """What the live Kalman filter consumed, one row per IMU sample: the acceleration in
-    the Kinect frame and the Kinect measurement (position, variance; inf where none)."""
+    the Kinect frame (zero before the first alignment) and the Kinect measurement
+    (position, variance; inf where none); and, for the rows before the first alignment,
+    the earth-frame acceleration with the IMU-to-Kinect rotation known now (None: none
+    yet)."""
 
     t_s: np.ndarray
     acc_kinect_mps2: np.ndarray
     pos_m: np.ndarray
     var_m2: np.ndarray
+    acc_earth_mps2: Optional[np.ndarray] = None
+    rotation: Optional[np.ndarray] = None
+
+    def acceleration(self) -> np.ndarray:
+        """The acceleration to smooth with: the rows the live filter had to run without
+        the IMU (no rotation known yet) turned by the rotation known now, so that the
+        start is not drawn from the Kinect alone (a still hand would scribble)."""
+        acc = self.acc_kinect_mps2
+        if self.rotation is None or self.acc_earth_mps2 is None:
+            return acc
+        unaligned = ~np.any(acc != 0.0, axis=1)
+        if not unaligned.any():
+            return acc
+        acc = acc.copy()
+        acc[unaligned] = self.acc_earth_mps2[unaligned] @ self.rotation.T
+        return acc
 
 
 def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
@@ -45,7 +65,7 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
     if measured.size == 0 or inputs.t_s.size < 2:
         return position
     pos = np.where(np.isfinite(inputs.var_m2), inputs.pos_m, 0.0)
-    position, _, _, _, _ = smoothed_bias_model(inputs.t_s, inputs.acc_kinect_mps2, pos,
+    position, _, _, _, _ = smoothed_bias_model(inputs.t_s, inputs.acceleration(), pos,
                                                inputs.var_m2, kalman_settings)
     position[:measured[0]] = np.nan
     return position
@@ -75,6 +95,8 @@ def result_page(signals: Signals, pipeline) -> Signals:
     if "live_measurements" not in signals.diagnostics:
         return signals
     measured_pos, measured_var = signals.diagnostics["live_measurements"]
-    inputs = FilterInputs(signals.imu.t_s, signals.acc_kinect_mps2, measured_pos, measured_var)
+    fit = signals.diagnostics.get("alignment")
+    inputs = FilterInputs(signals.imu.t_s, signals.acc_kinect_mps2, measured_pos, measured_var,
+                          signals.acc_earth_mps2, getattr(fit, "rotation", None))
     return page_signals(signals.trajectory, inputs,
                         {stage.stage_name: stage for stage in pipeline.stages})

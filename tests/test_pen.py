@@ -355,3 +355,12 @@ def test_live_pen_on_simulated_words():
     # causal: no look-ahead rules, but a plane the early track does not pin down is not
     # taken (seed 2: 0.72 before, 0.86 now; 0.64 -> 0.79 median over five seeds)
     assert metrics.pen_f1(pen, rec.truth.pen_down) > 0.8
+
+
+def test_an_unknown_speed_is_no_motion_for_the_resting_ends():
+    """Live rows before the first Kinect frame have no position (speed inf): the hand
+    waiting after them is still resting, pen up."""
+    from pipelines.stages.pen import resting_ends
+
+    speed = np.array([np.inf, np.inf, 0.01, 0.01, 0.5, 0.5, 0.01, np.inf])
+    assert resting_ends(speed, 0.03).tolist() == [True] * 4 + [False] * 2 + [True] * 2

@@ -178,8 +178,9 @@ def _speed(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
 
 def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float) -> np.ndarray:
     """The samples before the hand first moves faster than rest_speed_mps and after it
-    last does (the hand waiting to write, or done)."""
-    moving = np.flatnonzero(speed_mps >= rest_speed_mps)
+    last does (the hand waiting to write, or done). An unknown speed (inf: the position
+    not known yet, as live before the first Kinect frame) is no sign of motion."""
+    moving = np.flatnonzero(np.isfinite(speed_mps) & (speed_mps >= rest_speed_mps))
     rest = np.zeros(speed_mps.size, dtype=bool)
     if moving.size == 0:
         return ~rest
