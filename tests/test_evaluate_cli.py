@@ -158,3 +158,12 @@ def test_a_failing_evaluation_is_one_line_without_the_span_warning(session, tmp_
     assert main(["evaluate", str(later), str(session)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "warning" not in err, err
+
+
+def test_swapped_arguments_are_named(session, tmp_path, capsys):
+    fused = tmp_path / "fused.csv"
+    assert main(["fuse", str(session), "--out", str(fused)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(session / "truth.csv"), str(fused)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "is a simulated session's ground truth" in err

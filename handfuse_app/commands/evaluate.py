@@ -68,6 +68,30 @@ def _warn_if_other_session(traj_path, t_traj_s, truth_path, t_truth_s) -> None:
                          f"{span_truth_s:.1f} s: not the same session?\n")
 
 
+# the first comment line of what simulate and fuse/export write
+_TRUTH_MARK = "# ground truth written by handfuse simulate"
+_FUSED_MARK = "# handfuse "
+
+
+def _first_line(path: Path) -> str:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.readline()
+    except OSError:
+        return ""  # the reader names what is wrong with it
+
+
+def _refuse_swapped(trajectory_path: Path, truth_path: Path) -> None:
+    """A truth file given as the trajectory (or a fused one as the truth) would be scored
+    without complaint: the arguments were swapped."""
+    if _first_line(trajectory_path).startswith(_TRUTH_MARK):
+        raise UsageError(f"TRAJECTORY {trajectory_path}: is a simulated session's ground "
+                         "truth (the arguments are TRAJECTORY TRUTH)")
+    if _first_line(truth_path).startswith(_FUSED_MARK):
+        raise UsageError(f"TRUTH {truth_path}: is a fused trajectory (the arguments are "
+                         "TRAJECTORY TRUTH)")
+
+
 def run(args) -> int:
     from handfuse_app.interchange import read_kinect_csv, read_trajectory_csv
     from handfuse_app.metrics import evaluate
@@ -84,6 +108,7 @@ def run(args) -> int:
         if kinect_path is None and (truth_path / "kinect.csv").exists():
             kinect_path = truth_path / "kinect.csv"
         truth_path = truth_path / "truth.csv"
+    _refuse_swapped(Path(args.trajectory), truth_path)
     trajectory = read_trajectory_csv(args.trajectory)
     truth = read_truth_csv(truth_path)
     kinect = read_kinect_csv(kinect_path) if kinect_path is not None else None
