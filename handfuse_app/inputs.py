@@ -11,8 +11,6 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from handfuse_app.errors import DataError, UsageError
 
 
@@ -176,6 +174,8 @@ def require_imu(recording) -> None:
     if len(recording.imu) < 10:
         raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
                         "need at least 10")
+    import numpy as np  # here, not at the top: `--help` must not pay for numpy
+
     for what, values in (("accelerometer", recording.imu.acc_g),
                          ("gyroscope", recording.imu.gyro_dps)):
         if not np.isfinite(values).all():  # every reader refuses these; a last guard
@@ -215,6 +215,8 @@ def _gyro_looks_like_rad_s(imu) -> bool:
     sensor at rest reads its noise on both)."""
     if len(imu) < 20:
         return False
+    import numpy as np
+
     moving_g = np.percentile(np.linalg.norm(imu.acc_g - np.median(imu.acc_g, axis=0), axis=1), 99)
     return bool(moving_g > 0.05 and np.percentile(np.linalg.norm(imu.gyro_dps, axis=1), 99.9) < 3.0)
 
