@@ -238,8 +238,10 @@ def test_a_failed_trajectory_write_keeps_the_old_file_and_is_one_line(capsys, tm
 
     monkeypatch.setattr(interchange, "write_trajectory_csv", disk_fills_up)
     capsys.readouterr()
-    assert _fails(capsys, "fuse", str(session), "--out", str(out), "--force") == (
-        f"handfuse-capture fuse: {out}: cannot write the CSV file (No space left on device)")
+    # a full disk is the machine failing, not bad input: exit 1, still one line
+    assert main(["fuse", str(session), "--out", str(out), "--force"]) == 1
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"handfuse-capture fuse: {out}: writing the CSV file failed (No space left on device)"]
     assert out.read_text() == "the user's earlier trajectory\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s", "t.csv"]  # no temporary
 
