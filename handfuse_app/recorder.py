@@ -48,6 +48,7 @@ class RecordSummary:
     markers: int
     stop_reason: str
     stats: dict = field(default_factory=dict)
+    imu_span_s: float = 0.0  # first to last IMU sample stored (a device lost early: short)
 
 
 class _Rate:
@@ -63,8 +64,11 @@ class _Rate:
             self._hist.popleft()
 
     def rate_hz(self, now_s: float, start_s: float) -> float:
+        """What arrived within the window before now_s: a device that went quiet reads 0,
+        not the rate it had when it last sent something."""
         span = min(self.window_s, now_s - start_s)
-        return sum(n for _, n in self._hist) / span if span > 0.2 else 0.0
+        recent = sum(n for t, n in self._hist if now_s - t <= self.window_s)
+        return recent / span if span > 0.2 else 0.0
 
 
 class StatusLine:
@@ -222,6 +226,7 @@ class Recorder:
         self.imu_rate = _Rate()
         self.kinect_rates = [_Rate() for _ in self.kinects]
         self.imu_samples = 0
+        self._imu_span_s = None  # (first, last) IMU sample time
         self.kinect_samples = [0] * len(self.kinects)
         self.kinect_tracked = [0] * len(self.kinects)
         self.markers = 0
@@ -244,6 +249,9 @@ class Recorder:
         self.writer.append(self.imu_id, batch.t_s,
                            np.column_stack([batch.acc_g, batch.gyro_dps, mag, seq]))
         self.imu_samples += n
+        if n:
+            self._imu_span_s = (batch.t_s[0] if self._imu_span_s is None
+                                else self._imu_span_s[0], batch.t_s[-1])
 
     def _write_kinect(self, i: int, batch: KinectStream) -> None:
         self.writer.append(self.kinect_ids[i], batch.t_s,
@@ -330,9 +338,10 @@ class Recorder:
         self._finish()
         if failure is not None:
             raise failure
+        span = self._imu_span_s
         return RecordSummary(self.writer.path, end_s - start_s, self.imu_samples,
                              list(self.kinect_samples), self.markers, self._stop_reason,
-                             self._stats())
+                             self._stats(), float(span[1] - span[0]) if span else 0.0)
 
     def _poll_once(self, now: float, start_s: float) -> None:
         try:

@@ -356,3 +356,19 @@ def test_a_device_failing_for_good_still_closes_the_session(tmp_path):
     assert all("footer" in s for s in streams)
     markers = [s for s in streams if s["info"]["type"][0] == "Markers"][0]
     assert markers["time_series"][-1][0].startswith("stop: error: serial port")
+
+
+def test_a_device_gone_quiet_reads_zero_hz_and_the_summary_says_how_much_was_stored(tmp_path):
+    from handfuse_app.recorder import _Rate
+
+    rate = _Rate(window_s=2.0)
+    for k in range(20):
+        rate.add(1.0 + 0.1 * k, 20)  # 200 Hz until t = 2.9 s
+    assert 190 < rate.rate_hz(2.95, 0.0) < 210
+    assert rate.rate_hz(6.0, 0.0) == 0.0  # nothing since: not the rate it last had
+    out = tmp_path / "s.xdf"
+    r = _run(["record", "--imu", "sim://writing", "--out", str(out), "--duration", "1",
+              "--quiet", "--no-live"])
+    assert r.returncode == 0, r.stderr
+    span = read_session(out).imu.t_s
+    assert f"({span[-1] - span[0]:.1f} s of them)" in r.stdout

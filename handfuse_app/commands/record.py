@@ -96,7 +96,8 @@ def run(args) -> int:
                          "Kinect position reached the live fusion)\n")
     kinect = ", ".join(str(n) for n in summary.kinect_samples) or "none"
     print(f"recorded {summary.duration_s:.1f} s to {summary.path}: {summary.imu_samples} IMU "
-          f"samples, Kinect samples {kinect}, {summary.markers} markers ({summary.stop_reason})")
+          f"samples ({summary.imu_span_s:.1f} s of them), Kinect samples {kinect}, "
+          f"{summary.markers} markers ({summary.stop_reason})")
     return EXIT_INTERRUPTED if summary.stop_reason.startswith("interrupted") else 0
 
 
