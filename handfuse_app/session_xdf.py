@@ -643,6 +643,8 @@ def parse_file(path: str) -> ParsedFile:
             data = f.read()
     except OSError as exc:
         raise DataError(f"{path}: cannot read the session ({os.strerror(exc.errno)})") from exc
+    if not data:
+        raise DataError(f"{path}: the file is empty (0 bytes): no session in it")
     if data[:4] != MAGIC:
         raise DataError(f"{path}: not an XDF file (no 'XDF:' magic)")
     buf = memoryview(data)

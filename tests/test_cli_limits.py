@@ -264,3 +264,15 @@ def test_calibrate_wizard_flags_are_bounded(capsys, tmp_path, flag, value, messa
     assert _fails(capsys, "calibrate", "--device", "sim://nine-pose", "--profile", "p",
                   "--profiles-dir", str(tmp_path), flag, value) == \
         f"handfuse-capture calibrate: {message}"
+
+
+def test_an_empty_session_file_and_a_file_as_simulate_out_say_what_they_are(capsys, tmp_path):
+    empty = tmp_path / "empty.xdf"
+    empty.write_bytes(b"")
+    assert "the file is empty (0 bytes)" in _fails(capsys, "fuse", str(empty), "--out",
+                                                   str(tmp_path / "t.csv"))
+    a_file = tmp_path / "s.xdf"
+    a_file.write_bytes(b"keep")
+    assert "is a file; a session is written into a new or empty directory" in _fails(
+        capsys, "simulate", "--out", str(a_file))
+    assert a_file.read_bytes() == b"keep"

@@ -96,7 +96,10 @@ def write_session_dir(path, recording: Recording) -> Path:
     an interrupted run never leaves a half session that would read back as a whole one.
     """
     path = Path(path)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"--out {path}: is a file; a session is written into a new or empty "
+                         "directory (refusing to overwrite)")
+    if path.exists() and any(path.iterdir()):
         raise UsageError(f"--out {path}: already exists and is not an empty directory "
                          "(refusing to overwrite)")
     # through a symlink to an empty directory: replace the directory, keep the link
