@@ -123,7 +123,7 @@ def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kin
         ax.grid(True, alpha=0.3)
         if i < 2:
             ax.tick_params(labelbottom=False)
-    time_axes[-1].set_xlabel("t (s)")
+    time_axes[-1].set_xlabel("t (s since the start)")
 
     legend = []  # (handle, label), in the order the thesis figures list them
     if imu is not None:

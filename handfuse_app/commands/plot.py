@@ -50,12 +50,15 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
     else:
         page = strokes.extract(signals)
     truth = recording.truth
+    # time since the session's start: a recording's stamps are its host clock's (thousands)
+    t0 = float(traj.t_s[0]) if len(traj) else 0.0
     facts = plot_comparison(
-        path, t_s=traj.t_s, fused_m=traj.pos_m, imu_only_m=imu_only,
-        kinect_t_s=None if kinect is None else kinect.t_s,
+        path, t_s=traj.t_s - t0, fused_m=traj.pos_m, imu_only_m=imu_only,
+        kinect_t_s=None if kinect is None else kinect.t_s - t0,
         kinect_m=None if kinect is None else kinect.pos_m,
-        occlusions_s=occlusions, plane_strokes_m=page.points_m,
-        truth_t_s=None if truth is None else truth.t_s,
+        occlusions_s=[(a - t0, b - t0) for a, b in occlusions],
+        plane_strokes_m=page.points_m,
+        truth_t_s=None if truth is None else truth.t_s - t0,
         truth_m=None if truth is None else truth.pos_m,
         title=title if title is not None else
         f"{recording.name}: pipeline {result.pipeline.name} ({signals.mode})")
