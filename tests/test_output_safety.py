@@ -122,3 +122,10 @@ def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
     r = subprocess.run(CLI + ["fuse", str(session), "--out", str(tmp_path / "t.png")], cwd=REPO,
                        capture_output=True, text=True)
     _one_line_exit_2(r, "--out", "name it t.csv")
+
+
+def test_a_bad_device_query_names_the_flag_and_url(tmp_path):
+    r = _record("--imu", "sim://writing?shape=bogus", "--out", str(tmp_path / "s.xdf"),
+                "--duration", "1")
+    _one_line_exit_2(r, "--imu sim://writing?shape=bogus: shape: 'bogus' is not one of")
+    assert not (tmp_path / "s.xdf").exists()

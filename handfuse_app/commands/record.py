@@ -58,7 +58,8 @@ def run(args) -> int:
     if args.live_page:
         _check_live_page(args.live_page, args.out)
 
-    drivers = [open_driver(args.imu)] + [open_driver(url) for url in args.kinect]
+    drivers = [_driver("--imu", args.imu, open_driver)] + \
+        [_driver("--kinect", url, open_driver) for url in args.kinect]
     if drivers[0].kind != "imu":
         raise UsageError(f"--imu {args.imu}: is a {drivers[0].kind} device, not an IMU")
     for url, d in zip(args.kinect, drivers[1:]):
@@ -68,8 +69,10 @@ def run(args) -> int:
     writer = None
     try:
         # the IMU last: what it sends while the others connect would arrive as one stale burst
-        for d in drivers[1:] + drivers[:1]:
-            d.open()
+        named = list(zip(["--imu"] + ["--kinect"] * len(args.kinect), [args.imu] + args.kinect,
+                         drivers))
+        for flag, url, d in named[1:] + named[:1]:
+            _named_errors(flag, url, d.open)
             opened.append(d)
         calibration, profile_desc = _profile(args, drivers[0])
         writer = SessionWriter(args.out, file_info={"imu_url": args.imu,
@@ -140,3 +143,18 @@ def _check_live_page(page: str, out: str) -> None:
             if f.read(len(_PNG_SIGNATURE)) != _PNG_SIGNATURE:
                 raise UsageError(f"--live-page {page}: exists and is not a PNG image; "
                                  "refusing to overwrite it")
+
+
+def _driver(flag: str, url: str, open_driver):
+    """The driver a URL names; a bad URL or query is one line naming the flag and URL."""
+    return _named_errors(flag, url, lambda: open_driver(url))
+
+
+def _named_errors(flag: str, url: str, call):
+    """call(), with a bad-input error that does not name the URL prefixed by flag and URL."""
+    try:
+        return call()
+    except UsageError as exc:
+        if url in str(exc):
+            raise
+        raise UsageError(f"{flag} {url}: {exc}") from exc
