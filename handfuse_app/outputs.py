@@ -116,12 +116,14 @@ def write_error(path, what: str, exc: OSError) -> HandfuseError:
     return UsageError(f"{path}: cannot write the {what} file ({reason})")
 
 
-def check_csv_name(flag: str, path) -> None:
-    """CSV outputs are named .csv (other programs pick the format by the name); a device
-    or FIFO (/dev/stdout) is written into whatever its name."""
+def check_name(flag: str, path, what: str, suffixes: tuple = ()) -> None:
+    """An output holding ``what`` (CSV, PNG, XDF ...) is named with one of ``suffixes``
+    (default: .what), as other programs pick the format by the name (PNG bytes in page.jpg
+    mislead them); a device or FIFO (/dev/stdout) is written into whatever its name."""
     path = Path(path)
+    suffixes = suffixes or (f".{what.lower()}",)
     if path.exists() and not path.is_file():
         return
-    if path.suffix.lower() != ".csv":
-        raise UsageError(f"{flag} {path}: the file would hold CSV; name it "
-                         f"{path.with_suffix('.csv').name}")
+    if path.suffix.lower() not in suffixes:
+        raise UsageError(f"{flag} {path}: the file would hold {what}; name it "
+                         f"{path.with_suffix(suffixes[0]).name}")

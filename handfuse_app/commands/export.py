@@ -72,7 +72,7 @@ def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
     from pathlib import Path
 
     from handfuse_app.errors import UsageError
-    from handfuse_app.outputs import check_output
+    from handfuse_app.outputs import check_name, check_output
 
     seen = {}
     for fmt, name in outputs.items():
@@ -82,11 +82,7 @@ def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
             raise UsageError(f"{flag} {path}: the same file as {seen[key]}")
         seen[key] = flag
         check_output(flag, path, force=force, inputs=inputs)
-        # other programs pick the format by the name: PNG bytes in page.jpg mislead them
-        special = path.exists() and not path.is_file()  # /dev/stdout: written into
-        if fmt in _SUFFIXES and path.suffix.lower() not in _SUFFIXES[fmt] and not special:
-            raise UsageError(f"{flag} {path}: the file would hold {fmt.upper()}; name it "
-                             f"{path.with_suffix(_SUFFIXES[fmt][0]).name}")
+        check_name(flag, path, fmt.upper(), _SUFFIXES[fmt])
 
 
 def _describe(fmt: str, path: str, report, spec) -> str:

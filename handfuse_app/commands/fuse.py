@@ -15,12 +15,12 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from handfuse_app.inputs import fuse_from_args
-    from handfuse_app.outputs import (check_csv_name, check_output, input_files,
+    from handfuse_app.outputs import (check_name, check_output, input_files,
                                       write_trajectory_output)
     from handfuse_app.report import summary_line
 
     out = check_output("--out", args.out, force=args.force, inputs=input_files(args))
-    check_csv_name("--out", out)
+    check_name("--out", out, "CSV")
     result = fuse_from_args(args)
     write_trajectory_output(out, result, command="fuse")
     print(f"wrote {out} ({len(result.trajectory)} rows); {summary_line(result)}")

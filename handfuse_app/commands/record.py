@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 from handfuse_app.errors import UsageError
+from handfuse_app.outputs import check_name
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -51,9 +52,7 @@ def run(args) -> int:
         raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
     if os.path.lexists(args.out):
         raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it")
-    if not args.out.lower().endswith(".xdf"):  # other programs pick the format by the name
-        raise UsageError(f"--out {args.out}: the file would hold XDF; name it "
-                         f"{os.path.splitext(args.out)[0]}.xdf")
+    check_name("--out", args.out, "XDF")
     _check_directory("--out", args.out)
     if args.live_page:
         _check_live_page(args.live_page, args.out)
@@ -132,9 +131,7 @@ def _check_live_page(page: str, out: str) -> None:
     never anything else, least of all the recording."""
     if os.path.abspath(page) == os.path.abspath(out):
         raise UsageError(f"--live-page {page}: is the recording (--out)")
-    if not page.lower().endswith(".png"):
-        raise UsageError(f"--live-page {page}: the file would hold PNG; name it "
-                         f"{os.path.splitext(page)[0]}.png")
+    check_name("--live-page", page, "PNG")
     _check_directory("--live-page", page)
     if os.path.lexists(page):
         if os.path.isdir(page):
