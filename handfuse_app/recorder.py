@@ -170,10 +170,11 @@ class _LiveView:
         try:
             from handfuse_app import strokes
             from handfuse_app.render import PageSpec, write_png
+            from pipelines.live_page import drawable
 
             page = self.fuser.page()
-            if np.count_nonzero(np.all(np.isfinite(page.trajectory.pos_m), axis=1)) < 3:
-                return  # no Kinect position has reached the fuser yet
+            if not drawable(page):
+                return  # (hardly) any Kinect position has reached the fuser yet
             drawn = strokes.extract(page)
             if len(drawn):
                 write_png(self.live_page, drawn.points_m, PageSpec(fit=True),

@@ -81,12 +81,18 @@ def page_signals(trajectory: Trajectory, inputs: FilterInputs, stages: dict) -> 
     pos[:n] = smoothed_track(inputs, stages["kalman"].settings)[:n]
     s = Signals(None, None, mode=OFFLINE,
                 trajectory=replace(trajectory, pos_m=pos, pen=None, extra={}))
-    if np.count_nonzero(np.all(np.isfinite(pos), axis=1)) < _MIN_KNOWN:
+    if not drawable(s):
         return s
     for name in ("plane", "pen"):
         if name in stages:
             s = stages[name].run(s)
     return s
+
+
+def drawable(signals: Signals) -> bool:
+    """Whether enough positions are known to fit a plane and draw a page."""
+    pos = signals.trajectory.pos_m
+    return np.count_nonzero(np.all(np.isfinite(pos), axis=1)) >= _MIN_KNOWN
 
 
 def result_page(signals: Signals, pipeline) -> Signals:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal, Optional
+from typing import Literal, NamedTuple, Optional
 
 import numpy as np
 
@@ -48,10 +48,27 @@ def first_measured(var_m2: np.ndarray) -> int:
     return int(np.argmax(measured)) if measured.any() else var_m2.shape[0]
 
 
-def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, cfg, *, causal: bool) -> tuple:
-    """The arguments of the bias-model kernels (kalman_pvb_filter, and with a block size
-    kalman_pvb_fused_smoothed) for settings cfg: the prior at the first Kinect position
-    (at the origin when causal: nothing is known before a frame arrives)."""
+class BiasFilterArgs(NamedTuple):
+    """The arguments of the bias-model kernels, in their order (kalman_pvb_filter(*args);
+    kalman_pvb_fused_smoothed(*args, block))."""
+
+    x0: np.ndarray
+    p0: np.ndarray
+    t_s: np.ndarray
+    acc_mps2: np.ndarray
+    imu_ok: np.ndarray
+    pos_m: np.ndarray
+    var_m2: np.ndarray
+    sigma_acc: np.ndarray
+    sigma_vel: float
+    sigma_bias: float
+    gate: float
+    decay_s: float
+
+
+def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, cfg, *, causal: bool) -> BiasFilterArgs:
+    """The bias-model kernels' arguments for settings cfg: the prior at the first Kinect
+    position (at the origin when causal: nothing is known before a frame arrives)."""
     x0 = np.zeros((3, 3))
     measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
     if not causal and measured.size:
@@ -60,9 +77,10 @@ def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, cfg, *, causal: bool) -> tu
     p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
     acc = np.ascontiguousarray(acc_mps2)
     imu_ok, sigma_acc = motion_noise(acc, cfg)
-    return (x0, p0, np.ascontiguousarray(t_s), acc, imu_ok, np.ascontiguousarray(pos_m),
-            np.ascontiguousarray(var_m2), sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
-            cfg.bias_sigma_mps2_per_sqrt_s, cfg.gate_sigma, cfg.coast_decay_s)
+    return BiasFilterArgs(x0, p0, np.ascontiguousarray(t_s), acc, imu_ok,
+                          np.ascontiguousarray(pos_m), np.ascontiguousarray(var_m2), sigma_acc,
+                          cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
+                          cfg.gate_sigma, cfg.coast_decay_s)
 
 
 def smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg) -> tuple:
@@ -129,9 +147,8 @@ class Kalman:
             return self._thesis(s, acc, pos, var)
         return self._bias(s, acc, pos, var)
 
-    def _first_position(self, pos, var, causal=False):
-        if causal:  # live: nothing is known before the first frame arrives
-            return np.zeros(3)
+    @staticmethod
+    def _first_position(pos, var):
         measured = np.flatnonzero(np.isfinite(var[:, 0]))
         return pos[measured[0]] if measured.size else np.zeros(3)
 
@@ -169,7 +186,7 @@ class Kalman:
             return self._result(s, t, acc, position, np.sqrt(var_s, out=var_s), bias, nis,
                                 inflation)
         inputs = bias_filter_inputs(t, acc, pos, var, cfg, causal=s.causal)
-        imu_ok = inputs[4]
+        imu_ok = inputs.imu_ok
         xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
         if s.causal:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
@@ -182,8 +199,8 @@ class Kalman:
             sigma = np.sqrt(ps[from_index, :, 0])
             # what the filter consumed: a page of the whole track smooths over it
             # (pipelines.live_page)
-            s = replace(s, diagnostics=s.with_diagnostics(live_measurements=(inputs[5],
-                                                                             inputs[6])))
+            s = replace(s, diagnostics=s.with_diagnostics(
+                live_measurements=(inputs.pos_m, inputs.var_m2)))
             bias = xs[:, :, 2]
         else:
             position, sigma, bias = xs[:, :, 0], np.sqrt(ps[:, :, 0]), xs[:, :, 2]
