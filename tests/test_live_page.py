@@ -52,6 +52,17 @@ def test_page_is_closer_to_the_truth_than_the_causal_rows(words):
     assert result.trajectory.pen is not page.pen  # the causal rows keep their own pen state
 
 
+def test_no_ink_on_the_live_page_before_the_hand_starts_writing():
+    """The page's track settles at its start while the hand still waits above the paper
+    (seed 3 drew a 0.5-s tick there); the waiting hand is pen up."""
+    rec = simulate_session(shape="words", seed=3)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    page = result_page(result.signals, result.pipeline).trajectory
+    first_down_s = rec.truth.t_s[np.argmax(rec.truth.pen_down)]
+    assert not page.pen[page.t_s < first_down_s - 0.1].any()
+    assert page.pen[page.t_s > first_down_s + 0.1].any()
+
+
 def test_streamed_page_uses_only_the_past(words):
     """The page the recorder draws mid-session is the page of the run up to then."""
     rec, _ = words

@@ -143,7 +143,10 @@ def test_still_hand_before_writing_is_pen_up_even_on_the_plane():
     pen = pen_stage.Pen(pen_stage.Pen.Settings()).run(_signals(t, pos)).trajectory.pen
     assert not pen[:hover].any()
     first = pen_stage._runs(truth)[0]
-    assert pen[first[0] + 40:first[1] - 40].all()
+    # with no approach left in the estimate the stroke shows from where its slow start
+    # has sped up past the resting speed (0.35 s in), not from the 0.05-s step where the
+    # flattened hover meets it: a blip is no movement
+    assert pen[first[0] + 80:first[1] - 40].all()
     off = pen_stage.Pen(pen_stage.Pen.Settings(rest_speed_mps=0.0, rest_share=0.0))
     assert off.run(_signals(t, pos)).trajectory.pen[:hover].all()
 
@@ -364,3 +367,16 @@ def test_an_unknown_speed_is_no_motion_for_the_resting_ends():
 
     speed = np.array([np.inf, np.inf, 0.01, 0.01, 0.5, 0.5, 0.01, np.inf])
     assert resting_ends(speed, 0.03).tolist() == [True] * 4 + [False] * 2 + [True] * 2
+
+
+def test_a_blip_is_no_movement_for_the_resting_ends():
+    """A speed spike shorter than a movement (a Kinect glitch; the smoother settling where
+    a live page's track begins) does not end the resting hand; a real movement does."""
+    from pipelines.stages.pen import resting_ends
+
+    speed = np.full(100, 0.01)
+    speed[2:5] = 0.2  # blip
+    speed[40:70] = 0.3  # writing
+    assert resting_ends(speed, 0.03).tolist()[:40] == [True, True] + [False] * 38
+    rest = resting_ends(speed, 0.03, min_moving_samples=10)
+    assert rest[:40].all() and not rest[40:70].any() and rest[70:].all()

@@ -176,11 +176,23 @@ def _speed(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
     return speed
 
 
-def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float) -> np.ndarray:
+def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float, *,
+                 min_moving_samples: int = 1) -> np.ndarray:
     """The samples before the hand first moves faster than rest_speed_mps and after it
-    last does (the hand waiting to write, or done). An unknown speed (inf: the position
-    not known yet, as live before the first Kinect frame) is no sign of motion."""
-    moving = np.flatnonzero(np.isfinite(speed_mps) & (speed_mps >= rest_speed_mps))
+    last does (the hand waiting to write, or done). Only a movement lasting at least
+    min_moving_samples counts: a blip (a Kinect glitch, a smoother settling at the start
+    of the track) is no movement. An unknown speed (inf: the position not known yet, as
+    live before the first Kinect frame) is no sign of motion."""
+    moving = np.isfinite(speed_mps) & (speed_mps >= rest_speed_mps)
+    if min_moving_samples > 1:
+        # dips shorter than a movement are closed first (a stroke can start slowly),
+        # then what is still shorter is dropped; padded so the ends are not eroded
+        w = min_moving_samples
+        structure = np.ones(w, bool)
+        padded = np.pad(moving, w)
+        padded = ndimage.binary_closing(padded, structure=structure)
+        moving = ndimage.binary_opening(padded, structure=structure)[w:-w]
+    moving = np.flatnonzero(moving)
     rest = np.zeros(speed_mps.size, dtype=bool)
     if moving.size == 0:
         return ~rest
@@ -249,6 +261,10 @@ class Pen:
                                   "still sways at 0.1-0.3 m/s); 0 = off", at_least=0)
         speed_smooth_s: float = param(0.05, "speed is averaged over this long before its "
                                       "minima are looked for", at_least=0)
+        min_movement_s: float = param(0.15, "offline: the resting hand ends only where it "
+                                      "moves this long (a blip, such as a Kinect glitch, "
+                                      "or a smoother settling at the start of a live "
+                                      "page, is no movement)", at_least=0)
 
         def validate(self):
             if not 0 < self.down_m <= self.up_m:
@@ -336,7 +352,8 @@ class Pen:
         if speed is not None:
             rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
             if rest_mps > 0:
-                pen = pen & ~resting_ends(speed, rest_mps)
+                pen = pen & ~resting_ends(speed, rest_mps, min_moving_samples=max(
+                    1, int(round(cfg.min_movement_s / dt_s))))
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
                                  max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share,
                                  phase_factor=cfg.stop_phase_factor)
