@@ -41,6 +41,7 @@ class ExportReport:
     warnings: tuple
     n_strokes: int
     layout: object  # render.Layout of the page outputs, or None with only a CSV
+    page_pen_share: Optional[float] = None  # pen-down share of the page's own pen strokes
 
 
 def choose_plane(signals, plane: Optional[str]):
@@ -91,7 +92,9 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
             warnings.extend(w for w in layout.warnings if w not in warnings)
         written.append((fmt, str(path)))
     n_strokes = layout.n_strokes if layout is not None else len(page)
-    return ExportReport(tuple(written), tuple(warnings), n_strokes, layout)
+    pen = signals.trajectory.pen if signals.trajectory is not None else None
+    share = float(pen.mean()) if pen is not None and len(pen) else None
+    return ExportReport(tuple(written), tuple(warnings), n_strokes, layout, share)
 
 
 # ------------------------------------------------------------------------------ batch

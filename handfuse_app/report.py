@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def summary_line(result) -> str:
+def summary_line(result, page_pen_share=None) -> str:
+    """One line on a fusion run. page_pen_share: the pen-down share of the page drawn from
+    a live run (its own strokes, pipelines.live_page), told apart from the causal rows'."""
     s = result.signals
     parts = [f"pipeline {result.pipeline.name} ({s.mode})"]
     fit = s.diagnostics.get("alignment")
@@ -27,7 +29,11 @@ def summary_line(result) -> str:
         parts.append(f"Kinect tracked {share:.0%}")
     traj = s.trajectory
     if traj is not None and traj.pen is not None:
-        parts.append(f"pen down {np.mean(traj.pen):.0%}")
+        if s.causal and page_pen_share is not None:
+            parts.append(f"pen down {page_pen_share:.0%} on the page "
+                         f"({np.mean(traj.pen):.0%} in the causal rows)")
+        else:
+            parts.append(f"pen down {np.mean(traj.pen):.0%}")
     return "; ".join(parts)
 
 

@@ -95,6 +95,23 @@ def test_export_in_live_mode_draws_the_page_view(words, tmp_path):
     assert report.n_strokes == len(page) != len(causal)
 
 
+def test_live_export_summary_gives_the_pages_pen_share(tmp_path):
+    """The summary's pen-down share is the page's own (what was drawn), the causal rows'
+    told apart from it."""
+    import re
+
+    from conftest import run_cli
+
+    session = tmp_path / "words"
+    assert run_cli("simulate", "--shape", "words", "--seed", "3", "--out", session).returncode == 0
+    done = run_cli("export", session, "--mode", "live", "--png", tmp_path / "p.png")
+    assert done.returncode == 0, done.stderr
+    shares = re.search(r"pen down (\d+)% on the page \((\d+)% in the causal rows\)", done.stdout)
+    assert shares, done.stdout
+    page_share, rows_share = map(int, shares.groups())
+    assert page_share != rows_share  # seed 3: 59 % against 71 %
+
+
 def test_live_page_is_redrawn_less_often_once_drawing_it_is_costly(words, tmp_path,
                                                                     monkeypatch):
     from handfuse_app import recorder

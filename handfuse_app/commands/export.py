@@ -124,7 +124,7 @@ def _run_single(args, options) -> int:
         sys.stderr.write(f"warning: {warning}\n")
     for fmt, path in report.written:
         print(_describe(fmt, path, report, options.spec))
-    print(summary_line(result))
+    print(summary_line(result, report.page_pen_share))
     return 0
 
 
