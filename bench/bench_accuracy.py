@@ -53,6 +53,48 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
     return row
 
 
+def _live_with_true_acceleration(rec):
+    """The live pipeline run with the IMU's Kinect-frame acceleration replaced by the
+    truth's (the second derivative of the true track) and the latency by the true one,
+    from the first sample on: a perfect IMU, perfectly aligned. Returns the trajectory."""
+    from dataclasses import replace
+
+    from scipy.signal import savgol_filter
+
+    from pipelines.engine import load_pipeline
+    from pipelines.signals import Signals
+
+    truth = rec.truth
+    dt_s = float(np.median(np.diff(truth.t_s)))
+    acc_true = savgol_filter(truth.pos_m, 9, 3, deriv=2, delta=dt_s, axis=0)
+    s = Signals(rec.imu, rec.kinect, mode="live")
+    for step in load_pipeline("live").stages:
+        s = step.run(s)
+        if step.stage_name == "axes":
+            acc = _on(s.imu.t_s, truth.t_s, acc_true)
+            acc[np.all(acc == 0.0, axis=1)] = 1e-9  # exact zeros would read as not aligned
+            s = replace(s, acc_kinect_mps2=acc,
+                        latency_s=np.full(len(s.imu), rec.meta["kinect_latency_s"]))
+    return s.trajectory
+
+
+def _oracle_case(shape: str, outages: int, seed: int) -> dict:
+    from handfuse_app import metrics
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
+                           duration_s=30.0 if outages else None)
+    truth = rec.truth
+    mask = metrics.in_intervals(truth.t_s, metrics.outage_intervals(rec.kinect)) if outages \
+        else truth.pen_down
+    row = {"hold": _rmse_cm(metrics.kinect_hold(rec.kinect, truth.t_s), truth.pos_m, mask)}
+    for label, traj in (("live", fuse(rec, pipeline_name="live", mode="live").trajectory),
+                        ("true acc", _live_with_true_acceleration(rec))):
+        row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
+    return row
+
+
 def _pen_f1(traj, truth) -> float:
     from handfuse_app import metrics
 
@@ -153,6 +195,17 @@ def main() -> None:
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("Simulated writing with 1-s Kinect outages, samples inside outages",
            {f"words seed {s}": _simulated_case("words", 3, s) for s in SEEDS}, "hold")
+    from bench.tables import print_table
+
+    for title, cases in (("pen-down samples", [(sh, 0, k) for sh in ("rectangle", "words")
+                                               for k in SEEDS]),
+                         ("samples inside 1-s outages", [("words", 3, k) for k in SEEDS])):
+        print_table(f"Live, with the simulator's true acceleration and latency in place of the "
+                    f"IMU's (a perfect IMU under the live filter's own settings: what better IMU "
+                    f"processing could reach live), "
+                    f"{title} (RMSE cm)",
+                    {f"{sh} seed {k}" + (" outages" if n else ""): _oracle_case(sh, n, k)
+                     for sh, n, k in cases}, ["hold", "live", "true acc"], "hold")
     _table("Simulated words without a still start (the gyro bias is learnt while writing), "
            "pen-down samples",
            {f"words seed {s}": _simulated_case("words", 0, s, static_start_s=0.0)
