@@ -1,0 +1,22 @@
+"""The accuracy bench's perfect-IMU reference: the live filter fed the simulator's true
+acceleration must track better than with the real (simulated) IMU, or the reference is
+measuring a frame or sign mistake rather than what better IMU processing could reach."""
+
+import numpy as np
+
+from bench.bench_accuracy import _live_with_true_acceleration, _on, _rmse_cm
+from handfuse_app.inputs import fuse
+from handfuse_app.simulator import simulate_session
+
+
+def test_true_acceleration_tracks_better_than_the_imu():
+    rec = simulate_session(shape="words", seed=0, kinect_drift_m=0.0)
+    truth = rec.truth
+    perfect = _live_with_true_acceleration(rec)
+    live = fuse(rec, pipeline_name="live", mode="live").trajectory
+    err_perfect_cm = _rmse_cm(_on(truth.t_s, perfect.t_s, perfect.pos_m), truth.pos_m,
+                              truth.pen_down)
+    err_live_cm = _rmse_cm(_on(truth.t_s, live.t_s, live.pos_m), truth.pos_m, truth.pen_down)
+    # seed 0: 0.54 cm against 0.75 cm; a wrong sign or frame would be far worse than live
+    assert err_perfect_cm < 0.8 * err_live_cm
+    assert np.isfinite(perfect.pos_m[-1]).all()
