@@ -15,9 +15,18 @@ def summary_line(result, page_pen_share=None) -> str:
         parts.append(fit)
     elif fit is not None:
         latency_s = s.diagnostics.get("latency_s", fit.latency_s)  # the latency stage's, if any
-        assumed = " (assumed: the motion does not show it)" \
+        note = " (assumed: the motion does not show it)" \
             if s.diagnostics.get("latency_assumed") else ""
-        parts.append(f"Kinect latency {latency_s * 1000:.0f} ms{assumed}, alignment fit "
+        delays = s.diagnostics.get("filter_delay_s")
+        if delays and fit.latency_found:
+            # live: the fit compares the low-passed streams; the Kinect's own latency is
+            # what it found plus the IMU's filter delay (less the Kinect's)
+            shift_s = delays["imu"] - delays["kinect"]
+            if abs(shift_s) >= 0.0005:
+                note = (f" ({latency_s * 1000:.0f} ms behind the IMU as the live filter "
+                        f"low-passes it)")
+                latency_s += shift_s
+        parts.append(f"Kinect latency {latency_s * 1000:.0f} ms{note}, alignment fit "
                      f"{fit.score:.2f}")
     learnt = s.diagnostics.get("gyro_bias_learnt_dps")
     if s.gyro_bias_unknown_from is not None and learnt is not None:

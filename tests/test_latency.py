@@ -109,3 +109,31 @@ def test_a_typical_latency_is_assumed_where_the_motion_shows_none():
         no_prior = Path(tmp) / "no_prior.yaml"
         no_prior.write_text(text)
         assert pen_down_rmse_m("default") < 0.5 * pen_down_rmse_m(str(no_prior))
+
+
+def test_live_latency_is_reported_as_the_kinects_own():
+    """The live fit compares the IMU after the live low-pass, which delays it (10 Hz,
+    2nd order: 22.5 ms); the summary reports the Kinect's own latency, the fit plus that
+    delay, and says what the filter works with."""
+    import re
+
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+    from pipelines.stages.lowpass import causal_delay_s
+
+    delay_s = causal_delay_s(cutoff_hz=10.0, rate_hz=200.0, order=2)
+    assert abs(delay_s - np.sqrt(2) / (2 * np.pi * 10.0)) < 0.001  # the analogue filter's
+    assert causal_delay_s(cutoff_hz=0.0, rate_hz=200.0, order=2) == 0.0
+    rec = simulate_session(shape="words", seed=3, kinect_latency_s=0.05)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    fit = result.signals.diagnostics["alignment"]
+    line = summary_line(result)
+    shown = re.search(r"Kinect latency (\d+) ms \((\d+) ms behind the IMU as the live filter "
+                      r"low-passes it\)", line)
+    assert shown, line
+    reported_ms, fitted_ms = map(int, shown.groups())
+    assert fitted_ms == round(fit.latency_s * 1000)
+    assert abs(reported_ms - (fit.latency_s + delay_s) * 1000) <= 1
+    assert abs(reported_ms - 50) < abs(fitted_ms - 50)  # closer to the simulated 50 ms
+    # offline nothing is delayed: the plain number
+    assert re.search(r"Kinect latency \d+ ms, alignment", summary_line(fuse(rec)))

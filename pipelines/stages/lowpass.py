@@ -61,6 +61,18 @@ def lowpass(x: np.ndarray, *, cutoff_hz: float, rate_hz: float, order: int,
     return sps.filtfilt(b, a, x, axis=0, padlen=padlen)
 
 
+def causal_delay_s(*, cutoff_hz: float, rate_hz: float, order: int,
+                   at_hz: float = 1.0) -> float:
+    """How far the causal filter delays a slow signal (its group delay at at_hz; the
+    strokes of handwriting are slow): 0 when off. A Kinect latency fitted after it is
+    the Kinect's own minus this delay of the IMU."""
+    if cutoff_hz <= 0 or rate_hz <= 2 * at_hz:
+        return 0.0
+    _, delay_samples = sps.group_delay(_butter(order, cutoff_hz, rate_hz), w=[at_hz],
+                                       fs=rate_hz)
+    return float(delay_samples[0]) / rate_hz
+
+
 def tracked_segments(t_s: np.ndarray, tracked: np.ndarray) -> list[np.ndarray]:
     """Index arrays of runs of tracked samples without long gaps."""
     index = np.flatnonzero(tracked)
@@ -117,4 +129,13 @@ class LowPass:
                                      rate_hz=rate_hz, order=cfg.order, causal=s.causal)
             kinect = replace(kinect, pos_m=pos_m)
         diagnostics = s.with_warning(warning) if warning else s.diagnostics
+        if s.causal:  # what the live latency fit sees is shifted by these delays
+            delays = {"imu": 0.0, "kinect": 0.0}
+            if imu is not None and len(imu) > 1:
+                delays["imu"] = causal_delay_s(cutoff_hz=cfg.acc_cutoff_hz,
+                                               rate_hz=imu.rate_hz, order=cfg.order)
+            if kinect is not None and len(kinect) > 1:
+                delays["kinect"] = causal_delay_s(cutoff_hz=cfg.kinect_cutoff_hz,
+                                                  rate_hz=kinect.rate_hz, order=cfg.order)
+            diagnostics = dict(diagnostics, filter_delay_s=delays)
         return replace(s, imu=imu, kinect=kinect, diagnostics=diagnostics)
