@@ -23,8 +23,9 @@ def summary_line(result, page_pen_share=None) -> str:
             # what it found plus the IMU's filter delay (less the Kinect's)
             shift_s = delays["imu"] - delays["kinect"]
             if abs(shift_s) >= 0.0005:
-                note = (f" ({latency_s * 1000:.0f} ms behind the IMU as the live filter "
-                        f"low-passes it)")
+                side = "behind" if latency_s >= 0 else "ahead of"
+                note = (f" ({abs(latency_s) * 1000:.0f} ms {side} the IMU as the live "
+                        f"filter low-passes it)")
                 latency_s += shift_s
         parts.append(f"Kinect latency {latency_s * 1000:.0f} ms{note}, alignment fit "
                      f"{fit.score:.2f}")

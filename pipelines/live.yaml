@@ -28,5 +28,8 @@ stages:
   # Until the IMU is aligned the filter follows the Kinect closely (high coasting noise): a
   # sluggish Kinect-only track lags more than holding the last frame does.
   - kalman: {model: bias, smoother: false, coast_sigma_mps2: 20.0, coast_decay_s: 0.25}
-  - plane: {normal: fit}
+  # Live the plane is refitted from past samples; fit_middle_share is for the live page,
+  # drawn from the whole run so far as offline (with the approach and retreat in the fit,
+  # the plane of simulated words seed 9 tilted until the pen lifts read as dips).
+  - plane: {normal: fit, fit_middle_share: 0.5}
   - pen: {}

@@ -63,6 +63,19 @@ def test_no_ink_on_the_live_page_before_the_hand_starts_writing():
     assert page.pen[page.t_s > first_down_s + 0.1].any()
 
 
+def test_the_page_plane_leaves_out_the_approach_and_retreat():
+    """The page's plane is fitted to the middle of the session as offline: with the hand's
+    approach and retreat in it, the plane of simulated words seed 9 tilted until its
+    normal pointed into the desk, the pen lifts read as dips and the page was one stroke
+    (pen-down F1 0.82)."""
+    rec = simulate_session(shape="words", seed=9)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    page = result_page(result.signals, result.pipeline)
+    assert page.plane_normal @ rec.truth.plane_normal > 0.99  # up, away from the desk
+    assert _pen_f1(page.trajectory, rec.truth) > 0.95
+    assert len(strokes.extract(page)) >= 5
+
+
 def test_streamed_page_uses_only_the_past(words):
     """The page the recorder draws mid-session is the page of the run up to then."""
     rec, _ = words
@@ -80,7 +93,7 @@ def test_streamed_page_uses_only_the_past(words):
     known = np.isfinite(expected.pos_m[:, 0])
     assert np.array_equal(known, np.isfinite(mid.trajectory.pos_m[:, 0]))
     assert np.max(np.abs(mid.trajectory.pos_m[known] - expected.pos_m[known])) < 1e-4
-    assert len(strokes.extract(mid)) >= 3
+    assert len(strokes.extract(mid)) == 2  # the words written by then (the third starts at 9.9 s)
 
 
 def test_export_in_live_mode_draws_the_page_view(words, tmp_path):
