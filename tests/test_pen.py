@@ -380,3 +380,35 @@ def test_a_blip_is_no_movement_for_the_resting_ends():
     assert resting_ends(speed, 0.03).tolist()[:40] == [True, True] + [False] * 38
     rest = resting_ends(speed, 0.03, min_moving_samples=10)
     assert rest[:40].all() and not rest[40:70].any() and rest[70:].all()
+
+
+@pytest.mark.parametrize("shape, seed", [("triangle", 6), ("words", 12), ("star", 27)])
+def test_the_pen_up_side_is_read_off_the_writing_layer_nearby(shape, seed):
+    """The Kinect's slow error can put a whole side of the shape centimetres below the
+    fitted plane (triangle seed 6: 2.5 cm); counted against the plane, those points made
+    the desk's underside the pen-up side, the page came out mirrored and a side went
+    missing. Against the writing nearby, the lifts and the hand waiting above the paper
+    tell the side."""
+    rec = simulate_session(shape=shape, seed=seed)
+    result = fuse(rec)
+    assert result.signals.plane_normal @ rec.truth.plane_normal > 0.99
+    traj = result.trajectory
+    pen = np.interp(rec.truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+    assert metrics.pen_f1(pen, rec.truth.pen_down) > 0.9
+
+
+def test_a_sagging_stretch_is_no_evidence_of_the_pen_up_side():
+    """Writing whose last quarter (outside the middle half the default pipeline fits the
+    plane to) the Kinect puts 3 cm low, with short bumps up (pen lifts): the bumps decide
+    the pen-up side, not the long low stretch."""
+    from pipelines.stages.plane import Plane
+
+    t = np.arange(0, 12, 1 / RATE_HZ)
+    height = -0.03 * np.clip((t - 9.0) / 0.5, 0.0, 1.0)  # 3 cm low from 9.5 s on
+    for start in (2.0, 4.0, 6.0):  # three 0.5-s pen lifts of 2 cm
+        lift = (t > start) & (t < start + 0.5)
+        height[lift] += 0.02 * np.sin(np.pi * (t[lift] - start) / 0.5)
+    pos = np.column_stack([0.2 * t / t[-1], height, 1.0 + 0.04 * np.sin(2 * np.pi * t / 3)])
+    signals = Signals(None, None, mode="offline", trajectory=Trajectory(t, pos))
+    out = Plane(Plane.Settings(normal="fit", fit_middle_share=0.5)).run(signals)
+    assert out.plane_normal[1] > 0.99  # up, where the lifts go

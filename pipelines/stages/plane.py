@@ -20,6 +20,9 @@ _LIVE_MIN_REFIT_S = 0.5
 # at least this much in its second direction, and this much less in the third
 _LIVE_MIN_SPREAD_M = 0.02
 _LIVE_MAX_FLATNESS = 0.35
+# Offline, which side is pen-up is read from heights off the writing layer within this
+# long (simulated sessions: the same sides from 2 to 5 s)
+_LAYER_WINDOW_S = 3.0
 
 
 @stage("plane")
@@ -60,6 +63,31 @@ class Plane:
 
     def __init__(self, settings: Settings):
         self.settings = settings
+
+    def _excursions(self, t_s, pos_m, heights_m):
+        """Heights off the writing layer nearby (desk writing): the heights less their
+        running mean over the moving samples (the resting ends take the level of the
+        writing next to them). A plane tilted by the Kinect's slow error puts whole
+        strokes centimetres off it; the pen lifts and the hand waiting above the paper
+        stay short excursions to the pen-up side."""
+        cfg = self.settings
+        n = t_s.size
+        if n < 4:
+            return heights_m
+        dt_s = pen_stage._sample_step_s(t_s)
+        speed = pen_stage._speed(pos_m, dt_s, cfg.speed_smooth_s)
+        finite = speed[np.isfinite(speed)]
+        fast_mps = float(np.percentile(finite, 95)) if finite.size else 0.0
+        if fast_mps >= cfg.air_speed_mps:  # in the air the strokes themselves swing in depth
+            return heights_m
+        resting = pen_stage.resting_ends(speed, max(0.03, cfg.rest_share * fast_mps),
+                                         min_moving_samples=max(1, int(round(0.15 / dt_s))))
+        layer = ~resting & np.isfinite(heights_m)
+        if not layer.any():
+            return heights_m
+        width = max(3, int(round(_LAYER_WINDOW_S / dt_s)))
+        base = pen_stage.masked_running_mean(np.where(layer, heights_m, 0.0), layer, width)
+        return heights_m - base
 
     def _air_normal(self, t_s: np.ndarray, pos_m: np.ndarray, cut: int,
                     normal: np.ndarray) -> np.ndarray:
@@ -102,9 +130,10 @@ class Plane:
             normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
             if cfg.air_speed_mps > 0:
                 normal = self._air_normal(s.trajectory.t_s, pos, cut, normal)
-            # the ends (approach, rest) tell best which side the pen-up side is
-            heights = pos @ normal - point @ normal
-            normal = planes.orient_to_pen_up(normal, heights[np.isfinite(heights)])
+            # the pen-up side is where the hand leaves the writing layer: the approach,
+            # the hand waiting above the paper, the pen lifts
+            off_layer = self._excursions(s.trajectory.t_s, pos, pos @ normal - point @ normal)
+            normal = planes.orient_to_pen_up(normal, off_layer[np.isfinite(off_layer)])
             return replace(s, plane_normal=normal, plane_point_m=point)
         # live: per-sample plane from past samples only. Until the first fit: a level desk
         # through the first known position (the hand waiting on it); refits come quickly
