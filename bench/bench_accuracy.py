@@ -158,6 +158,33 @@ def _table(title: str, rows: dict, baseline: str) -> None:
             print(f"pen-down F1 ({what}), median over cases: {np.median(f1):.2f}")
 
 
+def _pages_the_right_way_up(seeds=range(20)) -> None:
+    """Sessions whose pen-up side (the writing plane's normal) is found, offline and on the
+    live page: the wrong side mirrors the page and reads the strokes as pen lifts."""
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+    from pipelines.live_page import result_page
+
+    shapes = ("rectangle", "triangle", "star", "words")
+    wrong = {"offline": [], "live page": []}
+    for shape in shapes:
+        for seed in seeds:
+            rec = simulate_session(shape=shape, seed=seed)
+            up = rec.truth.plane_normal
+            if fuse(rec).signals.plane_normal @ up < 0.95:
+                wrong["offline"].append(f"{shape} {seed}")
+            live = fuse(rec, pipeline_name="live", mode="live")
+            page = result_page(live.signals, live.pipeline)
+            if page.plane_normal is None or page.plane_normal @ up < 0.95:
+                wrong["live page"].append(f"{shape} {seed}")
+    total = len(shapes) * len(seeds)
+    print(f"\nPen-up side of the writing plane found (the page not mirrored), simulated "
+          f"{', '.join(shapes)}, seeds {seeds[0]}-{seeds[-1]}:")
+    for label, cases in wrong.items():
+        print(f"  {label:10s} {total - len(cases)} of {total}" +
+              (f" (wrong: {', '.join(cases)})" if cases else ""))
+
+
 def _bounding_boxes() -> None:
     """The thesis' own measure: the pen-down bounding box of a US-letter rectangle."""
     from handfuse_app import metrics
@@ -187,6 +214,7 @@ def main() -> None:
     from pathlib import Path
 
     _bounding_boxes()
+    _pages_the_right_way_up()
     _table("Simulated writing, pen-down samples",
            {f"{shape} seed {s}": _simulated_case(shape, 0, s)
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
