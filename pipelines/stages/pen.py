@@ -81,7 +81,7 @@ def sampled_speed_mps(t_s: np.ndarray, pos_m: np.ndarray, smooth_s: float, *,
     n = t_s.size
     if n < 4:
         return np.zeros(0, dtype=int), np.zeros(0)
-    dt_s = _sample_step_s(t_s)
+    dt_s = sample_step_s(t_s)
     lag = min(max(1, int(round(smooth_s / (2.0 * dt_s)))), max(1, (n - 1) // 2))
     idx = np.arange(lag, n - lag, max(1, n // max_samples))
     d = pos_m[idx + lag] - pos_m[idx - lag]
@@ -140,7 +140,7 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     starts, ends = _run_bounds(~pen)  # pen-up runs [start, end)
     if n < 3 or starts.size == 0 or max_s <= 0:
         return pen
-    dt_s = _sample_step_s(t_s)
+    dt_s = sample_step_s(t_s)
     width = max(2, int(round(max_s / dt_s)))
     # every ~10 ms is fine enough for a stop, and halves the work at 200 Hz
     step = max(1, int(round(0.01 / dt_s)))
@@ -163,7 +163,7 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     return pen & ~_fill(n, new_starts, new_ends)
 
 
-def _speed(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
+def track_speed_mps(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
     """Speed (m/s) over smooth_s: the distance between the positions half of it before and
     after each sample (one pass; noise shorter than that averages out); inf where unknown."""
     n = pos_m.shape[0]
@@ -174,6 +174,10 @@ def _speed(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarray:
     speed[:lag], speed[n - lag:] = speed[lag], speed[n - lag - 1]
     speed[~np.isfinite(speed)] = np.inf
     return speed
+
+
+# a movement lasts at least this long; shorter blips of speed are no movement
+MIN_MOVEMENT_S = 0.15
 
 
 def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float, *,
@@ -201,7 +205,7 @@ def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float, *,
     return rest
 
 
-def _sample_step_s(t_s: np.ndarray) -> float:
+def sample_step_s(t_s: np.ndarray) -> float:
     """Median sample spacing, from at most ~20k neighbouring pairs."""
     k = max(1, t_s.size // 20_000)
     return float(np.median(t_s[1::k] - t_s[:-1:k]))
@@ -261,7 +265,7 @@ class Pen:
                                   "still sways at 0.1-0.3 m/s); 0 = off", at_least=0)
         speed_smooth_s: float = param(0.05, "speed is averaged over this long before its "
                                       "minima are looked for", at_least=0)
-        min_movement_s: float = param(0.15, "offline: the resting hand ends only where it "
+        min_movement_s: float = param(MIN_MOVEMENT_S, "offline: the resting hand ends only where it "
                                       "moves this long (a blip, such as a Kinect glitch, "
                                       "or a smoother settling at the start of a live "
                                       "page, is no movement)", at_least=0)
@@ -320,8 +324,8 @@ class Pen:
 
     def _offline(self, t_s: np.ndarray, pos_m: np.ndarray, height_m: np.ndarray) -> np.ndarray:
         cfg = self.settings
-        dt_s = _sample_step_s(t_s) if t_s.size > 1 else 1.0
-        speed = _speed(pos_m, dt_s, cfg.speed_smooth_s) if t_s.size > 3 else None
+        dt_s = sample_step_s(t_s) if t_s.size > 1 else 1.0
+        speed = track_speed_mps(pos_m, dt_s, cfg.speed_smooth_s) if t_s.size > 3 else None
         fast_mps = 0.0
         if speed is not None:
             fast = speed[::max(1, speed.size // 50_000)]

@@ -74,14 +74,16 @@ class Plane:
         n = t_s.size
         if n < 4:
             return heights_m
-        dt_s = pen_stage._sample_step_s(t_s)
-        speed = pen_stage._speed(pos_m, dt_s, cfg.speed_smooth_s)
-        finite = speed[np.isfinite(speed)]
-        fast_mps = float(np.percentile(finite, 95)) if finite.size else 0.0
+        dt_s = pen_stage.sample_step_s(t_s)
+        speed = pen_stage.track_speed_mps(pos_m, dt_s, cfg.speed_smooth_s)
+        fast = speed[::max(1, n // 50_000)]  # a percentile needs no more samples
+        fast = fast[np.isfinite(fast)]
+        fast_mps = float(np.percentile(fast, 95)) if fast.size else 0.0
         if fast_mps >= cfg.air_speed_mps:  # in the air the strokes themselves swing in depth
             return heights_m
-        resting = pen_stage.resting_ends(speed, max(0.03, cfg.rest_share * fast_mps),
-                                         min_moving_samples=max(1, int(round(0.15 / dt_s))))
+        resting = pen_stage.resting_ends(
+            speed, cfg.rest_share * fast_mps,
+            min_moving_samples=max(1, int(round(pen_stage.MIN_MOVEMENT_S / dt_s))))
         layer = ~resting & np.isfinite(heights_m)
         if not layer.any():
             return heights_m
