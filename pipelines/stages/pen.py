@@ -187,21 +187,20 @@ def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float, *,
     min_moving_samples counts: a blip (a Kinect glitch, a smoother settling at the start
     of the track) is no movement. An unknown speed (inf: the position not known yet, as
     live before the first Kinect frame) is no sign of motion."""
-    moving = np.isfinite(speed_mps) & (speed_mps >= rest_speed_mps)
-    if min_moving_samples > 1:
-        # dips shorter than a movement are closed first (a stroke can start slowly),
-        # then what is still shorter is dropped; padded so the ends are not eroded
-        w = min_moving_samples
-        structure = np.ones(w, bool)
-        padded = np.pad(moving, w)
-        padded = ndimage.binary_closing(padded, structure=structure)
-        moving = ndimage.binary_opening(padded, structure=structure)[w:-w]
-    moving = np.flatnonzero(moving)
+    starts, stops = _run_bounds(np.isfinite(speed_mps) & (speed_mps >= rest_speed_mps))
+    if min_moving_samples > 1 and starts.size:
+        # dips shorter than a movement join its parts (a stroke can start slowly), then
+        # what is still shorter is dropped
+        joined = np.flatnonzero(starts[1:] - stops[:-1] >= min_moving_samples)
+        starts = starts[np.concatenate([[0], joined + 1])]
+        stops = stops[np.concatenate([joined, [stops.size - 1]])]
+        long_enough = stops - starts >= min_moving_samples
+        starts, stops = starts[long_enough], stops[long_enough]
     rest = np.zeros(speed_mps.size, dtype=bool)
-    if moving.size == 0:
+    if starts.size == 0:
         return ~rest
-    rest[:moving[0]] = True
-    rest[moving[-1] + 1:] = True
+    rest[:starts[0]] = True
+    rest[stops[-1]:] = True
     return rest
 
 

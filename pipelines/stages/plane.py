@@ -65,12 +65,17 @@ class Plane:
         self.settings = settings
 
     def _excursions(self, t_s, pos_m, heights_m):
-        """Heights off the writing layer nearby (desk writing): the heights less their
-        running mean over the moving samples (the resting ends take the level of the
-        writing next to them). A plane tilted by the Kinect's slow error puts whole
+        """Heights off the writing layer nearby (desk writing), at ~50 Hz: the heights
+        less their running mean over the moving samples (the resting ends take the level
+        of the writing next to them). A plane tilted by the Kinect's slow error puts whole
         strokes centimetres off it; the pen lifts and the hand waiting above the paper
         stay short excursions to the pen-up side."""
         cfg = self.settings
+        if t_s.size < 4:
+            return heights_m
+        # at ~50 Hz: a vote on the side needs no more (an hour holds 720k samples)
+        step = max(1, int(round(0.02 / pen_stage.sample_step_s(t_s))))
+        t_s, pos_m, heights_m = t_s[::step], pos_m[::step], heights_m[::step]
         n = t_s.size
         if n < 4:
             return heights_m
