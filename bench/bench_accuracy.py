@@ -166,7 +166,7 @@ def _pages_the_right_way_up(seeds=range(20)) -> None:
     from pipelines.live_page import result_page
 
     shapes = ("rectangle", "triangle", "star", "words")
-    wrong = {"offline": [], "live page": []}
+    wrong = {"offline": [], "live page": [], "live rows": []}
     for shape in shapes:
         for seed in seeds:
             rec = simulate_session(shape=shape, seed=seed)
@@ -174,6 +174,9 @@ def _pages_the_right_way_up(seeds=range(20)) -> None:
             if fuse(rec).signals.plane_normal @ up < 0.95:
                 wrong["offline"].append(f"{shape} {seed}")
             live = fuse(rec, pipeline_name="live", mode="live")
+            # the causal rows' plane, refitted from past samples: wrong on over 5 % of rows
+            if np.mean(live.signals.diagnostics["plane_normals"] @ up < 0) > 0.05:
+                wrong["live rows"].append(f"{shape} {seed}")
             page = result_page(live.signals, live.pipeline)
             if page.plane_normal is None or page.plane_normal @ up < 0.95:
                 wrong["live page"].append(f"{shape} {seed}")

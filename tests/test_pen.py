@@ -412,3 +412,13 @@ def test_a_sagging_stretch_is_no_evidence_of_the_pen_up_side():
     signals = Signals(None, None, mode="offline", trajectory=Trajectory(t, pos))
     out = Plane(Plane.Settings(normal="fit", fit_middle_share=0.5)).run(signals)
     assert out.plane_normal[1] > 0.99  # up, where the lifts go
+
+
+def test_live_refits_keep_the_pen_up_side():
+    """Refitted from the past every few seconds, the live plane of simulated words seed 12
+    turned over at 9.5 s (the Kinect's slow error bends the track) and the causal rows read
+    the lifts as dips; a refit of about the plane in force keeps its side."""
+    rec = simulate_session(shape="words", seed=12)
+    live = fuse(rec, pipeline_name="live", mode="live")
+    normals = live.signals.diagnostics["plane_normals"]
+    assert np.all(normals @ rec.truth.plane_normal > 0.9)

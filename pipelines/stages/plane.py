@@ -20,6 +20,8 @@ _LIVE_MIN_REFIT_S = 0.5
 # at least this much in its second direction, and this much less in the third
 _LIVE_MIN_SPREAD_M = 0.02
 _LIVE_MAX_FLATNESS = 0.35
+# ... and a refit whose normal is within 60 degrees of the one in force is the same plane
+_LIVE_SAME_PLANE_COS = 0.5
 # Offline, which side is pen-up is read from heights off the writing layer within this
 # long (simulated sessions: the same sides from 2 to 5 s)
 _LAYER_WINDOW_S = 3.0
@@ -153,11 +155,18 @@ class Plane:
             return s
         points = np.repeat(pos[known[:1]], t.size, axis=0)
         boundary = t[known[0]] + _LIVE_FIRST_FIT_S
+        previous = normals[0]  # the level desk assumed until the first fit
         while boundary <= t[-1]:
             upto = int(np.searchsorted(t, boundary, side="right"))
             ratio, spread_m = planes.flatness(pos[:upto])
             if ratio <= _LIVE_MAX_FLATNESS and spread_m >= _LIVE_MIN_SPREAD_M:
                 normal, point, _ = planes.fit_plane(pos[:upto], inlier_m=cfg.inlier_m)
+                # the paper's pen-up side does not turn over between refits: a fit of
+                # about the plane in force keeps its side (the vote can flip on a track
+                # that the Kinect's slow error bends)
+                if normal @ previous < -_LIVE_SAME_PLANE_COS:
+                    normal = -normal
+                previous = normal
                 normals[upto:], points[upto:] = normal, point
             boundary += min(cfg.live_refit_s,
                             max(_LIVE_MIN_REFIT_S, 0.25 * (boundary - t[known[0]])))
