@@ -20,7 +20,7 @@ def _on(t_to, t_from, values):
 
 
 def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
-                    static_start_s: float = 2.0) -> dict:
+                    static_start_s: float = 2.0, outage_len_s: float = 1.0) -> dict:
     from handfuse_app import metrics
     from handfuse_app.inputs import fuse
     from handfuse_app.simulation.sensors import systematic_error_m
@@ -29,7 +29,7 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
 
     rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
                            duration_s=30.0 if outages else None, kinect_drift_m=drift_m,
-                           static_start_s=static_start_s)
+                           static_start_s=static_start_s, outage_len_s=outage_len_s)
     truth = rec.truth
     mask = truth.pen_down.copy()
     if outages:
@@ -226,6 +226,10 @@ def main() -> None:
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("Simulated writing with 1-s Kinect outages, samples inside outages",
            {f"words seed {s}": _simulated_case("words", 3, s) for s in SEEDS}, "hold")
+    _table("Simulated writing with 4-s Kinect outages (two per session), samples inside "
+           "outages (live follows the IMU alone for 1 s, then holds)",
+           {f"words seed {s}": _simulated_case("words", 2, s, outage_len_s=4.0)
+            for s in SEEDS}, "hold")
     from bench.tables import print_table
 
     for title, cases in (("pen-down samples", [(sh, 0, k) for sh in ("rectangle", "words")

@@ -24,7 +24,7 @@ from pipelines.engine import load_pipeline
 from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
 from pipelines.stages import calibrate as calibrate_stage
 from pipelines.stages import orientation as orientation_stage
-from pipelines.stages.kalman import motion_noise
+from pipelines.stages.kalman import imu_only_span, last_measured_index, motion_noise
 from pipelines.stages import sync as sync_stage
 from pipelines.stages.lowpass import _butter
 from profiles.calibration import ImuCalibration
@@ -84,6 +84,7 @@ class LiveFuser:
         self._xs = _Growing((3, 3))  # committed Kalman states
         self._meas_pos = _Growing((3,))  # the Kinect measurements they took, per sample
         self._meas_var = _Growing((3,))
+        self._last_measured = _Growing(dtype=np.int64)  # per sample: kalman.last_measured_index
         self._k_t = _Growing()
         self._k_pos = _Growing((3,))
         self._k_state = _Growing(dtype=np.int8)
@@ -349,6 +350,9 @@ class LiveFuser:
         self._queued = keep
         self._meas_pos.extend(pos)  # kept for the page (pipelines.live_page)
         self._meas_var.extend(var)
+        local = last_measured_index(var)
+        before = int(self._last_measured.view[-1]) if self._last_measured.size else -1
+        self._last_measured.extend(np.where(local >= 0, local + lo, before))
         acc = self._acc_kinect.view
         first = lo == 0
         if first:
@@ -385,12 +389,15 @@ class LiveFuser:
         if self._committed == 0:
             positions = np.zeros((index.size, 3))
         else:
+            from_index, to_index = imu_only_span(
+                t, from_index, index, self._last_measured.view[from_index],
+                self._kf.live_imu_only_max_s)
             lo = int(from_index.min())
             xs = self._xs.view[lo:]
             acc = np.ascontiguousarray(self._acc_kinect.view[lo:])
             positions = predict_ahead(np.ascontiguousarray(xs), np.ascontiguousarray(t[lo:]),
                                       acc, np.any(acc != 0.0, axis=1), self._kf.coast_decay_s,
-                                      from_index - lo, index - lo)
+                                      from_index - lo, to_index - lo)
         # before the filter has had a Kinect frame, where the wrist is is not known
         positions[from_index < self._first_measured] = np.nan
         self._out.extend(positions)

@@ -26,7 +26,8 @@ stages:
            lag_fit_low_hz: 0.3, lag_fit_high_hz: 3.0, level_prior: 0.3}
   - sync: {sigma: robust, inferred_factor: 9.0}
   # Until the IMU is aligned the filter follows the Kinect closely (high coasting noise): a
-  # sluggish Kinect-only track lags more than holding the last frame does.
+  # sluggish Kinect-only track lags more than holding the last frame does. In an outage the
+  # track follows the IMU alone for at most live_imu_only_max_s (1 s), then holds.
   - kalman: {model: bias, smoother: false, coast_sigma_mps2: 20.0, coast_decay_s: 0.25}
   # Live the plane is refitted from past samples; fit_middle_share is for the live page,
   # drawn from the whole run so far as offline (with the approach and retreat in the fit,

@@ -140,3 +140,34 @@ def test_position_is_unknown_until_the_first_kinect_frame(tmp_path):
     back = read_trajectory_csv(tmp_path / "t.csv")
     assert np.array_equal(np.isnan(back.pos_m), np.isnan(traj.pos_m))
     assert not back.pen[before].any()
+
+
+def test_a_long_outage_is_held_after_a_second_of_imu_alone_streamed_as_in_batch(tmp_path):
+    """Past live_imu_only_max_s (1 s) without a Kinect frame the live track stops
+    following the IMU alone and holds: a 4-s outage stays within hold-the-last-frame
+    error instead of drifting tens of centimetres; the stream does the same."""
+    from handfuse_app import metrics
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=2, outages_s=[(8.0, 12.0)])
+    batch = fuse(rec, pipeline_name="live", mode="live").trajectory
+    truth = rec.truth
+    inside = (truth.t_s > 8.0) & (truth.t_s < 12.0)
+
+    def outage_rmse_m(pos_m):
+        est = np.column_stack([np.interp(truth.t_s, batch.t_s, pos_m[:, i]) for i in range(3)])
+        return float(np.sqrt(np.mean(np.sum((est - truth.pos_m) ** 2, axis=1)[inside])))
+
+    hold_m = outage_rmse_m(metrics.kinect_hold(rec.kinect, batch.t_s))
+    assert outage_rmse_m(batch.pos_m) < 1.5 * hold_m
+    # held from 1 s after the last frame the filter had until the frames come back
+    still = (batch.t_s > 9.2) & (batch.t_s < 12.0)
+    assert np.ptp(batch.pos_m[still], axis=0).max() < 1e-9
+    assert _same_track(_stream(rec).trajectory().pos_m, batch.pos_m)
+    # never held, the IMU alone drifts off (seed 2: 35 cm against 5 cm holding)
+    live_yaml = Path(__file__).resolve().parents[1] / "pipelines" / "live.yaml"
+    never = tmp_path / "never-held.yaml"
+    never.write_text(live_yaml.read_text().replace(
+        "kalman: {model: bias,", "kalman: {live_imu_only_max_s: .inf, model: bias,"))
+    drifting = fuse(rec, pipeline_name=str(never), mode="live").trajectory
+    assert outage_rmse_m(drifting.pos_m) > 2 * hold_m

@@ -48,6 +48,27 @@ def first_measured(var_m2: np.ndarray) -> int:
     return int(np.argmax(measured)) if measured.any() else var_m2.shape[0]
 
 
+def last_measured_index(var_m2: np.ndarray) -> np.ndarray:
+    """Per sample, the latest sample at or before it carrying a Kinect measurement (-1:
+    none yet)."""
+    index = np.where(np.isfinite(var_m2[:, 0]), np.arange(var_m2.shape[0]), -1)
+    return np.maximum.accumulate(index) if index.size else index
+
+
+def imu_only_span(t_s, from_index, to_index, last_measured, max_s: float):
+    """Live: (from, to) sample pairs for predict_ahead that carry the track on the IMU
+    alone at most max_s past the filter's last Kinect measurement (last_measured: its
+    sample for each from_index; -1 none). Farther on the position is held where the
+    IMU left it: dead reckoning from the IMU alone drifts off (simulated 4-s outages:
+    34 cm against 8 cm holding the last frame)."""
+    if not np.isfinite(max_s):
+        return from_index, to_index
+    known = last_measured >= 0
+    limit = np.searchsorted(t_s, t_s[np.maximum(last_measured, 0)] + max_s, side="right") - 1
+    to_index = np.where(known, np.minimum(to_index, limit), to_index)
+    return np.minimum(from_index, to_index), to_index
+
+
 class BiasFilterArgs(NamedTuple):
     """The arguments of the bias-model kernels, in their order (kalman_pvb_filter(*args);
     kalman_pvb_fused_smoothed(*args, block))."""
@@ -121,6 +142,10 @@ class Kalman:
         coast_decay_s: float = param(0.15, "bias: where the IMU is not usable (not aligned "
                                      "yet), the velocity decays with this time constant", above=0)
         coast_sigma_mps2: float = param(3.0, "bias: acceleration noise while coasting", above=0)
+        live_imu_only_max_s: float = param(
+            1.0, "bias, live: the track is carried on the IMU alone at most this long past "
+            "the last Kinect frame, then held (simulated outages: IMU-only beats holding "
+            "the last frame for about 1.5 s, then drifts off); inf = never held", above=0)
         initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
                                                  "the thesis)")
 
@@ -192,8 +217,11 @@ class Kalman:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
             from_index = np.searchsorted(t, t - latency, side="right") - 1
             from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
+            from_index, to_index = imu_only_span(
+                t, from_index, np.arange(t.size), last_measured_index(inputs.var_m2)[from_index],
+                cfg.live_imu_only_max_s)
             position = predict_ahead(xs, t, acc, imu_ok, cfg.coast_decay_s, from_index,
-                                     np.arange(t.size))
+                                     to_index)
             # before the filter has had a Kinect frame, where the wrist is is not known
             position[from_index < first_measured(var)] = np.nan
             sigma = np.sqrt(ps[from_index, :, 0])
