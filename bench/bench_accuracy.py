@@ -45,6 +45,12 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
         result = fuse(rec, pipeline_name=pipeline, mode=mode)
         traj = result.trajectory
         row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
+        if outage_len_s > 1.0 and label == "live":  # what the IMU-only limit is for
+            from pipelines.signals import Signals
+
+            never = _live_never_held().run(Signals(rec.imu, rec.kinect, mode="live"))
+            row["unheld"] = _rmse_cm(_on(truth.t_s, never.trajectory.t_s,
+                                         never.trajectory.pos_m), truth.pos_m, mask)
         if shape == "words" and not outages and label != "thesis":
             if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
                 row["pen_f1_live_rows"] = _pen_f1(traj, truth)
@@ -93,6 +99,18 @@ def _oracle_case(shape: str, outages: int, seed: int) -> dict:
                         ("true acc", _live_with_true_acceleration(rec))):
         row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
     return row
+
+
+def _live_never_held():
+    """The live preset with the IMU-only limit off (live_imu_only_max_s = inf)."""
+    from pipelines.engine import PRESET_DIR, parse_pipeline
+    from handfuse_app.yamlfile import load_yaml
+
+    document = load_yaml(PRESET_DIR / "live.yaml", what="pipeline")
+    for step in document["stages"]:
+        if "kalman" in step:
+            step["kalman"] = dict(step["kalman"], live_imu_only_max_s=float("inf"))
+    return parse_pipeline(document, "live preset, never held")
 
 
 def _pen_f1(traj, truth) -> float:
@@ -148,6 +166,8 @@ def _table(title: str, rows: dict, baseline: str) -> None:
     from bench.tables import print_table
 
     columns = ["hold", "cubic", "thesis", "offline", "live"]
+    if all("unheld" in r for r in rows.values()):
+        columns.append("unheld")
     if any(r.get("floor", 0) > 0 for r in rows.values()):
         columns.append("floor")
     print_table(f"{title} (RMSE cm; ratios against '{baseline}')", rows, columns, baseline)
@@ -227,7 +247,8 @@ def main() -> None:
     _table("Simulated writing with 1-s Kinect outages, samples inside outages",
            {f"words seed {s}": _simulated_case("words", 3, s) for s in SEEDS}, "hold")
     _table("Simulated writing with 4-s Kinect outages (two per session), samples inside "
-           "outages (live follows the IMU alone for 1 s, then holds)",
+           "outages (live follows the IMU alone for 1 s, then holds; 'unheld': without "
+           "that limit)",
            {f"words seed {s}": _simulated_case("words", 2, s, outage_len_s=4.0)
             for s in SEEDS}, "hold")
     from bench.tables import print_table

@@ -144,8 +144,9 @@ class Kalman:
         coast_sigma_mps2: float = param(3.0, "bias: acceleration noise while coasting", above=0)
         live_imu_only_max_s: float = param(
             1.0, "bias, live: the track is carried on the IMU alone at most this long past "
-            "the last Kinect frame, then held (simulated outages: IMU-only beats holding "
-            "the last frame for about 1.5 s, then drifts off); inf = never held", above=0)
+            "the last Kinect frame, then held (the IMU alone beats holding the last frame "
+            "over simulated 1-s outages, not over 4-s ones: python -m bench accuracy); "
+            "inf = never held", above=0)
         initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
                                                  "the thesis)")
 
