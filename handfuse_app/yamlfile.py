@@ -18,6 +18,9 @@ def load_yaml(path: Path, *, what: str = "file"):
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read {what} ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:  # a binary file, or text saved in another encoding
+        raise ConfigError(f"{path}: damaged {what}, not UTF-8 text "
+                          f"(byte 0x{exc.object[exc.start]:02x} at offset {exc.start})") from exc
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:

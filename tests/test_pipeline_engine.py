@@ -55,6 +55,14 @@ def test_bad_pipeline_names_file_and_key(tmp_path, text, fragment):
     assert fragment in str(info.value)
 
 
+def test_a_pipeline_that_is_not_utf8_text_is_a_config_error(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_bytes(b"schema: 1\n\xff\xfe stages\n")
+    with pytest.raises(ConfigError, match=r"p.yaml: damaged pipeline, not UTF-8 text "
+                                          r"\(byte 0xff at offset 10\)"):
+        load_pipeline(str(path))
+
+
 def test_missing_pipeline_file_is_a_config_error():
     with pytest.raises(ConfigError, match="no such preset"):
         load_pipeline("does-not-exist.yaml")
