@@ -34,6 +34,8 @@ class DriverUrl:
     netloc: str
     path: str
     query: dict
+    #: the query parameters a driver has asked for (``param``): the others are typos
+    asked: set = field(default_factory=set, compare=False, repr=False)
 
     @classmethod
     def parse(cls, text: str) -> "DriverUrl":
@@ -46,6 +48,7 @@ class DriverUrl:
 
     def param(self, name: str, default, kind=str):
         """A query parameter converted with ``kind``; a bad value is a UsageError."""
+        self.asked.add(name)
         if name not in self.query:
             return default
         try:
@@ -53,6 +56,15 @@ class DriverUrl:
         except (TypeError, ValueError) as exc:
             raise UsageError(f"device URL '{self.text}': parameter '{name}' has a bad value "
                              f"'{self.query[name]}'") from exc
+
+    def check_no_unknown_params(self) -> None:
+        """A UsageError naming a query parameter no driver asked for (``shaep=words``
+        would otherwise record the default shape without a word)."""
+        unknown = sorted(set(self.query) - self.asked)
+        if unknown:
+            known = ", ".join(sorted(self.asked)) or "none"
+            raise UsageError(f"device URL '{self.text}': unknown parameter '{unknown[0]}' "
+                             f"(known: {known})")
 
 
 @dataclass(frozen=True)

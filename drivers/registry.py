@@ -60,4 +60,7 @@ def class_for_url(parsed: DriverUrl) -> type[Driver]:
 def open_driver(url: str) -> Driver:
     """Build (not yet open) the driver for a URL; use it as a context manager."""
     parsed = DriverUrl.parse(url)
-    return class_for_url(parsed)(parsed)
+    driver = class_for_url(parsed)(parsed)
+    if parsed.scheme in BUILTIN:  # built-ins read every parameter when built; others may not
+        parsed.check_no_unknown_params()
+    return driver

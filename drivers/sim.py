@@ -49,10 +49,10 @@ class SimDriver(RecordingPlayer):
         super().__init__(url)
         self.shape = url.param("shape", "rectangle", str)
         self.seed = url.param("seed", 0, int)
-        self.options = {key: url.param(name, None, kind) for name, key, kind in (
+        options = {key: url.param(name, None, kind) for name, key, kind in (
             ("plane", "plane", str), ("duration_s", "duration_s", float),
-            ("outages", "n_random_outages", int), ("laps", "laps", int))
-            if name in url.query}
+            ("outages", "n_random_outages", int), ("laps", "laps", int))}
+        self.options = {key: value for key, value in options.items() if value is not None}
         self.decoder = MotionNetDecoder(source=url.text)
         self._seq = 0
 

@@ -289,3 +289,22 @@ def test_sim_nine_pose_is_dispatched_to_its_driver():
     assert registry.class_for_url(DriverUrl.parse("sim://nine-pose")) is NinePoseDriver
     with pytest.raises(UsageError, match="nine-pose"):
         registry.open_driver("sim://nonsense")
+
+
+@pytest.mark.parametrize("url, unknown, a_known_one", [
+    ("sim://writing?shaep=words", "shaep", "shape"),
+    ("sim://nine-pose?sped=10", "sped", "speed"),
+    ("sim://writing?shape=words&stream=kinect&seed=3&laps=1&loops=1", "loops", "loop"),
+])
+def test_a_misspelt_url_parameter_is_named_not_ignored(url, unknown, a_known_one):
+    with pytest.raises(UsageError) as info:
+        registry.open_driver(url)
+    message = str(info.value)
+    assert f"unknown parameter '{unknown}'" in message
+    assert a_known_one in message.split("(known: ")[1].rstrip(")").split(", ")
+
+
+def test_every_documented_sim_parameter_is_known():
+    url = ("sim://writing?shape=words&seed=3&stream=kinect&speed=2&loop=1&plane=air"
+           "&duration_s=20&outages=1&laps=1")
+    assert registry.open_driver(url).url.query["plane"] == "air"
