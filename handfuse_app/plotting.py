@@ -141,8 +141,8 @@ def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kin
                         ncol=len(handles), frameon=False, borderaxespad=0.0)
 
     _plane_view(plane_ax, plane_strokes_m, fused, kinect)
-    if title:
-        fig.suptitle(title)
+    if title:  # the user's text as typed: '$' is not a mathtext delimiter ('cost $5 and $6')
+        fig.suptitle(title, parse_math=False)
     try:
         fig.savefig(path, dpi=dpi)
     except (OSError, ValueError) as exc:

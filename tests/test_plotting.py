@@ -67,6 +67,14 @@ def test_empty_and_nan_inputs_still_make_a_figure(tmp_path):
     assert (tmp_path / "nan.svg").read_text().lstrip().startswith("<?xml")
 
 
+@pytest.mark.parametrize("title", ["$\\foo$", "$^$", "a $ b"])
+def test_a_title_with_dollar_signs_is_text_not_mathtext(tmp_path, title):
+    t, truth = square_track(300)
+    path = tmp_path / "title.svg"
+    plot_comparison(path, t_s=t, fused_m=truth, occlusions_s=[], title=title, dpi=30)
+    assert f"<!-- {title} -->" in path.read_text()  # matplotlib names each text it draws
+
+
 def test_limits_cover_the_reference_data_with_a_margin():
     lo, hi = _limits([np.array([0.0, 10.0, np.nan]), np.array([-2.0, 5.0])])
     assert lo < -2.0 and hi > 10.0 and hi - lo == pytest.approx(12.0 * 1.16)
