@@ -190,6 +190,19 @@ def test_repair_still_writes_a_copy_when_one_sample_survives(capsys, tmp_path):
     assert (tmp_path / "one.repaired.xdf").stat().st_size > path.stat().st_size
 
 
+def test_repair_names_its_copy_as_xdf(capsys, tmp_path):
+    path = tmp_path / "cut.xdf"
+    writer = sx.SessionWriter(str(path))
+    imu = writer.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    writer.append(imu, [1.0], np.zeros((1, len(sx.IMU_CHANNELS))))
+    writer.flush()
+    writer.abandon()
+    out = tmp_path / "cut.csv"
+    assert _fails(capsys, "repair", str(path), "--out", str(out)) == (
+        f"handfuse-capture repair: --out {out}: the file would hold XDF; name it cut.xdf")
+    assert _leftovers(tmp_path) == ["cut.xdf"]
+
+
 # --- a session file of 10 bytes, given to every command that reads one --------------------
 
 @pytest.mark.parametrize("command", ["fuse", "export", "plot", "repair", "evaluate",

@@ -14,8 +14,11 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from handfuse_app.outputs import check_name
     from handfuse_app.session_xdf import repair
 
+    if args.out is not None:  # XDF bytes named r.csv would later be read as a CSV
+        check_name("--out", args.out, "XDF")
     report = repair(args.session, out=args.out, require_samples=True)
     counts = ", ".join(f"{name} {n}" for name, n in report.sample_counts.items()) or "complete"
     damaged = (f"left out {report.damaged_bytes} damaged bytes at {report.damaged_places} "
