@@ -120,7 +120,7 @@ def resolve_mode(args, pipeline) -> str:
 def calibration_from_args(args, recording):
     from profiles.calibration import ImuCalibration
 
-    if not getattr(args, "profile", None):
+    if getattr(args, "profile", None) is None:  # --profile "" is a bad name, not none
         return ImuCalibration.identity()
     from profiles.store import recording_serial, resolve_calibration
 

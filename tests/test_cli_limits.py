@@ -267,6 +267,20 @@ def test_profiles_dir_that_is_a_file_is_named(capsys, tmp_path, argv):
         f"handfuse-capture profile: --profiles-dir {a_file}: is not a directory")
 
 
+@pytest.mark.parametrize("command", ["fuse", "record"])
+def test_an_empty_profile_name_is_refused_not_taken_for_none(capsys, tmp_path, command):
+    session, out = tmp_path / "s", tmp_path / "out"
+    assert main(["simulate", "--out", str(session), "--duration-s", "3"]) == 0
+    argv = {"fuse": ["fuse", str(session), "--out", f"{out}.csv"],
+            "record": ["record", "--imu", "sim://writing", "--out", f"{out}.xdf",
+                       "--duration", "0.5", "--quiet"]}[command]
+    capsys.readouterr()
+    assert _fails(capsys, *argv, "--profile", "", "--profiles-dir", str(tmp_path)) == (
+        f"handfuse-capture {command}: profile name '': use letters, digits, '_', '.', '-' "
+        "(at most 64, not starting with '.' or '-')")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
+
+
 @pytest.mark.parametrize("flag, value, message", [
     ("--poses", "1000000", "--poses: between 9 and 100, got 1000000"),
     ("--poses", "8", "--poses: between 9 and 100, got 8"),

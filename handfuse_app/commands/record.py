@@ -105,7 +105,7 @@ def run(args) -> int:
 
 def _profile(args, imu):
     """(calibration, header description) of --profile, or (None, None) without one."""
-    if not args.profile:
+    if args.profile is None:  # --profile "" is a bad name, not none
         return None, None
     from profiles.store import resolve_calibration
     serial = imu.info.get("serial") or None
