@@ -36,7 +36,8 @@ class RecordingPlayer(Driver):
         self._data = None
         self._next = 0
         self._t0 = 0.0
-        self._epoch_s = 0.0
+        self._epoch_s = 0.0  # host time at which recording time t0 plays (pacing; per loop)
+        self._stamp_epoch_s = 0.0  # host time stamped on t0 (fixed: loops add their shift)
         self._open = False
         self._loops = 0
 
@@ -69,7 +70,7 @@ class RecordingPlayer(Driver):
             shared = _EPOCHS[key] = [host_clock_s(), 0]
         shared[1] += 1
         self._key = key
-        self._epoch_s = shared[0]
+        self._epoch_s = self._stamp_epoch_s = shared[0]
         self._next = 0
         self._open = True
 
@@ -83,7 +84,9 @@ class RecordingPlayer(Driver):
     def _host_times(self, t_s: np.ndarray) -> np.ndarray:
         """Recording time -> host time; spacing kept as recorded (speed only paces)."""
         shift = self._loops * (self._duration_s + 1.0 / 30.0)
-        return self._epoch_s + (t_s - self._t0) + shift
+        # not the pacing epoch: it has moved on by the loops already (stamps 2 loops ahead
+        # per loop, and by duration / 1e-9 s per loop at speed 0)
+        return self._stamp_epoch_s + (t_s - self._t0) + shift
 
     def read(self, *, timeout_s: float = 0.1) -> Optional[Batch]:
         if not self._open:

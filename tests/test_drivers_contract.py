@@ -308,3 +308,20 @@ def test_every_documented_sim_parameter_is_known():
     url = ("sim://writing?shape=words&seed=3&stream=kinect&speed=2&loop=1&plane=air"
            "&duration_s=20&outages=1&laps=1")
     assert registry.open_driver(url).url.query["plane"] == "air"
+
+
+@pytest.mark.parametrize("speed", ["0", "10"])
+def test_a_looped_replay_is_stamped_without_gaps_between_passes(tmp_path, speed):
+    with _replay_csv(tmp_path) as url:  # 300 samples, 1.5 s
+        driver = registry.open_driver(url.replace("speed=0", f"speed={speed}&loop=1"))
+    got = []
+    with driver as d:
+        deadline = time.monotonic() + 15
+        while sum(len(b) for b in got) < 3 * 300 and time.monotonic() < deadline:
+            batch = d.read(timeout_s=0.05)
+            if batch is not None:
+                got.append(batch.t_s)
+    t = np.concatenate(got)
+    assert len(t) >= 900
+    # passes follow each other one Kinect frame (1/30 s) apart, as recorded
+    assert 0 < np.diff(t).min() and np.diff(t).max() < 1 / 30 + 1e-6
