@@ -276,7 +276,12 @@ def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
     r = _run(["record", "--imu", "sim://writing", "--out", str(tmp_path / "no" / "s.xdf")])
     assert r.returncode == 2 and "does not exist" in r.stderr
     r = _run(["record", "--imu", "sim://writing?stream=kinect", "--out", str(tmp_path / "k.xdf")])
-    assert r.returncode == 2 and "not an IMU" in r.stderr
+    assert r.returncode == 2
+    assert r.stderr.endswith("--imu sim://writing?stream=kinect: is a Kinect stream, not an IMU\n")
+    r = _run(["record", "--imu", "sim://writing", "--kinect", "sim://writing", "--out",
+              str(tmp_path / "k.xdf")])
+    assert r.returncode == 2
+    assert r.stderr.endswith("--kinect sim://writing: is an IMU, not a Kinect stream\n")
 
 
 def test_full_disk_is_a_clear_error_and_the_data_is_kept(tmp_path):

@@ -60,10 +60,10 @@ def run(args) -> int:
     drivers = [_driver("--imu", args.imu, open_driver)] + \
         [_driver("--kinect", url, open_driver) for url in args.kinect]
     if drivers[0].kind != "imu":
-        raise UsageError(f"--imu {args.imu}: is a {drivers[0].kind} device, not an IMU")
+        raise UsageError(f"--imu {args.imu}: is {_kind_name(drivers[0].kind)}, not an IMU")
     for url, d in zip(args.kinect, drivers[1:]):
         if d.kind != "kinect":
-            raise UsageError(f"--kinect {url}: is a {d.kind} device, not a Kinect stream")
+            raise UsageError(f"--kinect {url}: is {_kind_name(d.kind)}, not a Kinect stream")
     opened = []
     writer = None
     try:
@@ -101,6 +101,11 @@ def run(args) -> int:
           f"samples ({summary.imu_span_s:.1f} s of them), Kinect samples {kinect}, "
           f"{summary.markers} markers ({summary.stop_reason})")
     return EXIT_INTERRUPTED if summary.stop_reason.startswith("interrupted") else 0
+
+
+def _kind_name(kind: str) -> str:
+    """A driver's kind in words ("an IMU"; a third-party driver's own kind as it is)."""
+    return {"imu": "an IMU", "kinect": "a Kinect stream"}.get(kind, f"a {kind} device")
 
 
 def _profile(args, imu):
