@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 from handfuse_app.errors import ConfigError
 
 
 def load_yaml(path: Path, *, what: str = "file"):
-    """``yaml.safe_load`` of a file; unreadable or invalid YAML is a ConfigError.
+    """``yaml.safe_load`` of a file, refusing a key given twice; unreadable or invalid YAML
+    is a ConfigError.
 
     ``what`` names the kind of file in the message ("profile", "pipeline").
     """
@@ -22,8 +24,39 @@ def load_yaml(path: Path, *, what: str = "file"):
         raise ConfigError(f"{path}: damaged {what}, not UTF-8 text "
                           f"(byte 0x{exc.object[exc.start]:02x} at offset {exc.start})") from exc
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_strict_loader())  # noqa: S506 (a SafeLoader)
+    except _DuplicateKey as exc:
+        raise ConfigError(f"{path}: line {exc.line}: '{exc.key}' is given twice in one "
+                          "mapping") from exc
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{path}: damaged {what}, not valid YAML{where}") from exc
+
+
+class _DuplicateKey(Exception):
+    def __init__(self, key, line: int):
+        super().__init__(key)
+        self.key, self.line = key, line
+
+
+@lru_cache(maxsize=None)
+def _strict_loader():
+    """yaml.SafeLoader that refuses a key given twice in one mapping: safe_load keeps the
+    last silently, so a pasted ``beta_rad_per_s`` would override the one the user edited.
+    Built on first use: yaml is not imported for --help."""
+    import yaml
+
+    class StrictSafeLoader(yaml.SafeLoader):
+        def construct_mapping(self, node, deep=False):
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                if not isinstance(key, (str, int, float, bool)) or key is None:
+                    continue  # unhashable or odd keys: SafeLoader's own errors name them
+                if key in seen:
+                    raise _DuplicateKey(key, key_node.start_mark.line + 1)
+                seen.add(key)
+            return super().construct_mapping(node, deep=deep)
+
+    return StrictSafeLoader

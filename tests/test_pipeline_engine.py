@@ -46,6 +46,9 @@ def _write(tmp_path, text):
     ("schema: 1\nstages: []\n", "stages: expected a non-empty list"),
     ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n", "extra: unknown key"),
     ("schema: 1\nstages: [\n", "not valid YAML"),
+    ("schema: 1\nstages:\n  - lowpass: {order: 2, order: 4}\n",
+     "line 3: 'order' is given twice in one mapping"),
+    ("schema: 1\nschema: 1\nstages:\n  - lowpass: {}\n", "line 2: 'schema' is given twice"),
 ])
 def test_bad_pipeline_names_file_and_key(tmp_path, text, fragment):
     path = _write(tmp_path, text)
