@@ -293,6 +293,22 @@ def test_calibrate_wizard_flags_are_bounded(capsys, tmp_path, flag, value, messa
         f"handfuse-capture calibrate: {message}"
 
 
+@pytest.mark.parametrize("source, flag, value, other", [
+    ("--device", "--rate-hz", "100", "--from"),
+    ("--device", "--acc-lsb-per-g", "2048", "--from"),
+    ("--device", "--gyro-lsb-per-dps", "16.4", "--from"),
+    ("--from", "--poses", "12", "--device"),
+    ("--from", "--capture-s", "5", "--device"),
+])
+def test_calibrate_flags_of_the_other_source_are_refused(capsys, tmp_path, source, flag, value,
+                                                         other):
+    given = "sim://nine-pose?speed=50" if source == "--device" else str(tmp_path / "imu.csv")
+    assert _fails(capsys, "calibrate", source, given, "--profile", "p", "--profiles-dir",
+                  str(tmp_path), "--yes", flag, value) == \
+        f"handfuse-capture calibrate: {flag}: only used with {other}"
+    assert list(tmp_path.iterdir()) == []  # nothing saved
+
+
 def test_an_empty_session_file_and_a_file_as_simulate_out_say_what_they_are(capsys, tmp_path):
     empty = tmp_path / "empty.xdf"
     empty.write_bytes(b"")

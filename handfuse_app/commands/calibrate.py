@@ -8,6 +8,10 @@ HELP = "nine-pose accelerometer / gyro calibration into a per-user profile"
 MAX_POSES = 100
 MAX_CAPTURE_S = 600.0
 
+# Flags of one source, with their defaults: given with the other source they would do nothing.
+DEVICE_ONLY = {"poses": 9, "capture_s": 3.0}
+FROM_ONLY = {"acc_lsb_per_g": None, "gyro_lsb_per_dps": None, "rate_hz": 204.8}
+
 EPILOG = ("Exit status 0 when a calibration was saved; 2 for bad input, including a "
           "recording or poses that cannot support a fit (one line says what is missing); "
           "1 when you decline to save a good fit or quit the wizard.")
@@ -37,16 +41,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("--serial", metavar="SERIAL",
                         help="the board's serial to file the calibration under (default: "
                              "what the device or recording says, else 'unknown')")
-    parser.add_argument("--poses", type=int, default=9, metavar="N",
+    parser.add_argument("--poses", type=int, metavar="N",
                         help=f"poses the wizard takes (9 to {MAX_POSES}; default 9)")
-    parser.add_argument("--capture-s", type=float, default=3.0, metavar="S",
+    parser.add_argument("--capture-s", type=float, metavar="S",
                         help=f"seconds captured per pose (at most {MAX_CAPTURE_S:g}; default 3)")
     parser.add_argument("--acc-lsb-per-g", type=float, metavar="X",
                         help="--from: accelerometer counts per g (raw counts are otherwise "
                              "detected and a standard sensitivity assumed)")
     parser.add_argument("--gyro-lsb-per-dps", type=float, metavar="X",
                         help="--from: gyroscope counts per deg/s, for raw counts")
-    parser.add_argument("--rate-hz", type=float, default=204.8, metavar="HZ",
+    parser.add_argument("--rate-hz", type=float, metavar="HZ",
                         help="--from: sample rate of a table without a time column "
                              "(default 204.8, imucal's)")
 
@@ -57,9 +61,10 @@ def run(args) -> int:
     from profiles import store
 
     store.check_name(args.profile)
-    if not 9 <= args.poses <= MAX_POSES:
+    _source_flags(args)
+    if not args.from_file and not 9 <= args.poses <= MAX_POSES:
         raise UsageError(f"--poses: between 9 and {MAX_POSES}, got {args.poses}")
-    if not 0 < args.capture_s <= MAX_CAPTURE_S:  # also refuses nan and inf
+    if not args.from_file and not 0 < args.capture_s <= MAX_CAPTURE_S:  # nan, inf too
         raise UsageError(f"--capture-s: must be > 0 and at most {MAX_CAPTURE_S:g} s, got "
                          f"{args.capture_s}")
     directory = store.profiles_directory(args.profiles_dir)
@@ -82,6 +87,21 @@ def run(args) -> int:
     return conclude(captures, console=console, requested_model=args.model,
                     gyro_calibrated=gyro_known, source=source, profile=args.profile,
                     serial=serial, save=save, assume_yes=args.yes)
+
+
+def _source_flags(args) -> None:
+    """Fill in the defaults of the flags the source uses; a flag of the other source is a
+    UsageError (--rate-hz with --device, --poses with --from)."""
+    from handfuse_app.errors import UsageError
+
+    used, unused, other = ((FROM_ONLY, DEVICE_ONLY, "--device") if args.from_file
+                           else (DEVICE_ONLY, FROM_ONLY, "--from"))
+    for dest in unused:
+        if getattr(args, dest) is not None:
+            raise UsageError(f"--{dest.replace('_', '-')}: only used with {other}")
+    for dest, default in used.items():
+        if getattr(args, dest) is None:
+            setattr(args, dest, default)
 
 
 def _from_file(args, console):
