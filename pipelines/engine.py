@@ -218,7 +218,8 @@ def describe_stages() -> str:
     """Human-readable list of every stage and parameter with its default (for docs/--help)."""
     lines = []
     for name, cls in sorted(registry().items()):
-        lines.append(f"{name}: {(cls.__doc__ or '').strip().splitlines()[0]}")
+        summary = (cls.__doc__ or "").strip().split("\n\n")[0]  # a summary may wrap lines
+        lines.append(f"{name}: {' '.join(summary.split())}")
         for f in dataclasses.fields(cls.Settings):
             lines.append(f"  {f.name} = {f.default!r}  {f.metadata.get('doc', '')}")
     return "\n".join(lines)

@@ -71,6 +71,13 @@ def test_missing_pipeline_file_is_a_config_error():
         load_pipeline("does-not-exist.yaml")
 
 
+def test_every_stage_summary_is_whole_sentences():
+    summaries = [line for line in describe_stages().splitlines() if not line.startswith("  ")]
+    assert len(summaries) == 10
+    for line in summaries:  # the pen stage's wraps onto a second docstring line
+        assert line.endswith("."), line
+
+
 def test_every_parameter_is_documented_with_a_default():
     text = describe_stages()
     for line in text.splitlines():
