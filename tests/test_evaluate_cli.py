@@ -107,6 +107,22 @@ def test_evaluate_a_session_dir_prints_the_table(session, tmp_path, capsys):
     assert "pen-down F1: 1.000" in out
 
 
+def test_the_table_keeps_its_columns_for_a_drifting_track(session, tmp_path, capsys):
+    truth = load_session_dir(session).truth
+    drift_m = np.c_[np.linspace(0.0, 20.0, len(truth.t_s)), np.zeros((len(truth.t_s), 2))]
+    traj = tmp_path / "drifting.csv"  # metres off by the end, as IMU-only dead reckoning
+    write_trajectory_csv(traj, Trajectory(truth.t_s, truth.pos_m + drift_m, pen=truth.pen_down))
+    assert main(["evaluate", str(traj), str(session)]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    head = next(line for line in rows if line.strip().startswith("fused"))
+    box = next(line for line in rows if line.startswith("box (cm)"))
+    assert len(box.split()[2]) >= 7  # the fused box is over 1000 cm wide: 1xxx.xx
+    # every box ends under its column's heading, with a space between the boxes
+    for label in ("fused", "kinect hold", "kinect cubic"):
+        end = head.index(label) + len(label)
+        assert box[end - 1] != " " and box[end] == " ", (label, head, box)
+
+
 def test_evaluate_json_and_explicit_kinect(session, tmp_path, capsys):
     traj = _traj_with_offset(session, tmp_path, np.array([0.01, 0.0, 0.0]))
     assert main(["evaluate", str(traj), str(session / "truth.csv"), "--json"]) == 0

@@ -35,23 +35,31 @@ def format_table(result: dict) -> str:
     methods = result["methods"]
     names = [n for n in ("fused", "kinect_hold", "kinect_cubic") if n in methods]
     bases = [n for n in names if n != "fused"]
-    head = f"{'':22}" + "".join(f"{_LABELS[n]:>14}" for n in names) + \
-        "".join(f"{'fused/' + _LABELS[n].split()[1]:>14}" for n in bases)
+    boxes = [f"{_cm(methods[n]['extent_m'][0])} x {_cm(methods[n]['extent_m'][1])}"
+             for n in names]
+    # columns as wide as the widest cell: a drifting track's box (509.04 x 1970.85 cm)
+    # ran into the next column
+    cells = [_cm(v) for n in names for v in (*methods[n]["rmse_m"].values(),
+                                              *methods[n]["bbox_error_m"])]
+    cells += [_ratio(v) for b in bases for v in result["ratios"][b].values()]
+    width = max(14, 1 + max(len(c) for c in cells + boxes))
+    head = f"{'':22}" + "".join(f"{_LABELS[n]:>{width}}" for n in names) + \
+        "".join(f"{'fused/' + _LABELS[n].split()[1]:>{width}}" for n in bases)
     kinect = (f"{result['n_outage']} in {len(result['outages_s'])} Kinect outage(s)" if bases
               else "no Kinect given (--kinect): no baselines, no outages")
     lines = [f"{result['n_samples']} samples, {result['t_start_s']:.2f}-{result['t_end_s']:.2f} s, "
              f"{result['n_pen_down']} pen down, {kinect}", head]
     for key, label in _ROWS:
         lines.append(f"{label + ' (cm)':22}"
-                     + "".join(f"{_cm(methods[n]['rmse_m'][key]):>14}" for n in names)
-                     + "".join(f"{_ratio(result['ratios'][b][key]):>14}" for b in bases))
+                     + "".join(f"{_cm(methods[n]['rmse_m'][key]):>{width}}" for n in names)
+                     + "".join(f"{_ratio(result['ratios'][b][key]):>{width}}" for b in bases))
     for axis in range(2):
         lines.append(f"{'box axis ' + str(axis + 1) + ' error (cm)':22}"
-                     + "".join(f"{_cm(methods[n]['bbox_error_m'][axis]):>14}" for n in names))
+                     + "".join(f"{_cm(methods[n]['bbox_error_m'][axis]):>{width}}"
+                               for n in names))
     true = result["extent_true_m"]
-    lines.append(f"{'box (cm)':22}" + "".join(
-        f"{_cm(methods[n]['extent_m'][0]) + ' x ' + _cm(methods[n]['extent_m'][1]):>14}"
-        for n in names) + f"   true {_cm(true[0])} x {_cm(true[1])}")
+    lines.append(f"{'box (cm)':22}" + "".join(f"{box:>{width}}" for box in boxes)
+                 + f"   true {_cm(true[0])} x {_cm(true[1])}")
     if result["pen_f1"] is not None:
         lines.append(f"pen-down F1: {result['pen_f1']:.3f}")
     return "\n".join(lines)
