@@ -52,6 +52,21 @@ def test_simulate_float_flags_must_be_finite(capsys, tmp_path, flag, value):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--shape", "words", "--laps", "3"],
+     "--laps: not used with --shape words (choose how many with --words N)"),
+    (["--words", "3"], "--words: only used with --shape words (a rectangle is traced --laps "
+                       "times)"),
+    (["--shape", "star", "--words", "3"], "--words: only used with --shape words (a star is "
+                                          "traced --laps times)"),
+])
+def test_simulate_refuses_a_flag_its_shape_does_not_use(capsys, tmp_path, argv, message):
+    out = tmp_path / "s"
+    assert _fails(capsys, "simulate", "--out", str(out), *argv) == \
+        f"handfuse-capture simulate: {message}"
+    assert not out.exists()
+
+
 def test_simulate_accepts_the_largest_small_values(tmp_path):
     """The bounds are inclusive and a finite heading still works (a fast 1-lap session)."""
     out = tmp_path / "s"

@@ -35,8 +35,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--duration-s", type=float, metavar="S",
                         help="session length; the shape repeats to fill it "
                              "(default: one pass of the shape)")
-    parser.add_argument("--laps", type=int, default=1, help="times a shape is traced (default 1)")
-    parser.add_argument("--words", type=int, default=4, metavar="N",
+    parser.add_argument("--laps", type=int,
+                        help="times a rectangle, triangle or star is traced (default 1)")
+    parser.add_argument("--words", type=int, metavar="N",
                         help="words written with --shape words (default 4)")
     parser.add_argument("--latency-ms", type=float, default=50.0,
                         help="Kinect lag behind the IMU (default 50)")
@@ -84,6 +85,18 @@ def _at_most(dest: str, value, limit, unit: str = "") -> None:
         raise UsageError(f"{_flag(dest)}: at most {_shown(limit)}{unit}, got {_shown(value)}")
 
 
+def _shape_flags(args) -> None:
+    """--laps is for the polygons, --words for --shape words: given to the other shape they
+    would be ignored without a word. Fills in their defaults."""
+    if args.shape == "words" and args.laps is not None:
+        raise UsageError("--laps: not used with --shape words (choose how many with --words N)")
+    if args.shape != "words" and args.words is not None:
+        raise UsageError(f"--words: only used with --shape words (a {args.shape} is traced "
+                         "--laps times)")
+    args.laps = 1 if args.laps is None else args.laps
+    args.words = 4 if args.words is None else args.words
+
+
 def _check(args) -> None:
     for dest in _FLOAT_FLAGS:  # inf / nan would write a broken session
         value = getattr(args, dest)
@@ -106,12 +119,15 @@ def _check(args) -> None:
     if args.static_s < 0:
         raise UsageError(f"--static-s: must be >= 0, got {args.static_s:g}")
     _at_most("static_s", args.static_s, MAX_STATIC_S, " s (10 min)")
-    if args.laps < 1:
+    if args.laps is not None and args.laps < 1:
         raise UsageError(f"--laps: must be >= 1, got {args.laps}")
-    _at_most("laps", args.laps, MAX_LAPS)
-    if args.words < 1:
+    if args.laps is not None:
+        _at_most("laps", args.laps, MAX_LAPS)
+    if args.words is not None and args.words < 1:
         raise UsageError(f"--words: must be >= 1, got {args.words}")
-    _at_most("words", args.words, MAX_WORDS)
+    if args.words is not None:
+        _at_most("words", args.words, MAX_WORDS)
+    _shape_flags(args)
 
 
 def run(args) -> int:
