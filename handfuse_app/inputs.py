@@ -27,7 +27,9 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("offline", "live"), default=None,
                         help="offline (smoothed) or live (strictly causal); default: offline, "
                              "or live for the live preset")
-    parser.add_argument("--profile", metavar="NAME", help="calibration profile to apply")
+    parser.add_argument("--profile", metavar="NAME",
+                        help="calibration profile to apply: NAME, NAME@SERIAL or NAME#N (the "
+                             "newest calibration for the board unless one is named)")
     parser.add_argument("--profiles-dir", metavar="DIR",
                         help="where profiles live (default: per-user config directory, or "
                              "$HANDFUSE_PROFILES)")

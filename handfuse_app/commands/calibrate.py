@@ -42,9 +42,10 @@ def add_arguments(parser) -> None:
                         help="the board's serial to file the calibration under (default: "
                              "what the device or recording says, else 'unknown')")
     parser.add_argument("--poses", type=int, metavar="N",
-                        help=f"poses the wizard takes (9 to {MAX_POSES}; default 9)")
+                        help=f"--device: poses the wizard takes (9 to {MAX_POSES}; default 9)")
     parser.add_argument("--capture-s", type=float, metavar="S",
-                        help=f"seconds captured per pose (at most {MAX_CAPTURE_S:g}; default 3)")
+                        help=f"--device: seconds captured per pose (at most "
+                             f"{MAX_CAPTURE_S:g}; default 3)")
     parser.add_argument("--acc-lsb-per-g", type=float, metavar="X",
                         help="--from: accelerometer counts per g (raw counts are otherwise "
                              "detected and a standard sensitivity assumed)")

@@ -24,8 +24,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after S seconds (default: until Ctrl-C)")
     parser.add_argument("--profile", metavar="NAME",
-                        help="calibration profile stored with the session and used live")
-    parser.add_argument("--profiles-dir", metavar="DIR", help="profile directory")
+                        help="calibration profile stored with the session and used live: "
+                             "NAME, NAME@SERIAL or NAME#N (the newest calibration for the "
+                             "board unless one is named)")
+    parser.add_argument("--profiles-dir", metavar="DIR",
+                        help="profile directory (default: $HANDFUSE_PROFILES or the per-user "
+                             "config directory)")
     parser.add_argument("--note", action="append", default=[], metavar="TEXT",
                         help="a note for the markers stream (lines typed on stdin while "
                              "recording become notes too)")
