@@ -48,6 +48,24 @@ def test_batch_reports_a_bad_session_and_exports_the_rest(sessions, tmp_path):
     assert speed and float(speed.group(1)) > 0
 
 
+def test_a_missing_profile_is_one_line_before_any_work(sessions, tmp_path):
+    """Every session would fail the same way: one line, exit 2, no output directory
+    (was one identical line per session and an empty directory)."""
+    out = tmp_path / "pages"
+    done = run_cli("export", "--batch", sessions / "sim1", sessions / "sim2", "--out-dir",
+                   out, "--profile", "nobody", "--profiles-dir", tmp_path / "profiles")
+    assert done.returncode == 2
+    assert done.stderr.count("\n") == 1 and "no profile named 'nobody'" in done.stderr
+    assert not out.exists() and done.stdout == ""
+
+
+def test_batch_of_one_says_one_input(sessions, tmp_path):
+    done = run_cli("export", "--batch", sessions / "sim1", "--out-dir", tmp_path / "o",
+                   "--formats", "svg")
+    assert done.returncode == 0, done.stderr
+    assert "batch: 1 input, 1 exported, 0 failed" in done.stdout
+
+
 def test_batch_one_job_has_no_speed_up_and_formats(sessions, tmp_path):
     out = tmp_path / "o"
     done = run_cli("export", "--batch", str(sessions / "sim*"), "--out-dir", out, "--jobs",

@@ -135,6 +135,7 @@ def _run_batch(args, options) -> int:
 
     from handfuse_app.batch import FORMATS, collect_inputs, run_batch
     from handfuse_app.errors import UsageError
+    from handfuse_app.report import count
 
     given = [flag for fmt, flag in _OUTPUT_FLAGS.items() if getattr(args, fmt)]
     if given:
@@ -171,6 +172,11 @@ def _run_batch(args, options) -> int:
     from pipelines.engine import load_pipeline
 
     load_pipeline(options.pipeline)  # a bad --pipeline is one error, not one per session
+    if options.profile is not None:  # ... and so is a profile that is not there
+        from profiles import store
+
+        store.load_profile(store.parse_selector(options.profile)[0],
+                           store.profiles_directory(options.profiles_dir))
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -189,7 +195,8 @@ def _run_batch(args, options) -> int:
     summary = run_batch(inputs, options, jobs=_worker_count(args.jobs, len(inputs)),
                         on_result=report)
     failed = len(summary.failed) + len(bad)
-    line = (f"batch: {len(inputs) + len(bad)} inputs, {len(inputs) - len(summary.failed)} "
+    line = (f"batch: {count(len(inputs) + len(bad), 'input')}, "
+            f"{len(inputs) - len(summary.failed)} "
             f"exported, {failed} failed, into {out_dir}/ in {summary.wall_s:.2f} s wall")
     if summary.jobs > 1:
         line += (f" with {summary.jobs} worker processes; one process would have needed "
