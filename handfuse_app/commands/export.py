@@ -29,8 +29,9 @@ def add_arguments(parser) -> None:
                       help="PNG resolution (default: %(default)g)")
     page.add_argument("--fit", action="store_true",
                       help="scale the strokes to fill the page (default: true physical scale)")
-    page.add_argument("--margin-mm", type=float, default=10.0, metavar="MM",
-                      help="page margin used by --fit (default: %(default)g)")
+    page.add_argument("--margin-mm", type=float, default=None, metavar="MM",
+                      help="with --fit: the margin left around the fitted strokes "
+                           "(default: 10)")
     page.add_argument("--ink-width-mm", type=float, default=0.6, metavar="MM",
                       help="pen width (default: %(default)g)")
     page.add_argument("--orientation", choices=("auto", "portrait", "landscape"),
@@ -60,8 +61,14 @@ def _options(args):
     from handfuse_app.batch import ExportOptions
     from handfuse_app.render import PageSpec
 
-    spec = PageSpec(page=args.page, dpi=args.dpi, margin_mm=args.margin_mm, fit=args.fit,
-                    ink_width_mm=args.ink_width_mm, orientation=args.orientation)
+    from handfuse_app.errors import UsageError
+
+    if args.margin_mm is not None and not args.fit:
+        raise UsageError("--margin-mm: only used with --fit (at true scale the strokes are "
+                         "centred on the page as they are)")
+    margin = {} if args.margin_mm is None else {"margin_mm": args.margin_mm}
+    spec = PageSpec(page=args.page, dpi=args.dpi, fit=args.fit, ink_width_mm=args.ink_width_mm,
+                    orientation=args.orientation, **margin)
     return ExportOptions(spec=spec, plane=args.plane, all_points=args.all_points,
                          pipeline=args.pipeline, mode=args.mode, profile=args.profile,
                          profiles_dir=args.profiles_dir)
