@@ -282,6 +282,11 @@ def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
               str(tmp_path / "k.xdf")])
     assert r.returncode == 2
     assert r.stderr.endswith("--kinect sim://writing: is an IMU, not a Kinect stream\n")
+    for duration in ("inf", "nan", "0", "-1"):  # inf ran until the source ended
+        r = _run(["record", "--imu", "sim://writing", "--out", str(tmp_path / "d.xdf"),
+                  "--duration", duration])
+        assert r.returncode == 2 and r.stderr.startswith("handfuse-capture record: --duration:")
+        assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "d.xdf").exists()
 
 
 def test_full_disk_is_a_clear_error_and_the_data_is_kept(tmp_path):

@@ -52,8 +52,9 @@ def run(args) -> int:
 
     if args.live_page and args.no_live:
         raise UsageError("--live-page needs the live fusion; drop --no-live")
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration: must be a positive number of seconds, got {args.duration}")
+    if args.duration is not None and not 0 < args.duration < float("inf"):
+        raise UsageError(f"--duration: must be a positive number of seconds, got "
+                         f"{args.duration} (leave it out to record until Ctrl-C)")
     if os.path.lexists(args.out):
         raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it")
     check_name("--out", args.out, "XDF")
