@@ -32,7 +32,8 @@ def summary_line(result, page_pen_share=None) -> str:
     learnt = s.diagnostics.get("gyro_bias_learnt_dps")
     if s.gyro_bias_unknown_from is not None and learnt is not None:
         # worth knowing: a second of stillness before writing gives a better live track
-        parts.append(f"no still start: gyro bias learnt while moving "
+        why = s.diagnostics.get("gyro_bias_unknown") or "no still start"
+        parts.append(f"{why}: gyro bias learnt while moving "
                      f"({np.linalg.norm(learnt):.1f} deg/s)")
     if s.kinect is not None:
         share = float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0

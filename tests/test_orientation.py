@@ -181,3 +181,23 @@ def test_bias_learning_ignores_samples_with_the_hand_accelerating():
     _, bias = madgwick_imu_bias(np.array([1.0, 0, 0, 0]), np.zeros(3), gyro, accelerating, dt,
                                 np.full(n, 0.01), np.full(n, 0.4))
     assert not np.any(bias)
+
+
+def test_the_summary_says_why_the_gyro_bias_was_learnt(tmp_path):
+    """A pipeline that takes the gyro bias from a profile, run without one, learns it while
+    moving: the summary says no profile gave it (it said 'no still start', though the
+    session has one)."""
+    from handfuse_app.inputs import fuse
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+    from pipelines.engine import PRESET_DIR
+
+    rec = simulate_session(shape="words", seed=1, n_words=1)  # a 2-s still start
+    assert "gyro bias learnt" not in summary_line(fuse(rec))
+    pipeline = tmp_path / "profile-bias.yaml"
+    pipeline.write_text((PRESET_DIR / "default.yaml").read_text().replace(
+        "gyro_bias: still_start", "gyro_bias: profile"))
+    line = summary_line(fuse(rec, pipeline_name=str(pipeline)))
+    assert "no gyro bias in a profile: gyro bias learnt while moving" in line
+    still = simulate_session(shape="words", seed=1, n_words=1, static_start_s=0.0)
+    assert "no still start: gyro bias learnt while moving" in summary_line(fuse(still))

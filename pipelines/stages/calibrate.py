@@ -80,6 +80,10 @@ class Calibrate:
                 bias_dps = np.zeros(3)
         if np.any(bias_dps):
             gyro_dps = gyro_dps - bias_dps
+        # why the bias is unknown, for the summary line
+        unknown = {"profile": "no gyro bias in a profile", "still_start": "no still start"}
         return replace(s, imu=replace(s.imu, acc_g=acc_g, gyro_dps=gyro_dps),
                        gyro_bias_unknown_from=unknown_from,
-                       diagnostics=s.with_diagnostics(gyro_bias_start_dps=bias_dps))
+                       diagnostics=s.with_diagnostics(
+                           gyro_bias_start_dps=bias_dps,
+                           gyro_bias_unknown=unknown.get(self.settings.gyro_bias)))
