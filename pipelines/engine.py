@@ -194,6 +194,10 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
         (name, raw), = item.items()
         if name not in known:
             raise ConfigError(f"{where}: unknown stage '{name}' (known: {', '.join(sorted(known))})")
+        earlier = [s.stage_name for s in stages]
+        if name in earlier:  # gravity twice takes 1 g off twice; settings belong in one entry
+            raise ConfigError(f"{where}: stage '{name}' is already stages[{earlier.index(name)}] "
+                              "(each stage runs once: give all its settings there)")
         cls = known[name]
         stages.append(cls(build_settings(cls.Settings, raw, f"{where}.{name}")))
     return Pipeline(str(document.get("name", Path(source).stem)),

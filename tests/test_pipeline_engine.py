@@ -49,6 +49,8 @@ def _write(tmp_path, text):
     ("schema: 1\nstages:\n  - lowpass: {order: 2, order: 4}\n",
      "line 3: 'order' is given twice in one mapping"),
     ("schema: 1\nschema: 1\nstages:\n  - lowpass: {}\n", "line 2: 'schema' is given twice"),
+    ("schema: 1\nstages:\n  - gravity: {}\n  - lowpass: {}\n  - gravity: {}\n",
+     "stages[2]: stage 'gravity' is already stages[0]"),
 ])
 def test_bad_pipeline_names_file_and_key(tmp_path, text, fragment):
     path = _write(tmp_path, text)
