@@ -382,3 +382,17 @@ def test_a_device_gone_quiet_reads_zero_hz_and_the_summary_says_how_much_was_sto
     assert r.returncode == 0, r.stderr
     span = read_session(out).imu.t_s
     assert f"({span[-1] - span[0]:.1f} s of them)" in r.stdout
+
+
+def test_the_stored_samples_start_with_the_recording(tmp_path):
+    """The devices open after the live fusion's imports (about a second): the samples
+    they sent meanwhile were stored as a burst stamped before the start (1 s recorded,
+    '1.9 s of them')."""
+    import re
+
+    out = tmp_path / "r.xdf"
+    r = _run(["record", "--imu", "sim://writing?shape=words&seed=3", "--out", str(out),
+              "--duration", "1", "--quiet"])
+    assert r.returncode == 0, r.stderr
+    span_s = float(re.search(r"IMU samples \(([\d.]+) s of them\)", r.stdout).group(1))
+    assert span_s < 1.4, r.stdout

@@ -69,6 +69,10 @@ def run(args) -> int:
     for url, d in zip(args.kinect, drivers[1:]):
         if d.kind != "kinect":
             raise UsageError(f"--kinect {url}: is {_kind_name(d.kind)}, not a Kinect stream")
+    if not args.no_live:
+        # the live fusion's imports (numba, scipy) take about a second: before the devices
+        # open, or that second of samples is stored as a burst stamped before the start
+        import pipelines.live  # noqa: F401
     opened = []
     writer = None
     try:
