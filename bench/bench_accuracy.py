@@ -20,7 +20,8 @@ def _on(t_to, t_from, values):
 
 
 def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
-                    static_start_s: float = 2.0, outage_len_s: float = 1.0) -> dict:
+                    static_start_s: float = 2.0, outage_len_s: float = 1.0,
+                    true_acc: bool = False) -> dict:
     from handfuse_app import metrics
     from handfuse_app.inputs import fuse
     from handfuse_app.simulation.sensors import systematic_error_m
@@ -51,6 +52,10 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
             never = _live_never_held().run(Signals(rec.imu, rec.kinect, mode="live"))
             row["unheld"] = _rmse_cm(_on(truth.t_s, never.trajectory.t_s,
                                          never.trajectory.pos_m), truth.pos_m, mask)
+        if true_acc and label == "live":  # what better IMU processing could reach live
+            perfect = _live_with_true_acceleration(rec)
+            row["true acc"] = _rmse_cm(_on(truth.t_s, perfect.t_s, perfect.pos_m),
+                                       truth.pos_m, mask)
         if shape == "words" and not outages and label != "thesis":
             if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
                 row["pen_f1_live_rows"] = _pen_f1(traj, truth)
@@ -84,27 +89,10 @@ def _live_with_true_acceleration(rec):
     return s.trajectory
 
 
-def _oracle_case(shape: str, outages: int, seed: int) -> dict:
-    from handfuse_app import metrics
-    from handfuse_app.inputs import fuse
-    from handfuse_app.simulator import simulate_session
-
-    rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
-                           duration_s=30.0 if outages else None)
-    truth = rec.truth
-    mask = metrics.in_intervals(truth.t_s, metrics.outage_intervals(rec.kinect)) if outages \
-        else truth.pen_down
-    row = {"hold": _rmse_cm(metrics.kinect_hold(rec.kinect, truth.t_s), truth.pos_m, mask)}
-    for label, traj in (("live", fuse(rec, pipeline_name="live", mode="live").trajectory),
-                        ("true acc", _live_with_true_acceleration(rec))):
-        row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
-    return row
-
-
 def _live_never_held():
     """The live preset with the IMU-only limit off (live_imu_only_max_s = inf)."""
-    from pipelines.engine import PRESET_DIR, parse_pipeline
     from handfuse_app.yamlfile import load_yaml
+    from pipelines.engine import PRESET_DIR, parse_pipeline
 
     document = load_yaml(PRESET_DIR / "live.yaml", what="pipeline")
     for step in document["stages"]:
@@ -166,8 +154,7 @@ def _table(title: str, rows: dict, baseline: str) -> None:
     from bench.tables import print_table
 
     columns = ["hold", "cubic", "thesis", "offline", "live"]
-    if all("unheld" in r for r in rows.values()):
-        columns.append("unheld")
+    columns += [c for c in ("unheld", "true acc") if all(c in r for r in rows.values())]
     if any(r.get("floor", 0) > 0 for r in rows.values()):
         columns.append("floor")
     print_table(f"{title} (RMSE cm; ratios against '{baseline}')", rows, columns, baseline)
@@ -239,29 +226,19 @@ def main() -> None:
     _bounding_boxes()
     _pages_the_right_way_up()
     _table("Simulated writing, pen-down samples",
-           {f"{shape} seed {s}": _simulated_case(shape, 0, s)
+           {f"{shape} seed {s}": _simulated_case(shape, 0, s, true_acc=True)
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("The same without the Kinect's slow systematic error (a floor no IMU removes)",
            {f"{shape} seed {s}": _simulated_case(shape, 0, s, drift_m=0.0)
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("Simulated writing with 1-s Kinect outages, samples inside outages",
-           {f"words seed {s}": _simulated_case("words", 3, s) for s in SEEDS}, "hold")
+           {f"words seed {s}": _simulated_case("words", 3, s, true_acc=True)
+            for s in SEEDS}, "hold")
     _table("Simulated writing with 4-s Kinect outages (two per session), samples inside "
            "outages (live follows the IMU alone for 1 s, then holds; 'unheld': without "
            "that limit)",
            {f"words seed {s}": _simulated_case("words", 2, s, outage_len_s=4.0)
             for s in SEEDS}, "hold")
-    from bench.tables import print_table
-
-    for title, cases in (("pen-down samples", [(sh, 0, k) for sh in ("rectangle", "words")
-                                               for k in SEEDS]),
-                         ("samples inside 1-s outages", [("words", 3, k) for k in SEEDS])):
-        print_table(f"Live, with the simulator's true acceleration and latency in place of the "
-                    f"IMU's (a perfect IMU under the live filter's own settings: what better IMU "
-                    f"processing could reach live), "
-                    f"{title} (RMSE cm)",
-                    {f"{sh} seed {k}" + (" outages" if n else ""): _oracle_case(sh, n, k)
-                     for sh, n, k in cases}, ["hold", "live", "true acc"], "hold")
     _table("Simulated words without a still start (the gyro bias is learnt while writing), "
            "pen-down samples",
            {f"words seed {s}": _simulated_case("words", 0, s, static_start_s=0.0)
