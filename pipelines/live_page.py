@@ -57,7 +57,9 @@ class FilterInputs:
 
 def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
     """(n, 3) positions from the offline smoother over the live filter's inputs; NaN before
-    the first Kinect measurement (nothing is known there)."""
+    the first Kinect measurement and, in an outage still going on, past the IMU-only limit
+    after the last one (nothing is known there: the IMU alone drifts off, and a page drew
+    it as a stroke running away while the Kinect was lost)."""
     from pipelines.stages.kalman import smoothed_bias_model
 
     measured = np.flatnonzero(np.isfinite(inputs.var_m2[:, 0]))
@@ -68,6 +70,8 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
     position, _, _, _, _ = smoothed_bias_model(inputs.t_s, inputs.acceleration(), pos,
                                                inputs.var_m2, kalman_settings)
     position[:measured[0]] = np.nan
+    limit_s = inputs.t_s[measured[-1]] + kalman_settings.live_imu_only_max_s
+    position[inputs.t_s > limit_s] = np.nan
     return position
 
 

@@ -76,6 +76,27 @@ def test_the_page_plane_leaves_out_the_approach_and_retreat():
     assert len(strokes.extract(page)) >= 5
 
 
+def test_a_page_drawn_while_the_kinect_is_lost_stops_where_the_imu_alone_would_drift():
+    """Mid-outage the smoothed track's end is the IMU alone: drawn, it ran off as a pen
+    stroke (60 cm off by 3 s into a 4-s outage). Past the live filter's IMU-only limit
+    (1 s after the last frame) the page draws nothing; once the frames are back, the
+    smoother bridges the outage from both sides."""
+    rec = simulate_session(shape="words", seed=2, outages_s=[(8.0, 12.0)])
+
+    def page_upto(t_end_s):
+        part = type(rec)(rec.imu.slice(rec.imu.t_s <= t_end_s),
+                         rec.kinect.slice(rec.kinect.t_s <= t_end_s), name="part")
+        result = fuse(part, pipeline_name="live", mode="live")
+        return result_page(result.signals, result.pipeline).trajectory
+
+    during = page_upto(11.5)
+    late = during.t_s > 9.1  # the last frame the filter had is from about 8.0 s
+    assert np.all(np.isnan(during.pos_m[late])) and not during.pen[late].any()
+    assert np.all(np.isfinite(during.pos_m[(during.t_s > 3.0) & (during.t_s < 8.0)]))
+    after = page_upto(16.0)
+    assert np.all(np.isfinite(after.pos_m[(after.t_s > 8.0) & (after.t_s < 12.0)]))
+
+
 def test_streamed_page_uses_only_the_past(words):
     """The page the recorder draws mid-session is the page of the run up to then."""
     rec, _ = words
