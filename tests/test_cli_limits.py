@@ -67,11 +67,41 @@ def test_simulate_refuses_a_flag_its_shape_does_not_use(capsys, tmp_path, argv, 
     assert not out.exists()
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--outage-s", "2"], "--outage-s: only used with --outages N (no outages are simulated "
+                          "without it)"),
+    (["--outages", "0", "--outage-s", "2"], "--outage-s: only used with --outages N (no "
+                                            "outages are simulated without it)"),
+    (["--laps", "3", "--duration-s", "5"], "--laps: not used with --duration-s (the shape "
+                                           "repeats to fill the duration); give one or the other"),
+    (["--shape", "words", "--words", "2", "--duration-s", "30"],
+     "--words: not used with --duration-s (the shape repeats to fill the duration); give one "
+     "or the other"),
+    (["--heading-deg", "1e20"], "--heading-deg: must be between -360 and 360, got 1e+20"),
+    (["--heading-deg", "-360.5"], "--heading-deg: must be between -360 and 360, got -360.5"),
+])
+def test_simulate_refuses_a_flag_that_would_do_nothing_or_a_heading_past_a_turn(
+        capsys, tmp_path, argv, message):
+    """--outage-s without outages, --laps / --words beside a duration (the shape repeats to
+    fill it) and a heading of 1e20 were taken and ignored or printed as given."""
+    out = tmp_path / "s"
+    assert _fails(capsys, "simulate", "--out", str(out), *argv) == \
+        f"handfuse-capture simulate: {message}"
+    assert not out.exists()
+
+
+def test_simulate_help_says_which_flags_combine():
+    help_text = " ".join(run_cli("simulate", "--help", cwd=REPO).stdout.split())
+    assert "-360 to 360" in help_text
+    assert "length of each outage, with --outages" in help_text
+    assert "not with --duration-s" in help_text
+
+
 def test_simulate_accepts_the_largest_small_values(tmp_path):
     """The bounds are inclusive and a finite heading still works (a fast 1-lap session)."""
     out = tmp_path / "s"
-    assert main(["simulate", "--out", str(out), "--heading-deg", "-720", "--outage-s",
-                 "21600"]) == 0
+    assert main(["simulate", "--out", str(out), "--heading-deg", "-360", "--outages", "1",
+                 "--outage-s", "1.5"]) == 0
     assert sorted(p.name for p in out.iterdir()) == sorted(files.SESSION_FILES)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 

@@ -33,23 +33,26 @@ def add_arguments(parser) -> None:
                         help="desk (horizontal; the default), air (vertical, facing the "
                              "camera) or tilted")
     parser.add_argument("--duration-s", type=float, metavar="S",
-                        help="session length; the shape repeats to fill it "
-                             "(default: one pass of the shape)")
+                        help="session length; the shape repeats to fill it (default: as long "
+                             "as --laps or --words take; not given with them)")
     parser.add_argument("--laps", type=int,
-                        help="times a rectangle, triangle or star is traced (default 1)")
+                        help="times a rectangle, triangle or star is traced (default 1; not "
+                             "with --duration-s)")
     parser.add_argument("--words", type=int, metavar="N",
-                        help="words written with --shape words (default 4)")
+                        help="words written with --shape words (default 4; not with "
+                             "--duration-s)")
     parser.add_argument("--latency-ms", type=float, default=50.0,
                         help="Kinect lag behind the IMU (default 50)")
     parser.add_argument("--outages", type=int, default=0, metavar="N",
                         help="random Kinect outages (default 0)")
-    parser.add_argument("--outage-s", type=float, default=1.0, metavar="S",
-                        help="length of each outage (default 1.0)")
+    parser.add_argument("--outage-s", type=float, metavar="S",
+                        help="length of each outage, with --outages (default 1.0)")
     parser.add_argument("--static-s", type=float, default=2.0, metavar="S",
                         help="the wrist rests this long before writing (default 2; the thesis "
                              "waited 30, real recordings may have 0)")
     parser.add_argument("--heading-deg", type=float, metavar="DEG",
-                        help="sensor heading against the Kinect (default: random)")
+                        help=f"sensor heading against the Kinect, -{MAX_HEADING_DEG:g} to "
+                             f"{MAX_HEADING_DEG:g} (default: random)")
     parser.add_argument("--no-imu-errors", action="store_true",
                         help="ideal IMU: no offset, scale, bias, noise or quantisation")
     serve = _serve_module()
@@ -68,6 +71,7 @@ MAX_STATIC_S = 600.0
 MAX_LAPS = 1000
 MAX_WORDS = 2000
 MAX_OUTAGES = 1000  # each needs its length plus 1 s of tracking; placing them is quadratic
+MAX_HEADING_DEG = 360.0  # a full turn either way; beyond it is a typo (1e20 was taken)
 
 _FLOAT_FLAGS = ("duration_s", "latency_ms", "outage_s", "static_s", "heading_deg")
 
@@ -86,15 +90,24 @@ def _at_most(dest: str, value, limit, unit: str = "") -> None:
 
 
 def _shape_flags(args) -> None:
-    """--laps is for the polygons, --words for --shape words: given to the other shape they
-    would be ignored without a word. Fills in their defaults."""
+    """--laps is for the polygons, --words for --shape words, and neither with --duration-s
+    (the shape then repeats to fill the duration); --outage-s needs --outages. Given where
+    they do nothing they would be ignored without a word. Fills in their defaults."""
     if args.shape == "words" and args.laps is not None:
         raise UsageError("--laps: not used with --shape words (choose how many with --words N)")
     if args.shape != "words" and args.words is not None:
         raise UsageError(f"--words: only used with --shape words (a {args.shape} is traced "
                          "--laps times)")
+    for dest in ("laps", "words"):
+        if args.duration_s is not None and getattr(args, dest) is not None:
+            raise UsageError(f"{_flag(dest)}: not used with --duration-s (the shape repeats "
+                             "to fill the duration); give one or the other")
+    if args.outage_s is not None and args.outages == 0:
+        raise UsageError("--outage-s: only used with --outages N (no outages are simulated "
+                         "without it)")
     args.laps = 1 if args.laps is None else args.laps
     args.words = 4 if args.words is None else args.words
+    args.outage_s = 1.0 if args.outage_s is None else args.outage_s
 
 
 def _check(args) -> None:
@@ -113,9 +126,13 @@ def _check(args) -> None:
     if args.outages < 0:
         raise UsageError(f"--outages: must be >= 0, got {args.outages}")
     _at_most("outages", args.outages, MAX_OUTAGES)
-    if not args.outage_s > 0:
+    if args.outage_s is not None and not args.outage_s > 0:
         raise UsageError(f"--outage-s: must be positive, got {args.outage_s:g}")
-    _at_most("outage_s", args.outage_s, MAX_DURATION_S, " s (6 h)")
+    if args.outage_s is not None:
+        _at_most("outage_s", args.outage_s, MAX_DURATION_S, " s (6 h)")
+    if args.heading_deg is not None and not abs(args.heading_deg) <= MAX_HEADING_DEG:
+        raise UsageError(f"--heading-deg: must be between -{MAX_HEADING_DEG:g} and "
+                         f"{MAX_HEADING_DEG:g}, got {args.heading_deg:g}")
     if args.static_s < 0:
         raise UsageError(f"--static-s: must be >= 0, got {args.static_s:g}")
     _at_most("static_s", args.static_s, MAX_STATIC_S, " s (10 min)")
