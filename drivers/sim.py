@@ -1,11 +1,12 @@
 """``sim://...``: simulated devices, so that record / fuse can be tried without hardware.
 
 - ``sim://writing?shape=rectangle&seed=0[&stream=imu|kinect][&speed=1][&loop=1]``
-  ``[&plane=desk][&duration_s=S][&outages=N]`` plays a
+  ``[&plane=desk][&duration_s=S][&outages=N][&laps=N]`` plays a
   simulated writing session (``handfuse_app.simulator.simulate_session``; a small built-in
   rectangle if that module is absent) in real time. The IMU side is quantised to int16
   with the typical board scales, encoded as MotionNet v1 frames and decoded by the same
-  parser and decoder as the serial / HID drivers.
+  parser and decoder as the serial / HID drivers. The simulation's parameters take what
+  ``handfuse-capture simulate``'s flags of the same meaning take (the same checks).
 - ``sim://nine-pose`` is the calibration wizard's simulated board
   (``drivers.sim_ninepose.NinePoseDriver``).
 """
@@ -21,11 +22,36 @@ from drivers.base import DriverUrl
 from drivers.motionnet import protocol as p
 from drivers.motionnet.decoder import MotionNetDecoder
 from drivers.playback import RecordingPlayer
-from handfuse_app.errors import UsageError
+from handfuse_app.errors import KeywordValueError, UsageError
 
 _ACC_SCALE = p.TYPICAL_ACC_LSB_PER_G
 _GYR_SCALE = p.TYPICAL_GYR_LSB_PER_DPS_X10 / 10.0
 _MAG_SCALE = p.TYPICAL_MAG_NT_PER_LSB
+
+
+#: URL parameter -> (the simulate flag it stands for (its dest), type)
+_SIM_PARAMS = {"shape": ("shape", str), "seed": ("seed", int), "plane": ("plane", str),
+               "duration_s": ("duration_s", float), "outages": ("outages", int),
+               "laps": ("laps", int)}
+
+
+class UrlParamNames:
+    """Names simulate's values as this URL's parameters, for the simulate command's checks
+    (``handfuse_app.commands.simulate.check_values``)."""
+
+    def __init__(self, url_text: str):
+        self.url_text = url_text
+        self.params = {dest: name for name, (dest, _kind) in _SIM_PARAMS.items()}
+
+    def subject(self, dest: str) -> str:
+        return f"device URL '{self.url_text}': parameter '{self.params[dest]}'"
+
+    def given(self, dest: str, value: str = "") -> Optional[str]:
+        """'shape=words'; None for a value the URL cannot set (--static-s)."""
+        name = self.params.get(dest)
+        if name is None:
+            return None
+        return f"{name}={value}" if value else name
 
 
 class SimDriver(RecordingPlayer):
@@ -47,17 +73,24 @@ class SimDriver(RecordingPlayer):
             raise UsageError(f"device URL '{url.text}' is served by another class; build it "
                              "with drivers.registry.open_driver")
         super().__init__(url)
-        self.shape = url.param("shape", "rectangle", str)
-        self.seed = url.param("seed", 0, int)
-        options = {key: url.param(name, None, kind) for name, key, kind in (
-            ("plane", "plane", str), ("duration_s", "duration_s", float),
-            ("outages", "n_random_outages", int), ("laps", "laps", int))}
-        self.options = {key: value for key, value in options.items() if value is not None}
+        from handfuse_app.commands.simulate import SESSION_KEYWORDS, check_values
+
+        given = {dest: url.param(name, None, kind) for name, (dest, kind) in _SIM_PARAMS.items()}
+        self.names = UrlParamNames(url.text)
+        check_values(given, self.names)
+        self.shape = given.pop("shape") or "rectangle"
+        self.seed = given.pop("seed") or 0
+        self.options = {SESSION_KEYWORDS[dest]: value for dest, value in given.items()
+                        if value is not None}
         self.decoder = MotionNetDecoder(source=url.text)
         self._seq = 0
 
     def _load(self):
-        return simulated_recording(shape=self.shape, seed=self.seed, **self.options)
+        from handfuse_app.commands.simulate import session_error
+        try:
+            return simulated_recording(shape=self.shape, seed=self.seed, **self.options)
+        except KeywordValueError as exc:  # outages that do not fit the session, say
+            raise session_error(exc, self.names) from exc
 
     def _emit(self, batch):
         if self.stream != "imu":

@@ -24,6 +24,17 @@ class UsageError(HandfuseError):
     exit_code = EXIT_BAD_INPUT
 
 
+class KeywordValueError(UsageError):
+    """A library function's keyword argument with a value it cannot take. The command or
+    URL the value came from names it as its user gave it (simulate_session's
+    ``n_random_outages`` is simulate's --outages and a sim:// URL's 'outages')."""
+
+    def __init__(self, keyword: str, problem: str):
+        super().__init__(f"{keyword}: {problem}")
+        self.keyword = keyword
+        self.problem = problem  # a verb phrase: "must ..."
+
+
 class ConfigError(HandfuseError):
     """A bad pipeline YAML, profile or other configuration file."""
 

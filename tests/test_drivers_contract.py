@@ -294,7 +294,7 @@ def test_sim_nine_pose_is_dispatched_to_its_driver():
 @pytest.mark.parametrize("url, unknown, a_known_one", [
     ("sim://writing?shaep=words", "shaep", "shape"),
     ("sim://nine-pose?sped=10", "sped", "speed"),
-    ("sim://writing?shape=words&stream=kinect&seed=3&laps=1&loops=1", "loops", "loop"),
+    ("sim://writing?shape=star&stream=kinect&seed=3&laps=1&loops=1", "loops", "loop"),
 ])
 def test_a_misspelt_url_parameter_is_named_not_ignored(url, unknown, a_known_one):
     with pytest.raises(UsageError) as info:
@@ -306,8 +306,54 @@ def test_a_misspelt_url_parameter_is_named_not_ignored(url, unknown, a_known_one
 
 def test_every_documented_sim_parameter_is_known():
     url = ("sim://writing?shape=words&seed=3&stream=kinect&speed=2&loop=1&plane=air"
-           "&duration_s=20&outages=1&laps=1")
+           "&duration_s=20&outages=1")
     assert registry.open_driver(url).url.query["plane"] == "air"
+    assert registry.open_driver("sim://writing?shape=star&laps=2").url.query["laps"] == "2"
+
+
+@pytest.mark.parametrize("query, message", [
+    ("outages=-1", "parameter 'outages' must be >= 0, got -1"),
+    ("outages=1001", "parameter 'outages' must be at most 1000, got 1001"),
+    ("laps=0", "parameter 'laps' must be >= 1, got 0"),
+    ("laps=1001", "parameter 'laps' must be at most 1000, got 1001"),
+    ("seed=-1", "parameter 'seed' must be >= 0, got -1"),
+    ("duration_s=inf", "parameter 'duration_s' must be a finite number, got inf"),
+    ("duration_s=1e9", "parameter 'duration_s' must be at most 21600 s (6 h), got 1e+09"),
+    ("duration_s=1.5", "parameter 'duration_s' must be longer than the 2 s static start, "
+                       "got 1.5"),
+    ("shape=circle", "parameter 'shape' must be one of rectangle, triangle, star, words, got "
+                     "'circle'"),
+    ("plane=wall", "parameter 'plane' must be one of desk, air, tilted, got 'wall'"),
+    ("shape=words&laps=2", "parameter 'laps' not used with shape=words"),
+    ("laps=2&duration_s=30", "parameter 'laps' not used with duration_s (the shape repeats to "
+                             "fill the duration); give one or the other"),
+])
+def test_sim_parameters_are_checked_as_the_simulate_flags_are(query, message):
+    """outages=-1 recorded (exit 0) where simulate --outages -1 exits 2, and laps=0 was
+    refused in simulate_session's own keywords: each names the URL and its parameter."""
+    url = f"sim://writing?{query}"
+    with pytest.raises(UsageError) as info:
+        registry.open_driver(url)
+    assert str(info.value) == f"device URL '{url}': {message}"
+
+
+def test_sim_parameters_share_the_simulate_commands_limits(monkeypatch):
+    from handfuse_app.commands import simulate
+
+    monkeypatch.setattr(simulate, "MAX_LAPS", 3)
+    registry.open_driver("sim://writing?laps=3")
+    with pytest.raises(UsageError, match="parameter 'laps' must be at most 3, got 4"):
+        registry.open_driver("sim://writing?laps=4")
+
+
+def test_outages_that_do_not_fit_the_session_name_the_url_parameter():
+    url = "sim://writing?duration_s=5&outages=1"
+    driver = registry.open_driver(url)
+    with pytest.raises(UsageError) as info:
+        driver.open()
+    assert str(info.value) == (f"device URL '{url}': parameter 'outages' must fit, 1 s apart, "
+                               "in the writing part (3.0-4.0 s) of the session: 1 of 1 s do "
+                               "not")
 
 
 @pytest.mark.parametrize("speed", ["0", "10"])

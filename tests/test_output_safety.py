@@ -124,8 +124,14 @@ def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
     _one_line_exit_2(r, "--out", "name it t.csv")
 
 
-def test_a_bad_device_query_names_the_flag_and_url(tmp_path):
-    r = _record("--imu", "sim://writing?shape=bogus", "--out", str(tmp_path / "s.xdf"),
-                "--duration", "1")
-    _one_line_exit_2(r, "--imu sim://writing?shape=bogus: shape: 'bogus' is not one of")
+@pytest.mark.parametrize("url, message", [
+    ("sim://writing?shape=bogus", "parameter 'shape' must be one of rectangle, triangle, star, "
+                                  "words, got 'bogus'"),
+    ("sim://writing?outages=-1", "parameter 'outages' must be >= 0, got -1"),  # was recorded
+    ("sim://writing?duration_s=5&outages=1", "parameter 'outages' must fit, 1 s apart, in the "
+                                             "writing part (3.0-4.0 s) of the session"),
+])
+def test_a_bad_device_query_names_the_url_and_parameter(tmp_path, url, message):
+    r = _record("--imu", url, "--out", str(tmp_path / "s.xdf"), "--duration", "1")
+    _one_line_exit_2(r, f"handfuse-capture record: device URL '{url}': {message}")
     assert not (tmp_path / "s.xdf").exists()

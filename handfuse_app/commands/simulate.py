@@ -7,7 +7,7 @@ import importlib.util
 import math
 import signal
 
-from handfuse_app.errors import UsageError
+from handfuse_app.errors import KeywordValueError, UsageError
 
 HELP = "write a simulated session (imu.csv, kinect.csv, truth.csv, meta.json) with ground truth"
 
@@ -47,7 +47,7 @@ def add_arguments(parser) -> None:
                         help="random Kinect outages (default 0)")
     parser.add_argument("--outage-s", type=float, metavar="S",
                         help="length of each outage, with --outages (default 1.0)")
-    parser.add_argument("--static-s", type=float, default=2.0, metavar="S",
+    parser.add_argument("--static-s", type=float, default=DEFAULT_STATIC_S, metavar="S",
                         help="the wrist rests this long before writing (default 2; the thesis "
                              "waited 30, real recordings may have 0)")
     parser.add_argument("--heading-deg", type=float, metavar="DEG",
@@ -73,82 +73,141 @@ MAX_WORDS = 2000
 MAX_OUTAGES = 1000  # each needs its length plus 1 s of tracking; placing them is quadratic
 MAX_HEADING_DEG = 360.0  # a full turn either way; beyond it is a typo (1e20 was taken)
 
+DEFAULT_STATIC_S = 2.0  # simulate_session's default, also where a sim:// URL cannot set it
+
 _FLOAT_FLAGS = ("duration_s", "latency_ms", "outage_s", "static_s", "heading_deg")
+
+#: simulate's flags (their argparse dests) -> simulate_session keywords
+SESSION_KEYWORDS = {"shape": "shape", "seed": "seed", "plane": "plane",
+                    "duration_s": "duration_s", "laps": "laps", "words": "n_words",
+                    "outages": "n_random_outages", "outage_s": "outage_len_s",
+                    "static_s": "static_start_s", "heading_deg": "heading_deg"}
 
 
 def _flag(dest: str) -> str:
     return "--" + dest.replace("_", "-")
 
 
+class FlagNames:
+    """How messages name simulate's values: as its command-line flags. A sim:// URL names
+    the same values as its parameters (drivers/sim.py), so both share the checks below."""
+
+    def subject(self, dest: str) -> str:
+        """What a message about dest starts with: '--outages:'."""
+        return _flag(dest) + ":"
+
+    def given(self, dest: str, value: str = "") -> str | None:
+        """How the user gives dest (and a value): '--shape words'; None if they cannot."""
+        return f"{_flag(dest)} {value}".rstrip()
+
+
+FLAGS = FlagNames()
+
+
 def _shown(value) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)  # ints in full
 
 
-def _at_most(dest: str, value, limit, unit: str = "") -> None:
-    if value > limit:
-        raise UsageError(f"{_flag(dest)}: at most {_shown(limit)}{unit}, got {_shown(value)}")
+def check_values(given: dict, names=FLAGS) -> None:
+    """A UsageError for a value simulate cannot take, or one given where it would do
+    nothing. ``given`` maps simulate's flag dests to values; None or absent: not given."""
+    def fail(dest: str, problem: str):
+        raise UsageError(f"{names.subject(dest)} {problem}")
 
+    def at_most(dest: str, limit, unit: str = "") -> None:
+        value = given.get(dest)
+        if value is not None and value > limit:
+            fail(dest, f"must be at most {_shown(limit)}{unit}, got {_shown(value)}")
 
-def _shape_flags(args) -> None:
-    """--laps is for the polygons, --words for --shape words, and neither with --duration-s
-    (the shape then repeats to fill the duration); --outage-s needs --outages. Given where
-    they do nothing they would be ignored without a word. Fills in their defaults."""
-    if args.shape == "words" and args.laps is not None:
-        raise UsageError("--laps: not used with --shape words (choose how many with --words N)")
-    if args.shape != "words" and args.words is not None:
-        raise UsageError(f"--words: only used with --shape words (a {args.shape} is traced "
-                         "--laps times)")
-    for dest in ("laps", "words"):
-        if args.duration_s is not None and getattr(args, dest) is not None:
-            raise UsageError(f"{_flag(dest)}: not used with --duration-s (the shape repeats "
-                             "to fill the duration); give one or the other")
-    if args.outage_s is not None and args.outages == 0:
-        raise UsageError("--outage-s: only used with --outages N (no outages are simulated "
-                         "without it)")
-    args.laps = 1 if args.laps is None else args.laps
-    args.words = 4 if args.words is None else args.words
-    args.outage_s = 1.0 if args.outage_s is None else args.outage_s
+    def at_least(dest: str, lowest) -> None:
+        value = given.get(dest)
+        if value is not None and value < lowest:
+            fail(dest, f"must be >= {lowest}, got {_shown(value)}")
 
-
-def _check(args) -> None:
     for dest in _FLOAT_FLAGS:  # inf / nan would write a broken session
-        value = getattr(args, dest)
+        value = given.get(dest)
         if value is not None and not math.isfinite(value):
-            raise UsageError(f"{_flag(dest)}: must be a finite number, got {value:g}")
-    if args.duration_s is not None and not args.duration_s > 0:
-        raise UsageError(f"--duration-s: must be positive, got {args.duration_s:g}")
-    if args.duration_s is not None:
-        _at_most("duration_s", args.duration_s, MAX_DURATION_S, " s (6 h)")
-    if args.seed < 0:
-        raise UsageError(f"--seed: must be >= 0, got {args.seed}")
-    if not 0 <= args.latency_ms <= 1000:  # a Kinect lags by tens of milliseconds
-        raise UsageError(f"--latency-ms: must be between 0 and 1000, got {args.latency_ms:g}")
-    if args.outages < 0:
-        raise UsageError(f"--outages: must be >= 0, got {args.outages}")
-    _at_most("outages", args.outages, MAX_OUTAGES)
-    if args.outage_s is not None and not args.outage_s > 0:
-        raise UsageError(f"--outage-s: must be positive, got {args.outage_s:g}")
-    if args.outage_s is not None:
-        _at_most("outage_s", args.outage_s, MAX_DURATION_S, " s (6 h)")
-    if args.heading_deg is not None and not abs(args.heading_deg) <= MAX_HEADING_DEG:
-        raise UsageError(f"--heading-deg: must be between -{MAX_HEADING_DEG:g} and "
-                         f"{MAX_HEADING_DEG:g}, got {args.heading_deg:g}")
-    if args.static_s < 0:
-        raise UsageError(f"--static-s: must be >= 0, got {args.static_s:g}")
-    _at_most("static_s", args.static_s, MAX_STATIC_S, " s (10 min)")
-    if args.laps is not None and args.laps < 1:
-        raise UsageError(f"--laps: must be >= 1, got {args.laps}")
-    if args.laps is not None:
-        _at_most("laps", args.laps, MAX_LAPS)
-    if args.words is not None and args.words < 1:
-        raise UsageError(f"--words: must be >= 1, got {args.words}")
-    if args.words is not None:
-        _at_most("words", args.words, MAX_WORDS)
-    _shape_flags(args)
+            fail(dest, f"must be a finite number, got {value:g}")
+    for dest, choices in (("shape", _SHAPES), ("plane", _PLANES)):  # argparse checks flags
+        if given.get(dest) is not None and given[dest] not in choices:
+            fail(dest, f"must be one of {', '.join(choices)}, got '{given[dest]}'")
+    duration_s = given.get("duration_s")
+    if duration_s is not None and not duration_s > 0:
+        fail("duration_s", f"must be positive, got {duration_s:g}")
+    at_most("duration_s", MAX_DURATION_S, " s (6 h)")
+    at_least("seed", 0)
+    latency_ms = given.get("latency_ms")
+    if latency_ms is not None and not 0 <= latency_ms <= 1000:  # a Kinect lags by tens of ms
+        fail("latency_ms", f"must be between 0 and 1000, got {latency_ms:g}")
+    at_least("outages", 0)
+    at_most("outages", MAX_OUTAGES)
+    outage_s = given.get("outage_s")
+    if outage_s is not None and not outage_s > 0:
+        fail("outage_s", f"must be positive, got {outage_s:g}")
+    at_most("outage_s", MAX_DURATION_S, " s (6 h)")
+    heading_deg = given.get("heading_deg")
+    if heading_deg is not None and not abs(heading_deg) <= MAX_HEADING_DEG:
+        fail("heading_deg", f"must be between -{MAX_HEADING_DEG:g} and {MAX_HEADING_DEG:g}, "
+                            f"got {heading_deg:g}")
+    at_least("static_s", 0)
+    at_most("static_s", MAX_STATIC_S, " s (10 min)")
+    at_least("laps", 1)
+    at_most("laps", MAX_LAPS)
+    at_least("words", 1)
+    at_most("words", MAX_WORDS)
+    _check_combinations(given, names, fail)
+
+
+def _check_combinations(given: dict, names, fail) -> None:
+    """--laps is for the polygons, --words for --shape words, and neither with --duration-s
+    (the shape then repeats to fill the duration); --outage-s needs --outages; a duration
+    must outlast the static start. Given where they do nothing they would be ignored
+    without a word."""
+    shape = given.get("shape") or "rectangle"
+    if shape == "words" and given.get("laps") is not None:
+        words = names.given("words", "N")
+        fail("laps", f"not used with {names.given('shape', 'words')}"
+                     + (f" (choose how many with {words})" if words else ""))
+    if shape != "words" and given.get("words") is not None:
+        fail("words", f"only used with {names.given('shape', 'words')} (a {shape} is traced "
+                      f"{names.given('laps')} times)")
+    duration_s = given.get("duration_s")
+    for dest in ("laps", "words"):
+        if duration_s is not None and given.get(dest) is not None:
+            fail(dest, f"not used with {names.given('duration_s')} (the shape repeats to fill "
+                       "the duration); give one or the other")
+    if given.get("outage_s") is not None and not given.get("outages"):
+        fail("outage_s", f"only used with {names.given('outages', 'N')} (no outages are "
+                         "simulated without it)")
+    static_s = given.get("static_s")
+    static_s = DEFAULT_STATIC_S if static_s is None else static_s
+    if duration_s is not None and duration_s <= static_s:
+        static = names.given("static_s")
+        fail("duration_s", f"must be longer than the {static_s:g} s static start"
+                           + (f" ({static})" if static else "") + f", got {duration_s:g}")
+
+
+def session_error(error, names=FLAGS) -> UsageError:
+    """simulate_session's complaint about one of its keywords, naming the value as the user
+    gave it (simulate's flag, or a sim:// URL's parameter)."""
+    dest = {keyword: dest for dest, keyword in SESSION_KEYWORDS.items()}.get(error.keyword)
+    if dest is None or names.given(dest) is None:
+        return UsageError(str(error))
+    return UsageError(f"{names.subject(dest)} {error.problem}")
 
 
 def run(args) -> int:
-    _check(args)
+    check_values(vars(args))
+    args.laps = 1 if args.laps is None else args.laps
+    args.words = 4 if args.words is None else args.words
+    args.outage_s = 1.0 if args.outage_s is None else args.outage_s
+    try:
+        return _serve_or_write(args)
+    except KeywordValueError as exc:
+        raise session_error(exc) from exc
+
+
+def _serve_or_write(args) -> int:
     if getattr(args, "serve", False):
         serve = _serve_module()
         if serve is None:
@@ -157,11 +216,6 @@ def run(args) -> int:
         return int(serve.run_serve(args) or 0)
     if not args.out:
         raise UsageError("--out DIR is required (where to write the session)")
-    static_s = args.static_s
-    if args.duration_s is not None and args.duration_s <= static_s:
-        raise UsageError(f"--duration-s: must be longer than the {static_s:g} s static start "
-                         f"(--static-s), "
-                         f"got {args.duration_s:g}")
     # `timeout` and service managers stop with SIGTERM: unwind as on Ctrl-C so that the
     # half-written session is removed rather than left behind (under its hidden name)
     previous = signal.signal(signal.SIGTERM, _interrupt)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handfuse_app.errors import UsageError
+from handfuse_app.errors import KeywordValueError, UsageError
 from handfuse_app.samples import ImuStream, Recording, TruthTrack
 from handfuse_app.simulation.attitude import WristAttitude, quat_to_matrix
 from handfuse_app.simulation.path import build_path
@@ -79,8 +79,10 @@ def _random_outages(rng, *, count: int, length_s: float, lo_s: float, hi_s: floa
         else:
             start = None
         if start is None:
-            raise UsageError(f"--outages: {count} outages of {length_s:g} s do not fit in the "
-                             f"writing part ({lo_s:.1f}-{hi_s:.1f} s) of the session")
+            raise KeywordValueError(
+                "n_random_outages", f"must fit, 1 s apart, in the writing part ({lo_s:.1f}-"
+                                    f"{hi_s:.1f} s) of the session: {count} of {length_s:g} s "
+                                    "do not")
     return sorted(out)
 
 
