@@ -193,3 +193,23 @@ def test_a_fit_too_poor_to_save_is_bad_input(tmp_path, capsys):
     assert code == 2 and "This calibration is NOT saved:" in out
     assert err.startswith(f"handfuse-capture calibrate: {path}: calibration not saved: ")
     assert not (tmp_path / "p" / "sim.yaml").exists()
+
+
+def test_a_capture_too_short_to_average_saves_nothing(tmp_path, capsys):
+    """--capture-s 0.01 saved a calibration (the 1-s stillness window was averaged instead)."""
+    profiles = tmp_path / "profiles"
+    assert main(["calibrate", "--device", "sim://nine-pose?speed=50", "--capture-s", "0.01",
+                 "--yes", "--profile", "x", "--profiles-dir", str(profiles)]) == 2
+    _, err = _one_stderr_line(capsys)
+    assert err.startswith("handfuse-capture calibrate: --capture-s: must be between 1 and "
+                          "600 s, got 0.01 (a pose is averaged over at least the 1-s window")
+    assert not profiles.exists()
+
+
+def test_the_shortest_capture_is_the_stillness_window():
+    """--capture-s's minimum is the window the wizard finds a pose still over: that window
+    is captured anyway, so a shorter capture could not be what was asked."""
+    from handfuse_app.calibration.static import Stillness
+    from handfuse_app.commands.calibrate import MIN_CAPTURE_S
+
+    assert MIN_CAPTURE_S == Stillness().window_s

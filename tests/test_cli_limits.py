@@ -326,11 +326,18 @@ def test_an_empty_profile_name_is_refused_not_taken_for_none(capsys, tmp_path, c
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
 
 
+_AVERAGED = ("(a pose is averaged over at least the 1-s window that finds the sensor still; "
+             "fewer samples leave too much noise in the fit)")
+
+
 @pytest.mark.parametrize("flag, value, message", [
     ("--poses", "1000000", "--poses: between 9 and 100, got 1000000"),
     ("--poses", "8", "--poses: between 9 and 100, got 8"),
-    ("--capture-s", "inf", "--capture-s: must be > 0 and at most 600 s, got inf"),
-    ("--capture-s", "nan", "--capture-s: must be > 0 and at most 600 s, got nan"),
+    ("--capture-s", "inf", f"--capture-s: must be between 1 and 600 s, got inf {_AVERAGED}"),
+    ("--capture-s", "nan", f"--capture-s: must be between 1 and 600 s, got nan {_AVERAGED}"),
+    # 0.01 s saved a calibration: a capture shorter than the stillness window cannot be had
+    ("--capture-s", "0.01", f"--capture-s: must be between 1 and 600 s, got 0.01 {_AVERAGED}"),
+    ("--capture-s", "0.99", f"--capture-s: must be between 1 and 600 s, got 0.99 {_AVERAGED}"),
 ])
 def test_calibrate_wizard_flags_are_bounded(capsys, tmp_path, flag, value, message):
     assert _fails(capsys, "calibrate", "--device", "sim://nine-pose", "--profile", "p",

@@ -7,6 +7,10 @@ HELP = "nine-pose accelerometer / gyro calibration into a per-user profile"
 # A wizard session a person can sit through: more is a typo, not a plan.
 MAX_POSES = 100
 MAX_CAPTURE_S = 600.0
+# A pose is captured once the stillness test's 1-s window is still, and that window is part
+# of the capture (--from's static segments are at least 1 s too): less would be silently
+# 1 s, and a few samples do not average a 3 mg noise down to the fit's needs.
+MIN_CAPTURE_S = 1.0
 
 # Flags of one source, with their defaults: given with the other source they would do nothing.
 DEVICE_ONLY = {"poses": 9, "capture_s": 3.0}
@@ -44,8 +48,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--poses", type=int, metavar="N",
                         help=f"--device: poses the wizard takes (9 to {MAX_POSES}; default 9)")
     parser.add_argument("--capture-s", type=float, metavar="S",
-                        help=f"--device: seconds captured per pose (at most "
-                             f"{MAX_CAPTURE_S:g}; default 3)")
+                        help=f"--device: seconds captured per pose ({MIN_CAPTURE_S:g} to "
+                             f"{MAX_CAPTURE_S:g}; default 3): at least the {MIN_CAPTURE_S:g}-s "
+                             "window that finds the sensor still, over which it is averaged")
     parser.add_argument("--acc-lsb-per-g", type=float, metavar="X",
                         help="--from: accelerometer counts per g (raw counts are otherwise "
                              "detected and a standard sensitivity assumed)")
@@ -65,9 +70,11 @@ def run(args) -> int:
     _source_flags(args)
     if not args.from_file and not 9 <= args.poses <= MAX_POSES:
         raise UsageError(f"--poses: between 9 and {MAX_POSES}, got {args.poses}")
-    if not args.from_file and not 0 < args.capture_s <= MAX_CAPTURE_S:  # nan, inf too
-        raise UsageError(f"--capture-s: must be > 0 and at most {MAX_CAPTURE_S:g} s, got "
-                         f"{args.capture_s}")
+    if not args.from_file and not MIN_CAPTURE_S <= args.capture_s <= MAX_CAPTURE_S:  # nan too
+        raise UsageError(f"--capture-s: must be between {MIN_CAPTURE_S:g} and "
+                         f"{MAX_CAPTURE_S:g} s, got {args.capture_s:g} (a pose is averaged "
+                         f"over at least the {MIN_CAPTURE_S:g}-s window that finds the sensor "
+                         "still; fewer samples leave too much noise in the fit)")
     directory = store.profiles_directory(args.profiles_dir)
     console = Console()
     if args.from_file:
