@@ -29,6 +29,12 @@ class ImuCalibration:
         return np.asarray(gyro_dps) - self.gyro_bias_dps
 
     @property
+    def gyro_bias_calibrated(self) -> bool:
+        """False for an all-zero bias: how a profile stores "not calibrated" (a calibration
+        from gyro counts of unknown size), which fusion then estimates from the recording."""
+        return bool(np.any(self.gyro_bias_dps))
+
+    @property
     def is_identity(self) -> bool:
         return (not np.any(self.offset_g) and np.array_equal(self.scale, np.eye(3))
                 and not np.any(self.gyro_bias_dps))

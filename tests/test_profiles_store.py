@@ -189,3 +189,27 @@ def test_recording_serial_reads_the_imu_board_of_a_session():
     assert store.recording_serial(meta) == "MN7"
     assert store.recording_serial({"serial": "MN8"}) == "MN8"
     assert store.recording_serial({}) is None
+
+
+def test_show_says_an_uncalibrated_gyro_bias_is_not_calibrated(tmp_path, capsys):
+    """A calibration whose gyro units were unknown stores a zero bias (the file format has no
+    other way to say it); show printed it as 'bias_dps [+0.0000, +0.0000, +0.0000]'."""
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z", bias=0.0),
+                          directory=tmp_path)  # bias [0, -1, 2]: a calibrated one
+    uncalibrated = _record("2026-12-02T00:00:00Z")
+    cal = uncalibrated.calibration
+    uncalibrated = CalibrationRecord(date=uncalibrated.date, calibration=ImuCalibration(
+        cal.offset_g, cal.scale, np.zeros(3)), poses=9, source="imucal.csv")
+    path = store.add_calibration("alice", serial="MN1", record=uncalibrated, directory=tmp_path)
+    assert yaml.safe_load(path.read_text())["devices"]["MN1"][1]["gyroscope"] == \
+        {"bias_dps": [0.0, 0.0, 0.0]}  # the stored format is unchanged
+
+    assert main(["profile", "show", "alice", "--profiles-dir", str(tmp_path)]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if "bias_dps" in line]
+    assert lines[0].endswith("bias_dps [+0.0000, -1.0000, +2.0000]")
+    assert lines[1].endswith("bias_dps not calibrated")
+
+    assert main(["profile", "show", "alice", "--json", "--profiles-dir", str(tmp_path)]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["gyro_bias_calibrated"] is False  # the newest, used
+    assert [r["gyro_bias_calibrated"] for r in shown["devices"]["MN1"]] == [True, False]

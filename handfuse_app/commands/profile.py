@@ -20,7 +20,8 @@ def add_arguments(parser) -> None:
     parents[1].add_argument("name", metavar="NAME",
                             help="NAME, NAME@SERIAL or NAME#N: the calibration that is used")
     parents[1].add_argument("--json", action="store_true",
-                            help="machine-readable output (offset_g, scale, bias_dps)")
+                            help="machine-readable output (offset_g, scale, bias_dps; "
+                                 "gyro_bias_calibrated false: bias_dps is zeros, not a bias)")
     parents[2].add_argument("name", metavar="NAME")
 
 
@@ -77,8 +78,10 @@ def _show(store, directory, selector: str, *, as_json: bool) -> int:
             key, number, record = used
             block = record_to_dict(record)
             out.update(serial=key, number=number, date=record.date,
-                       accelerometer=block["accelerometer"], gyroscope=block["gyroscope"])
-        out["devices"] = {key: [dict(record_to_dict(r), number=i + 1)
+                       accelerometer=block["accelerometer"], gyroscope=block["gyroscope"],
+                       gyro_bias_calibrated=record.calibration.gyro_bias_calibrated)
+        out["devices"] = {key: [dict(record_to_dict(r), number=i + 1,
+                                     gyro_bias_calibrated=r.calibration.gyro_bias_calibrated)
                                 for i, r in enumerate(records)]
                           for key, records in profile.devices.items()}
         print(json.dumps(out, indent=2))
@@ -95,8 +98,9 @@ def _show(store, directory, selector: str, *, as_json: bool) -> int:
                         f", residual {record.residual_mg:.3f} mg (before "
                         f"{record.residual_before_mg:.2f} mg)")
             print(f"    #{i} {record.date}  {record.model}, {record.poses} poses{residual}{mark}")
-            print("       offset_g " + _vec(cal.offset_g, "{:+.5f}")
-                  + "  bias_dps " + _vec(cal.gyro_bias_dps, "{:+.4f}"))
+            bias = (_vec(cal.gyro_bias_dps, "{:+.4f}") if cal.gyro_bias_calibrated
+                    else "not calibrated")  # stored as zeros, which would read as a bias
+            print("       offset_g " + _vec(cal.offset_g, "{:+.5f}") + "  bias_dps " + bias)
             print("       scale    " + "  ".join(_vec(row, "{:+.5f}") for row in cal.scale))
     return 0
 
