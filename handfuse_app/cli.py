@@ -29,11 +29,23 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(EXIT_BAD_INPUT)
 
 
+class _CommandParser(_Parser):
+    """A sub-command's parser (and its own sub-commands', as profile list's): it refuses
+    arguments it does not know itself. argparse leaves them to the top-level parser, whose
+    message named no sub-command ('handfuse-capture: error: unrecognized arguments')."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="handfuse-capture",
                      description="Capture handwriting from a wrist IMU fused with a Kinect.")
     parser.add_argument("--version", action="version", version=f"handfuse {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_CommandParser)
     for name in COMMANDS:
         try:
             module = importlib.import_module(f"handfuse_app.commands.{name}")

@@ -106,6 +106,22 @@ def test_simulate_accepts_the_largest_small_values(tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
+@pytest.mark.parametrize("argv, prog, extra", [
+    (["profile", "list", "--json"], "handfuse-capture profile list", "--json"),
+    (["profile", "show", "alice", "--bogus"], "handfuse-capture profile show", "--bogus"),
+    (["profile", "list", "alice"], "handfuse-capture profile list", "alice"),
+    (["simulate", "--bogus"], "handfuse-capture simulate", "--bogus"),
+    (["--bogus"], "handfuse-capture", "--bogus"),
+])
+def test_an_unknown_argument_is_named_by_the_command_that_refuses_it(capsys, argv, prog, extra):
+    """profile list --json said 'handfuse-capture: error: unrecognized arguments: --json',
+    naming no command, where a missing argument names 'handfuse-capture profile show'."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == f"{prog}: error: unrecognized arguments: {extra}\n"
+
+
 def test_devices_lsl_wait_is_bounded(capsys):
     for value in ("-1", "61", "nan", "inf"):
         assert _fails(capsys, "devices", "--no-lsl", f"--lsl-wait={value}") == \
