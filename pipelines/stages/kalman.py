@@ -59,8 +59,8 @@ def imu_only_span(t_s, from_index, to_index, last_measured, max_s: float):
     """Live: (from, to) sample pairs for predict_ahead that carry the track on the IMU
     alone at most max_s past the filter's last Kinect measurement (last_measured: its
     sample for each from_index; -1 none). Farther on the position is held where the
-    IMU left it: dead reckoning from the IMU alone drifts off (simulated 4-s outages:
-    34 cm against 8 cm holding the last frame)."""
+    IMU left it: dead reckoning from the IMU alone drifts off (simulated 4-s outages,
+    python -m bench accuracy: 2.67 x the error of holding the last frame)."""
     if not np.isfinite(max_s):
         return from_index, to_index
     known = last_measured >= 0
