@@ -14,21 +14,7 @@ def summary_line(result, page_pen_share=None) -> str:
     if isinstance(fit, str):
         parts.append(fit)
     elif fit is not None:
-        latency_s = s.diagnostics.get("latency_s", fit.latency_s)  # the latency stage's, if any
-        note = " (assumed: the motion does not show it)" \
-            if s.diagnostics.get("latency_assumed") else ""
-        delays = s.diagnostics.get("filter_delay_s")
-        if delays and fit.latency_found:
-            # live: the fit compares the low-passed streams; the Kinect's own latency is
-            # what it found plus the IMU's filter delay (less the Kinect's)
-            shift_s = delays["imu"] - delays["kinect"]
-            if abs(shift_s) >= 0.0005:
-                side = "behind" if latency_s >= 0 else "ahead of"
-                note = (f" ({abs(latency_s) * 1000:.0f} ms {side} the IMU as the live "
-                        f"filter low-passes it)")
-                latency_s += shift_s
-        parts.append(f"Kinect latency {latency_s * 1000:.0f} ms{note}, alignment fit "
-                     f"{fit.score:.2f}")
+        parts.append(f"{_latency_text(s, fit)}, alignment fit {fit.score:.2f}")
     learnt = s.diagnostics.get("gyro_bias_learnt_dps")
     if s.gyro_bias_unknown_from is not None and learnt is not None:
         # worth knowing: a second of stillness before writing gives a better live track
@@ -46,6 +32,25 @@ def summary_line(result, page_pen_share=None) -> str:
         else:
             parts.append(f"pen down {np.mean(traj.pen):.0%}")
     return "; ".join(parts)
+
+
+def _latency_text(s, fit) -> str:
+    """'Kinect latency 46 ms' and how it was found (assumed; or, live, what the filter works
+    with)."""
+    latency_s = s.diagnostics.get("latency_s", fit.latency_s)  # the latency stage's, if any
+    note = " (assumed: the motion does not show it)" \
+        if s.diagnostics.get("latency_assumed") else ""
+    delays = s.diagnostics.get("filter_delay_s")
+    if delays and fit.latency_found:
+        # live: the fit compares the low-passed streams; the Kinect's own latency is what
+        # it found plus the IMU's filter delay (less the Kinect's)
+        shift_s = delays["imu"] - delays["kinect"]
+        if abs(shift_s) >= 0.0005:
+            side = "behind" if latency_s >= 0 else "ahead of"
+            note = (f" ({abs(latency_s) * 1000:.0f} ms {side} the IMU as the live filter "
+                    f"low-passes it)")
+            latency_s += shift_s
+    return f"Kinect latency {latency_s * 1000:.0f} ms{note}"
 
 
 def count(n: int, noun: str) -> str:
