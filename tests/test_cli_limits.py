@@ -239,25 +239,25 @@ def test_repair_of_streams_without_samples(capsys, tmp_path):
     assert _leftovers(tmp_path) == ["empty.xdf"]
 
 
-def test_repair_still_writes_a_copy_when_one_sample_survives(capsys, tmp_path):
-    path = tmp_path / "one.xdf"
+def _cut_after_one_sample(path):
+    """A session file whose recorder stopped abruptly after one IMU sample."""
     writer = sx.SessionWriter(str(path))
     imu = writer.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
     writer.append(imu, [1.0], np.zeros((1, len(sx.IMU_CHANNELS))))
     writer.flush()
     writer.abandon()
+    return path
+
+
+def test_repair_still_writes_a_copy_when_one_sample_survives(capsys, tmp_path):
+    path = _cut_after_one_sample(tmp_path / "one.xdf")
     assert main(["repair", str(path)]) == 0
     assert "MotionNet 1" in capsys.readouterr().out
     assert (tmp_path / "one.repaired.xdf").stat().st_size > path.stat().st_size
 
 
 def test_repair_names_its_copy_as_xdf(capsys, tmp_path):
-    path = tmp_path / "cut.xdf"
-    writer = sx.SessionWriter(str(path))
-    imu = writer.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
-    writer.append(imu, [1.0], np.zeros((1, len(sx.IMU_CHANNELS))))
-    writer.flush()
-    writer.abandon()
+    path = _cut_after_one_sample(tmp_path / "cut.xdf")
     out = tmp_path / "cut.csv"
     assert _fails(capsys, "repair", str(path), "--out", str(out)) == (
         f"handfuse-capture repair: --out {out}: the file would hold XDF; name it cut.xdf")
