@@ -92,9 +92,10 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
             warnings.extend(w for w in layout.warnings if w not in warnings)
         written.append((fmt, str(path)))
     n_strokes = layout.n_strokes if layout is not None else len(page)
-    pen = signals.trajectory.pen if signals.trajectory is not None else None
-    share = float(pen.mean()) if pen is not None and len(pen) else None
-    return ExportReport(tuple(written), tuple(warnings), n_strokes, layout, share)
+    from handfuse_app.report import pen_share
+
+    return ExportReport(tuple(written), tuple(warnings), n_strokes, layout,
+                        pen_share(signals.trajectory))
 
 
 # ------------------------------------------------------------------------------ batch

@@ -53,6 +53,12 @@ def _latency_text(s, fit) -> str:
     return f"Kinect latency {latency_s * 1000:.0f} ms{note}"
 
 
+def pen_share(trajectory):
+    """The share of a trajectory's samples with the pen down; None without a pen state."""
+    pen = None if trajectory is None else trajectory.pen
+    return float(np.mean(pen)) if pen is not None and len(pen) else None
+
+
 def count(n: int, noun: str) -> str:
     """'1 stroke', '3 strokes'."""
     return f"{n} {noun}" if n == 1 else f"{n} {noun}s"

@@ -166,3 +166,16 @@ def test_live_page_is_redrawn_less_often_once_drawing_it_is_costly(words, tmp_pa
         view.maybe_render(now_s)
     assert len(drawn) == 2 and view.pages_written == 2
     assert (tmp_path / "live.png").stat().st_size > 1000
+
+
+def test_live_plot_summary_gives_the_pages_pen_share(tmp_path):
+    """plot --mode live draws the page in its plane panel; its summary says so as export's."""
+    import re
+
+    from conftest import run_cli
+
+    session = tmp_path / "words"
+    assert run_cli("simulate", "--shape", "words", "--seed", "3", "--out", session).returncode == 0
+    done = run_cli("plot", session, "--mode", "live", "--out", tmp_path / "p.png")
+    assert done.returncode == 0, done.stderr
+    assert re.search(r"pen down \d+% on the page \(\d+% in the causal rows\)", done.stdout)

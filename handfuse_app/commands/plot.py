@@ -43,10 +43,15 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
                                               right=np.nan) for i in range(3)])
     kinect = signals.kinect
     occlusions = occlusion_intervals(kinect)
+    page_pen_share = None
     if signals.causal:  # the plane panel shows the page, as export draws it
         from pipelines.live_page import result_page
 
-        page = strokes.extract(result_page(signals, result.pipeline))
+        from handfuse_app.report import pen_share
+
+        page_signals = result_page(signals, result.pipeline)
+        page = strokes.extract(page_signals)
+        page_pen_share = pen_share(page_signals.trajectory)
     else:
         page = strokes.extract(signals)
     truth = recording.truth
@@ -64,7 +69,8 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
         f"{recording.name}: pipeline {result.pipeline.name} ({signals.mode})")
     acc = signals.acc_kinect_mps2
     flat = acc is None or not np.any(np.nan_to_num(acc))
-    return dict(facts, occlusions=len(occlusions), strokes=len(page), imu_flat=flat)
+    return dict(facts, occlusions=len(occlusions), strokes=len(page), imu_flat=flat,
+                page_pen_share=page_pen_share)
 
 
 def run(args) -> int:
@@ -86,5 +92,5 @@ def run(args) -> int:
         note = "; IMU-only curve is flat (no IMU acceleration in the Kinect frame: the " \
                "pipeline found no IMU-to-Kinect alignment)"
     print(f"wrote {out} ({count(facts['strokes'], 'stroke')}, {facts['occlusions']} Kinect "
-          f"occlusion(s){note}); {summary_line(result)}")
+          f"occlusion(s){note}); {summary_line(result, facts['page_pen_share'])}")
     return 0
