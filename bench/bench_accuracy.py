@@ -21,12 +21,13 @@ def _on(t_to, t_from, values):
 
 def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
                     static_start_s: float = 2.0, outage_len_s: float = 1.0,
-                    true_acc: bool = False) -> dict:
+                    true_acc: bool = False, lost_end_s: float = 0.0) -> dict:
     from handfuse_app import metrics
     from handfuse_app.inputs import fuse
     from handfuse_app.simulation.sensors import systematic_error_m
     from handfuse_app.simulator import simulate_session
     from pipelines.live_page import result_page
+    from pipelines.signals import Signals
 
     rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
                            duration_s=30.0 if outages else None, kinect_drift_m=drift_m,
@@ -35,33 +36,49 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
     mask = truth.pen_down.copy()
     if outages:
         mask = metrics.in_intervals(truth.t_s, metrics.outage_intervals(rec.kinect))
+    if lost_end_s > 0:  # the Kinect lost for good: no frame after the outage anchors it
+        rec = _without_kinect_after(rec, truth.t_s[-1] - lost_end_s)
+        mask = truth.t_s > truth.t_s[-1] - lost_end_s
     # what an estimate exact but for the Kinect's systematic error would show: the IMU
     # cannot see an error this slow, so no Kinect-anchored fusion goes below it
     floor = systematic_error_m(rec.meta["kinect_drift_sines"], truth.t_s)
     row = {"hold": _rmse_cm(metrics.kinect_hold(rec.kinect, truth.t_s), truth.pos_m, mask),
-           "cubic": _rmse_cm(metrics.kinect_cubic(rec.kinect, truth.t_s), truth.pos_m, mask),
-           "floor": _rmse_cm(floor, np.zeros_like(floor), mask)}
+           "cubic": _rmse_cm(metrics.kinect_cubic(rec.kinect, truth.t_s), truth.pos_m, mask)}
+    if not lost_end_s:  # in a loss the Kinect's own error no longer bounds anything
+        row["floor"] = _rmse_cm(floor, np.zeros_like(floor), mask)
     for label, pipeline, mode in (("thesis", "thesis", "offline"), ("offline", "default", "offline"),
                                   ("live", "live", "live")):
         result = fuse(rec, pipeline_name=pipeline, mode=mode)
         traj = result.trajectory
         row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
-        if outage_len_s > 1.0 and label == "live":  # what the IMU-only limit is for
-            from pipelines.signals import Signals
-
-            never = _live_never_held().run(Signals(rec.imu, rec.kinect, mode="live"))
-            row["unheld"] = _rmse_cm(_on(truth.t_s, never.trajectory.t_s,
-                                         never.trajectory.pos_m), truth.pos_m, mask)
+        # what the IMU-only limits are for: the same without the limit
+        if (label == "offline" and lost_end_s) or (label == "live" and outage_len_s > 1.0):
+            never = _never_held(pipeline, "live_imu_only_max_s" if mode == "live"
+                                else "end_imu_only_max_s").run(
+                Signals(rec.imu, rec.kinect, mode=mode)).trajectory
+            row["unheld"] = _rmse_cm(_on(truth.t_s, never.t_s, never.pos_m), truth.pos_m, mask)
         if true_acc and label == "live":  # what better IMU processing could reach live
             perfect = _live_with_true_acceleration(rec)
             row["true acc"] = _rmse_cm(_on(truth.t_s, perfect.t_s, perfect.pos_m),
                                        truth.pos_m, mask)
-        if shape == "words" and not outages and label != "thesis":
+        if shape == "words" and not outages and not lost_end_s and label != "thesis":
             if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
                 row["pen_f1_live_rows"] = _pen_f1(traj, truth)
                 traj = result_page(result.signals, result.pipeline).trajectory
             row[f"pen_f1_{label}"] = _pen_f1(traj, truth)
     return row
+
+
+def _without_kinect_after(rec, t_s: float):
+    """The recording with its Kinect frames stamped after t_s lost (not tracked)."""
+    from dataclasses import replace
+
+    from handfuse_app.samples import NOT_TRACKED
+
+    k = rec.kinect
+    lost = k.t_s > t_s
+    return replace(rec, kinect=replace(k, pos_m=np.where(lost[:, None], np.nan, k.pos_m),
+                                       state=np.where(lost, NOT_TRACKED, k.state).astype(k.state.dtype)))
 
 
 def _live_with_true_acceleration(rec):
@@ -89,16 +106,16 @@ def _live_with_true_acceleration(rec):
     return s.trajectory
 
 
-def _live_never_held():
-    """The live preset with the IMU-only limit off (live_imu_only_max_s = inf)."""
+def _never_held(preset: str, setting: str):
+    """The preset with its kalman IMU-only limit setting off (= inf)."""
     from handfuse_app.yamlfile import load_yaml
     from pipelines.engine import PRESET_DIR, parse_pipeline
 
-    document = load_yaml(PRESET_DIR / "live.yaml", what="pipeline")
+    document = load_yaml(PRESET_DIR / f"{preset}.yaml", what="pipeline")
     for step in document["stages"]:
         if "kalman" in step:
-            step["kalman"] = dict(step["kalman"], live_imu_only_max_s=float("inf"))
-    return parse_pipeline(document, "live preset, never held")
+            step["kalman"] = dict(step["kalman"], **{setting: float("inf")})
+    return parse_pipeline(document, f"{preset} preset, never held")
 
 
 def _pen_f1(traj, truth) -> float:
@@ -238,6 +255,11 @@ def main() -> None:
            "outages (live follows the IMU alone for 1 s, then holds; 'unheld': without "
            "that limit)",
            {f"words seed {s}": _simulated_case("words", 2, s, outage_len_s=4.0)
+            for s in SEEDS}, "hold")
+    _table("Simulated words ending in a 5-s Kinect loss, samples in the loss (offline and "
+           "live follow the IMU alone for 1 s past the last frame, then hold; 'unheld': "
+           "offline without that limit)",
+           {f"words seed {s}": _simulated_case("words", 0, s, lost_end_s=5.0)
             for s in SEEDS}, "hold")
     _table("Simulated words without a still start (the gyro bias is learnt while writing), "
            "pen-down samples",

@@ -78,6 +78,40 @@ def test_fused_track_follows_the_truth_better_than_holding_the_kinect():
     assert err_fused < 0.85 * err_hold
 
 
+@pytest.mark.parametrize("lost", ["start", "end"])
+def test_offline_track_holds_where_no_kinect_frame_anchors_an_end(lost):
+    """A recording that starts or ends in a 5-s Kinect loss: the smoother follows the IMU
+    alone for a second (kalman: end_imu_only_max_s), then holds, rather than dead-reckoning
+    to the end (words seed 4: 47 cm RMS over the lost tail against 9 cm holding)."""
+    from dataclasses import replace
+
+    from handfuse_app import metrics
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=4)
+    k, truth = rec.kinect, rec.truth
+    end_s = truth.t_s[-1]
+    span = (end_s - 5.0, np.inf) if lost == "end" else (-np.inf, 5.0)
+    gone = (k.t_s >= span[0]) & (k.t_s <= span[1])
+    state = np.where(gone, 0, k.state).astype(k.state.dtype)
+    cut = replace(rec, kinect=replace(k, pos_m=np.where(gone[:, None], np.nan, k.pos_m),
+                                      state=state))
+    traj = fuse(cut).trajectory
+    inside = (truth.t_s >= span[0]) & (truth.t_s <= span[1])
+
+    def rmse_m(pos_m, t_s):
+        est = np.column_stack([np.interp(truth.t_s, t_s, pos_m[:, i]) for i in range(3)])
+        return float(np.sqrt(np.mean(np.sum((est - truth.pos_m) ** 2, axis=1)[inside])))
+
+    hold_m = rmse_m(metrics.kinect_hold(cut.kinect, truth.t_s), truth.t_s)
+    assert rmse_m(traj.pos_m, traj.t_s) < 1.2 * hold_m
+    # held from a second beyond the nearest frame on (that frame shows the wrist up to
+    # 0.2 s, the largest latency fitted, before its stamp)
+    t_frame_s = cut.kinect.t_s[np.isfinite(cut.kinect.pos_m[:, 0])][[0, -1]]
+    held = traj.t_s > t_frame_s[1] + 1.0 if lost == "end" else traj.t_s < t_frame_s[0] - 1.2
+    assert held.sum() > 100 and np.ptp(traj.pos_m[held], axis=0).max() < 1e-12
+
+
 UTD_TRIALS = ["a8_s1_t1", "a9_s1_t1", "a10_s2_t3", "a11_s2_t4"]
 
 

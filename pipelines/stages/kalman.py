@@ -69,6 +69,22 @@ def imu_only_span(t_s, from_index, to_index, last_measured, max_s: float):
     return np.minimum(from_index, to_index), to_index
 
 
+def hold_unanchored_ends(t_s, position_m, var_m2, max_s: float) -> np.ndarray:
+    """Offline: position_m (n, 3) held before max_s ahead of the first Kinect measurement
+    and after max_s past the last one, in place. With no frame on one side nothing pulls
+    the smoother back: the IMU alone ran a simulated recording that ended in a 5-s Kinect
+    loss 30 cm off (median; holding the last frame: 9 cm). Without any measurement the
+    track is the IMU's alone and is left as it is."""
+    measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
+    if measured.size == 0 or not np.isfinite(max_s):
+        return position_m
+    first = int(np.searchsorted(t_s, t_s[measured[0]] - max_s, side="left"))
+    last = int(np.searchsorted(t_s, t_s[measured[-1]] + max_s, side="right")) - 1
+    position_m[:first] = position_m[first]
+    position_m[last + 1:] = position_m[last]
+    return position_m
+
+
 class BiasFilterArgs(NamedTuple):
     """The arguments of the bias-model kernels, in their order (kalman_pvb_filter(*args);
     kalman_pvb_fused_smoothed(*args, block))."""
@@ -147,6 +163,10 @@ class Kalman:
             "the last Kinect frame, then held (the IMU alone beats holding the last frame "
             "over simulated 1-s outages, not over 4-s ones: python -m bench accuracy); "
             "inf = never held", above=0)
+        end_imu_only_max_s: float = param(
+            1.0, "bias, offline: before the first and after the last Kinect frame, where "
+            "no frame on the far side anchors the smoother, the track follows the IMU alone "
+            "at most this long, then holds; inf = never held", above=0)
         initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
                                                  "the thesis)")
 
@@ -209,6 +229,7 @@ class Kalman:
         acc = np.ascontiguousarray(acc)
         if not s.causal and cfg.smoother:
             position, var_s, bias, nis, inflation = smoothed_bias_model(t, acc, pos, var, cfg)
+            hold_unanchored_ends(t, position, var, cfg.end_imu_only_max_s)
             return self._result(s, t, acc, position, np.sqrt(var_s, out=var_s), bias, nis,
                                 inflation)
         inputs = bias_filter_inputs(t, acc, pos, var, cfg, causal=s.causal)
@@ -232,7 +253,8 @@ class Kalman:
                 live_measurements=(inputs.pos_m, inputs.var_m2)))
             bias = xs[:, :, 2]
         else:
-            position, sigma, bias = xs[:, :, 0], np.sqrt(ps[:, :, 0]), xs[:, :, 2]
+            position, sigma, bias = xs[:, :, 0].copy(), np.sqrt(ps[:, :, 0]), xs[:, :, 2]
+            hold_unanchored_ends(t, position, var, cfg.end_imu_only_max_s)
         return self._result(s, t, acc, np.ascontiguousarray(position), sigma,
                             np.ascontiguousarray(bias), nis, inflation)
 
