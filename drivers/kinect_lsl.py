@@ -16,6 +16,7 @@ import numpy as np
 
 from drivers.base import Batch, Driver, DriverUrl, host_clock_s
 from drivers.kinect_common import LostWatch, kinect_batch
+from drivers.lsl_library import import_pylsl
 from handfuse_app.errors import DriverError, MissingDependencyError
 
 
@@ -54,7 +55,7 @@ class KinectLslDriver(Driver):
 
     def open(self) -> None:
         try:
-            import pylsl
+            pylsl = import_pylsl()
         except ImportError as exc:
             raise MissingDependencyError("pylsl", "kinect+lsl://") from exc
         except RuntimeError as exc:  # liblsl missing

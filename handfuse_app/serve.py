@@ -90,7 +90,9 @@ class _TcpBridge:
 
 
 def _lsl_outlet(name: str):
-    import pylsl
+    from drivers.lsl_library import import_pylsl
+
+    pylsl = import_pylsl()
     info = pylsl.StreamInfo(name, "Mocap", len(LSL_CHANNELS), 30.0, "float32", name)
     chans = info.desc().append_child("channels")
     for label in LSL_CHANNELS:

@@ -212,3 +212,28 @@ def test_lsl_missing_wrist_channels_and_missing_stream_are_errors():
     del outlet
     with pytest.raises(DriverError, match="no LSL stream"):
         open_driver(f"kinect+lsl://?type=Mocap&name=absent-{name}&timeout_s=0.3").open()
+
+
+_OUTLET_SCRIPT = ("from drivers.lsl_library import import_pylsl\n"
+                  "pylsl = import_pylsl()\n"
+                  "pylsl.StreamOutlet(pylsl.StreamInfo('q', 'Mocap', 4, 30, 'float32', 'q'))\n")
+
+
+@pytest.mark.parametrize("own_config", [False, True])
+def test_liblsl_info_lines_are_off_unless_the_user_configures_lsl(tmp_path, own_config):
+    """liblsl's INFO lines ("Loaded default config", its build) stay off stderr; a
+    configuration of the user's own (LSLAPICFG) is not overridden."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    env.pop("LSLAPICFG", None)
+    if own_config:
+        config = tmp_path / "lsl_api.cfg"
+        config.write_text("[log]\nlevel = 0\n")
+        env["LSLAPICFG"] = str(config)
+    done = subprocess.run([sys.executable, "-c", _OUTLET_SCRIPT], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert ("INFO|" in done.stderr) == own_config, done.stderr

@@ -52,8 +52,11 @@ def hid_devices() -> list[dict]:
 
 
 def lsl_streams(wait_s: float) -> list[dict]:
-    import pylsl
     from urllib.parse import quote
+
+    from drivers.lsl_library import import_pylsl
+
+    pylsl = import_pylsl()
     out = []
     for info in pylsl.resolve_streams(wait_time=wait_s):
         entry = {"name": info.name(), "type": info.type(), "channels": info.channel_count(),
