@@ -23,7 +23,7 @@ def summary_line(result, page_pen_share=None) -> str:
                      f"({np.linalg.norm(learnt):.1f} deg/s)")
     if s.kinect is not None:
         share = float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0
-        parts.append(f"Kinect tracked {share:.0%}")
+        parts.append(f"Kinect tracked {share:.0%}" + _uncovered_ends_text(s))
     traj = s.trajectory
     if traj is not None and traj.pen is not None:
         if s.causal and page_pen_share is not None:
@@ -32,6 +32,25 @@ def summary_line(result, page_pen_share=None) -> str:
         else:
             parts.append(f"pen down {np.mean(traj.pen):.0%}")
     return "; ".join(parts)
+
+
+# the devices of a recording start and stop within about this much of each other
+_ENDS_TOLERANCE_S = 1.0
+
+
+def _uncovered_ends_text(s) -> str:
+    """', no Kinect frame in the first 4.0 s and the last 3.9 s of the IMU recording' (the
+    Kinect joined late or left early: the track there is the IMU's, then held), or ''."""
+    if s.imu is None or len(s.imu) < 2 or s.kinect is None:
+        return ""
+    seen = s.kinect.t_s[s.kinect.tracked & np.all(np.isfinite(s.kinect.pos_m), axis=1)]
+    if seen.size == 0:
+        return ""
+    ends = []
+    for what, gap_s in (("first", seen[0] - s.imu.t_s[0]), ("last", s.imu.t_s[-1] - seen[-1])):
+        if gap_s > _ENDS_TOLERANCE_S:
+            ends.append(f"the {what} {gap_s:.1f} s")
+    return f", no Kinect frame in {' and '.join(ends)} of the IMU recording" if ends else ""
 
 
 def _latency_text(s, fit) -> str:

@@ -1,5 +1,7 @@
 """End-to-end fusion: live mode is causal, UTD-MHAD trials fuse, IMU-only works."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -82,7 +84,8 @@ def test_fused_track_follows_the_truth_better_than_holding_the_kinect():
 def test_offline_track_holds_where_no_kinect_frame_anchors_an_end(lost):
     """A recording that starts or ends in a 5-s Kinect loss: the smoother follows the IMU
     alone for a second (kalman: end_imu_only_max_s), then holds, rather than dead-reckoning
-    to the end (words seed 4: 47 cm RMS over the lost tail against 9 cm holding)."""
+    to the end (words seed 4: 47 cm RMS over the lost tail against 9 cm holding); the
+    summary line names the end without the Kinect."""
     from dataclasses import replace
 
     from handfuse_app import metrics
@@ -96,7 +99,8 @@ def test_offline_track_holds_where_no_kinect_frame_anchors_an_end(lost):
     state = np.where(gone, 0, k.state).astype(k.state.dtype)
     cut = replace(rec, kinect=replace(k, pos_m=np.where(gone[:, None], np.nan, k.pos_m),
                                       state=state))
-    traj = fuse(cut).trajectory
+    result = fuse(cut)
+    traj = result.trajectory
     inside = (truth.t_s >= span[0]) & (truth.t_s <= span[1])
 
     def rmse_m(pos_m, t_s):
@@ -110,6 +114,11 @@ def test_offline_track_holds_where_no_kinect_frame_anchors_an_end(lost):
     t_frame_s = cut.kinect.t_s[np.isfinite(cut.kinect.pos_m[:, 0])][[0, -1]]
     held = traj.t_s > t_frame_s[1] + 1.0 if lost == "end" else traj.t_s < t_frame_s[0] - 1.2
     assert held.sum() > 100 and np.ptp(traj.pos_m[held], axis=0).max() < 1e-12
+    # and the summary says so (it said "Kinect tracked 100 %" and nothing more)
+    from handfuse_app.report import summary_line
+
+    assert re.search(rf"no Kinect frame in the {'last' if lost == 'end' else 'first'} 5\.\d s "
+                     "of the IMU recording", summary_line(result))
 
 
 UTD_TRIALS = ["a8_s1_t1", "a9_s1_t1", "a10_s2_t3", "a11_s2_t4"]
