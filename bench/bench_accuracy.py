@@ -21,7 +21,8 @@ def _on(t_to, t_from, values):
 
 def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
                     static_start_s: float = 2.0, outage_len_s: float = 1.0,
-                    true_acc: bool = False, lost_end_s: float = 0.0) -> dict:
+                    true_acc: bool = False, lost_end_s: float = 0.0,
+                    gap_s: float = 0.0) -> dict:
     from handfuse_app import metrics
     from handfuse_app.inputs import fuse
     from handfuse_app.simulation.sensors import systematic_error_m
@@ -29,12 +30,16 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
     from pipelines.live_page import result_page
     from pipelines.signals import Signals
 
+    duration_s, gap = (30.0 if outages else None), ()
+    if gap_s:  # writing goes on for as long again after the gap
+        duration_s, gap = 2 * _GAP_START_S + gap_s, [(_GAP_START_S, _GAP_START_S + gap_s)]
     rec = simulate_session(shape=shape, seed=seed, n_random_outages=outages,
-                           duration_s=30.0 if outages else None, kinect_drift_m=drift_m,
-                           static_start_s=static_start_s, outage_len_s=outage_len_s)
+                           duration_s=duration_s, kinect_drift_m=drift_m,
+                           static_start_s=static_start_s, outage_len_s=outage_len_s,
+                           outages_s=gap)
     truth = rec.truth
     mask = truth.pen_down.copy()
-    if outages:
+    if outages or gap_s:
         mask = metrics.in_intervals(truth.t_s, metrics.outage_intervals(rec.kinect))
     if lost_end_s > 0:  # the Kinect lost for good: no frame after the outage anchors it
         rec = _without_kinect_after(rec, truth.t_s[-1] - lost_end_s)
@@ -52,21 +57,45 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
         traj = result.trajectory
         row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
         # what the IMU-only limits are for: the same without the limit
-        if (label == "offline" and lost_end_s) or (label == "live" and outage_len_s > 1.0):
-            never = _never_held(pipeline, "live_imu_only_max_s" if mode == "live"
-                                else "end_imu_only_max_s").run(
+        limit = None
+        if label == "live" and outage_len_s > 1.0:
+            limit = "live_imu_only_max_s"
+        elif label == "offline" and lost_end_s:
+            limit = "end_imu_only_max_s"
+        elif label == "offline" and gap_s:
+            limit = "gap_imu_only_max_s"
+        if limit:
+            never = _never_held(pipeline, limit).run(
                 Signals(rec.imu, rec.kinect, mode=mode)).trajectory
             row["unheld"] = _rmse_cm(_on(truth.t_s, never.t_s, never.pos_m), truth.pos_m, mask)
         if true_acc and label == "live":  # what better IMU processing could reach live
             perfect = _live_with_true_acceleration(rec)
             row["true acc"] = _rmse_cm(_on(truth.t_s, perfect.t_s, perfect.pos_m),
                                        truth.pos_m, mask)
-        if shape == "words" and not outages and not lost_end_s and label != "thesis":
+        if shape == "words" and not (outages or lost_end_s or gap_s) and label != "thesis":
             if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
                 row["pen_f1_live_rows"] = _pen_f1(traj, truth)
                 traj = result_page(result.signals, result.pipeline).trajectory
             row[f"pen_f1_{label}"] = _pen_f1(traj, truth)
     return row
+
+
+# one long Kinect gap starts this far into the session (the writing is under way)
+_GAP_START_S = 8.0
+
+
+def _long_gaps(lengths_s=(10.0, 12.0, 20.0)) -> None:
+    """Offline inside one long Kinect gap: the smoother on the IMU alone (unheld) against
+    the track bridged past gap_imu_only_max_s, both against holding the last frame."""
+    print("\nSimulated words with one long Kinect gap, samples inside the gap (median RMSE cm "
+          f"over seeds {SEEDS[0]}-{SEEDS[-1]}; ratios against 'hold'; offline bridges gaps "
+          "longer than gap_imu_only_max_s, 'unheld' does not)")
+    for gap_s in lengths_s:
+        rows = [_simulated_case("words", 0, s, gap_s=gap_s) for s in SEEDS]
+        med = {k: float(np.median([r[k] for r in rows])) for k in ("hold", "offline", "unheld")}
+        print(f"  {gap_s:4.0f}-s gap: hold {med['hold']:5.2f}, offline {med['offline']:5.2f} "
+              f"({med['offline'] / med['hold']:.2f} x), unheld {med['unheld']:5.2f} "
+              f"({med['unheld'] / med['hold']:.2f} x)")
 
 
 def _without_kinect_after(rec, t_s: float):
@@ -261,6 +290,7 @@ def main() -> None:
            "offline without that limit)",
            {f"words seed {s}": _simulated_case("words", 0, s, lost_end_s=5.0)
             for s in SEEDS}, "hold")
+    _long_gaps()
     _table("Simulated words without a still start (the gyro bias is learnt while writing), "
            "pen-down samples",
            {f"words seed {s}": _simulated_case("words", 0, s, static_start_s=0.0)

@@ -121,6 +121,46 @@ def test_offline_track_holds_where_no_kinect_frame_anchors_an_end(lost):
                      "of the IMU recording", summary_line(result))
 
 
+def test_offline_long_kinect_gap_is_bridged_not_dead_reckoned(tmp_path):
+    """A 20-s Kinect gap: the smoother follows the IMU a second into it from either side
+    and a straight line, pen up, joins the two (kalman: gap_imu_only_max_s, 11 s); the live
+    page leaves it out. On the IMU alone the middle of the gap drifts tens of centimetres
+    off (words seed 2: 36 cm RMS, bridged 9 cm, holding the last frame 8 cm)."""
+    from pathlib import Path
+
+    from handfuse_app import metrics
+    from handfuse_app.simulator import simulate_session
+    from pipelines.live_page import result_page
+
+    rec = simulate_session(shape="words", seed=2, duration_s=36.0, outages_s=[(8.0, 28.0)])
+    truth = rec.truth
+    inside = (truth.t_s > 8.0) & (truth.t_s < 28.0)
+
+    def rmse_m(t_s, pos_m):
+        est = np.column_stack([np.interp(truth.t_s, t_s, pos_m[:, i]) for i in range(3)])
+        return float(np.sqrt(np.mean(np.sum((est - truth.pos_m) ** 2, axis=1)[inside])))
+
+    hold_m = rmse_m(truth.t_s, metrics.kinect_hold(rec.kinect, truth.t_s))
+    traj = fuse(rec).trajectory
+    assert rmse_m(traj.t_s, traj.pos_m) < 1.5 * hold_m
+    middle = (traj.t_s > 10.0) & (traj.t_s < 26.0)
+    steps = np.diff(traj.pos_m[middle], axis=0)
+    assert np.allclose(steps, steps.mean(axis=0), atol=1e-9)  # one straight line
+    # ... that no page draws: offline it is pen-up (the plane is fitted to the writing
+    # around it), the live page leaves it out
+    assert not traj.pen[middle].any()
+    assert traj.pen[traj.t_s < 8.0].mean() > 0.3 and traj.pen[traj.t_s > 28.0].mean() > 0.3
+    live = fuse(rec, pipeline_name="live", mode="live")
+    page = result_page(live.signals, live.pipeline).trajectory
+    assert np.isnan(page.pos_m[middle]).all() and not page.pen[middle].any()
+    default_yaml = Path(__file__).resolve().parents[1] / "pipelines" / "default.yaml"
+    unbridged = tmp_path / "unbridged.yaml"
+    unbridged.write_text(default_yaml.read_text().replace(
+        "kalman: {model: bias,", "kalman: {gap_imu_only_max_s: .inf, model: bias,"))
+    drifting = fuse(rec, pipeline_name=str(unbridged)).trajectory
+    assert rmse_m(drifting.t_s, drifting.pos_m) > 2 * hold_m
+
+
 UTD_TRIALS = ["a8_s1_t1", "a9_s1_t1", "a10_s2_t3", "a11_s2_t4"]
 
 

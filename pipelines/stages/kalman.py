@@ -69,20 +69,35 @@ def imu_only_span(t_s, from_index, to_index, last_measured, max_s: float):
     return np.minimum(from_index, to_index), to_index
 
 
-def hold_unanchored_ends(t_s, position_m, var_m2, max_s: float) -> np.ndarray:
-    """Offline: position_m (n, 3) held before max_s ahead of the first Kinect measurement
-    and after max_s past the last one, in place. With no frame on one side nothing pulls
-    the smoother back: the IMU alone ran a simulated recording that ended in a 5-s Kinect
-    loss 30 cm off (median; holding the last frame: 9 cm). Without any measurement the
-    track is the IMU's alone and is left as it is."""
+def bound_imu_only(t_s, position_m, var_m2, *, reach_s: float,
+                   max_gap_s: float) -> np.ndarray:
+    """Offline, in place: where the smoother has the IMU alone, it carries position_m (n, 3)
+    at most reach_s from the nearest Kinect measurement when nothing anchors the far side:
+    before the first and after the last measurement the track is then held, and in a gap
+    longer than max_gap_s a straight line joins the points reach_s into it from either
+    side. The IMU alone drifts off: in simulated words (python -m bench accuracy) a 5-s
+    loss at the end came out 3.3 x the error of holding the last frame, a 20-s gap 3.7 x.
+    Without any measurement the track is the IMU's alone and is left as it is.
+
+    Returns the samples held or bridged (n,) bool: where the wrist went is not known there.
+    """
+    guessed = np.zeros(t_s.size, dtype=bool)
     measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
-    if measured.size == 0 or not np.isfinite(max_s):
-        return position_m
-    first = int(np.searchsorted(t_s, t_s[measured[0]] - max_s, side="left"))
-    last = int(np.searchsorted(t_s, t_s[measured[-1]] + max_s, side="right")) - 1
+    if measured.size == 0 or not np.isfinite(reach_s):
+        return guessed
+    t_measured = t_s[measured]
+    first = int(np.searchsorted(t_s, t_measured[0] - reach_s, side="left"))
+    last = int(np.searchsorted(t_s, t_measured[-1] + reach_s, side="right")) - 1
     position_m[:first] = position_m[first]
     position_m[last + 1:] = position_m[last]
-    return position_m
+    guessed[:first] = guessed[last + 1:] = True
+    for gap in np.flatnonzero(np.diff(t_measured) > max(max_gap_s, 2 * reach_s)):
+        a = int(np.searchsorted(t_s, t_measured[gap] + reach_s, side="right")) - 1
+        b = int(np.searchsorted(t_s, t_measured[gap + 1] - reach_s, side="left"))
+        share = (t_s[a:b + 1] - t_s[a]) / (t_s[b] - t_s[a])
+        position_m[a:b + 1] = position_m[a] + share[:, None] * (position_m[b] - position_m[a])
+        guessed[a + 1:b] = True
+    return guessed
 
 
 class BiasFilterArgs(NamedTuple):
@@ -166,7 +181,14 @@ class Kalman:
         end_imu_only_max_s: float = param(
             1.0, "bias, offline: before the first and after the last Kinect frame, where "
             "no frame on the far side anchors the smoother, the track follows the IMU alone "
-            "at most this long, then holds; inf = never held", above=0)
+            "at most this long, then holds (and so from either side of a gap longer than "
+            "gap_imu_only_max_s); inf = never held", above=0)
+        gap_imu_only_max_s: float = param(
+            11.0, "bias, offline: a Kinect gap up to this long is filled by the smoother on "
+            "the IMU; in a longer one a straight line joins the points end_imu_only_max_s "
+            "into it from either side (simulated words, python -m bench accuracy: the "
+            "smoother alone beats holding the last frame over 10-s gaps, not over 12-s "
+            "ones); inf = always the IMU", above=0)
         initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
                                                  "the thesis)")
 
@@ -229,9 +251,11 @@ class Kalman:
         acc = np.ascontiguousarray(acc)
         if not s.causal and cfg.smoother:
             position, var_s, bias, nis, inflation = smoothed_bias_model(t, acc, pos, var, cfg)
-            hold_unanchored_ends(t, position, var, cfg.end_imu_only_max_s)
-            return self._result(s, t, acc, position, np.sqrt(var_s, out=var_s), bias, nis,
-                                inflation)
+            guessed = bound_imu_only(t, position, var, reach_s=cfg.end_imu_only_max_s,
+                                     max_gap_s=cfg.gap_imu_only_max_s)
+            return self._result(replace(s, diagnostics=s.with_diagnostics(
+                position_guessed=guessed)), t, acc, position, np.sqrt(var_s, out=var_s), bias,
+                nis, inflation)
         inputs = bias_filter_inputs(t, acc, pos, var, cfg, causal=s.causal)
         imu_ok = inputs.imu_ok
         xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
@@ -254,7 +278,9 @@ class Kalman:
             bias = xs[:, :, 2]
         else:
             position, sigma, bias = xs[:, :, 0].copy(), np.sqrt(ps[:, :, 0]), xs[:, :, 2]
-            hold_unanchored_ends(t, position, var, cfg.end_imu_only_max_s)
+            guessed = bound_imu_only(t, position, var, reach_s=cfg.end_imu_only_max_s,
+                                     max_gap_s=cfg.gap_imu_only_max_s)
+            s = replace(s, diagnostics=s.with_diagnostics(position_guessed=guessed))
         return self._result(s, t, acc, np.ascontiguousarray(position), sigma,
                             np.ascontiguousarray(bias), nis, inflation)
 

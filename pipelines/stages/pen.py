@@ -374,10 +374,14 @@ class Pen:
         else:
             height = (traj.pos_m - s.plane_point_m) @ s.plane_normal
         height = height - self._surface(traj.t_s, height, s.causal)
+        # where the track is held or bridged the wrist is not known: far off the paper (and
+        # out of the height statistics)
+        guessed = s.diagnostics.get("position_guessed")
+        known = height if guessed is None else np.where(guessed, np.inf, height)
         if s.causal:  # every other rule looks ahead
-            pen = hysteresis(height, down_m=cfg.down_m, up_m=cfg.up_m)
+            pen = hysteresis(known, down_m=cfg.down_m, up_m=cfg.up_m)
         else:
-            pen = self._offline(traj.t_s, traj.pos_m, height)
+            pen = self._offline(traj.t_s, traj.pos_m, known)
         extra = dict(traj.extra)
         extra["height_m"] = height
         return replace(s, trajectory=replace(traj, pen=pen, extra=extra))

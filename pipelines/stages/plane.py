@@ -98,7 +98,7 @@ class Plane:
         base = pen_stage.masked_running_mean(np.where(layer, heights_m, 0.0), layer, width)
         return heights_m - base
 
-    def _air_normal(self, t_s: np.ndarray, pos_m: np.ndarray, cut: int,
+    def _air_normal(self, t_s: np.ndarray, pos_m: np.ndarray, fit_span: tuple,
                     normal: np.ndarray) -> np.ndarray:
         """The fitted normal, or for a hand drawing in the air whose resting hand lies in
         that plane the camera's axis if it rests farther off the camera's plane (from an
@@ -110,8 +110,9 @@ class Plane:
         if fast_mps < cfg.air_speed_mps:
             return normal
         resting = pen_stage.resting_ends(speed, cfg.rest_share * fast_mps)
-        # the writing layer: the samples the plane was fitted to, the rest left out
-        writing = (idx >= cut) & (idx < t_s.size - cut) & ~resting
+        # the writing layer: the samples the plane was fitted to (fit_span: their index
+        # range), the rest left out
+        writing = (idx >= fit_span[0]) & (idx < fit_span[1]) & ~resting
         pts = pos_m[idx]
         fitted = planes.rest_contrast(pts @ normal, resting, writing)
         if fitted >= cfg.air_rest_spreads:
@@ -132,13 +133,19 @@ class Plane:
             point = point + normal * (np.nanpercentile((pos - point) @ normal, 5))
             return replace(s, plane_normal=normal, plane_point_m=point)
         if not s.causal:
-            n = len(pos)
+            # where the track was held or bridged (kalman.bound_imu_only) it shows no writing
+            guessed = s.diagnostics.get("position_guessed")
+            if guessed is not None and guessed.any():
+                pos = np.where(guessed[:, None], np.nan, pos)
+            known = np.flatnonzero(np.all(np.isfinite(pos), axis=1))
+            n = known.size
             cut = int(round(0.5 * (1.0 - cfg.fit_middle_share) * n))
             cut = cut if n - 2 * cut >= 3 else 0
-            middle = pos[cut:n - cut]
-            normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
-            if cfg.air_speed_mps > 0:
-                normal = self._air_normal(s.trajectory.t_s, pos, cut, normal)
+            fitted = known[cut:n - cut]  # the middle share of the known samples
+            normal, point, _ = planes.fit_plane(pos[fitted], inlier_m=cfg.inlier_m)
+            if cfg.air_speed_mps > 0 and fitted.size:
+                normal = self._air_normal(s.trajectory.t_s, pos, (fitted[0], fitted[-1] + 1),
+                                          normal)
             # the pen-up side is where the hand leaves the writing layer: the approach,
             # the hand waiting above the paper, the pen lifts
             off_layer = self._excursions(s.trajectory.t_s, pos, pos @ normal - point @ normal)
