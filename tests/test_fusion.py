@@ -161,6 +161,26 @@ def test_offline_long_kinect_gap_is_bridged_not_dead_reckoned(tmp_path):
     assert rmse_m(drifting.t_s, drifting.pos_m) > 2 * hold_m
 
 
+@pytest.mark.parametrize("pipeline,mode", [("default", "offline"), ("live", "live")])
+def test_no_stroke_is_drawn_across_a_stall_of_the_imu(pipeline, mode):
+    """1.5 s without IMU samples (a Bluetooth stall) in the middle of a word: the pen lifts
+    across it (pen.IMU_GAP_S); a page drew a swoop the hand never made."""
+    from dataclasses import replace
+
+    from handfuse_app import strokes
+    from handfuse_app.simulator import simulate_session
+    from pipelines.live_page import result_page
+
+    rec = simulate_session(shape="words", seed=2)
+    stalled = (rec.imu.t_s > 9.0) & (rec.imu.t_s < 10.5)
+    result = fuse(replace(rec, imu=rec.imu.slice(~stalled)), pipeline_name=pipeline, mode=mode)
+    signals = result_page(result.signals, result.pipeline) if mode == "live" else \
+        result.signals
+    page = strokes.extract(signals)
+    assert any(t[-1] < 9.0 for t in page.t_s) and any(t[0] > 10.5 for t in page.t_s)
+    assert not any(t[0] < 9.0 and t[-1] > 10.5 for t in page.t_s)
+
+
 UTD_TRIALS = ["a8_s1_t1", "a9_s1_t1", "a10_s2_t3", "a11_s2_t4"]
 
 

@@ -6,7 +6,8 @@ of the fused height is removed (not in the air, where the strokes themselves swi
 the resting hand before the first and after the last movement is pen-up, and each pen-up is
 widened to where the hand stops (a pen leaves and meets the paper when the hand is slowest,
 while the height is still too small to tell; in air drawing the arm raise and drop end and
-start there). Live output uses the plain hysteresis: the other rules look ahead.
+start there). Live output uses the plain hysteresis: the other rules look ahead. In both the
+pen lifts across a stall of the IMU stream, where no position is known.
 """
 
 from __future__ import annotations
@@ -178,6 +179,17 @@ def track_speed_mps(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarr
 
 # a movement lasts at least this long; shorter blips of speed are no movement
 MIN_MOVEMENT_S = 0.15
+
+# no IMU sample for this long (a Bluetooth stall) lifts the pen: nothing is known there,
+# and a stroke drawn across it is a straight line the hand never drew
+IMU_GAP_S = 0.1
+
+
+def lift_across_gaps(pen: np.ndarray, t_s: np.ndarray, gap_s: float = IMU_GAP_S):
+    """pen with the first sample after each time gap longer than gap_s up (in place)."""
+    if t_s.size > 1:
+        pen[1:][np.diff(t_s) > gap_s] = False
+    return pen
 
 
 def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float, *,
@@ -382,6 +394,7 @@ class Pen:
             pen = hysteresis(known, down_m=cfg.down_m, up_m=cfg.up_m)
         else:
             pen = self._offline(traj.t_s, traj.pos_m, known)
+        lift_across_gaps(pen, traj.t_s)
         extra = dict(traj.extra)
         extra["height_m"] = height
         return replace(s, trajectory=replace(traj, pen=pen, extra=extra))
