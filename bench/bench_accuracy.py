@@ -98,6 +98,38 @@ def _long_gaps(lengths_s=(10.0, 12.0, 20.0)) -> None:
               f"({med['unheld'] / med['hold']:.2f} x)")
 
 
+def _jumping_joint(lengths_s=(0.5, 1.0, 3.0), jump_m=(0.12, 0.0, 0.06)) -> None:
+    """Offline while the Kinect joint jumped 13 cm away and back: the frames between
+    left out (kalman: jump_m) against kept, both against holding the last frame."""
+    from dataclasses import replace
+
+    from handfuse_app import metrics
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+    from pipelines.signals import Signals
+
+    kept = _preset_with("default", "jump_m", 0.0)
+    print("\nSimulated words with the Kinect joint jumped 13 cm away and back, samples while "
+          f"it was away (median RMSE cm over seeds {SEEDS[0]}-{SEEDS[-1]}; ratios against "
+          "'hold'; 'kept': the jumped frames not left out)")
+    for length_s in lengths_s:
+        rows = []
+        for seed in SEEDS:
+            rec = simulate_session(shape="words", seed=seed)
+            k, truth = rec.kinect, rec.truth
+            away = (k.t_s > _GAP_START_S) & (k.t_s < _GAP_START_S + length_s)
+            rec = replace(rec, kinect=replace(k, pos_m=k.pos_m + np.outer(away, jump_m)))
+            mask = (truth.t_s > _GAP_START_S) & (truth.t_s < _GAP_START_S + length_s)
+            row = [_rmse_cm(metrics.kinect_hold(rec.kinect, truth.t_s), truth.pos_m, mask)]
+            for traj in (fuse(rec).trajectory,
+                         kept.run(Signals(rec.imu, rec.kinect, mode="offline")).trajectory):
+                row.append(_rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask))
+            rows.append(row)
+        hold, offline, kept_cm = np.median(np.array(rows), axis=0)
+        print(f"  away {length_s:3.1f} s: hold {hold:5.2f}, offline {offline:5.2f} "
+              f"({offline / hold:.2f} x), kept {kept_cm:5.2f} ({kept_cm / hold:.2f} x)")
+
+
 def _without_kinect_after(rec, t_s: float):
     """The recording with its Kinect frames stamped after t_s lost (not tracked)."""
     from dataclasses import replace
@@ -137,14 +169,19 @@ def _live_with_true_acceleration(rec):
 
 def _never_held(preset: str, setting: str):
     """The preset with its kalman IMU-only limit setting off (= inf)."""
+    return _preset_with(preset, setting, float("inf"))
+
+
+def _preset_with(preset: str, setting: str, value):
+    """The preset with one kalman setting changed."""
     from handfuse_app.yamlfile import load_yaml
     from pipelines.engine import PRESET_DIR, parse_pipeline
 
     document = load_yaml(PRESET_DIR / f"{preset}.yaml", what="pipeline")
     for step in document["stages"]:
         if "kalman" in step:
-            step["kalman"] = dict(step["kalman"], **{setting: float("inf")})
-    return parse_pipeline(document, f"{preset} preset, never held")
+            step["kalman"] = dict(step["kalman"], **{setting: value})
+    return parse_pipeline(document, f"{preset} preset, {setting} = {value}")
 
 
 def _pen_f1(traj, truth) -> float:
@@ -291,6 +328,7 @@ def main() -> None:
            {f"words seed {s}": _simulated_case("words", 0, s, lost_end_s=5.0)
             for s in SEEDS}, "hold")
     _long_gaps()
+    _jumping_joint()
     _table("Simulated words without a still start (the gyro bias is learnt while writing), "
            "pen-down samples",
            {f"words seed {s}": _simulated_case("words", 0, s, static_start_s=0.0)

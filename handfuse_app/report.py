@@ -24,6 +24,10 @@ def summary_line(result, page_pen_share=None) -> str:
     if s.kinect is not None:
         share = float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0
         parts.append(f"Kinect tracked {share:.0%}" + _uncovered_ends_text(s))
+    jumped = s.diagnostics.get("kinect_jumped_frames")
+    if jumped:
+        parts.append(f"{count(jumped, 'Kinect frame')} left out where the joint jumped away "
+                     "and back")
     traj = s.trajectory
     if traj is not None and traj.pen is not None:
         if s.causal and page_pen_share is not None:

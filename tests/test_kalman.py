@@ -183,3 +183,54 @@ def test_without_a_usable_imu_the_track_slows_down_in_a_gap():
                                   np.zeros(t.size, bool), np.full(t.size, 3.0), 0.02, 0.05,
                                   0.15, False)
     assert np.all(np.isfinite(smooth))
+
+
+def test_a_joint_that_jumps_away_and_back_is_left_out_not_followed(tmp_path):
+    """The Kinect wrist snapped 13 cm away for a second: offline the frames between the
+    jump and its return are left out (kalman: jump_m), and the summary says so; kept, the
+    smoother gives in to them within a few tenths of a second."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from handfuse_app import metrics
+    from handfuse_app.inputs import fuse
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=3)
+    k, truth = rec.kinect, rec.truth
+    away = (k.t_s > 10.0) & (k.t_s < 11.0)
+    rec = replace(rec, kinect=replace(k, pos_m=k.pos_m + np.outer(away, [0.12, 0.0, 0.06])))
+    inside = (truth.t_s > 10.0) & (truth.t_s < 11.0)
+
+    def rmse_m(t_s, pos_m):
+        est = np.column_stack([np.interp(truth.t_s, t_s, pos_m[:, i]) for i in range(3)])
+        return float(np.sqrt(np.mean(np.sum((est - truth.pos_m) ** 2, axis=1)[inside])))
+
+    hold_m = rmse_m(truth.t_s, metrics.kinect_hold(rec.kinect, truth.t_s))
+    result = fuse(rec)
+    assert rmse_m(result.trajectory.t_s, result.trajectory.pos_m) < 0.2 * hold_m
+    assert f"{int(away.sum())} Kinect frames left out where the joint jumped" in \
+        summary_line(result)
+    default_yaml = Path(__file__).resolve().parents[1] / "pipelines" / "default.yaml"
+    kept = tmp_path / "kept.yaml"
+    kept.write_text(default_yaml.read_text().replace("kalman: {model: bias,",
+                                                     "kalman: {jump_m: 0, model: bias,"))
+    followed = fuse(rec, pipeline_name=str(kept)).trajectory
+    assert rmse_m(followed.t_s, followed.pos_m) > 0.7 * hold_m
+
+
+def test_jump_detection_leaves_fast_real_motion_alone():
+    """Fast motion the IMU saw (a 2-m/s swing) is no jump: nothing is left out."""
+    from pipelines.stages.kalman import jumped_away_and_back
+
+    t = np.arange(0.0, 3.0, 0.005)
+    track = np.column_stack([0.3 * np.sin(2 * np.pi * t), np.zeros_like(t), np.ones_like(t)])
+    var = np.full((t.size, 3), np.inf)
+    var[::7] = 0.004 ** 2  # a frame every 35 ms
+    noisy = track + np.random.default_rng(1).normal(0, 0.004, track.shape)
+    assert not jumped_away_and_back(t, noisy, var, track, min_step_m=0.05, max_s=5.0).any()
+    jumped = noisy.copy()
+    jumped[(t > 1.0) & (t < 1.5)] += [0.1, 0.0, 0.0]
+    drop = jumped_away_and_back(t, jumped, var, track, min_step_m=0.05, max_s=5.0)
+    assert np.array_equal(drop, np.isfinite(var[:, 0]) & (t > 1.0) & (t < 1.5))

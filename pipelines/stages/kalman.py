@@ -100,6 +100,47 @@ def bound_imu_only(t_s, position_m, var_m2, *, reach_s: float,
     return guessed
 
 
+# Kinect frames this close in time are neighbours (30 Hz: 33 ms; UTD-MHAD: 50 ms)
+_NEIGHBOUR_FRAMES_S = 0.1
+# a step counts as a jump only beyond this many standard deviations of the frames' noise
+_JUMP_SIGMAS = 8.0
+# ... and a joint away for less than this is left to the filter's gate: a few frames out of
+# place, as the uneven frame times of fast motion in UTD-MHAD give (three frames over
+# 0.15 s in a8_s1_t3 cut a stroke of its X when left out)
+_JUMP_MIN_S = 0.25
+
+
+def jumped_away_and_back(t_s, pos_m, var_m2, track_m, *, min_step_m: float,
+                         max_s: float) -> np.ndarray:
+    """Offline: the measurement samples (n,) bool of stretches where the Kinect joint
+    jumped away and came back. A jump is a step between neighbouring frames at least
+    min_step_m (and _JUMP_SIGMAS of their noise) beyond what the smoothed track track_m
+    moved, which the IMU drives; the next such step that undoes it within max_s closes
+    the stretch. The smoother gives in to a lasting jump within a few tenths of a second
+    (a simulated 13-cm jump for 1 s: 12 cm off), and cannot tell it from motion."""
+    drop = np.zeros(var_m2.shape[0], dtype=bool)
+    measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
+    if measured.size < 3 or min_step_m <= 0:
+        return drop
+    step = np.diff(pos_m[measured], axis=0) - np.diff(track_m[measured], axis=0)
+    size_m = np.linalg.norm(step, axis=1)
+    var = var_m2[measured]
+    sigmas2 = np.sum(step ** 2 / (var[1:] + var[:-1]), axis=1)
+    t_frame = t_s[measured]
+    jumps = np.flatnonzero((size_m >= min_step_m) & (sigmas2 > _JUMP_SIGMAS ** 2) &
+                           (np.diff(t_frame) < _NEIGHBOUR_FRAMES_S))
+    i = 0
+    while i + 1 < jumps.size:
+        away, back = jumps[i], jumps[i + 1]
+        undone = np.linalg.norm(step[away] + step[back]) < 0.5 * min(size_m[away], size_m[back])
+        if undone and _JUMP_MIN_S <= t_frame[back + 1] - t_frame[away + 1] <= max_s:
+            drop[measured[away + 1:back + 1]] = True
+            i += 2
+        else:
+            i += 1
+    return drop
+
+
 class BiasFilterArgs(NamedTuple):
     """The arguments of the bias-model kernels, in their order (kalman_pvb_filter(*args);
     kalman_pvb_fused_smoothed(*args, block))."""
@@ -189,6 +230,12 @@ class Kalman:
             "into it from either side (simulated words, python -m bench accuracy: the "
             "smoother alone beats holding the last frame over 10-s gaps, not over 12-s "
             "ones); inf = always the IMU", above=0)
+        jump_m: float = param(0.05, "bias, offline: a Kinect step at least this far off the "
+                              "IMU-driven track's own move that is undone within jump_max_s "
+                              "marks the frames between as a jumped joint, left out (a "
+                              "joint that snapped away for a second pulled the track with "
+                              "it); 0 = off", at_least=0)
+        jump_max_s: float = param(5.0, "bias, offline: ... undone within this long", above=0)
         initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
                                                  "the thesis)")
 
@@ -251,11 +298,17 @@ class Kalman:
         acc = np.ascontiguousarray(acc)
         if not s.causal and cfg.smoother:
             position, var_s, bias, nis, inflation = smoothed_bias_model(t, acc, pos, var, cfg)
+            jumped = jumped_away_and_back(t, pos, var, position, min_step_m=cfg.jump_m,
+                                          max_s=cfg.jump_max_s)
+            if jumped.any():  # smoothed again without those frames
+                var = np.where(jumped[:, None], np.inf, var)
+                position, var_s, bias, nis, inflation = smoothed_bias_model(t, acc, pos, var,
+                                                                            cfg)
             guessed = bound_imu_only(t, position, var, reach_s=cfg.end_imu_only_max_s,
                                      max_gap_s=cfg.gap_imu_only_max_s)
             return self._result(replace(s, diagnostics=s.with_diagnostics(
-                position_guessed=guessed)), t, acc, position, np.sqrt(var_s, out=var_s), bias,
-                nis, inflation)
+                position_guessed=guessed, kinect_jumped_frames=int(jumped.sum()))), t, acc,
+                position, np.sqrt(var_s, out=var_s), bias, nis, inflation)
         inputs = bias_filter_inputs(t, acc, pos, var, cfg, causal=s.causal)
         imu_ok = inputs.imu_ok
         xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
