@@ -56,23 +56,25 @@ class FilterInputs:
 
 
 def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
-    """(n, 3) positions from the offline smoother over the live filter's inputs; NaN before
-    the first Kinect measurement, in a long gap past a second from either side
+    """(n, 3) positions from the offline smoother over the live filter's inputs, without
+    the frames of a joint that jumped away and back (as offline); NaN before the first
+    Kinect measurement, in a long gap past a second from either side
     (kalman.bound_imu_only) and, in an outage still going on, past the IMU-only limit
     after the last one (nothing is known there: the IMU alone drifts off, and a page drew
     it as a stroke running away while the Kinect was lost)."""
-    from pipelines.stages.kalman import bound_imu_only, smoothed_bias_model
+    from pipelines.stages.kalman import bound_imu_only, smoothed_without_jumps
 
     measured = np.flatnonzero(np.isfinite(inputs.var_m2[:, 0]))
     position = np.full((inputs.t_s.size, 3), np.nan)
     if measured.size == 0 or inputs.t_s.size < 2:
         return position
     pos = np.where(np.isfinite(inputs.var_m2), inputs.pos_m, 0.0)
-    position, _, _, _, _ = smoothed_bias_model(inputs.t_s, inputs.acceleration(), pos,
-                                               inputs.var_m2, kalman_settings)
+    # as offline: a joint that jumped away and back is left out
+    (position, _, _, _, _), var, _ = smoothed_without_jumps(
+        inputs.t_s, inputs.acceleration(), pos, inputs.var_m2, kalman_settings)
     # a long gap as offline: the IMU alone carries the track a second into it from
     # either side; the page draws nothing between
-    guessed = bound_imu_only(inputs.t_s, position, inputs.var_m2,
+    guessed = bound_imu_only(inputs.t_s, position, var,
                              reach_s=kalman_settings.end_imu_only_max_s,
                              max_gap_s=kalman_settings.gap_imu_only_max_s)
     position[guessed] = np.nan

@@ -186,9 +186,9 @@ def test_without_a_usable_imu_the_track_slows_down_in_a_gap():
 
 
 def test_a_joint_that_jumps_away_and_back_is_left_out_not_followed(tmp_path):
-    """The Kinect wrist snapped 13 cm away for a second: offline the frames between the
-    jump and its return are left out (kalman: jump_m), and the summary says so; kept, the
-    smoother gives in to them within a few tenths of a second."""
+    """The Kinect wrist snapped 13 cm away for a second: offline and on the live page the
+    frames between the jump and its return are left out (kalman: jump_m), and the summary
+    says so; kept, the smoother gives in to them within a few tenths of a second."""
     from dataclasses import replace
     from pathlib import Path
 
@@ -218,6 +218,12 @@ def test_a_joint_that_jumps_away_and_back_is_left_out_not_followed(tmp_path):
                                                      "kalman: {jump_m: 0, model: bias,"))
     followed = fuse(rec, pipeline_name=str(kept)).trajectory
     assert rmse_m(followed.t_s, followed.pos_m) > 0.7 * hold_m
+    # the live page, smoothed over the past, leaves them out too
+    from pipelines.live_page import result_page
+
+    live = fuse(rec, pipeline_name="live", mode="live")
+    page = result_page(live.signals, live.pipeline).trajectory
+    assert rmse_m(page.t_s, page.pos_m) < 0.2 * hold_m
 
 
 def test_jump_detection_leaves_fast_real_motion_alone():

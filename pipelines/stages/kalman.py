@@ -187,6 +187,19 @@ def smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg) -> tuple:
         _SMOOTHER_BLOCK_SAMPLES)
 
 
+def smoothed_without_jumps(t_s, acc_mps2, pos_m, var_m2, cfg) -> tuple:
+    """smoothed_bias_model's result, smoothed again without the frames of a joint that
+    jumped away and back (jumped_away_and_back) if there were any; the variances used
+    (those frames infinite) and those frames (n,) bool."""
+    result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg)
+    jumped = jumped_away_and_back(t_s, pos_m, var_m2, result[0], min_step_m=cfg.jump_m,
+                                  max_s=cfg.jump_max_s)
+    if jumped.any():
+        var_m2 = np.where(jumped[:, None], np.inf, var_m2)
+        result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg)
+    return result, var_m2, jumped
+
+
 @stage("kalman")
 class Kalman:
     """Per-axis Kalman filter: the thesis' [p, v, a] model or [p, v, bias] with the IMU as input."""
@@ -297,13 +310,8 @@ class Kalman:
         t = np.ascontiguousarray(s.imu.t_s)
         acc = np.ascontiguousarray(acc)
         if not s.causal and cfg.smoother:
-            position, var_s, bias, nis, inflation = smoothed_bias_model(t, acc, pos, var, cfg)
-            jumped = jumped_away_and_back(t, pos, var, position, min_step_m=cfg.jump_m,
-                                          max_s=cfg.jump_max_s)
-            if jumped.any():  # smoothed again without those frames
-                var = np.where(jumped[:, None], np.inf, var)
-                position, var_s, bias, nis, inflation = smoothed_bias_model(t, acc, pos, var,
-                                                                            cfg)
+            (position, var_s, bias, nis, inflation), var, jumped = smoothed_without_jumps(
+                t, acc, pos, var, cfg)
             guessed = bound_imu_only(t, position, var, reach_s=cfg.end_imu_only_max_s,
                                      max_gap_s=cfg.gap_imu_only_max_s)
             return self._result(replace(s, diagnostics=s.with_diagnostics(
