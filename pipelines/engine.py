@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import math
 import typing
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,11 +53,12 @@ def registry() -> dict[str, type]:
 
 
 def param(default, doc: str, *, above: float | None = None, at_least: float | None = None,
-          **kwargs):
+          infinite: bool = False, **kwargs):
     """A settings field with its documentation; `above` / `at_least` bound a number (None
-    passes: an optional setting left unset)."""
+    passes: an optional setting left unset); `infinite` lets .inf mean "no limit"."""
     return dataclasses.field(default=default, metadata={"doc": doc, "above": above,
-                                                        "at_least": at_least}, **kwargs)
+                                                        "at_least": at_least,
+                                                        "infinite": infinite}, **kwargs)
 
 
 def _bound_problem(settings) -> tuple[str, str] | None:
@@ -65,6 +67,11 @@ def _bound_problem(settings) -> tuple[str, str] | None:
         value = getattr(settings, f.name)
         if value is None or isinstance(value, bool):
             continue
+        # .inf passes every lower bound, and most stages turn it into a window length or a
+        # gain, where it ends in a traceback deep in numpy: only "no limit" settings take it.
+        if isinstance(value, float) and math.isinf(value) and \
+                not (value > 0 and f.metadata.get("infinite")):
+            return f.name, f"must be a finite number, got {'.inf' if value > 0 else '-.inf'}"
         above, at_least = f.metadata.get("above"), f.metadata.get("at_least")
         if above is not None and not value > above:
             return f.name, f"must be > {above:g}"

@@ -41,6 +41,11 @@ def _write(tmp_path, text):
     ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: -1}\n", "lowpass.acc_cutoff_hz: must be >= 0"),
     ("schema: 1\nstages:\n  - sync: {inferred_factor: .nan}\n",
      "sync.inferred_factor: expected a number, got .nan"),
+    # .inf passed the bounds and ended in numpy tracebacks (SVD did not converge)
+    ("schema: 1\nstages:\n  - madgwick: {beta_rad_per_s: .inf}\n",
+     "madgwick.beta_rad_per_s: must be a finite number, got .inf"),
+    ("schema: 1\nstages:\n  - axes: {lag_min_s: -.inf}\n",
+     "axes.lag_min_s: must be a finite number, got -.inf"),
     ("schema: 2\nstages:\n  - lowpass: {}\n", "schema: version 2 is not supported"),
     ("stages:\n  - lowpass: {}\n", "schema: missing"),
     ("schema: 1\nstages: []\n", "stages: expected a non-empty list"),
@@ -58,6 +63,13 @@ def test_bad_pipeline_names_file_and_key(tmp_path, text, fragment):
         load_pipeline(path)
     assert path in str(info.value)
     assert fragment in str(info.value)
+
+
+def test_inf_is_taken_where_it_means_no_limit(tmp_path):
+    path = _write(tmp_path, "schema: 1\nstages:\n  - axes: {max_energy_ratio: .inf}\n"
+                            "  - kalman: {live_imu_only_max_s: .inf}\n")
+    stages = {s.stage_name: s.settings for s in load_pipeline(path).stages}
+    assert stages["kalman"].live_imu_only_max_s == float("inf")
 
 
 def test_a_pipeline_that_is_not_utf8_text_is_a_config_error(tmp_path):

@@ -46,14 +46,15 @@ class Axes:
         min_energy_ratio: float = param(0.0, "fits where the IMU saw less than this share "
                                         "of the Kinect's motion (RMS velocity) are not used: "
                                         "a still start's Kinect noise fits any rotation")
-        max_energy_ratio: float = param(np.inf, "... or more than this multiple of it")
+        max_energy_ratio: float = param(np.inf, "... or more than this multiple of it",
+                                        infinite=True)
         live_first_fit_s: float = param(3.0, "live mode: first estimate after this long", above=0)
         live_latency_after_s: float = param(10.0, "live mode: the latency is fixed from the "
                                             "first fit after this much data (early fits "
                                             "on little motion get it wrong)")
         live_latency_agree_s: float = param(np.inf, "live mode: ... and only once two "
                                             "successive fits' latencies agree this closely "
-                                            "(a latency once fixed stays)")
+                                            "(a latency once fixed stays)", infinite=True)
         live_refit_s: float = param(10.0, "live mode: re-estimate at most this far apart, "
                                     "from past data (early on: after a quarter of the time so far)",
                                     above=0)

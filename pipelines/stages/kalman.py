@@ -231,18 +231,18 @@ class Kalman:
             1.0, "bias, live: the track is carried on the IMU alone at most this long past "
             "the last Kinect frame, then held (the IMU alone beats holding the last frame "
             "over simulated 1-s outages, not over 4-s ones: python -m bench accuracy); "
-            "inf = never held", above=0)
+            "inf = never held", above=0, infinite=True)
         end_imu_only_max_s: float = param(
             1.0, "bias, offline: before the first and after the last Kinect frame, where "
             "no frame on the far side anchors the smoother, the track follows the IMU alone "
             "at most this long, then holds (and so from either side of a gap longer than "
-            "gap_imu_only_max_s); inf = never held", above=0)
+            "gap_imu_only_max_s); inf = never held", above=0, infinite=True)
         gap_imu_only_max_s: float = param(
             11.0, "bias, offline: a Kinect gap up to this long is filled by the smoother on "
             "the IMU; in a longer one a straight line joins the points end_imu_only_max_s "
             "into it from either side (simulated words, python -m bench accuracy: the "
             "smoother alone beats holding the last frame over 10-s gaps, not over 12-s "
-            "ones); inf = always the IMU", above=0)
+            "ones); inf = always the IMU", above=0, infinite=True)
         jump_m: float = param(0.05, "bias, offline: a Kinect step at least this far off the "
                               "IMU-driven track's own move that is undone within jump_max_s "
                               "marks the frames between as a jumped joint, left out (a "
