@@ -9,6 +9,7 @@ Errors are mapped to exit codes here and nowhere else.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
 
@@ -83,6 +84,14 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_FAILURE
+    except OSError as exc:
+        # A path the system cannot even look up is the user's (any command's input or
+        # output): every stat of it raises, so it is caught here, not at each use.
+        if exc.errno not in (errno.ENAMETOOLONG, errno.ELOOP):
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        sys.stderr.write(f"handfuse-capture {args.command}: {where}{exc.strerror.lower()}\n")
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":  # pragma: no cover

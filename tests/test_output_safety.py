@@ -135,3 +135,15 @@ def test_a_bad_device_query_names_the_url_and_parameter(tmp_path, url, message):
     r = _record("--imu", url, "--out", str(tmp_path / "s.xdf"), "--duration", "1")
     _one_line_exit_2(r, f"handfuse-capture record: device URL '{url}': {message}")
     assert not (tmp_path / "s.xdf").exists()
+
+
+@pytest.mark.parametrize("command", [["simulate", "--out"], ["fuse", "{session}", "--out"]])
+def test_a_file_name_too_long_is_one_line(tmp_path, command):
+    from handfuse_app.simulator import simulate_session, write_session_dir
+
+    session = write_session_dir(tmp_path / "s", simulate_session(shape="rectangle", seed=0))
+    long_name = str(tmp_path / ("a" * 300 + ".csv"))  # beyond NAME_MAX (255): stat fails
+    argv = [part.format(session=session) for part in command] + [long_name]
+    r = subprocess.run(CLI + argv, cwd=REPO, capture_output=True, text=True, timeout=60,
+                       stdin=subprocess.DEVNULL)
+    _one_line_exit_2(r, "a" * 300, "file name too long")
