@@ -97,6 +97,21 @@ def test_missing_file_is_a_one_line_error(tmp_path, capsys):
     assert code == 2 and "nope.csv" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("rows, rate_hz", [(50, "204.8"), (2000, "1e9")])
+def test_raw_counts_shorter_than_one_stillness_window_find_no_pose(tmp_path, capsys, rows,
+                                                                   rate_hz):
+    # The gyro threshold of raw counts was a percentile of no windows: an IndexError.
+    path = tmp_path / "annotated.csv"
+    lines = ["part,samples,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z"]
+    lines += [f"x_p,{i},2048,{i % 3},-5,{i % 2},0,1" for i in range(rows)]
+    path.write_text("\n".join(lines) + "\n")
+    code = main(["calibrate", "--from", str(path), "--rate-hz", rate_hz, "--profile", "x",
+                 "--profiles-dir", str(tmp_path), "--yes"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "annotated.csv: found 0 distinct static pose(s)" in err
+
+
 def _ferraris_comparable(cal_json, *, acc_lsb_per_g):
     """imucal's Ferraris model, acc_ms2 = R^-1 K^-1 (counts - b), as per-axis offset in g and
     per-axis scale on readings in g (v = counts / lsb): a_g = (lsb / grav) R^-1 K^-1 (v - b/lsb),

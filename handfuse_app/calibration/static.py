@@ -94,8 +94,12 @@ def find_static_segments(imu: ImuStream, *, stillness: Stillness = Stillness(),
     return segments
 
 
-def quiet_gyro_threshold(gyro: np.ndarray, *, width: int, factor: float = 4.0) -> float:
+def quiet_gyro_threshold(gyro: np.ndarray, *, width: int, factor: float = 4.0) -> float | None:
     """A gyro std threshold in the data's own units: ``factor`` times the 10th percentile of
-    the windowed std (the sensor's own noise where it is quietest)."""
-    stds = np.max(_rolling_std(gyro, max(2, width)), axis=1)
+    the windowed std (the sensor's own noise where it is quietest); None for a recording
+    shorter than one window, which has no still window to find (find_static_segments)."""
+    width = max(2, width)
+    if len(gyro) < width:
+        return None
+    stds = np.max(_rolling_std(gyro, width), axis=1)
     return float(factor * np.percentile(stds, 10))
