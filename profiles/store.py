@@ -34,8 +34,8 @@ class ProfileEntry:
 
 
 def profiles_directory(explicit: str | os.PathLike | None = None) -> Path:
-    """The user's profile directory (not created here); a file in its place is named as
-    the flag or variable that gave it."""
+    """The user's profile directory (not created here); a file in its place, or in the place
+    of a directory above it, is named as the flag or variable that gave it."""
     if explicit:
         return _not_a_file(Path(explicit).expanduser(), "--profiles-dir")
     if os.environ.get(ENV_VAR):
@@ -47,8 +47,12 @@ def profiles_directory(explicit: str | os.PathLike | None = None) -> Path:
 
 
 def _not_a_file(path: Path, given_by: str) -> Path:
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"{given_by} {path}: is not a directory")
+    # Checked up the tree: calibrate asks before the wizard, not after the user's nine poses,
+    # whether the directory it creates on saving can be made.
+    existing = next((p for p in (path, *path.parents) if p.exists()), path)
+    if existing.exists() and not existing.is_dir():
+        where = "is" if existing == path else f"{existing} is"
+        raise UsageError(f"{given_by} {path}: {where} not a directory")
     return path
 
 
@@ -113,8 +117,13 @@ def write_profile(profile: Profile, directory: Path) -> Path:
     import yaml
 
     check_name(profile.name)
-    directory.mkdir(parents=True, exist_ok=True)
     target = directory / f"{profile.name}{SUFFIX}"
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # /proc/x, or no permission: one line, not a traceback
+        from handfuse_app.outputs import write_error
+
+        raise write_error(target, "profile", exc) from exc
     text = yaml.safe_dump(profile_to_dict(profile), sort_keys=False, default_flow_style=None,
                           width=100)
     # Refuse to write what we could not read back.

@@ -328,6 +328,32 @@ def test_profiles_dir_that_is_a_file_is_named(capsys, tmp_path, argv):
         f"handfuse-capture profile: --profiles-dir {a_file}: is not a directory")
 
 
+def test_calibrate_refuses_a_profiles_dir_below_a_file_before_the_wizard(capsys, tmp_path):
+    # It ran the nine poses, then mkdir failed: a NotADirectoryError traceback.
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("")
+    assert _fails(capsys, "calibrate", "--device", "sim://nine-pose?speed=1000", "--yes",
+                  "--profile", "a", "--profiles-dir", str(a_file / "profiles")) == (
+        f"handfuse-capture calibrate: --profiles-dir {a_file / 'profiles'}: {a_file} is not "
+        "a directory")
+    assert "Pose 1" not in capsys.readouterr().out
+
+
+def test_a_profile_directory_that_cannot_be_made_is_one_line(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from handfuse_app.errors import UsageError
+    from profiles import store
+    from profiles.schema import Profile
+
+    def refused(self, *args, **kwargs):  # as mkdir in /proc, or without permission
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "mkdir", refused)
+    with pytest.raises(UsageError, match=r"a.yaml: cannot write the profile file \(Permission"):
+        store.write_profile(Profile(name="a"), tmp_path / "profiles")
+
+
 @pytest.mark.parametrize("command", ["fuse", "record"])
 def test_an_empty_profile_name_is_refused_not_taken_for_none(capsys, tmp_path, command):
     session, out = tmp_path / "s", tmp_path / "out"
