@@ -63,6 +63,17 @@ def check_name(name: str) -> str:
     return name
 
 
+def check_serial(serial: str, flag: str) -> str:
+    """A serial to file a calibration under, as the user typed it: NAME@SERIAL must name it
+    again, and a '#' there starts the calibration's number."""
+    if not serial.strip() or serial != serial.strip():
+        raise UsageError(f"{flag} {serial!r}: empty, or blank at an end")
+    if "#" in serial:
+        raise UsageError(f"{flag} {serial!r}: has a '#', which starts the calibration's "
+                         "number in NAME@SERIAL#N, so no --profile could name it")
+    return serial
+
+
 def parse_selector(text: str) -> tuple[str, str | None, str | None]:
     """``NAME[@SERIAL][#WHICH]`` -> (name, serial or None, which or None)."""
     rest, _, which = text.partition("#")

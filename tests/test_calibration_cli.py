@@ -90,6 +90,18 @@ def test_from_a_recorded_session_files_it_under_the_boards_serial(tmp_path, caps
     assert np.max(np.abs(cal.scale - truth.scale)) < 0.001
 
 
+@pytest.mark.parametrize("serial, problem", [("MN#2", "has a '#'"), ("", "empty"),
+                                             (" MN1", "blank at an end")])
+def test_a_serial_no_selector_could_name_is_refused(tmp_path, capsys, serial, problem):
+    # 'MN#2' was saved, and alice@MN#2 then read as board 'MN', calibration '2'.
+    code = main(["calibrate", "--device", "sim://nine-pose?speed=1000", "--yes",
+                 "--profile", "alice", "--profiles-dir", str(tmp_path), "--serial", serial])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and problem in err
+    assert err.startswith(f"handfuse-capture calibrate: --serial {serial!r}: ")
+    assert not list(tmp_path.iterdir())
+
+
 def test_missing_file_is_a_one_line_error(tmp_path, capsys):
     code = main(["calibrate", "--from", str(tmp_path / "nope.csv"), "--profile", "x",
                  "--profiles-dir", str(tmp_path)])

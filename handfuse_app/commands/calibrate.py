@@ -67,6 +67,8 @@ def run(args) -> int:
     from profiles import store
 
     store.check_name(args.profile)
+    if args.serial is not None:
+        store.check_serial(args.serial, "--serial")
     _source_flags(args)
     if not args.from_file and not 9 <= args.poses <= MAX_POSES:
         raise UsageError(f"--poses: between 9 and {MAX_POSES}, got {args.poses}")
