@@ -35,6 +35,15 @@ PRESETS = ("default", "thesis", "live")
 STAGE_MODULES = ("lowpass", "calibrate", "orientation", "gravity", "axes", "latency", "sync",
                  "kalman", "plane", "pen")
 
+# The order stages run in, each reading what earlier ones wrote, and the stage each cannot
+# do without. Listed otherwise, a stage found nothing to work on and passed the signals on
+# untouched (calibrate after madgwick, pen before plane), or kalman failed naming the wrong
+# stage ('madgwick, axes, kalman': "needs the axes stage before it").
+STAGE_ORDER = ("lowpass", "calibrate", "madgwick", "gravity", "axes", "latency", "sync",
+               "kalman", "plane", "pen")
+STAGE_NEEDS = {"gravity": "madgwick", "axes": "gravity", "latency": "axes", "kalman": "axes",
+               "plane": "kalman", "pen": "plane"}
+
 _REGISTRY: dict[str, type] = {}
 
 
@@ -173,6 +182,21 @@ class Pipeline:
     def stage_names(self) -> list[str]:
         return [s.stage_name for s in self.stages]
 
+    def check_order(self) -> None:
+        """A ConfigError naming the file for a stage listed after one that runs later, or
+        without the stage it needs before it."""
+        names = self.stage_names
+        for index, name in enumerate(names):
+            later = [n for n in names[:index] if STAGE_ORDER.index(n) > STAGE_ORDER.index(name)]
+            if later:
+                raise ConfigError(f"{self.source}: stages[{index}]: stage '{name}' must come "
+                                  f"before '{later[0]}' (stages[{names.index(later[0])}]); "
+                                  f"stages run in the order {', '.join(STAGE_ORDER)}")
+            need = STAGE_NEEDS.get(name)
+            if need is not None and need not in names:
+                raise ConfigError(f"{self.source}: stages[{index}]: stage '{name}' needs "
+                                  f"stage '{need}' before it")
+
 
 def parse_pipeline(document: Any, source: str) -> Pipeline:
     if not isinstance(document, dict):
@@ -222,7 +246,9 @@ def load_pipeline(name_or_path: str) -> Pipeline:
                               "or file")
     from handfuse_app.yamlfile import load_yaml
 
-    return parse_pipeline(load_yaml(path, what="pipeline"), str(path))
+    pipeline = parse_pipeline(load_yaml(path, what="pipeline"), str(path))
+    pipeline.check_order()
+    return pipeline
 
 
 def describe_stages() -> str:

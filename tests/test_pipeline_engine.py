@@ -66,10 +66,31 @@ def test_bad_pipeline_names_file_and_key(tmp_path, text, fragment):
 
 
 def test_inf_is_taken_where_it_means_no_limit(tmp_path):
-    path = _write(tmp_path, "schema: 1\nstages:\n  - axes: {max_energy_ratio: .inf}\n"
+    path = _write(tmp_path, "schema: 1\nstages:\n  - madgwick\n  - gravity\n"
+                            "  - axes: {max_energy_ratio: .inf}\n"
                             "  - kalman: {live_imu_only_max_s: .inf}\n")
     stages = {s.stage_name: s.settings for s in load_pipeline(path).stages}
     assert stages["kalman"].live_imu_only_max_s == float("inf")
+
+
+@pytest.mark.parametrize("stages, fragment", [
+    # calibrate after madgwick was run, on an orientation already computed
+    ("madgwick, calibrate, gravity, axes, kalman",
+     "stages[1]: stage 'calibrate' must come before 'madgwick' (stages[0]); stages run in "
+     "the order lowpass, calibrate, madgwick,"),
+    # sync had shifted the frames by no latency, the summary gave the latency found after
+    ("madgwick, gravity, axes, sync, latency, kalman",
+     "stages[4]: stage 'latency' must come before 'sync' (stages[3])"),
+    # was "the Kalman stage needs the axes stage before it", of a list with axes before it
+    ("madgwick, axes, kalman", "stages[1]: stage 'axes' needs stage 'gravity' before it"),
+    ("madgwick, gravity, axes, kalman, pen", "stages[4]: stage 'pen' needs stage 'plane'"),
+])
+def test_stages_out_of_order_or_without_what_they_read_name_the_file(tmp_path, stages,
+                                                                      fragment):
+    path = _write(tmp_path, f"schema: 1\nstages: [{stages}]\n")
+    with pytest.raises(ConfigError) as info:
+        load_pipeline(path)
+    assert str(info.value).startswith(f"{path}: ") and fragment in str(info.value)
 
 
 def test_a_pipeline_that_is_not_utf8_text_is_a_config_error(tmp_path):
