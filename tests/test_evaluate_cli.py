@@ -97,6 +97,32 @@ def test_simulate_serve_dispatches_to_the_serve_module(capsys, monkeypatch):
     assert calls == [("star", 3, 0.5)]
 
 
+@pytest.mark.parametrize("argv, message", [
+    # each wrote the session and served nothing, without a word
+    (["--serve-for", "2"], "--serve-for: only used with --serve"),
+    (["--no-lsl"], "--no-lsl: only used with --serve"),
+    (["--tcp-port", "0"], "--tcp-port: only used with --serve"),
+])
+def test_serving_flags_without_serve_are_refused(capsys, tmp_path, argv, message):
+    out = tmp_path / "s"
+    assert main(["simulate", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and message in err
+    assert not out.exists()
+
+
+def test_out_with_serve_is_refused(capsys, tmp_path, monkeypatch):
+    from handfuse_app.commands import simulate
+
+    class FakeServe:  # served (until Ctrl-C), and --out was not written
+        add_serve_arguments = staticmethod(lambda parser: None)
+        run_serve = staticmethod(lambda args: 0)
+
+    monkeypatch.setattr(simulate, "_serve_module", lambda: FakeServe)
+    assert main(["simulate", "--serve", "--out", str(tmp_path / "s")]) == 2
+    assert "--out: not used with --serve" in capsys.readouterr().err
+
+
 def test_evaluate_a_session_dir_prints_the_table(session, tmp_path, capsys):
     traj = _traj_with_offset(session, tmp_path, np.array([0.0, 0.0, 0.02]))
     assert main(["evaluate", str(traj), str(session)]) == 0

@@ -57,7 +57,13 @@ def add_arguments(parser) -> None:
                         help="ideal IMU: no offset, scale, bias, noise or quantisation")
     serve = _serve_module()
     if serve is not None:
+        known = set(parser._option_string_actions)
         serve.add_serve_arguments(parser)
+        # (flag, dest, default) of the serving flags: run() refuses them without --serve
+        parser.set_defaults(_serve_flags=[(a.option_strings[0], a.dest, a.default)
+                                          for a in parser._actions if a.option_strings
+                                          and a.option_strings[0] not in known
+                                          and a.dest != "serve"])
     if "--serve" not in parser._option_string_actions:
         parser.add_argument("--serve", action="store_true",
                             help="serve the session live (MotionNet on a pty, Kinect on LSL/TCP)"
@@ -198,6 +204,7 @@ def session_error(error, names=FLAGS) -> UsageError:
 
 def run(args) -> int:
     check_values(vars(args))
+    _check_mode_flags(args)
     args.laps = 1 if args.laps is None else args.laps
     args.words = 4 if args.words is None else args.words
     args.outage_s = 1.0 if args.outage_s is None else args.outage_s
@@ -205,6 +212,20 @@ def run(args) -> int:
         return _serve_or_write(args)
     except KeywordValueError as exc:
         raise session_error(exc) from exc
+
+
+def _check_mode_flags(args) -> None:
+    """Served, the session is not written, and written, it is not served: a flag of the
+    other way would be ignored without a word."""
+    if getattr(args, "serve", False):
+        if args.out:
+            raise UsageError("--out: not used with --serve (a served session is not written; "
+                             "leave out --serve to write it)")
+        return
+    for flag, dest, default in getattr(args, "_serve_flags", ()):
+        if getattr(args, dest) != default:
+            raise UsageError(f"{flag}: only used with --serve (without it the session is "
+                             "written to --out)")
 
 
 def _serve_or_write(args) -> int:
