@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
+import re
 import typing
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +46,9 @@ STAGE_NEEDS = {"gravity": "madgwick", "axes": "gravity", "latency": "axes", "kal
                "plane": "kalman", "pen": "plane"}
 
 _REGISTRY: dict[str, type] = {}
+# A number to YAML 1.2 and JSON, text to PyYAML's YAML 1.1, which wants a point and a signed
+# exponent (1.0e-3, 1.5e+3): 1e-3 and 1.5e3 were "expected a number, got '1e-3'".
+_EXPONENT_NUMBER = re.compile(r"^[-+]?[0-9]+(?:\.[0-9]*)?[eE][-+]?[0-9]+$")
 
 
 def stage(name: str) -> Callable[[type], type]:
@@ -130,6 +134,8 @@ def _check_value(value: Any, kind: Any, where: str) -> Any:
     if kind is float:
         if isinstance(value, str) and value.strip().lower() in ("inf", ".inf", "infinity"):
             return float("inf")
+        if isinstance(value, str) and _EXPONENT_NUMBER.match(value):
+            value = float(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         if value != value:  # YAML's .nan: no setting means anything with it

@@ -93,6 +93,15 @@ def test_stages_out_of_order_or_without_what_they_read_name_the_file(tmp_path, s
     assert str(info.value).startswith(f"{path}: ") and fragment in str(info.value)
 
 
+def test_a_number_written_with_an_exponent_is_a_number(tmp_path):
+    # PyYAML reads 1e-3 and 1.5e1 as text (YAML 1.1): "expected a number, got '1e-3'"
+    path = _write(tmp_path, "schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: 1.5e1}\n"
+                            "  - madgwick\n  - gravity\n  - axes\n"
+                            "  - latency: {lag_step_s: 5E-3}\n  - kalman\n")
+    stages = {s.stage_name: s.settings for s in load_pipeline(path).stages}
+    assert (stages["lowpass"].acc_cutoff_hz, stages["latency"].lag_step_s) == (15.0, 0.005)
+
+
 def test_a_pipeline_that_is_not_utf8_text_is_a_config_error(tmp_path):
     path = tmp_path / "p.yaml"
     path.write_bytes(b"schema: 1\n\xff\xfe stages\n")
