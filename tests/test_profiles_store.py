@@ -213,3 +213,18 @@ def test_show_says_an_uncalibrated_gyro_bias_is_not_calibrated(tmp_path, capsys)
     shown = json.loads(capsys.readouterr().out)
     assert shown["gyro_bias_calibrated"] is False  # the newest, used
     assert [r["gyro_bias_calibrated"] for r in shown["devices"]["MN1"]] == [True, False]
+
+
+@pytest.mark.parametrize("selector", ["alice#1", "alice@MN1"])
+def test_delete_of_one_calibration_says_it_deletes_profiles(tmp_path, capsys, selector):
+    # was "profile name 'alice#1': use letters, digits, ..." and NAME had no help
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
+                          directory=tmp_path)
+    assert main(["profile", "delete", selector, "--profiles-dir", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"handfuse-capture profile: '{selector}' names one calibration; profile delete "
+        "takes a profile NAME and deletes all its calibrations")
+    assert (tmp_path / "alice.yaml").is_file()
+    with pytest.raises(SystemExit):
+        main(["profile", "delete", "--help"])
+    assert "every calibration in it" in capsys.readouterr().out

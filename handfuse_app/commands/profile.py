@@ -22,7 +22,9 @@ def add_arguments(parser) -> None:
     parents[1].add_argument("--json", action="store_true",
                             help="machine-readable output (offset_g, scale, bias_dps; "
                                  "gyro_bias_calibrated false: bias_dps is zeros, not a bias)")
-    parents[2].add_argument("name", metavar="NAME")
+    parents[2].add_argument("name", metavar="NAME",
+                            help="the profile to delete, every calibration in it (not "
+                                 "NAME@SERIAL or NAME#N: one file holds them all)")
 
 
 def run(args) -> int:
@@ -33,6 +35,11 @@ def run(args) -> int:
         return _list(store, directory)
     if args.action == "show":
         return _show(store, directory, args.name, as_json=args.json)
+    if "@" in args.name or "#" in args.name:  # check_name would explain the letters allowed
+        from handfuse_app.errors import UsageError
+
+        raise UsageError(f"'{args.name}' names one calibration; profile delete takes a "
+                         "profile NAME and deletes all its calibrations")
     path = store.delete_profile(store.check_name(args.name), directory)
     print(f"deleted profile '{args.name}' ({path})")
     return 0
