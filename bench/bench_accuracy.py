@@ -68,6 +68,9 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
             never = _never_held(pipeline, limit).run(
                 Signals(rec.imu, rec.kinect, mode=mode)).trajectory
             row["unheld"] = _rmse_cm(_on(truth.t_s, never.t_s, never.pos_m), truth.pos_m, mask)
+        if true_acc and label == "live":  # how far the live track lags the wrist
+            row["+20ms"] = _rmse_cm(_on(truth.t_s + _LIVE_LAG_PROBE_S, traj.t_s,
+                                             traj.pos_m), truth.pos_m, mask)
         if true_acc and label == "live":  # what better IMU processing could reach live
             perfect = _live_with_true_acceleration(rec)
             row["true acc"] = _rmse_cm(_on(truth.t_s, perfect.t_s, perfect.pos_m),
@@ -140,6 +143,10 @@ def _without_kinect_after(rec, t_s: float):
     lost = k.t_s > t_s
     return replace(rec, kinect=replace(k, pos_m=np.where(lost[:, None], np.nan, k.pos_m),
                                        state=np.where(lost, NOT_TRACKED, k.state).astype(k.state.dtype)))
+
+
+# the live track this much on, scored against the wrist now: lower when the track lags
+_LIVE_LAG_PROBE_S = 0.02
 
 
 def _live_with_true_acceleration(rec):
@@ -237,7 +244,8 @@ def _table(title: str, rows: dict, baseline: str) -> None:
     from bench.tables import print_table
 
     columns = ["hold", "cubic", "thesis", "offline", "live"]
-    columns += [c for c in ("unheld", "true acc") if all(c in r for r in rows.values())]
+    columns += [c for c in ("unheld", "+20ms", "true acc")
+                if all(c in r for r in rows.values())]
     if any(r.get("floor", 0) > 0 for r in rows.values()):
         columns.append("floor")
     print_table(f"{title} (RMSE cm; ratios against '{baseline}')", rows, columns, baseline)
@@ -308,7 +316,9 @@ def main() -> None:
 
     _bounding_boxes()
     _pages_the_right_way_up()
-    _table("Simulated writing, pen-down samples",
+    _table("Simulated writing, pen-down samples ('+20ms': the live track 20 ms on, scored "
+           "against the wrist now, lower when the track lags; 'true acc': live with a "
+           "perfect IMU)",
            {f"{shape} seed {s}": _simulated_case(shape, 0, s, true_acc=True)
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("The same without the Kinect's slow systematic error (a floor no IMU removes)",
