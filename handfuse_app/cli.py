@@ -89,9 +89,20 @@ def main(argv: list[str] | None = None) -> int:
         # output): every stat of it raises, so it is caught here, not at each use.
         if exc.errno not in (errno.ENAMETOOLONG, errno.ELOOP):
             raise
-        where = f"{exc.filename}: " if exc.filename else ""
-        sys.stderr.write(f"handfuse-capture {args.command}: {where}{exc.strerror.lower()}\n")
-        return EXIT_BAD_INPUT
+        return _unusable_path(args.command, exc)
+    except RuntimeError as exc:
+        # Path.resolve (Python < 3.13) turns the ELOOP of a symlink loop into a
+        # RuntimeError, the OSError kept as its context; any other one is a bug.
+        loop = exc.__context__
+        if not (isinstance(loop, OSError) and loop.errno == errno.ELOOP):
+            raise
+        return _unusable_path(args.command, loop)
+
+
+def _unusable_path(command: str, exc: OSError) -> int:
+    where = f"{exc.filename}: " if exc.filename else ""
+    sys.stderr.write(f"handfuse-capture {command}: {where}{exc.strerror.lower()}\n")
+    return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":  # pragma: no cover

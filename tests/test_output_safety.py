@@ -147,3 +147,19 @@ def test_a_file_name_too_long_is_one_line(tmp_path, command):
     r = subprocess.run(CLI + argv, cwd=REPO, capture_output=True, text=True, timeout=60,
                        stdin=subprocess.DEVNULL)
     _one_line_exit_2(r, "a" * 300, "file name too long")
+
+
+@pytest.mark.parametrize("where", ["out", "session"])
+def test_a_symlink_loop_is_one_line(tmp_path, where):
+    # Python 3.11's Path.resolve raises RuntimeError('Symlink loop ...') for these.
+    from handfuse_app.simulator import simulate_session, write_session_dir
+
+    session = write_session_dir(tmp_path / "s", simulate_session(shape="rectangle", seed=0))
+    os.symlink(tmp_path / "loop2", tmp_path / "loop1")
+    os.symlink(tmp_path / "loop1", tmp_path / "loop2")
+    looped = str(tmp_path / "loop1" / ("x.csv" if where == "out" else "s"))
+    argv = (["fuse", str(session), "--out", looped] if where == "out"
+            else ["fuse", looped, "--out", str(tmp_path / "x.csv")])
+    r = subprocess.run(CLI + argv, cwd=REPO, capture_output=True, text=True, timeout=60,
+                       stdin=subprocess.DEVNULL)
+    _one_line_exit_2(r, looped, "too many levels of symbolic links")
