@@ -107,6 +107,17 @@ def test_batch_bad_flags(sessions, tmp_path, flags, named):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("pattern", ["", "  "])
+def test_batch_refuses_a_blank_pattern(sessions, tmp_path, pattern):
+    # run where sessions are: '' was the current directory, and they were exported
+    done = run_cli("export", "--batch", sessions / "sim1", pattern, "--out-dir", tmp_path / "o",
+                   cwd=sessions)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--batch" in lines[0] and "blank" in lines[0], done.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_batch_nothing_matches(tmp_path):
     done = run_cli("export", "--batch", str(tmp_path / "none*"), "--out-dir", tmp_path / "o")
     assert done.returncode == 2 and "none*" in done.stderr

@@ -152,6 +152,9 @@ def _run_batch(args, options) -> int:
         raise UsageError("--batch: give the sessions after --batch, not as SESSION/--imu/--utd")
     if not args.out_dir:
         raise UsageError("--out-dir: required with --batch")
+    if any(not pattern.strip() for pattern in args.batch):
+        # Path('') is the current directory: a blank pattern would export whatever is there
+        raise UsageError("--batch: a session, directory or glob is empty or blank")
     given = "png,svg" if args.formats is None else args.formats
     formats = [f.strip().lower() for f in given.split(",") if f.strip()]
     unknown = [f for f in formats if f not in FORMATS]
