@@ -214,6 +214,9 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
     schema = document.get("schema")
     if schema is None:
         raise ConfigError(f"{source}: schema: missing (this version reads schema {SCHEMA_VERSION})")
+    if type(schema) is not int:  # true and 1.0 equal 1 in Python; a version is an integer
+        raise ConfigError(f"{source}: schema: expected the integer {SCHEMA_VERSION}, "
+                          f"got {schema!r}")
     if schema != SCHEMA_VERSION:
         raise ConfigError(f"{source}: schema: version {schema!r} is not supported "
                           f"(this version reads schema {SCHEMA_VERSION})")

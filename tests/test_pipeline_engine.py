@@ -48,6 +48,8 @@ def _write(tmp_path, text):
      "axes.lag_min_s: must be a finite number, got -.inf"),
     ("schema: 2\nstages:\n  - lowpass: {}\n", "schema: version 2 is not supported"),
     ("stages:\n  - lowpass: {}\n", "schema: missing"),
+    ("schema: true\nstages:\n  - lowpass: {}\n", "schema: expected the integer 1, got True"),
+    ("schema: 1.0\nstages:\n  - lowpass: {}\n", "schema: expected the integer 1, got 1.0"),
     ("schema: 1\nstages: []\n", "stages: expected a non-empty list"),
     ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n", "extra: unknown key"),
     ("schema: 1\nstages: [\n", "not valid YAML"),
