@@ -103,6 +103,13 @@ def gyro_bias_problem(bias_dps: np.ndarray) -> str | None:
     return None
 
 
+def _kind(value) -> str:
+    """What a YAML value is, in the file's words (type names read 'got a int')."""
+    kinds = {list: "a list", str: "text", bool: "true/false", int: "a number",
+             float: "a number"}
+    return kinds.get(type(value), type(value).__name__)
+
+
 def _fmt(values) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in np.ravel(values)) + "]"
 
@@ -114,11 +121,13 @@ class _Checker:
         self.source = source
 
     def fail(self, key: str, what: str):
-        raise ConfigError(f"{self.source}: {key}: {what}")
+        where = f"{key}: " if key else ""  # no key path: the document's top level
+        raise ConfigError(f"{self.source}: {where}{what}")
 
     def mapping(self, value, key: str, *, allowed: set, required: set = frozenset()) -> dict:
         if not isinstance(value, dict):
-            self.fail(key, f"expected a mapping, got {type(value).__name__}")
+            at = "" if key else " at the top level"
+            self.fail(key, f"expected a mapping{at}, got {_kind(value)}")
         for name in value:
             if name not in allowed:
                 self.fail(f"{key}.{name}" if key else str(name),

@@ -109,6 +109,13 @@ def test_bad_profiles_are_errors_naming_file_and_key(mutate, key, message):
     assert text.startswith("alice.yaml: ") and key in text and message in text
 
 
+@pytest.mark.parametrize("data, kind", [(["MN1"], "a list"), ("alice", "text"), (3, "a number")])
+def test_a_profile_that_is_not_a_mapping_says_so_at_the_top_level(data, kind):
+    with pytest.raises(ConfigError) as info:
+        parse_profile(data, source="list.yaml")
+    assert str(info.value) == f"list.yaml: expected a mapping at the top level, got {kind}"
+
+
 def test_damaged_file_is_a_clear_error(tmp_path):
     (tmp_path / "alice.yaml").write_text("schema_version: 1\ndevices: {MN1: [\n")
     with pytest.raises(ConfigError, match=r"alice.yaml: damaged profile, not valid YAML"):
