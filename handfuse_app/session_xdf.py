@@ -923,6 +923,7 @@ def repair(path, *, out: Optional[str] = None,
         what = "no stream header" if not parsed.streams else "no samples in any stream"
         raise DataError(f"{path}: nothing to salvage ({what} in its {parsed.size_bytes} "
                         "bytes); no repaired copy written")
+    flag = "--out" if out else "--out (default)"  # the CLI flag that names the copy
     out = out or (path[:-4] if path.endswith(".xdf") else path) + ".repaired.xdf"
     with open(path, "rb") as f:
         prefix = _without_damage(f.read(parsed.complete_bytes), parsed.damage)
@@ -944,9 +945,9 @@ def repair(path, *, out: Optional[str] = None,
     try:
         fd = os.open(out, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
     except FileExistsError as exc:
-        raise UsageError(f"{out}: already exists; refusing to overwrite it") from exc
+        raise UsageError(f"{flag} {out}: already exists; refusing to overwrite it") from exc
     except OSError as exc:
-        raise UsageError(f"{out}: cannot create ({os.strerror(exc.errno)})") from exc
+        raise UsageError(f"{flag} {out}: cannot create ({os.strerror(exc.errno)})") from exc
     with os.fdopen(fd, "wb") as f:
         f.write(prefix + tail)
         f.flush()

@@ -131,8 +131,10 @@ def test_repair_keeps_the_original_and_refuses_to_overwrite(tmp_path):
     report = sx.repair(path)
     assert path.read_bytes() == before
     assert report.footers_added == 3 and report.sample_counts["MotionNet"] == 400
-    with pytest.raises(UsageError, match="already exists"):
+    with pytest.raises(UsageError, match=r"^--out \(default\) .*s.repaired.xdf: already exists"):
         sx.repair(path)
+    with pytest.raises(UsageError, match=r"^--out .*s.xdf: already exists"):
+        sx.repair(path, out=str(path))  # the flag the user gave is named
 
 
 def test_a_damaged_length_byte_skips_to_the_next_boundary(tmp_path):
