@@ -108,7 +108,7 @@ def read_profile_file(path: Path, *, expected_name: str | None = None) -> Profil
 def find_profile(name: str, directory: Path) -> ProfileEntry | None:
     check_name(name)
     own = directory / f"{name}{SUFFIX}"
-    if own.is_file():
+    if own.is_symlink() or own.exists():  # as list_profiles: a directory there is damaged
         return ProfileEntry(name, own, False)
     bundled = _bundled(name)
     return ProfileEntry(name, bundled, True) if bundled else None
@@ -173,6 +173,8 @@ def delete_profile(name: str, directory: Path) -> Path:
     if entry.bundled:
         raise ConfigError(f"profile '{name}' is bundled with handfuse ({entry.path}) and "
                           "cannot be deleted")
+    if entry.path.is_dir():  # never removed with what the user keeps in it
+        raise ConfigError(f"{entry.path}: is a directory, not a profile; not deleted")
     entry.path.unlink()
     return entry.path
 

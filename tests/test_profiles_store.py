@@ -190,6 +190,20 @@ def test_list_marks_a_damaged_profile_and_shows_the_rest(tmp_path, capsys):
     assert "zed: DAMAGED" in out and "zed.yaml: schema_version: is 99, newer" in out
 
 
+def test_a_directory_named_like_a_profile_is_damaged_for_show_and_delete_as_for_list(
+        tmp_path, capsys):
+    (tmp_path / "dir.yaml").mkdir()
+    flags = ["--profiles-dir", str(tmp_path)]
+    assert main(["profile", "list", *flags]) == 0
+    assert "dir: DAMAGED" in capsys.readouterr().out
+    assert main(["profile", "show", "dir", *flags]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'dir.yaml'}: cannot read profile" in err and "no profile" not in err
+    assert main(["profile", "delete", "dir", *flags]) == 2
+    assert "is a directory, not a profile; not deleted" in capsys.readouterr().err
+    assert (tmp_path / "dir.yaml").is_dir()
+
+
 def test_recording_serial_reads_the_imu_board_of_a_session():
     meta = {"devices": {"Kinect": {"kind": "kinect", "serial": "K1"},
                         "IMU": {"kind": "imu", "serial": "MN7"}}}
