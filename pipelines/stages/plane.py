@@ -137,15 +137,20 @@ class Plane:
             guessed = s.diagnostics.get("position_guessed")
             if guessed is not None and guessed.any():
                 pos = np.where(guessed[:, None], np.nan, pos)
-            known = np.flatnonzero(np.all(np.isfinite(pos), axis=1))
-            n = known.size
+            # the middle share of the known samples (a slice when all are: no copy of an hour)
+            known = np.all(np.isfinite(pos), axis=1)
+            rows = None if known.all() else np.flatnonzero(known)
+            n = pos.shape[0] if rows is None else rows.size
             cut = int(round(0.5 * (1.0 - cfg.fit_middle_share) * n))
             cut = cut if n - 2 * cut >= 3 else 0
-            fitted = known[cut:n - cut]  # the middle share of the known samples
-            normal, point, _ = planes.fit_plane(pos[fitted], inlier_m=cfg.inlier_m)
-            if cfg.air_speed_mps > 0 and fitted.size:
-                normal = self._air_normal(s.trajectory.t_s, pos, (fitted[0], fitted[-1] + 1),
-                                          normal)
+            if rows is None:
+                middle, span = pos[cut:n - cut], (cut, n - cut)
+            else:
+                middle = pos[rows[cut:n - cut]]
+                span = (int(rows[cut]), int(rows[n - cut - 1]) + 1) if n else (0, 0)
+            normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
+            if cfg.air_speed_mps > 0 and n:
+                normal = self._air_normal(s.trajectory.t_s, pos, span, normal)
             # the pen-up side is where the hand leaves the writing layer: the approach,
             # the hand waiting above the paper, the pen lifts
             off_layer = self._excursions(s.trajectory.t_s, pos, pos @ normal - point @ normal)
