@@ -59,10 +59,11 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
     """(n, 3) positions from the offline smoother over the live filter's inputs, without
     the frames of a joint that jumped away and back (as offline); NaN before the first
     Kinect measurement, in a long gap past a second from either side
-    (kalman.bound_imu_only) and, in an outage still going on, past the IMU-only limit
+    (kinect_losses.bound_imu_only) and, in an outage still going on, past the IMU-only limit
     after the last one (nothing is known there: the IMU alone drifts off, and a page drew
     it as a stroke running away while the Kinect was lost)."""
-    from pipelines.stages.kalman import bound_imu_only, smoothed_without_jumps
+    from pipelines.kinect_losses import bound_imu_only
+    from pipelines.stages.kalman import smoothed_without_jumps
 
     measured = np.flatnonzero(np.isfinite(inputs.var_m2[:, 0]))
     position = np.full((inputs.t_s.size, 3), np.nan)

@@ -228,7 +228,7 @@ def test_a_joint_that_jumps_away_and_back_is_left_out_not_followed(tmp_path):
 
 def test_jump_detection_leaves_fast_real_motion_alone():
     """Fast motion the IMU saw (a 2-m/s swing) is no jump: nothing is left out."""
-    from pipelines.stages.kalman import jumped_away_and_back
+    from pipelines.kinect_losses import jumped_away_and_back
 
     t = np.arange(0.0, 3.0, 0.005)
     track = np.column_stack([0.3 * np.sin(2 * np.pi * t), np.zeros_like(t), np.ones_like(t)])

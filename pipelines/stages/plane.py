@@ -133,7 +133,8 @@ class Plane:
             point = point + normal * (np.nanpercentile((pos - point) @ normal, 5))
             return replace(s, plane_normal=normal, plane_point_m=point)
         if not s.causal:
-            # where the track was held or bridged (kalman.bound_imu_only) it shows no writing
+            # where the track was held or bridged (kinect_losses.bound_imu_only) it
+            # shows no writing
             guessed = s.diagnostics.get("position_guessed")
             if guessed is not None and guessed.any():
                 pos = np.where(guessed[:, None], np.nan, pos)
