@@ -62,8 +62,7 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
     (kinect_losses.bound_imu_only) and, in an outage still going on, past the IMU-only limit
     after the last one (nothing is known there: the IMU alone drifts off, and a page drew
     it as a stroke running away while the Kinect was lost)."""
-    from pipelines.kinect_losses import bound_imu_only
-    from pipelines.stages.kalman import smoothed_without_jumps
+    from pipelines.stages.kalman import bound_offline_imu_only, smoothed_without_jumps
 
     measured = np.flatnonzero(np.isfinite(inputs.var_m2[:, 0]))
     position = np.full((inputs.t_s.size, 3), np.nan)
@@ -75,9 +74,7 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
         inputs.t_s, inputs.acceleration(), pos, inputs.var_m2, kalman_settings)
     # a long gap as offline: the IMU alone carries the track a second into it from
     # either side; the page draws nothing between
-    guessed = bound_imu_only(inputs.t_s, position, var,
-                             reach_s=kalman_settings.end_imu_only_max_s,
-                             max_gap_s=kalman_settings.gap_imu_only_max_s)
+    guessed = bound_offline_imu_only(inputs.t_s, position, var, kalman_settings)
     position[guessed] = np.nan
     position[:measured[0]] = np.nan
     limit_s = inputs.t_s[measured[-1]] + kalman_settings.live_imu_only_max_s

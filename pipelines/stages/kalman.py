@@ -116,6 +116,12 @@ def smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg) -> tuple:
         _SMOOTHER_BLOCK_SAMPLES)
 
 
+def bound_offline_imu_only(t_s, position_m, var_m2, cfg) -> np.ndarray:
+    """kinect_losses.bound_imu_only with the settings cfg: held or bridged samples."""
+    return bound_imu_only(t_s, position_m, var_m2, reach_s=cfg.end_imu_only_max_s,
+                          max_gap_s=cfg.gap_imu_only_max_s)
+
+
 def smoothed_without_jumps(t_s, acc_mps2, pos_m, var_m2, cfg) -> tuple:
     """smoothed_bias_model's result, smoothed again without the frames of a joint that
     jumped away and back (jumped_away_and_back) if there were any; the variances used
@@ -241,8 +247,7 @@ class Kalman:
         if not s.causal and cfg.smoother:
             (position, var_s, bias, nis, inflation), var, jumped = smoothed_without_jumps(
                 t, acc, pos, var, cfg)
-            guessed = bound_imu_only(t, position, var, reach_s=cfg.end_imu_only_max_s,
-                                     max_gap_s=cfg.gap_imu_only_max_s)
+            guessed = bound_offline_imu_only(t, position, var, cfg)
             return self._result(replace(s, diagnostics=s.with_diagnostics(
                 position_guessed=guessed, kinect_jumped_frames=int(jumped.sum()))), t, acc,
                 position, np.sqrt(var_s, out=var_s), bias, nis, inflation)
@@ -268,8 +273,7 @@ class Kalman:
             bias = xs[:, :, 2]
         else:
             position, sigma, bias = xs[:, :, 0].copy(), np.sqrt(ps[:, :, 0]), xs[:, :, 2]
-            guessed = bound_imu_only(t, position, var, reach_s=cfg.end_imu_only_max_s,
-                                     max_gap_s=cfg.gap_imu_only_max_s)
+            guessed = bound_offline_imu_only(t, position, var, cfg)
             s = replace(s, diagnostics=s.with_diagnostics(position_guessed=guessed))
         return self._result(s, t, acc, np.ascontiguousarray(position), sigma,
                             np.ascontiguousarray(bias), nis, inflation)
