@@ -389,7 +389,8 @@ class Pen:
         # where the track is held or bridged the wrist is not known: far off the paper (and
         # out of the height statistics)
         guessed = s.diagnostics.get("position_guessed")
-        known = height if guessed is None else np.where(guessed, np.inf, height)
+        known = np.where(guessed, np.inf, height) if guessed is not None and guessed.any() \
+            else height
         if s.causal:  # every other rule looks ahead
             pen = hysteresis(known, down_m=cfg.down_m, up_m=cfg.up_m)
         else:
