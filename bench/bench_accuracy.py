@@ -15,6 +15,11 @@ def _rmse_cm(est, truth, mask):
     return float(np.sqrt(np.mean(err ** 2)) * 100) if err.size else float("nan")
 
 
+def _track_rmse_cm(traj, truth, mask, shift_s: float = 0.0):
+    """_rmse_cm of a trajectory (read shift_s on) against the truth on mask."""
+    return _rmse_cm(_on(truth.t_s + shift_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
+
+
 def _on(t_to, t_from, values):
     return np.column_stack([np.interp(t_to, t_from, values[:, i]) for i in range(3)])
 
@@ -44,18 +49,18 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
     if lost_end_s > 0:  # the Kinect lost for good: no frame after the outage anchors it
         rec = _without_kinect_after(rec, truth.t_s[-1] - lost_end_s)
         mask = truth.t_s > truth.t_s[-1] - lost_end_s
-    # what an estimate exact but for the Kinect's systematic error would show: the IMU
-    # cannot see an error this slow, so no Kinect-anchored fusion goes below it
-    floor = systematic_error_m(rec.meta["kinect_drift_sines"], truth.t_s)
     row = {"hold": _rmse_cm(metrics.kinect_hold(rec.kinect, truth.t_s), truth.pos_m, mask),
            "cubic": _rmse_cm(metrics.kinect_cubic(rec.kinect, truth.t_s), truth.pos_m, mask)}
     if not lost_end_s:  # in a loss the Kinect's own error no longer bounds anything
+        # what an estimate exact but for the Kinect's systematic error would show: the IMU
+        # cannot see an error this slow, so no Kinect-anchored fusion goes below it
+        floor = systematic_error_m(rec.meta["kinect_drift_sines"], truth.t_s)
         row["floor"] = _rmse_cm(floor, np.zeros_like(floor), mask)
     for label, pipeline, mode in (("thesis", "thesis", "offline"), ("offline", "default", "offline"),
                                   ("live", "live", "live")):
         result = fuse(rec, pipeline_name=pipeline, mode=mode)
         traj = result.trajectory
-        row[label] = _rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask)
+        row[label] = _track_rmse_cm(traj, truth, mask)
         # what the IMU-only limits are for: the same without the limit
         limit = None
         if label == "live" and outage_len_s > 1.0:
@@ -67,14 +72,12 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
         if limit:
             never = _never_held(pipeline, limit).run(
                 Signals(rec.imu, rec.kinect, mode=mode)).trajectory
-            row["unheld"] = _rmse_cm(_on(truth.t_s, never.t_s, never.pos_m), truth.pos_m, mask)
+            row["unheld"] = _track_rmse_cm(never, truth, mask)
         if true_acc and label == "live":  # how far the live track lags the wrist
-            row["+20ms"] = _rmse_cm(_on(truth.t_s + _LIVE_LAG_PROBE_S, traj.t_s,
-                                             traj.pos_m), truth.pos_m, mask)
+            row["+20ms"] = _track_rmse_cm(traj, truth, mask, _LIVE_LAG_PROBE_S)
         if true_acc and label == "live":  # what better IMU processing could reach live
             perfect = _live_with_true_acceleration(rec)
-            row["true acc"] = _rmse_cm(_on(truth.t_s, perfect.t_s, perfect.pos_m),
-                                       truth.pos_m, mask)
+            row["true acc"] = _track_rmse_cm(perfect, truth, mask)
         if shape == "words" and not (outages or lost_end_s or gap_s) and label != "thesis":
             if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
                 row["pen_f1_live_rows"] = _pen_f1(traj, truth)
@@ -126,7 +129,7 @@ def _jumping_joint(lengths_s=(0.5, 1.0, 3.0), jump_m=(0.12, 0.0, 0.06)) -> None:
             row = [_rmse_cm(metrics.kinect_hold(rec.kinect, truth.t_s), truth.pos_m, mask)]
             for traj in (fuse(rec).trajectory,
                          kept.run(Signals(rec.imu, rec.kinect, mode="offline")).trajectory):
-                row.append(_rmse_cm(_on(truth.t_s, traj.t_s, traj.pos_m), truth.pos_m, mask))
+                row.append(_track_rmse_cm(traj, truth, mask))
             rows.append(row)
         hold, offline, kept_cm = np.median(np.array(rows), axis=0)
         print(f"  away {length_s:3.1f} s: hold {hold:5.2f}, offline {offline:5.2f} "
