@@ -74,6 +74,7 @@ class LiveFuser:
         self._madgwick = stages["madgwick"].settings
         self._beta = self._madgwick.beta_rad_per_s
         self._init_identity = stages["madgwick"].settings.init == "identity"
+        self._still_tilt = self._madgwick.still_start_tilt and not self._init_identity
         # histories (the block-wise fits need the past)
         self._t = _Growing()
         self._acc_earth = _Growing((3,))
@@ -152,9 +153,9 @@ class LiveFuser:
         start = self._t.size
         acc_g, gyro_dps = self._filter(batch)
         acc_g = self.calibration.apply_acc(acc_g)
-        gyro_dps, bias_unknown = self._still_start_bias(acc_g,
-                                                        self.calibration.apply_gyro(gyro_dps))
-        quat = self._orientation(batch.t_s, acc_g, gyro_dps, bias_unknown)
+        gyro_dps, bias_unknown, resting = self._still_start_bias(
+            acc_g, self.calibration.apply_gyro(gyro_dps))
+        quat = self._orientation(batch.t_s, acc_g, gyro_dps, bias_unknown, resting)
         from pipelines.kernels import earth_linear_acc
 
         acc_earth = earth_linear_acc(quat, np.ascontiguousarray(acc_g), STANDARD_GRAVITY_MPS2)
@@ -190,13 +191,16 @@ class LiveFuser:
     def _still_start_bias(self, acc_g, gyro_dps):
         """The calibrate stage's still_start rule, streamed: average the gyro while the
         sensor rests from the start; subtract that from the first moving sample on.
-        Returns the corrected rates and which samples' bias is still unknown."""
+        Returns the corrected rates, which samples' bias is still unknown and which belong
+        to the still start."""
+        resting = np.zeros(len(gyro_dps), dtype=bool)
         if self._gyro_bias != "still_start":
             unknown = self._gyro_bias == "profile" and not np.any(self.calibration.gyro_bias_dps)
-            return gyro_dps, np.full(len(gyro_dps), unknown)
+            return gyro_dps, np.full(len(gyro_dps), unknown), resting
         if self._still is None:
             self._still = {"gyro0": gyro_dps[0].copy(), "norm0": np.linalg.norm(acc_g[0]),
-                           "sum": np.zeros(3), "count": 0, "bias": None, "unknown": False}
+                           "sum": np.zeros(3), "count": 0, "bias": None, "unknown": False,
+                           "acc_sum": np.zeros(3)}
         st = self._still
         out = gyro_dps.copy()
         unknown = np.zeros(len(out), dtype=bool)
@@ -208,15 +212,16 @@ class LiveFuser:
                         abs(norm - st["norm0"]) < calibrate_stage._STILL_ACC_G:
                     st["sum"] += gyro_dps[k]
                     st["count"] += 1
+                    resting[k] = True
                     continue
                 enough = st["count"] >= self._stages["calibrate"].settings.gyro_bias_samples
                 st["bias"] = st["sum"] / st["count"] if enough else np.zeros(3)
                 st["unknown"] = not enough
             out[k] -= st["bias"]
             unknown[k] = st["unknown"]
-        return out, unknown
+        return out, unknown, resting
 
-    def _orientation(self, t_s, acc_g, gyro_dps, bias_unknown):
+    def _orientation(self, t_s, acc_g, gyro_dps, bias_unknown, resting):
         from pipelines.kernels import madgwick_imu_bias
 
         if self._q is None:
@@ -227,10 +232,21 @@ class LiveFuser:
             dt[0] = np.median(dt[1:]) if t_s.size > 1 else 1.0 / 200.0
         else:
             dt = np.diff(t_s, prepend=self._t.view[-1])
+        beta = self._gains(t_s, acc_g, gyro_dps)
+        # the madgwick stage's still_start_tilt: a prefix of the batch while still
+        still = int(resting.sum()) if self._still_tilt else 0
+        if still:
+            sums = self._still["acc_sum"] + np.cumsum(acc_g[:still], axis=0)
+            self._still["acc_sum"] = sums[-1]
+            resting_quat = quaternion.from_gravity(sums)
+            self._q = resting_quat[-1]
         bias_gain = np.where(bias_unknown, self._madgwick.gyro_bias_gain_rad_per_s2, 0.0)
+        moving = slice(still, None)
         quat, self._gyro_bias_rads = madgwick_imu_bias(
-            self._q, self._gyro_bias_rads, np.radians(gyro_dps), np.ascontiguousarray(acc_g), dt,
-            self._gains(t_s, acc_g, gyro_dps), bias_gain)
+            self._q, self._gyro_bias_rads, np.radians(gyro_dps[moving]),
+            np.ascontiguousarray(acc_g[moving]), dt[moving], beta[moving], bias_gain[moving])
+        if still:
+            quat = np.concatenate([resting_quat, quat])
         self._q = quat[-1]
         return quat
 

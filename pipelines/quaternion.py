@@ -45,20 +45,22 @@ def conjugate(q: np.ndarray) -> np.ndarray:
 
 
 def from_gravity(acc: np.ndarray) -> np.ndarray:
-    """The tilt-only orientation (zero heading) whose earth z axis is the measured 'up'.
+    """The tilt-only orientation (zero heading) whose earth z axis is the measured 'up';
+    row-wise for (n, 3) readings.
 
     A resting accelerometer reads +1 g along earth z expressed in the body frame, so the
     quaternion is the shortest rotation taking the normalised reading onto (0, 0, 1).
     """
     a = np.asarray(acc, float)
-    a = a / np.linalg.norm(a)
-    up = np.array([0.0, 0.0, 1.0])
-    cross = np.cross(a, up)
-    dot = float(np.dot(a, up))
-    if dot < -1.0 + 1e-12:  # upside down: any horizontal axis will do
-        return np.array([0.0, 1.0, 0.0, 0.0])
-    q = np.array([1.0 + dot, *cross])
-    return q / np.linalg.norm(q)
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    # cross(a, up) and dot(a, up) for up = (0, 0, 1)
+    q = np.stack([1.0 + a[..., 2], a[..., 1], -a[..., 0], np.zeros_like(a[..., 0])], axis=-1)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    # upside down (dot = -1): any horizontal axis will do
+    flipped = norm[..., 0] < 1e-6
+    q = np.where(flipped[..., None], np.array([0.0, 1.0, 0.0, 0.0]), q / np.where(
+        flipped[..., None], 1.0, norm))
+    return q
 
 
 def angle_between_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:

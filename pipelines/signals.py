@@ -35,6 +35,9 @@ class Signals:
     #: first IMU sample whose gyroscope bias no profile or still start gave (None: known
     #: throughout); the orientation stage may learn it from there on
     gyro_bias_unknown_from: Optional[int] = None
+    #: the leading IMU samples at rest (0: none or not looked for); the orientation stage
+    #: takes the tilt through them from the accelerometer
+    still_start_samples: int = 0
     #: the Kinect's delay behind the IMU in force at each IMU sample (n,), seconds
     latency_s: Optional[np.ndarray] = None
     #: Kinect positions held onto the IMU clock (n, 3) and their variances (n, 3), m^2

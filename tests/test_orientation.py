@@ -201,3 +201,52 @@ def test_the_summary_says_why_the_gyro_bias_was_learnt(tmp_path):
     assert "no gyro bias in a profile: gyro bias learnt while moving" in line
     still = simulate_session(shape="words", seed=1, n_words=1, static_start_s=0.0)
     assert "no still start: gyro bias learnt while moving" in summary_line(fuse(still))
+
+
+def _still_then_turning(bias_dps=(2.0, -1.5, 0.5), still_s=2.0, rate_hz=200.0, seed=0):
+    """A sensor resting tilted 10 degrees for still_s, then turning about up at 30 deg/s;
+    the gyro reads its rate plus bias_dps, both sensors a little noise."""
+    from handfuse_app.samples import ImuStream
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(int((still_s + 1.0) * rate_hz)) / rate_hz
+    tilt = np.radians(10.0)
+    acc = np.tile([0.0, np.sin(tilt), np.cos(tilt)], (t.size, 1))
+    gyro = np.tile(np.asarray(bias_dps, float), (t.size, 1))
+    gyro[t >= still_s] += 30.0 * np.array([0.0, np.sin(tilt), np.cos(tilt)])
+    return ImuStream(t, acc + rng.normal(0, 0.002, acc.shape),
+                     gyro + rng.normal(0, 0.05, gyro.shape)), int(np.sum(t < still_s))
+
+
+def _up_error_deg(q, acc_g):
+    """Angle between the orientation's up (body frame) and a resting accelerometer's."""
+    up = quaternion.to_matrix(q).T @ np.array([0.0, 0.0, 1.0])
+    a = acc_g / np.linalg.norm(acc_g)
+    return float(np.degrees(np.arccos(np.clip(up @ a, -1.0, 1.0))))
+
+
+@pytest.mark.parametrize("mode", ["live", "offline"])
+def test_the_tilt_through_a_still_start_is_the_accelerometers(mode):
+    """Live, the still start's gyro bias is known only once the start is over: the
+    gyroscope alone would have tilted the sensor by its bias meanwhile."""
+    from dataclasses import replace
+
+    from pipelines.signals import Signals
+    from pipelines.stages.calibrate import Calibrate
+    from pipelines.stages.orientation import Madgwick
+
+    imu, still = _still_then_turning()
+    calibrated = Calibrate(replace(Calibrate.Settings(), gyro_bias="still_start",
+                                   gyro_bias_samples=100)).run(Signals(imu, None, mode=mode))
+    assert calibrated.still_start_samples == still
+    errors = {}
+    for tilt_rule in (True, False):
+        stage = Madgwick(replace(Madgwick.Settings(), beta_rad_per_s=0.01,
+                                 init="accelerometer", still_start_tilt=tilt_rule))
+        q = stage.run(calibrated).quat
+        errors[tilt_rule] = _up_error_deg(q[still - 1], imu.acc_g[:still].mean(axis=0))
+        if tilt_rule:  # and the turn after it keeps the sensor level about up
+            assert _up_error_deg(q[-1], imu.acc_g[:still].mean(axis=0)) < 0.5
+    assert errors[True] < 0.1
+    if mode == "live":  # without the rule 2.5 deg/s of horizontal bias ran on for 2 s
+        assert errors[False] > 2.0

@@ -62,12 +62,13 @@ class Calibrate:
         n = self.settings.gyro_bias_samples
         bias_dps = np.zeros(3)
         unknown_from = None
+        still = 0
         if self.settings.gyro_bias == "first_samples":
             bias_dps = gyro_dps[:n].mean(axis=0)
         elif self.settings.gyro_bias == "profile":
             unknown_from = None if np.any(cal.gyro_bias_dps) else 0
         elif self.settings.gyro_bias == "still_start":
-            lead = still_lead(acc_g, gyro_dps)
+            lead = still = still_lead(acc_g, gyro_dps)
             if lead >= n:
                 bias_dps = gyro_dps[:lead].mean(axis=0)
             elif lead < len(s.imu):
@@ -83,7 +84,7 @@ class Calibrate:
         # why the bias is unknown, for the summary line
         unknown = {"profile": "no gyro bias in a profile", "still_start": "no still start"}
         return replace(s, imu=replace(s.imu, acc_g=acc_g, gyro_dps=gyro_dps),
-                       gyro_bias_unknown_from=unknown_from,
+                       gyro_bias_unknown_from=unknown_from, still_start_samples=still,
                        diagnostics=s.with_diagnostics(
                            gyro_bias_start_dps=bias_dps,
                            gyro_bias_unknown=unknown.get(self.settings.gyro_bias)))

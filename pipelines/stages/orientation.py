@@ -97,6 +97,12 @@ class Madgwick:
         gyro_bias_gain_rad_per_s2: float = param(
             0.0, "where the calibrate stage found no gyro bias (no still start), learn it "
             "from the tilt error with this gain (0: off)", at_least=0)
+        # Live, the still start's gyro bias is known only once the start is over: the
+        # gyroscope integrated it meanwhile, and a 2-s start left a 3-degree tilt whose
+        # gravity leak (0.4 m/s^2) a writing-sized gain took 15 s to remove.
+        still_start_tilt: bool = param(
+            True, "through a still start (calibrate: gyro_bias: still_start) the tilt is "
+            "the accelerometer's mean so far (with init: accelerometer)")
 
     def __init__(self, settings: Settings):
         self.settings = settings
@@ -115,6 +121,16 @@ class Madgwick:
         count = 1 if causal else self.settings.init_samples
         return quaternion.from_gravity(acc_g[:count].mean(axis=0))
 
+    def still_start_quaternions(self, acc_g: np.ndarray, still: int, *, causal: bool):
+        """The orientation through the first `still` samples (at rest): the tilt of the
+        accelerometer's mean, over the samples so far when causal; (still, 4)."""
+        rest = acc_g[:still]
+        if causal:
+            mean = np.cumsum(rest, axis=0)  # the scale does not change the direction
+        else:
+            mean = np.broadcast_to(rest.mean(axis=0), rest.shape)
+        return quaternion.from_gravity(mean)
+
     def run(self, s: Signals) -> Signals:
         if s.imu is None:
             return s
@@ -122,15 +138,29 @@ class Madgwick:
 
         cfg = self.settings
         imu = s.imu
-        q0 = self.initial_quaternion(imu.acc_g, causal=s.causal)
+        still = s.still_start_samples if cfg.still_start_tilt and cfg.init == "accelerometer" \
+            else 0
+        if not s.causal and still < cfg.init_samples:
+            still = 0  # a shorter rest tells the tilt less well than the init samples do
+        still = min(still, len(imu))
+        if still:
+            resting = self.still_start_quaternions(imu.acc_g, still, causal=s.causal)
+            q0 = resting[-1]
+        else:
+            q0 = self.initial_quaternion(imu.acc_g, causal=s.causal)
         beta = np.full(len(imu), cfg.beta_rad_per_s)
         if cfg.rest_beta_rad_per_s > 0 and len(imu) > 1:
             window = rest_window_samples(cfg, imu.t_s, causal=s.causal)
             beta[at_rest(imu.acc_g, imu.gyro_dps, window=window, gyro_max_dps=cfg.rest_gyro_dps,
                          acc_std_g=cfg.rest_acc_std_g)] = cfg.rest_beta_rad_per_s
         bias_gain = self.bias_gains(len(imu), s.gyro_bias_unknown_from)
+        # the filter runs from the end of the still start on (from q0)
+        moving = slice(still, None)
         quat, bias_rads = madgwick_imu_bias(
-            q0, np.zeros(3), np.radians(imu.gyro_dps), np.ascontiguousarray(imu.acc_g),
-            sample_intervals_s(imu.t_s), beta, bias_gain)
+            q0, np.zeros(3), np.radians(imu.gyro_dps[moving]),
+            np.ascontiguousarray(imu.acc_g[moving]), sample_intervals_s(imu.t_s)[moving],
+            beta[moving], bias_gain[moving])
+        if still:
+            quat = np.concatenate([resting, quat])
         return replace(s, quat=quat, diagnostics=s.with_diagnostics(
             gyro_bias_learnt_dps=np.degrees(bias_rads)))
