@@ -30,12 +30,35 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(EXIT_BAD_INPUT)
 
 
+class _StoreOnce(argparse._StoreAction):
+    """A one-value option given twice is refused: argparse keeps the last silently, and
+    `--png a.png --png b.png` then wrote one page where two were asked for."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if option_string is not None:
+            given = parser.given_once
+            if self.dest in given:
+                parser.error(f"{'/'.join(self.option_strings)} given twice ({given[self.dest]} "
+                             f"and {values}): it takes one value")
+            given[self.dest] = values
+        super().__call__(parser, namespace, values, option_string)
+
+
 class _CommandParser(_Parser):
     """A sub-command's parser (and its own sub-commands', as profile list's): it refuses
-    arguments it does not know itself. argparse leaves them to the top-level parser, whose
-    message named no sub-command ('handfuse-capture: error: unrecognized arguments')."""
+    arguments it does not know itself, and a one-value option given twice. argparse
+    leaves unknown ones to the top-level parser, whose message named no sub-command
+    ('handfuse-capture: error: unrecognized arguments')."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # the registry is shared with argument groups: their options are checked too
+        self.register("action", None, _StoreOnce)
+        self.register("action", "store", _StoreOnce)
+        self.given_once = {}
 
     def parse_known_args(self, args=None, namespace=None):
+        self.given_once = {}
         namespace, extras = super().parse_known_args(args, namespace)
         if extras:
             self.error(f"unrecognized arguments: {' '.join(extras)}")

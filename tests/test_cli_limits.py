@@ -122,6 +122,23 @@ def test_an_unknown_argument_is_named_by_the_command_that_refuses_it(capsys, arg
     assert capsys.readouterr().err == f"{prog}: error: unrecognized arguments: {extra}\n"
 
 
+@pytest.mark.parametrize("argv, prog, flag", [
+    (["export", "s.xdf", "--png", "a.png", "--png", "b.png"], "export", "--png"),
+    (["export", "s.xdf", "--png=a.png", "--pn", "b.png"], "export", "--png"),  # abbreviated
+    (["simulate", "--seed", "1", "--seed", "2"], "simulate", "--seed"),
+    (["profile", "list", "--profiles-dir", "a", "--profiles-dir", "b"], "profile list",
+     "--profiles-dir"),
+])
+def test_a_one_value_option_given_twice_is_refused(capsys, argv, prog, flag):
+    """argparse keeps the last value: --png a.png --png b.png wrote b.png alone."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"handfuse-capture {prog}: error: {flag} given twice (")
+    assert err.count("\n") == 1
+
+
 def test_devices_lsl_wait_is_bounded(capsys):
     for value in ("-1", "61", "nan", "inf"):
         assert _fails(capsys, "devices", "--no-lsl", f"--lsl-wait={value}") == \
