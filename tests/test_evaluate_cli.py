@@ -187,6 +187,14 @@ def test_evaluating_against_another_session_warns(tmp_path):
                             str(tmp_path / "b")], capture_output=True, text=True, timeout=120)
     assert same.returncode == 0 and "warning" not in same.stderr
     assert other.returncode == 0 and "not the same session?" in other.stderr
+    # the truth and trajectory of one session, the Kinect baselines of the other (the
+    # same length of session: only where the wrist was tells them apart)
+    kinect = subprocess.run([sys.executable, "-m", "handfuse_app", "evaluate", str(traj),
+                             str(tmp_path / "a"), "--kinect", str(tmp_path / "b" / "kinect.csv")],
+                            capture_output=True, text=True, timeout=120)
+    assert kinect.returncode == 0
+    assert f"the Kinect of {tmp_path / 'b' / 'kinect.csv'} is" in kinect.stderr
+    assert "not the same session?" in kinect.stderr
 
 
 def test_a_failing_evaluation_is_one_line_without_the_span_warning(session, tmp_path, capsys):

@@ -76,6 +76,29 @@ def _warn_if_other_session(traj_path, t_traj_s, truth_path, t_truth_s) -> None:
                          f"{span_truth_s:.1f} s: not the same session?\n")
 
 
+# a session's own Kinect frames sit within centimetres of its truth (noise, latency and
+# the slow joint error); another session's wrist is elsewhere for most of the time
+_OTHER_KINECT_M = 0.10
+
+
+def _warn_if_other_kinect(kinect_path, kinect, truth_path, truth) -> None:
+    """Baselines from another session's Kinect would be scored without complaint: say so
+    when its tracked frames lie mostly far from the truth at their times."""
+    import sys
+
+    import numpy as np
+
+    frames = kinect.tracked & (kinect.t_s >= truth.t_s[0]) & (kinect.t_s <= truth.t_s[-1])
+    if not frames.any():
+        return  # scoring found no overlap and said so, or has nothing to compare
+    truth_m = np.column_stack([np.interp(kinect.t_s[frames], truth.t_s, truth.pos_m[:, i])
+                               for i in range(3)])
+    median_m = float(np.median(np.linalg.norm(kinect.pos_m[frames] - truth_m, axis=1)))
+    if median_m > _OTHER_KINECT_M:
+        sys.stderr.write(f"warning: the Kinect of {kinect_path} is {median_m * 100:.0f} cm from "
+                         f"{truth_path} (median): not the same session?\n")
+
+
 # the first comment line of what simulate and fuse/export write
 _TRUTH_MARK = "# ground truth written by handfuse simulate"
 _FUSED_MARK = "# handfuse "
@@ -123,6 +146,8 @@ def run(args) -> int:
     result = evaluate(trajectory=trajectory, truth=truth, kinect=kinect)
     # after the scoring: if it fails, its error is the one line a user gets
     _warn_if_other_session(args.trajectory, trajectory.t_s, truth_path, truth.t_s)
+    if kinect is not None:
+        _warn_if_other_kinect(kinect_path, kinect, truth_path, truth)
     if args.json:
         print(json.dumps(result, indent=1))
     else:
