@@ -7,6 +7,10 @@ import numpy as np
 
 # ten seeds per case: medians over five moved by up to a third between seed sets
 SEEDS = tuple(range(10))
+# the 1-s outages, three per session, over thirty: the error inside a few outages swings
+# with how each one falls in the writing, and the live median over ten sessions moved
+# by a fifth with a change that left the mean over forty where it was
+OUTAGE_SEEDS = tuple(range(30))
 
 
 def _rmse_cm(est, truth, mask):
@@ -329,7 +333,7 @@ def main() -> None:
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("Simulated writing with 1-s Kinect outages, samples inside outages",
            {f"words seed {s}": _simulated_case("words", 3, s, true_acc=True)
-            for s in SEEDS}, "hold")
+            for s in OUTAGE_SEEDS}, "hold")
     _table("Simulated writing with 4-s Kinect outages (two per session), samples inside "
            "outages (live follows the IMU alone for 1 s, then holds; 'unheld': without "
            "that limit)",
