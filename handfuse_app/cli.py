@@ -23,7 +23,13 @@ COMMANDS = ("demo", "fuse", "export", "plot", "evaluate", "simulate", "record", 
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports usage errors as one line and exit status 2."""
+    """argparse that reports usage errors as one line and exit status 2, and takes no
+    abbreviated option: `export --out t.csv` was read as --out-dir and refused for a flag
+    the user never typed."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # pragma: no cover - exercised via CLI tests
         sys.stderr.write(f"{self.prog}: error: {message}\n")

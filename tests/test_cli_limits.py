@@ -111,6 +111,9 @@ def test_simulate_accepts_the_largest_small_values(tmp_path):
     (["profile", "show", "alice", "--bogus"], "handfuse-capture profile show", "--bogus"),
     (["profile", "list", "alice"], "handfuse-capture profile list", "alice"),
     (["simulate", "--bogus"], "handfuse-capture simulate", "--bogus"),
+    # no abbreviations: --out was taken for --out-dir, refused as "only used with --batch"
+    (["export", "s.xdf", "--out", "t.csv"], "handfuse-capture export", "--out t.csv"),
+    (["profile", "list", "--profiles", "d"], "handfuse-capture profile list", "--profiles d"),
     (["--bogus"], "handfuse-capture", "--bogus"),
 ])
 def test_an_unknown_argument_is_named_by_the_command_that_refuses_it(capsys, argv, prog, extra):
@@ -124,7 +127,7 @@ def test_an_unknown_argument_is_named_by_the_command_that_refuses_it(capsys, arg
 
 @pytest.mark.parametrize("argv, prog, flag", [
     (["export", "s.xdf", "--png", "a.png", "--png", "b.png"], "export", "--png"),
-    (["export", "s.xdf", "--png=a.png", "--pn", "b.png"], "export", "--png"),  # abbreviated
+    (["export", "s.xdf", "--png=a.png", "--png", "b.png"], "export", "--png"),
     (["simulate", "--seed", "1", "--seed", "2"], "simulate", "--seed"),
     (["profile", "list", "--profiles-dir", "a", "--profiles-dir", "b"], "profile list",
      "--profiles-dir"),
