@@ -422,3 +422,11 @@ def test_live_refits_keep_the_pen_up_side():
     live = fuse(rec, pipeline_name="live", mode="live")
     normals = live.signals.diagnostics["plane_normals"]
     assert np.all(normals @ rec.truth.plane_normal > 0.9)
+
+
+def test_a_start_between_the_thresholds_is_pen_up():
+    """No ink until the pen is known to be down: a start inside the hysteresis band was
+    pen-down, and the arm raised before an air-drawn X was drawn as a stroke."""
+    heights_m = np.array([0.009, 0.009, 0.005, 0.009, 0.012, 0.009])
+    pen = pen_stage.hysteresis(heights_m, down_m=0.008, up_m=0.010)
+    assert pen.tolist() == [False, False, True, True, False, False]
