@@ -250,3 +250,45 @@ def test_the_tilt_through_a_still_start_is_the_accelerometers(mode):
     assert errors[True] < 0.1
     if mode == "live":  # without the rule 2.5 deg/s of horizontal bias ran on for 2 s
         assert errors[False] > 2.0
+
+
+def test_offline_init_averages_the_readings_in_the_first_samples_frame():
+    """A sensor tipping over at 30 deg/s from the first sample on: averaged as they came,
+    the first readings tilt the start by half the turn made meanwhile."""
+    from dataclasses import replace
+
+    from handfuse_app.samples import ImuStream
+    from pipelines.signals import Signals
+    from pipelines.stages.orientation import Madgwick
+
+    rate_hz, rate_dps = 200.0, 30.0
+    t = np.arange(int(2 * rate_hz)) / rate_hz
+    tilt = np.radians(rate_dps) * t  # about body x, from level
+    acc = np.column_stack([np.zeros_like(t), np.sin(tilt), np.cos(tilt)])
+    gyro = np.tile([rate_dps, 0.0, 0.0], (t.size, 1))
+    signals = Signals(ImuStream(t, acc, gyro), None, mode="offline")
+    stage = Madgwick(replace(Madgwick.Settings(), beta_rad_per_s=0.0, init="accelerometer"))
+    q0 = stage.run(signals).quat[0]
+    # as they came: 1.6 degrees over the first 20 samples (the old init), 15 over a second
+    assert _up_error_deg(q0, acc[0]) < 0.3
+
+
+def test_utd_trials_start_level_offline():
+    """Real trials that start mid-stroke: the gravity left in the earth-frame acceleration,
+    averaged over a trial that starts and ends with the hand slow, shows a tilted start
+    (a plain mean of the first 0.4 s: 3.2-5.6 m/s^2 on these, some 20-35 degrees)."""
+    from handfuse_app.utd_mhad import load_utd
+    from pipelines.engine import load_pipeline
+    from pipelines.signals import Signals
+
+    leaks = []
+    for trial in ("a8_s1_t1", "a9_s1_t1", "a10_s2_t3", "a11_s2_t4"):
+        inertial = shared_data("utd-mhad", f"{trial}_inertial.mat")
+        rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+        s = Signals(rec.imu, rec.kinect, mode="offline")
+        for stage in load_pipeline("default").stages:
+            s = stage.run(s)
+            if stage.stage_name == "gravity":
+                break
+        leaks.append(np.linalg.norm(s.acc_earth_mps2[:, :2].mean(axis=0)))
+    assert np.median(leaks) < 1.5

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, Optional
 
 import numpy as np
 
@@ -79,8 +79,15 @@ class Madgwick:
         init: Literal["identity", "accelerometer"] = param(
             "accelerometer", "identity (the thesis: needs a long static wait) or the tilt "
             "seen by the first accelerometer readings")
-        init_samples: int = param(20, "accelerometer samples averaged for init: accelerometer",
-                                  at_least=1)
+        # Offline the readings are averaged in the first sample's frame, each turned there by
+        # the gyroscope: UTD-MHAD trials start mid-stroke, a plain mean of their first 0.4 s
+        # tilted the start by 20-35 degrees, and the writing-sized gain kept most of that.
+        init_samples: Optional[int] = param(
+            None, "offline, init: accelerometer: the first readings averaged, each turned into "
+            "the first sample's frame by the gyroscope (None: those of the first "
+            "init_window_s)", at_least=1)
+        init_window_s: float = param(1.0, "... over this long (long enough for a stroke's own "
+                                     "acceleration to average out)", above=0)
         # While the sensor rests its accelerometer measures gravity alone, so the tilt can
         # be pulled in fast: after a fast flip the gyroscope saturates and a writing-sized
         # gain would take minutes to level the sensor again.
@@ -114,12 +121,27 @@ class Madgwick:
             gains[unknown_from:] = self.settings.gyro_bias_gain_rad_per_s2
         return gains
 
-    def initial_quaternion(self, acc_g: np.ndarray, *, causal: bool) -> np.ndarray:
+    def init_count(self, t_s: np.ndarray) -> int:
+        """Offline: how many first samples the accelerometer init averages."""
+        cfg = self.settings
+        if cfg.init_samples is not None:
+            return cfg.init_samples
+        return max(1, int(np.searchsorted(t_s, t_s[0] + cfg.init_window_s, side="left")))
+
+    def initial_quaternion(self, imu, *, causal: bool) -> np.ndarray:
+        from pipelines.kernels import madgwick_imu
+
+        acc_g = imu.acc_g
         if self.settings.init == "identity" or acc_g.shape[0] == 0:
             return np.array([1.0, 0.0, 0.0, 0.0])
-        # live: the first sample alone (averaging would look ahead)
-        count = 1 if causal else self.settings.init_samples
-        return quaternion.from_gravity(acc_g[:count].mean(axis=0))
+        if causal:  # the first sample alone (averaging would look ahead)
+            return quaternion.from_gravity(acc_g[0])
+        count = self.init_count(imu.t_s)
+        # each reading in the first sample's frame: the gyroscope alone (gain 0) from there
+        turned = madgwick_imu(np.array([1.0, 0.0, 0.0, 0.0]),
+                              np.radians(imu.gyro_dps[:count]), np.ascontiguousarray(acc_g[:count]),
+                              sample_intervals_s(imu.t_s)[:count], 0.0)
+        return quaternion.from_gravity(quaternion.rotate(turned, acc_g[:count]).mean(axis=0))
 
     def still_start_quaternions(self, acc_g: np.ndarray, still: int, *, causal: bool):
         """The orientation through the first `still` samples (at rest): the tilt of the
@@ -140,14 +162,14 @@ class Madgwick:
         imu = s.imu
         still = s.still_start_samples if cfg.still_start_tilt and cfg.init == "accelerometer" \
             else 0
-        if not s.causal and still < cfg.init_samples:
+        if not s.causal and still < self.init_count(imu.t_s):
             still = 0  # a shorter rest tells the tilt less well than the init samples do
         still = min(still, len(imu))
         if still:
             resting = self.still_start_quaternions(imu.acc_g, still, causal=s.causal)
             q0 = resting[-1]
         else:
-            q0 = self.initial_quaternion(imu.acc_g, causal=s.causal)
+            q0 = self.initial_quaternion(imu, causal=s.causal)
         beta = np.full(len(imu), cfg.beta_rad_per_s)
         if cfg.rest_beta_rad_per_s > 0 and len(imu) > 1:
             window = rest_window_samples(cfg, imu.t_s, causal=s.causal)
