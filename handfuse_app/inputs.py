@@ -37,27 +37,15 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
 
 def load_recording_path(path) -> "Recording":  # noqa: F821
     """A session file (.xdf) or a directory holding imu.csv and/or kinect.csv."""
-    from handfuse_app import interchange
-    from handfuse_app.samples import Recording
-
     path = Path(path)
     if not path.exists():
         raise DataError(f"{path}: no such file or directory")
     if path.is_dir():
-        simulated = path / "truth.csv"
-        if simulated.exists():
-            try:
-                from handfuse_app.simulator import load_session_dir
-            except ImportError:
-                load_session_dir = None
-            if load_session_dir is not None:
-                return load_session_dir(path)
-        imu_path, kinect_path = path / "imu.csv", path / "kinect.csv"
-        if not imu_path.exists() and not kinect_path.exists():
-            raise DataError(f"{path}: directory has neither imu.csv nor kinect.csv")
-        imu = interchange.read_imu_csv(imu_path) if imu_path.exists() else None
-        kinect = interchange.read_kinect_csv(kinect_path) if kinect_path.exists() else None
-        return Recording(imu, kinect, name=path.name)
+        recording = _load_session_dir(path)
+        # as for --imu/--kinect: on two clocks the fusion ran without a word ("pen down 0%")
+        if recording.imu is not None and recording.kinect is not None:
+            _check_overlap(recording.imu, recording.kinect)
+        return recording
     if path.suffix.lower() in (".xdf", ".xdfz"):
         from handfuse_app.session_xdf import read_session
 
@@ -66,6 +54,26 @@ def load_recording_path(path) -> "Recording":  # noqa: F821
         raise DataError(f"{path}: a single CSV is not a session; use --imu and/or --kinect")
     raise DataError(f"{path}: unknown session format (expected .xdf or a directory with "
                     "imu.csv / kinect.csv)")
+
+
+def _load_session_dir(path: Path) -> "Recording":  # noqa: F821
+    from handfuse_app import interchange
+    from handfuse_app.samples import Recording
+
+    simulated = path / "truth.csv"
+    if simulated.exists():
+        try:
+            from handfuse_app.simulator import load_session_dir
+        except ImportError:
+            load_session_dir = None
+        if load_session_dir is not None:
+            return load_session_dir(path)
+    imu_path, kinect_path = path / "imu.csv", path / "kinect.csv"
+    if not imu_path.exists() and not kinect_path.exists():
+        raise DataError(f"{path}: directory has neither imu.csv nor kinect.csv")
+    imu = interchange.read_imu_csv(imu_path) if imu_path.exists() else None
+    kinect = interchange.read_kinect_csv(kinect_path) if kinect_path.exists() else None
+    return Recording(imu, kinect, name=path.name)
 
 
 def load_recording(args) -> "Recording":  # noqa: F821

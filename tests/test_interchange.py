@@ -109,6 +109,21 @@ def test_streams_on_different_clocks_are_refused(tmp_path):
     assert result.returncode == 2 and "same clock" in result.stderr
 
 
+def test_a_session_directory_on_two_clocks_is_refused(tmp_path):
+    # as the same files given as --imu/--kinect: it fused to "pen down 0%", exit 0
+    session = tmp_path / "s"
+    session.mkdir()
+    _write(session, "imu.csv", IMU_HEADER + "\n" + _imu_rows())
+    kinect = _write(session, "kinect.csv", "t,x,y,z,state\n" + "\n".join(
+        f"{1000 + i / 30:.4f},0.1,0.2,1.0,2" for i in range(5)))
+    out = tmp_path / "o.csv"
+    result = run_cli("fuse", session, "--out", out)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(kinect) in lines[0] and "same clock" in lines[0]
+    assert not out.exists()
+
+
 def test_good_pair_fuses_from_the_command_line(tmp_path):
     imu = _write(tmp_path, "imu.csv", "# a comment line before the header\n" + IMU_HEADER +
                  "\n" + _imu_rows(n=400))
