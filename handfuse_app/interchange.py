@@ -223,13 +223,13 @@ def read_kinect_csv(path) -> KinectStream:
     state_raw = data[:, 4]
     bad_state = np.flatnonzero(~np.isin(state_raw, (0, 1, 2)))
     if bad_state.size:
-        row = header_line + 1 + int(bad_state[0]) + 1
+        row = header_line + 1 + int(bad_state[0])
         raise DataError(f"{path}: row {row}, column 'state': {float(state_raw[bad_state[0]]):g} "
                         "is not 0 (NotTracked), 1 (Inferred) or 2 (Tracked)")
     state = state_raw.astype(np.int8)
     missing = (state > NOT_TRACKED) & ~np.all(np.isfinite(pos_m), axis=1)
     if missing.any():
-        row = header_line + 1 + int(np.flatnonzero(missing)[0]) + 1
+        row = header_line + 1 + int(np.flatnonzero(missing)[0])
         raise DataError(f"{path}: row {row}: state is tracked but x,y,z are empty or not finite")
     pos_m[state == NOT_TRACKED] = np.nan
     if not np.any(state > NOT_TRACKED):

@@ -85,10 +85,11 @@ def test_bad_imu_file_is_one_line_and_exit_2(tmp_path, name, text, fragment):
 
 @pytest.mark.parametrize("text, fragment", [
     ("t,x,y,z,state\n0,,,,0\n0.033,,,,0\n", "no tracked sample"),
-    ("t,x,y,z,state\n0,0.1,0.2,1.0,3\n", "'state': 3 is not 0 (NotTracked)"),
+    # the row is the file's line, as for the other columns (it was one line on)
+    ("t,x,y,z,state\n0,0.1,0.2,1.0,3\n", "row 2, column 'state': 3 is not 0 (NotTracked)"),
     ("t,x,y,z,state\n0,0.1,0.2,1.0,2\n33,0.1,0.2,1.0,2\n67,0.1,0.2,1.0,2\n",
      "Kinect samples are 33.5 apart (median); t must be in seconds"),
-    ("t,x,y,z,state\n0,,,,2\n", "state is tracked but x,y,z are empty"),
+    ("t,x,y,z,state\n0,,,,2\n", "row 2: state is tracked but x,y,z are empty"),
     ("t,x,y,z,state\n0,100,200,1000,2\n0.033,100,200,1000,2\n", "metres"),
     ("t,x,y,state\n0,0,0,2\n", "missing column(s) z"),
 ])
