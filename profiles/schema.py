@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import date as dt_date, datetime, timezone
 
 import numpy as np
 
@@ -166,7 +166,11 @@ def _parse_record(check: _Checker, raw, key: str) -> CalibrationRecord:
     rec = check.mapping(raw, key, allowed=_RECORD_KEYS, required=_RECORD_REQUIRED)
     date = rec["date"]
     if isinstance(date, datetime):  # YAML turns an unquoted timestamp into a datetime
+        if date.tzinfo is not None:  # 13:00+02:00 is 11:00Z, not 13:00Z
+            date = date.astimezone(timezone.utc)
         date = date.strftime("%Y-%m-%dT%H:%M:%SZ")
+    elif isinstance(date, dt_date):  # ... and an unquoted day (2026-12-20) into a date
+        date = date.isoformat()
     date = check.text(date, f"{key}.date")
     try:
         datetime.fromisoformat(date.replace("Z", "+00:00"))

@@ -116,6 +116,25 @@ def test_a_profile_that_is_not_a_mapping_says_so_at_the_top_level(data, kind):
     assert str(info.value) == f"list.yaml: expected a mapping at the top level, got {kind}"
 
 
+def test_unquoted_dates_are_read_as_the_dates_they_are(tmp_path):
+    # a day was "expected a string, got datetime.date(2026, 12, 20)"; a time with its zone
+    # was read as that clock time in UTC: two hours off here, and so the newer of the two
+    doc = _valid_doc()
+    first = doc["devices"]["MN1"][0]
+    doc["devices"]["MN1"] = [dict(first, date="DATE1"), dict(first, date="DATE2")]
+    text = yaml.safe_dump(doc, sort_keys=False)
+    for name, date1, date2 in (("alice", "2026-12-20T13:00:00+02:00", "2026-12-20T12:00:00Z"),
+                               ("bob", "2026-12-20", "2026-12-21")):
+        (tmp_path / f"{name}.yaml").write_text(
+            text.replace("name: alice", f"name: {name}").replace("DATE1", date1)
+            .replace("DATE2", date2))
+    alice, _ = store.load_profile("alice", tmp_path)
+    assert [r.date for r in alice.devices["MN1"]] == ["2026-12-20T11:00:00Z",
+                                                       "2026-12-20T12:00:00Z"]
+    bob, _ = store.load_profile("bob", tmp_path)
+    assert [r.date for r in bob.devices["MN1"]] == ["2026-12-20", "2026-12-21"]
+
+
 def test_damaged_file_is_a_clear_error(tmp_path):
     (tmp_path / "alice.yaml").write_text("schema_version: 1\ndevices: {MN1: [\n")
     with pytest.raises(ConfigError, match=r"alice.yaml: damaged profile, not valid YAML"):
