@@ -156,7 +156,7 @@ def build_settings(cls: type, raw: Any, where: str):
         raise ConfigError(f"{where}: expected a mapping of parameters, got {raw!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(raw) - set(fields))
+    unknown = sorted(set(raw) - set(fields), key=str)  # YAML keys may be numbers too
     if unknown:
         raise ConfigError(f"{where}.{unknown[0]}: unknown parameter (known: "
                           f"{', '.join(sorted(fields))})")
@@ -208,7 +208,7 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
     if not isinstance(document, dict):
         raise ConfigError(f"{source}: a pipeline file is a mapping with 'schema' and 'stages'")
     allowed = {"schema", "name", "description", "stages"}
-    unknown = sorted(set(document) - allowed)
+    unknown = sorted(set(document) - allowed, key=str)
     if unknown:
         raise ConfigError(f"{source}: {unknown[0]}: unknown key (known: {', '.join(sorted(allowed))})")
     schema = document.get("schema")

@@ -52,6 +52,9 @@ def _write(tmp_path, text):
     ("schema: 1.0\nstages:\n  - lowpass: {}\n", "schema: expected the integer 1, got 1.0"),
     ("schema: 1\nstages: []\n", "stages: expected a non-empty list"),
     ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n", "extra: unknown key"),
+    # a number among the keys: "TypeError: '<' not supported between 'str' and 'int'"
+    ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n2: x\n", "2: unknown key"),
+    ("schema: 1\nstages:\n  - lowpass: {6: 6, gyro: 6}\n", "stages[0].lowpass.6: unknown"),
     ("schema: 1\nstages: [\n", "not valid YAML"),
     ("schema: 1\nstages:\n  - lowpass: {order: 2, order: 4}\n",
      "line 3: 'order' is given twice in one mapping"),
