@@ -217,3 +217,18 @@ def test_swapped_arguments_are_named(session, tmp_path, capsys):
     assert main(["evaluate", str(session / "truth.csv"), str(fused)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "is a simulated session's ground truth" in err
+
+
+def test_a_truth_file_with_a_byte_order_mark_reads_as_without(session, tmp_path, capsys):
+    # "truth.csv: missing column(s) t, x, y, z, pen" (imu.csv and kinect.csv took the mark),
+    # and given as the trajectory it was scored, not named as swapped
+    traj = _traj_with_offset(session, tmp_path, np.array([0.0, 0.0, 0.02]))
+    marked = tmp_path / "marked"
+    marked.mkdir()
+    for name in ("truth.csv", "kinect.csv"):
+        (marked / name).write_bytes(b"\xef\xbb\xbf" + (session / name).read_bytes())
+    capsys.readouterr()
+    assert main(["evaluate", str(traj), str(marked)]) == 0, capsys.readouterr().err
+    assert "pen-down F1: 1.000" in capsys.readouterr().out
+    assert main(["evaluate", str(marked / "truth.csv"), str(session)]) == 2
+    assert "is a simulated session's ground truth" in capsys.readouterr().err

@@ -106,7 +106,7 @@ _FUSED_MARK = "# handfuse "
 
 def _first_line(path: Path) -> str:
     try:
-        with open(path, encoding="utf-8", errors="replace") as f:
+        with open(path, encoding="utf-8-sig", errors="replace") as f:  # as the readers
             return f.readline()
     except OSError:
         return ""  # the reader names what is wrong with it

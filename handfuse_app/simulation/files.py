@@ -44,7 +44,9 @@ def write_truth_csv(path, truth: TruthTrack) -> None:
 def read_truth_csv(path) -> TruthTrack:
     path = Path(path)
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        # -sig: a byte-order mark (a spreadsheet's save) is no part of the first line, as
+        # for imu.csv and kinect.csv; it hid the header: "missing column(s) t, x, y, z, pen"
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
     except FileNotFoundError as exc:
         raise DataError(f"{path}: no such file") from exc
     except UnicodeDecodeError as exc:
