@@ -208,8 +208,7 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
 
     from types import SimpleNamespace
 
-    from handfuse_app.inputs import (calibration_from_args, fuse, session_file_warnings,
-                                     stage_warnings)
+    from handfuse_app.inputs import calibration_from_args, fuse, input_warnings, stage_warnings
 
     wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
@@ -223,8 +222,9 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
         names = ", ".join(Path(p).name for _, p in report.written)
         message = f"{count(report.n_strokes, 'stroke')} -> {names}"
         ok, code = True, 0
-        warnings = [*session_file_warnings(recording), *stage_warnings(result),
-                    *report.warnings]
+        # what export says of its input too: a page drawn from IMU dead reckoning alone
+        # (no Kinect track) or from a gyroscope in rad/s was exported without a word
+        warnings = [*input_warnings(recording), *stage_warnings(result), *report.warnings]
     except HandfuseError as exc:
         ok, message, code, warnings = False, one_line(exc), exc.exit_code, ()
     except Exception as exc:  # noqa: BLE001 - one broken session must not stop the batch

@@ -183,3 +183,15 @@ def test_batch_jobs_are_capped_at_the_sessions_silently_and_per_core_with_a_note
     assert export._worker_count(1000, 50) == 8  # 4 per core, said in one line
     assert capsys.readouterr().err == ("note: --jobs 1000: using 8 worker processes (at most "
                                        "4 per core; this machine has 2)\n")
+
+
+def test_batch_warns_of_a_session_without_a_kinect_track_as_export_does(sessions, tmp_path):
+    # the page is IMU dead reckoning alone: export said so, the batch said nothing
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    shutil.copy(sessions / "sim1" / "imu.csv", alone / "imu.csv")
+    done = run_cli("export", "--batch", alone, "--out-dir", tmp_path / "o", "--formats", "svg")
+    assert done.returncode == 0, done.stderr
+    warnings = [ln for ln in done.stderr.splitlines() if "no Kinect track" in ln]
+    assert warnings == ["warning: alone: no Kinect track: positions are IMU dead reckoning and "
+                        "drift within seconds (orientation is reliable)"], done.stderr

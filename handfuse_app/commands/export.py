@@ -196,7 +196,8 @@ def _run_batch(args, options) -> int:
         if result.ok:
             print(f"ok {result.name}: {result.message} ({result.wall_s:.1f} s)", flush=True)
             for warning in result.warnings:
-                sys.stderr.write(f"warning: {result.name}: {warning}\n")
+                named = warning.startswith(f"{result.name}: ")  # not 'r6e: r6e: no Kinect'
+                sys.stderr.write(f"warning: {'' if named else result.name + ': '}{warning}\n")
         else:
             sys.stderr.write(f"handfuse-capture export: {result.name}: {result.message}\n")
 
