@@ -204,6 +204,18 @@ def test_missing_port_is_a_bad_url_exit_2(tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "s.xdf").exists()
 
 
+@pytest.mark.parametrize("baud", ["0", "-5"])
+def test_a_baud_rate_below_one_is_a_bad_url_exit_2(board, tmp_path, baud):
+    # 0 recorded "0 IMU samples", exit 0 (on POSIX it hangs the line up); -5 failed as the
+    # port's fault, exit 1
+    url = f"motionnet+serial://{board.link}?baud={baud}"
+    result = run_cli("record", "--imu", url, "--out", tmp_path / "s.xdf", "--duration", "1")
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        f"handfuse-capture record: device URL '{url}': baud must be > 0, got {baud}"]
+    assert not (tmp_path / "s.xdf").exists()
+
+
 def test_port_that_cannot_be_opened_is_a_driver_error(tmp_path):
     not_a_tty = tmp_path / "plain_file"
     not_a_tty.write_text("")

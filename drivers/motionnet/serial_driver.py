@@ -26,6 +26,8 @@ class MotionNetSerialDriver(MotionNetLink):
             raise UsageError(f"device URL '{url.text}' names no serial port "
                              "(e.g. motionnet+serial:///dev/rfcomm0)")
         self.baud = url.param("baud", 115200, int)
+        if self.baud <= 0:  # -5 was "cannot open serial port", exit 1; 0 hangs a port up
+            raise UsageError(f"device URL '{url.text}': baud must be > 0, got {self.baud}")
         self._serial = None
         self._serial_mod = None
 
