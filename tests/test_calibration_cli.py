@@ -102,6 +102,17 @@ def test_a_serial_no_selector_could_name_is_refused(tmp_path, capsys, serial, pr
     assert not list(tmp_path.iterdir())
 
 
+def test_a_damaged_profile_is_named_before_the_poses(tmp_path, capsys):
+    (tmp_path / "carol.yaml").write_text("schema_version: 1\ndevices: [\n")
+    code = main(["calibrate", "--device", "sim://nine-pose?speed=1000", "--yes",
+                 "--profile", "carol", "--profiles-dir", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 2 and err.strip().splitlines() == [
+        f"handfuse-capture calibrate: {tmp_path / 'carol.yaml'}: damaged profile, not valid "
+        "YAML at line 3"]
+    assert "Pose 1" not in out  # the user was not asked for the nine poses first
+
+
 def test_missing_file_is_a_one_line_error(tmp_path, capsys):
     code = main(["calibrate", "--from", str(tmp_path / "nope.csv"), "--profile", "x",
                  "--profiles-dir", str(tmp_path)])

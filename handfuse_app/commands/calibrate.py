@@ -78,6 +78,11 @@ def run(args) -> int:
                          f"over at least the {MIN_CAPTURE_S:g}-s window that finds the sensor "
                          "still; fewer samples leave too much noise in the fit)")
     directory = store.profiles_directory(args.profiles_dir)
+    # a damaged profile the calibration would be added to is named before the poses: after
+    # them the fit was lost ("carol.yaml: damaged profile" once all nine were captured)
+    entry = store.find_profile(args.profile, directory)
+    if entry is not None and not entry.bundled:
+        store.read_profile_file(entry.path, expected_name=args.profile)
     console = Console()
     if args.from_file:
         captures, gyro_known, serial, source = _from_file(args, console)
