@@ -3,7 +3,7 @@
 One thread polls the IMU driver (blocking briefly, it sets the pace) and then each Kinect
 driver (non-blocking), appends their batches to the ``SessionWriter``, turns driver
 events (reconnects, lost streams) into markers, and lets the writer flush / fsync on its
-schedule. Ctrl-C / SIGTERM end the loop; the file is then closed with footers.
+schedule. Ctrl-C / SIGTERM / SIGHUP end the loop; the file is then closed with footers.
 """
 
 from __future__ import annotations
@@ -81,6 +81,7 @@ class StatusLine:
         self.interval_s = interval_s if self.tty else plain_interval_s
         self._last_s = -1e9
         self.last_text = ""
+        self.lost = False  # the terminal went away (an SSH session dropped)
 
     def due(self, now_s: float) -> bool:
         return now_s - self._last_s >= self.interval_s
@@ -90,15 +91,21 @@ class StatusLine:
         if not force and not self.due(now_s):
             return
         self._last_s = now_s
-        if self.tty:
-            self.out.write("\r\x1b[2K" + text)
-        else:
-            self.out.write(text + "\n")
-        self.out.flush()
+        self._write("\r\x1b[2K" + text if self.tty else text + "\n")
 
     def message(self, text: str) -> None:
-        self.out.write(("\r\x1b[2K" if self.tty else "") + text + "\n")
-        self.out.flush()
+        self._write(("\r\x1b[2K" if self.tty else "") + text + "\n")
+
+    def _write(self, text: str) -> None:
+        """Write and flush; once the terminal is gone (EIO, a closed pipe) the recording
+        goes on without a status line rather than ending on the error."""
+        if self.lost:
+            return
+        try:
+            self.out.write(text)
+            self.out.flush()
+        except (OSError, ValueError):
+            self.lost = True
 
 
 class _LiveView:
@@ -307,7 +314,7 @@ class Recorder:
         self.mark("start", start_s)
         for note in self.notes:
             self.mark(f"note: {note}", start_s)
-        previous = _install_sigterm(self)
+        previous = _install_stop_signals(self)
         failure: Optional[HandfuseError] = None
         try:
             while self._stop_reason is None:
@@ -328,7 +335,7 @@ class Recorder:
             failure = exc
             self.stop(f"error: {one_line(exc)}")
         finally:
-            _restore_sigterm(previous)
+            _restore_stop_signals(previous)
         end_s = host_clock_s()
         self.mark(f"stop: {self._stop_reason}", end_s)
         self.live.flush(end_s + 1.0)
@@ -403,16 +410,28 @@ def _stats_dict(driver: Driver) -> dict:
     return out
 
 
-def _install_sigterm(recorder: Recorder):
+def _install_stop_signals(recorder: Recorder) -> dict:
+    """SIGTERM, and SIGHUP (the terminal closed, an SSH session dropped), end the loop as
+    Ctrl-C does: the session is closed with its footers. A SIGHUP that is ignored (nohup)
+    stays ignored: the recording is meant to outlive the terminal. Returns the handlers
+    replaced."""
+    reasons = {signal.SIGTERM: "terminated (SIGTERM)"}
+    hangup = getattr(signal, "SIGHUP", None)  # not on Windows
+    if hangup is not None and signal.getsignal(hangup) == signal.SIG_DFL:
+        reasons[hangup] = "hung up (SIGHUP: the terminal closed)"
+    previous = {}
     try:
-        return signal.signal(signal.SIGTERM, lambda *_: recorder.stop("terminated (SIGTERM)"))
+        for signum, reason in reasons.items():
+            previous[signum] = signal.signal(
+                signum, lambda *_, reason=reason: recorder.stop(reason))
     except ValueError:  # not the main thread
-        return None
+        pass
+    return previous
 
 
-def _restore_sigterm(previous) -> None:
-    if previous is not None:
-        signal.signal(signal.SIGTERM, previous)
+def _restore_stop_signals(previous: dict) -> None:
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
 
 
 def stdin_for_notes() -> Optional[TextIO]:

@@ -253,9 +253,7 @@ def test_ctrl_c_ends_cleanly_with_footers_and_notes(tmp_path):
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=30)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        _reap(proc)
     assert proc.returncode == 130, stderr
     assert "recorded" in stdout
     streams, _ = pyxdf.load_xdf(str(out))
@@ -264,6 +262,71 @@ def test_ctrl_c_ends_cleanly_with_footers_and_notes(tmp_path):
     texts = [m[0] for m in markers["time_series"]]
     assert "note: pen lifted" in texts and texts[-1] == "stop: interrupted (Ctrl-C)"
     assert not read_session(out).meta["truncated"]
+
+
+def _reap(proc) -> None:
+    """A test's subprocess that is still running is killed (a failed wait left it)."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+def _record_until(out, signum, *, ignore_hangup=False):
+    """record sim://writing into out until it has 200 samples, then send it signum;
+    returns (returncode, stdout, the session's markers)."""
+    def ignoring():  # as nohup starts a command
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    proc = subprocess.Popen(CLI + ["record", "--imu", "sim://writing", "--out", str(out)],
+                            cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=ignoring if ignore_hangup else None)
+    try:
+        _wait_for(lambda: _imu_count(out) >= 200)
+        proc.send_signal(signum)
+        if ignore_hangup:  # it goes on recording
+            count = _imu_count(out)
+            _wait_for(lambda: _imu_count(out) >= count + 200)
+            proc.send_signal(signal.SIGINT)
+        stdout, _ = proc.communicate(timeout=30)
+    finally:
+        _reap(proc)
+    streams, _ = pyxdf.load_xdf(str(out))
+    assert all("footer" in s for s in streams) and not read_session(out).meta["truncated"]
+    markers = [s for s in streams if s["info"]["type"][0] == "Markers"][0]
+    return proc.returncode, stdout, [m[0] for m in markers["time_series"]]
+
+
+def test_a_hangup_closes_the_session_as_ctrl_c_does(tmp_path):
+    """The terminal closed (an SSH session dropped): the session was left without its
+    footers, for 'repair'."""
+    code, stdout, markers = _record_until(tmp_path / "hup.xdf", signal.SIGHUP)
+    assert code == 0 and "recorded" in stdout
+    assert markers[-1] == "stop: hung up (SIGHUP: the terminal closed)"
+
+
+def test_a_hangup_ignored_by_nohup_stays_ignored(tmp_path):
+    code, _, markers = _record_until(tmp_path / "nohup.xdf", signal.SIGHUP, ignore_hangup=True)
+    assert code == 130 and markers[-1] == "stop: interrupted (Ctrl-C)"
+
+
+def test_a_status_line_on_a_terminal_that_went_away_is_dropped_quietly():
+    from handfuse_app.recorder import StatusLine
+
+    class Gone:
+        def isatty(self):
+            return True
+
+        def write(self, text):
+            raise OSError(5, "Input/output error")
+
+        def flush(self):
+            pass
+
+    status = StatusLine(Gone())
+    status.show(0.0, "IMU 200 Hz")  # the recording goes on: no error
+    status.message("imu: disconnected")
+    assert status.lost
 
 
 def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
