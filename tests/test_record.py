@@ -459,3 +459,15 @@ def test_the_stored_samples_start_with_the_recording(tmp_path):
     assert r.returncode == 0, r.stderr
     span_s = float(re.search(r"IMU samples \(([\d.]+) s of them\)", r.stdout).group(1))
     assert span_s < 1.4, r.stdout
+
+
+def test_a_device_that_cannot_be_opened_is_named_by_its_flag(tmp_path):
+    """'cannot connect to the Kinect bridge at 127.0.0.1:1' named neither --kinect nor the
+    URL; a device failure keeps its exit status (1), and no session is started."""
+    out = tmp_path / "k.xdf"
+    r = _run(["record", "--imu", "sim://writing", "--kinect", "kinect+tcp://127.0.0.1:1",
+              "--out", str(out), "--duration", "1"])
+    assert r.returncode == 1
+    assert r.stderr.startswith("handfuse-capture record: --kinect kinect+tcp://127.0.0.1:1: "
+                               "cannot connect")
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()

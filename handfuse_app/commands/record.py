@@ -162,10 +162,20 @@ def _driver(flag: str, url: str, open_driver):
 
 
 def _named_errors(flag: str, url: str, call):
-    """call(), with a bad-input error that does not name the URL prefixed by flag and URL."""
+    """call(), with an error that does not name the URL prefixed by flag and URL: a bad
+    URL (exit 2), or a device that cannot be opened, keeping its exit status ('cannot
+    connect to the Kinect bridge at 127.0.0.1:1' named neither)."""
+    from handfuse_app.errors import DriverError
+
     try:
         return call()
     except UsageError as exc:
         if url in str(exc):
             raise
         raise UsageError(f"{flag} {url}: {exc}") from exc
+    except DriverError as exc:
+        if url in str(exc):
+            raise
+        named = DriverError(f"{flag} {url}: {exc}")
+        named.exit_code = exc.exit_code
+        raise named from exc
