@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 
@@ -9,7 +11,13 @@ def summary_line(result, page_pen_share=None) -> str:
     """One line on a fusion run. page_pen_share: the pen-down share of the page drawn from
     a live run (its own strokes, pipelines.live_page), told apart from the causal rows'."""
     s = result.signals
-    parts = [f"pipeline {result.pipeline.name} ({s.mode})"]
+    from pipelines.engine import PRESET_DIR
+
+    pipeline = result.pipeline
+    # a user's file is named as well: a copy of default.yaml also calls itself 'default'
+    preset = Path(pipeline.source).parent == PRESET_DIR
+    where = "" if preset else f"{Path(pipeline.source).name}, "
+    parts = [f"pipeline {pipeline.name} ({where}{s.mode})"]
     fit = s.diagnostics.get("alignment")
     if isinstance(fit, str):
         parts.append(fit)

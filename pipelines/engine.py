@@ -240,8 +240,11 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
                               "(each stage runs once: give all its settings there)")
         cls = known[name]
         stages.append(cls(build_settings(cls.Settings, raw, f"{where}.{name}")))
-    return Pipeline(str(document.get("name", Path(source).stem)),
-                    str(document.get("description", "")), source, tuple(stages))
+    for key in ("name", "description"):  # 'name: [1, 2]' was shown as 'pipeline [1, 2]'
+        if key in document and not isinstance(document[key], str):
+            raise ConfigError(f"{source}: {key}: expected text, got {document[key]!r}")
+    return Pipeline(document.get("name", Path(source).stem), document.get("description", ""),
+                    source, tuple(stages))
 
 
 def load_pipeline(name_or_path: str) -> Pipeline:

@@ -150,3 +150,26 @@ def test_declared_bounds_are_enforced(stage, value, message):
 def test_an_unset_optional_bounded_setting_passes():
     pipeline = parse_pipeline(yaml.safe_load("schema: 1\nstages:\n  - sync: {}\n"), "p.yaml")
     assert pipeline.stages[0].settings.kinect_sigma_m is None
+
+
+def test_a_user_pipeline_file_is_named_in_the_summary_and_its_name_is_text(tmp_path, capsys):
+    """A copy of default.yaml still calls itself 'default': the summary said 'pipeline
+    default (offline)' as for the preset; and 'name: [1, 2]' was shown as 'pipeline [1, 2]'."""
+    from handfuse_app.cli import main
+    from pipelines.engine import PRESET_DIR
+
+    session = tmp_path / "s"
+    assert main(["simulate", "--shape", "rectangle", "--out", str(session)]) == 0
+    mine = tmp_path / "mine.yaml"
+    mine.write_text((PRESET_DIR / "default.yaml").read_text())
+    capsys.readouterr()
+    assert main(["fuse", str(session), "--pipeline", str(mine), "--out",
+                 str(tmp_path / "t.csv")]) == 0
+    assert "pipeline default (mine.yaml, offline)" in capsys.readouterr().out
+    assert main(["fuse", str(session), "--out", str(tmp_path / "u.csv")]) == 0
+    assert "pipeline default (offline)" in capsys.readouterr().out
+    mine.write_text(mine.read_text().replace("name: default", "name: [1, 2]"))
+    assert main(["fuse", str(session), "--pipeline", str(mine), "--out",
+                 str(tmp_path / "v.csv")]) == 2
+    assert capsys.readouterr().err.strip() == \
+        f"handfuse-capture fuse: {mine}: name: expected text, got [1, 2]"
