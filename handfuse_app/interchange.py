@@ -180,6 +180,20 @@ def _check_seconds(path: Path, t_s: np.ndarray, *, max_step_s: float, what: str)
                         f"be in seconds (milliseconds? divide by 1000)")
 
 
+def read_table_columns(path, required: tuple[str, ...], optional: tuple[str, ...] = ()
+                       ) -> dict[str, np.ndarray]:
+    """The named columns of a CSV with a 't' column (comment lines before the header are
+    skipped), each cell checked: a bad one is named by its row and column, and t must be
+    strictly increasing."""
+    path = Path(path)
+    header, body, header_line = _read_table(path)
+    index = _columns(path, header, required, optional)
+    data = _parse_matrix(path, None, index, header_line, len(header), body=body)
+    col = {n: data[:, i] for i, n in enumerate(index)}
+    _check_times(path, col["t"], header_line)
+    return col
+
+
 def read_imu_csv(path) -> ImuStream:
     path = Path(path)
     header, header_line = _read_header(path)

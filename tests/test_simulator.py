@@ -271,6 +271,15 @@ def test_truth_csv_errors_name_the_file(tmp_path):
         read_truth_csv(bad)
     with pytest.raises(DataError, match="no such file"):
         read_truth_csv(tmp_path / "nope.csv")
+    # a bad cell is named by its row and column, as in imu.csv ("could not convert string
+    # '' to float64 at row 2, column 2." was numpy's), and a NaN is refused
+    header = "# ground truth written by handfuse simulate\nt,x,y,z,pen\n"
+    bad.write_text(header + "0,0.1,0.2,1.0,0\n0.005,,0.2,1.0,0\n")
+    with pytest.raises(DataError, match=r"truth.csv: row 4, column 'x': '' is not a number"):
+        read_truth_csv(bad)
+    bad.write_text(header + "0,0.1,0.2,1.0,0\n0.005,nan,0.2,1.0,0\n")
+    with pytest.raises(DataError, match=r"truth.csv: row 4, column 'x': value is nan"):
+        read_truth_csv(bad)
     with pytest.raises(DataError, match="neither imu.csv nor kinect.csv"):
         load_session_dir(tmp_path)
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from handfuse_app.errors import DataError, HandfuseError, UsageError
-from handfuse_app.interchange import (read_imu_csv, read_kinect_csv, write_imu_csv,
-                                      write_kinect_csv)
+from handfuse_app.interchange import (read_imu_csv, read_kinect_csv, read_table_columns,
+                                      write_imu_csv, write_kinect_csv)
 from handfuse_app.samples import Recording, TruthTrack
 
 TRUTH_COLUMNS = ("t", "x", "y", "z", "pen")
@@ -42,50 +42,29 @@ def write_truth_csv(path, truth: TruthTrack) -> None:
 
 
 def read_truth_csv(path) -> TruthTrack:
-    path = Path(path)
-    try:
-        # -sig: a byte-order mark (a spreadsheet's save) is no part of the first line, as
-        # for imu.csv and kinect.csv; it hid the header: "missing column(s) t, x, y, z, pen"
-        lines = path.read_text(encoding="utf-8-sig").splitlines()
-    except FileNotFoundError as exc:
-        raise DataError(f"{path}: no such file") from exc
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not a text CSV file ({exc.reason})") from exc
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read ({exc.strerror or exc})") from exc
-    normal = None
-    start = 0
-    while start < len(lines) and (not lines[start].strip() or lines[start].startswith("#")):
-        text = lines[start].lstrip("# ").strip()
-        if text.startswith(_NORMAL_TAG):
-            try:
-                normal = np.array([float(c) for c in text[len(_NORMAL_TAG):].split(",")])
-            except ValueError as exc:
-                raise DataError(f"{path}: line {start + 1}: bad plane_normal comment") from exc
-        start += 1
-    if start >= len(lines):
-        raise DataError(f"{path}: empty file (no header row)")
-    header = [h.strip() for h in lines[start].split(",")]
-    missing = [c for c in TRUTH_COLUMNS if c not in header]
-    if missing:
-        raise DataError(f"{path}: missing column(s) {', '.join(missing)} "
-                        f"(expected {','.join(TRUTH_COLUMNS)}[,{','.join(TRUTH_QUAT_COLUMNS)}])")
-    try:
-        data = np.loadtxt(lines[start + 1:], delimiter=",", ndmin=2)
-    except ValueError as exc:
-        raise DataError(f"{path}: {' '.join(str(exc).split())}") from exc
-    if data.shape[0] == 0:
-        raise DataError(f"{path}: no data rows after the header")
-    if data.shape[1] != len(header):
-        raise DataError(f"{path}: rows have {data.shape[1]} fields, the header has {len(header)}")
-    col = {name: data[:, i] for i, name in enumerate(header)}
-    t_s = col["t"]
-    if np.any(np.diff(t_s) <= 0):
-        raise DataError(f"{path}: column 't' must be strictly increasing")
+    # the careful CSV reader of imu.csv: a bad cell named by row and column ("could not
+    # convert string '' to float64" was numpy's), a NaN refused, a byte-order mark read
+    col = read_table_columns(path, TRUTH_COLUMNS, TRUTH_QUAT_COLUMNS)
     quat = (np.column_stack([col[c] for c in TRUTH_QUAT_COLUMNS])
             if all(c in col for c in TRUTH_QUAT_COLUMNS) else None)
-    return TruthTrack(t_s, np.column_stack([col["x"], col["y"], col["z"]]),
-                      col["pen"] > 0.5, quat=quat, plane_normal=normal)
+    return TruthTrack(col["t"].copy(), np.column_stack([col["x"], col["y"], col["z"]]),
+                      col["pen"] > 0.5, quat=quat, plane_normal=_plane_normal(Path(path)))
+
+
+def _plane_normal(path: Path):
+    """The '# plane_normal=...' comment above the header, if there is one."""
+    with open(path, encoding="utf-8-sig") as f:  # read_table_columns read it already
+        for number, line in enumerate(f, start=1):
+            text = line.strip()
+            if text and not text.startswith("#"):
+                return None
+            text = text.lstrip("# ").strip()
+            if text.startswith(_NORMAL_TAG):
+                try:
+                    return np.array([float(c) for c in text[len(_NORMAL_TAG):].split(",")])
+                except ValueError as exc:
+                    raise DataError(f"{path}: line {number}: bad plane_normal comment") from exc
+    return None
 
 
 SESSION_FILES = ("imu.csv", "kinect.csv", "truth.csv", "meta.json")
