@@ -56,6 +56,23 @@ def _read_table(path: Path) -> tuple[list[str], str, int]:
     return header, body, header_index + 1
 
 
+def _data_line(path: Path, header_line: int, index: int) -> int:
+    """The 1-based file line of data row `index` (0-based; the blank lines that readers
+    skip are no rows). For error messages only: it reads the file again. Counting from the
+    header put an error below a blank line on the line above it."""
+    seen = -1
+    try:
+        with open(path, encoding="utf-8-sig", errors="replace") as f:
+            for number, line in enumerate(f, start=1):
+                if number > header_line and line.strip(" \t\r\n,"):
+                    seen += 1
+                    if seen == index:
+                        return number
+    except OSError:
+        pass
+    return header_line + 1 + index
+
+
 def _read_header(path: Path) -> tuple[list[str], int]:
     """The header row and its 1-based line number, reading only the top of the file."""
     try:
@@ -138,8 +155,8 @@ def _parse_matrix(path: Path, rows: list[list[str]], index: dict[str, int], head
     names = list(index)
     out = np.empty((len(rows), len(names)))
     for r, row in enumerate(rows):
-        line = header_line + 1 + r
         if len(row) != width:
+            line = _data_line(path, header_line, r)
             raise DataError(f"{path}: row {line} has {len(row)} fields, the header has {width}")
         for c, name in enumerate(names):
             cell = row[index[name]].strip()
@@ -149,10 +166,11 @@ def _parse_matrix(path: Path, rows: list[list[str]], index: dict[str, int], head
             try:
                 value = float(cell)
             except ValueError:
-                raise DataError(f"{path}: row {line}, column '{name}': '{cell}' is not a number") \
-                    from None
+                raise DataError(f"{path}: row {_data_line(path, header_line, r)}, column "
+                                f"'{name}': '{cell}' is not a number") from None
             if not math.isfinite(value) and name not in allow_empty:
-                raise DataError(f"{path}: row {line}, column '{name}': value is {cell}")
+                raise DataError(f"{path}: row {_data_line(path, header_line, r)}, column "
+                                f"'{name}': value is {cell}")
             out[r, c] = value
     return out
 
@@ -163,7 +181,7 @@ def _check_times(path: Path, t_s: np.ndarray, header_line: int) -> None:
     steps = np.diff(t_s)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
-        row = header_line + 2 + int(bad[0])
+        row = _data_line(path, header_line, int(bad[0]) + 1)
         what = "duplicate" if steps[bad[0]] == 0 else "decreasing"
         raise DataError(f"{path}: row {row}, column 't': {what} timestamp {float(t_s[bad[0] + 1]):g} "
                         f"(t must be strictly increasing seconds)")
@@ -237,13 +255,13 @@ def read_kinect_csv(path) -> KinectStream:
     state_raw = data[:, 4]
     bad_state = np.flatnonzero(~np.isin(state_raw, (0, 1, 2)))
     if bad_state.size:
-        row = header_line + 1 + int(bad_state[0])
+        row = _data_line(path, header_line, int(bad_state[0]))
         raise DataError(f"{path}: row {row}, column 'state': {float(state_raw[bad_state[0]]):g} "
                         "is not 0 (NotTracked), 1 (Inferred) or 2 (Tracked)")
     state = state_raw.astype(np.int8)
     missing = (state > NOT_TRACKED) & ~np.all(np.isfinite(pos_m), axis=1)
     if missing.any():
-        row = header_line + 1 + int(np.flatnonzero(missing)[0])
+        row = _data_line(path, header_line, int(np.flatnonzero(missing)[0]))
         raise DataError(f"{path}: row {row}: state is tracked but x,y,z are empty or not finite")
     pos_m[state == NOT_TRACKED] = np.nan
     if not np.any(state > NOT_TRACKED):

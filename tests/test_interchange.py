@@ -191,3 +191,22 @@ def test_a_gyroscope_in_rad_s_is_warned_about(tmp_path):
                          tmp_path / "kinect.csv", "--out", tmp_path / f"{name}_out.csv")
         assert result.returncode == 0, result.stderr
         assert ("looks like rad/s" in result.stderr) == (name == "rad"), result.stderr
+
+
+def test_an_error_below_a_blank_line_names_its_own_line(tmp_path):
+    """Rows were counted from the header without the blank lines the readers skip: a bad
+    cell on line 6 below a blank line 4 was 'row 5'."""
+    imu = tmp_path / "imu.csv"
+    rows = [f"{i * 0.005:.3f},0,0,1,0,0,0" for i in range(5)]
+    rows[3] = "0.015,abc,0,1,0,0,0"
+    imu.write_text("t,ax,ay,az,gx,gy,gz\n" + "\n".join(rows[:2]) + "\n\n" + "\n".join(rows[2:])
+                   + "\n")
+    with pytest.raises(DataError, match=r"imu.csv: row 6, column 'ax': 'abc' is not a number"):
+        read_imu_csv(imu)
+    kinect = tmp_path / "kinect.csv"
+    kinect.write_text("t,x,y,z,state\n0.0,0,0,1,2\n\n0.033,0,0,1,2\n0.033,0,0,1,2\n")
+    with pytest.raises(DataError, match=r"kinect.csv: row 5, column 't': duplicate timestamp"):
+        read_kinect_csv(kinect)
+    kinect.write_text("t,x,y,z,state\n0.0,0,0,1,2\n\n\n0.033,0,0,1,7\n")
+    with pytest.raises(DataError, match=r"kinect.csv: row 5, column 'state': 7 is not 0"):
+        read_kinect_csv(kinect)
