@@ -229,6 +229,12 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
         where = f"{source}: stages[{index}]"
         if isinstance(item, str):
             item = {item: {}}
+        if isinstance(item, dict) and len(item) > 1:
+            first, *rest = item
+            if first in known and item[first] is None:  # "- lowpass:" then a parameter below
+                raise ConfigError(f"{where}: '{rest[0]}' is at the indent of '{first}'; a "
+                                  f"stage's parameters go under it, indented further, or as "
+                                  f"'{first}: {{{rest[0]}: ...}}'")
         if not isinstance(item, dict) or len(item) != 1:
             raise ConfigError(f"{where}: each stage is 'name: {{parameters}}'")
         (name, raw), = item.items()

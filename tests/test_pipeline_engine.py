@@ -173,3 +173,16 @@ def test_a_user_pipeline_file_is_named_in_the_summary_and_its_name_is_text(tmp_p
                  str(tmp_path / "v.csv")]) == 2
     assert capsys.readouterr().err.strip() == \
         f"handfuse-capture fuse: {mine}: name: expected text, got [1, 2]"
+
+
+def test_parameters_at_the_stage_names_indent_are_named(tmp_path):
+    """'- lowpass:' with its parameters on the next lines at the same indent is one mapping
+    of two keys: the error said only "each stage is 'name: {parameters}'"."""
+    from handfuse_app.errors import ConfigError
+    from pipelines.engine import load_pipeline
+
+    path = tmp_path / "mine.yaml"
+    path.write_text("schema: 1\nstages:\n  - lowpass:\n    acc_cutoff_hz: 6\n  - calibrate: {}\n")
+    with pytest.raises(ConfigError, match=r"stages\[0\]: 'acc_cutoff_hz' is at the indent of "
+                                          r"'lowpass'; a stage's parameters go under it"):
+        load_pipeline(str(path))
