@@ -91,12 +91,12 @@ class StatusLine:
         if not force and not self.due(now_s):
             return
         self._last_s = now_s
-        self._write("\r\x1b[2K" + text if self.tty else text + "\n")
+        self.emit("\r\x1b[2K" + text if self.tty else text + "\n")
 
     def message(self, text: str) -> None:
-        self._write(("\r\x1b[2K" if self.tty else "") + text + "\n")
+        self.emit(("\r\x1b[2K" if self.tty else "") + text + "\n")
 
-    def _write(self, text: str) -> None:
+    def emit(self, text: str) -> None:
         """Write and flush; once the terminal is gone (EIO, a closed pipe) the recording
         goes on without a status line rather than ending on the error."""
         if self.lost:
@@ -315,6 +315,14 @@ class Recorder:
         for note in self.notes:
             self.mark(f"note: {note}", start_s)
         previous = _install_stop_signals(self)
+        try:
+            return self._record(start_s)
+        finally:
+            # only once the footers are written: a second hang-up while closing (a shell
+            # passes its own on) only says stop again
+            _restore_stop_signals(previous)
+
+    def _record(self, start_s: float) -> RecordSummary:
         failure: Optional[HandfuseError] = None
         try:
             while self._stop_reason is None:
@@ -334,15 +342,13 @@ class Recorder:
             # a device failed for good: close the session properly, then report it
             failure = exc
             self.stop(f"error: {one_line(exc)}")
-        finally:
-            _restore_stop_signals(previous)
         end_s = host_clock_s()
         self.mark(f"stop: {self._stop_reason}", end_s)
         self.live.flush(end_s + 1.0)
         self.live.maybe_render(end_s, force=True)
         self.status.show(end_s, self.status_text(end_s, start_s), force=True)
         if self.status.tty:
-            self.status.out.write("\n")
+            self.status.emit("\n")
         self._finish()
         if failure is not None:
             raise failure

@@ -305,6 +305,33 @@ def test_a_hangup_closes_the_session_as_ctrl_c_does(tmp_path):
     assert markers[-1] == "stop: hung up (SIGHUP: the terminal closed)"
 
 
+def test_a_terminal_that_closes_under_a_recording_leaves_a_closed_session(tmp_path):
+    """Recording in a terminal that then goes away: the hang-up arrives, and every later
+    write to the terminal fails (EIO); the session is closed all the same, exit 0."""
+    import pty
+    import select
+
+    out = tmp_path / "closed.xdf"
+    pid, terminal = pty.fork()
+    if pid == 0:  # the child: record in the terminal
+        os.chdir(REPO)
+        os.execv(CLI[0], CLI + ["record", "--imu", "sim://writing", "--out", str(out)])
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and _imu_count(out) < 200:
+            # drain the status line (a full terminal would block the recording)
+            if select.select([terminal], [], [], 0.2)[0]:
+                os.read(terminal, 65536)
+    finally:
+        os.close(terminal)  # the terminal goes away
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    streams, _ = pyxdf.load_xdf(str(out))
+    assert all("footer" in s for s in streams)
+    markers = [s for s in streams if s["info"]["type"][0] == "Markers"][0]
+    assert markers["time_series"][-1][0] == "stop: hung up (SIGHUP: the terminal closed)"
+
+
 def test_a_hangup_ignored_by_nohup_stays_ignored(tmp_path):
     code, _, markers = _record_until(tmp_path / "nohup.xdf", signal.SIGHUP, ignore_hangup=True)
     assert code == 130 and markers[-1] == "stop: interrupted (Ctrl-C)"

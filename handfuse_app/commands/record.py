@@ -102,14 +102,26 @@ def run(args) -> int:
                 d.close()
             except Exception:  # noqa: BLE001 - closing must not hide the real error
                 pass
-    if args.live_page and recorder.live.pages_written == 0:
-        sys.stderr.write(f"warning: --live-page {args.live_page}: no page was drawn (no "
-                         "Kinect position reached the live fusion)\n")
     kinect = ", ".join(str(n) for n in summary.kinect_samples) or "none"
-    print(f"recorded {summary.duration_s:.1f} s to {summary.path}: {summary.imu_samples} IMU "
-          f"samples ({summary.imu_span_s:.1f} s of them), Kinect samples {kinect}, "
-          f"{summary.markers} markers ({summary.stop_reason})")
+    try:
+        if args.live_page and recorder.live.pages_written == 0:
+            sys.stderr.write(f"warning: --live-page {args.live_page}: no page was drawn (no "
+                             "Kinect position reached the live fusion)\n")
+        print(f"recorded {summary.duration_s:.1f} s to {summary.path}: {summary.imu_samples} "
+              f"IMU samples ({summary.imu_span_s:.1f} s of them), Kinect samples {kinect}, "
+              f"{summary.markers} markers ({summary.stop_reason})", flush=True)
+    except OSError:  # the terminal hung up: the session is closed, and its status stands
+        _drop_the_terminal()
     return EXIT_INTERRUPTED if summary.stop_reason.startswith("interrupted") else 0
+
+
+def _drop_the_terminal() -> None:
+    """stdout and stderr to /dev/null: Python's own flush at exit would fail on the hung-up
+    terminal too, and exit 120 for a session that was closed well."""
+    import os
+    import sys
+
+    sys.stdout = sys.stderr = open(os.devnull, "w")
 
 
 def _kind_name(kind: str) -> str:
