@@ -541,8 +541,9 @@ def earth_linear_acc(quat, acc_g, gravity_mps2):
 @_jit
 def hysteresis(height_m, down_m, up_m):
     """Pen state: down from when height drops below down_m until it rises above up_m.
-    A start between the two is pen-up (no ink until the pen is known to be down: an arm
-    raised from 36 cm off an air-drawn X's plane was drawn with a threshold at 36)."""
+    A start between the two is pen-up: no ink until the pen is known to be down (an arm
+    being raised toward an air-drawn X, 35 cm off its plane, with the thresholds at 29 and
+    36 cm, was drawn as part of the X)."""
     n = height_m.shape[0]
     pen = np.empty(n, dtype=np.bool_)
     state = n > 0 and height_m[0] < down_m

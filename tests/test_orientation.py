@@ -227,6 +227,8 @@ def _up_error_deg(q, acc_g):
 
 @pytest.mark.parametrize("mode", ["live", "offline"])
 def test_the_tilt_through_a_still_start_is_the_accelerometers(mode):
+    # offline the init averages the same resting readings, with the rule or without it:
+    # there the rule is only checked to hold
     """Live, the still start's gyro bias is known only once the start is over: the
     gyroscope alone would have tilted the sensor by its bias meanwhile."""
     from dataclasses import replace
@@ -249,7 +251,7 @@ def test_the_tilt_through_a_still_start_is_the_accelerometers(mode):
             assert _up_error_deg(q[-1], imu.acc_g[:still].mean(axis=0)) < 0.5
     assert errors[True] < 0.1
     if mode == "live":  # without the rule 2.5 deg/s of horizontal bias ran on for 2 s
-        assert errors[False] > 2.0
+        assert 2.5 < errors[False] < 3.5  # the README's "about 3 degrees"
 
 
 def test_offline_init_averages_the_readings_in_the_first_samples_frame():
@@ -292,3 +294,14 @@ def test_utd_trials_start_level_offline():
                 break
         leaks.append(np.linalg.norm(s.acc_earth_mps2[:, :2].mean(axis=0)))
     assert np.median(leaks) < 1.5
+
+
+def test_an_empty_recording_has_no_orientation():
+    from handfuse_app.samples import ImuStream
+    from pipelines.signals import Signals
+    from pipelines.stages.orientation import Madgwick
+
+    empty = ImuStream(np.empty(0), np.empty((0, 3)), np.empty((0, 3)))
+    for mode in ("offline", "live"):
+        assert Madgwick(Madgwick.Settings()).run(Signals(empty, None, mode=mode)).quat.shape \
+            == (0, 4)

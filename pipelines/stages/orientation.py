@@ -79,15 +79,17 @@ class Madgwick:
         init: Literal["identity", "accelerometer"] = param(
             "accelerometer", "identity (the thesis: needs a long static wait) or the tilt "
             "seen by the first accelerometer readings")
-        # Offline the readings are averaged in the first sample's frame, each turned there by
-        # the gyroscope: UTD-MHAD trials start mid-stroke, a plain mean of their first 0.4 s
-        # tilted the start by 20-35 degrees, and the writing-sized gain kept most of that.
+        # Offline the readings are averaged in the frame the sensor started in, each turned
+        # there by the gyroscope: UTD-MHAD trials start mid-stroke, a plain mean of their
+        # first 0.4 s tilted the start by 20-35 degrees, and the writing-sized gain kept
+        # most of that.
         init_samples: Optional[int] = param(
             None, "offline, init: accelerometer: the first readings averaged, each turned into "
-            "the first sample's frame by the gyroscope (None: those of the first "
+            "the frame the sensor started in by the gyroscope (None: those of the first "
             "init_window_s)", at_least=1)
-        init_window_s: float = param(1.0, "... over this long (long enough for a stroke's own "
-                                     "acceleration to average out)", above=0)
+        init_window_s: float = param(1.0, "offline: how long init_samples None averages over "
+                                     "(long enough for a stroke's own acceleration to "
+                                     "average out)", above=0)
         # While the sensor rests its accelerometer measures gravity alone, so the tilt can
         # be pulled in fast: after a fast flip the gyroscope saturates and a writing-sized
         # gain would take minutes to level the sensor again.
@@ -105,8 +107,8 @@ class Madgwick:
             0.0, "where the calibrate stage found no gyro bias (no still start), learn it "
             "from the tilt error with this gain (0: off)", at_least=0)
         # Live, the still start's gyro bias is known only once the start is over: the
-        # gyroscope integrated it meanwhile, and a 2-s start left a 3-degree tilt whose
-        # gravity leak (0.4 m/s^2) a writing-sized gain took 15 s to remove.
+        # gyroscope integrated it meanwhile, and a 2-s start left a tilt of about 3 degrees
+        # whose gravity leak (0.5 m/s^2) a writing-sized gain took many seconds to level.
         still_start_tilt: bool = param(
             True, "through a still start (calibrate: gyro_bias: still_start) the tilt is "
             "the accelerometer's mean so far (with init: accelerometer)")
@@ -137,7 +139,7 @@ class Madgwick:
         if causal:  # the first sample alone (averaging would look ahead)
             return quaternion.from_gravity(acc_g[0])
         count = self.init_count(imu.t_s)
-        # each reading in the first sample's frame: the gyroscope alone (gain 0) from there
+        # each reading in the frame the sensor started in: the gyroscope alone (gain 0)
         turned = madgwick_imu(np.array([1.0, 0.0, 0.0, 0.0]),
                               np.radians(imu.gyro_dps[:count]), np.ascontiguousarray(acc_g[:count]),
                               sample_intervals_s(imu.t_s)[:count], 0.0)
@@ -162,7 +164,7 @@ class Madgwick:
         imu = s.imu
         still = s.still_start_samples if cfg.still_start_tilt and cfg.init == "accelerometer" \
             else 0
-        if not s.causal and still < self.init_count(imu.t_s):
+        if still and not s.causal and still < self.init_count(imu.t_s):
             still = 0  # a shorter rest tells the tilt less well than the init samples do
         still = min(still, len(imu))
         if still:

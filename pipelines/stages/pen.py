@@ -22,7 +22,8 @@ from pipelines.signals import Signals
 
 
 def hysteresis(height_m: np.ndarray, *, down_m: float, up_m: float) -> np.ndarray:
-    """True (pen down) from when height drops below down_m until it rises above up_m."""
+    """True (pen down) from when height drops below down_m until it rises above up_m;
+    a start between the two is pen up."""
     from pipelines.kernels import hysteresis as kernel
 
     return kernel(np.ascontiguousarray(height_m, dtype=float), down_m, up_m)
