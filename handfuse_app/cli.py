@@ -43,10 +43,11 @@ class _StoreOnce(argparse._StoreAction):
     def __call__(self, parser, namespace, values, option_string=None):
         if option_string is not None:
             given = parser.given_once
+            shown = " ".join(values) if isinstance(values, list) else values  # --batch a b
             if self.dest in given:
                 parser.error(f"{'/'.join(self.option_strings)} given twice ({given[self.dest]} "
-                             f"and {values}): it takes one value")
-            given[self.dest] = values
+                             f"and {shown}): it takes one value")
+            given[self.dest] = shown
         super().__call__(parser, namespace, values, option_string)
 
 

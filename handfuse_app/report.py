@@ -15,7 +15,7 @@ def summary_line(result, page_pen_share=None) -> str:
 
     pipeline = result.pipeline
     # a user's file is named as well: a copy of default.yaml also calls itself 'default'
-    preset = Path(pipeline.source).parent == PRESET_DIR
+    preset = Path(pipeline.source).resolve().parent == PRESET_DIR
     where = "" if preset else f"{Path(pipeline.source).name}, "
     parts = [f"pipeline {pipeline.name} ({where}{s.mode})"]
     fit = s.diagnostics.get("alignment")

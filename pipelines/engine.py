@@ -231,7 +231,10 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
             item = {item: {}}
         if isinstance(item, dict) and len(item) > 1:
             first, *rest = item
-            if first in known and item[first] is None:  # "- lowpass:" then a parameter below
+            if first in known and item[first] is None:  # "- lowpass:" then a key below it
+                if rest[0] in known:
+                    raise ConfigError(f"{where}: '{rest[0]}' is at the indent of '{first}'; "
+                                      f"each stage is its own list item ('- {rest[0]}: ...')")
                 raise ConfigError(f"{where}: '{rest[0]}' is at the indent of '{first}'; a "
                                   f"stage's parameters go under it, indented further, or as "
                                   f"'{first}: {{{rest[0]}: ...}}'")
@@ -246,11 +249,13 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
                               "(each stage runs once: give all its settings there)")
         cls = known[name]
         stages.append(cls(build_settings(cls.Settings, raw, f"{where}.{name}")))
-    for key in ("name", "description"):  # 'name: [1, 2]' was shown as 'pipeline [1, 2]'
-        if key in document and not isinstance(document[key], str):
-            raise ConfigError(f"{source}: {key}: expected text, got {document[key]!r}")
-    return Pipeline(document.get("name", Path(source).stem), document.get("description", ""),
-                    source, tuple(stages))
+    text = {}
+    for key, absent in (("name", Path(source).stem), ("description", "")):
+        value = document.get(key)  # a bare 'description:' is None: as if not given
+        if value is not None and not isinstance(value, str):  # 'name: [1, 2]' was shown
+            raise ConfigError(f"{source}: {key}: expected text, got {value!r}")
+        text[key] = absent if value is None else value
+    return Pipeline(text["name"], text["description"], source, tuple(stages))
 
 
 def load_pipeline(name_or_path: str) -> Pipeline:

@@ -186,3 +186,16 @@ def test_parameters_at_the_stage_names_indent_are_named(tmp_path):
     with pytest.raises(ConfigError, match=r"stages\[0\]: 'acc_cutoff_hz' is at the indent of "
                                           r"'lowpass'; a stage's parameters go under it"):
         load_pipeline(str(path))
+    path.write_text("schema: 1\nstages:\n  - lowpass:\n    calibrate: {}\n")
+    with pytest.raises(ConfigError, match=r"stages\[0\]: 'calibrate' is at the indent of "
+                                          r"'lowpass'; each stage is its own list item"):
+        load_pipeline(str(path))
+
+
+def test_a_blank_name_or_description_is_as_if_not_given(tmp_path):
+    from pipelines.engine import load_pipeline
+
+    path = tmp_path / "mine.yaml"
+    path.write_text("schema: 1\nname:\ndescription:\nstages: [lowpass]\n")
+    pipeline = load_pipeline(str(path))
+    assert (pipeline.name, pipeline.description) == ("mine", "")
