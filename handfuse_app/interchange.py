@@ -204,9 +204,12 @@ def read_table_columns(path, required: tuple[str, ...], optional: tuple[str, ...
     skipped), each cell checked: a bad one is named by its row and column, and t must be
     strictly increasing."""
     path = Path(path)
-    header, body, header_line = _read_table(path)
+    header, header_line = _read_header(path)
     index = _columns(path, header, required, optional)
-    data = _parse_matrix(path, None, index, header_line, len(header), body=body)
+    data = _fast_file_matrix(path, header_line, index, len(header))
+    if data is None:  # something is irregular: the careful parser names the row
+        header, body, header_line = _read_table(path)
+        data = _parse_matrix(path, None, index, header_line, len(header), body=body)
     col = {n: data[:, i] for i, n in enumerate(index)}
     _check_times(path, col["t"], header_line)
     return col
