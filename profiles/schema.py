@@ -173,9 +173,13 @@ def _parse_record(check: _Checker, raw, key: str) -> CalibrationRecord:
         date = date.isoformat()
     date = check.text(date, f"{key}.date")
     try:
-        datetime.fromisoformat(date.replace("Z", "+00:00"))
+        moment = datetime.fromisoformat(date.replace("Z", "+00:00"))
     except ValueError as exc:
         raise ConfigError(f"{check.source}: {key}.date: not an ISO 8601 date: {date!r}") from exc
+    if moment.tzinfo is not None and moment.utcoffset():
+        # written with an offset (quoted, so YAML left it text): in UTC, as the dates are
+        # compared as text to find the newest calibration
+        date = moment.astimezone(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     acc = check.mapping(rec["accelerometer"], f"{key}.accelerometer",
                         allowed={"offset_g", "scale"}, required={"offset_g", "scale"})
     gyro = check.mapping(rec["gyroscope"], f"{key}.gyroscope", allowed={"bias_dps"},

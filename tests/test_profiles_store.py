@@ -116,7 +116,7 @@ def test_a_profile_that_is_not_a_mapping_says_so_at_the_top_level(data, kind):
     assert str(info.value) == f"list.yaml: expected a mapping at the top level, got {kind}"
 
 
-def test_unquoted_dates_are_read_as_the_dates_they_are(tmp_path):
+def test_dates_are_read_as_the_moments_they_are(tmp_path):
     # a day was "expected a string, got datetime.date(2026, 12, 20)"; a time with its zone
     # was read as that clock time in UTC: two hours off here, and so the newer of the two
     doc = _valid_doc()
@@ -133,6 +133,14 @@ def test_unquoted_dates_are_read_as_the_dates_they_are(tmp_path):
                                                        "2026-12-20T12:00:00Z"]
     bob, _ = store.load_profile("bob", tmp_path)
     assert [r.date for r in bob.devices["MN1"]] == ["2026-12-20", "2026-12-21"]
+    # quoted, YAML leaves the time as text: its offset counts all the same (as text
+    # '...13:00:00+02:00' came after '...12:00:00Z', and was taken for the newer)
+    (tmp_path / "carol.yaml").write_text(
+        text.replace("name: alice", "name: carol").replace("DATE1", "'2026-12-20T13:00:00+02:00'")
+        .replace("DATE2", "'2026-12-20T12:00:00Z'"))
+    carol, _ = store.load_profile("carol", tmp_path)
+    assert [r.date for r in carol.devices["MN1"]] == ["2026-12-20T11:00:00Z",
+                                                       "2026-12-20T12:00:00Z"]
 
 
 def test_damaged_file_is_a_clear_error(tmp_path):
