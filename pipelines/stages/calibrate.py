@@ -63,8 +63,12 @@ class Calibrate:
         bias_dps = np.zeros(3)
         unknown_from = None
         still = 0
+        warning = None
         if self.settings.gyro_bias == "first_samples":
             bias_dps = gyro_dps[:n].mean(axis=0)
+            if n > len(s.imu):  # the mean then runs over the writing too
+                warning = (f"calibrate: gyro_bias_samples {n} is more than the recording's "
+                           f"{len(s.imu)} samples: the gyro bias is their mean, motion and all")
         elif self.settings.gyro_bias == "profile":
             unknown_from = None if np.any(cal.gyro_bias_dps) else 0
         elif self.settings.gyro_bias == "still_start":
@@ -83,8 +87,8 @@ class Calibrate:
             gyro_dps = gyro_dps - bias_dps
         # why the bias is unknown, for the summary line
         unknown = {"profile": "no gyro bias in a profile", "still_start": "no still start"}
+        diagnostics = s.with_warning(warning) if warning else s.diagnostics
         return replace(s, imu=replace(s.imu, acc_g=acc_g, gyro_dps=gyro_dps),
                        gyro_bias_unknown_from=unknown_from, still_start_samples=still,
-                       diagnostics=s.with_diagnostics(
-                           gyro_bias_start_dps=bias_dps,
-                           gyro_bias_unknown=unknown.get(self.settings.gyro_bias)))
+                       diagnostics=dict(diagnostics, gyro_bias_start_dps=bias_dps,
+                                        gyro_bias_unknown=unknown.get(self.settings.gyro_bias)))
