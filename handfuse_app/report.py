@@ -71,6 +71,9 @@ def _latency_text(s, fit) -> str:
     latency_s = s.diagnostics.get("latency_s", fit.latency_s)  # the latency stage's, if any
     note = " (assumed: the motion does not show it)" \
         if s.diagnostics.get("latency_assumed") else ""
+    if not s.causal and "latency_s" not in s.diagnostics and not fit.latency_found:
+        # no latency stage to assume one: what the fit left (0 ms) read as measured
+        note = " (the motion does not show it: none applied)"
     delays = s.diagnostics.get("filter_delay_s")
     if delays and fit.latency_found:
         # live: the fit compares the low-passed streams; the Kinect's own latency is what

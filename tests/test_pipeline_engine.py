@@ -199,3 +199,41 @@ def test_a_blank_name_or_description_is_as_if_not_given(tmp_path):
     path.write_text("schema: 1\nname:\ndescription:\nstages: [lowpass]\n")
     pipeline = load_pipeline(str(path))
     assert (pipeline.name, pipeline.description) == ("mine", "")
+
+
+def test_a_gyro_bias_averaged_over_more_than_the_recording_is_said():
+    """calibrate: {gyro_bias: first_samples, gyro_bias_samples: 100000} on a 3632-sample
+    session averaged the whole writing into the bias without a word."""
+    from dataclasses import replace
+
+    from handfuse_app.simulator import simulate_session
+    from pipelines.signals import Signals
+    from pipelines.stages.calibrate import Calibrate
+
+    rec = simulate_session(shape="words", seed=1, n_words=1)
+    stage = Calibrate(replace(Calibrate.Settings(), gyro_bias="first_samples",
+                              gyro_bias_samples=100000))
+    out = stage.run(Signals(rec.imu, None))
+    assert out.warnings == (f"calibrate: gyro_bias_samples 100000 is more than the recording's "
+                            f"{len(rec.imu)} samples: the gyro bias is their mean, motion and "
+                            "all",)
+    fewer = replace(Calibrate.Settings(), gyro_bias="first_samples", gyro_bias_samples=100)
+    assert Calibrate(fewer).run(Signals(rec.imu, None)).warnings == ()
+
+
+def test_a_latency_nothing_found_or_assumed_is_not_reported_as_measured(tmp_path, capsys):
+    """A pipeline without the latency stage, on a slowly drawn rectangle (its motion shows
+    no latency): the summary said 'Kinect latency 0 ms' as if measured."""
+    from handfuse_app.cli import main
+    from pipelines.engine import PRESET_DIR
+
+    session = tmp_path / "s"
+    assert main(["simulate", "--shape", "rectangle", "--seed", "0", "--out", str(session)]) == 0
+    mine = tmp_path / "nolatency.yaml"
+    mine.write_text("".join(line for line in (PRESET_DIR / "default.yaml").open()
+                            if "latency" not in line))
+    capsys.readouterr()
+    assert main(["fuse", str(session), "--pipeline", str(mine), "--out",
+                 str(tmp_path / "t.csv")]) == 0
+    assert "Kinect latency 0 ms (the motion does not show it: none applied)" in \
+        capsys.readouterr().out
