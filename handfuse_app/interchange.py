@@ -217,16 +217,8 @@ def read_table_columns(path, required: tuple[str, ...], optional: tuple[str, ...
 
 def read_imu_csv(path) -> ImuStream:
     path = Path(path)
-    header, header_line = _read_header(path)
-    index = _columns(path, header, IMU_COLUMNS, IMU_OPTIONAL)
-    data = _fast_file_matrix(path, header_line, index, len(header))
-    if data is None:  # something is irregular: the careful parser names the row
-        header, body, header_line = _read_table(path)
-        data = _parse_matrix(path, None, index, header_line, len(header), body=body)
-    names = list(index)
-    col = {n: data[:, i] for i, n in enumerate(names)}
+    col = read_table_columns(path, IMU_COLUMNS, IMU_OPTIONAL)
     t_s = col["t"].copy()
-    _check_times(path, t_s, header_line)
     _check_seconds(path, t_s, max_step_s=_IMU_MAX_STEP_S, what="IMU")
     acc_g = np.column_stack([col["ax"], col["ay"], col["az"]])
     gyro_dps = np.column_stack([col["gx"], col["gy"], col["gz"]])
