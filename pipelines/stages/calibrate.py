@@ -62,7 +62,7 @@ class Calibrate:
         n = self.settings.gyro_bias_samples
         bias_dps = np.zeros(3)
         unknown_from = None
-        still = 0
+        lead = 0  # leading still samples (still_start only)
         warning = None
         if self.settings.gyro_bias == "first_samples":
             bias_dps = gyro_dps[:n].mean(axis=0)
@@ -72,7 +72,7 @@ class Calibrate:
         elif self.settings.gyro_bias == "profile":
             unknown_from = None if np.any(cal.gyro_bias_dps) else 0
         elif self.settings.gyro_bias == "still_start":
-            lead = still = still_lead(acc_g, gyro_dps)
+            lead = still_lead(acc_g, gyro_dps)
             if lead >= n:
                 bias_dps = gyro_dps[:lead].mean(axis=0)
             elif lead < len(s.imu):
@@ -89,6 +89,6 @@ class Calibrate:
         unknown = {"profile": "no gyro bias in a profile", "still_start": "no still start"}
         diagnostics = s.with_warning(warning) if warning else s.diagnostics
         return replace(s, imu=replace(s.imu, acc_g=acc_g, gyro_dps=gyro_dps),
-                       gyro_bias_unknown_from=unknown_from, still_start_samples=still,
+                       gyro_bias_unknown_from=unknown_from, still_start_samples=lead,
                        diagnostics=dict(diagnostics, gyro_bias_start_dps=bias_dps,
                                         gyro_bias_unknown=unknown.get(self.settings.gyro_bias)))
