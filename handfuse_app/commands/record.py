@@ -181,13 +181,10 @@ def _named_errors(flag: str, url: str, call):
 
     try:
         return call()
-    except UsageError as exc:
+    except (UsageError, DriverError) as exc:
         if url in str(exc):
             raise
-        raise UsageError(f"{flag} {url}: {exc}") from exc
-    except DriverError as exc:
-        if url in str(exc):
-            raise
-        named = DriverError(f"{flag} {url}: {exc}")
+        named = (UsageError if isinstance(exc, UsageError) else DriverError)(
+            f"{flag} {url}: {exc}")
         named.exit_code = exc.exit_code
         raise named from exc
