@@ -142,7 +142,7 @@ class Madgwick:
         # each reading in the frame the sensor started in: the gyroscope alone (gain 0)
         turned = madgwick_imu(np.array([1.0, 0.0, 0.0, 0.0]),
                               np.radians(imu.gyro_dps[:count]), np.ascontiguousarray(acc_g[:count]),
-                              sample_intervals_s(imu.t_s)[:count], 0.0)
+                              sample_intervals_s(imu.t_s[:count]), 0.0)
         return quaternion.from_gravity(quaternion.rotate(turned, acc_g[:count]).mean(axis=0))
 
     def still_start_quaternions(self, acc_g: np.ndarray, still: int, *, causal: bool):
