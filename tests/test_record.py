@@ -181,13 +181,22 @@ def test_recording_survives_port_vanishing_and_kinect_loss(tmp_path):
     rec = Recorder(imu=imu, kinects=[kin], writer=writer, duration_s=None,
                    status=StatusLine(status, plain_interval_s=0.5))
 
+    failed = []
+
     def faults():
-        _wait_for(lambda: rec.imu_samples > 100)
-        board.vanish()
-        _wait_for(lambda: any(m.startswith("imu: disconnected") for m in rec.marker_log))
-        board.reappear()
-        _wait_for(lambda: imu.stats.reconnects == 1 and kin.stats.reconnects == 1)
-        _wait_for(lambda: rec.imu_samples > 400)
+        try:
+            _wait_for(lambda: rec.imu_samples > 100)
+            board.vanish()
+            _wait_for(lambda: any(m.startswith("imu: disconnected") for m in rec.marker_log))
+            board.reappear()
+            # at least once each: the bridge's listening socket takes a third connection
+            # after its second round, so the Kinect's count can pass 1 before the IMU's
+            # reaches it (on a slow day the wait then never ended)
+            _wait_for(lambda: imu.stats.reconnects >= 1 and kin.stats.reconnects >= 1)
+            _wait_for(lambda: rec.imu_samples > 400)
+        except AssertionError:  # the recorder has no duration: it must be stopped anyway
+            failed.append((imu.stats.reconnects, kin.stats.reconnects, rec.imu_samples,
+                           list(rec.marker_log)))
         rec.stop("test done")
 
     f = threading.Thread(target=faults, daemon=True)
@@ -201,6 +210,7 @@ def test_recording_survives_port_vanishing_and_kinect_loss(tmp_path):
         board.close()
         server.close()
     f.join(10)
+    assert not failed, failed  # (IMU reconnects, Kinect reconnects, samples, markers)
     assert summary.stop_reason == "test done"
     session = read_session(out)
     texts = [m for _, m in session.meta["markers"]]
