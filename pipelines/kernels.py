@@ -239,13 +239,18 @@ def _sym_to_full(P, M):
 
 
 @_jit
-def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc,
-                 qv2, qb2, gate, decay_s, xs, ps, offset, nis, inflation):
+def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s,
+                 sigma_acc, qv2, qb2, gate, decay_s, xs, ps, offset, nis, inflation):
     """Run the forward filter over samples k_from..k_to-1, advancing x (3, 3) and
     P (3, 6) in place; the state after sample k goes to xs[k - offset], ps[k - offset]
-    (so a caller can keep the whole session or only one block of it)."""
+    (so a caller can keep the whole session or only one block of it).
+
+    The frame measured at sample k was taken lead_s[k] before it (frames fall between IMU
+    samples): it is compared with the state carried back that far, p - lead v + lead^2 u / 2
+    with u = acc - b (at 3 m/s a 10-ms slip alone is 3 cm)."""
     nu = np.empty(3)
     S = np.empty(3)
+    PH = np.empty((3, 3))
     for k in range(k_from, k_to):
         if k > 0:
             dt = t_s[k] - t_s[k - 1]
@@ -258,11 +263,20 @@ def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, s
                 _predict_cov(P[j], dt, f01, f02, f11, f12, qa2, qv2, qb2)
         d2 = 0.0
         m = 0
+        # measurement row H = [1, h1, h2] on [p, v, b]; the known acceleration's part of
+        # carrying the state back is taken off the measurement instead
+        lead = lead_s[k]
+        h1 = -lead
+        h2 = -0.5 * lead * lead if imu_ok[k] else 0.0
         for j in range(3):
             r = pos_var_m2[k, j]
             if math.isfinite(r):
-                nu[j] = pos_m[k, j] - x[j, 0]
-                S[j] = P[j, 0] + r
+                PH[j, 0] = P[j, 0] + h1 * P[j, 1] + h2 * P[j, 2]
+                PH[j, 1] = P[j, 1] + h1 * P[j, 3] + h2 * P[j, 4]
+                PH[j, 2] = P[j, 2] + h1 * P[j, 4] + h2 * P[j, 5]
+                z = pos_m[k, j] + h2 * acc_mps2[k, j]
+                nu[j] = z - (x[j, 0] + h1 * x[j, 1] + h2 * x[j, 2])
+                S[j] = PH[j, 0] + h1 * PH[j, 1] + h2 * PH[j, 2] + r
                 d2 += nu[j] * nu[j] / S[j]
                 m += 1
         if m > 0:
@@ -274,26 +288,25 @@ def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, s
             for j in range(3):
                 r = pos_var_m2[k, j]
                 if math.isfinite(r):
-                    s = P[j, 0] + r * scale
-                    e = pos_m[k, j] - x[j, 0]
-                    k0, k1, k2 = P[j, 0] / s, P[j, 1] / s, P[j, 2] / s
-                    x[j, 0] += k0 * e
-                    x[j, 1] += k1 * e
-                    x[j, 2] += k2 * e
-                    a, b, c = P[j, 0], P[j, 1], P[j, 2]
-                    P[j, 0] -= k0 * a
-                    P[j, 1] -= k0 * b
-                    P[j, 2] -= k0 * c
-                    P[j, 3] -= k1 * b
-                    P[j, 4] -= k1 * c
-                    P[j, 5] -= k2 * c
+                    s = S[j] + r * (scale - 1.0)
+                    g0, g1, g2 = PH[j, 0], PH[j, 1], PH[j, 2]
+                    k0, k1, k2 = g0 / s, g1 / s, g2 / s
+                    x[j, 0] += k0 * nu[j]
+                    x[j, 1] += k1 * nu[j]
+                    x[j, 2] += k2 * nu[j]
+                    P[j, 0] -= k0 * g0
+                    P[j, 1] -= k0 * g1
+                    P[j, 2] -= k0 * g2
+                    P[j, 3] -= k1 * g1
+                    P[j, 4] -= k1 * g2
+                    P[j, 5] -= k2 * g2
         xs[k - offset] = x
         ps[k - offset] = P
 
 
 @_jit
-def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc, sigma_vel,
-                      sigma_bias, gate, decay_s):
+def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, sigma_acc,
+                      sigma_vel, sigma_bias, gate, decay_s):
     """Forward pass of the recommended filter, three axes at once.
 
     Per axis the state is position, velocity and accelerometer bias; the IMU's
@@ -304,7 +317,8 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_ac
     sigma_acc (n,) the acceleration noise per sample (it grows with the motion: scale and
     alignment errors are proportional to the acceleration); imu_ok (n,) where the IMU
     drives the prediction (elsewhere the velocity decays with time constant decay_s).
-    pos_m is read only where pos_var_m2 is finite.
+    pos_m is read only where pos_var_m2 is finite; lead_s (n,) how long before its sample
+    each frame was taken (see _filter_span).
     Returns x (n, 3, 3), P (n, 3, 6) (float32), the normalised innovation squared (n,)
     (NaN where there was no measurement), the variance inflation applied (n,) and the
     final covariance (3, 6) in full precision (to continue the filter from).
@@ -318,7 +332,7 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_ac
     inflation = np.ones(n)
     x = x0.copy()
     P = p0.copy()
-    _filter_span(x, P, 0, n, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc,
+    _filter_span(x, P, 0, n, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, sigma_acc,
                  sigma_vel * sigma_vel, sigma_bias * sigma_bias, gate, decay_s, xs, ps, 0,
                  nis, inflation)
     return xs, ps, nis, inflation, P
@@ -440,8 +454,8 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma
 
 
 @_jit
-def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc,
-                              sigma_vel, sigma_bias, gate, decay_s, block):
+def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s,
+                              sigma_acc, sigma_vel, sigma_bias, gate, decay_s, block):
     """Filter and smooth a whole session without storing it: the memory-lean offline path.
 
     The forward pass keeps only the state at the start of every ``block`` samples; the
@@ -469,7 +483,7 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
         p_start[b] = P
         k0 = b * block
         _filter_span(x, P, k0, min(n, k0 + block), t_s, acc_mps2, imu_ok, pos_m, pos_var_m2,
-                     sigma_acc, qv2, qb2, gate, decay_s, xs, ps, k0, nis, inflation)
+                     lead_s, sigma_acc, qv2, qb2, gate, decay_s, xs, ps, k0, nis, inflation)
     position = np.empty((n, 3))
     var = np.empty((n, 3))
     bias = np.empty((n, 3), dtype=np.float32)
@@ -480,8 +494,8 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
         k1 = min(n, k0 + block)
         x[:, :] = x_start[b]
         P[:, :] = p_start[b]
-        _filter_span(x, P, k0, k1, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, sigma_acc,
-                     qv2, qb2, gate, decay_s, xs, ps, k0, nis, inflation)
+        _filter_span(x, P, k0, k1, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s,
+                     sigma_acc, qv2, qb2, gate, decay_s, xs, ps, k0, nis, inflation)
         last = k1 - 1
         if k1 == n:  # the session's end: smoothing starts from the filtered estimate
             xn, Ps = _smoothing_start(xs[last - k0], ps[last - k0], var[last])

@@ -48,23 +48,27 @@ _JUMP_SIGMAS = 8.0
 _JUMP_MIN_S = 0.25
 
 
-def jumped_away_and_back(t_s, pos_m, var_m2, track_m, *, min_step_m: float,
+def jumped_away_and_back(t_s, pos_m, var_m2, track_m, lead_s=None, *, min_step_m: float,
                          max_s: float) -> np.ndarray:
     """Offline: the measurement samples (n,) bool of stretches where the Kinect joint
     jumped away and came back. A jump is a step between neighbouring frames at least
     min_step_m (and _JUMP_SIGMAS of their noise) beyond what the smoothed track track_m
     moved, which the IMU drives; the next such step that undoes it within max_s closes
     the stretch. The smoother gives in to a lasting jump within a few tenths of a second
-    (a simulated 13-cm jump for 1 s: 12 cm off), and cannot tell it from motion."""
+    (a simulated 13-cm jump for 1 s: 12 cm off), and cannot tell it from motion.
+    lead_s (as Signals.kinect_lead_s): the track is read at the frames' own times (fast
+    motion moves centimetres in the slip of a frame to its IMU sample)."""
     drop = np.zeros(var_m2.shape[0], dtype=bool)
     measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
     if measured.size < 3 or min_step_m <= 0:
         return drop
-    step = np.diff(pos_m[measured], axis=0) - np.diff(track_m[measured], axis=0)
+    t_frame = t_s[measured] if lead_s is None else t_s[measured] - lead_s[measured]
+    track_at_frames = np.column_stack([np.interp(t_frame, t_s, track_m[:, axis])
+                                       for axis in range(3)])
+    step = np.diff(pos_m[measured], axis=0) - np.diff(track_at_frames, axis=0)
     size_m = np.linalg.norm(step, axis=1)
     var = var_m2[measured]
     sigmas2 = np.sum(step ** 2 / (var[1:] + var[:-1]), axis=1)
-    t_frame = t_s[measured]
     jumps = np.flatnonzero((size_m >= min_step_m) & (sigmas2 > _JUMP_SIGMAS ** 2) &
                            (np.diff(t_frame) < _NEIGHBOUR_FRAMES_S))
     i = 0

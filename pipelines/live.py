@@ -85,6 +85,7 @@ class LiveFuser:
         self._xs = _Growing((3, 3))  # committed Kalman states
         self._meas_pos = _Growing((3,))  # the Kinect measurements they took, per sample
         self._meas_var = _Growing((3,))
+        self._meas_lead = _Growing()  # how long before its sample each was taken
         self._last_measured = _Growing(dtype=np.int64)  # per sample: kalman.last_measured_index
         self._k_t = _Growing()
         self._k_pos = _Growing((3,))
@@ -347,6 +348,7 @@ class LiveFuser:
         lo, hi = self._committed, horizon
         pos = np.zeros((hi - lo, 3))
         var = np.full((hi - lo, 3), np.inf)
+        lead = np.zeros(hi - lo)
         # each queued frame lands on the first IMU sample at/after its corrected time
         keep = []
         for item in self._queued:
@@ -362,10 +364,12 @@ class LiveFuser:
                     var_m2 = self._sync.inferred_factor * var_m2
                 pos[j - lo] = item[1]
                 var[j - lo] = var_m2
+                lead[j - lo] = t[j] - item[0]
                 self._first_measured = min(self._first_measured, j)
         self._queued = keep
         self._meas_pos.extend(pos)  # kept for the page (pipelines.live_page)
         self._meas_var.extend(var)
+        self._meas_lead.extend(lead)
         local = last_measured_index(var)
         before = int(self._last_measured.view[-1]) if self._last_measured.size else -1
         self._last_measured.extend(np.where(local >= 0, local + lo, before))
@@ -377,13 +381,14 @@ class LiveFuser:
             t_chunk, acc_chunk = t[lo - 1:hi], acc[lo - 1:hi]
             pos = np.vstack([np.zeros((1, 3)), pos])
             var = np.vstack([np.full((1, 3), np.inf), var])
+            lead = np.concatenate([[0.0], lead])
         imu_ok, sigma_acc = motion_noise(acc_chunk, self._kf)
         x0, p0 = self._x, self._P
         if not first:
             x0, p0 = self._xs.view[-1], self._P_last
         xs, ps, _, _, p_final = kalman_pvb_filter(
             np.ascontiguousarray(x0), np.ascontiguousarray(p0), np.ascontiguousarray(t_chunk),
-            np.ascontiguousarray(acc_chunk), imu_ok, pos, var, sigma_acc,
+            np.ascontiguousarray(acc_chunk), imu_ok, pos, var, lead, sigma_acc,
             self._kf.vel_sigma_mps_per_sqrt_s, self._kf.bias_sigma_mps2_per_sqrt_s,
             self._kf.gate_sigma, self._kf.coast_decay_s)
         if not first:
@@ -448,6 +453,7 @@ class LiveFuser:
         inputs = FilterInputs(self._t.view, self._acc_kinect.view,
                               np.vstack([self._meas_pos.view, np.zeros((waiting, 3))]),
                               np.vstack([self._meas_var.view, np.full((waiting, 3), np.inf)]),
+                              np.concatenate([self._meas_lead.view, np.zeros(waiting)]),
                               self._acc_earth.view, rotation)
         return page_signals(self.trajectory(with_pen=False), inputs, self._stages)
 

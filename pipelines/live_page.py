@@ -31,12 +31,13 @@ class FilterInputs:
     the Kinect frame (zero before the first alignment) and the Kinect measurement
     (position, variance; inf where none); and, for the rows before the first alignment,
     the earth-frame acceleration with the IMU-to-Kinect rotation known now (None: none
-    yet)."""
+    yet). lead_s: how long before its row each measurement was taken."""
 
     t_s: np.ndarray
     acc_kinect_mps2: np.ndarray
     pos_m: np.ndarray
     var_m2: np.ndarray
+    lead_s: np.ndarray
     acc_earth_mps2: Optional[np.ndarray] = None
     rotation: Optional[np.ndarray] = None
 
@@ -71,7 +72,8 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
     pos = np.where(np.isfinite(inputs.var_m2), inputs.pos_m, 0.0)
     # as offline: a joint that jumped away and back is left out
     (position, _, _, _, _), var, _ = smoothed_without_jumps(
-        inputs.t_s, inputs.acceleration(), pos, inputs.var_m2, kalman_settings)
+        inputs.t_s, inputs.acceleration(), pos, inputs.var_m2, inputs.lead_s,
+        kalman_settings)
     # a long gap as offline: the IMU alone carries the track a second into it from
     # either side; the page draws nothing between
     guessed = bound_offline_imu_only(inputs.t_s, position, var, kalman_settings)
@@ -111,9 +113,10 @@ def result_page(signals: Signals, pipeline) -> Signals:
     filter left no inputs to smooth (the thesis model) is drawn as it is."""
     if "live_measurements" not in signals.diagnostics:
         return signals
-    measured_pos, measured_var = signals.diagnostics["live_measurements"]
+    measured_pos, measured_var, measured_lead = signals.diagnostics["live_measurements"]
     fit = signals.diagnostics.get("alignment")
     inputs = FilterInputs(signals.imu.t_s, signals.acc_kinect_mps2, measured_pos, measured_var,
+                          measured_lead,
                           signals.acc_earth_mps2, getattr(fit, "rotation", None))
     return page_signals(signals.trajectory, inputs,
                         {stage.stage_name: stage for stage in pipeline.stages})

@@ -45,6 +45,9 @@ class Signals:
     #: them: its output no longer carries them (an hour's session holds 35 MB of them).
     kinect_on_imu_m: Optional[np.ndarray] = None
     kinect_var_m2: Optional[np.ndarray] = None
+    #: how long before its IMU sample each of those measurements was taken (n,), seconds
+    #: (0 where there is none): a frame lands on the first sample at or after it
+    kinect_lead_s: Optional[np.ndarray] = None
     trajectory: Optional[Trajectory] = None
     #: unit normal of the writing plane (Kinect frame), pointing to the pen-up side,
     #: and a point on it

@@ -181,6 +181,31 @@ def test_no_stroke_is_drawn_across_a_stall_of_the_imu(pipeline, mode):
     assert not any(t[0] < 9.0 and t[-1] > 10.5 for t in page.t_s)
 
 
+@pytest.mark.parametrize("mode", ["offline", "live"])
+def test_sync_says_how_long_before_its_sample_each_frame_was_taken(mode):
+    from pipelines.engine import load_pipeline
+    from pipelines.signals import Signals
+
+    rec = _simulated(seed=2)
+    s = Signals(rec.imu, rec.kinect, mode=mode)
+    for stage in load_pipeline("default" if mode == "offline" else "live").stages:
+        s = stage.run(s)
+        if stage.stage_name == "sync":
+            break
+    # (frames from before the first IMU sample land on it, taken up to a frame earlier)
+    measured = np.flatnonzero(np.isfinite(s.kinect_var_m2[1:, 0])) + 1
+    lead = s.kinect_lead_s
+    period_s = 1.0 / rec.imu.rate_hz
+    assert np.all(lead[measured] >= 0) and np.all(lead[measured] < 1.5 * period_s)
+    assert np.mean(lead[measured]) > 0.25 * period_s  # frames fall between samples
+    assert not np.any(lead[np.isinf(s.kinect_var_m2[:, 0])])
+    # each measured sample's time less its lead is a (latency-corrected) frame time
+    latency = s.latency_s[measured]
+    frame_t = rec.kinect.t_s[np.isfinite(rec.kinect.pos_m[:, 0])]
+    taken = s.imu.t_s[measured] - lead[measured] + latency
+    assert np.max(np.min(np.abs(taken[:, None] - frame_t[None, :]), axis=1)) < 1e-9
+
+
 UTD_TRIALS = ["a8_s1_t1", "a9_s1_t1", "a10_s2_t3", "a11_s2_t4"]
 
 
@@ -220,6 +245,16 @@ def test_utd_circles_turn_in_opposite_directions(subject):
     counter = [signed_area(f"a10_s{subject}_t{i}") for i in (1, 2, 3, 4)]
     assert all(a < -0.05 for a in clockwise), clockwise
     assert all(a > 0.05 for a in counter), counter
+
+
+def test_utd_fast_circle_is_not_taken_for_a_jumping_joint():
+    """a10_s1_t1 moves at up to 3 m/s: read at the IMU samples its frames land on rather
+    than at their own times, the track and the frames disagreed by over 5 cm between
+    neighbours, and the jump rule left 8 frames of the circle out."""
+    inertial = shared_data("utd-mhad", "a10_s1_t1_inertial.mat")
+    rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+    signals = fuse(rec).signals
+    assert signals.diagnostics["kinect_jumped_frames"] == 0
 
 
 def test_utd_timing_assumption_is_checked_by_the_alignment():

@@ -62,15 +62,18 @@ def _bias_run(seed=3, gate=1e9):
     return t, truth, a3, p3, v3, x0, p0
 
 
-def test_bias_filter_matches_filterpy_per_axis():
+def _assert_bias_filter_matches_filterpy(axis, lead):
+    """kalman_pvb_filter on _bias_run against filterpy on one axis. A frame taken lead
+    before its sample is compared with the state carried back that far: measurement row
+    [1, -lead, -lead^2/2] on [p, v, b], the known acceleration's share taken off."""
     filterpy = pytest.importorskip("filterpy.kalman")
     t, _, a3, p3, v3, x0, p0 = _bias_run()
     sa, sv, sb = 0.5, 0.02, 0.05
-    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, sa), sv, sb, 1e9, 0.15)
+    xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, lead,
+                                       np.full(t.size, sa), sv, sb, 1e9, 0.15)
     kf = filterpy.KalmanFilter(dim_x=3, dim_z=1, dim_u=1)
-    kf.x = x0[1].reshape(3, 1).copy()
+    kf.x = x0[axis].reshape(3, 1).copy()
     kf.P = np.array([[1.0, 0, 0], [0, 0.01, 0], [0, 0, 0.1]])
-    kf.H = np.array([[1.0, 0, 0]])
     for k in range(t.size):
         if k > 0:
             h = t[k] - t[k - 1]
@@ -78,15 +81,28 @@ def test_bias_filter_matches_filterpy_per_axis():
             kf.B = np.array([[h * h / 2], [h], [0.0]])
             g = np.array([[h * h / 2], [h], [0.0]])
             kf.Q = sa ** 2 * (g @ g.T) + np.diag([0, sv ** 2 * h, sb ** 2 * h])
-            kf.predict(u=np.array([[0.5 * (a3[k - 1, 1] + a3[k, 1])]]))
-        if np.isfinite(v3[k, 1]):
-            kf.update(np.array([p3[k, 1]]), R=np.array([[v3[k, 1]]]))
-        assert np.allclose(xs[k, 1], kf.x.ravel(), atol=1e-9, rtol=0)
+            kf.predict(u=np.array([[0.5 * (a3[k - 1, axis] + a3[k, axis])]]))
+        if np.isfinite(v3[k, axis]):
+            back = lead[k]
+            kf.update(np.array([p3[k, axis] - 0.5 * back * back * a3[k, axis]]),
+                      R=np.array([[v3[k, axis]]]), H=np.array([[1.0, -back, -0.5 * back * back]]))
+        assert np.allclose(xs[k, axis], kf.x.ravel(), atol=1e-9, rtol=0)
+
+
+def test_bias_filter_matches_filterpy_per_axis():
+    _assert_bias_filter_matches_filterpy(1, np.zeros(_bias_run()[0].size))
+
+
+def test_bias_filter_with_frames_between_samples_matches_filterpy():
+    t, _, _, _, v3, _, _ = _bias_run()
+    rng = np.random.default_rng(11)
+    lead = np.where(np.isfinite(v3[:, 0]), rng.uniform(0.0, 0.005, t.size), 0.0)
+    _assert_bias_filter_matches_filterpy(2, lead)
 
 
 def test_bias_state_learns_a_constant_accelerometer_bias():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
-    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 1e9, 0.15)
+    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 1e9, 0.15)
     sm, _ = kalman_pvb_smooth(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, 0.05, 0.15, False)
     assert abs(np.median(sm[:, 1, 2]) - 0.2) < 0.08
     assert abs(np.median(sm[:, 2, 2]) + 0.1) < 0.08
@@ -94,7 +110,7 @@ def test_bias_state_learns_a_constant_accelerometer_bias():
 
 def test_smoother_beats_filter_and_python_kernels_agree():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
-    args = (x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
+    args = (x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
     xs, ps, nis, infl, _ = kalman_pvb_filter(*args)
     xs_py, ps_py, _, _, _ = kalman_pvb_filter.py_func(*args)
     assert np.allclose(xs, xs_py, atol=1e-12) and np.allclose(ps, ps_py, atol=1e-12)
@@ -116,7 +132,7 @@ def test_block_wise_smoother_equals_the_stored_one(block):
     ok = _ok(t)
     ok[:50] = False  # and the coasting model
     sa = np.full(t.size, 0.5)
-    args = (x0, p0, t, a3, ok, p3, v3, sa, 0.02, 0.05, 4.0, 0.15)
+    args = (x0, p0, t, a3, ok, p3, v3, np.zeros(t.size), sa, 0.02, 0.05, 4.0, 0.15)
     xs, ps, nis, infl, _ = kalman_pvb_filter(*args)
     sm, var = kalman_pvb_smooth(xs, ps, t, a3, ok, sa, 0.02, 0.05, 0.15, False)
     pos, var_b, bias, nis_b, infl_b = kalman_pvb_fused_smoothed(*args, block)
@@ -136,8 +152,8 @@ def test_jumping_joint_is_down_weighted():
     jump = 406  # a Kinect frame (every 7th sample)
     assert np.isfinite(v3[jump, 0])
     p3[jump] += 0.08  # the joint jumps 8 cm for one frame
-    gated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
-    ungated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 1e9, 0.15)
+    gated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
+    ungated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 1e9, 0.15)
     pull_gated = abs(gated[0][jump, 0, 0] - truth[jump])
     pull_ungated = abs(ungated[0][jump, 0, 0] - truth[jump])
     assert gated[3][jump] > 10  # variance inflated
@@ -146,7 +162,7 @@ def test_jumping_joint_is_down_weighted():
 
 def test_predict_ahead_from_own_index_is_identity():
     t, _, a3, p3, v3, x0, p0 = _bias_run()
-    xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
+    xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
     same = predict_ahead(xs, t, a3, _ok(t), 0.15, np.arange(t.size), np.arange(t.size))
     assert np.array_equal(same, xs[:, :, 0])
     # from 10 samples back with zero-error inputs the propagation is exact kinematics
@@ -172,7 +188,8 @@ def test_without_a_usable_imu_the_track_slows_down_in_a_gap():
     acc = np.zeros((t.size, 3))
     x0 = np.zeros((3, 3))
     p0 = np.tile([1.0, 0, 0, 0.01, 0, 0.1], (3, 1))
-    args = (x0, p0, t, acc, np.zeros(t.size, bool), pos, var, np.full(t.size, 3.0), 0.02,
+    args = (x0, p0, t, acc, np.zeros(t.size, bool), pos, var, np.zeros(t.size),
+            np.full(t.size, 3.0), 0.02,
             0.05)
     coast = kalman_pvb_filter(*args, 4.0, 0.15)[0]
     v_start = coast[199, 0, 1]

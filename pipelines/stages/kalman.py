@@ -81,6 +81,7 @@ class BiasFilterArgs(NamedTuple):
     imu_ok: np.ndarray
     pos_m: np.ndarray
     var_m2: np.ndarray
+    lead_s: np.ndarray
     sigma_acc: np.ndarray
     sigma_vel: float
     sigma_bias: float
@@ -88,9 +89,11 @@ class BiasFilterArgs(NamedTuple):
     decay_s: float
 
 
-def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, cfg, *, causal: bool) -> BiasFilterArgs:
+def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, *,
+                       causal: bool) -> BiasFilterArgs:
     """The bias-model kernels' arguments for settings cfg: the prior at the first Kinect
-    position (at the origin when causal: nothing is known before a frame arrives)."""
+    position (at the origin when causal: nothing is known before a frame arrives); lead_s
+    as Signals.kinect_lead_s (None: every frame taken at its sample)."""
     x0 = np.zeros((3, 3))
     measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
     if not causal and measured.size:
@@ -99,20 +102,22 @@ def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, cfg, *, causal: bool) -> Bi
     p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
     acc = np.ascontiguousarray(acc_mps2)
     imu_ok, sigma_acc = motion_noise(acc, cfg)
+    lead_s = np.zeros(len(t_s)) if lead_s is None else np.ascontiguousarray(lead_s, dtype=float)
     return BiasFilterArgs(x0, p0, np.ascontiguousarray(t_s), acc, imu_ok,
-                          np.ascontiguousarray(pos_m), np.ascontiguousarray(var_m2), sigma_acc,
+                          np.ascontiguousarray(pos_m), np.ascontiguousarray(var_m2), lead_s,
+                          sigma_acc,
                           cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
                           cfg.gate_sigma, cfg.coast_decay_s)
 
 
-def smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg) -> tuple:
+def smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg) -> tuple:
     """The offline filter and RTS smoother of the bias model over given inputs:
     (position (n, 3), variance (n, 3), bias, nis, inflation); see
     kernels.kalman_pvb_fused_smoothed."""
     from pipelines.kernels import kalman_pvb_fused_smoothed
 
     return kalman_pvb_fused_smoothed(
-        *bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, cfg, causal=False),
+        *bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, causal=False),
         _SMOOTHER_BLOCK_SAMPLES)
 
 
@@ -122,16 +127,16 @@ def bound_offline_imu_only(t_s, position_m, var_m2, cfg) -> np.ndarray:
                           max_gap_s=cfg.gap_imu_only_max_s)
 
 
-def smoothed_without_jumps(t_s, acc_mps2, pos_m, var_m2, cfg) -> tuple:
+def smoothed_without_jumps(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg) -> tuple:
     """smoothed_bias_model's result, smoothed again without the frames of a joint that
     jumped away and back (jumped_away_and_back) if there were any; the variances used
     (those frames infinite) and those frames (n,) bool."""
-    result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg)
-    jumped = jumped_away_and_back(t_s, pos_m, var_m2, result[0], min_step_m=cfg.jump_m,
-                                  max_s=cfg.jump_max_s)
+    result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg)
+    jumped = jumped_away_and_back(t_s, pos_m, var_m2, result[0], lead_s,
+                                  min_step_m=cfg.jump_m, max_s=cfg.jump_max_s)
     if jumped.any():
         var_m2 = np.where(jumped[:, None], np.inf, var_m2)
-        result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, cfg)
+        result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg)
     return result, var_m2, jumped
 
 
@@ -235,7 +240,7 @@ class Kalman:
             out[:, axis] = xs[:, 0]
             sig[:, axis] = np.sqrt(vs[:, 0])
         return replace(s, trajectory=Trajectory(t.copy(), out, s.quat, sig),
-                       kinect_on_imu_m=None, kinect_var_m2=None,
+                       kinect_on_imu_m=None, kinect_var_m2=None, kinect_lead_s=None,
                        diagnostics=s.with_diagnostics(acc_sigma_mps2=sigma_acc))
 
     def _bias(self, s, acc, pos, var) -> Signals:
@@ -246,12 +251,12 @@ class Kalman:
         acc = np.ascontiguousarray(acc)
         if not s.causal and cfg.smoother:
             (position, var_s, bias, nis, inflation), var, jumped = smoothed_without_jumps(
-                t, acc, pos, var, cfg)
+                t, acc, pos, var, s.kinect_lead_s, cfg)
             guessed = bound_offline_imu_only(t, position, var, cfg)
             return self._result(replace(s, diagnostics=s.with_diagnostics(
                 position_guessed=guessed, kinect_jumped_frames=int(jumped.sum()))), t, acc,
                 position, np.sqrt(var_s, out=var_s), bias, nis, inflation)
-        inputs = bias_filter_inputs(t, acc, pos, var, cfg, causal=s.causal)
+        inputs = bias_filter_inputs(t, acc, pos, var, s.kinect_lead_s, cfg, causal=s.causal)
         imu_ok = inputs.imu_ok
         xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
         if s.causal:
@@ -269,7 +274,7 @@ class Kalman:
             # what the filter consumed: a page of the whole track smooths over it
             # (pipelines.live_page)
             s = replace(s, diagnostics=s.with_diagnostics(
-                live_measurements=(inputs.pos_m, inputs.var_m2)))
+                live_measurements=(inputs.pos_m, inputs.var_m2, inputs.lead_s)))
             bias = xs[:, :, 2]
         else:
             position, sigma, bias = xs[:, :, 0].copy(), np.sqrt(ps[:, :, 0]), xs[:, :, 2]
@@ -283,6 +288,7 @@ class Kalman:
         # the stage's arrays are never mutated later, so the trajectory shares the IMU clock
         trajectory = Trajectory(t, position, s.quat, sigma)
         return replace(s, trajectory=trajectory, kinect_on_imu_m=None, kinect_var_m2=None,
+                       kinect_lead_s=None,
                        diagnostics=s.with_diagnostics(
                            innovation_nis=nis, kinect_inflation=inflation, acc_bias_mps2=bias,
                            acc_noise_mps2=_robust_sigma(acc)))

@@ -26,8 +26,9 @@ _SETTLE_S = 1.0
 
 
 def _measurements(t_imu_s, kinect, lag_s, var_m2, inferred_factor):
-    """Kinect frames on the IMU clock for one candidate latency: position and variance per
-    IMU sample (infinite where no frame lands)."""
+    """Kinect frames on the IMU clock for one candidate latency: position, variance
+    (infinite where no frame lands) and how long before its sample the frame was taken
+    (as the sync stage puts them: a latency between two samples counts too)."""
     n = t_imu_s.size
     use = (kinect.state == TRACKED) | (kinect.state == INFERRED)
     target = np.searchsorted(t_imu_s, kinect.t_s - lag_s, side="left")
@@ -38,7 +39,9 @@ def _measurements(t_imu_s, kinect, lag_s, var_m2, inferred_factor):
     pos[target[frames]] = kinect.pos_m[frames]
     factor = np.where(kinect.state[frames] == INFERRED, inferred_factor, 1.0)
     var[target[frames]] = var_m2 * factor[:, None]
-    return pos, var
+    lead = np.zeros(n)
+    lead[target[frames]] = t_imu_s[target[frames]] - (kinect.t_s[frames] - lag_s)
+    return pos, var, lead
 
 
 def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_factor=9.0):
@@ -54,14 +57,14 @@ def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_fa
     p0 = np.tile(np.array([1.0, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
     scores = np.full(len(lags_s), np.nan)
     for i, lag in enumerate(lags_s):
-        pos, var = _measurements(t, kinect, lag, sigma_m ** 2, inferred_factor)
+        pos, var, lead = _measurements(t, kinect, lag, sigma_m ** 2, inferred_factor)
         measured = np.flatnonzero(np.isfinite(var[:, 0]))
         if measured.size < 10:
             continue
         x0 = np.zeros((3, 3))
         x0[:, 0] = pos[measured[0]]
         _, _, nis, _, _ = kalman_pvb_filter(
-            x0, p0, t, acc, imu_ok, pos, var, sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
+            x0, p0, t, acc, imu_ok, pos, var, lead, sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
             cfg.bias_sigma_mps2_per_sqrt_s, cfg.gate_sigma, cfg.coast_decay_s)
         nis = nis[settled]
         nis = nis[np.isfinite(nis)]

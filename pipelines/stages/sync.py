@@ -2,7 +2,8 @@
 
 Each Kinect frame is held (zero-order hold) onto the IMU samples; only the IMU sample at
 which a frame arrives carries it as a measurement, all held and occluded samples get an
-infinite variance. The frame time is first corrected for the Kinect's latency.
+infinite variance. The frame time is first corrected for the Kinect's latency; how far
+before its sample the frame was taken goes along (Signals.kinect_lead_s).
 """
 
 from __future__ import annotations
@@ -99,9 +100,11 @@ class Sync:
         held = np.full((n, 3), np.nan)
         is_measurement = np.zeros(n, dtype=bool)
         state_at = np.zeros(n, dtype=np.int8)
+        lead_s = np.zeros(n)
         frames = np.flatnonzero(usable)
         # last frame wins where several land on one IMU sample
         held[target[frames]] = kinect.pos_m[frames]
+        lead_s[target[frames]] = t_imu[target[frames]] - (kinect.t_s - lag_s)[frames]
         state_at[target[frames]] = kinect.state[frames]
         is_measurement[target[frames]] = True
         # zero-order hold forward (before the first frame: the first frame)
@@ -129,6 +132,7 @@ class Sync:
         var[inferred] = cfg.inferred_factor * var_tracked[inferred]
         if sigma_m.ndim == 2:
             sigma_m = sigma_m[-1]
-        return replace(s, kinect_on_imu_m=held, kinect_var_m2=var,
-                       diagnostics=s.with_diagnostics(kinect_sigma_m=sigma_m,
-                                                      kinect_measurements=int(is_measurement.sum())))
+        return replace(s, kinect_on_imu_m=held, kinect_var_m2=var, kinect_lead_s=lead_s,
+                       diagnostics=s.with_diagnostics(
+                           kinect_sigma_m=sigma_m,
+                           kinect_measurements=int(is_measurement.sum())))
