@@ -260,7 +260,7 @@ def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, l
                 x[j, 0], x[j, 1] = _predict_state(x[j, 0], x[j, 1], x[j, 2], dt,
                                                   acc_mps2[k - 1, j], acc_mps2[k, j],
                                                   imu_ok[k], decay_s)
-                _predict_cov(P[j], dt, f01, f02, f11, f12, qa2, qv2, qb2)
+                _predict_cov(P[j], dt, f01, f02, f11, f12, qa2, qv2, qb2[k])
         d2 = 0.0
         m = 0
         # measurement row H = [1, h1, h2] on [p, v, b]; the known acceleration's part of
@@ -315,7 +315,8 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, 
     is down-weighted by inflating its variance until it sits on the gate (a jumping
     joint pulls the track only a little). x0 (3, 3) [axis, state], p0 (3, 6);
     sigma_acc (n,) the acceleration noise per sample (it grows with the motion: scale and
-    alignment errors are proportional to the acceleration); imu_ok (n,) where the IMU
+    alignment errors are proportional to the acceleration); sigma_bias (n,) the
+    accelerometer bias's random walk per sample; imu_ok (n,) where the IMU
     drives the prediction (elsewhere the velocity decays with time constant decay_s).
     pos_m is read only where pos_var_m2 is finite; lead_s (n,) how long before its sample
     each frame was taken (see _filter_span).
@@ -333,7 +334,7 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, 
     x = x0.copy()
     P = p0.copy()
     _filter_span(x, P, 0, n, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, sigma_acc,
-                 sigma_vel * sigma_vel, sigma_bias * sigma_bias, gate, decay_s, xs, ps, 0,
+                 sigma_vel * sigma_vel, sigma_bias ** 2, gate, decay_s, xs, ps, 0,
                  nis, inflation)
     return xs, ps, nis, inflation, P
 
@@ -385,7 +386,7 @@ def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc,
         for j in range(3):
             for m in range(6):
                 pp[m] = ps[i, j, m]
-            _predict_cov(pp, dt, f01, f02, f11, f12, qa2, qv2, qb2)
+            _predict_cov(pp, dt, f01, f02, f11, f12, qa2, qv2, qb2[k + 1])
             _inverse_sym(pp, Pp_inv)
             _sym_to_full(ps[i, j], Pf)
             xp0, xp1 = _predict_state(xs[i, j, 0], xs[i, j, 1], xs[i, j, 2], dt,
@@ -449,7 +450,7 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma
     var = np.empty((n, 3))
     xn, Ps = _smoothing_start(out[n - 1], ps[n - 1], var[n - 1])
     _smooth_span(out, ps, 0, n - 2, 0, t_s, acc_mps2, imu_ok, sigma_acc,
-                 sigma_vel * sigma_vel, sigma_bias * sigma_bias, decay_s, xn, Ps, var)
+                 sigma_vel * sigma_vel, sigma_bias ** 2, decay_s, xn, Ps, var)
     return out, var
 
 
@@ -475,7 +476,7 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
     xs = np.empty((block, 3, 3))
     ps = np.empty((block, 3, 6))
     qv2 = sigma_vel * sigma_vel
-    qb2 = sigma_bias * sigma_bias
+    qb2 = sigma_bias ** 2
     x = x0.copy()
     P = p0.copy()
     for b in range(n_blocks):

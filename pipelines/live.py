@@ -24,7 +24,8 @@ from pipelines.engine import load_pipeline
 from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
 from pipelines.stages import calibrate as calibrate_stage
 from pipelines.stages import orientation as orientation_stage
-from pipelines.stages.kalman import imu_only_span, last_measured_index, motion_noise
+from pipelines.stages.kalman import (bias_walk, imu_only_span, last_measured_index,
+                                     motion_noise)
 from pipelines.stages import sync as sync_stage
 from pipelines.stages.lowpass import _butter
 from profiles.calibration import ImuCalibration
@@ -86,6 +87,7 @@ class LiveFuser:
         self._meas_pos = _Growing((3,))  # the Kinect measurements they took, per sample
         self._meas_var = _Growing((3,))
         self._meas_lead = _Growing()  # how long before its sample each was taken
+        self._bias_unknown = _Growing(dtype=bool)  # samples whose gyro bias is learnt
         self._last_measured = _Growing(dtype=np.int64)  # per sample: kalman.last_measured_index
         self._k_t = _Growing()
         self._k_pos = _Growing((3,))
@@ -161,6 +163,7 @@ class LiveFuser:
 
         acc_earth = earth_linear_acc(quat, np.ascontiguousarray(acc_g), STANDARD_GRAVITY_MPS2)
         self._t.extend(batch.t_s)
+        self._bias_unknown.extend(bias_unknown)
         self._quat.extend(quat)
         self._acc_earth.extend(acc_earth)
         self._acc_kinect.extend(np.zeros_like(acc_earth))
@@ -375,10 +378,10 @@ class LiveFuser:
         self._last_measured.extend(np.where(local >= 0, local + lo, before))
         acc = self._acc_kinect.view
         first = lo == 0
-        if first:
-            t_chunk, acc_chunk = t[lo:hi], acc[lo:hi]
-        else:  # one sample of overlap: the kernel predicts from the previous sample
-            t_chunk, acc_chunk = t[lo - 1:hi], acc[lo - 1:hi]
+        # after the first chunk one sample of overlap: the kernel predicts from the previous
+        chunk = slice(lo if first else lo - 1, hi)
+        t_chunk, acc_chunk = t[chunk], acc[chunk]
+        if not first:
             pos = np.vstack([np.zeros((1, 3)), pos])
             var = np.vstack([np.full((1, 3), np.inf), var])
             lead = np.concatenate([[0.0], lead])
@@ -389,7 +392,8 @@ class LiveFuser:
         xs, ps, _, _, p_final = kalman_pvb_filter(
             np.ascontiguousarray(x0), np.ascontiguousarray(p0), np.ascontiguousarray(t_chunk),
             np.ascontiguousarray(acc_chunk), imu_ok, pos, var, lead, sigma_acc,
-            self._kf.vel_sigma_mps_per_sqrt_s, self._kf.bias_sigma_mps2_per_sqrt_s,
+            self._kf.vel_sigma_mps_per_sqrt_s,
+            bias_walk(self._kf, t_chunk.size, self._bias_unknown.view[chunk]),
             self._kf.gate_sigma, self._kf.coast_decay_s)
         if not first:
             xs, ps = xs[1:], ps[1:]
@@ -454,7 +458,7 @@ class LiveFuser:
                               np.vstack([self._meas_pos.view, np.zeros((waiting, 3))]),
                               np.vstack([self._meas_var.view, np.full((waiting, 3), np.inf)]),
                               np.concatenate([self._meas_lead.view, np.zeros(waiting)]),
-                              self._acc_earth.view, rotation)
+                              self._acc_earth.view, rotation, self._bias_unknown.view)
         return page_signals(self.trajectory(with_pen=False), inputs, self._stages)
 
     @property

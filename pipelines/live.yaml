@@ -27,8 +27,12 @@ stages:
   - sync: {sigma: robust, inferred_factor: 9.0}
   # Until the IMU is aligned the filter follows the Kinect closely (high coasting noise): a
   # sluggish Kinect-only track lags more than holding the last frame does. In an outage the
-  # track follows the IMU alone for at most live_imu_only_max_s (1 s), then holds.
-  - kalman: {model: bias, smoother: false, coast_sigma_mps2: 20.0, coast_decay_s: 0.25}
+  # track follows the IMU alone for at most live_imu_only_max_s (1 s), then holds. Where a
+  # still start gave the gyro bias, the accelerometer bias walks slower: inside simulated
+  # 1-s outages 0.62x -> 0.54x hold; without a still start (the gyro bias learnt while
+  # writing) the walk of 0.05 is kept, a slower one cost 0.88x -> 0.94x on pen-down samples.
+  - kalman: {model: bias, smoother: false, coast_sigma_mps2: 20.0, coast_decay_s: 0.25,
+             bias_sigma_gyro_known_mps2_per_sqrt_s: 0.01}
   # Live the plane is refitted from past samples; fit_middle_share is for the live page,
   # drawn from the whole run so far as offline (with the approach and retreat in the fit,
   # the plane of simulated words seed 9 tilted until the pen lifts read as dips).

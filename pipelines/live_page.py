@@ -31,7 +31,8 @@ class FilterInputs:
     the Kinect frame (zero before the first alignment) and the Kinect measurement
     (position, variance; inf where none); and, for the rows before the first alignment,
     the earth-frame acceleration with the IMU-to-Kinect rotation known now (None: none
-    yet). lead_s: how long before its row each measurement was taken."""
+    yet). lead_s: how long before its row each measurement was taken; gyro_bias_unknown:
+    the rows whose gyro bias the orientation learnt (None: all)."""
 
     t_s: np.ndarray
     acc_kinect_mps2: np.ndarray
@@ -40,6 +41,7 @@ class FilterInputs:
     lead_s: np.ndarray
     acc_earth_mps2: Optional[np.ndarray] = None
     rotation: Optional[np.ndarray] = None
+    gyro_bias_unknown: Optional[np.ndarray] = None
 
     def acceleration(self) -> np.ndarray:
         """The acceleration to smooth with: the rows the live filter had to run without
@@ -73,7 +75,7 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
     # as offline: a joint that jumped away and back is left out
     (position, _, _, _, _), var, _ = smoothed_without_jumps(
         inputs.t_s, inputs.acceleration(), pos, inputs.var_m2, inputs.lead_s,
-        kalman_settings)
+        kalman_settings, inputs.gyro_bias_unknown)
     # a long gap as offline: the IMU alone carries the track a second into it from
     # either side; the page draws nothing between
     guessed = bound_offline_imu_only(inputs.t_s, position, var, kalman_settings)
@@ -111,12 +113,15 @@ def drawable(signals: Signals) -> bool:
 def result_page(signals: Signals, pipeline) -> Signals:
     """page_signals of a batch live run (the Signals its pipeline returned); a run whose
     filter left no inputs to smooth (the thesis model) is drawn as it is."""
+    from pipelines.stages.kalman import gyro_bias_unknown_mask
+
     if "live_measurements" not in signals.diagnostics:
         return signals
     measured_pos, measured_var, measured_lead = signals.diagnostics["live_measurements"]
     fit = signals.diagnostics.get("alignment")
     inputs = FilterInputs(signals.imu.t_s, signals.acc_kinect_mps2, measured_pos, measured_var,
                           measured_lead,
-                          signals.acc_earth_mps2, getattr(fit, "rotation", None))
+                          signals.acc_earth_mps2, getattr(fit, "rotation", None),
+                          gyro_bias_unknown_mask(signals))
     return page_signals(signals.trajectory, inputs,
                         {stage.stage_name: stage for stage in pipeline.stages})

@@ -70,7 +70,7 @@ def _assert_bias_filter_matches_filterpy(axis, lead):
     t, _, a3, p3, v3, x0, p0 = _bias_run()
     sa, sv, sb = 0.5, 0.02, 0.05
     xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, lead,
-                                       np.full(t.size, sa), sv, sb, 1e9, 0.15)
+                                       np.full(t.size, sa), sv, np.full(t.size, sb), 1e9, 0.15)
     kf = filterpy.KalmanFilter(dim_x=3, dim_z=1, dim_u=1)
     kf.x = x0[axis].reshape(3, 1).copy()
     kf.P = np.array([[1.0, 0, 0], [0, 0.01, 0], [0, 0, 0.1]])
@@ -100,22 +100,49 @@ def test_bias_filter_with_frames_between_samples_matches_filterpy():
     _assert_bias_filter_matches_filterpy(2, lead)
 
 
+def test_a_frame_between_samples_is_compared_at_its_own_time():
+    # a wrist at 3 m/s (UTD-MHAD's circles reach it), exact IMU and Kinect; each frame is
+    # taken up to a sample interval before the sample it lands on
+    t = np.arange(0, 2.0, 0.02)
+    rng = np.random.default_rng(5)
+    lead = np.zeros(t.size)
+    lead[::3] = rng.uniform(0.0, 0.02, t[::3].size)
+    speed = 3.0
+    pos = np.zeros((t.size, 3))
+    pos[:, 0] = speed * (t - lead)  # where the wrist was when the frame was taken
+    var = np.full((t.size, 3), np.inf)
+    var[::3] = 1e-6
+    acc = np.zeros((t.size, 3))
+    x0 = np.zeros((3, 3))
+    x0[0, 1] = speed
+    p0 = np.tile([1e-4, 0, 0, 0.01, 0, 0.1], (3, 1))
+    args = (x0, p0, t, acc, _ok(t), pos, var)
+    rest = (np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 4.0, 0.15)
+    at_frame_times = kalman_pvb_filter(*args, lead, *rest)[0][:, 0, 0]
+    at_samples = kalman_pvb_filter(*args, np.zeros(t.size), *rest)[0][:, 0, 0]
+    settled = t > 0.5
+    truth = speed * t
+    assert np.max(np.abs(at_frame_times - truth)[settled]) < 0.001
+    # taken at their samples, the frames pull the track back by about speed x mean lead
+    assert np.mean(truth - at_samples) > 0.01
+
+
 def test_bias_state_learns_a_constant_accelerometer_bias():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
-    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 1e9, 0.15)
-    sm, _ = kalman_pvb_smooth(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, 0.05, 0.15, False)
+    xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 1e9, 0.15)
+    sm, _ = kalman_pvb_smooth(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 0.15, False)
     assert abs(np.median(sm[:, 1, 2]) - 0.2) < 0.08
     assert abs(np.median(sm[:, 2, 2]) + 0.1) < 0.08
 
 
 def test_smoother_beats_filter_and_python_kernels_agree():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
-    args = (x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
+    args = (x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 4.0, 0.15)
     xs, ps, nis, infl, _ = kalman_pvb_filter(*args)
     xs_py, ps_py, _, _, _ = kalman_pvb_filter.py_func(*args)
     assert np.allclose(xs, xs_py, atol=1e-12) and np.allclose(ps, ps_py, atol=1e-12)
-    sm, var = kalman_pvb_smooth(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, 0.05, 0.15, False)
-    sm_py, var_py = kalman_pvb_smooth.py_func(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, 0.05, 0.15, False)
+    sm, var = kalman_pvb_smooth(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 0.15, False)
+    sm_py, var_py = kalman_pvb_smooth.py_func(xs, ps, t, a3, _ok(t), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 0.15, False)
     assert np.allclose(sm, sm_py, atol=1e-10) and np.allclose(var, var_py, atol=1e-12)
     err_filter = np.sqrt(np.mean((xs[:, 0, 0] - truth) ** 2))
     err_smooth = np.sqrt(np.mean((sm[:, 0, 0] - truth) ** 2))
@@ -132,9 +159,9 @@ def test_block_wise_smoother_equals_the_stored_one(block):
     ok = _ok(t)
     ok[:50] = False  # and the coasting model
     sa = np.full(t.size, 0.5)
-    args = (x0, p0, t, a3, ok, p3, v3, np.zeros(t.size), sa, 0.02, 0.05, 4.0, 0.15)
+    args = (x0, p0, t, a3, ok, p3, v3, np.zeros(t.size), sa, 0.02, np.full(t.size, 0.05), 4.0, 0.15)
     xs, ps, nis, infl, _ = kalman_pvb_filter(*args)
-    sm, var = kalman_pvb_smooth(xs, ps, t, a3, ok, sa, 0.02, 0.05, 0.15, False)
+    sm, var = kalman_pvb_smooth(xs, ps, t, a3, ok, sa, 0.02, np.full(t.size, 0.05), 0.15, False)
     pos, var_b, bias, nis_b, infl_b = kalman_pvb_fused_smoothed(*args, block)
     # the stored path keeps covariances in float32, the block-wise one in float64
     assert np.allclose(pos, sm[:, :, 0], atol=1e-7, rtol=0)
@@ -152,8 +179,8 @@ def test_jumping_joint_is_down_weighted():
     jump = 406  # a Kinect frame (every 7th sample)
     assert np.isfinite(v3[jump, 0])
     p3[jump] += 0.08  # the joint jumps 8 cm for one frame
-    gated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
-    ungated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 1e9, 0.15)
+    gated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 4.0, 0.15)
+    ungated = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 1e9, 0.15)
     pull_gated = abs(gated[0][jump, 0, 0] - truth[jump])
     pull_ungated = abs(ungated[0][jump, 0, 0] - truth[jump])
     assert gated[3][jump] > 10  # variance inflated
@@ -162,7 +189,7 @@ def test_jumping_joint_is_down_weighted():
 
 def test_predict_ahead_from_own_index_is_identity():
     t, _, a3, p3, v3, x0, p0 = _bias_run()
-    xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, 0.05, 4.0, 0.15)
+    xs, _, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 4.0, 0.15)
     same = predict_ahead(xs, t, a3, _ok(t), 0.15, np.arange(t.size), np.arange(t.size))
     assert np.array_equal(same, xs[:, :, 0])
     # from 10 samples back with zero-error inputs the propagation is exact kinematics
@@ -188,16 +215,16 @@ def test_without_a_usable_imu_the_track_slows_down_in_a_gap():
     acc = np.zeros((t.size, 3))
     x0 = np.zeros((3, 3))
     p0 = np.tile([1.0, 0, 0, 0.01, 0, 0.1], (3, 1))
+    walk = np.full(t.size, 0.05)
     args = (x0, p0, t, acc, np.zeros(t.size, bool), pos, var, np.zeros(t.size),
-            np.full(t.size, 3.0), 0.02,
-            0.05)
+            np.full(t.size, 3.0), 0.02, walk)
     coast = kalman_pvb_filter(*args, 4.0, 0.15)[0]
     v_start = coast[199, 0, 1]
     assert v_start > 0.5  # it was tracking the motion (damped between frames)
     travelled = coast[-1, 0, 0] - coast[199, 0, 0]
     assert travelled == pytest.approx(v_start * 0.15 * (1 - np.exp(-1.0 / 0.15)), rel=0.05)
     smooth, _ = kalman_pvb_smooth(coast.copy(), kalman_pvb_filter(*args, 4.0, 0.15)[1], t, acc,
-                                  np.zeros(t.size, bool), np.full(t.size, 3.0), 0.02, 0.05,
+                                  np.zeros(t.size, bool), np.full(t.size, 3.0), 0.02, walk,
                                   0.15, False)
     assert np.all(np.isfinite(smooth))
 
@@ -257,3 +284,26 @@ def test_jump_detection_leaves_fast_real_motion_alone():
     jumped[(t > 1.0) & (t < 1.5)] += [0.1, 0.0, 0.0]
     drop = jumped_away_and_back(t, jumped, var, track, min_step_m=0.05, max_s=5.0)
     assert np.array_equal(drop, np.isfinite(var[:, 0]) & (t > 1.0) & (t < 1.5))
+
+
+def test_the_bias_walks_slower_where_the_gyro_bias_is_known():
+    """Once a still start or a profile gave the gyro bias, the tilt's error (and the gravity
+    leak the bias state takes up) wanders far less than while the bias is learnt."""
+    from dataclasses import replace
+
+    from handfuse_app.samples import ImuStream
+    from pipelines.signals import Signals
+    from pipelines.stages.kalman import Kalman, bias_walk, gyro_bias_unknown_mask
+
+    t = np.arange(100) * 0.01
+    imu = ImuStream(t, np.tile([0.0, 0.0, 1.0], (100, 1)), np.zeros((100, 3)))
+    learnt_from_30 = gyro_bias_unknown_mask(Signals(imu, None, gyro_bias_unknown_from=30))
+    assert not learnt_from_30[:30].any() and learnt_from_30[30:].all()
+    assert not gyro_bias_unknown_mask(Signals(imu, None)).any()
+    cfg = Kalman.Settings()
+    assert np.all(bias_walk(cfg, 100, learnt_from_30) == cfg.bias_sigma_mps2_per_sqrt_s)
+    cfg = replace(cfg, bias_sigma_gyro_known_mps2_per_sqrt_s=0.01)
+    walk = bias_walk(cfg, 100, learnt_from_30)
+    assert np.all(walk[:30] == 0.01) and np.all(walk[30:] == cfg.bias_sigma_mps2_per_sqrt_s)
+    # nothing said about the gyro bias: the walk of a bias being learnt
+    assert np.all(bias_walk(cfg, 100) == cfg.bias_sigma_mps2_per_sqrt_s)

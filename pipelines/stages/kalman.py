@@ -84,16 +84,36 @@ class BiasFilterArgs(NamedTuple):
     lead_s: np.ndarray
     sigma_acc: np.ndarray
     sigma_vel: float
-    sigma_bias: float
+    sigma_bias: np.ndarray
     gate: float
     decay_s: float
 
 
-def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, *,
-                       causal: bool) -> BiasFilterArgs:
+def bias_walk(cfg, n: int, gyro_bias_unknown=None) -> np.ndarray:
+    """(n,) the accelerometer bias's random walk per sample: bias_sigma_mps2_per_sqrt_s
+    where the gyro bias is being learnt (gyro_bias_unknown, None: everywhere), else
+    bias_sigma_gyro_known_mps2_per_sqrt_s (if set)."""
+    walk = np.full(n, cfg.bias_sigma_mps2_per_sqrt_s)
+    if cfg.bias_sigma_gyro_known_mps2_per_sqrt_s is not None and gyro_bias_unknown is not None:
+        walk[~np.asarray(gyro_bias_unknown, dtype=bool)] = \
+            cfg.bias_sigma_gyro_known_mps2_per_sqrt_s
+    return walk
+
+
+def gyro_bias_unknown_mask(s) -> np.ndarray:
+    """(n,) bool: the IMU samples whose gyro bias the orientation stage learns."""
+    unknown = np.zeros(len(s.imu), dtype=bool)
+    if s.gyro_bias_unknown_from is not None:
+        unknown[s.gyro_bias_unknown_from:] = True
+    return unknown
+
+
+def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, *, causal: bool,
+                       gyro_bias_unknown=None) -> BiasFilterArgs:
     """The bias-model kernels' arguments for settings cfg: the prior at the first Kinect
     position (at the origin when causal: nothing is known before a frame arrives); lead_s
-    as Signals.kinect_lead_s (None: every frame taken at its sample)."""
+    as Signals.kinect_lead_s (None: every frame taken at its sample); gyro_bias_unknown
+    (n,) bool where the orientation learns the gyro bias (None: everywhere)."""
     x0 = np.zeros((3, 3))
     measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
     if not causal and measured.size:
@@ -103,21 +123,24 @@ def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, *,
     acc = np.ascontiguousarray(acc_mps2)
     imu_ok, sigma_acc = motion_noise(acc, cfg)
     lead_s = np.zeros(len(t_s)) if lead_s is None else np.ascontiguousarray(lead_s, dtype=float)
+    sigma_bias = bias_walk(cfg, len(t_s), gyro_bias_unknown)
     return BiasFilterArgs(x0, p0, np.ascontiguousarray(t_s), acc, imu_ok,
                           np.ascontiguousarray(pos_m), np.ascontiguousarray(var_m2), lead_s,
                           sigma_acc,
-                          cfg.vel_sigma_mps_per_sqrt_s, cfg.bias_sigma_mps2_per_sqrt_s,
-                          cfg.gate_sigma, cfg.coast_decay_s)
+                          cfg.vel_sigma_mps_per_sqrt_s, sigma_bias, cfg.gate_sigma,
+                          cfg.coast_decay_s)
 
 
-def smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg) -> tuple:
+def smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg,
+                        gyro_bias_unknown=None) -> tuple:
     """The offline filter and RTS smoother of the bias model over given inputs:
     (position (n, 3), variance (n, 3), bias, nis, inflation); see
     kernels.kalman_pvb_fused_smoothed."""
     from pipelines.kernels import kalman_pvb_fused_smoothed
 
     return kalman_pvb_fused_smoothed(
-        *bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, causal=False),
+        *bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, causal=False,
+                            gyro_bias_unknown=gyro_bias_unknown),
         _SMOOTHER_BLOCK_SAMPLES)
 
 
@@ -127,16 +150,18 @@ def bound_offline_imu_only(t_s, position_m, var_m2, cfg) -> np.ndarray:
                           max_gap_s=cfg.gap_imu_only_max_s)
 
 
-def smoothed_without_jumps(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg) -> tuple:
+def smoothed_without_jumps(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg,
+                           gyro_bias_unknown=None) -> tuple:
     """smoothed_bias_model's result, smoothed again without the frames of a joint that
     jumped away and back (jumped_away_and_back) if there were any; the variances used
     (those frames infinite) and those frames (n,) bool."""
-    result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg)
+    result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, gyro_bias_unknown)
     jumped = jumped_away_and_back(t_s, pos_m, var_m2, result[0], lead_s,
                                   min_step_m=cfg.jump_m, max_s=cfg.jump_max_s)
     if jumped.any():
         var_m2 = np.where(jumped[:, None], np.inf, var_m2)
-        result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg)
+        result = smoothed_bias_model(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg,
+                                     gyro_bias_unknown)
     return result, var_m2, jumped
 
 
@@ -162,6 +187,11 @@ class Kalman:
         vel_sigma_mps_per_sqrt_s: float = param(0.02, "bias: velocity random walk", above=0)
         bias_sigma_mps2_per_sqrt_s: float = param(0.05, "bias: accelerometer bias random walk",
                                                   above=0)
+        bias_sigma_gyro_known_mps2_per_sqrt_s: Optional[float] = param(
+            None, "bias: the same where the gyro bias is known (a still start or a profile "
+            "gave it, not learnt while writing): the tilt's error, whose gravity leak the "
+            "bias takes up, then wanders far less; none = bias_sigma_mps2_per_sqrt_s",
+            above=0)
         gate_sigma: float = param(4.0, "bias: innovations beyond this many sigmas (per axis, "
                                   "on average) are down-weighted", above=0)
         coast_decay_s: float = param(0.15, "bias: where the IMU is not usable (not aligned "
@@ -251,12 +281,13 @@ class Kalman:
         acc = np.ascontiguousarray(acc)
         if not s.causal and cfg.smoother:
             (position, var_s, bias, nis, inflation), var, jumped = smoothed_without_jumps(
-                t, acc, pos, var, s.kinect_lead_s, cfg)
+                t, acc, pos, var, s.kinect_lead_s, cfg, gyro_bias_unknown_mask(s))
             guessed = bound_offline_imu_only(t, position, var, cfg)
             return self._result(replace(s, diagnostics=s.with_diagnostics(
                 position_guessed=guessed, kinect_jumped_frames=int(jumped.sum()))), t, acc,
                 position, np.sqrt(var_s, out=var_s), bias, nis, inflation)
-        inputs = bias_filter_inputs(t, acc, pos, var, s.kinect_lead_s, cfg, causal=s.causal)
+        inputs = bias_filter_inputs(t, acc, pos, var, s.kinect_lead_s, cfg, causal=s.causal,
+                                    gyro_bias_unknown=gyro_bias_unknown_mask(s))
         imu_ok = inputs.imu_ok
         xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
         if s.causal:

@@ -47,10 +47,11 @@ def _measurements(t_imu_s, kinect, lag_s, var_m2, inferred_factor):
 def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_factor=9.0):
     """Mean clipped normalised innovation of the Kinect frames per candidate latency."""
     from pipelines.kernels import kalman_pvb_filter
-    from pipelines.stages.kalman import Kalman, motion_noise
+    from pipelines.stages.kalman import Kalman, bias_walk, motion_noise
 
     cfg = Kalman.Settings()  # the recommended filter's noise model is the yardstick
     imu_ok, sigma_acc = motion_noise(acc_mps2, cfg)
+    walk = bias_walk(cfg, len(t_imu_s))
     t = np.ascontiguousarray(t_imu_s)
     acc = np.ascontiguousarray(acc_mps2)
     settled = t >= t[0] + _SETTLE_S
@@ -65,7 +66,7 @@ def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_fa
         x0[:, 0] = pos[measured[0]]
         _, _, nis, _, _ = kalman_pvb_filter(
             x0, p0, t, acc, imu_ok, pos, var, lead, sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
-            cfg.bias_sigma_mps2_per_sqrt_s, cfg.gate_sigma, cfg.coast_decay_s)
+            walk, cfg.gate_sigma, cfg.coast_decay_s)
         nis = nis[settled]
         nis = nis[np.isfinite(nis)]
         if nis.size:
