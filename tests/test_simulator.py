@@ -323,3 +323,22 @@ def test_kinect_rows_are_captured_on_a_regular_clock_and_stamped_late_with_jitte
     late = k.t_s - capture - meta["kinect_latency_s"]
     assert 0.003 < late.std() < 0.005 and np.abs(late).max() <= 0.012 + 1e-12
     assert np.all(np.diff(k.t_s) > 0)
+
+
+def test_words_that_fill_a_second_sheet_are_said_to_overlap_on_the_page(tmp_path):
+    """A sheet holds three lines; later words go on a fresh sheet at the same place on the
+    desk, so a page of the whole session draws them over the first: simulate says so, and
+    its default number of words fits on one sheet."""
+    from conftest import run_cli
+
+    assert simulate_session(shape="words", seed=1, n_words=3).meta["sheets"] == 1
+    assert simulate_session(shape="words", seed=1, n_words=8).meta["sheets"] == 3
+    many = run_cli("simulate", "--shape", "words", "--seed", "1", "--words", "8",
+                   "--out", str(tmp_path / "many"))
+    assert many.returncode == 0, many.stderr
+    assert "the words filled 3 sheets" in many.stdout
+    default = run_cli("simulate", "--shape", "words", "--seed", "1", "--outages", "2",
+                      "--out", str(tmp_path / "default"))
+    assert default.returncode == 0, default.stderr
+    assert "sheets" not in default.stdout
+    assert json.loads((tmp_path / "default" / "meta.json").read_text())["sheets"] == 1

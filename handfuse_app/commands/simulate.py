@@ -39,7 +39,7 @@ def add_arguments(parser) -> None:
                         help="times a rectangle, triangle or star is traced (default 1; not "
                              "with --duration-s)")
     parser.add_argument("--words", type=int, metavar="N",
-                        help="words written with --shape words (default 4; not with "
+                        help="words written with --shape words (default 3; not with "
                              "--duration-s)")
     parser.add_argument("--latency-ms", type=float, default=50.0,
                         help="Kinect lag behind the IMU (default 50)")
@@ -206,7 +206,7 @@ def run(args) -> int:
     check_values(vars(args))
     _check_mode_flags(args)
     args.laps = 1 if args.laps is None else args.laps
-    args.words = 4 if args.words is None else args.words
+    args.words = 3 if args.words is None else args.words
     args.outage_s = 1.0 if args.outage_s is None else args.outage_s
     try:
         return _serve_or_write(args)
@@ -269,4 +269,8 @@ def _write(args) -> int:
           f"{len(meta['outages_s'])} outage(s), {len(meta['kinect_outliers'])} outlier frame(s), "
           f"heading {meta['heading_deg']:.1f} deg, latency {meta['kinect_latency_s'] * 1e3:.0f} ms"
           + ("" if meta["imu_errors"] else ", ideal IMU"))
+    if meta.get("sheets", 1) > 1:
+        print(f"note: the words filled {meta['sheets']} sheets of three lines, each written at "
+              "the same place on the desk, so a page of the session draws them over each other "
+              "(fewer --words or a shorter --duration-s keeps them to one)")
     return 0

@@ -154,8 +154,9 @@ class CursiveStroke:
 class Path:
     """Segments laid end to end in time; evaluate() is vectorised over sorted times."""
 
-    def __init__(self, segments: list):
+    def __init__(self, segments: list, sheets: int = 1):
         self.segments = list(segments)
+        self.sheets = sheets  # words: how many sheets the lines filled (see _words)
         durations = np.array([seg.duration_s for seg in self.segments])
         self.starts_s = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
         self.duration_s = float(durations.sum())
@@ -237,14 +238,18 @@ def _lift(rng, a: np.ndarray, b: np.ndarray) -> Move:
     return Move(0.6 + dist / rng.uniform(0.2, 0.35), a, b, bump_m=rng.uniform(0.015, 0.03))
 
 
-def _words(rng, *, target_s: float, n_words: int, speed_m_s: tuple) -> list:
-    """Lines of cursive words across the sheet; a word is one or two strokes with pen lifts."""
+def _words(rng, *, target_s: float, n_words: int, speed_m_s: tuple) -> tuple[list, int]:
+    """Lines of cursive words across the sheet; a word is one or two strokes with pen lifts.
+    Returns the segments and how many sheets they filled (three lines each; a full sheet is
+    followed by a fresh one at the same place on the desk, so a page of them all shows the
+    later sheets written over the first)."""
     w, h = LETTER_W_M / 2.0, LETTER_H_M / 2.0
     line_v = h - 0.07
     u = -w + 0.01
     segments: list = []
     elapsed = 0.0
     word = 0
+    sheets = 1
     while (word < n_words) if target_s <= 0 else (elapsed < target_s):
         n_letters = int(rng.integers(2, 7))
         chunks = [n_letters]
@@ -257,6 +262,7 @@ def _words(rng, *, target_s: float, n_words: int, speed_m_s: tuple) -> list:
             line_v -= 0.075
             if line_v < -h + 0.01:
                 line_v = h - 0.07  # next sheet, same place on the desk
+                sheets += 1
         for k, letters in enumerate(chunks):
             start = np.array([u + (0.006 if k else 0.0), line_v, 0.0])
             stroke = _cursive(rng, start, letters, speed_m_s)
@@ -268,18 +274,19 @@ def _words(rng, *, target_s: float, n_words: int, speed_m_s: tuple) -> list:
             u = float(stroke.end()[0])
         u += rng.uniform(0.02, 0.03)
         word += 1
-    return segments
+    return segments, sheets
 
 
 def build_path(*, shape: str, rng, static_start_s: float, laps: int = 1, n_words: int = 4,
                duration_s: float | None = None, speed_m_s: tuple = (0.10, 0.16)) -> Path:
     """The whole session: rest hovering above the start, approach, writing, lift, rest."""
     tail_s = 1.0
+    sheets = 1
     if shape == "words":
         # with a duration, words continue until it is filled (at least one word)
         target = 0.0 if duration_s is None else max(duration_s - static_start_s - tail_s - 0.6,
                                                     1e-9)
-        body = _words(rng, target_s=target, n_words=n_words, speed_m_s=speed_m_s)
+        body, sheets = _words(rng, target_s=target, n_words=n_words, speed_m_s=speed_m_s)
     else:
         corners = shape_corners(shape)
         body = _polygon(corners, rng=rng, laps=laps, speed_m_s=speed_m_s)
@@ -299,4 +306,4 @@ def build_path(*, shape: str, rng, static_start_s: float, laps: int = 1, n_words
     total = sum(seg.duration_s for seg in segments)
     if duration_s is not None and total < duration_s:
         segments.append(Rest(duration_s - total + 1.0, last + hover_m * _E_H))
-    return Path(segments)
+    return Path(segments, sheets)

@@ -177,6 +177,7 @@ def simulate_session(*, shape: str = "rectangle", seed: int = 0, duration_s: flo
         "kinect_inferred_noise_factor": model.inferred_noise_factor,
         "kinect_outlier_rate_hz": float(kinect_outlier_rate_hz),
         "outages_s": [list(o) for o in outages],
+        "sheets": path.sheets,
         **kinect_facts,
     }
     return Recording(imu, kinect, truth, meta, name=f"sim-{shape}-{seed}")
