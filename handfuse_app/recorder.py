@@ -42,13 +42,30 @@ _PAGE_MAX_CPU_SHARE = 0.05
 @dataclass
 class RecordSummary:
     path: str
-    duration_s: float
+    elapsed_s: float  # from the start marker to the stop marker (host time)
     imu_samples: int
     kinect_samples: list
     markers: int
     stop_reason: str
     stats: dict = field(default_factory=dict)
     imu_span_s: float = 0.0  # first to last IMU sample stored (a device lost early: short)
+    stored_span_s: float = 0.0  # first to last sample of any device: what the file holds
+    #: the longest the loop went without reading its devices (one poll), and the part of
+    #: it the live fusion took: a late stop is explained by it
+    longest_poll_s: float = 0.0
+    longest_poll_live_s: float = 0.0
+
+    def late_stop(self, asked_s: Optional[float]) -> Optional[str]:
+        """Why the duration was reached well past asked_s ("0.75 s in: ..."), or None: the
+        loop checks the clock between polls, so one poll held up delays the stop by as
+        much (the live fusion's first batch loads its compiled kernels)."""
+        if asked_s is None or self.stop_reason != "duration reached" or \
+                self.elapsed_s - asked_s <= 2 * _POLL_PERIOD_S:
+            return None
+        what = ("the live fusion" if self.longest_poll_live_s > self.longest_poll_s / 2
+                else "reading the devices and writing the file")
+        return (f"{self.elapsed_s:.2f} s in: {what} held the loop up for "
+                f"{self.longest_poll_s:.2f} s")
 
 
 class _Rate:
@@ -235,6 +252,8 @@ class Recorder:
         self.kinect_rates = [_Rate() for _ in self.kinects]
         self.imu_samples = 0
         self._imu_span_s = None  # (first, last) IMU sample time
+        self._stored_span_s = None  # (first, last) sample time of any device
+        self._longest_poll = (0.0, 0.0)  # (seconds, of which the live view's)
         self.kinect_samples = [0] * len(self.kinects)
         self.kinect_tracked = [0] * len(self.kinects)
         self.markers = 0
@@ -257,15 +276,15 @@ class Recorder:
         self.writer.append(self.imu_id, batch.t_s,
                            np.column_stack([batch.acc_g, batch.gyro_dps, mag, seq]))
         self.imu_samples += n
-        if n:
-            self._imu_span_s = (batch.t_s[0] if self._imu_span_s is None
-                                else self._imu_span_s[0], batch.t_s[-1])
+        self._imu_span_s = _extend_span(self._imu_span_s, batch.t_s)
+        self._stored_span_s = _extend_span(self._stored_span_s, batch.t_s)
 
     def _write_kinect(self, i: int, batch: KinectStream) -> None:
         self.writer.append(self.kinect_ids[i], batch.t_s,
                            np.column_stack([batch.pos_m, batch.state]))
         self.kinect_samples[i] += len(batch)
         self.kinect_tracked[i] += int(np.count_nonzero(batch.state >= INFERRED))
+        self._stored_span_s = _extend_span(self._stored_span_s, batch.t_s)
 
     def _drain_events(self, driver: Driver, label: str) -> None:
         for event in driver.drain_events():
@@ -352,10 +371,10 @@ class Recorder:
         self._finish()
         if failure is not None:
             raise failure
-        span = self._imu_span_s
         return RecordSummary(self.writer.path, end_s - start_s, self.imu_samples,
                              list(self.kinect_samples), self.markers, self._stop_reason,
-                             self._stats(), float(span[1] - span[0]) if span else 0.0)
+                             self._stats(), _span_length_s(self._imu_span_s),
+                             _span_length_s(self._stored_span_s), *self._longest_poll)
 
     def _poll_once(self, now: float, start_s: float) -> None:
         try:
@@ -386,10 +405,14 @@ class Recorder:
             self._drain_events(k, f"kinect{'' if i == 0 else i + 1}")
         self._read_notes()
         self.writer.poll()
+        live_from_s = host_clock_s()
         self.live.flush(t_read)
+        self.live.maybe_render(t_read)
+        done_s = host_clock_s()
+        if done_s - now > self._longest_poll[0]:
+            self._longest_poll = (done_s - now, done_s - live_from_s)
         if self.status.due(t_read):
             self.status.show(t_read, self.status_text(t_read, start_s))
-        self.live.maybe_render(t_read)
 
     def _stats(self) -> dict:
         out = {"imu": _stats_dict(self.imu)}
@@ -405,6 +428,19 @@ class Recorder:
             w.set_footer_info(sid, {"driver_stats": _stats_dict(k)})
             w.add_clock_mapping(sid, getattr(k, "clock_offsets", []))
         w.close()
+
+
+def _extend_span(span: Optional[tuple], t_s: np.ndarray) -> Optional[tuple]:
+    """(first, last) sample time, extended by a batch's times."""
+    if not len(t_s):
+        return span
+    if span is None:
+        return float(t_s[0]), float(t_s[-1])
+    return min(span[0], float(t_s[0])), max(span[1], float(t_s[-1]))
+
+
+def _span_length_s(span: Optional[tuple]) -> float:
+    return span[1] - span[0] if span else 0.0
 
 
 def _stats_dict(driver: Driver) -> dict:

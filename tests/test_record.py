@@ -481,7 +481,44 @@ def test_a_device_gone_quiet_reads_zero_hz_and_the_summary_says_how_much_was_sto
               "--quiet", "--no-live"])
     assert r.returncode == 0, r.stderr
     span = read_session(out).imu.t_s
-    assert f"({span[-1] - span[0]:.1f} s of them)" in r.stdout
+    assert f"({_seconds(span[-1] - span[0])} s of them)" in r.stdout
+
+
+def _seconds(seconds: float) -> str:
+    """A length as the summary line gives it: hundredths below a second."""
+    return f"{seconds:.2f}" if seconds < 1 else f"{seconds:.1f}"
+
+
+def test_the_summary_gives_the_seconds_the_file_holds(tmp_path):
+    """--duration 0.01 said 'recorded 0.4 s' for 0.07 s of samples: the loop checks the
+    clock between reads, and the first read waited for the live fusion's start."""
+    out = tmp_path / "short.xdf"
+    r = _run(["record", "--imu", "sim://writing?shape=rectangle", "--kinect",
+              "sim://writing?shape=rectangle&stream=kinect", "--out", str(out),
+              "--duration", "0.01", "--quiet"])
+    assert r.returncode == 0, r.stderr
+    session = read_session(out)
+    times = np.concatenate([session.imu.t_s, session.kinect.t_s])
+    assert r.stdout.startswith(f"recorded {_seconds(times.max() - times.min())} s to "), \
+        r.stdout
+    (t_start, _), (t_stop, _) = session.meta["markers"][0], session.meta["markers"][-1]
+    if t_stop - t_start > 0.3:  # a stop well past the time asked says why
+        assert re.search(r"\(duration reached [\d.]+ s in: the live fusion held the loop up "
+                         r"for [\d.]+ s; --no-live records without it\)", r.stdout), r.stdout
+
+
+def test_a_late_stop_is_put_down_to_what_held_the_loop_up():
+    from handfuse_app.recorder import RecordSummary
+
+    summary = RecordSummary("s.xdf", 0.75, 15, [], 2, "duration reached", stored_span_s=0.07,
+                            longest_poll_s=0.7, longest_poll_live_s=0.68)
+    assert summary.late_stop(0.01) == "0.75 s in: the live fusion held the loop up for 0.70 s"
+    slow_disk = RecordSummary("s.xdf", 0.75, 15, [], 2, "duration reached",
+                              longest_poll_s=0.7, longest_poll_live_s=0.01)
+    assert slow_disk.late_stop(0.01).endswith("reading the devices and writing the file "
+                                              "held the loop up for 0.70 s")
+    assert summary.late_stop(0.6) is None  # within the loop's own period or so
+    assert summary.late_stop(None) is None
 
 
 def test_the_stored_samples_start_with_the_recording(tmp_path):

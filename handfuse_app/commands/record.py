@@ -102,17 +102,32 @@ def run(args) -> int:
                 d.close()
             except Exception:  # noqa: BLE001 - closing must not hide the real error
                 pass
-    kinect = ", ".join(str(n) for n in summary.kinect_samples) or "none"
     try:
         if args.live_page and recorder.live.pages_written == 0:
             sys.stderr.write(f"warning: --live-page {args.live_page}: no page was drawn (no "
                              "Kinect position reached the live fusion)\n")
-        print(f"recorded {summary.duration_s:.1f} s to {summary.path}: {summary.imu_samples} "
-              f"IMU samples ({summary.imu_span_s:.1f} s of them), Kinect samples {kinect}, "
-              f"{summary.markers} markers ({summary.stop_reason})", flush=True)
+        print(_summary_line(summary, args.duration, live=not args.no_live), flush=True)
     except OSError:  # the terminal hung up: the session is closed, and its status stands
         _drop_the_terminal()
     return EXIT_INTERRUPTED if summary.stop_reason.startswith("interrupted") else 0
+
+
+def _summary_line(summary, asked_s, *, live: bool) -> str:
+    """The last line: the seconds of samples the file holds (a stop held up by the live
+    fusion's start or cut short by a device is said as it is, not as the time asked)."""
+    kinect = ", ".join(str(n) for n in summary.kinect_samples) or "none"
+    stop = summary.stop_reason
+    late = summary.late_stop(asked_s)
+    if late is not None:
+        stop += f" {late}" + ("; --no-live records without it" if live else "")
+    return (f"recorded {_seconds_text(summary.stored_span_s)} s to {summary.path}: "
+            f"{summary.imu_samples} IMU samples ({_seconds_text(summary.imu_span_s)} s of "
+            f"them), Kinect samples {kinect}, {summary.markers} markers ({stop})")
+
+
+def _seconds_text(seconds: float) -> str:
+    """A recording's length: hundredths below a second (a short one is not '0.0 s')."""
+    return f"{seconds:.2f}" if seconds < 1 else f"{seconds:.1f}"
 
 
 def _drop_the_terminal() -> None:
