@@ -30,6 +30,9 @@ from handfuse_app.session_xdf import (IMU_CHANNELS, MOCAP_CHANNELS, SessionWrite
 # 200 Hz board) costs several times more per second in per-read overhead, and the OS
 # buffers hold far more than this; samples carry their own time stamps.
 _POLL_PERIOD_S = 0.1
+# A device silent this long reads as lost in the status line (and the position, which
+# the IMU drives, as old): the drivers reconnect on their own, so the recording goes on.
+_STALE_AFTER_S = 1.0
 # The live fuser gets what arrived this often.
 _LIVE_PUSH_PERIOD_S = 0.2
 # The live page is redrawn once a second, or less often once drawing it (from the whole
@@ -255,6 +258,9 @@ class Recorder:
         self._stored_span_s = None  # (first, last) sample time of any device
         self._longest_poll = (0.0, 0.0)  # (seconds, of which the live view's)
         self.kinect_samples = [0] * len(self.kinects)
+        # host time of each device's last batch (None: none yet), for the status line
+        self._imu_last_data_s: Optional[float] = None
+        self._kinect_last_data_s: list = [None] * len(self.kinects)
         self.kinect_tracked = [0] * len(self.kinects)
         self.markers = 0
         self.marker_log: list[str] = []
@@ -311,20 +317,26 @@ class Recorder:
     def status_text(self, now_s: float, start_s: float) -> str:
         elapsed = now_s - start_s
         s = self.imu.stats
+        imu_silent_s = now_s - (self._imu_last_data_s or start_s)
         parts = [f"{int(elapsed // 60):02d}:{elapsed % 60:04.1f}",
-                 f"IMU {self.imu_rate.rate_hz(now_s, start_s):5.1f} Hz "
+                 f"IMU {_receiving(self.imu_rate, imu_silent_s, now_s, start_s, width=5)} "
                  f"dropped {s.dropped_frames} crc {s.crc_failures}"]
         for i, k in enumerate(self.kinects):
             share = self.kinect_tracked[i] / self.kinect_samples[i] if self.kinect_samples[i] else 0
-            parts.append(f"Kinect{'' if i == 0 else i + 1} "
-                         f"{self.kinect_rates[i].rate_hz(now_s, start_s):4.1f} Hz "
+            receiving = ("source ended" if i in self._ended else _receiving(
+                self.kinect_rates[i], now_s - (self._kinect_last_data_s[i] or start_s),
+                now_s, start_s, width=4))
+            parts.append(f"Kinect{'' if i == 0 else i + 1} {receiving} "
                          f"tracked {100 * share:3.0f}%")
         battery = s.extra.get("battery_mv")
         parts.append(f"battery {battery / 1000:.2f} V" if battery else "battery --")
         pos = self.live.position()
         if pos is not None and np.all(np.isfinite(pos[1])):
             _, p = pos
-            parts.append("pos (" + ", ".join(f"{v:+.3f}" for v in np.asarray(p)[:3]) + ") m")
+            xyz = "(" + ", ".join(f"{v:+.3f}" for v in np.asarray(p)[:3]) + ") m"
+            # the IMU drives the live position: without it the last one stands still
+            parts.append(f"pos {xyz}" if imu_silent_s < _STALE_AFTER_S
+                         else f"last pos {xyz}, {imu_silent_s:.1f} s ago")
         return " | ".join(parts)
 
     # -- the loop --------------------------------------------------------------------
@@ -386,6 +398,7 @@ class Recorder:
         if batch is not None and len(batch):
             self._write_imu(batch)
             self.imu_rate.add(t_read, len(batch))
+            self._imu_last_data_s = t_read
             self.live.push(batch)
         self._drain_events(self.imu, "imu")
         for i, k in enumerate(self.kinects):
@@ -400,6 +413,7 @@ class Recorder:
             if kb is not None and len(kb):
                 self._write_kinect(i, kb)
                 self.kinect_rates[i].add(t_read, len(kb))
+                self._kinect_last_data_s[i] = t_read
                 if i == 0:  # the fuser follows one Kinect: the first
                     self.live.push(kb)
             self._drain_events(k, f"kinect{'' if i == 0 else i + 1}")
@@ -428,6 +442,14 @@ class Recorder:
             w.set_footer_info(sid, {"driver_stats": _stats_dict(k)})
             w.add_clock_mapping(sid, getattr(k, "clock_offsets", []))
         w.close()
+
+
+def _receiving(rate: _Rate, silent_s: float, now_s: float, start_s: float, *,
+               width: int) -> str:
+    """'200.0 Hz', or how long a device has been silent while its driver reconnects."""
+    if silent_s >= _STALE_AFTER_S:
+        return f"no data for {silent_s:.1f} s (reconnecting)"
+    return f"{rate.rate_hz(now_s, start_s):{width}.1f} Hz"
 
 
 def _extend_span(span: Optional[tuple], t_s: np.ndarray) -> Optional[tuple]:

@@ -188,12 +188,15 @@ def test_recording_survives_port_vanishing_and_kinect_loss(tmp_path):
             _wait_for(lambda: rec.imu_samples > 100)
             board.vanish()
             _wait_for(lambda: any(m.startswith("imu: disconnected") for m in rec.marker_log))
+            # the status line says the IMU is gone (it showed the last position as current)
+            _wait_for(lambda: "IMU no data for" in status.getvalue())
             board.reappear()
             # at least once each: the bridge's listening socket takes a third connection
             # after its second round, so the Kinect's count can pass 1 before the IMU's
             # reaches it (on a slow day the wait then never ended)
             _wait_for(lambda: imu.stats.reconnects >= 1 and kin.stats.reconnects >= 1)
             _wait_for(lambda: rec.imu_samples > 400)
+            _wait_for(lambda: _status_after_loss(status.getvalue()))
         except AssertionError:  # the recorder has no duration: it must be stopped anyway
             failed.append((imu.stats.reconnects, kin.stats.reconnects, rec.imu_samples,
                            list(rec.marker_log)))
@@ -222,6 +225,66 @@ def test_recording_survives_port_vanishing_and_kinect_loss(tmp_path):
     assert 0 in session.kinect.state.tolist() and 2 in session.kinect.state.tolist()
     assert "battery 3.90 V" in status.getvalue() and "dropped" in status.getvalue()
     assert "tracked" in status.getvalue()
+    assert re.search(r"IMU no data for [\d.]+ s \(reconnecting\)", status.getvalue())
+
+
+def _status_after_loss(text):
+    """A status line after the IMU's loss that has it back at its rate."""
+    after = text.split("IMU no data for")[-1].splitlines()[1:]
+    return any(re.search(r"IMU +[\d.]+ Hz", line) for line in after)
+
+
+class _QuietImu:
+    """An IMU driver that delivers a batch when told to, and nothing otherwise."""
+
+    kind = "imu"
+    info = {"url": "quiet://", "kind": "imu"}
+
+    def __init__(self):
+        from drivers.base import DriverStats
+        self.stats = DriverStats()
+        self.next_batch = None
+        self._t_s = 0.0
+
+    def deliver(self, n=20):
+        from handfuse_app.samples import ImuStream
+        t = self._t_s + np.arange(n) / 200
+        self._t_s = t[-1] + 1 / 200
+        self.next_batch = ImuStream(t, np.tile([0.0, 0.0, 1.0], (n, 1)), np.zeros((n, 3)))
+
+    def read(self, *, timeout_s=0.1):
+        batch, self.next_batch = self.next_batch, None
+        return batch
+
+    def drain_events(self):
+        return []
+
+
+def test_the_status_line_says_a_silent_device_is_lost_and_its_position_old(tmp_path):
+    """The port vanished: the status line went on showing the last position as if the
+    wrist were still tracked. No threads: the status text is asked for at chosen times."""
+    from drivers.base import host_clock_s
+
+    imu = _QuietImu()
+    rec = Recorder(imu=imu, kinects=[], writer=SessionWriter(str(tmp_path / "q.xdf")),
+                   status=StatusLine(io.StringIO()), live=False)
+    rec.live.position = lambda: (0.0, np.array([0.1, 0.2, 1.5]))  # what the fuser last had
+    start = host_clock_s()
+    try:
+        imu.deliver()
+        rec._poll_once(start, start)
+        now = host_clock_s()
+        text = rec.status_text(now, start)
+        assert "no data" not in text and "pos (+0.100, +0.200, +1.500) m" in text
+        text = rec.status_text(now + 3.0, start)  # 3 s later, nothing has come
+        assert "IMU no data for 3.0 s (reconnecting)" in text
+        assert "last pos (+0.100, +0.200, +1.500) m, 3.0 s ago" in text
+        imu.deliver()  # the device is back
+        rec._poll_once(host_clock_s(), start)
+        text = rec.status_text(host_clock_s(), start)
+        assert "no data" not in text and " Hz" in text and "| pos (" in text
+    finally:
+        rec.writer.close()
 
 
 def test_sigkill_loses_little_and_stays_readable(tmp_path):
