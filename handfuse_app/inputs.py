@@ -88,7 +88,7 @@ def load_recording(args) -> "Recording":  # noqa: F821
         raise UsageError("no input: give a SESSION, --imu/--kinect files or --utd INERTIAL "
                          "SKELETON")
     if args.session:
-        return load_recording_path(args.session)
+        return _as_given(load_recording_path(args.session), args.session)
     if args.utd:
         from handfuse_app.utd_mhad import load_utd
 
@@ -100,7 +100,21 @@ def load_recording(args) -> "Recording":  # noqa: F821
     kinect = interchange.read_kinect_csv(args.kinect) if args.kinect else None
     if kinect is not None:
         _check_overlap(imu, kinect)
-    return Recording(imu, kinect, name=Path(args.imu).stem)
+    return Recording(imu, kinect, meta={"input": str(args.imu)}, name=Path(args.imu).stem)
+
+
+def _as_given(recording, path) -> "Recording":  # noqa: F821
+    """The recording, named in messages by the path the user gave: its name is the last
+    part only ('words', for 'export runs/monday/words'). A batch names its sessions by
+    their names, as their outputs are."""
+    from dataclasses import replace
+
+    return replace(recording, meta={**recording.meta, "input": str(path)})
+
+
+def input_label(recording) -> str:
+    """What messages call the input: the path the user gave, else the recording's name."""
+    return (recording.meta or {}).get("input", recording.name)
 
 
 def _check_overlap(imu, kinect) -> None:
@@ -180,7 +194,8 @@ def require_imu(recording) -> None:
     if recording.imu is None:
         if "path" in meta:  # a session file
             raise DataError(f"{meta['path']}: no IMU samples to fuse ({_session_holds(meta)})")
-        raise DataError(f"{recording.name}: no IMU data; fusion needs at least imu.csv")
+        raise DataError(f"{input_label(recording)}: no IMU data; fusion needs at least "
+                        "imu.csv")
     if len(recording.imu) < 10:
         raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
                         "need at least 10")
@@ -210,8 +225,8 @@ def input_warnings(recording) -> list[str]:
     if (recording.meta or {}).get("trial_mismatch"):
         warnings.append(recording.meta["trial_mismatch"])
     if recording.kinect is None:
-        warnings.append(f"{recording.name}: no Kinect track: positions are IMU dead reckoning "
-                        "and drift within seconds (orientation is reliable)")
+        warnings.append(f"{input_label(recording)}: no Kinect track: positions are IMU dead "
+                        "reckoning and drift within seconds (orientation is reliable)")
     if recording.imu is not None and _gyro_looks_like_rad_s(recording.imu):
         warnings.append(f"{recording.imu.source}: the hand moves but the gyroscope never "
                         "reads 3: it looks like rad/s, and imu.csv wants deg/s (multiply by "

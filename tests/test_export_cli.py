@@ -201,6 +201,29 @@ def test_bad_input_files_one_line(tmp_path):
     assert not (tmp_path / "p.png").exists() and not (tmp_path / "p.svg").exists()
 
 
+def test_an_input_is_named_by_the_path_given(session, tmp_path):
+    """'export runs/monday/alone' said 'alone: no Kinect track', the directory's last part
+    (and 'fuse --imu .../imu.csv' said 'imu: ...'): other messages name the path given."""
+    import shutil
+
+    alone = tmp_path / "runs" / "monday" / "alone"
+    alone.mkdir(parents=True)
+    shutil.copy(session / "imu.csv", alone)
+    done = run_cli("export", "runs/monday/alone", "--svg", "p.svg", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "warning: runs/monday/alone: no Kinect track: " in done.stderr
+    done = run_cli("fuse", "--imu", "runs/monday/alone/imu.csv", "--out", "t.csv", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "warning: runs/monday/alone/imu.csv: no Kinect track: " in done.stderr
+    kinect_only = tmp_path / "runs" / "kinect"
+    kinect_only.mkdir()
+    shutil.copy(session / "kinect.csv", kinect_only)
+    done = run_cli("plot", "runs/kinect", "--out", "k.png", cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stderr == ("handfuse-capture plot: runs/kinect: no IMU data; fusion needs at "
+                           "least imu.csv\n")
+
+
 def test_one_svg_path_per_pen_stroke_with_an_occlusion(tmp_path):
     session = write_session(tmp_path / "lost", lost_frames=range(120, 150))  # 1 s lost
     svg, csv = tmp_path / "p.svg", tmp_path / "p.csv"
