@@ -11,13 +11,7 @@ def summary_line(result, page_pen_share=None) -> str:
     """One line on a fusion run. page_pen_share: the pen-down share of the page drawn from
     a live run (its own strokes, pipelines.live_page), told apart from the causal rows'."""
     s = result.signals
-    from pipelines.engine import PRESET_DIR
-
-    pipeline = result.pipeline
-    # a user's file is named as well: a copy of default.yaml also calls itself 'default'
-    preset = Path(pipeline.source).resolve().parent == PRESET_DIR
-    where = "" if preset else f"{Path(pipeline.source).name}, "
-    parts = [f"pipeline {pipeline.name} ({where}{s.mode})"]
+    parts = [pipeline_text(result)]
     fit = s.diagnostics.get("alignment")
     if isinstance(fit, str):
         parts.append(fit)
@@ -44,6 +38,17 @@ def summary_line(result, page_pen_share=None) -> str:
         else:
             parts.append(f"pen down {np.mean(traj.pen):.0%}")
     return "; ".join(parts)
+
+
+def pipeline_text(result) -> str:
+    """'pipeline default (offline)'; a user's file is named as well, 'pipeline default
+    (mine.yaml, offline)': a copy of default.yaml also calls itself 'default'."""
+    from pipelines.engine import PRESET_DIR
+
+    pipeline = result.pipeline
+    preset = Path(pipeline.source).resolve().parent == PRESET_DIR
+    where = "" if preset else f"{Path(pipeline.source).name}, "
+    return f"pipeline {pipeline.name} ({where}{result.signals.mode})"
 
 
 # the devices of a recording start and stop within about this much of each other

@@ -65,3 +65,31 @@ def test_plot_refuses_to_overwrite_and_bad_suffix(tmp_path):
 def test_plot_needs_out(tmp_path):
     done = run_cli("plot", tmp_path)
     assert done.returncode == 2 and "--out" in done.stderr
+
+
+def test_the_title_names_a_pipeline_file_as_the_summary_line_does(tmp_path, monkeypatch):
+    """With --pipeline mine.yaml the summary said 'pipeline default (mine.yaml, offline)'
+    and the figure's title only 'pipeline default (offline)'."""
+    import shutil
+
+    from handfuse_app import plotting
+    from handfuse_app.commands.plot import write_comparison
+    from handfuse_app.inputs import fuse
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+    from pipelines.engine import PRESET_DIR
+
+    mine = tmp_path / "mine.yaml"
+    shutil.copy(PRESET_DIR / "default.yaml", mine)  # a copy calls itself 'default' too
+    result = fuse(simulate_session(shape="triangle", seed=0, duration_s=6.0),
+                  pipeline_name=str(mine))
+    titles = []
+
+    def plot_comparison(path, *, title, **_):
+        titles.append(title)
+        return {"imu_clipped": False}
+
+    monkeypatch.setattr(plotting, "plot_comparison", plot_comparison)
+    write_comparison(tmp_path / "fig.png", result)
+    assert titles[0].endswith(": pipeline default (mine.yaml, offline)"), titles
+    assert summary_line(result).startswith("pipeline default (mine.yaml, offline); ")

@@ -32,6 +32,7 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
 
     from handfuse_app import deadreckon, strokes
     from handfuse_app.plotting import plot_comparison
+    from handfuse_app.report import pipeline_text
 
     signals, recording = result.signals, result.recording
     traj = result.trajectory
@@ -65,8 +66,7 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
         plane_strokes_m=page.points_m,
         truth_t_s=None if truth is None else truth.t_s - t0,
         truth_m=None if truth is None else truth.pos_m,
-        title=title if title is not None else
-        f"{recording.name}: pipeline {result.pipeline.name} ({signals.mode})")
+        title=title if title is not None else f"{recording.name}: {pipeline_text(result)}")
     acc = signals.acc_kinect_mps2
     flat = acc is None or not np.any(np.nan_to_num(acc))
     return dict(facts, occlusions=len(occlusions), strokes=len(page), imu_flat=flat,
