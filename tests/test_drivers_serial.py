@@ -182,6 +182,35 @@ def test_port_vanishing_reconnects_and_marks_the_gap(board):
     assert board.commands.count("START") == 2  # the board was restarted after reconnecting
 
 
+def test_the_board_survives_its_port_vanishing_under_its_own_thread():
+    """A test's board thread died now and then (EBADF: the master closed between its check
+    and its read), so the port-vanishing recording never got its samples back."""
+    board = PtyBoard()
+    board.streaming = True
+    frame = p.encode_sample(seq=0, t_us=0, acc=(0, 0, 8192), gyr=(0, 0, 0))
+    stop, errors = threading.Event(), []
+
+    def serve():
+        try:
+            while not stop.is_set():
+                board.poll_commands()
+                board.write(frame, force=True)
+        except OSError as exc:
+            errors.append(exc)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        for _ in range(300):  # it failed within the first few before
+            board.vanish()
+            board.reappear()
+    finally:
+        stop.set()
+        thread.join(10)
+        board.close()
+    assert not errors and not thread.is_alive()
+
+
 def test_reconnect_disabled_makes_a_lost_port_an_error(board):
     d = _open(board, "?reconnect=0&open_timeout_s=0")
     board.vanish()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import errno
 import os
+import threading
 import tty
 from typing import Optional
 
@@ -27,6 +28,9 @@ class PtyBoard:
         self.commands: list[str] = []
         self.bytes_dropped = 0  # nobody reading and the pty buffer full
         self._cmd_buf = b""
+        # the port may vanish (another thread) while the board reads or writes: without
+        # the lock a read could reach the closed master (EBADF) or a number reused since
+        self._fd_lock = threading.RLock()
         self.master_fd: Optional[int] = None
         self.slave_fd: Optional[int] = None
         self.slave_path = ""
@@ -38,6 +42,10 @@ class PtyBoard:
         return self.link or self.slave_path
 
     def _open_pty(self) -> None:
+        with self._fd_lock:
+            self._open_pty_locked()
+
+    def _open_pty_locked(self) -> None:
         master, slave = os.openpty()
         tty.setraw(slave)  # no echo, no line editing: bytes pass through untouched
         os.set_blocking(master, False)
@@ -49,13 +57,14 @@ class PtyBoard:
             os.replace(tmp, self.link)
 
     def _close_pty(self) -> None:
-        for fd in (self.master_fd, self.slave_fd):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self.master_fd = self.slave_fd = None
+        with self._fd_lock:
+            for fd in (self.master_fd, self.slave_fd):
+                if fd is not None:
+                    try:
+                        os.close(fd)
+                    except OSError:
+                        pass
+            self.master_fd = self.slave_fd = None
 
     def vanish(self) -> None:
         """The port disappears: the reader gets an I/O error."""
@@ -76,6 +85,10 @@ class PtyBoard:
 
     def poll_commands(self) -> list[str]:
         """Read and act on host commands; returns the ones seen now."""
+        with self._fd_lock:
+            return self._poll_commands_locked()
+
+    def _poll_commands_locked(self) -> list[str]:
         if self.master_fd is None:
             return []
         seen = []
@@ -108,16 +121,17 @@ class PtyBoard:
 
     def write(self, data: bytes, *, force: bool = False) -> int:
         """Send bytes if streaming (or ``force``); drop what the pty cannot take."""
-        if self.master_fd is None or not (self.streaming or force):
-            return 0
-        try:
-            n = os.write(self.master_fd, data)
-        except BlockingIOError:
-            n = 0
-        except OSError as exc:
-            if exc.errno != errno.EIO:
-                raise
-            n = 0
+        with self._fd_lock:
+            if self.master_fd is None or not (self.streaming or force):
+                return 0
+            try:
+                n = os.write(self.master_fd, data)
+            except BlockingIOError:
+                n = 0
+            except OSError as exc:
+                if exc.errno != errno.EIO:
+                    raise
+                n = 0
         self.bytes_dropped += len(data) - n
         return n
 
@@ -127,9 +141,12 @@ class PtyBoard:
         deadline = time.monotonic() + timeout_s
         view = memoryview(data)
         sent = 0
-        while view and self.master_fd is not None and time.monotonic() < deadline:
+        while view and time.monotonic() < deadline:
             try:
-                n = os.write(self.master_fd, view)
+                with self._fd_lock:
+                    if self.master_fd is None:
+                        break
+                    n = os.write(self.master_fd, view)
             except BlockingIOError:
                 time.sleep(0.001)
                 continue
