@@ -464,3 +464,23 @@ class LiveFuser:
     @property
     def latency_s(self) -> float:
         return self._latency_s if self._latency_frozen else 0.0
+
+
+def warm_up(pipeline: str = "live", *, with_page: bool = False) -> None:
+    """Fuse three seconds of made-up writing once, so that the compiled kernels are loaded
+    (from numba's cache; on a machine without one they compile, which takes seconds)
+    before a recording's devices open rather than in its first read, where the samples
+    would wait for them. with_page: draw a live page too (its smoother)."""
+    t_s = np.arange(600) / 200.0
+    circle = np.column_stack([np.cos(2 * np.pi * t_s), np.sin(2 * np.pi * t_s),
+                              np.zeros_like(t_s)])
+    acc_g = np.array([0.0, 0.0, 1.0]) - 0.05 * (2 * np.pi) ** 2 / STANDARD_GRAVITY_MPS2 * circle
+    gyro_dps = np.zeros((t_s.size, 3))
+    frames = slice(None, None, 7)
+    fuser = LiveFuser(pipeline)
+    fuser.push_kinect(KinectStream(t_s[frames], 0.05 * circle[frames],
+                                   np.full(t_s[frames].size, TRACKED, dtype=np.int8)))
+    fuser.push_imu(ImuStream(t_s, acc_g, gyro_dps))
+    fuser.latest()
+    if with_page:
+        fuser.page()

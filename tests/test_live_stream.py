@@ -171,3 +171,43 @@ def test_a_long_outage_is_held_after_a_second_of_imu_alone_streamed_as_in_batch(
         "kalman: {model: bias,", "kalman: {live_imu_only_max_s: .inf, model: bias,"))
     drifting = fuse(rec, pipeline_name=str(never), mode="live").trajectory
     assert outage_rmse_m(drifting.pos_m) > 1.5 * hold_m
+
+
+def test_warm_up_loads_every_kernel_a_recording_first_calls():
+    """record warms the live fusion up before the devices open, so that its first read does
+    not wait for the kernels (half a minute to compile on a machine with none cached): in a
+    fresh interpreter, warm_up leaves each kernel the first push and the live page call
+    loaded, and a real first push then loads none."""
+    import subprocess
+    import sys
+
+    script = """
+import numpy as np
+from numba.core.registry import CPUDispatcher
+import pipelines.kernels as kernels
+from pipelines.live import LiveFuser, warm_up
+
+def loaded():
+    return {name for name, f in vars(kernels).items()
+            if isinstance(f, CPUDispatcher) and f.signatures}
+
+warm_up(with_page=True)
+after_warm_up = loaded()
+from handfuse_app.simulator import simulate_session
+rec = simulate_session(shape="words", seed=1, n_words=2)
+fuser = LiveFuser("live")
+fuser.push_kinect(rec.kinect)
+fuser.push_imu(rec.imu)
+fuser.latest()
+fuser.page()
+print(sorted(after_warm_up))
+print(sorted(loaded() - after_warm_up))
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=600, cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr
+    warmed, missed = done.stdout.strip().splitlines()[-2:]
+    for kernel in ("madgwick_imu_bias", "earth_linear_acc", "kalman_pvb_filter",
+                   "predict_ahead", "kalman_pvb_fused_smoothed"):
+        assert kernel in warmed
+    assert missed == "[]", f"kernels a first push still loads: {missed}"

@@ -8,6 +8,9 @@ from handfuse_app.errors import UsageError
 from handfuse_app.outputs import check_name
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+# the live fusion's warm-up says what it waits for once it takes longer than this (loading
+# cached kernels takes under a second)
+_WARM_UP_NOTE_AFTER_S = 2.0
 
 HELP = "record a session from a MotionNet IMU (and a Kinect) into an XDF file"
 
@@ -70,9 +73,10 @@ def run(args) -> int:
         if d.kind != "kinect":
             raise UsageError(f"--kinect {url}: is {_kind_name(d.kind)}, not a Kinect stream")
     if not args.no_live:
-        # the live fusion's imports (numba, scipy) take about a second: before the devices
-        # open, or that second of samples is stored as a burst stamped before the start
-        import pipelines.live  # noqa: F401
+        # the live fusion's imports (numba, scipy) and its kernels' loading take about a
+        # second, their compiling on a machine that has none cached half a minute: before
+        # the devices open, or the first read waits for them with the samples piling up
+        _warm_up_live_fusion(with_page=bool(args.live_page), quiet=args.quiet)
     opened = []
     writer = None
     try:
@@ -181,6 +185,25 @@ def _check_live_page(page: str, out: str) -> None:
             if f.read(len(_PNG_SIGNATURE)) != _PNG_SIGNATURE:
                 raise UsageError(f"--live-page {page}: exists and is not a PNG image; "
                                  "refusing to overwrite it")
+
+
+def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
+    """pipelines.live.warm_up, saying what the wait is for when it lasts."""
+    import sys
+    import threading
+
+    from pipelines.live import warm_up
+
+    note = threading.Timer(_WARM_UP_NOTE_AFTER_S, lambda: sys.stderr.write(
+        "preparing the live fusion: its kernels are compiled on the first run on a machine "
+        "(about half a minute, once; --no-live records without it) ...\n"))
+    note.daemon = True
+    if not quiet:
+        note.start()
+    try:
+        warm_up(with_page=with_page)
+    finally:
+        note.cancel()
 
 
 def _driver(flag: str, url: str, open_driver):
