@@ -374,6 +374,8 @@ class Recorder:
             failure = exc
             self.stop(f"error: {one_line(exc)}")
         end_s = host_clock_s()
+        if failure is None:
+            self._last_read(end_s)
         self.mark(f"stop: {self._stop_reason}", end_s)
         self.live.flush(end_s + 1.0)
         self.live.maybe_render(end_s, force=True)
@@ -387,6 +389,25 @@ class Recorder:
                              list(self.kinect_samples), self.markers, self._stop_reason,
                              self._stats(), _span_length_s(self._imu_span_s),
                              _span_length_s(self._stored_span_s), *self._longest_poll)
+
+    def _last_read(self, end_s: float) -> None:
+        """What the devices delivered after the loop's last read but before the stop (up to
+        a poll period of samples, which closing the drivers would drop): read once more
+        without waiting, and keep the samples stamped up to the stop."""
+        drivers = [(self.imu, self._write_imu, True)] + [
+            (k, lambda batch, i=i: self._write_kinect(i, batch), i == 0)
+            for i, k in enumerate(self.kinects) if i not in self._ended]
+        for driver, write, fused in drivers:
+            try:
+                batch = driver.read(timeout_s=0.0)
+            except (EOFError, HandfuseError):
+                continue  # the source ended or failed: the loop has what it sent
+            if batch is not None and len(batch):
+                batch = batch.slice(batch.t_s <= end_s)
+                if len(batch):
+                    write(batch)
+                    if fused:  # the final live page has them too
+                        self.live.push(batch)
 
     def _poll_once(self, now: float, start_s: float) -> None:
         try:

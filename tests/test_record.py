@@ -608,3 +608,32 @@ def test_a_device_that_cannot_be_opened_is_named_by_its_flag(tmp_path):
     assert r.stderr.startswith("handfuse-capture record: --kinect kinect+tcp://127.0.0.1:1: "
                                "cannot connect")
     assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_samples_that_came_just_before_the_stop_are_kept(tmp_path):
+    """The loop reads the devices every 0.1 s; what they delivered after its last read and
+    before the stop was dropped with the drivers. The stop now reads them once more and
+    keeps what is stamped up to the stop."""
+    from drivers.base import host_clock_s
+
+    class LastMomentImu(_QuietImu):
+        """Delivers 20 samples once the stop has been asked for, stamped just before it,
+        and 5 more stamped after it."""
+
+        def read(self, *, timeout_s=0.1):
+            if rec._stop_reason is None or self.delivered:
+                return None
+            from handfuse_app.samples import ImuStream
+            self.delivered = True
+            t = host_clock_s() - 0.1 + np.arange(25) / 200
+            t[20:] += 1.0  # after the stop: not recorded
+            return ImuStream(t, np.tile([0.0, 0.0, 1.0], (25, 1)), np.zeros((25, 3)))
+
+    imu = LastMomentImu()
+    imu.delivered = False
+    out = tmp_path / "last.xdf"
+    rec = Recorder(imu=imu, kinects=[], writer=SessionWriter(str(out)), duration_s=0.3,
+                   status=StatusLine(io.StringIO()), live=False)
+    summary = rec.run()
+    assert summary.imu_samples == 20
+    assert len(read_session(out).imu.t_s) == 20
