@@ -240,7 +240,7 @@ def _sym_to_full(P, M):
 
 @_jit
 def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s,
-                 sigma_acc, qv2, qb2, gate, decay_s, xs, ps, offset, nis, inflation):
+                 sigma_acc, qv2, sigma_bias, gate, decay_s, xs, ps, offset, nis, inflation):
     """Run the forward filter over samples k_from..k_to-1, advancing x (3, 3) and
     P (3, 6) in place; the state after sample k goes to xs[k - offset], ps[k - offset]
     (so a caller can keep the whole session or only one block of it).
@@ -260,7 +260,8 @@ def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, l
                 x[j, 0], x[j, 1] = _predict_state(x[j, 0], x[j, 1], x[j, 2], dt,
                                                   acc_mps2[k - 1, j], acc_mps2[k, j],
                                                   imu_ok[k], decay_s)
-                _predict_cov(P[j], dt, f01, f02, f11, f12, qa2, qv2, qb2[k])
+                _predict_cov(P[j], dt, f01, f02, f11, f12, qa2, qv2,
+                             sigma_bias[k] * sigma_bias[k])
         d2 = 0.0
         m = 0
         # measurement row H = [1, h1, h2] on [p, v, b]; the known acceleration's part of
@@ -334,7 +335,7 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, 
     x = x0.copy()
     P = p0.copy()
     _filter_span(x, P, 0, n, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, sigma_acc,
-                 sigma_vel * sigma_vel, sigma_bias ** 2, gate, decay_s, xs, ps, 0,
+                 sigma_vel * sigma_vel, sigma_bias, gate, decay_s, xs, ps, 0,
                  nis, inflation)
     return xs, ps, nis, inflation, P
 
@@ -356,8 +357,8 @@ def _inverse_sym(P, out):
 
 
 @_jit
-def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc, qv2, qb2,
-                 decay_s, x_next, P_next, var):
+def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc, qv2,
+                 sigma_bias, decay_s, x_next, P_next, var):
     """Rauch-Tung-Striebel steps back from sample k_from down to k_to (inclusive).
 
     xs[k - offset], ps[k - offset] hold the filtered state (3, 3) and covariance (3, 6) of
@@ -386,7 +387,8 @@ def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc,
         for j in range(3):
             for m in range(6):
                 pp[m] = ps[i, j, m]
-            _predict_cov(pp, dt, f01, f02, f11, f12, qa2, qv2, qb2[k + 1])
+            _predict_cov(pp, dt, f01, f02, f11, f12, qa2, qv2,
+                         sigma_bias[k + 1] * sigma_bias[k + 1])
             _inverse_sym(pp, Pp_inv)
             _sym_to_full(ps[i, j], Pf)
             xp0, xp1 = _predict_state(xs[i, j, 0], xs[i, j, 1], xs[i, j, 2], dt,
@@ -450,7 +452,7 @@ def kalman_pvb_smooth(xs, ps, t_s, acc_mps2, imu_ok, sigma_acc, sigma_vel, sigma
     var = np.empty((n, 3))
     xn, Ps = _smoothing_start(out[n - 1], ps[n - 1], var[n - 1])
     _smooth_span(out, ps, 0, n - 2, 0, t_s, acc_mps2, imu_ok, sigma_acc,
-                 sigma_vel * sigma_vel, sigma_bias ** 2, decay_s, xn, Ps, var)
+                 sigma_vel * sigma_vel, sigma_bias, decay_s, xn, Ps, var)
     return out, var
 
 
@@ -476,7 +478,6 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
     xs = np.empty((block, 3, 3))
     ps = np.empty((block, 3, 6))
     qv2 = sigma_vel * sigma_vel
-    qb2 = sigma_bias ** 2
     x = x0.copy()
     P = p0.copy()
     for b in range(n_blocks):
@@ -484,7 +485,8 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
         p_start[b] = P
         k0 = b * block
         _filter_span(x, P, k0, min(n, k0 + block), t_s, acc_mps2, imu_ok, pos_m, pos_var_m2,
-                     lead_s, sigma_acc, qv2, qb2, gate, decay_s, xs, ps, k0, nis, inflation)
+                     lead_s, sigma_acc, qv2, sigma_bias, gate, decay_s, xs, ps, k0, nis,
+                     inflation)
     position = np.empty((n, 3))
     var = np.empty((n, 3))
     bias = np.empty((n, 3), dtype=np.float32)
@@ -496,12 +498,12 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
         x[:, :] = x_start[b]
         P[:, :] = p_start[b]
         _filter_span(x, P, k0, k1, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s,
-                     sigma_acc, qv2, qb2, gate, decay_s, xs, ps, k0, nis, inflation)
+                     sigma_acc, qv2, sigma_bias, gate, decay_s, xs, ps, k0, nis, inflation)
         last = k1 - 1
         if k1 == n:  # the session's end: smoothing starts from the filtered estimate
             xn, Ps = _smoothing_start(xs[last - k0], ps[last - k0], var[last])
             last -= 1
-        _smooth_span(xs, ps, k0, last, k0, t_s, acc_mps2, imu_ok, sigma_acc, qv2, qb2,
+        _smooth_span(xs, ps, k0, last, k0, t_s, acc_mps2, imu_ok, sigma_acc, qv2, sigma_bias,
                      decay_s, xn, Ps, var)
         for k in range(k0, k1):
             for j in range(3):
