@@ -637,3 +637,20 @@ def test_samples_that_came_just_before_the_stop_are_kept(tmp_path):
     summary = rec.run()
     assert summary.imu_samples == 20
     assert len(read_session(out).imu.t_s) == 20
+
+
+def test_a_failing_warm_up_of_the_live_fusion_does_not_stop_the_recording(tmp_path,
+                                                                          monkeypatch, capsys):
+    import pipelines.live
+    from handfuse_app import cli
+
+    def broken(**_):
+        raise RuntimeError("kernels could not be compiled")
+
+    monkeypatch.setattr(pipelines.live, "warm_up", broken)
+    out = tmp_path / "w.xdf"
+    rc = cli.main(["record", "--imu", "sim://writing?shape=words&seed=3", "--out", str(out),
+                   "--duration", "0.5", "--quiet"])
+    assert rc == 0
+    assert len(read_session(out).imu.t_s) > 50
+    assert capsys.readouterr().out.startswith("recorded ")

@@ -192,8 +192,6 @@ def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
     import sys
     import threading
 
-    from pipelines.live import warm_up
-
     note = threading.Timer(_WARM_UP_NOTE_AFTER_S, lambda: sys.stderr.write(
         "preparing the live fusion: its kernels are compiled on the first run on a machine "
         "(about half a minute, once; --no-live records without it) ...\n"))
@@ -201,7 +199,11 @@ def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
     if not quiet:
         note.start()
     try:
+        from pipelines.live import warm_up
+
         warm_up(with_page=with_page)
+    except Exception:  # noqa: BLE001 - the live view must never stop a recording: the
+        pass  # recorder's own live view says what is wrong with it, and records on
     finally:
         note.cancel()
 
