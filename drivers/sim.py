@@ -152,6 +152,10 @@ def simulated_recording(*, shape: str = "rectangle", seed: int = 0, **options):
             raise UsageError(f"sim://writing: shape '{shape}' needs handfuse_app.simulator "
                              "(only a plain 'rectangle' is built in)") from None
         return builtin_rectangle(seed=seed)
+    from handfuse_app.commands.simulate import DEFAULT_WORDS
+
+    if shape == "words" and "duration_s" not in options:
+        options = dict(options, n_words=DEFAULT_WORDS)  # as the simulate command
     return simulate_session(shape=shape, seed=seed, **options)
 
 

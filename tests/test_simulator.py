@@ -342,3 +342,6 @@ def test_words_that_fill_a_second_sheet_are_said_to_overlap_on_the_page(tmp_path
     assert default.returncode == 0, default.stderr
     assert "sheets" not in default.stdout
     assert json.loads((tmp_path / "default" / "meta.json").read_text())["sheets"] == 1
+    # the simulated devices of record (sim://writing?shape=words) write as many
+    from drivers.sim import simulated_recording
+    assert simulated_recording(shape="words", seed=3).meta["sheets"] == 1

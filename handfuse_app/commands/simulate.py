@@ -39,8 +39,8 @@ def add_arguments(parser) -> None:
                         help="times a rectangle, triangle or star is traced (default 1; not "
                              "with --duration-s)")
     parser.add_argument("--words", type=int, metavar="N",
-                        help="words written with --shape words (default 3; not with "
-                             "--duration-s)")
+                        help=f"words written with --shape words (default {DEFAULT_WORDS}; "
+                             "not with --duration-s)")
     parser.add_argument("--latency-ms", type=float, default=50.0,
                         help="Kinect lag behind the IMU (default 50)")
     parser.add_argument("--outages", type=int, default=0, metavar="N",
@@ -76,6 +76,9 @@ MAX_DURATION_S = 6 * 3600.0
 MAX_STATIC_S = 600.0
 MAX_LAPS = 1000
 MAX_WORDS = 2000
+# words written when neither --words nor --duration-s says: they fit one sheet of three
+# lines (seeds 0-7; four took two, written over each other on the page)
+DEFAULT_WORDS = 3
 MAX_OUTAGES = 1000  # each needs its length plus 1 s of tracking; placing them is quadratic
 MAX_HEADING_DEG = 360.0  # a full turn either way; beyond it is a typo (1e20 was taken)
 
@@ -206,7 +209,7 @@ def run(args) -> int:
     check_values(vars(args))
     _check_mode_flags(args)
     args.laps = 1 if args.laps is None else args.laps
-    args.words = 3 if args.words is None else args.words
+    args.words = DEFAULT_WORDS if args.words is None else args.words
     args.outage_s = 1.0 if args.outage_s is None else args.outage_s
     try:
         return _serve_or_write(args)
