@@ -140,6 +140,8 @@ def test_every_parameter_is_documented_with_a_default():
     ("sync: {kinect_sigma_m: -0.01}", "kinect_sigma_m", "must be > 0"),
     ("sync: {sigma_samples: 1}", "sigma_samples", "must be >= 2"),
     ("axes: {live_edge_s: -0.1}", "live_edge_s", "must be >= 0"),
+    ("axes: {live_refit_s: 1.0e-9}", "live_refit_s", "must be >= 0.25"),
+    ("axes: {live_min_refit_s: 0.01}", "live_min_refit_s", "must be >= 0.25"),
     ("pen: {stop_phase_factor: 0.5}", "stop_phase_factor", "must be >= 1"),
 ])
 def test_declared_bounds_are_enforced(stage, value, message):

@@ -19,6 +19,8 @@ THESIS_MAP = np.array([[-1.0, 0.0, 0.0],
 
 # Kinect track before a live heading window that its band-pass runs in on
 _HEADING_LEAD_IN_S = 5.0
+# Live refits no closer than this (see live_refit_s).
+_LIVE_REFIT_MIN_S = 0.25
 
 
 @stage("axes")
@@ -55,15 +57,17 @@ class Axes:
         live_latency_agree_s: float = param(np.inf, "live mode: ... and only once two "
                                             "successive fits' latencies agree this closely "
                                             "(a latency once fixed stays)", infinite=True)
+        # each refit reads all the data so far: far more often than this, refitting takes
+        # longer than the recording (1e-9 s hung an export, 0.01 s ran slower than real time)
         live_refit_s: float = param(10.0, "live mode: re-estimate at most this far apart, "
                                     "from past data (early on: after a quarter of the time so far)",
-                                    above=0)
+                                    at_least=_LIVE_REFIT_MIN_S)
         kinect_derivative: Literal["spline", "linear"] = param(
             "spline", "how the Kinect track is differentiated for the fit: interpolating "
             "spline, or linear interpolation with the band-pass smoothing (robust to frame "
             "noise; better for slow motion and short live fits)")
         live_min_refit_s: float = param(0.5, "live mode: early re-estimates at least this "
-                                        "far apart", above=0)
+                                        "far apart", at_least=_LIVE_REFIT_MIN_S)
         live_edge_s: float = param(0.3, "live mode: the newest track this long is left out "
                                    "of a fit (spline end effects); less keeps short trials "
                                    "usable early", at_least=0)
