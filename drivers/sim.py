@@ -1,7 +1,7 @@
 """``sim://...``: simulated devices, so that record / fuse can be tried without hardware.
 
 - ``sim://writing?shape=rectangle&seed=0[&stream=imu|kinect][&speed=1][&loop=1]``
-  ``[&plane=desk][&duration_s=S][&outages=N][&laps=N]`` plays a
+  ``[&plane=desk][&duration_s=S][&outages=N][&laps=N][&words=N]`` plays a
   simulated writing session (``handfuse_app.simulator.simulate_session``; a small built-in
   rectangle if that module is absent) in real time. The IMU side is quantised to int16
   with the typical board scales, encoded as MotionNet v1 frames and decoded by the same
@@ -32,7 +32,7 @@ _MAG_SCALE = p.TYPICAL_MAG_NT_PER_LSB
 #: URL parameter -> (the simulate flag it stands for (its dest), type)
 _SIM_PARAMS = {"shape": ("shape", str), "seed": ("seed", int), "plane": ("plane", str),
                "duration_s": ("duration_s", float), "outages": ("outages", int),
-               "laps": ("laps", int)}
+               "laps": ("laps", int), "words": ("words", int)}
 
 
 class UrlParamNames:
@@ -154,7 +154,7 @@ def simulated_recording(*, shape: str = "rectangle", seed: int = 0, **options):
         return builtin_rectangle(seed=seed)
     from handfuse_app.commands.simulate import DEFAULT_WORDS
 
-    if shape == "words" and "duration_s" not in options:
+    if shape == "words" and "duration_s" not in options and "n_words" not in options:
         options = dict(options, n_words=DEFAULT_WORDS)  # as the simulate command
     return simulate_session(shape=shape, seed=seed, **options)
 

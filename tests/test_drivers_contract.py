@@ -309,6 +309,9 @@ def test_every_documented_sim_parameter_is_known():
            "&duration_s=20&outages=1")
     assert registry.open_driver(url).url.query["plane"] == "air"
     assert registry.open_driver("sim://writing?shape=star&laps=2").url.query["laps"] == "2"
+    # words=N as simulate's --words N: the session writes that many
+    words = registry.open_driver("sim://writing?shape=words&seed=3&words=2")
+    assert words._load().meta["n_words"] == 2
 
 
 @pytest.mark.parametrize("query, message", [
@@ -324,7 +327,11 @@ def test_every_documented_sim_parameter_is_known():
     ("shape=circle", "parameter 'shape' must be one of rectangle, triangle, star, words, got "
                      "'circle'"),
     ("plane=wall", "parameter 'plane' must be one of desk, air, tilted, got 'wall'"),
-    ("shape=words&laps=2", "parameter 'laps' not used with shape=words"),
+    ("shape=words&laps=2", "parameter 'laps' not used with shape=words (choose how many "
+                           "with words=N)"),
+    ("shape=words&words=0", "parameter 'words' must be >= 1, got 0"),
+    ("words=2", "parameter 'words' only used with shape=words (a rectangle is traced laps "
+                "times)"),
     ("laps=2&duration_s=30", "parameter 'laps' not used with duration_s (the shape repeats to "
                              "fill the duration); give one or the other"),
 ])
