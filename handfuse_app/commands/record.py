@@ -202,8 +202,8 @@ def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
         from pipelines.live import warm_up
 
         warm_up(with_page=with_page)
-    except Exception:  # noqa: BLE001 - the live view must never stop a recording: the
-        pass  # recorder's own live view says what is wrong with it, and records on
+    except Exception:  # noqa: BLE001 - the live view must never stop a recording
+        pass  # (the recorder's own live view then says what is wrong with it)
     finally:
         note.cancel()
 
