@@ -27,6 +27,7 @@ class ReplayDriver(RecordingPlayer):
             raise UsageError(f"device URL '{url.text}' names no file (e.g. replay://session.xdf)")
         self.path = Path(text)
         self.skeleton = url.param("skeleton", None, str)
+        self.warnings: tuple = ()  # what the user should know about the file, once open
 
     def _load(self):
         path = self.path
@@ -39,6 +40,13 @@ class ReplayDriver(RecordingPlayer):
             path = path.parent  # imu.csv / kinect.csv: the pair in that directory
         from handfuse_app.inputs import load_recording_path
         return load_recording_path(path)
+
+    def open(self) -> None:
+        super().open()
+        from handfuse_app.inputs import session_file_warnings
+
+        # a damaged or cut-off file plays what could be read: the recording says so
+        self.warnings = tuple(session_file_warnings(self.recording))
 
     def _load_utd(self, inertial: Path):
         from handfuse_app.utd_mhad import load_utd

@@ -654,3 +654,22 @@ def test_a_failing_warm_up_of_the_live_fusion_does_not_stop_the_recording(tmp_pa
     assert rc == 0
     assert len(read_session(out).imu.t_s) > 50
     assert capsys.readouterr().out.startswith("recorded ")
+
+
+def test_replaying_a_cut_off_session_says_so(tmp_path, capsys):
+    """export of a cut-off .xdf warns and names repair; record replaying it played what
+    could be read without a word."""
+    from handfuse_app import cli
+
+    whole = tmp_path / "whole.xdf"
+    assert cli.main(["record", "--imu", "sim://writing?shape=words&seed=3", "--out",
+                     str(whole), "--duration", "1", "--quiet", "--no-live"]) == 0
+    cut = tmp_path / "cut.xdf"
+    cut.write_bytes(whole.read_bytes()[: int(0.6 * whole.stat().st_size)])
+    capsys.readouterr()
+    assert cli.main(["record", "--imu", f"replay://{cut}?speed=0", "--out",
+                     str(tmp_path / "again.xdf"), "--duration", "0.3", "--quiet",
+                     "--no-live"]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: --imu replay://{cut}?speed=0: " in err
+    assert "the session file is cut off" in err and "repair" in err

@@ -86,6 +86,8 @@ def run(args) -> int:
         for flag, url, d in named[1:] + named[:1]:
             _named_errors(flag, url, d.open)
             opened.append(d)
+            for warning in getattr(d, "warnings", ()):  # a replayed file read in part
+                sys.stderr.write(f"warning: {flag} {url}: {warning}\n")
         calibration, profile_desc = _profile(args, drivers[0])
         writer = SessionWriter(args.out, file_info={"imu_url": args.imu,
                                                     "kinect_urls": " ".join(args.kinect)})
