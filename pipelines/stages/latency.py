@@ -18,6 +18,7 @@ import numpy as np
 from handfuse_app.samples import INFERRED, TRACKED
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
+from pipelines.stages.sync import frame_arrival_index, frame_leads_s
 
 # Innovations above this (a jumping joint) are clipped so one outlier cannot pick the lag.
 _NIS_CLIP = 50.0
@@ -31,7 +32,7 @@ def _measurements(t_imu_s, kinect, lag_s, var_m2, inferred_factor):
     (as the sync stage puts them: a latency between two samples counts too)."""
     n = t_imu_s.size
     use = (kinect.state == TRACKED) | (kinect.state == INFERRED)
-    target = np.searchsorted(t_imu_s, kinect.t_s - lag_s, side="left")
+    target = frame_arrival_index(t_imu_s, kinect.t_s - lag_s)
     use &= (target < n) & (kinect.t_s - lag_s >= t_imu_s[0])
     pos = np.zeros((n, 3))
     var = np.full((n, 3), np.inf)
@@ -39,9 +40,7 @@ def _measurements(t_imu_s, kinect, lag_s, var_m2, inferred_factor):
     pos[target[frames]] = kinect.pos_m[frames]
     factor = np.where(kinect.state[frames] == INFERRED, inferred_factor, 1.0)
     var[target[frames]] = var_m2 * factor[:, None]
-    lead = np.zeros(n)
-    lead[target[frames]] = t_imu_s[target[frames]] - (kinect.t_s[frames] - lag_s)
-    return pos, var, lead
+    return pos, var, frame_leads_s(t_imu_s, target, kinect.t_s - lag_s, frames)
 
 
 def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_factor=9.0):

@@ -42,6 +42,16 @@ def frame_arrival_index(t_imu_s: np.ndarray, t_frames_s: np.ndarray) -> np.ndarr
     return np.searchsorted(t_imu_s, t_frames_s, side="left")
 
 
+def frame_leads_s(t_imu_s: np.ndarray, target: np.ndarray, taken_s: np.ndarray,
+                  frames: np.ndarray) -> np.ndarray:
+    """(n,) per IMU sample, how long before it the frame landing there was taken
+    (Signals.kinect_lead_s): frames (indices) taken at taken_s land on samples target
+    (frame_arrival_index); 0 where none lands, the last frame's where several do."""
+    lead_s = np.zeros(t_imu_s.size)
+    lead_s[target[frames]] = t_imu_s[target[frames]] - taken_s[frames]
+    return lead_s
+
+
 @stage("sync")
 class Sync:
     """Zero-order hold of the Kinect onto the IMU clock; variance by the chosen rule."""
@@ -100,11 +110,10 @@ class Sync:
         held = np.full((n, 3), np.nan)
         is_measurement = np.zeros(n, dtype=bool)
         state_at = np.zeros(n, dtype=np.int8)
-        lead_s = np.zeros(n)
         frames = np.flatnonzero(usable)
         # last frame wins where several land on one IMU sample
         held[target[frames]] = kinect.pos_m[frames]
-        lead_s[target[frames]] = t_imu[target[frames]] - (kinect.t_s - lag_s)[frames]
+        lead_s = frame_leads_s(t_imu, target, kinect.t_s - lag_s, frames)
         state_at[target[frames]] = kinect.state[frames]
         is_measurement[target[frames]] = True
         # zero-order hold forward (before the first frame: the first frame)
