@@ -93,8 +93,10 @@ def bias_walk(cfg, n: int, gyro_bias_unknown=None) -> np.ndarray:
     """(n,) the accelerometer bias's random walk per sample: bias_sigma_mps2_per_sqrt_s
     where the gyro bias is being learnt (gyro_bias_unknown, None: everywhere), else
     bias_sigma_gyro_known_mps2_per_sqrt_s (if set)."""
-    known = None if gyro_bias_unknown is None else ~np.asarray(gyro_bias_unknown, dtype=bool)
-    if cfg.bias_sigma_gyro_known_mps2_per_sqrt_s is None or known is None or not known.any():
+    known = None
+    if cfg.bias_sigma_gyro_known_mps2_per_sqrt_s is not None and gyro_bias_unknown is not None:
+        known = ~np.asarray(gyro_bias_unknown, dtype=bool)
+    if known is None or not known.any():
         # one value: a read-only view of it, not an hour's array (the kernels only read it)
         return np.broadcast_to(float(cfg.bias_sigma_mps2_per_sqrt_s), (n,))
     walk = np.full(n, cfg.bias_sigma_mps2_per_sqrt_s)
