@@ -94,8 +94,10 @@ def page_signals(trajectory: Trajectory, inputs: FilterInputs, stages: dict) -> 
     pos = np.array(trajectory.pos_m, dtype=float)
     n = min(inputs.t_s.size, len(trajectory))
     pos[:n] = smoothed_track(inputs, stages["kalman"].settings)[:n]
+    # the rotation tells the plane stage where up is (a short session's level desk)
     s = Signals(None, None, mode=OFFLINE,
-                trajectory=replace(trajectory, pos_m=pos, pen=None, extra={}))
+                trajectory=replace(trajectory, pos_m=pos, pen=None, extra={}),
+                diagnostics={"kinect_from_earth": inputs.rotation})
     if not drawable(s):
         return s
     for name in ("plane", "pen"):

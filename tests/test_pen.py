@@ -351,6 +351,80 @@ def test_live_plane_waits_for_a_track_that_pins_a_plane_down():
     assert abs(normals[-1] @ planes.AXIS_NORMALS["y"]) > 0.99  # then the fitted desk
 
 
+def _line_with_an_approach(tilt_deg=20.0):
+    """A still hand 2 cm above the desk, its approach, then 2 s of back-and-forth strokes
+    along one direction on the level desk (y up): nearly a line, which the approach tilts
+    any plane fitted through it by about tilt_deg. Returns t, pos (Kinect frame)."""
+    t = np.arange(0, 4.0, 0.005)
+    pos = np.zeros((t.size, 3))
+    writing = t >= 2.0
+    pos[~writing, 1] = 0.02 * np.clip((1.8 - t[~writing]) / 0.3, 0.0, 1.0)
+    pos[writing, 0] = 0.04 * np.sin(2 * np.pi * 1.0 * (t[writing] - 2.0))
+    # the Kinect's slow error bends the line up out of the desk as it goes
+    pos[writing, 1] = np.tan(np.radians(tilt_deg)) * pos[writing, 0]
+    pos += np.random.default_rng(0).normal(0, 0.0005, pos.shape)
+    return t, pos
+
+
+def test_offline_plane_of_a_track_too_short_to_pin_one_is_level():
+    from pipelines import planes
+    from pipelines.alignment import Alignment
+    from pipelines.stages.plane import Plane
+
+    t, pos = _line_with_an_approach()
+    assert planes.flatness(pos)[1] < 0.02  # spread too little across: no plane pinned down
+    # the camera pitched 30 degrees: up in its frame is not its y axis
+    pitch = np.radians(30.0)
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, np.sin(pitch), np.cos(pitch)],
+                         [0.0, -np.cos(pitch), np.sin(pitch)]]) @ \
+        np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    up = rotation[:, 2]
+    fit = Alignment(rotation=rotation, latency_s=0.05, score=0.9, samples=100)
+    base = Signals(None, None, mode="offline", trajectory=Trajectory(t, pos),
+                   diagnostics={"alignment": fit})
+    level = Plane(Plane.Settings()).run(base)
+    assert level.plane_normal @ up > 0.999  # up, the pen-up side included
+    fitted = Plane(Plane.Settings(level_unpinned=False)).run(base)
+    assert abs(fitted.plane_normal @ up) < 0.99  # the fit alone is tilted
+    # no alignment (a failed one leaves its reason): a level camera's up
+    failed = Plane(Plane.Settings()).run(replace(base, diagnostics={"alignment": "failed"}))
+    assert np.allclose(failed.plane_normal, planes.AXIS_NORMALS["y"])
+
+
+def test_offline_plane_of_a_track_that_pins_one_is_fitted():
+    from pipelines.alignment import Alignment
+    from pipelines.stages.plane import Plane
+
+    t = np.arange(0, 6.0, 0.005)
+    tilt = np.radians(20.0)  # a sloping board, pinned down by writing spread over it
+    u, v = 0.05 * np.sin(2 * np.pi * 0.5 * t), 0.04 * np.cos(2 * np.pi * 0.7 * t)
+    pos = np.column_stack([u, v * np.sin(tilt), -v * np.cos(tilt)])
+    board = np.array([0.0, np.cos(tilt), np.sin(tilt)])
+    fit = Alignment(rotation=np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]),
+                    latency_s=0.05, score=0.9, samples=100)
+    out = Plane(Plane.Settings()).run(Signals(None, None, mode="offline",
+                                              trajectory=Trajectory(t, pos),
+                                              diagnostics={"alignment": fit}))
+    assert abs(out.plane_normal @ board) > 0.999
+
+
+@pytest.mark.parametrize("mode", ["offline", "live"])
+def test_short_simulated_words_are_segmented_on_a_level_desk(mode):
+    # 5.7 s: a still start and a few strokes of the first word. The fitted plane was
+    # 12-70 degrees off the desk (seeds 0-3: F1 0.39-0.71 offline, 0.62-0.84 on the page)
+    from pipelines.live_page import result_page
+
+    scores = []
+    for seed in range(4):
+        rec = simulate_session(shape="words", seed=seed, duration_s=5.7)
+        result = fuse(rec, pipeline_name="default" if mode == "offline" else "live", mode=mode)
+        traj = result.trajectory if mode == "offline" else \
+            result_page(result.signals, result.pipeline).trajectory
+        pen = np.interp(rec.truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+        scores.append(metrics.pen_f1(pen, rec.truth.pen_down))
+    assert min(scores) > 0.85
+
+
 def test_live_pen_on_simulated_words():
     rec = simulate_session(shape="words", seed=2)
     traj = fuse(rec, pipeline_name="live", mode="live").trajectory

@@ -16,15 +16,31 @@ from pipelines.signals import Signals
 # Live mode: the first fit after this much known track, early refits at least this far apart
 _LIVE_FIRST_FIT_S = 1.0
 _LIVE_MIN_REFIT_S = 0.5
-# ... and a fit replaces the plane in force only when the track pins one down: spread
-# at least this much in its second direction, and this much less in the third
-_LIVE_MIN_SPREAD_M = 0.02
-_LIVE_MAX_FLATNESS = 0.35
+# A track pins a plane down when it spreads at least this much in its second direction,
+# and this much less in the third (live, only such a fit replaces the plane in force)
+_MIN_SPREAD_M = 0.02
+_MAX_FLATNESS = 0.35
 # ... and a refit whose normal is within 60 degrees of the one in force is the same plane
 _LIVE_SAME_PLANE_COS = 0.5
 # Offline, which side is pen-up is read from heights off the writing layer within this
 # long (simulated sessions: the same sides from 2 to 5 s)
 _LAYER_WINDOW_S = 3.0
+
+
+def _pins_plane(points_m: np.ndarray) -> bool:
+    """Whether the track pins a plane down (a first stroke or two is nearly a line, and
+    any plane through it fits it about as well)."""
+    ratio, spread_m = planes.flatness(points_m)
+    return ratio <= _MAX_FLATNESS and spread_m >= _MIN_SPREAD_M
+
+
+def _level_up(s: Signals) -> np.ndarray:
+    """Up (against gravity) in the Kinect frame: from the IMU-to-Kinect rotation (a live
+    page's, or the alignment's), or a level camera's y axis where there is none."""
+    rotation = s.diagnostics.get("kinect_from_earth")
+    if rotation is None:  # a failed alignment leaves its reason, no rotation
+        rotation = getattr(s.diagnostics.get("alignment"), "rotation", None)
+    return rotation[:, 2].copy() if rotation is not None else planes.AXIS_NORMALS["y"].copy()
 
 
 @stage("plane")
@@ -53,6 +69,11 @@ class Plane:
                                         "spreads of the drawing's heights off it (UTD-MHAD: "
                                         "3.6-48 where the fit works, 0.5-1.5 where not)",
                                         at_least=0)
+        level_unpinned: bool = param(
+            True, "offline fit of desk writing (slower than air_speed_mps): where the "
+            "track does not pin a plane down (a session of a few strokes is nearly a line, "
+            "and its approach to the paper tilts any plane through it), the plane is level: "
+            "normal to gravity, from the IMU-to-Kinect alignment")
         rest_share: float = param(0.1, "offline fit: the hand slower than this share of "
                                   "its fast speed before it first moves and after it last "
                                   "moves is resting (as the pen stage's rest_share)", at_least=0)
@@ -98,17 +119,13 @@ class Plane:
         base = pen_stage.masked_running_mean(np.where(layer, heights_m, 0.0), layer, width)
         return heights_m - base
 
-    def _air_normal(self, t_s: np.ndarray, pos_m: np.ndarray, fit_span: tuple,
-                    normal: np.ndarray) -> np.ndarray:
+    def _air_normal(self, pos_m: np.ndarray, fit_span: tuple, normal: np.ndarray,
+                    sampled: tuple) -> np.ndarray:
         """The fitted normal, or for a hand drawing in the air whose resting hand lies in
-        that plane the camera's axis if it rests farther off the camera's plane (from an
-        even subsample of the track)."""
+        that plane the camera's axis if it rests farther off the camera's plane (sampled:
+        the hand's speed on an even subsample of the track, and its fast speed)."""
         cfg = self.settings
-        idx, speed = pen_stage.sampled_speed_mps(t_s, pos_m, cfg.speed_smooth_s)
-        finite = speed[np.isfinite(speed)]
-        fast_mps = float(np.percentile(finite, 95)) if finite.size else 0.0
-        if fast_mps < cfg.air_speed_mps:
-            return normal
+        idx, speed, fast_mps = sampled
         resting = pen_stage.resting_ends(speed, cfg.rest_share * fast_mps)
         # the writing layer: the samples the plane was fitted to (fit_span: their index
         # range), the rest left out
@@ -150,8 +167,15 @@ class Plane:
                 middle = pos[rows[cut:n - cut]]
                 span = (int(rows[cut]), int(rows[n - cut - 1]) + 1) if n else (0, 0)
             normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
-            if cfg.air_speed_mps > 0 and n:
-                normal = self._air_normal(s.trajectory.t_s, pos, span, normal)
+            idx, speed = pen_stage.sampled_speed_mps(s.trajectory.t_s, pos, cfg.speed_smooth_s)
+            finite = speed[np.isfinite(speed)]
+            fast_mps = float(np.percentile(finite, 95)) if finite.size else 0.0
+            air = cfg.air_speed_mps > 0 and fast_mps >= cfg.air_speed_mps
+            if air and n:
+                normal = self._air_normal(pos, span, normal, (idx, speed, fast_mps))
+            elif not air and cfg.level_unpinned and not _pins_plane(middle):
+                # a desk's pen-up side is up: no vote on it
+                return replace(s, plane_normal=_level_up(s), plane_point_m=point)
             # the pen-up side is where the hand leaves the writing layer: the approach,
             # the hand waiting above the paper, the pen lifts
             off_layer = self._excursions(s.trajectory.t_s, pos, pos @ normal - point @ normal)
@@ -171,8 +195,7 @@ class Plane:
         previous = normals[0]  # the level desk assumed until the first fit
         while boundary <= t[-1]:
             upto = int(np.searchsorted(t, boundary, side="right"))
-            ratio, spread_m = planes.flatness(pos[:upto])
-            if ratio <= _LIVE_MAX_FLATNESS and spread_m >= _LIVE_MIN_SPREAD_M:
+            if _pins_plane(pos[:upto]):
                 normal, point, _ = planes.fit_plane(pos[:upto], inlier_m=cfg.inlier_m)
                 # the paper's pen-up side does not turn over between refits: a fit of
                 # about the plane in force keeps its side (the vote can flip on a track
