@@ -88,7 +88,7 @@ def _check_number(option: str, value, low: float, high: float) -> None:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise UsageError(f"{option}: must be a number, got {value!r}")
     if not (low <= float(value) <= high):  # also rejects NaN
-        raise UsageError(f"{option}: must be between {low:g} and {high:g}, got {value!r}")
+        raise UsageError(f"{option}: must be between {low:g} and {high:g}, got {float(value):g}")
 
 
 @dataclass(frozen=True)

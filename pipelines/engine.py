@@ -66,11 +66,14 @@ def registry() -> dict[str, type]:
 
 
 def param(default, doc: str, *, above: float | None = None, at_least: float | None = None,
-          infinite: bool = False, **kwargs):
-    """A settings field with its documentation; `above` / `at_least` bound a number (None
-    passes: an optional setting left unset); `infinite` lets .inf mean "no limit"."""
+          at_most: float | None = None, infinite: bool = False, **kwargs):
+    """A settings field with its documentation; `above` / `at_least` / `at_most` bound a
+    number (None passes: an optional setting left unset; at_most keeps out values no
+    sensor or hand comes near, which run without error to a blank page); `infinite` lets
+    .inf mean "no limit"."""
     return dataclasses.field(default=default, metadata={"doc": doc, "above": above,
                                                         "at_least": at_least,
+                                                        "at_most": at_most,
                                                         "infinite": infinite}, **kwargs)
 
 
@@ -90,6 +93,9 @@ def _bound_problem(settings) -> tuple[str, str] | None:
             return f.name, f"must be > {above:g}"
         if at_least is not None and not value >= at_least:
             return f.name, f"must be >= {at_least:g}"
+        at_most = f.metadata.get("at_most")
+        if at_most is not None and not value <= at_most:
+            return f.name, f"must be <= {at_most:g}, got {value:g}"
     return None
 
 
@@ -139,7 +145,7 @@ def _check_value(value: Any, kind: Any, where: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         if value != value:  # YAML's .nan: no setting means anything with it
-            raise ConfigError(f"{where}: expected a number, got .nan")
+            raise ConfigError(f"{where}: must be a finite number, got .nan")
         return float(value)
     if kind is str:
         if not isinstance(value, str):

@@ -39,8 +39,16 @@ def _write(tmp_path, text):
     ("schema: 1\nstages:\n  - lowpass: {order: 2.5}\n", "lowpass.order: expected a whole number"),
     ("schema: 1\nstages:\n  - madgwick: {init: magic}\n", "madgwick.init: 'magic' is not one of"),
     ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: -1}\n", "lowpass.acc_cutoff_hz: must be >= 0"),
+    # .nan and .inf in the same words
     ("schema: 1\nstages:\n  - sync: {inferred_factor: .nan}\n",
-     "sync.inferred_factor: expected a number, got .nan"),
+     "sync.inferred_factor: must be a finite number, got .nan"),
+    # sizes no sensor comes near ran without a word to a blank page or a failed alignment
+    ("schema: 1\nstages:\n  - kalman: {coast_sigma_mps2: 1.0e100}\n",
+     "kalman.coast_sigma_mps2: must be <= 1000, got 1e+100"),
+    ("schema: 1\nstages:\n  - madgwick: {beta_rad_per_s: 1.0e12}\n",
+     "madgwick.beta_rad_per_s: must be <= 10, got 1e+12"),
+    ("schema: 1\nstages:\n  - sync: {kinect_sigma_m: 50}\n",
+     "sync.kinect_sigma_m: must be <= 10, got 50"),
     # .inf passed the bounds and ended in numpy tracebacks (SVD did not converge)
     ("schema: 1\nstages:\n  - madgwick: {beta_rad_per_s: .inf}\n",
      "madgwick.beta_rad_per_s: must be a finite number, got .inf"),

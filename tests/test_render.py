@@ -111,6 +111,14 @@ def test_bad_spec_values_raise_usage_error_naming_the_option(kwargs, option):
     assert str(info.value).startswith(option + ":") and "\n" not in str(info.value)
 
 
+def test_a_number_out_of_range_is_quoted_as_typed():
+    # "--dpi 0" was answered "got 0.0"
+    with pytest.raises(UsageError, match=r"--dpi: must be between 10 and 1200, got 0$"):
+        PageSpec(dpi=0.0)
+    with pytest.raises(UsageError, match=r"got 1e\+06$"):
+        PageSpec(dpi=1e6)
+
+
 def test_spec_normalises_case():
     assert PageSpec(page="A4", orientation="Landscape") == PageSpec(page="a4", orientation="landscape")
 
