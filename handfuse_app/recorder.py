@@ -15,7 +15,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Optional, TextIO
+from typing import Callable, Optional, TextIO
 
 import numpy as np
 
@@ -345,13 +345,13 @@ class Recorder:
         self.mark("start", start_s)
         for note in self.notes:
             self.mark(f"note: {note}", start_s)
-        previous = _install_stop_signals(self)
+        previous = install_stop_signals(self.stop)
         try:
             return self._record(start_s)
         finally:
             # only once the footers are written: a second hang-up while closing (a shell
             # passes its own on) only says stop again
-            _restore_stop_signals(previous)
+            restore_stop_signals(previous)
 
     def _record(self, start_s: float) -> RecordSummary:
         failure: Optional[HandfuseError] = None
@@ -495,11 +495,11 @@ def _stats_dict(driver: Driver) -> dict:
     return out
 
 
-def _install_stop_signals(recorder: Recorder) -> dict:
-    """SIGTERM, and SIGHUP (the terminal closed, an SSH session dropped), end the loop as
-    Ctrl-C does: the session is closed with its footers. A SIGHUP that is ignored (nohup)
-    stays ignored: the recording is meant to outlive the terminal. Returns the handlers
-    replaced."""
+def install_stop_signals(on_stop: Callable[[str], None]) -> dict:
+    """SIGTERM, and SIGHUP (the terminal closed, an SSH session dropped), call on_stop with
+    what happened: the recorder ends its loop as Ctrl-C does, and the session is closed
+    with its footers. A SIGHUP that is ignored (nohup) stays ignored: the recording is
+    meant to outlive the terminal. Returns the handlers replaced."""
     reasons = {signal.SIGTERM: "terminated (SIGTERM)"}
     hangup = getattr(signal, "SIGHUP", None)  # not on Windows
     if hangup is not None and signal.getsignal(hangup) == signal.SIG_DFL:
@@ -508,13 +508,13 @@ def _install_stop_signals(recorder: Recorder) -> dict:
     try:
         for signum, reason in reasons.items():
             previous[signum] = signal.signal(
-                signum, lambda *_, reason=reason: recorder.stop(reason))
+                signum, lambda *_, reason=reason: on_stop(reason))
     except ValueError:  # not the main thread
         pass
     return previous
 
 
-def _restore_stop_signals(previous: dict) -> None:
+def restore_stop_signals(previous: dict) -> None:
     for signum, handler in previous.items():
         signal.signal(signum, handler)
 

@@ -673,3 +673,31 @@ def test_replaying_a_cut_off_session_says_so(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"warning: --imu replay://{cut}?speed=0: " in err
     assert "the session file is cut off" in err and "repair" in err
+
+
+@pytest.mark.parametrize("signum, reason", [
+    (signal.SIGTERM, "terminated (SIGTERM)"),
+    (signal.SIGHUP, "hung up (SIGHUP: the terminal closed)")])
+def test_a_stop_signal_during_the_warm_up_says_nothing_was_recorded(tmp_path, monkeypatch,
+                                                                    capsys, signum, reason):
+    # the warm-up can take half a minute on a fresh machine: a SIGTERM or SIGHUP then
+    # ended the command with 143 or 129 and not a word
+    import pipelines.live
+    from handfuse_app import cli
+
+    def stopped_while_warming_up(**_):
+        os.kill(os.getpid(), signum)
+        time.sleep(5)  # the handler raises before this ends
+        raise AssertionError("the signal was not acted on")
+
+    monkeypatch.setattr(pipelines.live, "warm_up", stopped_while_warming_up)
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP)}
+    out = tmp_path / "w.xdf"
+    rc = cli.main(["record", "--imu", "sim://writing?shape=words&seed=3", "--out", str(out),
+                   "--duration", "0.5"])
+    assert rc == 130
+    assert capsys.readouterr().err.strip() == (
+        f"handfuse-capture record: {reason} before the recording began: nothing was "
+        "recorded")
+    assert not out.exists()
+    assert {s: signal.getsignal(s) for s in before} == before  # handed back

@@ -44,7 +44,38 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no status line")
 
 
+class _StoppedEarly(BaseException):
+    """SIGTERM or SIGHUP before the recording began (a BaseException, as Ctrl-C's: the
+    warm-up's own errors are caught and ignored, this must not be)."""
+
+
+def _stop_early(reason: str) -> None:
+    raise _StoppedEarly(reason)
+
+
 def run(args) -> int:
+    import sys
+
+    from handfuse_app.errors import EXIT_INTERRUPTED
+    from handfuse_app.recorder import install_stop_signals, restore_stop_signals
+
+    # until the recorder's loop takes them over, SIGTERM and SIGHUP end the command with a
+    # word (the warm-up and the devices' opening can take seconds), not silently
+    previous = install_stop_signals(_stop_early)
+    try:
+        return _record(args, lambda: restore_stop_signals(previous))
+    except _StoppedEarly as stopped:
+        held = f" ({args.out} holds only its headers)" if os.path.lexists(args.out) else ""
+        sys.stderr.write(f"handfuse-capture record: {stopped} before the recording began: "
+                         f"nothing was recorded{held}\n")
+        return EXIT_INTERRUPTED
+    finally:
+        restore_stop_signals(previous)
+
+
+def _record(args, hand_over_signals) -> int:
+    """The record command; hand_over_signals() is called just before the recorder's loop
+    installs its own stop signals."""
     import io
     import sys
 
@@ -97,6 +128,7 @@ def run(args) -> int:
                             profile_desc=profile_desc, live_page=args.live_page,
                             notes=tuple(args.note), notes_stream=stdin_for_notes(),
                             live=not args.no_live)
+        hand_over_signals()
         summary = recorder.run()
     except BaseException:
         if writer is not None:
