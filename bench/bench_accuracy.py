@@ -28,10 +28,32 @@ def _on(t_to, t_from, values):
     return np.column_stack([np.interp(t_to, t_from, values[:, i]) for i in range(3)])
 
 
+def _wizard_calibration(rec):
+    """What the nine-pose wizard gives for the board a simulated session was recorded
+    with: Frosio's fit to a simulated nine-pose session of the same accelerometer errors.
+    Its gyro bias is left unset (it drifts from day to day): fusion takes it from the
+    recording's still start, as it does without a profile."""
+    from handfuse_app.calibration import simulate as nine_pose
+    from handfuse_app.calibration.fit import fit_accelerometer
+    from handfuse_app.calibration.offline import poses_from_recording
+    from profiles.calibration import ImuCalibration
+
+    acc, gyro = rec.meta["calibration"]["accelerometer"], rec.meta["calibration"]["gyroscope"]
+    board = nine_pose.SensorErrors(
+        offset_g=np.asarray(acc["offset_g"]), scale=np.asarray(acc["scale"]),
+        gyro_bias_dps=np.asarray(gyro["bias_dps"]), acc_noise_g=acc["noise_g"],
+        gyro_noise_dps=gyro["noise_dps"])
+    imu = nine_pose.simulate_session(errors=board, ups=nine_pose.nine_pose_ups(extra=0),
+                                     seed=rec.meta["seed"], hold_s=4.0)
+    poses = poses_from_recording(imu).captures
+    fit = fit_accelerometer(np.array([p.acc_mean_g for p in poses]))
+    return ImuCalibration(fit.offset_g, fit.scale, np.zeros(3))
+
+
 def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
                     static_start_s: float = 2.0, outage_len_s: float = 1.0,
                     true_acc: bool = False, lost_end_s: float = 0.0,
-                    gap_s: float = 0.0) -> dict:
+                    gap_s: float = 0.0, calibrated: bool = False) -> dict:
     from handfuse_app import metrics
     from handfuse_app.inputs import fuse
     from handfuse_app.simulation.sensors import systematic_error_m
@@ -82,6 +104,10 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
         if true_acc and label == "live":  # what better IMU processing could reach live
             perfect = _live_with_true_acceleration(rec)
             row["true acc"] = _track_rmse_cm(perfect, truth, mask)
+        if calibrated and label in ("offline", "live"):  # a user who ran the wizard
+            with_profile = fuse(rec, pipeline_name=pipeline, mode=mode,
+                                calibration=_wizard_calibration(rec))
+            row[f"{label} cal"] = _track_rmse_cm(with_profile.trajectory, truth, mask)
         if shape == "words" and not (outages or lost_end_s or gap_s) and label != "thesis":
             if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
                 row["pen_f1_live_rows"] = _pen_f1(traj, truth)
@@ -251,7 +277,7 @@ def _table(title: str, rows: dict, baseline: str) -> None:
     from bench.tables import print_table
 
     columns = ["hold", "cubic", "thesis", "offline", "live"]
-    columns += [c for c in ("unheld", "+20ms", "true acc")
+    columns += [c for c in ("unheld", "+20ms", "true acc", "offline cal", "live cal")
                 if all(c in r for r in rows.values())]
     if any(r.get("floor", 0) > 0 for r in rows.values()):
         columns.append("floor")
@@ -325,14 +351,16 @@ def main() -> None:
     _pages_the_right_way_up()
     _table("Simulated writing, pen-down samples ('+20ms': the live track 20 ms on, scored "
            "against the wrist now, lower when the track lags; 'true acc': live with a "
-           "perfect IMU)",
-           {f"{shape} seed {s}": _simulated_case(shape, 0, s, true_acc=True)
+           "perfect IMU; 'cal': with the accelerometer calibrated by the nine-pose wizard "
+           "on a simulated session of the same board)",
+           {f"{shape} seed {s}": _simulated_case(shape, 0, s, true_acc=True, calibrated=True)
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
     _table("The same without the Kinect's slow systematic error (a floor no IMU removes)",
            {f"{shape} seed {s}": _simulated_case(shape, 0, s, drift_m=0.0)
             for shape in ("rectangle", "words") for s in SEEDS}, "hold")
-    _table("Simulated writing with 1-s Kinect outages, samples inside outages",
-           {f"words seed {s}": _simulated_case("words", 3, s, true_acc=True)
+    _table("Simulated writing with 1-s Kinect outages, samples inside outages ('cal': "
+           "the accelerometer calibrated, as above)",
+           {f"words seed {s}": _simulated_case("words", 3, s, true_acc=True, calibrated=True)
             for s in OUTAGE_SEEDS}, "hold")
     _table("Simulated writing with 4-s Kinect outages (two per session), samples inside "
            "outages (live follows the IMU alone for 1 s, then holds; 'unheld': without "

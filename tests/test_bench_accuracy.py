@@ -1,10 +1,11 @@
-"""The accuracy bench's perfect-IMU reference: the live filter fed the simulator's true
-acceleration must track better than with the real (simulated) IMU, or the reference is
-measuring a frame or sign mistake rather than what better IMU processing could reach."""
+"""The accuracy bench's references. The perfect IMU: the live filter fed the simulator's
+true acceleration must track better than with the real (simulated) IMU, or the reference is
+measuring a frame or sign mistake rather than what better IMU processing could reach. The
+wizard's calibration: it must be the board's own, or the 'cal' columns measure nothing."""
 
 import numpy as np
 
-from bench.bench_accuracy import _live_with_true_acceleration, _on, _rmse_cm
+from bench.bench_accuracy import _live_with_true_acceleration, _on, _rmse_cm, _wizard_calibration
 from handfuse_app.inputs import fuse
 from handfuse_app.simulator import simulate_session
 
@@ -20,3 +21,13 @@ def test_true_acceleration_tracks_better_than_the_imu():
     # seed 0: 0.54 cm against 0.75 cm; a wrong sign or frame would be far worse than live
     assert err_perfect_cm < 0.8 * err_live_cm
     assert np.isfinite(perfect.pos_m[-1]).all()
+
+
+def test_the_wizard_calibration_is_the_boards_own():
+    from handfuse_app.simulation.session import true_calibration
+
+    rec = simulate_session(shape="words", seed=3)
+    truth, found = true_calibration(rec.meta), _wizard_calibration(rec)
+    assert np.abs(found.offset_g - truth.offset_g).max() < 0.001  # g: offsets up to 0.05
+    assert np.abs(found.scale - truth.scale).max() < 0.002  # scale errors up to 3 %
+    assert not found.gyro_bias_calibrated  # taken from each recording's still start
