@@ -513,6 +513,21 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
 
 
 @_jit
+def decaying_peak(values, t_s, tau_s, peak0, t0_s):
+    """Per sample the largest of the values so far, each decayed by exp(-age / tau_s)
+    since its own sample: how fast the hand has moved lately. A streaming caller passes
+    the last output and its time back as peak0 and t0_s (0 and t_s[0] to start)."""
+    n = values.shape[0]
+    out = np.empty(n)
+    peak, t_prev = peak0, t0_s
+    for i in range(n):
+        peak = max(values[i], peak * math.exp(-(t_s[i] - t_prev) / tau_s))
+        t_prev = t_s[i]
+        out[i] = peak
+    return out
+
+
+@_jit
 def predict_ahead(xs, t_s, acc_mps2, imu_ok, decay_s, from_index, to_index):
     """Positions at samples to_index[r] propagated with the IMU alone from the filter
     state at samples from_index[r] (<= to_index[r]; xs needs rows up to from_index only).

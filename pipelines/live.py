@@ -25,7 +25,8 @@ from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
 from pipelines.stages import calibrate as calibrate_stage
 from pipelines.stages import orientation as orientation_stage
 from pipelines.stages.kalman import (bias_walk, imu_only_span, last_measured_index,
-                                     motion_noise)
+                                     RECENT_SPEED_S, imu_only_reach_s, motion_noise,
+                                     state_speed_mps)
 from pipelines.stages import sync as sync_stage
 from pipelines.stages.lowpass import _butter
 from profiles.calibration import ImuCalibration
@@ -89,6 +90,8 @@ class LiveFuser:
         self._meas_lead = _Growing()  # how long before its sample each was taken
         self._bias_unknown = _Growing(dtype=bool)  # samples whose gyro bias is learnt
         self._last_measured = _Growing(dtype=np.int64)  # per sample: kalman.last_measured_index
+        self._reach_s = _Growing()  # per committed sample: kalman.imu_only_reach_s
+        self._recent_speed = (0.0, -np.inf)  # kernels.decaying_peak's carry: (peak, time)
         self._k_t = _Growing()
         self._k_pos = _Growing((3,))
         self._k_state = _Growing(dtype=np.int8)
@@ -340,7 +343,7 @@ class LiveFuser:
 
     def _commit(self) -> None:
         """Advance the Kalman filter over samples every relevant frame has reached."""
-        from pipelines.kernels import kalman_pvb_filter
+        from pipelines.kernels import decaying_peak, kalman_pvb_filter
 
         t = self._t.view
         # the running maximum: when the latency first becomes known the horizon steps back,
@@ -399,6 +402,11 @@ class LiveFuser:
             xs, ps = xs[1:], ps[1:]
         self._xs.extend(xs)
         self._sigma.extend(np.sqrt(ps[:, :, 0]))
+        recent = decaying_peak(state_speed_mps(xs), t[lo:hi], RECENT_SPEED_S,
+                               *self._recent_speed)
+        self._recent_speed = (float(recent[-1]), float(t[hi - 1]))
+        self._reach_s.extend(imu_only_reach_s(recent, ps, self._kf.live_imu_only_bias_sigma_mps2,
+                                              self._kf.live_imu_only_fast_mps))
         self._P_last = p_final
         self._committed = hi
 
@@ -416,7 +424,7 @@ class LiveFuser:
         else:
             from_index, to_index = imu_only_span(
                 t, from_index, index, self._last_measured.view[from_index],
-                self._kf.live_imu_only_max_s)
+                self._kf.live_imu_only_max_s, self._reach_s.view)
             lo = int(from_index.min())
             xs = self._xs.view[lo:]
             acc = np.ascontiguousarray(self._acc_kinect.view[lo:])

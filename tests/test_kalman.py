@@ -307,3 +307,34 @@ def test_the_bias_walks_slower_where_the_gyro_bias_is_known():
     assert np.all(walk[:30] == 0.01) and np.all(walk[30:] == cfg.bias_sigma_mps2_per_sqrt_s)
     # nothing said about the gyro bias: the walk of a bias being learnt
     assert np.all(bias_walk(cfg, 100) == cfg.bias_sigma_mps2_per_sqrt_s)
+
+
+def test_the_imu_alone_carries_an_outage_only_once_the_bias_is_learnt_or_the_hand_is_fast():
+    from pipelines.stages.kalman import imu_only_reach_s
+
+    ps = np.zeros((4, 3, 6), dtype=np.float32)
+    ps[:, :, 5] = [[0.1], [0.1], [0.001], [0.001]]  # bias variance: unknown, unknown, known
+    recent = np.array([0.2, 2.0, 0.2, 2.0])  # writing, drawing in the air
+    reach = imu_only_reach_s(recent, ps, 0.1, 0.5)
+    assert reach[0] == pytest.approx(0.1)  # only over the frames' usual lateness
+    assert np.isinf(reach[1:]).all()
+
+
+def test_decaying_peak_streams_as_in_one_pass():
+    from pipelines.kernels import decaying_peak
+
+    rng = np.random.default_rng(0)
+    t = np.cumsum(rng.uniform(0.004, 0.006, 500))
+    speed = rng.uniform(0.0, 1.0, 500)
+    whole = decaying_peak(speed, t, 1.0, 0.0, t[0])
+    first = decaying_peak(speed[:200], t[:200], 1.0, 0.0, -np.inf)
+    rest = decaying_peak(speed[200:], t[200:], 1.0, first[-1], t[199])
+    assert np.array_equal(np.concatenate([first, rest]), whole)
+    assert np.allclose(decaying_peak.py_func(speed, t, 1.0, 0.0, t[0]), whole)
+    assert np.all(whole >= speed)
+    # a second after a lone peak it has decayed to 1/e of it
+    spike = np.zeros(t.size)
+    spike[100] = 1.0
+    later = int(np.searchsorted(t, t[100] + 1.0))
+    assert decaying_peak(spike, t, 1.0, 0.0, t[0])[later] == pytest.approx(
+        np.exp(-(t[later] - t[100])), rel=1e-9)

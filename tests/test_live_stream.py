@@ -1,5 +1,6 @@
 """The streaming LiveFuser gives the batch live answer, sample by sample."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,21 @@ def _same_track(a_m, b_m, atol_m=1e-5) -> bool:
     known = np.isfinite(a_m[:, 0])
     return np.array_equal(known, np.isfinite(b_m[:, 0])) and \
         np.max(np.abs(a_m[known] - b_m[known])) < atol_m
+
+
+def _rmse_m(truth, t_s, pos_m, inside) -> float:
+    """RMSE (m) of a track (t_s, pos_m) against the truth over the truth's rows inside."""
+    est = np.column_stack([np.interp(truth.t_s, t_s, pos_m[:, i]) for i in range(3)])
+    return float(np.sqrt(np.mean(np.sum((est - truth.pos_m) ** 2, axis=1)[inside])))
+
+
+def _live_with(directory, kalman_setting: str) -> str:
+    """A copy of the live preset in directory with one more kalman setting."""
+    live_yaml = Path(__file__).resolve().parents[1] / "pipelines" / "live.yaml"
+    path = directory / "live-with.yaml"
+    path.write_text(live_yaml.read_text().replace(
+        "kalman: {model: bias,", f"kalman: {{{kalman_setting}, model: bias,"))
+    return str(path)
 
 
 def test_stream_equals_batch_live():
@@ -155,8 +171,7 @@ def test_a_long_outage_is_held_after_a_second_of_imu_alone_streamed_as_in_batch(
     inside = (truth.t_s > 8.0) & (truth.t_s < 12.0)
 
     def outage_rmse_m(pos_m):
-        est = np.column_stack([np.interp(truth.t_s, batch.t_s, pos_m[:, i]) for i in range(3)])
-        return float(np.sqrt(np.mean(np.sum((est - truth.pos_m) ** 2, axis=1)[inside])))
+        return _rmse_m(truth, batch.t_s, pos_m, inside)
 
     hold_m = outage_rmse_m(metrics.kinect_hold(rec.kinect, batch.t_s))
     assert outage_rmse_m(batch.pos_m) < 1.5 * hold_m
@@ -165,11 +180,8 @@ def test_a_long_outage_is_held_after_a_second_of_imu_alone_streamed_as_in_batch(
     assert np.ptp(batch.pos_m[still], axis=0).max() < 1e-9
     assert _same_track(_stream(rec).trajectory().pos_m, batch.pos_m)
     # never held, the IMU alone drifts off (seed 2: 14 cm against 8 cm holding)
-    live_yaml = Path(__file__).resolve().parents[1] / "pipelines" / "live.yaml"
-    never = tmp_path / "never-held.yaml"
-    never.write_text(live_yaml.read_text().replace(
-        "kalman: {model: bias,", "kalman: {live_imu_only_max_s: .inf, model: bias,"))
-    drifting = fuse(rec, pipeline_name=str(never), mode="live").trajectory
+    never = _live_with(tmp_path, "live_imu_only_max_s: .inf")
+    drifting = fuse(rec, pipeline_name=never, mode="live").trajectory
     assert outage_rmse_m(drifting.pos_m) > 1.5 * hold_m
 
 
@@ -211,3 +223,33 @@ print(sorted(loaded() - after_warm_up))
                    "predict_ahead", "kalman_pvb_fused_smoothed"):
         assert kernel in warmed
     assert missed == "[]", f"kernels a first push still loads: {missed}"
+
+
+def test_an_outage_just_after_the_imu_is_aligned_is_held_streamed_as_in_batch(tmp_path):
+    """Simulated words seed 5 lose the Kinect at 4.0 s, a tenth of a second after the live
+    alignment turned the IMU on: the filter has not learnt the accelerometer bias (its
+    prior, 0.32 m/s^2, carries the track 16 cm off in a second), and the IMU alone took the
+    track 9.9 cm off inside the outage against 3.0 cm for holding. It is held now, and the
+    stream does the same."""
+    from handfuse_app import metrics
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=5, n_random_outages=3, duration_s=30.0)
+    start, end = metrics.outage_intervals(rec.kinect)[0]
+    assert 3.9 < start < 4.1
+    truth = rec.truth
+    inside = (truth.t_s > start) & (truth.t_s < end)
+
+    def outage_rmse_m(traj):
+        return _rmse_m(truth, traj.t_s, traj.pos_m, inside)
+
+    batch = fuse(rec, pipeline_name="live", mode="live").trajectory
+    hold_m = outage_rmse_m(replace(batch, pos_m=metrics.kinect_hold(rec.kinect, batch.t_s)))
+    assert outage_rmse_m(batch) < 1.5 * hold_m
+    # held 0.1 s after the last frame the filter had (the frames' usual lateness)
+    held = (batch.t_s > start + 0.25) & (batch.t_s < end)
+    assert np.ptp(batch.pos_m[held], axis=0).max() < 1e-9
+    assert _same_track(_stream(rec).trajectory().pos_m, batch.pos_m)
+    # without the rule the IMU alone runs off
+    off = _live_with(tmp_path, "live_imu_only_bias_sigma_mps2: .inf")
+    assert outage_rmse_m(fuse(rec, pipeline_name=off, mode="live").trajectory) > 2 * hold_m

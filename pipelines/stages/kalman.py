@@ -56,18 +56,50 @@ def last_measured_index(var_m2: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(index) if index.size else index
 
 
-def imu_only_span(t_s, from_index, to_index, last_measured, max_s: float):
+def imu_only_span(t_s, from_index, to_index, last_measured, max_s: float,
+                  reach_s: np.ndarray | None = None):
     """Live: (from, to) sample pairs for predict_ahead that carry the track on the IMU
     alone at most max_s past the filter's last Kinect measurement (last_measured: its
-    sample for each from_index; -1 none). Farther on the position is held where the
-    IMU left it: dead reckoning from the IMU alone drifts off (simulated 4-s outages,
-    python -m bench accuracy: 2.67 x the error of holding the last frame)."""
-    if not np.isfinite(max_s):
-        return from_index, to_index
+    sample for each from_index; -1 none), and at most reach_s[last measurement] where
+    given (see imu_only_reach_s). Farther on the position is held where the IMU left it:
+    dead reckoning from the IMU alone drifts off (simulated 4-s outages, python -m bench
+    accuracy: 2.67 x the error of holding the last frame)."""
     known = last_measured >= 0
-    limit = np.searchsorted(t_s, t_s[np.maximum(last_measured, 0)] + max_s, side="right") - 1
-    to_index = np.where(known, np.minimum(to_index, limit), to_index)
+    last = np.maximum(last_measured, 0)
+    limit_s = np.full(last.shape, max_s) if reach_s is None else np.minimum(max_s, reach_s[last])
+    finite = known & np.isfinite(limit_s)
+    limit = np.searchsorted(t_s, t_s[last] + np.where(finite, limit_s, 0.0), side="right") - 1
+    to_index = np.where(finite, np.minimum(to_index, limit), to_index)
     return np.minimum(from_index, to_index), to_index
+
+
+# Kinect frames come this late anyway (latency, jitter, a dropped frame): the IMU carries
+# the track over it whatever it knows
+_FRAMES_LATE_S = 0.1
+
+
+def state_speed_mps(xs: np.ndarray) -> np.ndarray:
+    """(n,) the hand's speed in the filter states xs (n, 3, 3)."""
+    return np.sqrt(np.einsum("ij,ij->i", xs[:, :, 1], xs[:, :, 1]))
+
+
+def imu_only_reach_s(recent_speed_mps: np.ndarray, ps: np.ndarray,
+                     max_sigma_bias_mps2: float, fast_mps: float) -> np.ndarray:
+    """(n,) how long after each sample the IMU alone may carry the track: only over the
+    frames' usual lateness (_FRAMES_LATE_S) where the filter does not know the
+    accelerometer bias to max_sigma_bias_mps2 yet (standard deviation, the largest axis
+    of the covariances ps (n, 3, 6)) and the hand has not moved as fast as fast_mps
+    lately (recent_speed_mps: kernels.decaying_peak of its speed over RECENT_SPEED_S);
+    no limit (inf) elsewhere. An unknown bias b carries the track b t^2 / 2 off (16 cm
+    in a second at the prior 0.32 m/s^2), farther than a writing hand moves; a hand
+    drawing in the air moves farther still."""
+    unknown = ps[:, :, 5].max(axis=1) > max_sigma_bias_mps2 ** 2
+    return np.where(unknown & (recent_speed_mps < fast_mps), _FRAMES_LATE_S, np.inf)
+
+
+# how long the speed of a past stroke counts as the hand's recent speed (a drawing arm
+# turning slows down for a moment, a writing hand never reaches its speed)
+RECENT_SPEED_S = 1.0
 
 
 class BiasFilterArgs(NamedTuple):
@@ -217,6 +249,16 @@ class Kalman:
             "the last Kinect frame, then held (the IMU alone beats holding the last frame "
             "over simulated 1-s outages, not over 4-s ones: python -m bench accuracy); "
             "inf = never held", above=0, infinite=True)
+        live_imu_only_bias_sigma_mps2: float = param(
+            0.1, "bias, live: ... and only once the filter knows the accelerometer bias to "
+            "this (standard deviation; its prior is 0.32), or the hand moves faster than "
+            "live_imu_only_fast_mps: in an outage just after the IMU was aligned (or "
+            "before) a writing hand is held at the last frame (simulated words seeds 5 "
+            "and 21: 6-7 cm inside such outages, 3 cm holding); inf = off", above=0,
+            infinite=True)
+        live_imu_only_fast_mps: float = param(
+            0.5, "bias, live: ... a hand this fast (drawing in the air: UTD-MHAD's circles "
+            "reach 3 m/s; handwriting about 0.1 m/s) follows the IMU even so", at_least=0)
         end_imu_only_max_s: float = param(
             1.0, "bias, offline: before the first and after the last Kinect frame, where "
             "no frame on the far side anchors the smoother, the track follows the IMU alone "
@@ -289,7 +331,7 @@ class Kalman:
                        diagnostics=s.with_diagnostics(acc_sigma_mps2=sigma_acc))
 
     def _bias(self, s, acc, pos, var) -> Signals:
-        from pipelines.kernels import kalman_pvb_filter, predict_ahead
+        from pipelines.kernels import decaying_peak, kalman_pvb_filter, predict_ahead
 
         cfg = self.settings
         t = np.ascontiguousarray(s.imu.t_s)
@@ -311,7 +353,9 @@ class Kalman:
             from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
             from_index, to_index = imu_only_span(
                 t, from_index, np.arange(t.size), last_measured_index(inputs.var_m2)[from_index],
-                cfg.live_imu_only_max_s)
+                cfg.live_imu_only_max_s, imu_only_reach_s(
+                    decaying_peak(state_speed_mps(xs), t, RECENT_SPEED_S, 0.0, t[0]), ps,
+                    cfg.live_imu_only_bias_sigma_mps2, cfg.live_imu_only_fast_mps))
             position = predict_ahead(xs, t, acc, imu_ok, cfg.coast_decay_s, from_index,
                                      to_index)
             # before the filter has had a Kinect frame, where the wrist is is not known
