@@ -605,9 +605,12 @@ def test_a_device_that_cannot_be_opened_is_named_by_its_flag(tmp_path):
     r = _run(["record", "--imu", "sim://writing", "--kinect", "kinect+tcp://127.0.0.1:1",
               "--out", str(out), "--duration", "1"])
     assert r.returncode == 1
-    assert r.stderr.startswith("handfuse-capture record: --kinect kinect+tcp://127.0.0.1:1: "
+    # the warm-up of the live fusion may say first that it is compiling (a fresh cache)
+    lines = [line for line in r.stderr.strip().splitlines()
+             if not line.startswith("preparing the live fusion")]
+    assert len(lines) == 1 and not out.exists()
+    assert lines[0].startswith("handfuse-capture record: --kinect kinect+tcp://127.0.0.1:1: "
                                "cannot connect")
-    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
 def test_samples_that_came_just_before_the_stop_are_kept(tmp_path):
