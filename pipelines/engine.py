@@ -287,5 +287,14 @@ def describe_stages() -> str:
         summary = (cls.__doc__ or "").strip().split("\n\n")[0]  # a summary may wrap lines
         lines.append(f"{name}: {' '.join(summary.split())}")
         for f in dataclasses.fields(cls.Settings):
-            lines.append(f"  {f.name} = {f.default!r}  {f.metadata.get('doc', '')}")
+            lines.append(f"  {f.name} = {f.default!r}{_bounds_text(f.metadata)}  "
+                         f"{f.metadata.get('doc', '')}")
     return "\n".join(lines)
+
+
+def _bounds_text(metadata) -> str:
+    """' [> 0, <= 1000]': the bounds a param() declares ('' for none)."""
+    parts = [f"{sign} {metadata[key]:g}" for key, sign in
+             (("above", ">"), ("at_least", ">="), ("at_most", "<="))
+             if metadata.get(key) is not None]
+    return f" [{', '.join(parts)}]" if parts else ""

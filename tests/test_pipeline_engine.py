@@ -143,6 +143,14 @@ def test_every_parameter_is_documented_with_a_default():
             assert rest.split("  ", 1)[1].strip(), f"parameter {name} has no doc"
 
 
+def test_the_stage_list_gives_each_parameter_its_bounds():
+    lines = {line.strip().split(" = ")[0]: line for line in describe_stages().splitlines()
+             if line.startswith("  ")}
+    assert " = 3.0 [> 0, <= 1000]  " in lines["coast_sigma_mps2"]
+    assert " = 0.1 [>= 0, <= 10]  " in lines["beta_rad_per_s"]
+    assert " = True  " in lines["level_unpinned"]  # none declared
+
+
 @pytest.mark.parametrize("stage, value, message", [
     ("kalman: {gate_sigma: 0}", "gate_sigma", "must be > 0"),
     ("sync: {kinect_sigma_m: -0.01}", "kinect_sigma_m", "must be > 0"),
