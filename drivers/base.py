@@ -116,6 +116,12 @@ class Driver(abc.ABC):
         """Stop streaming and release the device; safe to call twice."""
 
     @property
+    def connected(self) -> Optional[bool]:
+        """Whether the link to the device is up (False: lost and being re-established);
+        None where the driver cannot tell. The recorder's status line says which."""
+        return None
+
+    @property
     def info(self) -> dict:
         """Device description for the session header (serial, rate_hz, units...)."""
         return {"url": self.url.text, "kind": self.kind}

@@ -66,6 +66,11 @@ class KinectTcpDriver(Driver):
         self._buf.clear()
         self._skipping = False
 
+    @property
+    def connected(self) -> bool:
+        """False while the bridge is lost and being reconnected (the recorder's status)."""
+        return self._sock is not None
+
     def open(self) -> None:
         self._connect()
         self._closed = False

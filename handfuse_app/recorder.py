@@ -318,14 +318,15 @@ class Recorder:
         elapsed = now_s - start_s
         s = self.imu.stats
         imu_silent_s = now_s - (self._imu_last_data_s or start_s)
+        imu_receiving = _receiving(self.imu_rate, imu_silent_s, now_s, start_s, width=5,
+                                   connected=getattr(self.imu, "connected", None))
         parts = [f"{int(elapsed // 60):02d}:{elapsed % 60:04.1f}",
-                 f"IMU {_receiving(self.imu_rate, imu_silent_s, now_s, start_s, width=5)} "
-                 f"dropped {s.dropped_frames} crc {s.crc_failures}"]
+                 f"IMU {imu_receiving} dropped {s.dropped_frames} crc {s.crc_failures}"]
         for i, k in enumerate(self.kinects):
             share = self.kinect_tracked[i] / self.kinect_samples[i] if self.kinect_samples[i] else 0
             receiving = ("source ended" if i in self._ended else _receiving(
                 self.kinect_rates[i], now_s - (self._kinect_last_data_s[i] or start_s),
-                now_s, start_s, width=4))
+                now_s, start_s, width=4, connected=getattr(k, "connected", None)))
             parts.append(f"Kinect{'' if i == 0 else i + 1} {receiving} "
                          f"tracked {100 * share:3.0f}%")
         battery = s.extra.get("battery_mv")
@@ -466,10 +467,13 @@ class Recorder:
 
 
 def _receiving(rate: _Rate, silent_s: float, now_s: float, start_s: float, *,
-               width: int) -> str:
-    """'200.0 Hz', or how long a device has been silent while its driver reconnects."""
+               width: int, connected: Optional[bool] = None) -> str:
+    """'200.0 Hz', or how long a device has been silent, and whether its driver is
+    reconnecting or still connected to a source that sends nothing (connected: the
+    driver's own word; None for a driver that cannot tell)."""
     if silent_s >= _STALE_AFTER_S:
-        return f"no data for {silent_s:.1f} s (reconnecting)"
+        why = {False: " (reconnecting)", True: " (connected, nothing sent)"}.get(connected, "")
+        return f"no data for {silent_s:.1f} s{why}"
     return f"{rate.rate_hz(now_s, start_s):{width}.1f} Hz"
 
 

@@ -104,14 +104,17 @@ def test_tcp_bridge_hang_up_is_not_tracked_then_reconnects(bridge):
     d = _tcp_driver(bridge)
     bridge.send(b"".join(_line(1.0 + i / 30) for i in range(10)))
     first = _collect(d, lambda b: _n(b) >= 10)
+    assert d.connected  # the recorder's status: "connected, nothing sent" when quiet
     bridge.hang_up()
     lost = _collect(d, lambda b: any(0 in x.state for x in b))
+    assert not d.connected  # "reconnecting"
     accept = threading.Thread(target=bridge.accept)
     accept.start()
     deadline = time.monotonic() + 10
     while d.stats.reconnects == 0 and time.monotonic() < deadline:
         d.read(timeout_s=0.05)
     accept.join(10)
+    assert d.connected
     again = []
     for i in range(10):  # live lines, each read before the next is sent
         bridge.send(_line(50.0 + i / 30))

@@ -164,10 +164,12 @@ def test_port_vanishing_reconnects_and_marks_the_gap(board):
     d = _open(board)
     try:
         _, seq1 = _collect(d, 50)
+        assert d.connected
         board.vanish()
         deadline = time.monotonic() + 5
         while not any("disconnected" in e.text for e in d._events) and time.monotonic() < deadline:
             d.read(timeout_s=0.05)
+        assert not d.connected  # the recorder's status reads "reconnecting"
         board.reappear()
         _, seq2 = _collect(d, 50)
     finally:

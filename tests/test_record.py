@@ -277,8 +277,15 @@ def test_the_status_line_says_a_silent_device_is_lost_and_its_position_old(tmp_p
         text = rec.status_text(now, start)
         assert "no data" not in text and "pos (+0.100, +0.200, +1.500) m" in text
         text = rec.status_text(now + 3.0, start)  # 3 s later, nothing has come
-        assert "IMU no data for 3.0 s (reconnecting)" in text
+        assert "IMU no data for 3.0 s dropped" in text  # a driver that cannot tell why
         assert "last pos (+0.100, +0.200, +1.500) m, 3.0 s ago" in text
+        # a driver that knows: its link lost, or up with nothing coming through (a silent
+        # but connected bridge read "reconnecting")
+        imu.connected = False
+        assert "IMU no data for 3.0 s (reconnecting)" in rec.status_text(now + 3.0, start)
+        imu.connected = True
+        assert "IMU no data for 3.0 s (connected, nothing sent)" in \
+            rec.status_text(now + 3.0, start)
         imu.deliver()  # the device is back
         rec._poll_once(host_clock_s(), start)
         text = rec.status_text(host_clock_s(), start)

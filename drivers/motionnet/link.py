@@ -61,6 +61,11 @@ class MotionNetLink(Driver):
             raise DriverError(f"cannot start MotionNet on {self.describe()}: {exc}") from exc
         self._connected = True
 
+    @property
+    def connected(self) -> bool:
+        """False while the link is lost and being re-established (the recorder's status)."""
+        return self._connected
+
     def open(self) -> None:
         self._start()
         self._closed = False
