@@ -107,7 +107,8 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
         if calibrated and label in ("offline", "live"):  # a user who ran the wizard
             with_profile = fuse(rec, pipeline_name=pipeline, mode=mode,
                                 calibration=_wizard_calibration(rec))
-            row[f"{label} cal"] = _track_rmse_cm(with_profile.trajectory, truth, mask)
+            row["off cal" if label == "offline" else "live cal"] = _track_rmse_cm(
+                with_profile.trajectory, truth, mask)
         if shape == "words" and not (outages or lost_end_s or gap_s) and label != "thesis":
             if label == "live":  # what a live page shows (the causal rows: pen_f1_rows)
                 row["pen_f1_live_rows"] = _pen_f1(traj, truth)
@@ -277,7 +278,7 @@ def _table(title: str, rows: dict, baseline: str) -> None:
     from bench.tables import print_table
 
     columns = ["hold", "cubic", "thesis", "offline", "live"]
-    columns += [c for c in ("unheld", "+20ms", "true acc", "offline cal", "live cal")
+    columns += [c for c in ("unheld", "+20ms", "true acc", "off cal", "live cal")
                 if all(c in r for r in rows.values())]
     if any(r.get("floor", 0) > 0 for r in rows.values()):
         columns.append("floor")
