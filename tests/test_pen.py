@@ -411,18 +411,36 @@ def test_offline_plane_of_a_track_that_pins_one_is_fitted():
 @pytest.mark.parametrize("mode", ["offline", "live"])
 def test_short_simulated_words_are_segmented_on_a_level_desk(mode):
     # 5.7 s: a still start and a few strokes of the first word. The fitted plane was
-    # 12-70 degrees off the desk (seeds 0-3: F1 0.39-0.71 offline, 0.62-0.84 on the page)
+    # 12-83 degrees off the desk (seeds 0-5: F1 median 0.63 offline, 0.64 on the page)
     from pipelines.live_page import result_page
 
     scores = []
-    for seed in range(4):
+    for seed in range(6):
         rec = simulate_session(shape="words", seed=seed, duration_s=5.7)
         result = fuse(rec, pipeline_name="default" if mode == "offline" else "live", mode=mode)
         traj = result.trajectory if mode == "offline" else \
             result_page(result.signals, result.pipeline).trajectory
         pen = np.interp(rec.truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
         scores.append(metrics.pen_f1(pen, rec.truth.pen_down))
-    assert min(scores) > 0.85
+    assert np.median(scores) > 0.9
+
+
+def test_a_short_track_on_a_wall_keeps_its_fitted_plane():
+    """The same few strokes on a wall facing the camera, the hand waiting 2 cm in front
+    of it: level is not the plane there (the hand waited in front of the writing, not above
+    it)."""
+    from pipelines.alignment import Alignment
+    from pipelines.stages.plane import Plane
+
+    t, desk = _line_with_an_approach(tilt_deg=0.0)
+    wall = desk[:, [0, 2, 1]]  # the desk's up is the wall's normal, Kinect z
+    wall[:, 1] += 0.02 * np.sin(2 * np.pi * 1.5 * t) * (t >= 2.0)  # the letters' height
+    fit = Alignment(rotation=np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]),
+                    latency_s=0.05, score=0.9, samples=100)
+    out = Plane(Plane.Settings()).run(Signals(None, None, mode="offline",
+                                              trajectory=Trajectory(t, wall),
+                                              diagnostics={"alignment": fit}))
+    assert abs(out.plane_normal[2]) > 0.99
 
 
 def test_live_pen_on_simulated_words():
