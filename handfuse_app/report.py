@@ -17,6 +17,8 @@ def summary_line(result, page_pen_share=None) -> str:
         parts.append(fit)
     elif fit is not None:
         parts.append(f"{_latency_text(s, fit)}, alignment fit {fit.score:.2f}")
+    elif "alignment_blocks" in s.diagnostics:  # live: no block found a usable fit
+        parts.append("no IMU-to-Kinect alignment: the IMU was not used for position")
     learnt = s.diagnostics.get("gyro_bias_learnt_dps")
     if s.gyro_bias_unknown_from is not None and learnt is not None:
         # worth knowing: a second of stillness before writing gives a better live track

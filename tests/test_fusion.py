@@ -266,3 +266,18 @@ def test_utd_timing_assumption_is_checked_by_the_alignment():
         rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
         lat.append(fuse(rec).signals.diagnostics["alignment"].latency_s)
     assert max(abs(x) for x in lat) < 0.15, lat
+
+
+def test_a_live_run_that_never_aligned_says_the_imu_was_not_used():
+    # a still hand: nothing to fit the IMU-to-Kinect rotation from (the summary said
+    # "Kinect tracked 100%; pen down 93%" and nothing of the IMU)
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=0, duration_s=2.5)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    assert result.signals.diagnostics.get("alignment") is None
+    assert "no IMU-to-Kinect alignment: the IMU was not used for position" in \
+        summary_line(result)
+    moving = fuse(simulate_session(shape="words", seed=0), pipeline_name="live", mode="live")
+    assert "alignment fit" in summary_line(moving) and "no IMU-to" not in summary_line(moving)

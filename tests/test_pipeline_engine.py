@@ -49,6 +49,18 @@ def _write(tmp_path, text):
      "madgwick.beta_rad_per_s: must be <= 10, got 1e+12"),
     ("schema: 1\nstages:\n  - sync: {kinect_sigma_m: 50}\n",
      "sync.kinect_sigma_m: must be <= 10, got 50"),
+    ("schema: 1\nstages:\n  - sync: {tracked_factor: 1.0e300}\n",
+     "sync.tracked_factor: must be <= 1e+06, got 1e+300"),
+    ("schema: 1\nstages:\n  - pen: {down_m: 1.0e6, up_m: 2.0e6}\n",
+     "pen.down_m: must be <= 1, got 1e+06"),
+    # a scan over a million seconds of candidate latencies never ended
+    ("schema: 1\nstages:\n  - latency: {lag_max_s: 1.0e6}\n",
+     "latency.lag_max_s: must be <= 2, got 1e+06"),
+    # the live alignment never came, and the summary did not say so
+    ("schema: 1\nstages:\n  - axes: {live_first_fit_s: 1.0e300}\n",
+     "axes.live_first_fit_s: must be <= 900, got 1e+300"),
+    ("schema: 1\nstages:\n  - axes: {min_energy_ratio: 0.7, max_energy_ratio: 0.1}\n",
+     "axes.max_energy_ratio: must be >= min_energy_ratio"),
     # .inf passed the bounds and ended in numpy tracebacks (SVD did not converge)
     ("schema: 1\nstages:\n  - madgwick: {beta_rad_per_s: .inf}\n",
      "madgwick.beta_rad_per_s: must be a finite number, got .inf"),

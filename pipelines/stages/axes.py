@@ -23,6 +23,13 @@ _HEADING_LEAD_IN_S = 5.0
 _LIVE_REFIT_MIN_S = 0.25
 
 
+# Latencies beyond this (s) are no Kinect's; a scan over them only takes time
+_MAX_LAG_S = 2.0
+# Live fits that leave out more of the newest track than this (s) never see a trial's
+# motion: the IMU would go unused without a word
+_MAX_EDGE_S = 10.0
+
+
 @stage("axes")
 class Axes:
     """IMU earth -> Kinect frame: the thesis' fixed map, or rotation and latency from data."""
@@ -32,8 +39,10 @@ class Axes:
         mapping: Literal["thesis", "estimate", "identity"] = param(
             "estimate", "thesis: eqs. 7-9 (the user keeps the axes parallel); estimate: "
             "rotation and Kinect latency fitted to the Kinect track's acceleration")
-        lag_min_s: float = param(-0.05, "smallest Kinect latency considered")
-        lag_max_s: float = param(0.2, "largest Kinect latency considered")
+        lag_min_s: float = param(-0.05, "smallest Kinect latency considered",
+                                 at_least=-_MAX_LAG_S, at_most=_MAX_LAG_S)
+        lag_max_s: float = param(0.2, "largest Kinect latency considered",
+                                 at_least=-_MAX_LAG_S, at_most=_MAX_LAG_S)
         fit_low_hz: float = param(0.3, "motion is compared in this band (low edge) ...")
         fit_high_hz: float = param(2.5, "... to this high edge")
         lag_fit_low_hz: Optional[float] = param(None, "the latency is fitted on accelerations "
@@ -50,7 +59,8 @@ class Axes:
                                         "a still start's Kinect noise fits any rotation")
         max_energy_ratio: float = param(np.inf, "... or more than this multiple of it",
                                         infinite=True)
-        live_first_fit_s: float = param(3.0, "live mode: first estimate after this long", above=0)
+        live_first_fit_s: float = param(3.0, "live mode: first estimate after this long", above=0,
+                                        at_most=alignment.MAX_ANALYSIS_S)
         live_latency_after_s: float = param(10.0, "live mode: the latency is fixed from the "
                                             "first fit after this much data (early fits "
                                             "on little motion get it wrong)")
@@ -70,7 +80,7 @@ class Axes:
                                         "far apart", at_least=_LIVE_REFIT_MIN_S)
         live_edge_s: float = param(0.3, "live mode: the newest track this long is left out "
                                    "of a fit (spline end effects); less keeps short trials "
-                                   "usable early", at_least=0)
+                                   "usable early", at_least=0, at_most=_MAX_EDGE_S)
         heading_window_s: float = param(0.0, "the IMU's heading, which nothing holds without "
                                         "a magnetometer, is re-fitted about the vertical over "
                                         "windows this long (live: the latest one) in sessions "
@@ -80,6 +90,8 @@ class Axes:
         def validate(self):
             if self.lag_max_s <= self.lag_min_s:
                 return "lag_max_s", "must be larger than lag_min_s"
+            if self.max_energy_ratio < self.min_energy_ratio:
+                return "max_energy_ratio", "must be >= min_energy_ratio (no fit could pass)"
             if not 0 <= self.min_score <= 1:
                 return "min_score", "must be between 0 and 1"
             if not 0 < self.fit_low_hz < self.fit_high_hz < 25:

@@ -230,8 +230,11 @@ class Pen:
 
     @dataclass(frozen=True)
     class Settings:
-        down_m: float = param(0.008, "pen goes down when closer than this to the plane")
-        up_m: float = param(0.010, "pen goes up when farther than this from the plane")
+        # a pen a metre off the paper is no pen: everything would be ink
+        down_m: float = param(0.008, "pen goes down when closer than this to the plane",
+                              at_most=1.0)
+        up_m: float = param(0.010, "pen goes up when farther than this from the plane",
+                            at_most=1.0)
         surface_window_s: float = param(0.0, "the surface height is tracked as a low "
                                         "percentile over this window (slow drift); 0 = off "
                                         "(on simulated words it cost pen-down F1)", at_least=0)

@@ -52,8 +52,10 @@ def frame_leads_s(t_imu_s: np.ndarray, target: np.ndarray, taken_s: np.ndarray,
     return lead_s
 
 
-# A Kinect noise beyond its depth range (m) is no measurement at all
+# A Kinect noise beyond its depth range (m) is no measurement at all; a variance
+# multiplier beyond this leaves the frames unused (use_inferred: false says so)
 _MAX_RANGE_M = 10.0
+_MAX_FACTOR = 1e6
 
 
 @stage("sync")
@@ -71,8 +73,10 @@ class Sync:
         min_sigma_m: float = param(0.002, "floor for the estimated Kinect noise", above=0,
                                    at_most=_MAX_RANGE_M)
         tracked_factor: float = param(1.0, "variance multiplier while Tracked (the thesis "
-                                      "hand-tunes this far below 1)", above=0)
-        inferred_factor: float = param(9.0, "variance multiplier while Inferred", above=0)
+                                      "hand-tunes this far below 1)", above=0,
+                                      at_most=_MAX_FACTOR)
+        inferred_factor: float = param(9.0, "variance multiplier while Inferred", above=0,
+                                       at_most=_MAX_FACTOR)
         use_inferred: bool = param(True, "use Inferred frames at all")
 
     def __init__(self, settings: Settings):
