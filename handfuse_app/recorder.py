@@ -346,7 +346,7 @@ class Recorder:
         self.mark("start", start_s)
         for note in self.notes:
             self.mark(f"note: {note}", start_s)
-        previous = install_stop_signals(self.stop)
+        previous = install_stop_signals(lambda reason, _: self.stop(reason))
         try:
             return self._record(start_s)
         finally:
@@ -499,9 +499,9 @@ def _stats_dict(driver: Driver) -> dict:
     return out
 
 
-def install_stop_signals(on_stop: Callable[[str], None]) -> dict:
+def install_stop_signals(on_stop: Callable[..., None]) -> dict:
     """SIGTERM, and SIGHUP (the terminal closed, an SSH session dropped), call on_stop with
-    what happened: the recorder ends its loop as Ctrl-C does, and the session is closed
+    what happened and the signal's number: the recorder ends its loop as Ctrl-C does, and the session is closed
     with its footers. A SIGHUP that is ignored (nohup) stays ignored: the recording is
     meant to outlive the terminal. Returns the handlers replaced."""
     reasons = {signal.SIGTERM: "terminated (SIGTERM)"}
@@ -512,7 +512,7 @@ def install_stop_signals(on_stop: Callable[[str], None]) -> dict:
     try:
         for signum, reason in reasons.items():
             previous[signum] = signal.signal(
-                signum, lambda *_, reason=reason: on_stop(reason))
+                signum, lambda number, _, reason=reason: on_stop(reason, number))
     except ValueError:  # not the main thread
         pass
     return previous

@@ -687,7 +687,8 @@ def test_replaying_a_cut_off_session_says_so(tmp_path, capsys):
 
 @pytest.mark.parametrize("signum, reason", [
     (signal.SIGTERM, "terminated (SIGTERM)"),
-    (signal.SIGHUP, "hung up (SIGHUP: the terminal closed)")])
+    (signal.SIGHUP, "hung up (SIGHUP: the terminal closed)"),
+    (signal.SIGINT, "interrupted (Ctrl-C)")])
 def test_a_stop_signal_during_the_warm_up_says_nothing_was_recorded(tmp_path, monkeypatch,
                                                                     capsys, signum, reason):
     # the warm-up can take half a minute on a fresh machine: a SIGTERM or SIGHUP then
@@ -705,7 +706,7 @@ def test_a_stop_signal_during_the_warm_up_says_nothing_was_recorded(tmp_path, mo
     out = tmp_path / "w.xdf"
     rc = cli.main(["record", "--imu", "sim://writing?shape=words&seed=3", "--out", str(out),
                    "--duration", "0.5"])
-    assert rc == 130
+    assert rc == 128 + signum  # as the signal alone would have ended it (Ctrl-C: 130)
     assert capsys.readouterr().err.strip() == (
         f"handfuse-capture record: {reason} before the recording began: nothing was "
         "recorded")

@@ -48,29 +48,48 @@ class _StoppedEarly(BaseException):
     """SIGTERM or SIGHUP before the recording began (a BaseException, as Ctrl-C's: the
     warm-up's own errors are caught and ignored, this must not be)."""
 
+    def __init__(self, reason: str, signum: int):
+        super().__init__(reason)
+        self.signum = signum
 
-def _stop_early(reason: str) -> None:
-    raise _StoppedEarly(reason)
+
+def _stop_early(reason: str, signum: int) -> None:
+    raise _StoppedEarly(reason, signum)
 
 
 def run(args) -> int:
-    import sys
-
     from handfuse_app.errors import EXIT_INTERRUPTED
     from handfuse_app.recorder import install_stop_signals, restore_stop_signals
 
     # until the recorder's loop takes them over, SIGTERM and SIGHUP end the command with a
     # word (the warm-up and the devices' opening can take seconds), not silently
     previous = install_stop_signals(_stop_early)
+    began = []
+
+    def hand_over() -> None:
+        restore_stop_signals(previous)
+        began.append(True)
+
     try:
-        return _record(args, lambda: restore_stop_signals(previous))
+        return _record(args, hand_over)
     except _StoppedEarly as stopped:
-        held = f" ({args.out} holds only its headers)" if os.path.lexists(args.out) else ""
-        sys.stderr.write(f"handfuse-capture record: {stopped} before the recording began: "
-                         f"nothing was recorded{held}\n")
+        _say_nothing_recorded(args.out, str(stopped))
+        return 128 + stopped.signum  # as the signal's default would have ended it
+    except KeyboardInterrupt:
+        if began:  # the recorder ends on Ctrl-C itself; one that got past it is not ours
+            raise
+        _say_nothing_recorded(args.out, "interrupted (Ctrl-C)")
         return EXIT_INTERRUPTED
     finally:
         restore_stop_signals(previous)
+
+
+def _say_nothing_recorded(out: str, reason: str) -> None:
+    import sys
+
+    held = f" ({out} holds only its headers)" if os.path.lexists(out) else ""
+    sys.stderr.write(f"handfuse-capture record: {reason} before the recording began: "
+                     f"nothing was recorded{held}\n")
 
 
 def _record(args, hand_over_signals) -> int:
