@@ -30,6 +30,11 @@ _MS2_MEDIAN_NORM_MIN = 4.0
 # Angular rate in rad/s instead of deg/s is not detectable reliably; values above this are
 # physically implausible for a wrist in deg/s (the typical board saturates at 500-2000).
 _GYRO_MAX_DPS = 5000.0
+# ... nor accelerations above this (g: boards saturate at 2-16 g), nor Kinect positions
+# farther than this (m: its depth range ends at about 8 m); such a value runs without error
+# to a summary blaming the motion
+_ACC_MAX_G = 100.0
+_KINECT_MAX_M = 20.0
 
 
 def _read_table(path: Path) -> tuple[list[str], str, int]:
@@ -222,6 +227,10 @@ def read_imu_csv(path) -> ImuStream:
     _check_seconds(path, t_s, max_step_s=_IMU_MAX_STEP_S, what="IMU")
     acc_g = np.column_stack([col["ax"], col["ay"], col["az"]])
     gyro_dps = np.column_stack([col["gx"], col["gy"], col["gz"]])
+    over = np.flatnonzero(np.any(np.abs(acc_g) > _ACC_MAX_G, axis=1))
+    if over.size:
+        raise DataError(f"{path}: columns ax,ay,az reach {np.max(np.abs(acc_g[over[0]])):.3g} "
+                        f"at t = {t_s[over[0]]:.3f} s, not plausible in g (raw counts?)")
     norm = np.median(np.linalg.norm(acc_g, axis=1))
     if norm > _MS2_MEDIAN_NORM_MIN:
         raise DataError(f"{path}: columns ax,ay,az look like m/s^2 (median |a| = {norm:.2f}); "
@@ -258,6 +267,12 @@ def read_kinect_csv(path) -> KinectStream:
     if missing.any():
         row = _data_line(path, header_line, int(np.flatnonzero(missing)[0]))
         raise DataError(f"{path}: row {row}: state is tracked but x,y,z are empty or not finite")
+    far = np.flatnonzero(np.any(np.abs(np.nan_to_num(pos_m)) > _KINECT_MAX_M, axis=1)
+                         & (state > NOT_TRACKED))
+    if far.size:
+        row = _data_line(path, header_line, int(far[0]))
+        raise DataError(f"{path}: row {row}: x,y,z {np.max(np.abs(pos_m[far[0]])):.3g} m from "
+                        "the camera, not plausible in metres (millimetres?)")
     pos_m[state == NOT_TRACKED] = np.nan
     if not np.any(state > NOT_TRACKED):
         raise DataError(f"{path}: no tracked sample (every row has state 0)")
