@@ -612,12 +612,23 @@ def test_a_device_that_cannot_be_opened_is_named_by_its_flag(tmp_path):
     r = _run(["record", "--imu", "sim://writing", "--kinect", "kinect+tcp://127.0.0.1:1",
               "--out", str(out), "--duration", "1"])
     assert r.returncode == 1
-    # the warm-up of the live fusion may say first that it is compiling (a fresh cache)
-    lines = [line for line in r.stderr.strip().splitlines()
-             if not line.startswith("preparing the live fusion")]
-    assert len(lines) == 1 and not out.exists()
-    assert lines[0].startswith("handfuse-capture record: --kinect kinect+tcp://127.0.0.1:1: "
+    assert r.stderr.startswith("handfuse-capture record: --kinect kinect+tcp://127.0.0.1:1: "
                                "cannot connect")
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_the_warm_up_says_why_it_waits_only_to_a_terminal():
+    # a fresh numba cache under load printed it into captured stderr, before the one line
+    # of a device error
+    from handfuse_app.commands.record import _warm_up_note_wanted
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    assert _warm_up_note_wanted(Terminal(), quiet=False)
+    assert not _warm_up_note_wanted(Terminal(), quiet=True)
+    assert not _warm_up_note_wanted(io.StringIO(), quiet=False)  # a pipe, a log file
 
 
 def test_samples_that_came_just_before_the_stop_are_kept(tmp_path):

@@ -240,6 +240,13 @@ def _check_live_page(page: str, out: str) -> None:
                                  "refusing to overwrite it")
 
 
+def _warm_up_note_wanted(stream, quiet: bool) -> bool:
+    """Whether the warm-up says what a long wait is for: to a person at a terminal, not
+    into a script's log, where an error after it would no longer be the one line."""
+    isatty = getattr(stream, "isatty", None)
+    return not quiet and callable(isatty) and bool(isatty())
+
+
 def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
     """pipelines.live.warm_up, saying what the wait is for when it lasts."""
     import sys
@@ -249,7 +256,7 @@ def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
         "preparing the live fusion: its kernels are compiled on the first run on a machine "
         "(about half a minute, once; --no-live records without it) ...\n"))
     note.daemon = True
-    if not quiet:
+    if _warm_up_note_wanted(sys.stderr, quiet):
         note.start()
     try:
         from pipelines.live import warm_up
