@@ -27,8 +27,6 @@ _LIVE_SAME_PLANE_COS = 0.5
 _LAYER_WINDOW_S = 3.0
 
 
-
-
 def _pins_plane(points_m: np.ndarray) -> bool:
     """Whether the track pins a plane down (a first stroke or two is nearly a line, and
     any plane through it fits it about as well)."""
@@ -75,9 +73,9 @@ class Plane:
             True, "offline fit of writing slower than air_speed_mps: where the track does "
             "not pin a plane down (a session of a few strokes is nearly a line, and its "
             "approach to the paper tilts any plane through it), the plane is level (normal "
-            "to gravity, from the IMU-to-Kinect alignment) if the hand waited before "
-            "writing more nearly above the writing than off the fitted plane (a wall or a "
-            "sloping board keeps its fit)")
+            "to gravity, from the IMU-to-Kinect alignment) where the resting hand lies "
+            "farther off the writing along it than along the fitted normal (in robust "
+            "spreads of the writing's heights: a wall or a sloping board keeps its fit)")
         rest_share: float = param(0.1, "offline fit: the hand slower than this share of "
                                   "its fast speed before it first moves and after it last "
                                   "moves is resting (as the pen stage's rest_share)", at_least=0)
@@ -122,15 +120,6 @@ class Plane:
         width = max(3, int(round(_LAYER_WINDOW_S / dt_s)))
         base = pen_stage.masked_running_mean(np.where(layer, heights_m, 0.0), layer, width)
         return heights_m - base
-
-    def _rest_contrast(self, pos_m: np.ndarray, sampled: tuple, normal: np.ndarray) -> float:
-        """planes.rest_contrast along normal of the hand at rest before and after it moves
-        against the moving hand (sampled: the hand's speed on an even subsample of the
-        track, and its fast speed): the hand waits off the paper along its normal (above a
-        desk, in front of a wall), so the right plane puts it farthest off the writing."""
-        idx, speed, fast_mps = sampled
-        resting = pen_stage.resting_ends(speed, self.settings.rest_share * fast_mps)
-        return planes.rest_contrast(pos_m[idx] @ normal, resting, ~resting)
 
     def _air_normal(self, pos_m: np.ndarray, fit_span: tuple, normal: np.ndarray,
                     sampled: tuple) -> np.ndarray:
@@ -187,9 +176,13 @@ class Plane:
             if air and n:
                 normal = self._air_normal(pos, span, normal, (idx, speed, fast_mps))
             elif not air and cfg.level_unpinned and not _pins_plane(middle):
+                # the hand rests off the paper along its normal (above a desk, in front
+                # of a wall): the right plane puts it farthest off the writing
                 up = _level_up(s)
-                if self._rest_contrast(pos, (idx, speed, fast_mps), up) > \
-                        self._rest_contrast(pos, (idx, speed, fast_mps), normal):
+                resting = pen_stage.resting_ends(speed, cfg.rest_share * fast_mps)
+                pts = pos[idx]
+                if planes.rest_contrast(pts @ up, resting, ~resting) > \
+                        planes.rest_contrast(pts @ normal, resting, ~resting):
                     # a desk's pen-up side is up: no vote on it
                     return replace(s, plane_normal=up, plane_point_m=point)
             # the pen-up side is where the hand leaves the writing layer: the approach,
