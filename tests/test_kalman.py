@@ -338,3 +338,18 @@ def test_decaying_peak_streams_as_in_one_pass():
     later = int(np.searchsorted(t, t[100] + 1.0))
     assert decaying_peak(spike, t, 1.0, 0.0, t[0])[later] == pytest.approx(
         np.exp(-(t[later] - t[100])), rel=1e-9)
+
+
+def test_the_reach_without_frames_counts_from_the_filters_own_time():
+    # the track carried ahead over a 50-ms latency is not yet without frames: a 0.1-s
+    # reach past the last frame ends 0.15 s after it at the output
+    from pipelines.stages.kalman import imu_only_span
+
+    t = np.arange(100) * 0.01
+    to_index = np.arange(100)
+    from_index = np.maximum(to_index - 5, 0)
+    last = np.full(100, 10)  # the last frame landed at 0.1 s
+    _, to = imu_only_span(t, from_index, to_index, last, 1.0, np.full(100, 0.104))
+    assert to[-1] == 25 and np.array_equal(to[:26], np.arange(26))
+    _, to = imu_only_span(t, from_index, to_index, last, 1.0)  # the 1-s limit alone
+    assert np.array_equal(to, to_index)

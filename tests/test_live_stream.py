@@ -246,8 +246,9 @@ def test_an_outage_just_after_the_imu_is_aligned_is_held_streamed_as_in_batch(tm
     batch = fuse(rec, pipeline_name="live", mode="live").trajectory
     hold_m = outage_rmse_m(replace(batch, pos_m=metrics.kinect_hold(rec.kinect, batch.t_s)))
     assert outage_rmse_m(batch) < 1.5 * hold_m
-    # held 0.1 s after the last frame the filter had (the frames' usual lateness)
-    held = (batch.t_s > start + 0.25) & (batch.t_s < end)
+    # held 0.1 s after the last frame the filter had (the frames' usual lateness), until
+    # the live latency is fixed (0.9 s into the outage) and the track is carried on by it
+    held = (batch.t_s > start + 0.25) & (batch.t_s < start + 0.8)
     assert np.ptp(batch.pos_m[held], axis=0).max() < 1e-9
     assert _same_track(_stream(rec).trajectory().pos_m, batch.pos_m)
     # without the rule the IMU alone runs off

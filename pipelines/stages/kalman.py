@@ -66,15 +66,20 @@ def imu_only_span(t_s, from_index, to_index, last_measured, max_s: float,
     accuracy: 2.67 x the error of holding the last frame)."""
     known = last_measured >= 0
     last = np.maximum(last_measured, 0)
-    limit_s = np.full(last.shape, max_s) if reach_s is None else np.minimum(max_s, reach_s[last])
+    limit_s = np.full(last.shape, float(max_s))
+    if reach_s is not None:
+        # counted in the filter's own time: the track it carries ahead over the latency
+        # (to_index less from_index) is not yet without frames
+        ahead_s = t_s[to_index] - t_s[from_index]
+        limit_s = np.minimum(limit_s, reach_s[last] + ahead_s)
     finite = known & np.isfinite(limit_s)
     limit = np.searchsorted(t_s, t_s[last] + np.where(finite, limit_s, 0.0), side="right") - 1
     to_index = np.where(finite, np.minimum(to_index, limit), to_index)
     return np.minimum(from_index, to_index), to_index
 
 
-# Kinect frames come this late anyway (latency, jitter, a dropped frame): the IMU carries
-# the track over it whatever it knows
+# Kinect frames come this late anyway past the latency (jitter, a dropped frame): the IMU
+# carries the track over it whatever it knows
 _FRAMES_LATE_S = 0.1
 
 
