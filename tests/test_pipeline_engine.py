@@ -53,6 +53,8 @@ def _write(tmp_path, text):
      "sync.tracked_factor: must be <= 1e+06, got 1e+300"),
     ("schema: 1\nstages:\n  - pen: {down_m: 1.0e6, up_m: 2.0e6}\n",
      "pen.down_m: must be <= 1, got 1e+06"),
+    # it was reported against up_m
+    ("schema: 1\nstages:\n  - pen: {down_m: -0.01}\n", "pen.down_m: must be > 0, got -0.01"),
     # a scan over a million seconds of candidate latencies never ended
     ("schema: 1\nstages:\n  - latency: {lag_max_s: 1.0e6}\n",
      "latency.lag_max_s: must be <= 2, got 1e+06"),

@@ -457,6 +457,7 @@ def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
                   "--duration", duration])
         assert r.returncode == 2 and r.stderr.startswith("handfuse-capture record: --duration:")
         assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "d.xdf").exists()
+        assert f"got {duration} (" in r.stderr  # as typed ('-1' was quoted as '-1.0')
 
 
 def test_full_disk_is_a_clear_error_and_the_data_is_kept(tmp_path):

@@ -107,7 +107,7 @@ def _record(args, hand_over_signals) -> int:
         raise UsageError("--live-page needs the live fusion; drop --no-live")
     if args.duration is not None and not 0 < args.duration < float("inf"):
         raise UsageError(f"--duration: must be a positive number of seconds, got "
-                         f"{args.duration} (leave it out to record until Ctrl-C)")
+                         f"{args.duration:g} (leave it out to record until Ctrl-C)")
     if os.path.lexists(args.out):
         raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it")
     check_name("--out", args.out, "XDF")

@@ -286,7 +286,9 @@ class Pen:
                                       "page, is no movement)", at_least=0)
 
         def validate(self):
-            if not 0 < self.down_m <= self.up_m:
+            if not 0 < self.down_m:
+                return "down_m", f"must be > 0, got {self.down_m:g}"
+            if not self.down_m <= self.up_m:
                 return "up_m", "need 0 < down_m <= up_m"
             if not 0 <= self.surface_percentile <= 100:
                 return "surface_percentile", "must be between 0 and 100"
