@@ -86,6 +86,29 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
     return position
 
 
+# the IMU's acceleration varies less than this (RMS about its mean over _STILL_WINDOW_S)
+# while the hand is still: its noise is 0.03-0.05 m/s^2, writing moves it by 0.5-2 m/s^2
+_STILL_MPS2 = 0.15
+_STILL_WINDOW_S = 0.25
+
+
+def imu_still(t_s: np.ndarray, acc_mps2: np.ndarray) -> np.ndarray:
+    """(n,) where the hand is still by the IMU: the acceleration's RMS deviation from its
+    running mean over _STILL_WINDOW_S below _STILL_MPS2 (an uncalibrated board's offset
+    and the tilt's gravity leak are constant over that long: they do not count)."""
+    from scipy import ndimage
+
+    from pipelines.stages.pen import sample_step_s
+
+    if t_s.size < 3:
+        return np.zeros(t_s.size, dtype=bool)
+    width = max(3, int(round(_STILL_WINDOW_S / sample_step_s(t_s))))
+    mean = ndimage.uniform_filter1d(acc_mps2, width, axis=0, mode="nearest")
+    square = ndimage.uniform_filter1d(acc_mps2 ** 2, width, axis=0, mode="nearest")
+    variance = np.clip(square - mean ** 2, 0.0, None).sum(axis=1)
+    return variance < _STILL_MPS2 ** 2
+
+
 def page_signals(trajectory: Trajectory, inputs: FilterInputs, stages: dict) -> Signals:
     """The page's view of a live run: the trajectory's rows (times, quaternions) with
     the smoothed positions (rows without inputs keep theirs), then the plane and pen
@@ -94,10 +117,17 @@ def page_signals(trajectory: Trajectory, inputs: FilterInputs, stages: dict) -> 
     pos = np.array(trajectory.pos_m, dtype=float)
     n = min(inputs.t_s.size, len(trajectory))
     pos[:n] = smoothed_track(inputs, stages["kalman"].settings)[:n]
-    # the rotation tells the plane stage where up is (a short session's level desk)
+    # the rotation tells the plane stage where up is (a short session's level desk); the
+    # IMU, where the hand is still before and after it moves (before the IMU is aligned
+    # the track is the Kinect's alone, whose jitter reads as motion to the pen stage)
+    diagnostics = {"kinect_from_earth": inputs.rotation}
+    if inputs.acc_earth_mps2 is not None and inputs.t_s.size:
+        still = np.zeros(len(trajectory), dtype=bool)
+        still[:n] = imu_still(inputs.t_s, inputs.acc_earth_mps2)[:n]
+        diagnostics["imu_still"] = still
     s = Signals(None, None, mode=OFFLINE,
                 trajectory=replace(trajectory, pos_m=pos, pen=None, extra={}),
-                diagnostics={"kinect_from_earth": inputs.rotation})
+                diagnostics=diagnostics)
     if not drawable(s):
         return s
     for name in ("plane", "pen"):

@@ -63,6 +63,43 @@ def test_no_ink_on_the_live_page_before_the_hand_starts_writing():
     assert page.pen[page.t_s > first_down_s + 0.1].any()
 
 
+def test_a_recording_stopped_before_the_hand_moved_draws_no_ink():
+    """Stopped in the still start (2.2 s): the page's track is the Kinect's alone there (no
+    IMU alignment yet), whose jitter read as writing: 75-97 % of it was ink (seeds 0-3).
+    The IMU says the hand was still."""
+    for seed in range(4):
+        rec = simulate_session(shape="words", seed=seed, duration_s=2.2)
+        result = fuse(rec, pipeline_name="live", mode="live")
+        page = result_page(result.signals, result.pipeline).trajectory
+        assert not rec.truth.pen_down.any() and not page.pen.any()
+
+
+def test_a_short_recording_draws_its_first_strokes_not_the_waiting_hand():
+    # 3 s: two seconds of waiting, then the first strokes (page pen-down F1 median over
+    # seeds 0-5: 0.33 before, 0.86 now)
+    scores = []
+    for seed in range(6):
+        rec = simulate_session(shape="words", seed=seed, duration_s=3.0)
+        result = fuse(rec, pipeline_name="live", mode="live")
+        page = result_page(result.signals, result.pipeline).trajectory
+        pen = np.interp(rec.truth.t_s, page.t_s, page.pen.astype(float)) > 0.5
+        scores.append(metrics.pen_f1(pen, rec.truth.pen_down))
+    assert np.median(scores) > 0.7
+
+
+def test_the_imu_tells_a_still_hand_from_a_moving_one_whatever_its_offset():
+    from pipelines.live_page import imu_still
+
+    t = np.arange(0, 4, 0.005)
+    rng = np.random.default_rng(0)
+    acc = rng.normal(0, 0.04, (t.size, 3)) + [0.3, -0.2, 0.4]  # noise on a board's offset
+    moving = (t > 1.0) & (t < 3.0)
+    acc[moving, 0] += 1.0 * np.sin(2 * np.pi * 2.0 * t[moving])  # writing
+    still = imu_still(t, acc)
+    assert still[t < 0.8].all() and still[t > 3.2].all()
+    assert not still[(t > 1.2) & (t < 2.8)].any()
+
+
 def test_the_page_plane_leaves_out_the_approach_and_retreat():
     """The page's plane is fitted to the middle of the session as offline: with the hand's
     approach and retreat in it, the plane of simulated words seed 9 tilted until its

@@ -339,7 +339,8 @@ class Pen:
         split_down_m = max(down_m, cfg.split_share * split_m) if np.isfinite(split_m) else down_m
         return down_m, split_down_m, ratio
 
-    def _offline(self, t_s: np.ndarray, pos_m: np.ndarray, height_m: np.ndarray) -> np.ndarray:
+    def _offline(self, t_s: np.ndarray, pos_m: np.ndarray, height_m: np.ndarray,
+                 imu_still: np.ndarray | None = None) -> np.ndarray:
         cfg = self.settings
         dt_s = sample_step_s(t_s) if t_s.size > 1 else 1.0
         speed = track_speed_mps(pos_m, dt_s, cfg.speed_smooth_s) if t_s.size > 3 else None
@@ -375,6 +376,11 @@ class Pen:
             if rest_mps > 0:
                 pen = pen & ~resting_ends(speed, rest_mps, min_moving_samples=max(
                     1, int(round(cfg.min_movement_s / dt_s))))
+            if imu_still is not None and rest_mps > 0:
+                # the IMU still before the hand first moves and after it last does
+                pen = pen & ~resting_ends((~imu_still).astype(float), 0.5,
+                                          min_moving_samples=max(
+                                              1, int(round(cfg.min_movement_s / dt_s))))
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
                                  max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share,
                                  phase_factor=cfg.stop_phase_factor)
@@ -400,7 +406,7 @@ class Pen:
         if s.causal:  # every other rule looks ahead
             pen = hysteresis(known, down_m=cfg.down_m, up_m=cfg.up_m)
         else:
-            pen = self._offline(traj.t_s, traj.pos_m, known)
+            pen = self._offline(traj.t_s, traj.pos_m, known, s.diagnostics.get("imu_still"))
         lift_across_gaps(pen, traj.t_s)
         extra = dict(traj.extra)
         extra["height_m"] = height
