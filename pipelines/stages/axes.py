@@ -7,7 +7,7 @@ from typing import Literal, Optional
 
 import numpy as np
 
-from pipelines import alignment
+from pipelines import alignment, limits
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
@@ -23,8 +23,6 @@ _HEADING_LEAD_IN_S = 5.0
 _LIVE_REFIT_MIN_S = 0.25
 
 
-# Latencies beyond this (s) are no Kinect's; a scan over them only takes time
-_MAX_LAG_S = 2.0
 # Live fits that leave out more of the newest track than this (s) never see a trial's
 # motion: the IMU would go unused without a word
 _MAX_EDGE_S = 10.0
@@ -40,9 +38,9 @@ class Axes:
             "estimate", "thesis: eqs. 7-9 (the user keeps the axes parallel); estimate: "
             "rotation and Kinect latency fitted to the Kinect track's acceleration")
         lag_min_s: float = param(-0.05, "smallest Kinect latency considered",
-                                 at_least=-_MAX_LAG_S, at_most=_MAX_LAG_S)
+                                 at_least=-limits.LATENCY_S, at_most=limits.LATENCY_S)
         lag_max_s: float = param(0.2, "largest Kinect latency considered",
-                                 at_least=-_MAX_LAG_S, at_most=_MAX_LAG_S)
+                                 at_least=-limits.LATENCY_S, at_most=limits.LATENCY_S)
         fit_low_hz: float = param(0.3, "motion is compared in this band (low edge) ...")
         fit_high_hz: float = param(2.5, "... to this high edge")
         lag_fit_low_hz: Optional[float] = param(None, "the latency is fitted on accelerations "

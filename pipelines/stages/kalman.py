@@ -9,6 +9,7 @@ import numpy as np
 
 from handfuse_app.errors import DataError
 from handfuse_app.samples import Trajectory
+from pipelines import limits
 from pipelines.engine import param, stage
 from pipelines.kinect_losses import bound_imu_only, jumped_away_and_back
 from pipelines.signals import Signals
@@ -206,13 +207,6 @@ def smoothed_without_jumps(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg,
     return result, var_m2, jumped
 
 
-# Larger noise levels than these describe no sensor or hand (100 g; a hand's speed; the
-# Kinect's depth range): they run without error to a blank page, so they are refused
-_MAX_ACC_MPS2 = 1000.0
-_MAX_SPEED_MPS = 100.0
-_MAX_RANGE_M = 10.0
-
-
 @stage("kalman")
 class Kalman:
     """Per-axis Kalman filter: the thesis' [p, v, a] model or [p, v, bias] with the IMU as input."""
@@ -230,25 +224,25 @@ class Kalman:
         # bias model
         acc_sigma_mps2: float = param(0.5, "bias: acceleration noise driving the prediction "
                                       "(sensor noise plus orientation error), m/s^2", above=0,
-                                      at_most=_MAX_ACC_MPS2)
+                                      at_most=limits.ACC_MPS2)
         acc_sigma_fraction: float = param(0.15, "bias: plus this fraction of |a| (scale and "
                                           "alignment errors grow with the motion)", at_least=0,
                                           at_most=10.0)
         vel_sigma_mps_per_sqrt_s: float = param(0.02, "bias: velocity random walk", above=0,
-                                                at_most=_MAX_SPEED_MPS)
+                                                at_most=limits.SPEED_MPS)
         bias_sigma_mps2_per_sqrt_s: float = param(0.05, "bias: accelerometer bias random walk",
-                                                  above=0, at_most=_MAX_ACC_MPS2)
+                                                  above=0, at_most=limits.ACC_MPS2)
         bias_sigma_gyro_known_mps2_per_sqrt_s: Optional[float] = param(
             None, "bias: the same where the gyro bias is known (a still start or a profile "
             "gave it, not learnt while writing): the tilt's error, whose gravity leak the "
             "bias takes up, then wanders far less; none = bias_sigma_mps2_per_sqrt_s",
-            above=0, at_most=_MAX_ACC_MPS2)
+            above=0, at_most=limits.ACC_MPS2)
         gate_sigma: float = param(4.0, "bias: innovations beyond this many sigmas (per axis, "
                                   "on average) are down-weighted", above=0)
         coast_decay_s: float = param(0.15, "bias: where the IMU is not usable (not aligned "
                                      "yet), the velocity decays with this time constant", above=0)
         coast_sigma_mps2: float = param(3.0, "bias: acceleration noise while coasting", above=0,
-                                        at_most=_MAX_ACC_MPS2)
+                                        at_most=limits.ACC_MPS2)
         live_imu_only_max_s: float = param(
             1.0, "bias, live: the track is carried on the IMU alone at most this long past "
             "the last Kinect frame, then held (the IMU alone beats holding the last frame "
@@ -282,7 +276,8 @@ class Kalman:
                               "it); 0 = off", at_least=0)
         jump_max_s: float = param(5.0, "bias, offline: ... undone within this long", above=0)
         initial_sigma_m: Optional[float] = param(None, "prior position sigma (None: P0 = I, "
-                                                 "the thesis)", above=0, at_most=_MAX_RANGE_M)
+                                                 "the thesis)", above=0,
+                                                 at_most=limits.KINECT_RANGE_M)
 
     def __init__(self, settings: Settings):
         self.settings = settings

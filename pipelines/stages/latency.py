@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from handfuse_app.samples import INFERRED, TRACKED
+from pipelines import limits
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 from pipelines.stages.sync import frame_arrival_index, frame_leads_s
@@ -73,11 +74,6 @@ def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_fa
     return scores
 
 
-# A Kinect joint stream seconds behind its IMU is no latency this stage can find (each
-# candidate runs the filter once over the scan: 1e6 s of candidates never ended)
-_MAX_LAG_S = 2.0
-
-
 @stage("latency")
 class Latency:
     """Kinect latency refined by the filter's innovations over candidate delays."""
@@ -85,11 +81,11 @@ class Latency:
     @dataclass(frozen=True)
     class Settings:
         lag_min_s: float = param(-0.02, "smallest Kinect latency considered",
-                                 at_least=-_MAX_LAG_S, at_most=_MAX_LAG_S)
+                                 at_least=-limits.LATENCY_S, at_most=limits.LATENCY_S)
         lag_max_s: float = param(0.16, "largest Kinect latency considered",
-                                 at_least=-_MAX_LAG_S, at_most=_MAX_LAG_S)
+                                 at_least=-limits.LATENCY_S, at_most=limits.LATENCY_S)
         lag_step_s: float = param(0.01, "spacing of the candidates (refined between them)",
-                                  above=0, at_most=_MAX_LAG_S)
+                                  above=0, at_most=limits.LATENCY_S)
         scan_s: float = param(120.0, "the first this many seconds of the session are used", above=0)
         min_contrast: float = param(0.3, "the best candidate must beat the worst by this "
                                     "share of its score, else the axes stage's latency stays",

@@ -7,7 +7,7 @@ from typing import Literal, Optional
 
 import numpy as np
 
-from pipelines import quaternion
+from pipelines import limits, quaternion
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
@@ -68,12 +68,6 @@ def rest_window_samples(settings, t_s: np.ndarray, *, causal: bool) -> int:
     return max(2, int(round(settings.rest_window_s / step_s)))
 
 
-# A gain above this (rad/s, or rad/s^2 for the bias) is no filter: the tilt then jumps with
-# every reading, and the alignment fails with no word of the setting; 10 is 100 times the
-# thesis' beta
-_MAX_GAIN = 10.0
-
-
 @stage("madgwick")
 class Madgwick:
     """Madgwick gradient-descent filter on accelerometer + gyroscope; quaternion output."""
@@ -81,7 +75,7 @@ class Madgwick:
     @dataclass(frozen=True)
     class Settings:
         beta_rad_per_s: float = param(0.1, "filter gain (rad/s); higher trusts the accelerometer more",
-                                      at_least=0, at_most=_MAX_GAIN)
+                                      at_least=0, at_most=limits.GAIN)
         init: Literal["identity", "accelerometer"] = param(
             "accelerometer", "identity (the thesis: needs a long static wait) or the tilt "
             "seen by the first accelerometer readings")
@@ -101,7 +95,7 @@ class Madgwick:
         # gain would take minutes to level the sensor again.
         rest_beta_rad_per_s: float = param(0.0, "gain while the sensor rests (0: the same "
                                            "as beta_rad_per_s)", at_least=0,
-                                           at_most=_MAX_GAIN)
+                                           at_most=limits.GAIN)
         rest_window_s: float = param(0.25, "rest: this long with ...", above=0)
         rest_gyro_dps: float = param(3.0, "... angular rate below this and ...", above=0)
         rest_acc_std_g: float = param(0.01, "... the accelerometer steady within this "
@@ -112,7 +106,7 @@ class Madgwick:
         # of degrees within seconds, and the gravity it leaks swamps the IMU's motion.
         gyro_bias_gain_rad_per_s2: float = param(
             0.0, "where the calibrate stage found no gyro bias (no still start), learn it "
-            "from the tilt error with this gain (0: off)", at_least=0, at_most=_MAX_GAIN)
+            "from the tilt error with this gain (0: off)", at_least=0, at_most=limits.GAIN)
         # Live, the still start's gyro bias is known only once the start is over: the
         # gyroscope integrated it meanwhile, and a 2-s start left a tilt of about 3 degrees
         # whose gravity leak (0.5 m/s^2) a writing-sized gain took many seconds to level.

@@ -14,6 +14,7 @@ from typing import Literal, Optional
 import numpy as np
 
 from handfuse_app.samples import INFERRED, TRACKED
+from pipelines import limits
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
@@ -52,12 +53,6 @@ def frame_leads_s(t_imu_s: np.ndarray, target: np.ndarray, taken_s: np.ndarray,
     return lead_s
 
 
-# A Kinect noise beyond its depth range (m) is no measurement at all; a variance
-# multiplier beyond this leaves the frames unused (use_inferred: false says so)
-_MAX_RANGE_M = 10.0
-_MAX_FACTOR = 1e6
-
-
 @stage("sync")
 class Sync:
     """Zero-order hold of the Kinect onto the IMU clock; variance by the chosen rule."""
@@ -69,14 +64,14 @@ class Sync:
             "thesis; assumes a static start) or a robust estimate from the whole track")
         sigma_samples: int = param(200, "IMU samples used by sigma: first_samples", at_least=2)
         kinect_sigma_m: Optional[float] = param(None, "fixed Kinect noise instead of estimating",
-                                                above=0, at_most=_MAX_RANGE_M)
+                                                above=0, at_most=limits.KINECT_RANGE_M)
         min_sigma_m: float = param(0.002, "floor for the estimated Kinect noise", above=0,
-                                   at_most=_MAX_RANGE_M)
+                                   at_most=limits.KINECT_RANGE_M)
         tracked_factor: float = param(1.0, "variance multiplier while Tracked (the thesis "
                                       "hand-tunes this far below 1)", above=0,
-                                      at_most=_MAX_FACTOR)
+                                      at_most=limits.VARIANCE_FACTOR)
         inferred_factor: float = param(9.0, "variance multiplier while Inferred", above=0,
-                                       at_most=_MAX_FACTOR)
+                                       at_most=limits.VARIANCE_FACTOR)
         use_inferred: bool = param(True, "use Inferred frames at all")
 
     def __init__(self, settings: Settings):
