@@ -25,8 +25,7 @@ from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
 from pipelines.stages import calibrate as calibrate_stage
 from pipelines.stages import orientation as orientation_stage
 from pipelines.stages.kalman import (bias_walk, imu_only_span, last_measured_index,
-                                     RECENT_SPEED_S, imu_only_reach_s, motion_noise,
-                                     state_speed_mps)
+                                     live_reach_s, motion_noise)
 from pipelines.stages import sync as sync_stage
 from pipelines.stages.lowpass import _butter
 from profiles.calibration import ImuCalibration
@@ -91,7 +90,7 @@ class LiveFuser:
         self._bias_unknown = _Growing(dtype=bool)  # samples whose gyro bias is learnt
         self._last_measured = _Growing(dtype=np.int64)  # per sample: kalman.last_measured_index
         self._reach_s = _Growing()  # per committed sample: kalman.imu_only_reach_s
-        self._recent_speed = (0.0, -np.inf)  # kernels.decaying_peak's carry: (peak, time)
+        self._recent_speed = (0.0, -np.inf)  # kalman.live_reach_s's carry: (peak, time)
         self._k_t = _Growing()
         self._k_pos = _Growing((3,))
         self._k_state = _Growing(dtype=np.int8)
@@ -343,7 +342,7 @@ class LiveFuser:
 
     def _commit(self) -> None:
         """Advance the Kalman filter over samples every relevant frame has reached."""
-        from pipelines.kernels import decaying_peak, kalman_pvb_filter
+        from pipelines.kernels import kalman_pvb_filter
 
         t = self._t.view
         # the running maximum: when the latency first becomes known the horizon steps back,
@@ -402,11 +401,9 @@ class LiveFuser:
             xs, ps = xs[1:], ps[1:]
         self._xs.extend(xs)
         self._sigma.extend(np.sqrt(ps[:, :, 0]))
-        recent = decaying_peak(state_speed_mps(xs), t[lo:hi], RECENT_SPEED_S,
-                               *self._recent_speed)
-        self._recent_speed = (float(recent[-1]), float(t[hi - 1]))
-        self._reach_s.extend(imu_only_reach_s(recent, ps, self._kf.live_imu_only_bias_sigma_mps2,
-                                              self._kf.live_imu_only_fast_mps))
+        reach_s, self._recent_speed = live_reach_s(xs, ps, t[lo:hi], self._kf,
+                                                   self._recent_speed)
+        self._reach_s.extend(reach_s)
         self._P_last = p_final
         self._committed = hi
 

@@ -84,28 +84,36 @@ def imu_only_span(t_s, from_index, to_index, last_measured, max_s: float,
 _FRAMES_LATE_S = 0.1
 
 
-def state_speed_mps(xs: np.ndarray) -> np.ndarray:
-    """(n,) the hand's speed in the filter states xs (n, 3, 3)."""
-    return np.sqrt(np.einsum("ij,ij->i", xs[:, :, 1], xs[:, :, 1]))
-
-
 def imu_only_reach_s(recent_speed_mps: np.ndarray, ps: np.ndarray,
                      max_sigma_bias_mps2: float, fast_mps: float) -> np.ndarray:
     """(n,) how long after each sample the IMU alone may carry the track: only over the
     frames' usual lateness (_FRAMES_LATE_S) where the filter does not know the
     accelerometer bias to max_sigma_bias_mps2 yet (standard deviation, the largest axis
     of the covariances ps (n, 3, 6)) and the hand has not moved as fast as fast_mps
-    lately (recent_speed_mps: kernels.decaying_peak of its speed over RECENT_SPEED_S);
-    no limit (inf) elsewhere. An unknown bias b carries the track b t^2 / 2 off (16 cm
-    in a second at the prior 0.32 m/s^2), farther than a writing hand moves; a hand
-    drawing in the air moves farther still."""
+    lately (recent_speed_mps: see live_reach_s); no limit (inf) elsewhere. An unknown
+    bias b carries the track b t^2 / 2 off (16 cm in a second at the prior 0.32 m/s^2),
+    farther than a writing hand moves; a hand drawing in the air moves farther still."""
     unknown = ps[:, :, 5].max(axis=1) > max_sigma_bias_mps2 ** 2
     return np.where(unknown & (recent_speed_mps < fast_mps), _FRAMES_LATE_S, np.inf)
 
 
 # how long the speed of a past stroke counts as the hand's recent speed (a drawing arm
 # turning slows down for a moment, a writing hand never reaches its speed)
-RECENT_SPEED_S = 1.0
+_RECENT_SPEED_S = 1.0
+
+
+def live_reach_s(xs: np.ndarray, ps: np.ndarray, t_s: np.ndarray, cfg,
+                 carry: tuple = (0.0, -np.inf)) -> tuple[np.ndarray, tuple]:
+    """(imu_only_reach_s of the filter's states xs (n, 3, 3) and covariances ps at t_s,
+    the carry for the next chunk): the hand's recent speed is kernels.decaying_peak of
+    its speed in the states over _RECENT_SPEED_S, continued from carry (peak, time)."""
+    from pipelines.kernels import decaying_peak
+
+    speed = np.sqrt(np.einsum("ij,ij->i", xs[:, :, 1], xs[:, :, 1]))
+    recent = decaying_peak(speed, t_s, _RECENT_SPEED_S, *carry)
+    reach = imu_only_reach_s(recent, ps, cfg.live_imu_only_bias_sigma_mps2,
+                             cfg.live_imu_only_fast_mps)
+    return reach, ((float(recent[-1]), float(t_s[-1])) if t_s.size else carry)
 
 
 class BiasFilterArgs(NamedTuple):
@@ -331,7 +339,7 @@ class Kalman:
                        diagnostics=s.with_diagnostics(acc_sigma_mps2=sigma_acc))
 
     def _bias(self, s, acc, pos, var) -> Signals:
-        from pipelines.kernels import decaying_peak, kalman_pvb_filter, predict_ahead
+        from pipelines.kernels import kalman_pvb_filter, predict_ahead
 
         cfg = self.settings
         t = np.ascontiguousarray(s.imu.t_s)
@@ -353,9 +361,7 @@ class Kalman:
             from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
             from_index, to_index = imu_only_span(
                 t, from_index, np.arange(t.size), last_measured_index(inputs.var_m2)[from_index],
-                cfg.live_imu_only_max_s, imu_only_reach_s(
-                    decaying_peak(state_speed_mps(xs), t, RECENT_SPEED_S, 0.0, t[0]), ps,
-                    cfg.live_imu_only_bias_sigma_mps2, cfg.live_imu_only_fast_mps))
+                cfg.live_imu_only_max_s, live_reach_s(xs, ps, t, cfg)[0])
             position = predict_ahead(xs, t, acc, imu_ok, cfg.coast_decay_s, from_index,
                                      to_index)
             # before the filter has had a Kinect frame, where the wrist is is not known
