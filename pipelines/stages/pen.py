@@ -373,14 +373,13 @@ class Pen:
         pen = hysteresis(height_m, down_m=down_m, up_m=down_m * ratio)
         if speed is not None:
             rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
+            movement = max(1, int(round(cfg.min_movement_s / dt_s)))
             if rest_mps > 0:
-                pen = pen & ~resting_ends(speed, rest_mps, min_moving_samples=max(
-                    1, int(round(cfg.min_movement_s / dt_s))))
+                pen = pen & ~resting_ends(speed, rest_mps, min_moving_samples=movement)
             if imu_still is not None and rest_mps > 0:
                 # the IMU still before the hand first moves and after it last does
                 pen = pen & ~resting_ends((~imu_still).astype(float), 0.5,
-                                          min_moving_samples=max(
-                                              1, int(round(cfg.min_movement_s / dt_s))))
+                                          min_moving_samples=movement)
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
                                  max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share,
                                  phase_factor=cfg.stop_phase_factor)
