@@ -24,8 +24,9 @@ from pipelines.engine import load_pipeline
 from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
 from pipelines.stages import calibrate as calibrate_stage
 from pipelines.stages import orientation as orientation_stage
-from pipelines.stages.kalman import (bias_walk, imu_only_span, last_measured_index,
-                                     live_reach_s, motion_noise)
+from pipelines.stages.kalman import (bias_walk, imu_only_span,
+                                     last_measured_index, live_reach_s, motion_noise,
+                                     prior_covariance, replay_due, replay_with_imu)
 from pipelines.stages import sync as sync_stage
 from pipelines.stages.lowpass import _butter
 from profiles.calibration import ImuCalibration
@@ -99,12 +100,15 @@ class LiveFuser:
         self._q = None
         self._gyro_bias_rads = np.zeros(3)  # learnt while no still start gave it
         self._x = np.zeros((3, 3))
-        self._P = np.tile(np.array([1.0 if self._kf.initial_sigma_m is None
-                                    else self._kf.initial_sigma_m ** 2, 0, 0, 0.01, 0, 0.1]),
-                          (3, 1))
+        self._P = prior_covariance(self._kf)
         self._committed = 0  # IMU samples the Kalman filter has consumed
+        self._x_next = None  # a replayed state to continue from instead of the last one
         self._first_measured = np.inf  # the first IMU sample a Kinect frame landed on
         self._rotation = None
+        # the first sample the IMU was aligned at and its rotation (the axes stage's
+        # live_aligned_from); None once the filter has passed it
+        self._aligned_from = None
+        self._replay_pending = True
         self._current_fit = None  # the latest usable alignment fit
         self._previous_fit = None  # the last usable alignment fit
         self._latency_s = 0.0
@@ -295,6 +299,8 @@ class LiveFuser:
             self._next_fit_s = self._axes_stage.next_fit_s(t[0], self._next_fit_s)
         if self._rotation is not None:
             self._acc_kinect.view[i] = self._acc_earth.view[i] @ self._rotation.T
+            if self._aligned_from is None:
+                self._aligned_from = (i, self._rotation.copy())
         # frames that arrived by this sample get this sample's latency; the filter may
         # already have passed their corrected time (the batch live mode drops them too)
         lag = self._latency_s if self._latency_frozen else 0.0
@@ -342,8 +348,6 @@ class LiveFuser:
 
     def _commit(self) -> None:
         """Advance the Kalman filter over samples every relevant frame has reached."""
-        from pipelines.kernels import kalman_pvb_filter
-
         t = self._t.view
         # the running maximum: when the latency first becomes known the horizon steps back,
         # but frames for samples before the old horizon count as late (dropped) anyway
@@ -378,6 +382,48 @@ class LiveFuser:
         local = last_measured_index(var)
         before = int(self._last_measured.view[-1]) if self._last_measured.size else -1
         self._last_measured.extend(np.where(local >= 0, local + lo, before))
+        split = self._replay_split(lo, hi)
+        if split is None:
+            self._filter_chunk(lo, hi, pos, var, lead)
+        else:  # Kinect-only up to the first aligned sample, from the replayed state on
+            if split > lo:
+                self._filter_chunk(lo, split, pos[:split - lo], var[:split - lo],
+                                   lead[:split - lo])
+            self._replay(split)
+            self._filter_chunk(split, hi, pos[split - lo:], var[split - lo:],
+                               lead[split - lo:])
+        self._committed = hi
+
+    def _replay_split(self, lo: int, hi: int):
+        """The first aligned sample if the chunk lo..hi-1 reaches it and it is yet to be
+        met (kalman.live_filter's split), else None."""
+        if not self._replay_pending or self._aligned_from is None:
+            return None
+        first = self._aligned_from[0]
+        if first >= hi or first == 0:
+            self._replay_pending = first >= hi
+            return None
+        self._replay_pending = False
+        return first
+
+    def _replay(self, first: int) -> None:
+        """Where due, the Kalman state after sample first - 1 replaced by the replay of
+        the time before it on the IMU (kalman.replay_with_imu)."""
+        # the filter has just passed sample first - 1: the carry is its recent speed
+        if not replay_due(self._recent_speed[0], self._kf):
+            return
+        self._x_next, self._P_last = replay_with_imu(
+            self._t.view, self._acc_earth.view, self._aligned_from[1], self._meas_pos.view,
+            self._meas_var.view, self._meas_lead.view,
+            bias_walk(self._kf, first, self._bias_unknown.view[:first]), self._xs.view, first,
+            self._kf)
+
+    def _filter_chunk(self, lo: int, hi: int, pos, var, lead) -> None:
+        """Advance the Kalman filter over samples lo..hi-1 (pos, var, lead: their
+        measurements), from its state after sample lo - 1."""
+        from pipelines.kernels import kalman_pvb_filter
+
+        t = self._t.view
         acc = self._acc_kinect.view
         first = lo == 0
         # after the first chunk one sample of overlap: the kernel predicts from the previous
@@ -390,7 +436,9 @@ class LiveFuser:
         imu_ok, sigma_acc = motion_noise(acc_chunk, self._kf)
         x0, p0 = self._x, self._P
         if not first:
-            x0, p0 = self._xs.view[-1], self._P_last
+            x0 = self._xs.view[-1] if self._x_next is None else self._x_next
+            p0 = self._P_last
+            self._x_next = None
         xs, ps, _, _, p_final = kalman_pvb_filter(
             np.ascontiguousarray(x0), np.ascontiguousarray(p0), np.ascontiguousarray(t_chunk),
             np.ascontiguousarray(acc_chunk), imu_ok, pos, var, lead, sigma_acc,
@@ -405,7 +453,6 @@ class LiveFuser:
                                                    self._recent_speed)
         self._reach_s.extend(reach_s)
         self._P_last = p_final
-        self._committed = hi
 
     def _outputs(self, start: int) -> np.ndarray:
         from pipelines.kernels import predict_ahead

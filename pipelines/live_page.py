@@ -19,7 +19,7 @@ from typing import Optional
 import numpy as np
 
 from handfuse_app.samples import Trajectory
-from pipelines.signals import OFFLINE, Signals
+from pipelines.signals import OFFLINE, Signals, gyro_bias_unknown_mask
 
 # fewer known positions than this draw no page (no plane can be fitted)
 _MIN_KNOWN = 12
@@ -145,8 +145,6 @@ def drawable(signals: Signals) -> bool:
 def result_page(signals: Signals, pipeline) -> Signals:
     """page_signals of a batch live run (the Signals its pipeline returned); a run whose
     filter left no inputs to smooth (the thesis model) is drawn as it is."""
-    from pipelines.stages.kalman import gyro_bias_unknown_mask
-
     if "live_measurements" not in signals.diagnostics:
         return signals
     measured_pos, measured_var, measured_lead = signals.diagnostics["live_measurements"]

@@ -74,3 +74,11 @@ class Signals:
         """Diagnostics with ``text`` added to the warnings (a stage adds at most one per
         run: its run() is called once per pipeline run)."""
         return self.with_diagnostics(warnings=(*self.warnings, text))
+
+
+def gyro_bias_unknown_mask(s) -> np.ndarray:
+    """(n,) bool: the IMU samples whose gyro bias the orientation stage learns."""
+    unknown = np.zeros(len(s.imu), dtype=bool)
+    if s.gyro_bias_unknown_from is not None:
+        unknown[s.gyro_bias_unknown_from:] = True
+    return unknown

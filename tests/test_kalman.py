@@ -293,7 +293,8 @@ def test_the_bias_walks_slower_where_the_gyro_bias_is_known():
 
     from handfuse_app.samples import ImuStream
     from pipelines.signals import Signals
-    from pipelines.stages.kalman import Kalman, bias_walk, gyro_bias_unknown_mask
+    from pipelines.signals import gyro_bias_unknown_mask
+    from pipelines.stages.kalman import Kalman, bias_walk
 
     t = np.arange(100) * 0.01
     imu = ImuStream(t, np.tile([0.0, 0.0, 1.0], (100, 1)), np.zeros((100, 3)))

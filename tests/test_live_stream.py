@@ -225,12 +225,14 @@ print(sorted(loaded() - after_warm_up))
     assert missed == "[]", f"kernels a first push still loads: {missed}"
 
 
-def test_an_outage_just_after_the_imu_is_aligned_is_held_streamed_as_in_batch(tmp_path):
+def test_an_outage_just_after_the_imu_is_aligned_streamed_as_in_batch(tmp_path):
     """Simulated words seed 5 lose the Kinect at 4.0 s, a tenth of a second after the live
-    alignment turned the IMU on: the filter has not learnt the accelerometer bias (its
-    prior, 0.32 m/s^2, carries the track 16 cm off in a second), and the IMU alone took the
-    track 9.9 cm off inside the outage against 3.0 cm for holding. It is held now, and the
-    stream does the same."""
+    alignment turned the IMU on. Had the filter only its prior for the accelerometer bias
+    (0.32 m/s^2, 16 cm off in a second), the IMU alone would take the track 9.9 cm off
+    inside the outage against 3.0 cm for holding. The time before the alignment is
+    replayed on the IMU, so the bias is learnt from the still start: the track follows the
+    writing through the outage, in the stream as in batch. Without the replay the track
+    is held instead (the filter does not know the bias), and without either it runs off."""
     from handfuse_app import metrics
     from handfuse_app.simulator import simulate_session
 
@@ -245,12 +247,57 @@ def test_an_outage_just_after_the_imu_is_aligned_is_held_streamed_as_in_batch(tm
 
     batch = fuse(rec, pipeline_name="live", mode="live").trajectory
     hold_m = outage_rmse_m(replace(batch, pos_m=metrics.kinect_hold(rec.kinect, batch.t_s)))
-    assert outage_rmse_m(batch) < 1.5 * hold_m
+    assert outage_rmse_m(batch) < 0.5 * hold_m
+    assert _same_track(_stream(rec).trajectory().pos_m, batch.pos_m)
+
+    no_replay = _live_with(tmp_path, "live_replay_s: 0")
+    held_track = fuse(rec, pipeline_name=no_replay, mode="live").trajectory
+    assert outage_rmse_m(held_track) < 1.5 * hold_m
     # held 0.1 s after the last frame the filter had (the frames' usual lateness), until
     # the live latency is fixed (0.9 s into the outage) and the track is carried on by it
-    held = (batch.t_s > start + 0.25) & (batch.t_s < start + 0.8)
-    assert np.ptp(batch.pos_m[held], axis=0).max() < 1e-9
-    assert _same_track(_stream(rec).trajectory().pos_m, batch.pos_m)
-    # without the rule the IMU alone runs off
-    off = _live_with(tmp_path, "live_imu_only_bias_sigma_mps2: .inf")
+    held = (held_track.t_s > start + 0.25) & (held_track.t_s < start + 0.8)
+    assert np.ptp(held_track.pos_m[held], axis=0).max() < 1e-9
+    assert _same_track(_stream(rec, pipeline=no_replay).trajectory().pos_m, held_track.pos_m)
+    # without the hold rule either the IMU alone runs off
+    off = _live_with(tmp_path, "live_replay_s: 0, live_imu_only_bias_sigma_mps2: .inf")
     assert outage_rmse_m(fuse(rec, pipeline_name=off, mode="live").trajectory) > 2 * hold_m
+
+
+def test_the_replay_learns_the_bias_a_still_start_shows():
+    """Two seconds of a resting hand, its IMU acceleration (earth frame) off by a constant
+    that the rotation turns: replayed on the IMU, the filter ends them knowing the offset
+    in the Kinect frame, where the Kinect-only filter knows nothing of it."""
+    from pipelines.engine import load_pipeline
+    from pipelines.stages.kalman import bias_walk, replay_with_imu
+
+    cfg = next(s for s in load_pipeline("live").stages if s.stage_name == "kalman").settings
+    rng = np.random.default_rng(0)
+    t_s = np.arange(400) / 200.0
+    offset_earth = np.array([0.2, -0.1, 0.15])
+    acc_earth = offset_earth + rng.normal(0.0, 0.02, size=(t_s.size, 3))
+    rotation = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    pos = np.tile([0.1, 0.2, 0.9], (t_s.size, 1)) + rng.normal(0.0, 0.004, size=(t_s.size, 3))
+    var = np.full((t_s.size, 3), np.inf)
+    var[::7] = 0.004 ** 2  # a frame every seventh sample, about 30 Hz
+    kinect_only = np.zeros((t_s.size, 3, 3))
+    kinect_only[:, :, 0] = [0.1, 0.2, 0.9]
+    x, p = replay_with_imu(t_s, acc_earth, rotation, pos, var, np.zeros(t_s.size),
+                           bias_walk(cfg, t_s.size), kinect_only, t_s.size - 1, cfg)
+    assert np.allclose(x[:, 2], rotation @ offset_earth, atol=0.03)
+    assert np.all(np.sqrt(p[:, 5]) < 0.1)  # the prior's 0.32 m/s^2 is gone
+    assert np.allclose(x[:, 0], [0.1, 0.2, 0.9], atol=0.005)
+
+
+def test_a_drawing_arm_is_not_replayed(tmp_path):
+    """UTD-MHAD's arm moves at 1-3 m/s before its first alignment: a bias learnt over that
+    second on a rotation fitted from it misleads the gaps after it (the bench's UTD-MHAD
+    live ratio 0.58x -> 0.62x hold), so the live track is as without the replay."""
+    from conftest import shared_data
+    from handfuse_app.utd_mhad import load_utd
+
+    inertial = shared_data("utd-mhad", "a9_s1_t1_inertial.mat")
+    rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+    result = fuse(rec, pipeline_name="live", mode="live")
+    assert result.signals.diagnostics["live_aligned_from"] is not None
+    no_replay = fuse(rec, pipeline_name=_live_with(tmp_path, "live_replay_s: 0"), mode="live")
+    assert np.array_equal(result.trajectory.pos_m, no_replay.trajectory.pos_m, equal_nan=True)

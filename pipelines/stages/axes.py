@@ -218,7 +218,8 @@ class Axes:
         Until the first estimate the IMU acceleration is not used (zero), so the filter
         runs on the Kinect alone; the first latency the data pins down is kept from then on
         (a changing delay would re-order measurements), the rotation is refined at every
-        block.
+        block. The first aligned sample and its rotation go to the diagnostic
+        live_aligned_from (the Kalman stage replays the time before it on the IMU).
         """
         cfg = self.settings
         t = s.imu.t_s
@@ -229,6 +230,7 @@ class Axes:
         frozen_latency = None
         previous = None
         current = None
+        aligned_from = None
         while boundary <= t[-1]:
             fit = self._fit(s, boundary) if self.refit_due(t[0], boundary, current) else None
             next_boundary = self.next_fit_s(t[0], boundary)
@@ -243,9 +245,12 @@ class Axes:
             if current is not None:
                 rotation = self.live_rotation(t, s.acc_earth_mps2, s.kinect, boundary, current)
                 acc_k[block] = s.acc_earth_mps2[block] @ rotation.T
+                if aligned_from is None and block.stop > block.start:
+                    aligned_from = (block.start, rotation)
             if frozen_latency is not None:
                 latency[block] = frozen_latency
             boundary = next_boundary
         return replace(s, acc_kinect_mps2=acc_k, latency_s=latency,
                        diagnostics=s.with_diagnostics(alignment=fits[-1][1] if fits else None,
-                                                      alignment_blocks=len(fits)))
+                                                      alignment_blocks=len(fits),
+                                                      live_aligned_from=aligned_from))

@@ -12,7 +12,7 @@ from handfuse_app.samples import Trajectory
 from pipelines import limits
 from pipelines.engine import param, stage
 from pipelines.kinect_losses import bound_imu_only, jumped_away_and_back
-from pipelines.signals import Signals
+from pipelines.signals import Signals, gyro_bias_unknown_mask
 
 
 def motion_noise(acc_mps2: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +90,7 @@ def imu_only_reach_s(recent_speed_mps: np.ndarray, ps: np.ndarray,
     frames' usual lateness (_FRAMES_LATE_S) where the filter does not know the
     accelerometer bias to max_sigma_bias_mps2 yet (standard deviation, the largest axis
     of the covariances ps (n, 3, 6)) and the hand has not moved as fast as fast_mps
-    lately (recent_speed_mps: see live_reach_s); no limit (inf) elsewhere. An unknown
+    lately (recent_speed_mps: hand_recent_speed_mps); no limit (inf) elsewhere. An unknown
     bias b carries the track b t^2 / 2 off (16 cm in a second at the prior 0.32 m/s^2),
     farther than a writing hand moves; a hand drawing in the air moves farther still."""
     unknown = ps[:, :, 5].max(axis=1) > max_sigma_bias_mps2 ** 2
@@ -102,18 +102,66 @@ def imu_only_reach_s(recent_speed_mps: np.ndarray, ps: np.ndarray,
 _RECENT_SPEED_S = 1.0
 
 
-def live_reach_s(xs: np.ndarray, ps: np.ndarray, t_s: np.ndarray, cfg,
-                 carry: tuple = (0.0, -np.inf)) -> tuple[np.ndarray, tuple]:
-    """(imu_only_reach_s of the filter's states xs (n, 3, 3) and covariances ps at t_s,
-    the carry for the next chunk): the hand's recent speed is kernels.decaying_peak of
-    its speed in the states over _RECENT_SPEED_S, continued from carry (peak, time)."""
+def hand_recent_speed_mps(xs: np.ndarray, t_s: np.ndarray, carry: tuple = (0.0, -np.inf)):
+    """(n,) the hand's recent speed in the filter's states xs (n, 3, 3): the decaying peak
+    (kernels.decaying_peak) of their speed over _RECENT_SPEED_S, continued from carry
+    (peak, time)."""
     from pipelines.kernels import decaying_peak
 
     speed = np.sqrt(np.einsum("ij,ij->i", xs[:, :, 1], xs[:, :, 1]))
-    recent = decaying_peak(speed, t_s, _RECENT_SPEED_S, *carry)
+    return decaying_peak(speed, t_s, _RECENT_SPEED_S, *carry)
+
+
+def live_reach_s(xs: np.ndarray, ps: np.ndarray, t_s: np.ndarray, cfg,
+                 carry: tuple = (0.0, -np.inf)) -> tuple[np.ndarray, tuple]:
+    """(imu_only_reach_s of the filter's states xs (n, 3, 3) and covariances ps at t_s,
+    the carry for the next chunk): the hand's recent speed as hand_recent_speed_mps,
+    continued from carry (peak, time)."""
+    recent = hand_recent_speed_mps(xs, t_s, carry)
     reach = imu_only_reach_s(recent, ps, cfg.live_imu_only_bias_sigma_mps2,
                              cfg.live_imu_only_fast_mps)
     return reach, ((float(recent[-1]), float(t_s[-1])) if t_s.size else carry)
+
+
+def replay_due(recent_speed_mps_before: float, cfg) -> bool:
+    """Live: whether the time before the first aligned sample is replayed on the IMU
+    (replay_with_imu), given the hand's recent speed just before it. Not for a fast arm:
+    drawing in the air turns the wrist far in a second, and a bias learnt over it on a
+    rotation fitted from that second misleads the gaps after it (UTD-MHAD 0.58x -> 0.62x
+    hold)."""
+    return cfg.live_replay_s > 0 and recent_speed_mps_before < cfg.live_imu_only_fast_mps
+
+
+def replay_with_imu(t_s, acc_earth_mps2, rotation, pos_m, var_m2, lead_s, bias_walk_mps2,
+                    xs_before, aligned_from: int, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """Live: the filter's state (x (3, 3), P (3, 6)) at sample aligned_from - 1 had it had
+    the IMU, rotated by the first fit's rotation, over the last cfg.live_replay_s before
+    it. The fit at aligned_from saw those samples anyway, so this is still causal; the
+    filter then meets its first outage with the accelerometer bias learnt (a still start
+    shows it plainly) instead of its prior. The replay starts from the prior covariance,
+    at the Kinect-only state xs_before (n, 3, 3) just before the window (its bias zero),
+    or at the origin from the session's first sample. Arrays are the whole session's
+    (at least up to aligned_from); bias_walk_mps2 (n,) as bias_walk."""
+    from pipelines.kernels import kalman_pvb_filter
+
+    end = aligned_from
+    start = int(np.searchsorted(t_s[:end], t_s[end] - cfg.live_replay_s, side="left"))
+    x0 = np.zeros((3, 3))
+    window = slice(start, end)
+    if start > 0:  # from the state at start - 1 (its frame already in it)
+        window = slice(start - 1, end)
+        x0[:, :2] = xs_before[start - 1, :, :2]
+    var = np.array(var_m2[window], dtype=float)
+    if start > 0:
+        var[0] = np.inf
+    acc = np.ascontiguousarray(acc_earth_mps2[window] @ rotation.T)
+    imu_ok, sigma_acc = motion_noise(acc, cfg)
+    xs, _, _, _, p_final = kalman_pvb_filter(
+        x0, prior_covariance(cfg), np.ascontiguousarray(t_s[window]), acc, imu_ok,
+        np.ascontiguousarray(pos_m[window]), var, np.ascontiguousarray(lead_s[window]),
+        sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
+        np.ascontiguousarray(bias_walk_mps2[window]), cfg.gate_sigma, cfg.coast_decay_s)
+    return xs[-1].copy(), p_final
 
 
 class BiasFilterArgs(NamedTuple):
@@ -135,6 +183,47 @@ class BiasFilterArgs(NamedTuple):
     decay_s: float
 
 
+def filter_from(args: BiasFilterArgs, x: np.ndarray, p: np.ndarray, lo: int, hi: int):
+    """kernels.kalman_pvb_filter over samples lo..hi-1 of args (lo > 0), continuing from
+    the state x (3, 3), P (3, 6) after sample lo - 1: (xs, ps, nis, inflation, final P)
+    of those samples. The kernel starts a run without a prediction, so the run begins
+    one sample early, at that state, without its measurement."""
+    from pipelines.kernels import kalman_pvb_filter
+
+    span = slice(lo - 1, hi)
+    var = np.array(args.var_m2[span])
+    var[0] = np.inf
+    xs, ps, nis, inflation, p_final = kalman_pvb_filter(
+        np.ascontiguousarray(x), np.ascontiguousarray(p), args.t_s[span], args.acc_mps2[span],
+        args.imu_ok[span], args.pos_m[span], var, args.lead_s[span], args.sigma_acc[span],
+        args.sigma_vel, args.sigma_bias[span], args.gate, args.decay_s)
+    return xs[1:], ps[1:], nis[1:], inflation[1:], p_final
+
+
+def live_filter(args: BiasFilterArgs, acc_earth_mps2, aligned_from, cfg):
+    """The live forward filter (kernels.kalman_pvb_filter's first four results) over
+    args, with the time before the first aligned sample replayed on the IMU where due
+    (replay_due, replay_with_imu); aligned_from: (that sample, its rotation) as the axes
+    stage's diagnostic live_aligned_from, None where the IMU was never aligned."""
+    from pipelines.kernels import kalman_pvb_filter
+
+    if aligned_from is None or aligned_from[0] == 0:
+        return kalman_pvb_filter(*args)[:4]
+    first, rotation = aligned_from
+    head = kalman_pvb_filter(*args._replace(
+        t_s=args.t_s[:first], acc_mps2=args.acc_mps2[:first], imu_ok=args.imu_ok[:first],
+        pos_m=args.pos_m[:first], var_m2=args.var_m2[:first], lead_s=args.lead_s[:first],
+        sigma_acc=args.sigma_acc[:first], sigma_bias=args.sigma_bias[:first]))
+    x, p = head[0][-1], head[4]
+    if replay_due(hand_recent_speed_mps(head[0], args.t_s[:first])[-1], cfg):
+        x, p = replay_with_imu(args.t_s, acc_earth_mps2, rotation, args.pos_m, args.var_m2,
+                               args.lead_s, args.sigma_bias, head[0], first, cfg)
+    if first == args.t_s.size:
+        return head[:4]
+    tail = filter_from(args, x, p, first, args.t_s.size)
+    return tuple(np.concatenate([a, b]) for a, b in zip(head[:4], tail[:4]))
+
+
 def bias_walk(cfg, n: int, gyro_bias_unknown=None) -> np.ndarray:
     """(n,) the accelerometer bias's random walk per sample: bias_sigma_mps2_per_sqrt_s
     where the gyro bias is being learnt (gyro_bias_unknown, None: everywhere), else
@@ -150,12 +239,11 @@ def bias_walk(cfg, n: int, gyro_bias_unknown=None) -> np.ndarray:
     return walk
 
 
-def gyro_bias_unknown_mask(s) -> np.ndarray:
-    """(n,) bool: the IMU samples whose gyro bias the orientation stage learns."""
-    unknown = np.zeros(len(s.imu), dtype=bool)
-    if s.gyro_bias_unknown_from is not None:
-        unknown[s.gyro_bias_unknown_from:] = True
-    return unknown
+def prior_covariance(cfg) -> np.ndarray:
+    """(3, 6) the bias model's prior covariance per axis, packed [pp, pv, pb, vv, vb, bb]:
+    position as initial_sigma_m (1 m where unset), velocity 0.1 m/s, bias 0.32 m/s^2."""
+    init_var = 1.0 if cfg.initial_sigma_m is None else cfg.initial_sigma_m ** 2
+    return np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
 
 
 def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, *, causal: bool,
@@ -168,8 +256,7 @@ def bias_filter_inputs(t_s, acc_mps2, pos_m, var_m2, lead_s, cfg, *, causal: boo
     measured = np.flatnonzero(np.isfinite(var_m2[:, 0]))
     if not causal and measured.size:
         x0[:, 0] = pos_m[measured[0]]
-    init_var = 1.0 if cfg.initial_sigma_m is None else cfg.initial_sigma_m ** 2
-    p0 = np.tile(np.array([init_var, 0.0, 0.0, 0.01, 0.0, 0.1]), (3, 1))
+    p0 = prior_covariance(cfg)
     acc = np.ascontiguousarray(acc_mps2)
     imu_ok, sigma_acc = motion_noise(acc, cfg)
     lead_s = np.zeros(len(t_s)) if lead_s is None else np.ascontiguousarray(lead_s, dtype=float)
@@ -266,6 +353,12 @@ class Kalman:
         live_imu_only_fast_mps: float = param(
             0.5, "bias, live: ... a hand this fast (drawing in the air: UTD-MHAD's circles "
             "reach 3 m/s; handwriting about 0.1 m/s) follows the IMU even so", at_least=0)
+        live_replay_s: float = param(
+            10.0, "bias, live: when the IMU is first aligned, the filter replays up to "
+            "this long before it on the IMU (the alignment fit saw those samples, so "
+            "this stays causal), unless the hand moves faster than live_imu_only_fast_mps: "
+            "an outage soon after then starts with the accelerometer bias learnt (a still "
+            "start shows it) instead of its prior; 0 = off", at_least=0, at_most=900.0)
         end_imu_only_max_s: float = param(
             1.0, "bias, offline: before the first and after the last Kinect frame, where "
             "no frame on the far side anchors the smoother, the track follows the IMU alone "
@@ -354,7 +447,11 @@ class Kalman:
         inputs = bias_filter_inputs(t, acc, pos, var, s.kinect_lead_s, cfg, causal=s.causal,
                                     gyro_bias_unknown=gyro_bias_unknown_mask(s))
         imu_ok = inputs.imu_ok
-        xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
+        if s.causal:
+            xs, ps, nis, inflation = live_filter(inputs, s.acc_earth_mps2,
+                                                 s.diagnostics.get("live_aligned_from"), cfg)
+        else:
+            xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
         if s.causal:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
             from_index = np.searchsorted(t, t - latency, side="right") - 1
