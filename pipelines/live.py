@@ -242,7 +242,7 @@ class LiveFuser:
             dt[0] = np.median(dt[1:]) if t_s.size > 1 else 1.0 / 200.0
         else:
             dt = np.diff(t_s, prepend=self._t.view[-1])
-        beta = self._gains(t_s, acc_g, gyro_dps)
+        beta = self._gains(t_s, acc_g, gyro_dps, bias_unknown)
         # the madgwick stage's still_start_tilt: a prefix of the batch while still
         still = int(resting.sum()) if self._still_tilt else 0
         if still:
@@ -260,10 +260,10 @@ class LiveFuser:
         self._q = quat[-1]
         return quat
 
-    def _gains(self, t_s, acc_g, gyro_dps) -> np.ndarray:
+    def _gains(self, t_s, acc_g, gyro_dps, bias_unknown) -> np.ndarray:
         """The madgwick stage's gain per sample, its rest rule streamed."""
         cfg = self._madgwick
-        beta = np.full(t_s.size, cfg.beta_rad_per_s)
+        beta = self._stages["madgwick"].gains(bias_unknown)
         if cfg.rest_beta_rad_per_s <= 0:
             return beta
         fast = np.linalg.norm(gyro_dps, axis=1) >= cfg.rest_gyro_dps

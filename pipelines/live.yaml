@@ -12,7 +12,12 @@ stages:
   # the tilt onto the accelerometer's offset at every pause, and the forward filter then
   # carries the changed gravity leak through an outage (live outage error 0.44x -> 0.54x
   # hold). The LiveFuser streams the rule when a pipeline sets it.
-  - madgwick: {beta_rad_per_s: 0.01, init: accelerometer, gyro_bias_gain_rad_per_s2: 0.4}
+  # Where the gyro bias is known (a still start, a profile) half the gain: the gyroscope
+  # holds the tilt, and the hand's own acceleration pulls it less (simulated 1-s outages,
+  # 90 sessions: 0.60x -> 0.57x hold; pen-down 0.78x -> 0.77x). Where the bias is learnt
+  # while writing, the gain it needs.
+  - madgwick: {beta_rad_per_s: 0.01, beta_gyro_known_rad_per_s: 0.005, init: accelerometer,
+               gyro_bias_gain_rad_per_s2: 0.4}
   - gravity: {}
   # Fits from 1 s of data on; a fit counts only when the IMU and the Kinect saw about the same
   # amount of motion; the latency is fixed once two successive fits agree on it, fitted on

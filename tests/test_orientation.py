@@ -305,3 +305,27 @@ def test_an_empty_recording_has_no_orientation():
     for mode in ("offline", "live"):
         assert Madgwick(Madgwick.Settings()).run(Signals(empty, None, mode=mode)).quat.shape \
             == (0, 4)
+
+
+@pytest.mark.parametrize("still_start_s, gain", [(2.0, 0.005), (0.0, 0.01)])
+def test_live_gain_is_lower_where_the_gyro_bias_is_known(still_start_s, gain):
+    """The live preset halves the Madgwick gain where a still start gave the gyro bias;
+    without one the bias is learnt while writing and the full gain stays. The stream
+    uses the same gains as batch (the quaternions are equal)."""
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+    from pipelines.engine import load_pipeline
+    from pipelines.live import LiveFuser
+    from pipelines.signals import gyro_bias_unknown_mask
+
+    rec = simulate_session(shape="words", seed=0, static_start_s=still_start_s,
+                           duration_s=6.0)
+    stage = next(s for s in load_pipeline("live").stages if s.stage_name == "madgwick")
+    signals = fuse(rec, pipeline_name="live", mode="live").signals
+    writing = rec.imu.t_s > still_start_s + 0.5
+    assert np.all(stage.gains(gyro_bias_unknown_mask(signals))[writing] == gain)
+    fuser = LiveFuser("live")
+    fuser.push_kinect(rec.kinect)
+    for start in range(0, len(rec.imu), 50):
+        fuser.push_imu(rec.imu.slice(slice(start, start + 50)))
+    assert np.allclose(fuser._quat.view, signals.quat, atol=1e-9)

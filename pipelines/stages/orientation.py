@@ -9,7 +9,7 @@ import numpy as np
 
 from pipelines import limits, quaternion
 from pipelines.engine import param, stage
-from pipelines.signals import Signals
+from pipelines.signals import Signals, gyro_bias_unknown_mask
 
 
 def sample_intervals_s(t_s: np.ndarray) -> np.ndarray:
@@ -93,6 +93,11 @@ class Madgwick:
         # While the sensor rests its accelerometer measures gravity alone, so the tilt can
         # be pulled in fast: after a fast flip the gyroscope saturates and a writing-sized
         # gain would take minutes to level the sensor again.
+        beta_gyro_known_rad_per_s: Optional[float] = param(
+            None, "the gain where the gyro bias is known (a still start or a profile gave "
+            "it; none = beta_rad_per_s): the gyroscope alone then holds the tilt, and a "
+            "lower gain lets the hand's own acceleration pull it less", at_least=0,
+            at_most=limits.GAIN)
         rest_beta_rad_per_s: float = param(0.0, "gain while the sensor rests (0: the same "
                                            "as beta_rad_per_s)", at_least=0,
                                            at_most=limits.GAIN)
@@ -116,6 +121,14 @@ class Madgwick:
 
     def __init__(self, settings: Settings):
         self.settings = settings
+
+    def gains(self, gyro_bias_unknown: np.ndarray) -> np.ndarray:
+        """The gain per sample (rad/s) outside rests, from where the gyro bias is
+        unknown (n,) bool."""
+        cfg = self.settings
+        known_beta = cfg.beta_rad_per_s if cfg.beta_gyro_known_rad_per_s is None \
+            else cfg.beta_gyro_known_rad_per_s
+        return np.where(gyro_bias_unknown, cfg.beta_rad_per_s, known_beta)
 
     def bias_gains(self, n: int, unknown_from) -> np.ndarray:
         """The gyro-bias learning gain per sample (rad/s^2)."""
@@ -173,7 +186,7 @@ class Madgwick:
             q0 = resting[-1]
         else:
             q0 = self.initial_quaternion(imu, causal=s.causal)
-        beta = np.full(len(imu), cfg.beta_rad_per_s)
+        beta = self.gains(gyro_bias_unknown_mask(s))
         if cfg.rest_beta_rad_per_s > 0 and len(imu) > 1:
             window = rest_window_samples(cfg, imu.t_s, causal=s.causal)
             beta[at_rest(imu.acc_g, imu.gyro_dps, window=window, gyro_max_dps=cfg.rest_gyro_dps,
