@@ -7,10 +7,10 @@ import numpy as np
 
 # ten seeds per case: medians over five moved by up to a third between seed sets
 SEEDS = tuple(range(10))
-# the 1-s outages, three per session, over thirty: the error inside a few outages swings
-# with how each one falls in the writing, and the live median over ten sessions moved
-# by a fifth with a change that left the mean over forty where it was
-OUTAGE_SEEDS = tuple(range(30))
+# the 1-s outages, three per session, over ninety: the error inside a few outages swings
+# with how each one falls in the writing; the live median over seeds 0-29, 30-59 and
+# 60-89 came out at 0.51, 0.77 and 0.65 x hold with one version of the code
+OUTAGE_SEEDS = tuple(range(90))
 
 
 def _rmse_cm(est, truth, mask):
