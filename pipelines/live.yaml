@@ -31,10 +31,12 @@ stages:
            lag_fit_low_hz: 0.3, lag_fit_high_hz: 3.0, level_prior: 0.3}
   - sync: {sigma: robust, inferred_factor: 9.0}
   # Until the IMU is aligned the filter follows the Kinect closely (high coasting noise): a
-  # sluggish Kinect-only track lags more than holding the last frame does. In an outage the
-  # track follows the IMU alone for at most live_imu_only_max_s (1 s), then holds; a writing
-  # hand is held at once while the filter has not learnt the accelerometer bias (an outage
-  # just after the IMU was aligned: inside 1-s outages 0.54x -> 0.51x hold). Where a
+  # sluggish Kinect-only track lags more than holding the last frame does. When the IMU is
+  # first aligned the filter replays the time before it on the IMU (live_replay_s, 10 s),
+  # so an outage soon after starts with the accelerometer bias learnt (inside simulated
+  # 1-s outages, ninety sessions: 0.64x -> 0.60x hold). In an outage the track follows the
+  # IMU alone for at most live_imu_only_max_s (1 s), then holds; a writing hand is held at
+  # once while the filter still does not know the accelerometer bias. Where a
   # still start gave the gyro bias, the accelerometer bias walks slower: inside simulated
   # 1-s outages 0.62x -> 0.54x hold; without a still start (the gyro bias learnt while
   # writing) the walk of 0.05 is kept, a slower one cost 0.88x -> 0.94x on pen-down samples.

@@ -347,8 +347,9 @@ class Kalman:
             0.1, "bias, live: ... and only once the filter knows the accelerometer bias to "
             "this (standard deviation; its prior is 0.32), or the hand moves faster than "
             "live_imu_only_fast_mps: in an outage just after the IMU was aligned (or "
-            "before) a writing hand is held at the last frame (simulated words seeds 5 "
-            "and 21: 6-7 cm inside such outages, 3 cm holding); inf = off", above=0,
+            "before) that the replay (live_replay_s) did not teach the bias, a writing "
+            "hand is held at the last frame (simulated words seeds 5 and 21 without the "
+            "replay: 6-7 cm inside such outages, 3 cm holding); inf = off", above=0,
             infinite=True)
         live_imu_only_fast_mps: float = param(
             0.5, "bias, live: ... a hand this fast (drawing in the air: UTD-MHAD's circles "
