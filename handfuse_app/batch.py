@@ -91,6 +91,10 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
         if layout is not None:
             warnings.extend(w for w in layout.warnings if w not in warnings)
         written.append((fmt, str(path)))
+    if "page_csv" in outputs:  # not a batch format: export's --page-csv
+        write_trajectory_output(Path(outputs["page_csv"]), result, command="export",
+                                trajectory=signals.trajectory, what="page track")
+        written.append(("page_csv", outputs["page_csv"]))
     n_strokes = layout.n_strokes if layout is not None else len(page)
     from handfuse_app.report import pen_share
 

@@ -93,15 +93,17 @@ def replace_safely(path, write) -> None:
         raise
 
 
-def write_trajectory_output(path: Path, result, *, command: str) -> None:
-    """The fused trajectory CSV, written by replace_safely."""
+def write_trajectory_output(path: Path, result, *, command: str, trajectory=None,
+                            what: str = "") -> None:
+    """The fused trajectory CSV (or another trajectory of the result, named by what in
+    the comment line), written by replace_safely."""
     from handfuse_app.interchange import write_trajectory_csv
 
     comments = (f"handfuse {command}, pipeline {result.pipeline.name}, "
-                f"mode {result.signals.mode}",)
+                f"mode {result.signals.mode}" + (f", {what}" if what else ""),)
+    trajectory = result.trajectory if trajectory is None else trajectory
     try:
-        replace_safely(path, lambda p: write_trajectory_csv(p, result.trajectory,
-                                                            comments=comments))
+        replace_safely(path, lambda p: write_trajectory_csv(p, trajectory, comments=comments))
     except OSError as exc:  # named as the user gave it, not the temporary file
         raise write_error(path, "CSV", exc) from exc
 

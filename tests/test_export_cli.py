@@ -242,3 +242,30 @@ def test_plane_fit_matches_the_default_pipelines_plane(session, tmp_path):
         assert done.returncode == 0, done.stderr
         extents.append(np.ptp(_path_points(_svg_paths(svg)[1][0]), axis=0))
     assert extents[1] == pytest.approx(extents[0], abs=0.5)
+
+
+def test_page_csv_is_the_live_pages_track_and_evaluate_scores_it(tmp_path):
+    """--page-csv writes the track a live page is drawn from (the causal rows smoothed over
+    the whole run), which evaluate scores: simulated words' page gets its strokes right
+    where the causal rows, lagging and jittering, do not; offline it is the --csv."""
+    session = tmp_path / "words"
+    assert run_cli("simulate", "--shape", "words", "--seed", "1", "--out", session).returncode == 0
+    rows, page = tmp_path / "rows.csv", tmp_path / "page.csv"
+    done = run_cli("export", session, "--mode", "live", "--csv", rows, "--page-csv", page)
+    assert done.returncode == 0, done.stderr
+    assert f"wrote {page}" in done.stdout
+    assert "page track" in page.read_text().splitlines()[0]
+
+    def f1(track):
+        scored = run_cli("evaluate", track, session, "--json")
+        assert scored.returncode == 0, scored.stderr
+        import json
+        return json.loads(scored.stdout)["pen_f1"]
+
+    assert f1(page) > 0.9 > f1(rows)
+    offline_rows, offline_page = tmp_path / "off.csv", tmp_path / "off_page.csv"
+    done = run_cli("export", session, "--csv", offline_rows, "--page-csv", offline_page)
+    assert done.returncode == 0, done.stderr
+    assert offline_rows.read_text().splitlines()[1:] == offline_page.read_text().splitlines()[1:]
+    again = run_cli("export", session, "--page-csv", offline_page)
+    assert again.returncode == 2 and "--page-csv" in again.stderr

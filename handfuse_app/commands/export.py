@@ -4,8 +4,10 @@ from __future__ import annotations
 
 HELP = "export fused strokes as a handwriting page (PNG, SVG, InkML) and/or trajectory CSV"
 
-_OUTPUT_FLAGS = {"png": "--png", "svg": "--svg", "inkml": "--inkml", "csv": "--csv"}
-_SUFFIXES = {"png": (".png",), "svg": (".svg",), "inkml": (".inkml", ".xml"), "csv": (".csv",)}
+_OUTPUT_FLAGS = {"png": "--png", "svg": "--svg", "inkml": "--inkml", "csv": "--csv",
+                 "page_csv": "--page-csv"}
+_SUFFIXES = {"png": (".png",), "svg": (".svg",), "inkml": (".inkml", ".xml"), "csv": (".csv",),
+             "page_csv": (".csv",)}
 # --batch --jobs: a bound beyond which a value is a typo, and the most workers per core
 # that still help (each is a forked process holding a session of its own)
 MAX_JOBS = 1024
@@ -21,6 +23,11 @@ def add_arguments(parser) -> None:
     out.add_argument("--svg", metavar="PAGE.svg", help="vector page in millimetres")
     out.add_argument("--inkml", metavar="PAGE.inkml", help="W3C InkML traces (mm and seconds)")
     out.add_argument("--csv", metavar="trajectory.csv", help="the fused trajectory")
+    out.add_argument("--page-csv", metavar="page_track.csv",
+                     help="the track the page is drawn from, as a trajectory CSV: with --mode "
+                          "live the live filter's inputs smoothed over the whole run (the "
+                          "causal rows are --csv), offline the same as --csv; evaluate "
+                          "scores either")
     out.add_argument("--force", action="store_true", help="overwrite outputs that exist")
     page = parser.add_argument_group("page")
     page.add_argument("--page", choices=("letter", "a4"), default="letter",
@@ -96,7 +103,7 @@ def _describe(fmt: str, path: str, report, spec) -> str:
     from handfuse_app.report import count
 
     lay = report.layout
-    if fmt == "csv" or lay is None:
+    if fmt in ("csv", "page_csv") or lay is None:
         return f"wrote {path}"
     scale = "fitted" if spec.fit else "true scale"
     size = ""
@@ -118,7 +125,8 @@ def _run_single(args, options) -> int:
 
     outputs = {fmt: getattr(args, fmt) for fmt in _OUTPUT_FLAGS if getattr(args, fmt)}
     if not outputs:
-        raise UsageError("no output: give at least one of --png, --svg, --inkml, --csv")
+        raise UsageError("no output: give at least one of --png, --svg, --inkml, --csv, "
+                         "--page-csv")
     for flag in ("out_dir", "jobs", "formats"):
         if getattr(args, flag) is not None:
             raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
