@@ -269,3 +269,5 @@ def test_page_csv_is_the_live_pages_track_and_evaluate_scores_it(tmp_path):
     assert offline_rows.read_text().splitlines()[1:] == offline_page.read_text().splitlines()[1:]
     again = run_cli("export", session, "--page-csv", offline_page)
     assert again.returncode == 2 and "--page-csv" in again.stderr
+    misnamed = run_cli("export", session, "--page-csv", tmp_path / "page.txt")
+    assert misnamed.returncode == 2 and "would hold CSV; name it page.csv" in misnamed.stderr

@@ -96,7 +96,7 @@ def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
             raise UsageError(f"{flag} {path}: the same file as {seen[key]}")
         seen[key] = flag
         check_output(flag, path, force=force, inputs=inputs)
-        check_name(flag, path, fmt.upper(), _SUFFIXES[fmt])
+        check_name(flag, path, _SUFFIXES[fmt][0].lstrip(".").upper(), _SUFFIXES[fmt])
 
 
 def _describe(fmt: str, path: str, report, spec) -> str:
