@@ -358,9 +358,10 @@ def test_outages_that_do_not_fit_the_session_name_the_url_parameter():
     driver = registry.open_driver(url)
     with pytest.raises(UsageError) as info:
         driver.open()
-    assert str(info.value) == (f"device URL '{url}': parameter 'outages' must fit, 1 s apart, "
-                               "in the writing part (3.0-4.0 s) of the session: 1 of 1 s do "
-                               "not")
+    assert str(info.value) == (f"device URL '{url}': parameter 'outages' has no room for a "
+                               "1-s outage: outages are placed from 1 s into the writing to "
+                               "1 s before the end, and the writing here (2.0-5.0 s) is too "
+                               "short for that")
 
 
 @pytest.mark.parametrize("speed", ["0", "10"])

@@ -130,8 +130,13 @@ def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
     ("sim://writing?shape=bogus", "parameter 'shape' must be one of rectangle, triangle, star, "
                                   "words, got 'bogus'"),
     ("sim://writing?outages=-1", "parameter 'outages' must be >= 0, got -1"),  # was recorded
-    ("sim://writing?duration_s=5&outages=1", "parameter 'outages' must fit, 1 s apart, in the "
-                                             "writing part (3.0-4.0 s) of the session"),
+    ("sim://writing?duration_s=8&outages=3", "parameter 'outages' does not fit 3 outages of "
+                                             "1 s, 1 s apart, from 1 s into the writing to 1 s "
+                                             "before the end (3.0-7.0 s here)"),
+    ("sim://writing?duration_s=5&outages=1", "parameter 'outages' has no room for a 1-s "
+                                             "outage: outages are placed from 1 s into the "
+                                             "writing to 1 s before the end, and the writing "
+                                             "here (2.0-5.0 s) is too short for that"),
 ])
 def test_a_bad_device_query_names_the_url_and_parameter(tmp_path, url, message):
     r = _record("--imu", url, "--out", str(tmp_path / "s.xdf"), "--duration", "1")

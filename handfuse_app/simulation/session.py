@@ -79,10 +79,16 @@ def _random_outages(rng, *, count: int, length_s: float, lo_s: float, hi_s: floa
         else:
             start = None
         if start is None:
+            where = "from 1 s into the writing to 1 s before the end"
+            if hi_s - length_s <= lo_s:
+                raise KeywordValueError(
+                    "n_random_outages", f"has no room for a {length_s:g}-s outage: outages are "
+                                        f"placed {where}, and the writing here "
+                                        f"({lo_s - 1.0:.1f}-{hi_s + 1.0:.1f} s) is too short "
+                                        "for that")
             raise KeywordValueError(
-                "n_random_outages", f"must fit, 1 s apart, in the writing part ({lo_s:.1f}-"
-                                    f"{hi_s:.1f} s) of the session: {count} of {length_s:g} s "
-                                    "do not")
+                "n_random_outages", f"does not fit {count} outages of {length_s:g} s, 1 s "
+                                    f"apart, {where} ({lo_s:.1f}-{hi_s:.1f} s here)")
     return sorted(out)
 
 
