@@ -90,9 +90,9 @@ def _bound_problem(settings) -> tuple[str, str] | None:
             return f.name, f"must be a finite number, got {'.inf' if value > 0 else '-.inf'}"
         above, at_least = f.metadata.get("above"), f.metadata.get("at_least")
         if above is not None and not value > above:
-            return f.name, f"must be > {above:g}"
+            return f.name, f"must be > {above:g}, got {value:g}"
         if at_least is not None and not value >= at_least:
-            return f.name, f"must be >= {at_least:g}"
+            return f.name, f"must be >= {at_least:g}, got {value:g}"
         at_most = f.metadata.get("at_most")
         if at_most is not None and not value <= at_most:
             return f.name, f"must be <= {at_most:g}, got {value:g}"
@@ -109,8 +109,9 @@ def _check_value(value: Any, kind: Any, where: str) -> Any:
         return value
     if origin is typing.Union:
         options = get_args(kind)
-        if value is None and type(None) in options:
-            return None
+        if type(None) in options and (value is None or (
+                isinstance(value, str) and value.strip().lower() in ("none", "null"))):
+            return None  # the descriptions say 'none'; YAML spells it null
         errors = []
         for option in options:
             if option is type(None):
@@ -287,7 +288,8 @@ def describe_stages() -> str:
         summary = (cls.__doc__ or "").strip().split("\n\n")[0]  # a summary may wrap lines
         lines.append(f"{name}: {' '.join(summary.split())}")
         for f in dataclasses.fields(cls.Settings):
-            lines.append(f"  {f.name} = {f.default!r}{_bounds_text(f.metadata)}  "
+            default = "none" if f.default is None else repr(f.default)
+            lines.append(f"  {f.name} = {default}{_bounds_text(f.metadata)}  "
                          f"{f.metadata.get('doc', '')}")
     return "\n".join(lines)
 

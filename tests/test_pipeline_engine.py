@@ -269,3 +269,21 @@ def test_a_latency_nothing_found_or_assumed_is_not_reported_as_measured(tmp_path
                  str(tmp_path / "t.csv")]) == 0
     assert "Kinect latency 0 ms (the motion does not show it: none applied)" in \
         capsys.readouterr().out
+
+
+def test_bound_messages_quote_the_value_and_none_reads_as_null(tmp_path):
+    """A value under a lower bound is quoted back as the others are; an optional setting
+    takes 'none' as the stage descriptions write it (YAML's null)."""
+    from pipelines.engine import describe_stages
+
+    low = tmp_path / "low.yaml"
+    low.write_text("schema: 1\nstages:\n  - kalman: {live_replay_s: -1}\n")
+    with pytest.raises(ConfigError, match=r"live_replay_s: must be >= 0, got -1$"):
+        load_pipeline(str(low))
+    for spelling in ("none", "None", "null"):
+        path = tmp_path / f"{spelling}.yaml"
+        path.write_text(f"schema: 1\nstages:\n  - madgwick: {{beta_gyro_known_rad_per_s: "
+                        f"{spelling}}}\n")
+        stage = load_pipeline(str(path)).stages[0]
+        assert stage.settings.beta_gyro_known_rad_per_s is None
+    assert "beta_gyro_known_rad_per_s = none [" in describe_stages()
