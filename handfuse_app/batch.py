@@ -17,8 +17,9 @@ from typing import Optional
 
 from handfuse_app.errors import EXIT_BAD_INPUT, EXIT_FAILURE, HandfuseError, UsageError, one_line
 
-FORMATS = ("png", "svg", "inkml", "csv")
-SUFFIXES = {"png": ".png", "svg": ".svg", "inkml": ".inkml", "csv": ".csv"}
+FORMATS = ("png", "svg", "inkml", "csv", "page_csv")
+SUFFIXES = {"png": ".png", "svg": ".svg", "inkml": ".inkml", "csv": ".csv",
+            "page_csv": ".page.csv"}
 PLANES = ("fit", "x", "y", "z")
 
 
@@ -83,6 +84,9 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
         path = Path(outputs[fmt])
         if fmt == "csv":
             write_trajectory_output(path, result, command="export")
+        elif fmt == "page_csv":  # the track the page is drawn from (live: smoothed)
+            write_trajectory_output(path, result, command="export",
+                                    trajectory=signals.trajectory, what="page track")
         elif fmt == "inkml":
             layout = render.write_inkml(path, page.points_m, options.spec,
                                         t_s_per_stroke=page.t_s)
@@ -91,10 +95,6 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
         if layout is not None:
             warnings.extend(w for w in layout.warnings if w not in warnings)
         written.append((fmt, str(path)))
-    if "page_csv" in outputs:  # not a batch format: export's --page-csv
-        write_trajectory_output(Path(outputs["page_csv"]), result, command="export",
-                                trajectory=signals.trajectory, what="page track")
-        written.append(("page_csv", outputs["page_csv"]))
     n_strokes = layout.n_strokes if layout is not None else len(page)
     from handfuse_app.report import pen_share
 

@@ -195,3 +195,15 @@ def test_batch_warns_of_a_session_without_a_kinect_track_as_export_does(sessions
     warnings = [ln for ln in done.stderr.splitlines() if "no Kinect track" in ln]
     assert warnings == ["warning: alone: no Kinect track: positions are IMU dead reckoning and "
                         "drift within seconds (orientation is reliable)"], done.stderr
+
+
+def test_batch_writes_live_page_tracks(sessions, tmp_path):
+    """--formats page_csv (or page-csv) writes <name>.page.csv, the track each page is
+    drawn from: in live mode not the causal rows of <name>.csv."""
+    out = tmp_path / "o"
+    done = run_cli("export", "--batch", sessions / "sim1", "--out-dir", out, "--mode", "live",
+                   "--formats", "csv,page-csv")
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["sim1.csv", "sim1.page.csv"]
+    rows, page = ((out / name).read_text().splitlines() for name in ("sim1.csv", "sim1.page.csv"))
+    assert "page track" in page[0] and len(rows) == len(page) and rows[2:] != page[2:]

@@ -56,8 +56,8 @@ def add_arguments(parser) -> None:
                             "*_inertial.mat files, directories of them, or quoted globs")
     batch.add_argument("--out-dir", metavar="D", help="with --batch: where <name>.png etc. go")
     batch.add_argument("--formats", default=None, metavar="LIST",
-                       help="with --batch: comma-separated of png,svg,inkml,csv "
-                            "(default: png,svg)")
+                       help="with --batch: comma-separated of png,svg,inkml,csv,page_csv "
+                            "(<name>.page.csv: as --page-csv) (default: png,svg)")
     batch.add_argument("--jobs", type=int, default=None, metavar="N",
                        help=f"with --batch: worker processes, 1 to {MAX_JOBS} (default: all "
                             f"cores); never more than the sessions, nor than "
@@ -164,7 +164,7 @@ def _run_batch(args, options) -> int:
         # Path('') is the current directory: a blank pattern would export whatever is there
         raise UsageError("--batch: a session, directory or glob is empty or blank")
     given = "png,svg" if args.formats is None else args.formats
-    formats = [f.strip().lower() for f in given.split(",") if f.strip()]
+    formats = [f.strip().lower().replace("-", "_") for f in given.split(",") if f.strip()]
     unknown = [f for f in formats if f not in FORMATS]
     if unknown:
         raise UsageError(f"--formats: {unknown[0]} is not one of {', '.join(FORMATS)}")
