@@ -97,6 +97,11 @@ def _settle_pipeline(args) -> None:
         args.pipeline = "live" if getattr(args, "mode", None) == "live" else "default"
 
 
+# the commands that fuse a recording in this process (record warms its live fusion up
+# itself, saying so)
+_FUSING_COMMANDS = ("fuse", "export", "plot", "demo")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -104,6 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "_run", None) is None:
         parser.print_help(sys.stderr)
         return EXIT_BAD_INPUT
+    note = None
+    if args.command in _FUSING_COMMANDS:
+        from handfuse_app.first_run import compile_note
+
+        note = compile_note(f"handfuse-capture {args.command}")
     try:
         return int(args._run(args) or 0)
     except HandfuseError as exc:
@@ -127,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         if not (isinstance(loop, OSError) and loop.errno == errno.ELOOP):
             raise
         return _unusable_path(args.command, loop)
+    finally:
+        if note is not None:
+            note.cancel()
 
 
 def _unusable_path(command: str, exc: OSError) -> int:

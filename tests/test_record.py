@@ -621,7 +621,7 @@ def test_a_device_that_cannot_be_opened_is_named_by_its_flag(tmp_path):
 def test_the_warm_up_says_why_it_waits_only_to_a_terminal():
     # a fresh numba cache under load printed it into captured stderr, before the one line
     # of a device error
-    from handfuse_app.commands.record import _warm_up_note_wanted
+    from handfuse_app.first_run import note_wanted as _warm_up_note_wanted
 
     class Terminal(io.StringIO):
         def isatty(self):
@@ -724,3 +724,39 @@ def test_a_stop_signal_during_the_warm_up_says_nothing_was_recorded(tmp_path, mo
         "recorded")
     assert not out.exists()
     assert {s: signal.getsignal(s) for s in before} == before  # handed back
+
+
+def test_a_first_run_at_a_terminal_says_why_it_waits(tmp_path, monkeypatch):
+    """fuse, export, plot and demo compile the kernels on a machine's first run: at a
+    terminal a note says so once the wait passes NOTE_AFTER_S; with the cache in place,
+    or into a pipe, nothing is written."""
+    import io
+    import time
+
+    from handfuse_app import first_run
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.setattr(first_run, "NOTE_AFTER_S", 0.01)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(first_run, "kernels_cached", lambda: False)
+    screen = Terminal()
+    note = first_run.compile_note("handfuse-capture export", screen)
+    time.sleep(0.3)
+    assert "handfuse-capture export: the fusion's kernels are compiled on the first run" \
+        in screen.getvalue()
+    note.cancel()
+    assert first_run.compile_note("x", io.StringIO()) is None  # a pipe, a log file
+    monkeypatch.setattr(first_run, "kernels_cached", lambda: True)
+    assert first_run.compile_note("x", Terminal()) is None
+
+
+def test_the_kernel_cache_is_found_beside_the_kernels():
+    """After any fusion in this test run the cache of pipelines/kernels.py exists."""
+    from handfuse_app import first_run
+    from pipelines.kernels import hysteresis  # noqa: F401 - compiled or loaded: cached
+
+    hysteresis(np.zeros(3), 0.1, 0.2)
+    assert first_run.kernels_cached()

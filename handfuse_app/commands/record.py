@@ -8,9 +8,6 @@ from handfuse_app.errors import UsageError
 from handfuse_app.outputs import check_name
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-# the live fusion's warm-up says what it waits for once it takes longer than this (loading
-# cached kernels takes under a second)
-_WARM_UP_NOTE_AFTER_S = 2.0
 
 HELP = "record a session from a MotionNet IMU (and a Kinect) into an XDF file"
 
@@ -240,23 +237,18 @@ def _check_live_page(page: str, out: str) -> None:
                                  "refusing to overwrite it")
 
 
-def _warm_up_note_wanted(stream, quiet: bool) -> bool:
-    """Whether the warm-up says what a long wait is for: to a person at a terminal, not
-    into a script's log, where an error after it would no longer be the one line."""
-    isatty = getattr(stream, "isatty", None)
-    return not quiet and callable(isatty) and bool(isatty())
-
-
 def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
     """pipelines.live.warm_up, saying what the wait is for when it lasts."""
     import sys
     import threading
 
-    note = threading.Timer(_WARM_UP_NOTE_AFTER_S, lambda: sys.stderr.write(
+    from handfuse_app.first_run import NOTE_AFTER_S, note_wanted
+
+    note = threading.Timer(NOTE_AFTER_S, lambda: sys.stderr.write(
         "preparing the live fusion: its kernels are compiled on the first run on a machine "
         "(about half a minute, once; --no-live records without it) ...\n"))
     note.daemon = True
-    if _warm_up_note_wanted(sys.stderr, quiet):
+    if note_wanted(sys.stderr, quiet):
         note.start()
     try:
         from pipelines.live import warm_up
