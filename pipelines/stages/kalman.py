@@ -451,9 +451,6 @@ class Kalman:
         if s.causal:
             xs, ps, nis, inflation = live_filter(inputs, s.acc_earth_mps2,
                                                  s.diagnostics.get("live_aligned_from"), cfg)
-        else:
-            xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
-        if s.causal:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
             from_index = np.searchsorted(t, t - latency, side="right") - 1
             from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
@@ -471,6 +468,7 @@ class Kalman:
                 live_measurements=(inputs.pos_m, inputs.var_m2, inputs.lead_s)))
             bias = xs[:, :, 2]
         else:
+            xs, ps, nis, inflation, _ = kalman_pvb_filter(*inputs)
             position, sigma, bias = xs[:, :, 0].copy(), np.sqrt(ps[:, :, 0]), xs[:, :, 2]
             guessed = bound_offline_imu_only(t, position, var, cfg)
             s = replace(s, diagnostics=s.with_diagnostics(position_guessed=guessed))
