@@ -48,3 +48,21 @@ def test_devices_text_output_and_a_failing_subsystem(monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "Serial ports (0):" in out and "HID devices (0):" in out
     assert "(not listed: serial ports: no udev)" in out
+
+
+def test_devices_lists_the_simulated_devices_and_they_open():
+    """A newcomer without hardware finds the simulated devices in the listing; each URL it
+    shows opens as a device (the listing cannot go stale)."""
+    import re
+
+    from conftest import run_cli
+    from drivers import registry
+
+    done = run_cli("devices", "--no-lsl")
+    assert done.returncode == 0, done.stderr
+    urls = re.findall(r"^\s+(sim://\S+)", done.stdout, flags=re.MULTILINE)
+    assert "sim://writing?shape=words&seed=3&stream=kinect" in urls and "sim://nine-pose" in urls
+    for url in urls:
+        driver = registry.open_driver(url)
+        driver.open()
+        driver.close()

@@ -6,6 +6,14 @@ from handfuse_app.errors import UsageError
 
 HELP = "list serial ports, HID devices and LSL streams visible now, with their device URLs"
 MAX_LSL_WAIT_S = 60.0  # pylsl waits forever for a negative time
+# always there: a newcomer without hardware finds the devices to try record with
+_SIMULATED = """Simulated devices (always available, no hardware):
+  sim://writing?shape=words&seed=3                 a writing session's IMU (MotionNet frames)
+  sim://writing?shape=words&seed=3&stream=kinect   the same session's Kinect wrist joint
+      parameters: shape (rectangle, triangle, star, words), seed, plane (desk, air,
+      tilted), duration_s, outages, laps, words (as simulate's flags); speed (playback
+      rate), loop
+  sim://nine-pose                                  a board going through the calibration poses"""
 
 
 def add_arguments(parser) -> None:
@@ -111,4 +119,5 @@ def run(args) -> int:
                 print(f"      {s['url']}")
     for problem in problems:
         print(f"(not listed: {problem})")
+    print(_SIMULATED)
     return 0
