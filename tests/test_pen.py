@@ -371,14 +371,16 @@ def test_offline_plane_of_a_track_too_short_to_pin_one_is_level():
     from pipelines.alignment import Alignment
     from pipelines.stages.plane import Plane
 
-    t, pos = _line_with_an_approach()
-    assert planes.flatness(pos)[1] < 0.02  # spread too little across: no plane pinned down
+    t, desk = _line_with_an_approach()
     # the camera pitched 30 degrees: up in its frame is not its y axis
     pitch = np.radians(30.0)
     rotation = np.array([[1.0, 0.0, 0.0], [0.0, np.sin(pitch), np.cos(pitch)],
                          [0.0, -np.cos(pitch), np.sin(pitch)]]) @ \
         np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
     up = rotation[:, 2]
+    # the desk's axes (x along the line, y up) as that camera sees them
+    pos = desk @ np.column_stack([[1.0, 0.0, 0.0], up, np.cross([1.0, 0.0, 0.0], up)]).T
+    assert planes.flatness(pos)[1] < 0.02  # spread too little across: no plane pinned down
     fit = Alignment(rotation=rotation, latency_s=0.05, score=0.9, samples=100)
     base = Signals(None, None, mode="offline", trajectory=Trajectory(t, pos),
                    diagnostics={"alignment": fit})
@@ -386,8 +388,10 @@ def test_offline_plane_of_a_track_too_short_to_pin_one_is_level():
     assert level.plane_normal @ up > 0.999  # up, the pen-up side included
     fitted = Plane(Plane.Settings(level_unpinned=False)).run(base)
     assert abs(fitted.plane_normal @ up) < 0.99  # the fit alone is tilted
-    # no alignment (a failed one leaves its reason): a level camera's up
-    failed = Plane(Plane.Settings()).run(replace(base, diagnostics={"alignment": "failed"}))
+    # no alignment (a failed one leaves its reason): a level camera's up, for the desk
+    # seen by a level camera
+    failed = Plane(Plane.Settings()).run(replace(base, trajectory=Trajectory(t, desk),
+                                                 diagnostics={"alignment": "failed"}))
     assert np.allclose(failed.plane_normal, planes.AXIS_NORMALS["y"])
 
 
@@ -441,6 +445,23 @@ def test_a_short_track_on_a_wall_keeps_its_fitted_plane():
                                               trajectory=Trajectory(t, wall),
                                               diagnostics={"alignment": fit}))
     assert abs(out.plane_normal[2]) > 0.99
+
+
+@pytest.mark.parametrize("plane, duration_s", [("desk", 4.0), ("air", 5.0)])
+def test_short_sessions_on_a_desk_and_on_a_wall_get_their_plane(plane, duration_s):
+    """A few strokes do not pin a plane down. The Kinect's jitter on the still hand had
+    read as movement, so no resting hand was found to tell a desk (the hand waits above the
+    writing) from a wall (in front of it): 4-s desk sessions fell back on a tilted fit
+    (seeds 0-5: F1 median 0.58 offline), 5-s wall sessions were taken for desks or a
+    tilted fit (0.20). Now a movement lasts at least pen_stage.MIN_MOVEMENT_S, and a wall
+    (the level direction the upright writing spreads least along) is a candidate too."""
+    scores = []
+    for seed in range(6):
+        rec = simulate_session(shape="words", seed=seed, duration_s=duration_s, plane=plane)
+        traj = fuse(rec).trajectory
+        pen = np.interp(rec.truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+        scores.append(metrics.pen_f1(pen, rec.truth.pen_down))
+    assert np.median(scores) > 0.9
 
 
 def test_live_pen_on_simulated_words():

@@ -34,6 +34,23 @@ def _pins_plane(points_m: np.ndarray) -> bool:
     return ratio <= _MAX_FLATNESS and spread_m >= _MIN_SPREAD_M
 
 
+def _robust_spread(values: np.ndarray) -> float:
+    return float(1.4826 * np.median(np.abs(values - np.median(values)))) if values.size else 0.0
+
+
+def _wall_normal(writing_m: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The level direction the writing spreads least along: a wall's normal, where the
+    writing stands upright (for a desk it is merely the narrower side of the writing)."""
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    if writing_m.shape[0] < 3:
+        return e1
+    flat = (writing_m - writing_m.mean(axis=0)) @ np.column_stack([e1, e2])
+    _, vectors = np.linalg.eigh(flat.T @ flat)
+    return vectors[0, 0] * e1 + vectors[1, 0] * e2
+
+
 def _level_up(s: Signals) -> np.ndarray:
     """Up (against gravity) in the Kinect frame: from the IMU-to-Kinect rotation (a live
     page's, or the alignment's), or a level camera's y axis where there is none."""
@@ -72,10 +89,11 @@ class Plane:
         level_unpinned: bool = param(
             True, "offline fit of writing slower than air_speed_mps: where the track does "
             "not pin a plane down (a session of a few strokes is nearly a line, and its "
-            "approach to the paper tilts any plane through it), the plane is level (normal "
-            "to gravity, from the IMU-to-Kinect alignment) where the resting hand lies "
-            "farther off the writing along it than along the fitted normal (in robust "
-            "spreads of the writing's heights: a wall or a sloping board keeps its fit)")
+            "approach to the paper tilts any plane through it), the plane is the one of "
+            "the fitted, the level (normal to gravity, from the IMU-to-Kinect alignment) "
+            "and, for upright writing, an upright one (a wall: normal to the level "
+            "direction the writing spreads least along) that the resting hand lies "
+            "farthest off (in robust spreads of the writing's heights)")
         rest_share: float = param(0.1, "offline fit: the hand slower than this share of "
                                   "its fast speed before it first moves and after it last "
                                   "moves is resting (as the pen stage's rest_share)", at_least=0)
@@ -179,12 +197,24 @@ class Plane:
                 # the hand rests off the paper along its normal (above a desk, in front
                 # of a wall): the right plane puts it farthest off the writing
                 up = _level_up(s)
-                resting = pen_stage.resting_ends(speed, cfg.rest_share * fast_mps)
+                # Kinect jitter on a still hand is no movement: only one lasting a while
+                step_s = float(np.median(np.diff(s.trajectory.t_s[idx]))) if idx.size > 1 \
+                    else 1.0
+                resting = pen_stage.resting_ends(
+                    speed, cfg.rest_share * fast_mps,
+                    min_moving_samples=max(1, int(round(pen_stage.MIN_MOVEMENT_S / step_s))))
                 pts = pos[idx]
-                if planes.rest_contrast(pts @ up, resting, ~resting) > \
-                        planes.rest_contrast(pts @ normal, resting, ~resting):
-                    # a desk's pen-up side is up: no vote on it
+                writing = pts[~resting & np.all(np.isfinite(pts), axis=1)]
+                candidates = {"fit": normal, "up": up}
+                wall = _wall_normal(writing, up)
+                if _robust_spread(writing @ up) > _robust_spread(writing @ wall):
+                    candidates["wall"] = wall  # upright writing: a wall facing the camera
+                contrast = {name: planes.rest_contrast(pts @ v, resting, ~resting)
+                            for name, v in candidates.items()}
+                best = max(contrast, key=contrast.get)  # a tie keeps the fit
+                if best == "up":  # a desk's pen-up side is up: no vote on it
                     return replace(s, plane_normal=up, plane_point_m=point)
+                normal = candidates[best]
             # the pen-up side is where the hand leaves the writing layer: the approach,
             # the hand waiting above the paper, the pen lifts
             off_layer = self._excursions(s.trajectory.t_s, pos, pos @ normal - point @ normal)
