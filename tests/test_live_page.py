@@ -216,3 +216,17 @@ def test_live_plot_summary_gives_the_pages_pen_share(tmp_path):
     done = run_cli("plot", session, "--mode", "live", "--out", tmp_path / "p.png")
     assert done.returncode == 0, done.stderr
     assert re.search(r"pen down \d+% on the page \(\d+% in the causal rows\)", done.stdout)
+
+
+def test_a_short_page_whose_hand_never_seems_to_rest_stays_on_the_desk():
+    """Simulated words seed 8, 5 s with a 0.5-s outage: on the live page the Kinect-only
+    start jitters so that no resting hand is found, and without one the wall candidate of
+    the plane stage won on noise (F1 0.32); a wall is only weighed with half a second of
+    rest seen, and the page stays on the desk."""
+    rec = simulate_session(shape="words", seed=8, duration_s=5.0, n_random_outages=1,
+                           outage_len_s=0.5)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    page = result_page(result.signals, result.pipeline)
+    assert page.plane_normal @ rec.truth.plane_normal > 0.99
+    pen = np.interp(rec.truth.t_s, page.trajectory.t_s, page.trajectory.pen.astype(float)) > 0.5
+    assert metrics.pen_f1(pen, rec.truth.pen_down) > 0.8

@@ -34,6 +34,10 @@ def _pins_plane(points_m: np.ndarray) -> bool:
     return ratio <= _MAX_FLATNESS and spread_m >= _MIN_SPREAD_M
 
 
+# a wall is told from a desk by where the hand rests: only with this much rest seen
+_MIN_REST_S = 0.5
+
+
 def _robust_spread(values: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(values - np.median(values)))) if values.size else 0.0
 
@@ -207,8 +211,10 @@ class Plane:
                 writing = pts[~resting & np.all(np.isfinite(pts), axis=1)]
                 candidates = {"fit": normal, "up": up}
                 wall = _wall_normal(writing, up)
-                if _robust_spread(writing @ up) > _robust_spread(writing @ wall):
-                    candidates["wall"] = wall  # upright writing: a wall facing the camera
+                # upright writing, and a resting hand to tell the wall's side by
+                if np.count_nonzero(resting) * step_s >= _MIN_REST_S and \
+                        _robust_spread(writing @ up) > _robust_spread(writing @ wall):
+                    candidates["wall"] = wall
                 contrast = {name: planes.rest_contrast(pts @ v, resting, ~resting)
                             for name, v in candidates.items()}
                 best = max(contrast, key=contrast.get)  # a tie keeps the fit
