@@ -142,25 +142,22 @@ def replay_with_imu(t_s, acc_earth_mps2, rotation, pos_m, var_m2, lead_s, bias_w
     at the Kinect-only state xs_before (n, 3, 3) just before the window (its bias zero),
     or at the origin from the session's first sample. Arrays are the whole session's
     (at least up to aligned_from); bias_walk_mps2 (n,) as bias_walk."""
-    from pipelines.kernels import kalman_pvb_filter
-
     end = aligned_from
     start = int(np.searchsorted(t_s[:end], t_s[end] - cfg.live_replay_s, side="left"))
-    x0 = np.zeros((3, 3))
-    window = slice(start, end)
-    if start > 0:  # from the state at start - 1 (its frame already in it)
-        window = slice(start - 1, end)
-        x0[:, :2] = xs_before[start - 1, :, :2]
-    var = np.array(var_m2[window], dtype=float)
-    if start > 0:
-        var[0] = np.inf
+    window = slice(max(start - 1, 0), end)  # from the state at start - 1 where start > 0
     acc = np.ascontiguousarray(acc_earth_mps2[window] @ rotation.T)
     imu_ok, sigma_acc = motion_noise(acc, cfg)
-    xs, _, _, _, p_final = kalman_pvb_filter(
-        x0, prior_covariance(cfg), np.ascontiguousarray(t_s[window]), acc, imu_ok,
-        np.ascontiguousarray(pos_m[window]), var, np.ascontiguousarray(lead_s[window]),
-        sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
-        np.ascontiguousarray(bias_walk_mps2[window]), cfg.gate_sigma, cfg.coast_decay_s)
+    prior = prior_covariance(cfg)
+    args = BiasFilterArgs(np.zeros((3, 3)), prior, t_s[window], acc, imu_ok, pos_m[window],
+                          var_m2[window], lead_s[window], sigma_acc,
+                          cfg.vel_sigma_mps_per_sqrt_s, bias_walk_mps2[window],
+                          cfg.gate_sigma, cfg.coast_decay_s)
+    x = None
+    if start > 0:  # the Kinect-only state there, its frame already in it; the bias unknown
+        x = np.zeros((3, 3))
+        x[:, :2] = xs_before[start - 1, :, :2]
+    xs, _, _, _, p_final = filter_span(args, 1 if start > 0 else 0, end - window.start, x,
+                                       prior)
     return xs[-1].copy(), p_final
 
 
@@ -183,21 +180,27 @@ class BiasFilterArgs(NamedTuple):
     decay_s: float
 
 
-def filter_from(args: BiasFilterArgs, x: np.ndarray, p: np.ndarray, lo: int, hi: int):
-    """kernels.kalman_pvb_filter over samples lo..hi-1 of args (lo > 0), continuing from
-    the state x (3, 3), P (3, 6) after sample lo - 1: (xs, ps, nis, inflation, final P)
-    of those samples. The kernel starts a run without a prediction, so the run begins
-    one sample early, at that state, without its measurement."""
+def filter_span(args: BiasFilterArgs, lo: int, hi: int, x=None, p=None):
+    """kernels.kalman_pvb_filter over samples lo..hi-1 of args: (xs, ps, nis, inflation,
+    final P) of those samples. From args' prior where lo is 0, else continuing from the
+    state x (3, 3), P (3, 6) after sample lo - 1: the kernel starts a run without a
+    prediction, so that run begins one sample early, at that state, without its
+    measurement."""
     from pipelines.kernels import kalman_pvb_filter
 
-    span = slice(lo - 1, hi)
+    start = max(lo - 1, 0)
+    span = slice(start, hi)
     var = np.array(args.var_m2[span])
-    var[0] = np.inf
+    x0, p0 = args.x0, args.p0
+    if lo > 0:
+        var[0] = np.inf
+        x0, p0 = x, p
     xs, ps, nis, inflation, p_final = kalman_pvb_filter(
-        np.ascontiguousarray(x), np.ascontiguousarray(p), args.t_s[span], args.acc_mps2[span],
-        args.imu_ok[span], args.pos_m[span], var, args.lead_s[span], args.sigma_acc[span],
-        args.sigma_vel, args.sigma_bias[span], args.gate, args.decay_s)
-    return xs[1:], ps[1:], nis[1:], inflation[1:], p_final
+        np.ascontiguousarray(x0), np.ascontiguousarray(p0), args.t_s[span],
+        args.acc_mps2[span], args.imu_ok[span], args.pos_m[span], var, args.lead_s[span],
+        args.sigma_acc[span], args.sigma_vel, args.sigma_bias[span], args.gate, args.decay_s)
+    skip = lo - start
+    return xs[skip:], ps[skip:], nis[skip:], inflation[skip:], p_final
 
 
 def live_filter(args: BiasFilterArgs, acc_earth_mps2, aligned_from, cfg):
@@ -210,17 +213,12 @@ def live_filter(args: BiasFilterArgs, acc_earth_mps2, aligned_from, cfg):
     if aligned_from is None or aligned_from[0] == 0:
         return kalman_pvb_filter(*args)[:4]
     first, rotation = aligned_from
-    head = kalman_pvb_filter(*args._replace(
-        t_s=args.t_s[:first], acc_mps2=args.acc_mps2[:first], imu_ok=args.imu_ok[:first],
-        pos_m=args.pos_m[:first], var_m2=args.var_m2[:first], lead_s=args.lead_s[:first],
-        sigma_acc=args.sigma_acc[:first], sigma_bias=args.sigma_bias[:first]))
+    head = filter_span(args, 0, first)
     x, p = head[0][-1], head[4]
     if replay_due(hand_recent_speed_mps(head[0], args.t_s[:first])[-1], cfg):
         x, p = replay_with_imu(args.t_s, acc_earth_mps2, rotation, args.pos_m, args.var_m2,
                                args.lead_s, args.sigma_bias, head[0], first, cfg)
-    if first == args.t_s.size:
-        return head[:4]
-    tail = filter_from(args, x, p, first, args.t_s.size)
+    tail = filter_span(args, first, args.t_s.size, x, p)
     return tuple(np.concatenate([a, b]) for a, b in zip(head[:4], tail[:4]))
 
 
