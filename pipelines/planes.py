@@ -20,6 +20,13 @@ def orient_to_pen_up(normal: np.ndarray, heights: np.ndarray) -> np.ndarray:
     return normal if normal @ ref >= 0 else -normal
 
 
+def robust_spread(values: np.ndarray) -> float:
+    """The standard deviation the median absolute deviation of values implies (0 for
+    none): a spread a few far-off points do not widen."""
+    return float(1.4826 * np.median(np.abs(values - np.median(values)))) if values.size \
+        else 0.0
+
+
 def rest_contrast(heights_m: np.ndarray, resting: np.ndarray, writing: np.ndarray) -> float:
     """How far the resting hand lies off the writing layer: the gap between their median
     heights in robust spreads of the layer (0 when either is empty)."""
@@ -27,8 +34,7 @@ def rest_contrast(heights_m: np.ndarray, resting: np.ndarray, writing: np.ndarra
     rest, layer = rest[np.isfinite(rest)], layer[np.isfinite(layer)]
     if rest.size == 0 or layer.size == 0:
         return 0.0
-    spread = 1.4826 * np.median(np.abs(layer - np.median(layer)))
-    return float(abs(np.median(rest) - np.median(layer)) / max(spread, 1e-6))
+    return float(abs(np.median(rest) - np.median(layer)) / max(robust_spread(layer), 1e-6))
 
 
 def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0

@@ -38,8 +38,12 @@ def _pins_plane(points_m: np.ndarray) -> bool:
 _MIN_REST_S = 0.5
 
 
-def _robust_spread(values: np.ndarray) -> float:
-    return float(1.4826 * np.median(np.abs(values - np.median(values)))) if values.size else 0.0
+def _resting_hand(speed_mps: np.ndarray, rest_mps: float, step_s: float) -> np.ndarray:
+    """pen.resting_ends of speeds step_s apart: the Kinect's jitter on a still hand is no
+    movement, only one lasting pen.MIN_MOVEMENT_S is."""
+    return pen_stage.resting_ends(
+        speed_mps, rest_mps,
+        min_moving_samples=max(1, int(round(pen_stage.MIN_MOVEMENT_S / step_s))))
 
 
 def _wall_normal(writing_m: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -133,9 +137,7 @@ class Plane:
         fast_mps = float(np.percentile(fast, 95)) if fast.size else 0.0
         if fast_mps >= cfg.air_speed_mps:  # in the air the strokes themselves swing in depth
             return heights_m
-        resting = pen_stage.resting_ends(
-            speed, cfg.rest_share * fast_mps,
-            min_moving_samples=max(1, int(round(pen_stage.MIN_MOVEMENT_S / dt_s))))
+        resting = _resting_hand(speed, cfg.rest_share * fast_mps, dt_s)
         layer = ~resting & np.isfinite(heights_m)
         if not layer.any():
             return heights_m
@@ -201,19 +203,16 @@ class Plane:
                 # the hand rests off the paper along its normal (above a desk, in front
                 # of a wall): the right plane puts it farthest off the writing
                 up = _level_up(s)
-                # Kinect jitter on a still hand is no movement: only one lasting a while
                 step_s = float(np.median(np.diff(s.trajectory.t_s[idx]))) if idx.size > 1 \
                     else 1.0
-                resting = pen_stage.resting_ends(
-                    speed, cfg.rest_share * fast_mps,
-                    min_moving_samples=max(1, int(round(pen_stage.MIN_MOVEMENT_S / step_s))))
+                resting = _resting_hand(speed, cfg.rest_share * fast_mps, step_s)
                 pts = pos[idx]
                 writing = pts[~resting & np.all(np.isfinite(pts), axis=1)]
                 candidates = {"fit": normal, "up": up}
                 wall = _wall_normal(writing, up)
                 # upright writing, and a resting hand to tell the wall's side by
                 if np.count_nonzero(resting) * step_s >= _MIN_REST_S and \
-                        _robust_spread(writing @ up) > _robust_spread(writing @ wall):
+                        planes.robust_spread(writing @ up) > planes.robust_spread(writing @ wall):
                     candidates["wall"] = wall
                 contrast = {name: planes.rest_contrast(pts @ v, resting, ~resting)
                             for name, v in candidates.items()}
