@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import ndimage
 
+from pipelines import planes
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
@@ -232,7 +233,7 @@ class Pen:
     class Settings:
         # a pen a metre off the paper is no pen: everything would be ink
         down_m: float = param(0.008, "pen goes down when closer than this to the plane",
-                              at_most=1.0)
+                              above=0, at_most=1.0)
         up_m: float = param(0.010, "pen goes up when farther than this from the plane",
                             at_most=1.0)
         surface_window_s: float = param(0.0, "the surface height is tracked as a low "
@@ -286,8 +287,6 @@ class Pen:
                                       "page, is no movement)", at_least=0)
 
         def validate(self):
-            if not 0 < self.down_m:
-                return "down_m", f"must be > 0, got {self.down_m:g}"
             if not self.down_m <= self.up_m:
                 return "up_m", "need 0 < down_m <= up_m"
             if not 0 <= self.surface_percentile <= 100:
@@ -333,7 +332,7 @@ class Pen:
         if finite.size == 0:
             return cfg.down_m, cfg.down_m, ratio
         layer = finite[np.abs(finite) < 5 * cfg.up_m + 3 * np.median(np.abs(finite))]
-        spread_m = 1.4826 * np.median(np.abs(layer - np.median(layer))) if layer.size else 0.0
+        spread_m = planes.robust_spread(layer)
         down_m = max(cfg.down_m, cfg.spread_factor * spread_m)
         split_m = two_cluster_split(finite) if cfg.split_share > 0 else float("nan")
         split_down_m = max(down_m, cfg.split_share * split_m) if np.isfinite(split_m) else down_m
