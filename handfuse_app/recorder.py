@@ -501,9 +501,9 @@ def _stats_dict(driver: Driver) -> dict:
 
 def install_stop_signals(on_stop: Callable[..., None]) -> dict:
     """SIGTERM, and SIGHUP (the terminal closed, an SSH session dropped), call on_stop with
-    what happened and the signal's number: the recorder ends its loop as Ctrl-C does, and the session is closed
-    with its footers. A SIGHUP that is ignored (nohup) stays ignored: the recording is
-    meant to outlive the terminal. Returns the handlers replaced."""
+    what happened and the signal's number: the recorder ends its loop as Ctrl-C does, and
+    the session is closed with its footers. A SIGHUP that is ignored (nohup) stays ignored:
+    the recording is meant to outlive the terminal. Returns the handlers replaced."""
     reasons = {signal.SIGTERM: "terminated (SIGTERM)"}
     hangup = getattr(signal, "SIGHUP", None)  # not on Windows
     if hangup is not None and signal.getsignal(hangup) == signal.SIG_DFL:
