@@ -13,6 +13,9 @@ HELP = "write a simulated session (imu.csv, kinect.csv, truth.csv, meta.json) wi
 
 _SHAPES = ("rectangle", "triangle", "star", "words")
 _PLANES = ("desk", "air", "tilted")
+# how the summary line names each plane
+_WHERE = {"desk": "on the desk", "air": "in the air (an upright plane facing the camera)",
+          "tilted": "on a sloping board"}
 _SERVE_MODULE = "handfuse_app.serve"
 
 
@@ -266,7 +269,7 @@ def _write(args) -> int:
     out = write_session_dir(args.out, recording)
     meta = recording.meta
     print(f"wrote {out}/ (imu.csv, kinect.csv, truth.csv, meta.json)")
-    print(f"{meta['shape']} on the {meta['plane']}, seed {meta['seed']}: "
+    print(f"{meta['shape']} {_WHERE.get(meta['plane'], meta['plane'])}, seed {meta['seed']}: "
           f"{meta['duration_s']:.1f} s, {len(recording.imu)} IMU samples at "
           f"{meta['imu_rate_hz']:g} Hz, {len(recording.kinect)} Kinect frames, "
           f"{len(meta['outages_s'])} outage(s), {len(meta['kinect_outliers'])} outlier frame(s), "
