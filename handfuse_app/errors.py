@@ -12,6 +12,16 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 
 
+def number_text(value: float, digits: int = 6) -> str:
+    """A number quoted in a message as a user would type it: 0.01, 1000, 1e9 (not
+    Python's 1e+09), to ``digits`` significant digits."""
+    text = f"{value:.{digits}g}"
+    if "e" not in text:
+        return text
+    mantissa, exponent = text.split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
 class HandfuseError(Exception):
     """Base class of every error handfuse reports to a user."""
 

@@ -34,6 +34,25 @@ def load_yaml(path: Path, *, what: str = "file"):
         raise ConfigError(f"{path}: damaged {what}, not valid YAML{where}") from exc
 
 
+def item_lines(path: Path, key: str) -> tuple:
+    """The 1-based line of each item of the list under the top-level ``key`` of a YAML
+    file that load_yaml read (() where there is none): error messages point at the line
+    a user edits, not at a list index they would count from 0."""
+    import yaml
+
+    try:
+        root = yaml.compose(Path(path).read_text(encoding="utf-8"), Loader=yaml.SafeLoader)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return ()
+    if not isinstance(root, yaml.MappingNode):
+        return ()
+    for key_node, value in root.value:
+        if isinstance(key_node, yaml.ScalarNode) and key_node.value == key and \
+                isinstance(value, yaml.SequenceNode):
+            return tuple(item.start_mark.line + 1 for item in value.value)
+    return ()
+
+
 class _DuplicateKey(Exception):
     def __init__(self, key, line: int):
         super().__init__(key)

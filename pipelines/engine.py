@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable, Literal, get_args, get_origin
 
 
-from handfuse_app.errors import ConfigError
+from handfuse_app.errors import ConfigError, number_text
 
 SCHEMA_VERSION = 1
 PRESET_DIR = Path(__file__).resolve().parent
@@ -90,12 +90,12 @@ def _bound_problem(settings) -> tuple[str, str] | None:
             return f.name, f"must be a finite number, got {'.inf' if value > 0 else '-.inf'}"
         above, at_least = f.metadata.get("above"), f.metadata.get("at_least")
         if above is not None and not value > above:
-            return f.name, f"must be > {above:g}, got {value:g}"
+            return f.name, f"must be > {number_text(above)}, got {number_text(value)}"
         if at_least is not None and not value >= at_least:
-            return f.name, f"must be >= {at_least:g}, got {value:g}"
+            return f.name, f"must be >= {number_text(at_least)}, got {number_text(value)}"
         at_most = f.metadata.get("at_most")
         if at_most is not None and not value <= at_most:
-            return f.name, f"must be <= {at_most:g}, got {value:g}"
+            return f.name, f"must be <= {number_text(at_most)}, got {number_text(value)}"
     return None
 
 
@@ -185,6 +185,7 @@ class Pipeline:
     description: str
     source: str
     stages: tuple
+    lines: tuple = ()  # the file line of each stage (item_lines), () where not from a file
 
     def run(self, signals):
         for step in self.stages:
@@ -200,18 +201,26 @@ class Pipeline:
         without the stage it needs before it."""
         names = self.stage_names
         for index, name in enumerate(names):
+            where = f"{self.source}: {_stage_ref(index, self.lines)}"
             later = [n for n in names[:index] if STAGE_ORDER.index(n) > STAGE_ORDER.index(name)]
             if later:
-                raise ConfigError(f"{self.source}: stages[{index}]: stage '{name}' must come "
-                                  f"before '{later[0]}' (stages[{names.index(later[0])}]); "
+                raise ConfigError(f"{where}: stage '{name}' must come before '{later[0]}' "
+                                  f"({_stage_ref(names.index(later[0]), self.lines)}); "
                                   f"stages run in the order {', '.join(STAGE_ORDER)}")
             need = STAGE_NEEDS.get(name)
             if need is not None and need not in names:
-                raise ConfigError(f"{self.source}: stages[{index}]: stage '{name}' needs "
-                                  f"stage '{need}' before it")
+                raise ConfigError(f"{where}: stage '{name}' needs stage '{need}' before it")
 
 
-def parse_pipeline(document: Any, source: str) -> Pipeline:
+def _stage_ref(index: int, lines: tuple) -> str:
+    """'stage 2 (line 9)': a stage as a user counts the list, with its line where known."""
+    line = f" (line {lines[index]})" if index < len(lines) else ""
+    return f"stage {index + 1}{line}"
+
+
+def parse_pipeline(document: Any, source: str, lines: tuple = ()) -> Pipeline:
+    """The pipeline a YAML document describes; lines: each stage's line in the file
+    (yamlfile.item_lines), for the messages."""
     if not isinstance(document, dict):
         raise ConfigError(f"{source}: a pipeline file is a mapping with 'schema' and 'stages'")
     allowed = {"schema", "name", "description", "stages"}
@@ -233,7 +242,7 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
     known = registry()
     stages = []
     for index, item in enumerate(stages_raw):
-        where = f"{source}: stages[{index}]"
+        where = f"{source}: {_stage_ref(index, lines)}"
         if isinstance(item, str):
             item = {item: {}}
         if isinstance(item, dict) and len(item) > 1:
@@ -252,17 +261,18 @@ def parse_pipeline(document: Any, source: str) -> Pipeline:
             raise ConfigError(f"{where}: unknown stage '{name}' (known: {', '.join(sorted(known))})")
         earlier = [s.stage_name for s in stages]
         if name in earlier:  # gravity twice takes 1 g off twice; settings belong in one entry
-            raise ConfigError(f"{where}: stage '{name}' is already stages[{earlier.index(name)}] "
+            raise ConfigError(f"{where}: stage '{name}' is already "
+                              f"{_stage_ref(earlier.index(name), lines)} "
                               "(each stage runs once: give all its settings there)")
         cls = known[name]
-        stages.append(cls(build_settings(cls.Settings, raw, f"{where}.{name}")))
+        stages.append(cls(build_settings(cls.Settings, raw, f"{where}: {name}")))
     text = {}
     for key, absent in (("name", Path(source).stem), ("description", "")):
         value = document.get(key)  # a bare 'description:' is None: as if not given
         if value is not None and not isinstance(value, str):  # 'name: [1, 2]' was shown
             raise ConfigError(f"{source}: {key}: expected text, got {value!r}")
         text[key] = absent if value is None else value
-    return Pipeline(text["name"], text["description"], source, tuple(stages))
+    return Pipeline(text["name"], text["description"], source, tuple(stages), tuple(lines))
 
 
 def load_pipeline(name_or_path: str) -> Pipeline:
@@ -274,9 +284,10 @@ def load_pipeline(name_or_path: str) -> Pipeline:
         if not path.exists():
             raise ConfigError(f"pipeline '{name_or_path}': no such preset ({', '.join(PRESETS)}) "
                               "or file")
-    from handfuse_app.yamlfile import load_yaml
+    from handfuse_app.yamlfile import item_lines, load_yaml
 
-    pipeline = parse_pipeline(load_yaml(path, what="pipeline"), str(path))
+    document = load_yaml(path, what="pipeline")
+    pipeline = parse_pipeline(document, str(path), item_lines(path, "stages"))
     pipeline.check_order()
     return pipeline
 
@@ -296,7 +307,7 @@ def describe_stages() -> str:
 
 def _bounds_text(metadata) -> str:
     """' [> 0, <= 1000]': the bounds a param() declares ('' for none)."""
-    parts = [f"{sign} {metadata[key]:g}" for key, sign in
+    parts = [f"{sign} {number_text(metadata[key])}" for key, sign in
              (("above", ">"), ("at_least", ">="), ("at_most", "<="))
              if metadata.get(key) is not None]
     return f" [{', '.join(parts)}]" if parts else ""

@@ -31,11 +31,14 @@ def _write(tmp_path, text):
 
 
 @pytest.mark.parametrize("text, fragment", [
-    ("schema: 1\nstages:\n  - nosuch: {}\n", "stages[0]: unknown stage 'nosuch'"),
+    ("schema: 1\nstages:\n  - nosuch: {}\n", "stage 1 (line 3): unknown stage 'nosuch'"),
+    # counted as a user counts them, and the line to edit (was "stages[1]", from 0)
+    ("schema: 1\nstages:\n  - lowpass: {}\n\n  # the orientation\n  - madgwick: {beta: 1}\n",
+     "stage 2 (line 6): madgwick.beta: unknown parameter"),
     ("schema: 1\nstages:\n  - lowpass: {acc_cutof_hz: 6}\n",
-     "stages[0].lowpass.acc_cutof_hz: unknown parameter"),
+     "stage 1 (line 3): lowpass.acc_cutof_hz: unknown parameter"),
     ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: fast}\n",
-     "stages[0].lowpass.acc_cutoff_hz: expected a number"),
+     "stage 1 (line 3): lowpass.acc_cutoff_hz: expected a number"),
     ("schema: 1\nstages:\n  - lowpass: {order: 2.5}\n", "lowpass.order: expected a whole number"),
     ("schema: 1\nstages:\n  - madgwick: {init: magic}\n", "madgwick.init: 'magic' is not one of"),
     ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: -1}\n", "lowpass.acc_cutoff_hz: must be >= 0"),
@@ -44,23 +47,23 @@ def _write(tmp_path, text):
      "sync.inferred_factor: must be a finite number, got .nan"),
     # sizes no sensor comes near ran without a word to a blank page or a failed alignment
     ("schema: 1\nstages:\n  - kalman: {coast_sigma_mps2: 1.0e100}\n",
-     "kalman.coast_sigma_mps2: must be <= 1000, got 1e+100"),
+     "kalman.coast_sigma_mps2: must be <= 1000, got 1e100"),
     ("schema: 1\nstages:\n  - madgwick: {beta_rad_per_s: 1.0e12}\n",
-     "madgwick.beta_rad_per_s: must be <= 10, got 1e+12"),
+     "madgwick.beta_rad_per_s: must be <= 10, got 1e12"),
     ("schema: 1\nstages:\n  - sync: {kinect_sigma_m: 50}\n",
      "sync.kinect_sigma_m: must be <= 10, got 50"),
     ("schema: 1\nstages:\n  - sync: {tracked_factor: 1.0e300}\n",
-     "sync.tracked_factor: must be <= 1e+06, got 1e+300"),
+     "sync.tracked_factor: must be <= 1e6, got 1e300"),
     ("schema: 1\nstages:\n  - pen: {down_m: 1.0e6, up_m: 2.0e6}\n",
-     "pen.down_m: must be <= 1, got 1e+06"),
+     "pen.down_m: must be <= 1, got 1e6"),
     # it was reported against up_m
     ("schema: 1\nstages:\n  - pen: {down_m: -0.01}\n", "pen.down_m: must be > 0, got -0.01"),
     # a scan over a million seconds of candidate latencies never ended
     ("schema: 1\nstages:\n  - latency: {lag_max_s: 1.0e6}\n",
-     "latency.lag_max_s: must be <= 2, got 1e+06"),
+     "latency.lag_max_s: must be <= 2, got 1e6"),
     # the live alignment never came, and the summary did not say so
     ("schema: 1\nstages:\n  - axes: {live_first_fit_s: 1.0e300}\n",
-     "axes.live_first_fit_s: must be <= 900, got 1e+300"),
+     "axes.live_first_fit_s: must be <= 900, got 1e300"),
     ("schema: 1\nstages:\n  - axes: {min_energy_ratio: 0.7, max_energy_ratio: 0.1}\n",
      "axes.max_energy_ratio: must be >= min_energy_ratio"),
     # .inf passed the bounds and ended in numpy tracebacks (SVD did not converge)
@@ -76,13 +79,13 @@ def _write(tmp_path, text):
     ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n", "extra: unknown key"),
     # a number among the keys: "TypeError: '<' not supported between 'str' and 'int'"
     ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n2: x\n", "2: unknown key"),
-    ("schema: 1\nstages:\n  - lowpass: {6: 6, gyro: 6}\n", "stages[0].lowpass.6: unknown"),
+    ("schema: 1\nstages:\n  - lowpass: {6: 6, gyro: 6}\n", "stage 1 (line 3): lowpass.6: unknown"),
     ("schema: 1\nstages: [\n", "not valid YAML"),
     ("schema: 1\nstages:\n  - lowpass: {order: 2, order: 4}\n",
      "line 3: 'order' is given twice in one mapping"),
     ("schema: 1\nschema: 1\nstages:\n  - lowpass: {}\n", "line 2: 'schema' is given twice"),
     ("schema: 1\nstages:\n  - gravity: {}\n  - lowpass: {}\n  - gravity: {}\n",
-     "stages[2]: stage 'gravity' is already stages[0]"),
+     "stage 3 (line 5): stage 'gravity' is already stage 1 (line 3)"),
 ])
 def test_bad_pipeline_names_file_and_key(tmp_path, text, fragment):
     path = _write(tmp_path, text)
@@ -103,14 +106,15 @@ def test_inf_is_taken_where_it_means_no_limit(tmp_path):
 @pytest.mark.parametrize("stages, fragment", [
     # calibrate after madgwick was run, on an orientation already computed
     ("madgwick, calibrate, gravity, axes, kalman",
-     "stages[1]: stage 'calibrate' must come before 'madgwick' (stages[0]); stages run in "
+     "stage 2 (line 2): stage 'calibrate' must come before 'madgwick' (stage 1 (line 2)); "
+     "stages run in "
      "the order lowpass, calibrate, madgwick,"),
     # sync had shifted the frames by no latency, the summary gave the latency found after
     ("madgwick, gravity, axes, sync, latency, kalman",
-     "stages[4]: stage 'latency' must come before 'sync' (stages[3])"),
+     "stage 5 (line 2): stage 'latency' must come before 'sync' (stage 4 (line 2))"),
     # was "the Kalman stage needs the axes stage before it", of a list with axes before it
-    ("madgwick, axes, kalman", "stages[1]: stage 'axes' needs stage 'gravity' before it"),
-    ("madgwick, gravity, axes, kalman, pen", "stages[4]: stage 'pen' needs stage 'plane'"),
+    ("madgwick, axes, kalman", "stage 2 (line 2): stage 'axes' needs stage 'gravity' before it"),
+    ("madgwick, gravity, axes, kalman, pen", "stage 5 (line 2): stage 'pen' needs stage 'plane'"),
 ])
 def test_stages_out_of_order_or_without_what_they_read_name_the_file(tmp_path, stages,
                                                                       fragment):
@@ -215,11 +219,11 @@ def test_parameters_at_the_stage_names_indent_are_named(tmp_path):
 
     path = tmp_path / "mine.yaml"
     path.write_text("schema: 1\nstages:\n  - lowpass:\n    acc_cutoff_hz: 6\n  - calibrate: {}\n")
-    with pytest.raises(ConfigError, match=r"stages\[0\]: 'acc_cutoff_hz' is at the indent of "
-                                          r"'lowpass'; a stage's parameters go under it"):
+    with pytest.raises(ConfigError, match=r"stage 1 \(line 3\): 'acc_cutoff_hz' is at the indent "
+                                          r"of 'lowpass'; a stage's parameters go under it"):
         load_pipeline(str(path))
     path.write_text("schema: 1\nstages:\n  - lowpass:\n    calibrate: {}\n")
-    with pytest.raises(ConfigError, match=r"stages\[0\]: 'calibrate' is at the indent of "
+    with pytest.raises(ConfigError, match=r"stage 1 \(line 3\): 'calibrate' is at the indent of "
                                           r"'lowpass'; each stage is its own list item"):
         load_pipeline(str(path))
 
