@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from handfuse_app.errors import DataError
+from handfuse_app.errors import DataError, number_text
 from handfuse_app.samples import ImuStream, KinectStream, Trajectory, NOT_TRACKED
 
 IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
@@ -229,7 +229,8 @@ def read_imu_csv(path) -> ImuStream:
     gyro_dps = np.column_stack([col["gx"], col["gy"], col["gz"]])
     over = np.flatnonzero(np.any(np.abs(acc_g) > _ACC_MAX_G, axis=1))
     if over.size:
-        raise DataError(f"{path}: columns ax,ay,az reach {np.max(np.abs(acc_g[over[0]])):.3g} "
+        raise DataError(f"{path}: columns ax,ay,az reach "
+                        f"{number_text(np.max(np.abs(acc_g[over[0]])), 3)} "
                         f"at t = {t_s[over[0]]:.3f} s, not plausible in g (raw counts?)")
     norm = np.median(np.linalg.norm(acc_g, axis=1))
     if norm > _MS2_MEDIAN_NORM_MIN:
@@ -271,7 +272,8 @@ def read_kinect_csv(path) -> KinectStream:
                          & (state > NOT_TRACKED))
     if far.size:
         row = _data_line(path, header_line, int(far[0]))
-        raise DataError(f"{path}: row {row}: x,y,z {np.max(np.abs(pos_m[far[0]])):.3g} m from "
+        raise DataError(f"{path}: row {row}: x,y,z "
+                        f"{number_text(np.max(np.abs(pos_m[far[0]])), 3)} m from "
                         "the camera, not plausible in metres (millimetres?)")
     pos_m[state == NOT_TRACKED] = np.nan
     if not np.any(state > NOT_TRACKED):

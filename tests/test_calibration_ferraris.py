@@ -173,4 +173,4 @@ def test_the_layout_in_raw_counts_is_refused(tmp_path, capsys):
     path.write_text("\n".join([HEADER] + [f"{i},0,0,0,3,5,2048" for i in range(300)]) + "\n")
     assert _calibrate(path, tmp_path / "p") == 2
     err = _one_error_line(capsys)
-    assert "counts.csv" in err and "median |a| is 2.05e+03 (expected about 9.8)" in err
+    assert "counts.csv" in err and "median |a| is 2.05e3 (expected about 9.8)" in err

@@ -27,13 +27,13 @@ def _fails(capsys, *argv: str) -> str:
 
 
 @pytest.mark.parametrize("flag, value, message", [
-    ("--duration-s", "1e9", "--duration-s: must be at most 21600 s (6 h), got 1e+09"),
+    ("--duration-s", "1e9", "--duration-s: must be at most 21600 s (6 h), got 1e9"),
     ("--duration-s", "21600.5", "--duration-s: must be at most 21600 s (6 h), got 21600.5"),
     ("--laps", "1000000", "--laps: must be at most 1000, got 1000000"),
     ("--words", "2001", "--words: must be at most 2000, got 2001"),
     ("--outages", "100000", "--outages: must be at most 1000, got 100000"),
-    ("--outage-s", "1e7", "--outage-s: must be at most 21600 s (6 h), got 1e+07"),
-    ("--static-s", "1e6", "--static-s: must be at most 600 s (10 min), got 1e+06"),
+    ("--outage-s", "1e7", "--outage-s: must be at most 21600 s (6 h), got 1e7"),
+    ("--static-s", "1e6", "--static-s: must be at most 600 s (10 min), got 1e6"),
 ])
 def test_simulate_refuses_huge_values(capsys, tmp_path, flag, value, message):
     out = tmp_path / "s"

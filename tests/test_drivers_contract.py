@@ -321,7 +321,7 @@ def test_every_documented_sim_parameter_is_known():
     ("laps=1001", "parameter 'laps' must be at most 1000, got 1001"),
     ("seed=-1", "parameter 'seed' must be >= 0, got -1"),
     ("duration_s=inf", "parameter 'duration_s' must be a finite number, got inf"),
-    ("duration_s=1e9", "parameter 'duration_s' must be at most 21600 s (6 h), got 1e+09"),
+    ("duration_s=1e9", "parameter 'duration_s' must be at most 21600 s (6 h), got 1e9"),
     ("duration_s=1.5", "parameter 'duration_s' must be longer than the 2 s static start, "
                        "got 1.5"),
     ("shape=circle", "parameter 'shape' must be one of rectangle, triangle, star, words, got "

@@ -69,7 +69,7 @@ def test_round_trip_with_optional_columns(tmp_path):
     ("m/s^2", IMU_HEADER + "\n" + _imu_rows(acc=(0.0, 0.0, 9.81)), "look like m/s^2"),
     # one impossible reading ran to "failed: too little motion seen by both sensors"
     ("huge acceleration", IMU_HEADER + "\n0,0,0,1,0,0,0\n0.005,1e30,0,1,0,0,0\n",
-     "columns ax,ay,az reach 1e+30 at t = 0.005 s, not plausible in g"),
+     "columns ax,ay,az reach 1e30 at t = 0.005 s, not plausible in g"),
     ("milliseconds", IMU_HEADER + "\n" + _imu_rows(rate_hz=0.2),
      "column 't': IMU samples are 5 apart (median); t must be in seconds (milliseconds?"),
 ])
@@ -95,7 +95,7 @@ def test_bad_imu_file_is_one_line_and_exit_2(tmp_path, name, text, fragment):
     ("t,x,y,z,state\n0,,,,2\n", "row 2: state is tracked but x,y,z are empty"),
     ("t,x,y,z,state\n0,100,200,1000,2\n0.033,100,200,1000,2\n", "metres"),
     ("t,x,y,z,state\n0,0.1,0.2,1.0,2\n0.033,1e30,0.2,1.0,2\n",
-     "row 3: x,y,z 1e+30 m from the camera, not plausible in metres"),
+     "row 3: x,y,z 1e30 m from the camera, not plausible in metres"),
     ("t,x,y,state\n0,0,0,2\n", "missing column(s) z"),
 ])
 def test_bad_kinect_file_is_one_line_and_exit_2(tmp_path, text, fragment):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from handfuse_app.errors import DataError, UsageError
+from handfuse_app.errors import DataError, UsageError, number_text
 from handfuse_app.samples import ImuStream
 
 G_MS2 = 9.80665
@@ -115,7 +115,7 @@ def _read_ferraris(path: Path, *, rate_hz: float) -> _Read:
     median_norm = float(np.median(np.linalg.norm(acc_g, axis=1)))
     if not 0.7 < median_norm < 1.3:  # a misnamed raw or g table would fit nonsense
         raise DataError(f"{path}: the n_samples layout is imucal's m/s^2, but the median |a| "
-                        f"is {median_norm * G_MS2:.3g} (expected about 9.8)")
+                        f"is {number_text(median_norm * G_MS2, 3)} (expected about 9.8)")
     imu = ImuStream(imu.t_s, acc_g, imu.gyro_dps, source=imu.source)
     notes = [f"imucal Ferraris layout: accelerometer in m/s^2 (dividing by {G_MS2}), "
              "gyroscope in deg/s"]

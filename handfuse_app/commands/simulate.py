@@ -7,7 +7,7 @@ import importlib.util
 import math
 import signal
 
-from handfuse_app.errors import KeywordValueError, UsageError
+from handfuse_app.errors import KeywordValueError, UsageError, number_text
 
 HELP = "write a simulated session (imu.csv, kinect.csv, truth.csv, meta.json) with ground truth"
 
@@ -117,7 +117,7 @@ FLAGS = FlagNames()
 
 
 def _shown(value) -> str:
-    return f"{value:g}" if isinstance(value, float) else str(value)  # ints in full
+    return number_text(value) if isinstance(value, float) else str(value)  # ints in full
 
 
 def check_values(given: dict, names=FLAGS) -> None:
