@@ -83,12 +83,13 @@ class _Rate:
         while self._hist and now_s - self._hist[0][0] > self.window_s:
             self._hist.popleft()
 
-    def rate_hz(self, now_s: float, start_s: float) -> float:
+    def rate_hz(self, now_s: float, start_s: float) -> Optional[float]:
         """What arrived within the window before now_s: a device that went quiet reads 0,
-        not the rate it had when it last sent something."""
+        not the rate it had when it last sent something. None in the first 0.2 s, too soon
+        to tell (the first status line read "Kinect 0.0 Hz")."""
         span = min(self.window_s, now_s - start_s)
         recent = sum(n for t, n in self._hist if now_s - t <= self.window_s)
-        return recent / span if span > 0.2 else 0.0
+        return recent / span if span > 0.2 else None
 
 
 class StatusLine:
@@ -323,12 +324,13 @@ class Recorder:
         parts = [f"{int(elapsed // 60):02d}:{elapsed % 60:04.1f}",
                  f"IMU {imu_receiving} dropped {s.dropped_frames} crc {s.crc_failures}"]
         for i, k in enumerate(self.kinects):
-            share = self.kinect_tracked[i] / self.kinect_samples[i] if self.kinect_samples[i] else 0
+            samples = self.kinect_samples[i]
+            # no frame yet: "tracked 0%" read as a wrist the camera does not see
+            tracked = f"{100 * self.kinect_tracked[i] / samples:3.0f}%" if samples else " --"
             receiving = ("source ended" if i in self._ended else _receiving(
                 self.kinect_rates[i], now_s - (self._kinect_last_data_s[i] or start_s),
                 now_s, start_s, width=4, connected=getattr(k, "connected", None)))
-            parts.append(f"Kinect{'' if i == 0 else i + 1} {receiving} "
-                         f"tracked {100 * share:3.0f}%")
+            parts.append(f"Kinect{'' if i == 0 else i + 1} {receiving} tracked {tracked}")
         battery = s.extra.get("battery_mv")
         parts.append(f"battery {battery / 1000:.2f} V" if battery else "battery --")
         pos = self.live.position()
@@ -474,7 +476,8 @@ def _receiving(rate: _Rate, silent_s: float, now_s: float, start_s: float, *,
     if silent_s >= _STALE_AFTER_S:
         why = {False: " (reconnecting)", True: " (connected, nothing sent)"}.get(connected, "")
         return f"no data for {silent_s:.1f} s{why}"
-    return f"{rate.rate_hz(now_s, start_s):{width}.1f} Hz"
+    hz = rate.rate_hz(now_s, start_s)
+    return f"{'--' if hz is None else format(hz, '.1f'):>{width}} Hz"
 
 
 def _extend_span(span: Optional[tuple], t_s: np.ndarray) -> Optional[tuple]:

@@ -294,6 +294,26 @@ def test_the_status_line_says_a_silent_device_is_lost_and_its_position_old(tmp_p
         rec.writer.close()
 
 
+def test_the_first_status_line_does_not_read_as_a_dead_device(tmp_path):
+    """Before a device's first second it read "IMU 0.0 Hz ... Kinect 0.0 Hz tracked 0%"."""
+    from drivers.base import host_clock_s
+
+    kinect = _QuietImu()
+    kinect.kind, kinect.info = "kinect", {"url": "quiet-kinect://", "kind": "kinect"}
+    rec = Recorder(imu=_QuietImu(), kinects=[kinect],
+                   writer=SessionWriter(str(tmp_path / "q.xdf")),
+                   status=StatusLine(io.StringIO()), live=False)
+    start = host_clock_s()
+    try:
+        text = rec.status_text(start + 0.1, start)
+        assert "IMU    -- Hz" in text and "Kinect   -- Hz tracked  --" in text, text
+        assert "0.0 Hz" not in text and "0%" not in text
+        # a second on with nothing come, the rate is known: nothing
+        assert "Kinect  0.0 Hz tracked  --" in rec.status_text(start + 0.9, start)
+    finally:
+        rec.writer.close()
+
+
 def test_sigkill_loses_little_and_stays_readable(tmp_path):
     out = tmp_path / "killed.xdf"
     proc = subprocess.Popen(CLI + ["record", "--imu", "sim://writing", "--kinect",
@@ -547,6 +567,7 @@ def test_a_device_gone_quiet_reads_zero_hz_and_the_summary_says_how_much_was_sto
         rate.add(1.0 + 0.1 * k, 20)  # 200 Hz until t = 2.9 s
     assert 190 < rate.rate_hz(2.95, 0.0) < 210
     assert rate.rate_hz(6.0, 0.0) == 0.0  # nothing since: not the rate it last had
+    assert rate.rate_hz(0.1, 0.0) is None  # too soon to tell
     out = tmp_path / "s.xdf"
     r = _run(["record", "--imu", "sim://writing", "--out", str(out), "--duration", "1",
               "--quiet", "--no-live"])
