@@ -4,8 +4,12 @@ schema: 1
 name: live
 description: Strictly causal fusion for live display.
 stages:
-  # 10 Hz on the accelerometer: less noise into the outage dead reckoning, little delay.
-  - lowpass: {acc_cutoff_hz: 10.0, gyro_cutoff_hz: 15.0, kinect_cutoff_hz: 0.0}
+  # 20 Hz on both: a causal filter delays what it passes (22 ms at 10 Hz, 11 at 20 Hz), and
+  # the same delay on the gyroscope keeps the orientation in step with the acceleration it
+  # turns. Against 10 Hz and 15 Hz, with the kalman acc_sigma_mps2 below: UTD-MHAD 0.4-s
+  # gaps 0.58x -> 0.57x hold, simulated 1-s outages (ninety sessions) 0.553x -> 0.545x,
+  # 5-s losses at the end (forty) 0.83x -> 0.80x; without a still start 0.84x -> 0.85x.
+  - lowpass: {acc_cutoff_hz: 20.0, gyro_cutoff_hz: 20.0, kinect_cutoff_hz: 0.0}
   # The gyro bias from a still start, applied once the start is over (or the profile).
   - calibrate: {gyro_bias: still_start, gyro_bias_samples: 100}
   # No firm gain at rest here (the default has one): without a calibration profile it pulls
@@ -40,8 +44,14 @@ stages:
   # still start gave the gyro bias, the accelerometer bias walks slower: inside simulated
   # 1-s outages 0.62x -> 0.54x hold; without a still start (the gyro bias learnt while
   # writing) the walk of 0.05 is kept, a slower one cost 0.88x -> 0.94x on pen-down samples.
+  # The live IMU's acceleration error is below the default's 0.5 m/s^2 (simulated words:
+  # 0.06-0.12 m/s^2 per axis besides its slow part, which the bias states take, once the
+  # low-pass delay is allowed for): at 0.25 the filter learns velocity and bias from more of
+  # the IMU, inside simulated 1-s outages (ninety sessions) 0.570x -> 0.553x hold. Pen-down
+  # samples 0.766x -> 0.775x over twenty sessions; with the 20-Hz low-pass above, 0.795x
+  # -> 0.796x over eighty.
   - kalman: {model: bias, smoother: false, coast_sigma_mps2: 20.0, coast_decay_s: 0.25,
-             bias_sigma_gyro_known_mps2_per_sqrt_s: 0.01}
+             acc_sigma_mps2: 0.25, bias_sigma_gyro_known_mps2_per_sqrt_s: 0.01}
   # Live the plane is refitted from past samples; fit_middle_share is for the live page,
   # drawn from the whole run so far as offline (with the approach and retreat in the fit,
   # the plane of simulated words seed 9 tilted until the pen lifts read as dips).

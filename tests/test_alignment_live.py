@@ -83,6 +83,6 @@ def test_slow_strokes_give_a_latency_in_the_low_acceleration_band():
                                  **dict(options, lag_low_hz=None, lag_high_hz=None))
     # a rectangle's straight strokes carry little acceleration above 3 Hz
     assert not doubled.latency_found
-    # the IMU's causal 10-Hz low-pass delays it by about 20 ms of the 50
+    # the IMU's causal 20-Hz low-pass delays it by about 10 ms of the 50
     assert live.latency_found and 0.0 < live.latency_s < 0.08
     assert s.latency_s[-1] > 0  # and the live run fixed one

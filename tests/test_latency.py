@@ -112,18 +112,22 @@ def test_a_typical_latency_is_assumed_where_the_motion_shows_none():
 
 
 def test_live_latency_is_reported_as_the_kinects_own():
-    """The live fit compares the IMU after the live low-pass, which delays it (10 Hz,
-    2nd order: 22.5 ms); the summary reports the Kinect's own latency, the fit plus that
+    """The live fit compares the IMU after the live low-pass, which delays it (20 Hz,
+    2nd order: 11 ms); the summary reports the Kinect's own latency, the fit plus that
     delay, and says what the filter works with."""
     import re
 
     from handfuse_app.report import summary_line
     from handfuse_app.simulator import simulate_session
+    from pipelines.engine import load_pipeline
     from pipelines.stages.lowpass import causal_delay_s
 
-    delay_s = causal_delay_s(cutoff_hz=10.0, rate_hz=200.0, order=2)
-    assert abs(delay_s - np.sqrt(2) / (2 * np.pi * 10.0)) < 0.001  # the analogue filter's
+    assert abs(causal_delay_s(cutoff_hz=10.0, rate_hz=200.0, order=2)
+               - np.sqrt(2) / (2 * np.pi * 10.0)) < 0.001  # the analogue filter's
     assert causal_delay_s(cutoff_hz=0.0, rate_hz=200.0, order=2) == 0.0
+    low = next(s.settings for s in load_pipeline("live").stages if s.stage_name == "lowpass")
+    delay_s = causal_delay_s(cutoff_hz=low.acc_cutoff_hz, rate_hz=200.0, order=low.order)
+    assert delay_s > 0.005
     rec = simulate_session(shape="words", seed=3, kinect_latency_s=0.05)
     result = fuse(rec, pipeline_name="live", mode="live")
     fit = result.signals.diagnostics["alignment"]

@@ -180,10 +180,12 @@ def test_a_long_outage_is_held_after_a_second_of_imu_alone_streamed_as_in_batch(
     still = (batch.t_s > 9.2) & (batch.t_s < 12.0)
     assert np.ptp(batch.pos_m[still], axis=0).max() < 1e-9
     assert _same_track(_stream(rec).trajectory().pos_m, batch.pos_m)
-    # never held, the IMU alone drifts off (seed 2: 12 cm against 8 cm holding)
+    # never held, the IMU alone drifts off (seed 2: 10 cm, against 8 cm holding the last
+    # frame and 7 cm held after a second)
     never = _live_with(tmp_path, "live_imu_only_max_s: .inf")
     drifting = fuse(rec, pipeline_name=never, mode="live").trajectory
-    assert outage_rmse_m(drifting.pos_m) > 1.3 * hold_m
+    assert outage_rmse_m(drifting.pos_m) > 1.15 * hold_m
+    assert outage_rmse_m(drifting.pos_m) > 1.3 * outage_rmse_m(batch.pos_m)
 
 
 def test_warm_up_loads_every_kernel_a_recording_first_calls():
