@@ -53,11 +53,18 @@ def test_out_must_be_named_xdf(tmp_path):
 
 def test_live_page_replaces_an_earlier_page_and_says_when_there_is_nothing_to_draw(tmp_path):
     page = tmp_path / "live.png"
-    page.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 100)  # an earlier run's page
+    earlier = b"\x89PNG\r\n\x1a\n" + b"\0" * 100  # an earlier run's page, or one exported
+    page.write_bytes(earlier)
+    # without --force it stays (it was replaced without a word)
+    r = _record("--imu", WORDS, "--out", str(tmp_path / "a.xdf"), "--duration", "1",
+                "--live-page", str(page))
+    _one_line_exit_2(r, "--live-page", "already exists (use --force to replace it)")
+    assert page.read_bytes() == earlier and not (tmp_path / "a.xdf").exists()
     # 6 s: the simulated writing starts 2.6 s in; with 4 s the page once had no stroke yet
     # on a machine busy with two test runs
     r = _record("--imu", WORDS, "--kinect", WORDS + "&stream=kinect",
-                "--out", str(tmp_path / "a.xdf"), "--duration", "6", "--live-page", str(page))
+                "--out", str(tmp_path / "a.xdf"), "--duration", "6", "--live-page", str(page),
+                "--force")
     assert r.returncode == 0, r.stderr
     assert page.stat().st_size > 1000  # drawn anew
     r = _record("--imu", WORDS, "--out", str(tmp_path / "b.xdf"), "--duration", "2",

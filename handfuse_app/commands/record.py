@@ -35,7 +35,11 @@ def add_arguments(parser) -> None:
                              "recording become notes too)")
     parser.add_argument("--live-page", metavar="PAGE.png",
                         help="re-render the live fused page into this PNG once a second "
-                             "(less often once drawing it takes more than 5%% of a core)")
+                             "(less often once drawing it takes more than 5%% of a core; an "
+                             "existing page is replaced only with --force)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing --live-page PNG (the recording itself is "
+                             "never overwritten)")
     parser.add_argument("--no-live", action="store_true",
                         help="no live fusion (saves CPU; the status line then shows no position)")
     parser.add_argument("--quiet", action="store_true", help="no status line")
@@ -110,7 +114,10 @@ def _record(args, hand_over_signals) -> int:
     check_name("--out", args.out, "XDF")
     _check_directory("--out", args.out)
     if args.live_page:
-        _check_live_page(args.live_page, args.out)
+        _check_live_page(args.live_page, args.out, force=args.force)
+    elif args.force:
+        raise UsageError("--force: only used with --live-page (the recording is never "
+                         "overwritten)")
 
     drivers = [_driver("--imu", args.imu, open_driver)] + \
         [_driver("--kinect", url, open_driver) for url in args.kinect]
@@ -221,9 +228,9 @@ def _check_directory(flag: str, path: str) -> None:
         raise UsageError(f"{flag} {path}: directory {directory} is not writable")
 
 
-def _check_live_page(page: str, out: str) -> None:
-    """The live page is rewritten once a second: it may replace an earlier page (a PNG),
-    never anything else, least of all the recording."""
+def _check_live_page(page: str, out: str, *, force: bool) -> None:
+    """The live page is rewritten once a second: with force it may replace an earlier page
+    (a PNG), never anything else, least of all the recording."""
     if os.path.abspath(page) == os.path.abspath(out):
         raise UsageError(f"--live-page {page}: is the recording (--out)")
     check_name("--live-page", page, "PNG")
@@ -235,6 +242,9 @@ def _check_live_page(page: str, out: str) -> None:
             if f.read(len(_PNG_SIGNATURE)) != _PNG_SIGNATURE:
                 raise UsageError(f"--live-page {page}: exists and is not a PNG image; "
                                  "refusing to overwrite it")
+        if not force:  # a page exported by hand was replaced without a word
+            raise UsageError(f"--live-page {page}: already exists (use --force to replace "
+                             "it)")
 
 
 def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
