@@ -189,7 +189,12 @@ def test_profile_cli_list_show_json_delete(tmp_path, capsys):
     assert main(["profile", "show", "alice", "--profiles-dir", str(tmp_path)]) == 0
     assert "#2 2026-12-02T00:00:00Z" in capsys.readouterr().out
 
-    assert main(["profile", "delete", "alice", "--profiles-dir", str(tmp_path)]) == 0
+    # no terminal to ask at: refused, the profile kept (every calibration went, unasked)
+    assert main(["profile", "delete", "alice", "--profiles-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "would delete 2 calibration(s)" in err and "give --yes to confirm" in err
+    assert (tmp_path / "alice.yaml").exists()
+    assert main(["profile", "delete", "alice", "--yes", "--profiles-dir", str(tmp_path)]) == 0
     assert not (tmp_path / "alice.yaml").exists()
     assert main(["profile", "show", "alice", "--profiles-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""`handfuse-capture profile list | show NAME [--json] | delete NAME`."""
+"""`handfuse-capture profile list | show NAME [--json] | delete NAME [--yes]`."""
 
 from __future__ import annotations
 
@@ -25,6 +25,9 @@ def add_arguments(parser) -> None:
     parents[2].add_argument("name", metavar="NAME",
                             help="the profile to delete, every calibration in it (not "
                                  "NAME@SERIAL or NAME#N: one file holds them all)")
+    parents[2].add_argument("--yes", action="store_true",
+                            help="delete without asking (asked at a terminal; needed "
+                                 "without one)")
 
 
 def run(args) -> int:
@@ -40,9 +43,35 @@ def run(args) -> int:
 
         raise UsageError(f"'{args.name}' names one calibration; profile delete takes a "
                          "profile NAME and deletes all its calibrations")
-    path = store.delete_profile(store.check_name(args.name), directory)
-    print(f"deleted profile '{args.name}' ({path})")
+    name = store.check_name(args.name)
+    if not args.yes and not _delete_confirmed(store, directory, name):
+        print(f"profile '{name}' kept")
+        return 1
+    path = store.delete_profile(name, directory)
+    print(f"deleted profile '{name}' ({path})")
     return 0
+
+
+def _delete_confirmed(store, directory, name: str) -> bool:
+    """Asked at a terminal; without one a UsageError: a user's calibrations went at once,
+    unasked, even from a script."""
+    import sys
+
+    from handfuse_app.errors import ConfigError, UsageError
+
+    entry = store.find_profile(name, directory)
+    if entry is None or entry.bundled or entry.path.is_dir():
+        return True  # delete_profile says why it will not
+    try:
+        profile = store.read_profile_file(entry.path, expected_name=name)
+        what = f"{sum(len(r) for r in profile.devices.values())} calibration(s)"
+    except ConfigError:
+        what = "a damaged profile"
+    if not sys.stdin.isatty():
+        raise UsageError(f"profile delete {name}: would delete {what} ({entry.path}); give "
+                         "--yes to confirm (no terminal to ask at)")
+    answer = input(f"delete profile '{name}', {what} ({entry.path})? [y/N] ")
+    return answer.strip().lower() in ("y", "yes")
 
 
 def _list(store, directory) -> int:
