@@ -102,6 +102,33 @@ def _lsl_outlet(name: str):
     return pylsl.StreamOutlet(info, chunk_size=1, max_buffered=60)
 
 
+_MAX_BURST_MS = 1000.0  # a second between bursts: far beyond any Bluetooth link's
+
+
+def check_serve_args(args) -> None:
+    """A UsageError for a --serve flag that would end in a traceback or serve nonsense
+    (a port out of range, a link in a missing directory, nan seconds served forever)."""
+    import math
+
+    from handfuse_app.errors import UsageError, number_text
+
+    if not 0 <= args.tcp_port <= 65535:
+        raise UsageError(f"--tcp-port: must be between 0 and 65535, got {args.tcp_port}")
+    if args.serve_for is not None and not (math.isfinite(args.serve_for) and args.serve_for > 0):
+        raise UsageError(f"--serve-for: must be a positive number of seconds, got "
+                         f"{number_text(args.serve_for)}")
+    if not (math.isfinite(args.burst_ms) and 0 < args.burst_ms <= _MAX_BURST_MS):
+        raise UsageError(f"--burst-ms: must be between 0 and {_MAX_BURST_MS:g} ms, got "
+                         f"{number_text(args.burst_ms)}")
+    if args.pty_link:
+        if os.path.lexists(args.pty_link) and not os.path.islink(args.pty_link):
+            raise UsageError(f"--pty-link {args.pty_link}: exists and is not a symlink; "
+                             "refusing to replace it")
+        folder = os.path.dirname(os.path.abspath(args.pty_link))
+        if not os.path.isdir(folder):
+            raise UsageError(f"--pty-link {args.pty_link}: no directory {folder} to put it in")
+
+
 def run_serve(args) -> int:
     import numpy as np
 
@@ -110,10 +137,7 @@ def run_serve(args) -> int:
     from drivers.motionnet.pty_board import PtyBoard
     from drivers.sim import encode_imu_frames, simulated_recording
 
-    from handfuse_app.errors import UsageError
-    if args.pty_link and os.path.lexists(args.pty_link) and not os.path.islink(args.pty_link):
-        raise UsageError(f"--pty-link {args.pty_link}: exists and is not a symlink; "
-                         "refusing to replace it")
+    check_serve_args(args)
     rec = simulated_recording(shape=getattr(args, "shape", None) or "rectangle",
                               seed=getattr(args, "seed", None) or 0,
                               **_simulation_options(args))

@@ -171,6 +171,9 @@ def _read_any(path: Path, *, rate_hz: float) -> _Read:
     return _Read(recording.imu, serial=recording_serial(recording.meta))
 
 
+_MAX_RATE_HZ = 10_000.0
+
+
 def load_calibration_source(path, *, acc_lsb_per_g: float | None = None,
                             gyro_lsb_per_dps: float | None = None,
                             rate_hz: float = 204.8) -> CalibrationSource:
@@ -180,7 +183,10 @@ def load_calibration_source(path, *, acc_lsb_per_g: float | None = None,
     for name, value in (("--acc-lsb-per-g", acc_lsb_per_g),
                         ("--gyro-lsb-per-dps", gyro_lsb_per_dps), ("--rate-hz", rate_hz)):
         if value is not None and not (np.isfinite(value) and value > 0):
-            raise UsageError(f"{name}: must be a positive number, got {value}")
+            raise UsageError(f"{name}: must be a positive number, got {number_text(value)}")
+    if not rate_hz <= _MAX_RATE_HZ:  # 1e9 Hz made every pose a few nanoseconds long
+        raise UsageError(f"--rate-hz: must be at most {_MAX_RATE_HZ:g} Hz (a wrist IMU "
+                         f"samples at 50-1000 Hz), got {number_text(rate_hz)}")
     read = _read_any(path, rate_hz=rate_hz)
     imu, serial = read.imu, read.serial
     notes = [f"no time column: assuming {rate_hz:g} Hz (--rate-hz)"] if read.rate_assumed else []
