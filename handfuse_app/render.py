@@ -26,7 +26,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from handfuse_app.errors import DataError, UsageError
+from handfuse_app.errors import DataError, UsageError, number_text
 
 PAGE_SIZES_MM = {"letter": (215.9, 279.4), "a4": (210.0, 297.0)}  # portrait (w, h)
 ORIENTATIONS = ("portrait", "landscape", "auto")
@@ -74,7 +74,9 @@ class PageSpec:
         object.__setattr__(self, "page", self.page.lower())
         _check_number("--dpi", self.dpi, *DPI_RANGE)
         portrait_w_mm = PAGE_SIZES_MM[self.page][0]
-        _check_number("--margin-mm", self.margin_mm, 0.0, portrait_w_mm / 2 - 1.0)
+        _check_number("--margin-mm", self.margin_mm, 0.0, portrait_w_mm / 2 - 1.0,
+                      f" (a {self.page} page is {portrait_w_mm:g} mm wide: 1 mm is left to draw "
+                      "on)")
         if not isinstance(self.fit, (bool, np.bool_)):
             raise UsageError(f"--fit: must be true or false, got {self.fit!r}")
         _check_number("--ink-width-mm", self.ink_width_mm, *INK_WIDTH_RANGE_MM)
@@ -84,11 +86,13 @@ class PageSpec:
         object.__setattr__(self, "orientation", self.orientation.lower())
 
 
-def _check_number(option: str, value, low: float, high: float) -> None:
+def _check_number(option: str, value, low: float, high: float, why: str = "") -> None:
+    """A UsageError unless low <= value <= high; why, where given, explains the range."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise UsageError(f"{option}: must be a number, got {value!r}")
     if not (low <= float(value) <= high):  # also rejects NaN
-        raise UsageError(f"{option}: must be between {low:g} and {high:g}, got {float(value):g}")
+        raise UsageError(f"{option}: must be between {number_text(low)} and "
+                         f"{number_text(high)}{why}, got {number_text(float(value))}")
 
 
 @dataclass(frozen=True)
@@ -248,7 +252,14 @@ def _layout_clean(strokes: list[np.ndarray], spec: PageSpec) -> Layout:
         too_tall = y1 - y0 > page_h_mm + _EDGE_TOLERANCE_MM
         outside = bool(too_wide or too_tall)  # centred, so only the size can overflow
         name = f"{spec.page} {orientation}"
-        if too_wide and too_tall:
+        if outside and not any(_crosses_page(stroke, scale, offset_mm, page_w_mm, page_h_mm)
+                               for stroke in strokes):
+            # a big circle centred on the page passes around it: a blank page said only
+            # "larger than the page"
+            warnings.append(f"strokes are {x1 - x0:.0f} x {y1 - y0:.0f} mm and none of them "
+                            f"falls on the {name} page ({page_w_mm:g} x {page_h_mm:g} mm): "
+                            "the page is blank; use --fit")
+        elif too_wide and too_tall:
             warnings.append(f"strokes are {x1 - x0:.0f} x {y1 - y0:.0f} mm, larger than the {name} "
                             f"page ({page_w_mm:g} x {page_h_mm:g} mm); use --fit")
         elif too_wide:
@@ -262,6 +273,26 @@ def _layout_clean(strokes: list[np.ndarray], spec: PageSpec) -> Layout:
                   offset_mm=(float(offset_mm[0]), float(offset_mm[1])), ink_bbox_mm=bbox,
                   outside_page=outside, n_strokes=len(strokes), n_points=n_points,
                   warnings=tuple(warnings))
+
+
+def _crosses_page(stroke_m: np.ndarray, scale: float, offset_mm, page_w_mm: float,
+                  page_h_mm: float) -> bool:
+    """Whether any segment of a stroke (n, 2) passes over the page at this layout
+    (Liang-Barsky clipping of every segment against the page at once)."""
+    xy = np.column_stack([offset_mm[0] + scale * stroke_m[:, 0],
+                          offset_mm[1] - scale * stroke_m[:, 1]])
+    start, delta = xy[:-1], np.diff(xy, axis=0)
+    enter, leave = np.zeros(len(start)), np.ones(len(start))
+    for axis, size in ((0, page_w_mm), (1, page_h_mm)):
+        d, p0 = delta[:, axis], start[:, axis]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_low, t_high = (0.0 - p0) / d, (size - p0) / d
+        moving = d != 0
+        enter = np.where(moving, np.maximum(enter, np.minimum(t_low, t_high)), enter)
+        leave = np.where(moving, np.minimum(leave, np.maximum(t_low, t_high)), leave)
+        still_out = ~moving & ((p0 < 0) | (p0 > size))  # parallel to this edge, beyond it
+        leave = np.where(still_out, -1.0, leave)
+    return bool(np.any(enter <= leave))
 
 
 # ---------------------------------------------------------------------------- raster

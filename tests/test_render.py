@@ -115,7 +115,7 @@ def test_a_number_out_of_range_is_quoted_as_typed():
     # "--dpi 0" was answered "got 0.0"
     with pytest.raises(UsageError, match=r"--dpi: must be between 10 and 1200, got 0$"):
         PageSpec(dpi=0.0)
-    with pytest.raises(UsageError, match=r"got 1e\+06$"):
+    with pytest.raises(UsageError, match=r"got 1e6$"):
         PageSpec(dpi=1e6)
 
 
@@ -225,6 +225,21 @@ def test_inkml_times_must_match_points(tmp_path):
 def test_unwritable_path_is_a_usage_error(tmp_path):
     with pytest.raises(UsageError, match="cannot write"):
         write_png(tmp_path / "missing" / "p.png", rectangle(0.01, 0.01), PageSpec(dpi=20))
+
+
+def test_a_page_left_blank_at_true_scale_says_so():
+    """A 50-cm circle centred on a letter page passes around it: the page was blank and
+    the warning said only 'larger than the page'."""
+    angle = np.linspace(0.0, 2.0 * np.pi, 400)
+    ring = [0.25 * np.column_stack([np.cos(angle), np.sin(angle)])]
+    lay = layout(ring, PageSpec(orientation="portrait"))
+    assert lay.warnings == ("strokes are 500 x 500 mm and none of them falls on the letter "
+                            "portrait page (215.9 x 279.4 mm): the page is blank; use --fit",)
+    assert not ink_mask(render_png_array(ring, PageSpec(orientation="portrait", dpi=30))).any()
+    # a stroke that only crosses the page, none of its points on it, is drawn: no such word
+    line = [np.array([[-1.0, 0.0], [1.0, 0.01]])]
+    assert layout(line, PageSpec()).outside_page
+    assert not any("blank" in w for w in layout(line, PageSpec()).warnings)
 
 
 def test_huge_drift_does_not_crash():
