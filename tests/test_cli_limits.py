@@ -77,7 +77,7 @@ def test_simulate_refuses_a_flag_its_shape_does_not_use(capsys, tmp_path, argv, 
     (["--shape", "words", "--words", "2", "--duration-s", "30"],
      "--words: not used with --duration-s (the shape repeats to fill the duration); give one "
      "or the other"),
-    (["--heading-deg", "1e20"], "--heading-deg: must be between -360 and 360, got 1e+20"),
+    (["--heading-deg", "1e20"], "--heading-deg: must be between -360 and 360, got 1e20"),
     (["--heading-deg", "-360.5"], "--heading-deg: must be between -360 and 360, got -360.5"),
 ])
 def test_simulate_refuses_a_flag_that_would_do_nothing_or_a_heading_past_a_turn(
@@ -140,6 +140,27 @@ def test_a_one_value_option_given_twice_is_refused(capsys, argv, prog, flag):
     err = capsys.readouterr().err
     assert err.startswith(f"handfuse-capture {prog}: error: {flag} given twice (")
     assert err.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv, message", [
+    # each ended in a Python traceback (OverflowError, FileNotFoundError) or served on
+    (["--tcp-port", "70000"], "--tcp-port: must be between 0 and 65535, got 70000"),
+    (["--tcp-port", "-5"], "--tcp-port: must be between 0 and 65535, got -5"),
+    (["--serve-for", "nan"], "--serve-for: must be a positive number of seconds, got nan"),
+    (["--serve-for", "-1"], "--serve-for: must be a positive number of seconds, got -1"),
+    (["--burst-ms", "-5"], "--burst-ms: must be between 0 and 1000 ms, got -5"),
+    (["--burst-ms", "nan"], "--burst-ms: must be between 0 and 1000 ms, got nan"),
+])
+def test_simulate_serve_flags_are_bounded(capsys, argv, message):
+    assert _fails(capsys, "simulate", "--serve", "--no-lsl", *argv) == \
+        f"handfuse-capture simulate: {message}"
+
+
+def test_simulate_serve_pty_link_in_a_missing_directory_is_one_line(capsys, tmp_path):
+    link = tmp_path / "nodir" / "p"
+    assert _fails(capsys, "simulate", "--serve", "--no-lsl", "--no-tcp", "--serve-for", "1",
+                  "--pty-link", str(link)) == \
+        f"handfuse-capture simulate: --pty-link {link}: no directory {link.parent} to put it in"
 
 
 def test_devices_lsl_wait_is_bounded(capsys):
@@ -405,6 +426,17 @@ def test_calibrate_wizard_flags_are_bounded(capsys, tmp_path, flag, value, messa
     assert _fails(capsys, "calibrate", "--device", "sim://nine-pose", "--profile", "p",
                   "--profiles-dir", str(tmp_path), flag, value) == \
         f"handfuse-capture calibrate: {message}"
+
+
+def test_calibrate_rate_is_bounded(capsys, tmp_path):
+    # 1e9 Hz was taken ("assuming 1e+09 Hz"), then the data blamed: "found 0 distinct poses"
+    assert _fails(capsys, "calibrate", "--from", str(tmp_path / "session.csv"), "--profile",
+                  "p", "--profiles-dir", str(tmp_path), "--yes", "--rate-hz", "1e9") == \
+        ("handfuse-capture calibrate: --rate-hz: must be at most 10000 Hz (a wrist IMU samples "
+         "at 50-1000 Hz), got 1e9")
+    assert _fails(capsys, "calibrate", "--from", str(tmp_path / "session.csv"), "--profile",
+                  "p", "--profiles-dir", str(tmp_path), "--yes", "--rate-hz", "-5") == \
+        "handfuse-capture calibrate: --rate-hz: must be a positive number, got -5"
 
 
 @pytest.mark.parametrize("source, flag, value, other", [

@@ -63,7 +63,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from handfuse_app.calibration.console import Console
-    from handfuse_app.errors import UsageError
+    from handfuse_app.errors import UsageError, number_text
     from profiles import store
 
     store.check_name(args.profile)
@@ -74,9 +74,9 @@ def run(args) -> int:
         raise UsageError(f"--poses: between 9 and {MAX_POSES}, got {args.poses}")
     if not args.from_file and not MIN_CAPTURE_S <= args.capture_s <= MAX_CAPTURE_S:  # nan too
         raise UsageError(f"--capture-s: must be between {MIN_CAPTURE_S:g} and "
-                         f"{MAX_CAPTURE_S:g} s, got {args.capture_s:g} (a pose is averaged "
-                         f"over at least the {MIN_CAPTURE_S:g}-s window that finds the sensor "
-                         "still; fewer samples leave too much noise in the fit)")
+                         f"{MAX_CAPTURE_S:g} s, got {number_text(args.capture_s)} (a pose is "
+                         f"averaged over at least the {MIN_CAPTURE_S:g}-s window that finds "
+                         "the sensor still; fewer samples leave too much noise in the fit)")
     directory = store.profiles_directory(args.profiles_dir)
     # a damaged profile the calibration would be added to is named before the poses: after
     # them the fit was lost ("carol.yaml: damaged profile" once all nine were captured)

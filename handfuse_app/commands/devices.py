@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from handfuse_app.errors import UsageError
+from handfuse_app.errors import UsageError, number_text
 
 HELP = "list serial ports, HID devices and LSL streams visible now, with their device URLs"
 MAX_LSL_WAIT_S = 60.0  # pylsl waits forever for a negative time
@@ -91,7 +91,7 @@ def run(args) -> int:
 
     if not 0 <= args.lsl_wait <= MAX_LSL_WAIT_S:  # also refuses nan
         raise UsageError(f"--lsl-wait: must be between 0 and {MAX_LSL_WAIT_S:g} s, "
-                         f"got {args.lsl_wait:g}")
+                         f"got {number_text(args.lsl_wait)}")
 
     problems: list[str] = []
     found = {"serial": _probe("serial ports", serial_ports, problems),

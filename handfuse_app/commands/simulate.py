@@ -139,28 +139,28 @@ def check_values(given: dict, names=FLAGS) -> None:
     for dest in _FLOAT_FLAGS:  # inf / nan would write a broken session
         value = given.get(dest)
         if value is not None and not math.isfinite(value):
-            fail(dest, f"must be a finite number, got {value:g}")
+            fail(dest, f"must be a finite number, got {number_text(value)}")
     for dest, choices in (("shape", _SHAPES), ("plane", _PLANES)):  # argparse checks flags
         if given.get(dest) is not None and given[dest] not in choices:
             fail(dest, f"must be one of {', '.join(choices)}, got '{given[dest]}'")
     duration_s = given.get("duration_s")
     if duration_s is not None and not duration_s > 0:
-        fail("duration_s", f"must be positive, got {duration_s:g}")
+        fail("duration_s", f"must be positive, got {number_text(duration_s)}")
     at_most("duration_s", MAX_DURATION_S, " s (6 h)")
     at_least("seed", 0)
     latency_ms = given.get("latency_ms")
     if latency_ms is not None and not 0 <= latency_ms <= 1000:  # a Kinect lags by tens of ms
-        fail("latency_ms", f"must be between 0 and 1000, got {latency_ms:g}")
+        fail("latency_ms", f"must be between 0 and 1000, got {number_text(latency_ms)}")
     at_least("outages", 0)
     at_most("outages", MAX_OUTAGES)
     outage_s = given.get("outage_s")
     if outage_s is not None and not outage_s > 0:
-        fail("outage_s", f"must be positive, got {outage_s:g}")
+        fail("outage_s", f"must be positive, got {number_text(outage_s)}")
     at_most("outage_s", MAX_DURATION_S, " s (6 h)")
     heading_deg = given.get("heading_deg")
     if heading_deg is not None and not abs(heading_deg) <= MAX_HEADING_DEG:
         fail("heading_deg", f"must be between -{MAX_HEADING_DEG:g} and {MAX_HEADING_DEG:g}, "
-                            f"got {heading_deg:g}")
+                            f"got {number_text(heading_deg)}")
     at_least("static_s", 0)
     at_most("static_s", MAX_STATIC_S, " s (10 min)")
     at_least("laps", 1)
@@ -196,7 +196,7 @@ def _check_combinations(given: dict, names, fail) -> None:
     if duration_s is not None and duration_s <= static_s:
         static = names.given("static_s")
         fail("duration_s", f"must be longer than the {static_s:g} s static start"
-                           + (f" ({static})" if static else "") + f", got {duration_s:g}")
+                           + (f" ({static})" if static else "") + f", got {number_text(duration_s)}")
 
 
 def session_error(error, names=FLAGS) -> UsageError:
