@@ -99,6 +99,17 @@ def _bound_problem(settings) -> tuple[str, str] | None:
     return None
 
 
+def _as_yaml(value: Any) -> str:
+    """A value quoted back as the YAML file spells it: true, not Python's True."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, float) and "e" in repr(value):  # 2.0 stays 2.0: not a whole number
+        return number_text(value)
+    return repr(value)
+
+
 def _check_value(value: Any, kind: Any, where: str) -> Any:
     """Validate and normalise one YAML value against a type annotation."""
     origin = get_origin(kind)
@@ -123,7 +134,7 @@ def _check_value(value: Any, kind: Any, where: str) -> Any:
         raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: {value!r} has the wrong type")
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
+            raise ConfigError(f"{where}: expected a list, got {_as_yaml(value)}")
         inner = get_args(kind)
         if len(inner) == 2 and inner[1] is Ellipsis:
             return tuple(_check_value(v, inner[0], f"{where}[{i}]") for i, v in enumerate(value))
@@ -132,11 +143,11 @@ def _check_value(value: Any, kind: Any, where: str) -> Any:
         return tuple(_check_value(v, k, f"{where}[{i}]") for i, (v, k) in enumerate(zip(value, inner)))
     if kind is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+            raise ConfigError(f"{where}: expected true or false, got {_as_yaml(value)}")
         return value
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected a whole number, got {value!r}")
+            raise ConfigError(f"{where}: expected a whole number, got {_as_yaml(value)}")
         return value
     if kind is float:
         if isinstance(value, str) and value.strip().lower() in ("inf", ".inf", "infinity"):
@@ -144,13 +155,13 @@ def _check_value(value: Any, kind: Any, where: str) -> Any:
         if isinstance(value, str) and _EXPONENT_NUMBER.match(value):
             value = float(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
+            raise ConfigError(f"{where}: expected a number, got {_as_yaml(value)}")
         if value != value:  # YAML's .nan: no setting means anything with it
             raise ConfigError(f"{where}: must be a finite number, got .nan")
         return float(value)
     if kind is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected text, got {value!r}")
+            raise ConfigError(f"{where}: expected text, got {_as_yaml(value)}")
         return value
     raise TypeError(f"unsupported settings type {kind!r}")  # a programming error
 
@@ -232,7 +243,7 @@ def parse_pipeline(document: Any, source: str, lines: tuple = ()) -> Pipeline:
         raise ConfigError(f"{source}: schema: missing (this version reads schema {SCHEMA_VERSION})")
     if type(schema) is not int:  # true and 1.0 equal 1 in Python; a version is an integer
         raise ConfigError(f"{source}: schema: expected the integer {SCHEMA_VERSION}, "
-                          f"got {schema!r}")
+                          f"got {_as_yaml(schema)}")
     if schema != SCHEMA_VERSION:
         raise ConfigError(f"{source}: schema: version {schema!r} is not supported "
                           f"(this version reads schema {SCHEMA_VERSION})")
@@ -270,7 +281,7 @@ def parse_pipeline(document: Any, source: str, lines: tuple = ()) -> Pipeline:
     for key, absent in (("name", Path(source).stem), ("description", "")):
         value = document.get(key)  # a bare 'description:' is None: as if not given
         if value is not None and not isinstance(value, str):  # 'name: [1, 2]' was shown
-            raise ConfigError(f"{source}: {key}: expected text, got {value!r}")
+            raise ConfigError(f"{source}: {key}: expected text, got {_as_yaml(value)}")
         text[key] = absent if value is None else value
     return Pipeline(text["name"], text["description"], source, tuple(stages), tuple(lines))
 

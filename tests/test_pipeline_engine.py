@@ -40,6 +40,9 @@ def _write(tmp_path, text):
     ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: fast}\n",
      "stage 1 (line 3): lowpass.acc_cutoff_hz: expected a number"),
     ("schema: 1\nstages:\n  - lowpass: {order: 2.5}\n", "lowpass.order: expected a whole number"),
+    # as the file spells it (was "got True")
+    ("schema: 1\nstages:\n  - lowpass: {order: true}\n",
+     "lowpass.order: expected a whole number, got true"),
     ("schema: 1\nstages:\n  - madgwick: {init: magic}\n", "madgwick.init: 'magic' is not one of"),
     ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: -1}\n", "lowpass.acc_cutoff_hz: must be >= 0"),
     # .nan and .inf in the same words
@@ -73,7 +76,7 @@ def _write(tmp_path, text):
      "axes.lag_min_s: must be a finite number, got -.inf"),
     ("schema: 2\nstages:\n  - lowpass: {}\n", "schema: version 2 is not supported"),
     ("stages:\n  - lowpass: {}\n", "schema: missing"),
-    ("schema: true\nstages:\n  - lowpass: {}\n", "schema: expected the integer 1, got True"),
+    ("schema: true\nstages:\n  - lowpass: {}\n", "schema: expected the integer 1, got true"),
     ("schema: 1.0\nstages:\n  - lowpass: {}\n", "schema: expected the integer 1, got 1.0"),
     ("schema: 1\nstages: []\n", "stages: expected a non-empty list"),
     ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n", "extra: unknown key"),
