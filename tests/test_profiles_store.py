@@ -179,6 +179,11 @@ def test_profile_cli_list_show_json_delete(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "alice: 1 device(s), 2 calibration(s)" in out and "default (bundled)" in out
 
+    # as show and devices take --json ("unrecognized arguments")
+    assert main(["profile", "list", "--json", "--profiles-dir", str(tmp_path)]) == 0
+    listed = {p["name"]: p for p in json.loads(capsys.readouterr().out)["profiles"]}
+    assert (listed["alice"]["calibrations"], listed["alice"]["devices"]) == (2, 1)
+    assert listed["default"]["bundled"] is True
     assert main(["profile", "show", "alice", "--json", "--profiles-dir", str(tmp_path)]) == 0
     shown = json.loads(capsys.readouterr().out)
     assert shown["accelerometer"]["offset_g"] == [0.02, -0.02, 0.03]  # the newest is used

@@ -1,4 +1,4 @@
-"""`handfuse-capture profile list | show NAME [--json] | delete NAME [--yes]`."""
+"""`handfuse-capture profile list [--json] | show NAME [--json] | delete NAME [--yes]`."""
 
 from __future__ import annotations
 
@@ -17,6 +17,9 @@ def add_arguments(parser) -> None:
                          help="profile directory (default: $HANDFUSE_PROFILES or the per-user "
                               "config directory)")
         parents.append(sub)
+    parents[0].add_argument("--json", action="store_true",
+                            help="machine-readable output (name, path, bundled, devices, "
+                                 "calibrations, newest; damaged: the error)")
     parents[1].add_argument("name", metavar="NAME",
                             help="NAME, NAME@SERIAL or NAME#N: the calibration that is used")
     parents[1].add_argument("--json", action="store_true",
@@ -35,7 +38,7 @@ def run(args) -> int:
 
     directory = store.profiles_directory(args.profiles_dir)
     if args.action == "list":
-        return _list(store, directory)
+        return _list(store, directory, as_json=args.json)
     if args.action == "show":
         return _show(store, directory, args.name, as_json=args.json)
     if "@" in args.name or "#" in args.name:  # check_name would explain the letters allowed
@@ -74,22 +77,33 @@ def _delete_confirmed(store, directory, name: str) -> bool:
     return answer.strip().lower() in ("y", "yes")
 
 
-def _list(store, directory) -> int:
-    entries = store.list_profiles(directory)
-    print(f"profiles in {directory}" + ("" if directory.is_dir() else " (none yet)"))
+def _list(store, directory, *, as_json: bool = False) -> int:
+    import json
+
     from handfuse_app.errors import ConfigError
 
-    for entry in entries:
+    listed = []
+    for entry in store.list_profiles(directory):
+        item = {"name": entry.name, "path": str(entry.path), "bundled": entry.bundled}
         try:
             profile = store.read_profile_file(entry.path, expected_name=entry.name)
         except ConfigError as exc:  # list the others; `show` gives the error in full
-            print(f"  {entry.name}: DAMAGED ({exc})")
+            listed.append(dict(item, damaged=str(exc)))
             continue
         records = [r for rs in profile.devices.values() for r in rs]
-        newest = max((r.date for r in records), default="-")
-        tag = " (bundled)" if entry.bundled else ""
-        print(f"  {entry.name}{tag}: {len(profile.devices)} device(s), {len(records)} "
-              f"calibration(s), newest {newest}")
+        listed.append(dict(item, devices=len(profile.devices), calibrations=len(records),
+                           newest=max((r.date for r in records), default=None)))
+    if as_json:
+        print(json.dumps({"directory": str(directory), "profiles": listed}, indent=2))
+        return 0
+    print(f"profiles in {directory}" + ("" if directory.is_dir() else " (none yet)"))
+    for item in listed:
+        if "damaged" in item:
+            print(f"  {item['name']}: DAMAGED ({item['damaged']})")
+            continue
+        tag = " (bundled)" if item["bundled"] else ""
+        print(f"  {item['name']}{tag}: {item['devices']} device(s), {item['calibrations']} "
+              f"calibration(s), newest {item['newest'] or '-'}")
     return 0
 
 
