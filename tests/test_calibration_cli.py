@@ -120,7 +120,7 @@ def test_missing_file_is_a_one_line_error(tmp_path, capsys):
     assert code == 2 and "nope.csv" in err and len(err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("rows, rate_hz", [(50, "204.8"), (2000, "1e9")])
+@pytest.mark.parametrize("rows, rate_hz", [(50, "204.8"), (2000, "1e4")])
 def test_raw_counts_shorter_than_one_stillness_window_find_no_pose(tmp_path, capsys, rows,
                                                                    rate_hz):
     # The gyro threshold of raw counts was a percentile of no windows: an IndexError.

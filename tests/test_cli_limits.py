@@ -107,7 +107,7 @@ def test_simulate_accepts_the_largest_small_values(tmp_path):
 
 
 @pytest.mark.parametrize("argv, prog, extra", [
-    (["profile", "list", "--json"], "handfuse-capture profile list", "--json"),
+    (["profile", "list", "--yes"], "handfuse-capture profile list", "--yes"),
     (["profile", "show", "alice", "--bogus"], "handfuse-capture profile show", "--bogus"),
     (["profile", "list", "alice"], "handfuse-capture profile list", "alice"),
     (["simulate", "--bogus"], "handfuse-capture simulate", "--bogus"),
@@ -117,8 +117,9 @@ def test_simulate_accepts_the_largest_small_values(tmp_path):
     (["--bogus"], "handfuse-capture", "--bogus"),
 ])
 def test_an_unknown_argument_is_named_by_the_command_that_refuses_it(capsys, argv, prog, extra):
-    """profile list --json said 'handfuse-capture: error: unrecognized arguments: --json',
-    naming no command, where a missing argument names 'handfuse-capture profile show'."""
+    """profile list --json (before list took it) said 'handfuse-capture: error:
+    unrecognized arguments: --json', naming no command, where a missing argument names
+    'handfuse-capture profile show'."""
     with pytest.raises(SystemExit) as exit_info:
         main(argv)
     assert exit_info.value.code == 2
