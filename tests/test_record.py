@@ -593,6 +593,9 @@ def test_the_summary_gives_the_seconds_the_file_holds(tmp_path):
     times = np.concatenate([session.imu.t_s, session.kinect.t_s])
     assert r.stdout.startswith(f"recorded {_seconds(times.max() - times.min())} s to "), \
         r.stdout
+    # was "Kinect samples 3" (and "Kinect samples none" without one)
+    assert f"IMU samples ({_seconds(np.ptp(session.imu.t_s))} s of them), " \
+           f"{len(session.kinect)} Kinect samples, " in r.stdout, r.stdout
     (t_start, _), (t_stop, _) = session.meta["markers"][0], session.meta["markers"][-1]
     if t_stop - t_start > 0.3:  # a stop well past the time asked says why
         assert re.search(r"\(duration reached [\d.]+ s in: the live fusion held the loop up "

@@ -176,14 +176,16 @@ def _record(args, hand_over_signals) -> int:
 def _summary_line(summary, asked_s, *, live: bool) -> str:
     """The last line: the seconds of samples the file holds (a stop held up by the live
     fusion's start or cut short by a device is said as it is, not as the time asked)."""
-    kinect = ", ".join(str(n) for n in summary.kinect_samples) or "none"
+    counts = summary.kinect_samples
+    kinect = ("no Kinect" if not counts else f"{counts[0]} Kinect samples" if len(counts) == 1
+              else "Kinect samples " + " + ".join(str(n) for n in counts) + " (one per Kinect)")
     stop = summary.stop_reason
     late = summary.late_stop(asked_s)
     if late is not None:
         stop += f" {late}" + ("; --no-live records without it" if live else "")
     return (f"recorded {_seconds_text(summary.stored_span_s)} s to {summary.path}: "
             f"{summary.imu_samples} IMU samples ({_seconds_text(summary.imu_span_s)} s of "
-            f"them), Kinect samples {kinect}, {summary.markers} markers ({stop})")
+            f"them), {kinect}, {summary.markers} markers ({stop})")
 
 
 def _seconds_text(seconds: float) -> str:
