@@ -196,7 +196,8 @@ def _check_combinations(given: dict, names, fail) -> None:
     if duration_s is not None and duration_s <= static_s:
         static = names.given("static_s")
         fail("duration_s", f"must be longer than the {static_s:g} s static start"
-                           + (f" ({static})" if static else "") + f", got {number_text(duration_s)}")
+                           + (f" ({static})" if static else "")
+                           + f", got {number_text(duration_s)}")
 
 
 def session_error(error, names=FLAGS) -> UsageError:
