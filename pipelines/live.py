@@ -81,6 +81,7 @@ class LiveFuser:
         self._t = _Growing()
         self._acc_earth = _Growing((3,))
         self._acc_kinect = _Growing((3,))
+        self._fit_score = _Growing()  # axes' live_fit_score: the score each sample is turned by
         self._quat = _Growing((4,))
         self._out = _Growing((3,))
         self._sigma = _Growing((3,))
@@ -173,6 +174,7 @@ class LiveFuser:
         self._quat.extend(quat)
         self._acc_earth.extend(acc_earth)
         self._acc_kinect.extend(np.zeros_like(acc_earth))
+        self._fit_score.extend(np.zeros(acc_earth.shape[0]))
         for i in range(start, self._t.size):
             self._at_sample(i)
         self._commit()
@@ -299,6 +301,7 @@ class LiveFuser:
             self._next_fit_s = self._axes_stage.next_fit_s(t[0], self._next_fit_s)
         if self._rotation is not None:
             self._acc_kinect.view[i] = self._acc_earth.view[i] @ self._rotation.T
+            self._fit_score.view[i] = self._current_fit.score
             if self._aligned_from is None:
                 self._aligned_from = (i, self._rotation.copy())
         # frames that arrived by this sample get this sample's latency; the filter may
@@ -450,7 +453,8 @@ class LiveFuser:
         self._xs.extend(xs)
         self._sigma.extend(np.sqrt(ps[:, :, 0]))
         reach_s, self._recent_speed = live_reach_s(xs, ps, t[lo:hi], self._kf,
-                                                   self._recent_speed)
+                                                   self._recent_speed,
+                                                   self._fit_score.view[lo:hi])
         self._reach_s.extend(reach_s)
         self._P_last = p_final
 

@@ -40,7 +40,10 @@ stages:
   # so an outage soon after starts with the accelerometer bias learnt (inside simulated
   # 1-s outages, ninety sessions: 0.64x -> 0.60x hold). In an outage the track follows the
   # IMU alone for at most live_imu_only_max_s (1 s), then holds; a writing hand is held at
-  # once while the filter still does not know the accelerometer bias. Where a
+  # once while the filter still does not know the accelerometer bias, or while the
+  # alignment fit scores below live_imu_only_min_score (0.8: a recording whose fit scored
+  # 0.66 ran up to 32 cm off in its 2-s outages, held at most 5; simulated 1-s outages, ninety
+  # sessions, 0.545x -> 0.542x hold; UTD-MHAD, whose arm is fast, unchanged). Where a
   # still start gave the gyro bias, the accelerometer bias walks slower: inside simulated
   # 1-s outages 0.62x -> 0.54x hold; without a still start (the gyro bias learnt while
   # writing) the walk of 0.05 is kept, a slower one cost 0.88x -> 0.94x on pen-down samples.

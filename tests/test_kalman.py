@@ -321,6 +321,18 @@ def test_the_imu_alone_carries_an_outage_only_once_the_bias_is_learnt_or_the_han
     assert np.isinf(reach[1:]).all()
 
 
+def test_the_imu_alone_carries_no_outage_of_a_writing_hand_on_a_weak_alignment():
+    """A recording whose live fit scored 0.66 ran 15-30 cm off in 2-s outages."""
+    from pipelines.stages.kalman import imu_only_reach_s
+
+    ps = np.full((3, 3, 6), 0.001, dtype=np.float32)  # the bias known everywhere
+    recent = np.array([0.2, 0.2, 2.0])  # writing, writing, drawing in the air
+    score = np.array([0.95, 0.66, 0.66])
+    reach = imu_only_reach_s(recent, ps, 0.1, 0.5, score, 0.8)
+    assert np.isinf(reach[0]) and reach[1] == pytest.approx(0.1) and np.isinf(reach[2])
+    assert np.isinf(imu_only_reach_s(recent, ps, 0.1, 0.5, score, 0.0)).all()  # 0 = off
+
+
 def test_decaying_peak_streams_as_in_one_pass():
     from pipelines.kernels import decaying_peak
 

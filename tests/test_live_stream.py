@@ -188,6 +188,26 @@ def test_a_long_outage_is_held_after_a_second_of_imu_alone_streamed_as_in_batch(
     assert outage_rmse_m(drifting.pos_m) > 1.3 * outage_rmse_m(batch.pos_m)
 
 
+def test_a_weak_alignment_holds_an_outage_streamed_as_in_batch(tmp_path):
+    """live_imu_only_min_score: with the bar above every fit's score the writing hand is
+    held from the first outage sample on, in batch and stream alike; with it off the IMU
+    carries the track."""
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=2, outages_s=[(8.0, 9.0)])
+    strict = _live_with(tmp_path, "live_imu_only_min_score: 1.0")
+    batch = fuse(rec, pipeline_name=strict, mode="live")
+    scores = batch.signals.diagnostics["live_fit_score"]
+    assert 0.5 < scores.max() < 1.0  # fitted, scored, below the bar
+    pos = batch.trajectory.pos_m
+    inside = (batch.trajectory.t_s > 8.3) & (batch.trajectory.t_s < 9.0)
+    assert np.ptp(pos[inside], axis=0).max() < 1e-9  # held
+    assert _same_track(_stream(rec, pipeline=strict).trajectory().pos_m, pos)
+    free = fuse(rec, pipeline_name=_live_with(tmp_path, "live_imu_only_min_score: 0"),
+                mode="live").trajectory.pos_m
+    assert np.ptp(free[inside], axis=0).max() > 0.005  # the IMU moves it
+
+
 def test_warm_up_loads_every_kernel_a_recording_first_calls():
     """record warms the live fusion up before the devices open, so that its first read does
     not wait for the kernels (half a minute to compile on a machine with none cached): in a

@@ -219,7 +219,9 @@ class Axes:
         runs on the Kinect alone; the first latency the data pins down is kept from then on
         (a changing delay would re-order measurements), the rotation is refined at every
         block. The first aligned sample and its rotation go to the diagnostic
-        live_aligned_from (the Kalman stage replays the time before it on the IMU).
+        live_aligned_from (the Kalman stage replays the time before it on the IMU), the
+        score of the fit each sample is turned by to live_fit_score (how far the Kalman
+        stage lets the IMU alone carry the track).
         """
         cfg = self.settings
         t = s.imu.t_s
@@ -231,6 +233,7 @@ class Axes:
         previous = None
         current = None
         aligned_from = None
+        score = np.zeros(t.size)  # the score of the fit in use at each sample (0: none)
         while boundary <= t[-1]:
             fit = self._fit(s, boundary) if self.refit_due(t[0], boundary, current) else None
             next_boundary = self.next_fit_s(t[0], boundary)
@@ -243,6 +246,7 @@ class Axes:
             # the block (boundary, next_boundary], by index: a mask per block is O(n) each
             block = slice(*np.searchsorted(t, [boundary, next_boundary], side="right"))
             if current is not None:
+                score[block] = current.score
                 rotation = self.live_rotation(t, s.acc_earth_mps2, s.kinect, boundary, current)
                 acc_k[block] = s.acc_earth_mps2[block] @ rotation.T
                 if aligned_from is None and block.stop > block.start:
@@ -253,4 +257,5 @@ class Axes:
         return replace(s, acc_kinect_mps2=acc_k, latency_s=latency,
                        diagnostics=s.with_diagnostics(alignment=fits[-1][1] if fits else None,
                                                       alignment_blocks=len(fits),
-                                                      live_aligned_from=aligned_from))
+                                                      live_aligned_from=aligned_from,
+                                                      live_fit_score=score))

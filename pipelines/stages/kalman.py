@@ -85,16 +85,21 @@ _FRAMES_LATE_S = 0.1
 
 
 def imu_only_reach_s(recent_speed_mps: np.ndarray, ps: np.ndarray,
-                     max_sigma_bias_mps2: float, fast_mps: float) -> np.ndarray:
+                     max_sigma_bias_mps2: float, fast_mps: float,
+                     fit_score: np.ndarray | None = None, min_score: float = 0.0) -> np.ndarray:
     """(n,) how long after each sample the IMU alone may carry the track: only over the
     frames' usual lateness (_FRAMES_LATE_S) where the filter does not know the
     accelerometer bias to max_sigma_bias_mps2 yet (standard deviation, the largest axis
-    of the covariances ps (n, 3, 6)) and the hand has not moved as fast as fast_mps
-    lately (recent_speed_mps: hand_recent_speed_mps); no limit (inf) elsewhere. An unknown
-    bias b carries the track b t^2 / 2 off (16 cm in a second at the prior 0.32 m/s^2),
-    farther than a writing hand moves; a hand drawing in the air moves farther still."""
-    unknown = ps[:, :, 5].max(axis=1) > max_sigma_bias_mps2 ** 2
-    return np.where(unknown & (recent_speed_mps < fast_mps), _FRAMES_LATE_S, np.inf)
+    of the covariances ps (n, 3, 6)), or where the alignment fit the IMU is turned by
+    scores below min_score (fit_score (n,): axes' live_fit_score), and the hand has not
+    moved as fast as fast_mps lately (recent_speed_mps: hand_recent_speed_mps); no limit
+    (inf) elsewhere. An unknown bias b carries the track b t^2 / 2 off (16 cm in a second
+    at the prior 0.32 m/s^2), farther than a writing hand moves; a hand drawing in the air
+    moves farther still."""
+    unsure = ps[:, :, 5].max(axis=1) > max_sigma_bias_mps2 ** 2
+    if fit_score is not None and min_score > 0:
+        unsure |= fit_score < min_score
+    return np.where(unsure & (recent_speed_mps < fast_mps), _FRAMES_LATE_S, np.inf)
 
 
 # how long the speed of a past stroke counts as the hand's recent speed (a drawing arm
@@ -113,13 +118,15 @@ def hand_recent_speed_mps(xs: np.ndarray, t_s: np.ndarray, carry: tuple = (0.0, 
 
 
 def live_reach_s(xs: np.ndarray, ps: np.ndarray, t_s: np.ndarray, cfg,
-                 carry: tuple = (0.0, -np.inf)) -> tuple[np.ndarray, tuple]:
+                 carry: tuple = (0.0, -np.inf),
+                 fit_score: np.ndarray | None = None) -> tuple[np.ndarray, tuple]:
     """(imu_only_reach_s of the filter's states xs (n, 3, 3) and covariances ps at t_s,
-    the carry for the next chunk): the hand's recent speed as hand_recent_speed_mps,
-    continued from carry (peak, time)."""
+    the alignment scores fit_score (n,), the carry for the next chunk): the hand's recent
+    speed as hand_recent_speed_mps, continued from carry (peak, time)."""
     recent = hand_recent_speed_mps(xs, t_s, carry)
     reach = imu_only_reach_s(recent, ps, cfg.live_imu_only_bias_sigma_mps2,
-                             cfg.live_imu_only_fast_mps)
+                             cfg.live_imu_only_fast_mps, fit_score,
+                             cfg.live_imu_only_min_score)
     return reach, ((float(recent[-1]), float(t_s[-1])) if t_s.size else carry)
 
 
@@ -349,6 +356,12 @@ class Kalman:
             "hand is held at the last frame (simulated words seeds 5 and 21 without the "
             "replay: 6-7 cm inside such outages, 3 cm holding); inf = off", above=0,
             infinite=True)
+        live_imu_only_min_score: float = param(
+            0.8, "bias, live: ... and only while the alignment fit the IMU is turned by "
+            "explains at least this share of the motion (its score, the summary's "
+            "'alignment fit'), or the hand moves faster than live_imu_only_fast_mps (a "
+            "recording whose fit scored 0.66 ran up to 32 cm off in 2-s outages; held, at most 5 "
+            "cm); 0 = off", at_least=0, at_most=1.0)
         live_imu_only_fast_mps: float = param(
             0.5, "bias, live: ... a hand this fast (drawing in the air: UTD-MHAD's circles "
             "reach 3 m/s; handwriting about 0.1 m/s) follows the IMU even so", at_least=0)
@@ -452,9 +465,11 @@ class Kalman:
             latency = s.latency_s if s.latency_s is not None else np.zeros(t.size)
             from_index = np.searchsorted(t, t - latency, side="right") - 1
             from_index = np.clip(np.minimum(from_index, np.arange(t.size)), 0, None)
+            reach_s = live_reach_s(xs, ps, t, cfg,
+                                   fit_score=s.diagnostics.get("live_fit_score"))[0]
             from_index, to_index = imu_only_span(
                 t, from_index, np.arange(t.size), last_measured_index(inputs.var_m2)[from_index],
-                cfg.live_imu_only_max_s, live_reach_s(xs, ps, t, cfg)[0])
+                cfg.live_imu_only_max_s, reach_s)
             position = predict_ahead(xs, t, acc, imu_ok, cfg.coast_decay_s, from_index,
                                      to_index)
             # before the filter has had a Kinect frame, where the wrist is is not known
