@@ -203,10 +203,12 @@ def _live_with_true_acceleration(rec):
         if step.stage_name == "axes":
             acc = _on(s.imu.t_s, truth.t_s, acc_true)
             acc[np.all(acc == 0.0, axis=1)] = 1e-9  # exact zeros would read as not aligned
-            # aligned from the first sample: nothing before it to replay on the IMU
+            # aligned from the first sample, perfectly: nothing before it to replay on the
+            # IMU, and no weak fit to hold the track for
             s = replace(s, acc_kinect_mps2=acc,
                         latency_s=np.full(len(s.imu), rec.meta["kinect_latency_s"]),
-                        diagnostics=s.with_diagnostics(live_aligned_from=None))
+                        diagnostics=s.with_diagnostics(live_aligned_from=None,
+                                                       live_fit_score=np.ones(len(s.imu))))
     return s.trajectory
 
 
