@@ -24,9 +24,9 @@ from pipelines.engine import load_pipeline
 from pipelines.signals import LIVE, STANDARD_GRAVITY_MPS2, Signals
 from pipelines.stages import calibrate as calibrate_stage
 from pipelines.stages import orientation as orientation_stage
-from pipelines.stages.kalman import (bias_walk, imu_only_span,
-                                     last_measured_index, live_reach_s, motion_noise,
-                                     prior_covariance, replay_due, replay_with_imu)
+from pipelines.stages.kalman import (bias_walk, imu_only_span, last_measured_index,
+                                     live_reach_s, motion_noise, prior_covariance,
+                                     replay_due, replay_with_imu)
 from pipelines.stages import sync as sync_stage
 from pipelines.stages.lowpass import _butter
 from profiles.calibration import ImuCalibration

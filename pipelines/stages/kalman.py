@@ -360,8 +360,8 @@ class Kalman:
             0.8, "bias, live: ... and only while the alignment fit the IMU is turned by "
             "explains at least this share of the motion (its score, the summary's "
             "'alignment fit'), or the hand moves faster than live_imu_only_fast_mps (a "
-            "recording whose fit scored 0.66 ran up to 32 cm off in 2-s outages; held, at most 5 "
-            "cm); 0 = off", at_least=0, at_most=1.0)
+            "recording whose fit scored 0.66 ran up to 32 cm off in 2-s outages; held, at "
+            "most 5 cm); 0 = off", at_least=0, at_most=1.0)
         live_imu_only_fast_mps: float = param(
             0.5, "bias, live: ... a hand this fast (drawing in the air: UTD-MHAD's circles "
             "reach 3 m/s; handwriting about 0.1 m/s) follows the IMU even so", at_least=0)
