@@ -79,9 +79,13 @@ def _simulated_case(shape: str, outages: int, seed: int, drift_m: float = 0.01,
            "cubic": _rmse_cm(metrics.kinect_cubic(rec.kinect, truth.t_s), truth.pos_m, mask)}
     if not lost_end_s:  # in a loss the Kinect's own error no longer bounds anything
         # what an estimate exact but for the Kinect's systematic error would show: the IMU
-        # cannot see an error this slow, so no Kinect-anchored fusion goes below it
+        # cannot see an error this slow; the paper's flatness shows its part along the
+        # plane's normal (the flatten stage), not its part within the plane
         floor = systematic_error_m(rec.meta["kinect_drift_sines"], truth.t_s)
         row["floor"] = _rmse_cm(floor, np.zeros_like(floor), mask)
+        normal = truth.plane_normal
+        in_plane = floor - np.outer(floor @ normal, normal)
+        row["in plane"] = _rmse_cm(in_plane, np.zeros_like(floor), mask)
     for label, pipeline, mode in (("thesis", "thesis", "offline"), ("offline", "default", "offline"),
                                   ("live", "live", "live")):
         result = fuse(rec, pipeline_name=pipeline, mode=mode)
@@ -285,7 +289,7 @@ def _table(title: str, rows: dict, baseline: str) -> None:
     columns += [c for c in ("unheld", "+20ms", "true acc", "off cal", "live cal")
                 if all(c in r for r in rows.values())]
     if any(r.get("floor", 0) > 0 for r in rows.values()):
-        columns.append("floor")
+        columns += ["floor", "in plane"]
     print_table(f"{title} (RMSE cm; ratios against '{baseline}')", rows, columns, baseline)
     for key, what in (("pen_f1_offline", "offline"), ("pen_f1_live", "live page"),
                       ("pen_f1_live_rows", "live, causal rows")):

@@ -32,3 +32,6 @@ stages:
   # The middle half of the session: the hand's approach and retreat do not tilt the plane.
   - plane: {normal: fit, fit_middle_share: 0.5}
   - pen: {}
+  # The pen-down layer's slow height wander (the Kinect's slow error along the plane's
+  # normal) taken out of the track; air drawing is left as it is.
+  - flatten: {window_s: 1.0}

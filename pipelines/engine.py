@@ -34,16 +34,16 @@ PRESET_DIR = Path(__file__).resolve().parent
 PRESETS = ("default", "thesis", "live")
 # Stage modules, imported when a pipeline is built (registration is a side effect).
 STAGE_MODULES = ("lowpass", "calibrate", "orientation", "gravity", "axes", "latency", "sync",
-                 "kalman", "plane", "pen")
+                 "kalman", "plane", "pen", "flatten")
 
 # The order stages run in, each reading what earlier ones wrote, and the stage each cannot
 # do without. Listed otherwise, a stage found nothing to work on and passed the signals on
 # untouched (calibrate after madgwick, pen before plane), or kalman failed naming the wrong
 # stage ('madgwick, axes, kalman': "needs the axes stage before it").
 STAGE_ORDER = ("lowpass", "calibrate", "madgwick", "gravity", "axes", "latency", "sync",
-               "kalman", "plane", "pen")
+               "kalman", "plane", "pen", "flatten")
 STAGE_NEEDS = {"gravity": "madgwick", "axes": "gravity", "latency": "axes", "kalman": "axes",
-               "plane": "kalman", "pen": "plane"}
+               "plane": "kalman", "pen": "plane", "flatten": "pen"}
 
 _REGISTRY: dict[str, type] = {}
 # A number to YAML 1.2 and JSON, text to PyYAML's YAML 1.1, which wants a point and a signed

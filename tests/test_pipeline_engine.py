@@ -151,7 +151,7 @@ def test_missing_pipeline_file_is_a_config_error():
 
 def test_every_stage_summary_is_whole_sentences():
     summaries = [line for line in describe_stages().splitlines() if not line.startswith("  ")]
-    assert len(summaries) == 10
+    assert len(summaries) == 11
     for line in summaries:  # the pen stage's wraps onto a second docstring line
         assert line.endswith("."), line
 
