@@ -82,6 +82,7 @@ class LiveFuser:
         self._acc_earth = _Growing((3,))
         self._acc_kinect = _Growing((3,))
         self._fit_score = _Growing()  # axes' live_fit_score: the score each sample is turned by
+        self._up = _Growing((3,))  # axes' live_up_kinect: up in the Kinect frame, by that fit
         self._quat = _Growing((4,))
         self._out = _Growing((3,))
         self._sigma = _Growing((3,))
@@ -175,6 +176,7 @@ class LiveFuser:
         self._acc_earth.extend(acc_earth)
         self._acc_kinect.extend(np.zeros_like(acc_earth))
         self._fit_score.extend(np.zeros(acc_earth.shape[0]))
+        self._up.extend(np.zeros((acc_earth.shape[0], 3)))
         for i in range(start, self._t.size):
             self._at_sample(i)
         self._commit()
@@ -302,6 +304,7 @@ class LiveFuser:
         if self._rotation is not None:
             self._acc_kinect.view[i] = self._acc_earth.view[i] @ self._rotation.T
             self._fit_score.view[i] = self._current_fit.score
+            self._up.view[i] = self._rotation[:, 2]
             if self._aligned_from is None:
                 self._aligned_from = (i, self._rotation.copy())
         # frames that arrived by this sample get this sample's latency; the filter may
@@ -497,7 +500,8 @@ class LiveFuser:
         traj = Trajectory(self._t.view.copy(), self._out.view.copy(), self._quat.view.copy())
         if not with_pen or "plane" not in self._stages or "pen" not in self._stages:
             return traj
-        s = Signals(None, None, mode=LIVE, trajectory=traj)
+        s = Signals(None, None, mode=LIVE, trajectory=traj,
+                    diagnostics={"live_up_kinect": self._up.view})
         s = self._stages["plane"].run(s)
         s = self._stages["pen"].run(s)
         return replace(s.trajectory)

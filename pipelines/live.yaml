@@ -58,5 +58,10 @@ stages:
   # Live the plane is refitted from past samples; fit_middle_share is for the live page,
   # drawn from the whole run so far as offline (with the approach and retreat in the fit,
   # the plane of simulated words seed 9 tilted until the pen lifts read as dips).
-  - plane: {normal: fit, fit_middle_share: 0.5}
+  # A fit is drawn towards level (the IMU's up) as if the writing spread 2 cm less along
+  # any tilt: a line of words hardly shows how the paper tilts across it, and PCA alone
+  # put simulated desks 4-15 degrees off. Causal rows' pen-down F1, simulated words
+  # (seeds 0-9): 0.75 -> 0.77 (3 cm: 0.79); on a board sloping 20 degrees (0-7) 0.76 ->
+  # 0.78 (3 cm: 0.78, but such a board of 20 cm is then fitted 4 degrees too level).
+  - plane: {normal: fit, fit_middle_share: 0.5, live_level_m: 0.02}
   - pen: {}

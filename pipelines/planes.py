@@ -37,7 +37,8 @@ def rest_contrast(heights_m: np.ndarray, resting: np.ndarray, writing: np.ndarra
     return float(abs(np.median(rest) - np.median(layer)) / max(robust_spread(layer), 1e-6))
 
 
-def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0
+def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0,
+              level: np.ndarray | None = None, level_m: float = 0.0
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Plane of the writing: PCA of the track, refitted without the points farthest off it.
 
@@ -48,6 +49,11 @@ def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0
     flips the plane to the wrong one. The plane passes through the dense layer (the
     median height of the kept points). Returns (unit normal pointing to the pen-up side,
     a point on the plane, mask of points within inlier_m of it).
+
+    With level (a unit vector, up) and level_m > 0 the normal is drawn towards level as if
+    the writing spread level_m (RMS) less along any tilt from it: a line of words shows
+    little of how the paper tilts across it, and the Kinect's slow error bends it by as
+    much (PCA alone put simulated desks 4-15 degrees off level live).
     """
     finite = np.all(np.isfinite(points_m), axis=1)
     pts = points_m[finite]
@@ -58,7 +64,12 @@ def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0
     keep = np.ones(len(pts), dtype=bool)
     for _ in range(2 if trim_share > 0 else 1):
         centre = pts[keep].mean(axis=0)  # PCA about the mean (a median skews it)
-        normal = np.linalg.svd(pts[keep] - centre, full_matrices=False)[2][-1]
+        rel = pts[keep] - centre
+        if level is not None and level_m > 0:  # a tilt by theta costs level_m^2 sin^2 theta
+            scatter = rel.T @ rel / len(rel) + level_m ** 2 * (np.eye(3) - np.outer(level, level))
+            normal = np.linalg.eigh(scatter)[1][:, 0]
+        else:
+            normal = np.linalg.svd(rel, full_matrices=False)[2][-1]
         distance = np.abs((pts - centre) @ normal)
         keep = distance <= np.quantile(distance, 1.0 - trim_share)
     point = np.median(pts[keep], axis=0)

@@ -351,6 +351,58 @@ def test_live_plane_waits_for_a_track_that_pins_a_plane_down():
     assert abs(normals[-1] @ planes.AXIS_NORMALS["y"]) > 0.99  # then the fitted desk
 
 
+def _pitched_camera_up(pitch_deg=30.0):
+    """Up in the frame of a Kinect pitched down by pitch_deg (as the IMU alignment finds it)."""
+    a = np.radians(pitch_deg)
+    return np.array([0.0, np.cos(a), np.sin(a)])
+
+
+def test_live_plane_levels_by_the_imu_where_the_camera_is_pitched():
+    # the camera looks down at the desk: the level desk the live plane assumes until the
+    # track pins one down is the IMU's up (the alignment's), not the camera's y axis
+    from pipelines.signals import LIVE
+    from pipelines.stages.plane import Plane
+
+    up = _pitched_camera_up()
+    t = np.arange(0, 3, 0.005)
+    pos = np.outer(0.05 * np.sin(2 * np.pi * 0.5 * t), [1.0, 0.0, 0.0])  # a line: no plane
+    ups = np.zeros((t.size, 3))
+    ups[t > 1.5] = up  # aligned from 1.5 s on
+    s = Plane(Plane.Settings()).run(Signals(None, None, mode=LIVE, trajectory=Trajectory(t, pos),
+                                            diagnostics={"live_up_kinect": ups}))
+    normals = s.diagnostics["plane_normals"]
+    assert np.allclose(normals[t < 1.0], [0.0, 1.0, 0.0])  # before the alignment: the camera's
+    assert np.allclose(normals[t > 2.0], up)
+
+
+def test_a_level_prior_keeps_a_line_of_words_from_tilting_its_plane():
+    # words along u on a desk seen by a pitched camera: 1.4 cm of letters across the line,
+    # and the Kinect's slow error lifting the far side by as much: PCA alone tilts the
+    # plane about the line (by 42 degrees here); drawn towards the IMU's level, far less
+    from pipelines import planes
+
+    up = _pitched_camera_up()
+    u = np.array([1.0, 0.0, 0.0])
+    v = np.cross(up, u)
+    rng = np.random.default_rng(1)
+    along = rng.uniform(-0.1, 0.1, 4000)
+    across = 0.007 * rng.standard_normal(4000)
+    height = 0.8 * across + 0.003 * rng.standard_normal(4000)  # bent with the letters
+    points = np.outer(along, u) + np.outer(across, v) + np.outer(height, up)
+    plain = planes.fit_plane(points, inlier_m=0.03)[0]
+    levelled = planes.fit_plane(points, inlier_m=0.03, level=up, level_m=0.02)[0]
+    assert np.degrees(np.arccos(abs(plain @ up))) > 30.0
+    assert np.degrees(np.arccos(abs(levelled @ up))) < 8.0  # 5.3 when written
+    # a board sloping 20 degrees, written on across both of its directions, keeps its slope
+    slope = np.cos(np.radians(20)) * up + np.sin(np.radians(20)) * v
+    v_board = np.cross(slope, u)
+    board = np.outer(rng.uniform(-0.1, 0.1, 4000), u) + \
+        np.outer(rng.uniform(-0.1, 0.1, 4000), v_board) + \
+        np.outer(0.002 * rng.standard_normal(4000), slope)
+    fitted = planes.fit_plane(board, inlier_m=0.03, level=up, level_m=0.02)[0]
+    assert np.degrees(np.arccos(abs(fitted @ slope))) < 3.0
+
+
 def _line_with_an_approach(tilt_deg=20.0):
     """A still hand 2 cm above the desk, its approach, then 2 s of back-and-forth strokes
     along one direction on the level desk (y up): nearly a line, which the approach tilts

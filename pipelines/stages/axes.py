@@ -221,7 +221,8 @@ class Axes:
         block. The first aligned sample and its rotation go to the diagnostic
         live_aligned_from (the Kalman stage replays the time before it on the IMU), the
         score of the fit each sample is turned by to live_fit_score (how far the Kalman
-        stage lets the IMU alone carry the track).
+        stage lets the IMU alone carry the track), and the up it puts in the Kinect frame
+        to live_up_kinect (zero before the first fit: the plane stage levels by it).
         """
         cfg = self.settings
         t = s.imu.t_s
@@ -234,6 +235,7 @@ class Axes:
         current = None
         aligned_from = None
         score = np.zeros(t.size)  # the score of the fit in use at each sample (0: none)
+        up = np.zeros((t.size, 3))  # earth up in the Kinect frame as that fit puts it
         while boundary <= t[-1]:
             fit = self._fit(s, boundary) if self.refit_due(t[0], boundary, current) else None
             next_boundary = self.next_fit_s(t[0], boundary)
@@ -249,6 +251,7 @@ class Axes:
                 score[block] = current.score
                 rotation = self.live_rotation(t, s.acc_earth_mps2, s.kinect, boundary, current)
                 acc_k[block] = s.acc_earth_mps2[block] @ rotation.T
+                up[block] = rotation[:, 2]
                 if aligned_from is None and block.stop > block.start:
                     aligned_from = (block.start, rotation)
             if frozen_latency is not None:
@@ -258,4 +261,5 @@ class Axes:
                        diagnostics=s.with_diagnostics(alignment=fits[-1][1] if fits else None,
                                                       alignment_blocks=len(fits),
                                                       live_aligned_from=aligned_from,
-                                                      live_fit_score=score))
+                                                      live_fit_score=score,
+                                                      live_up_kinect=up))

@@ -82,6 +82,11 @@ class Plane:
                                         "of the session (the approach from and return to a "
                                         "resting hand at the ends would tilt the plane)")
         live_refit_s: float = param(5.0, "live mode: refit this often, from past samples", above=0)
+        live_level_m: float = param(0.0, "live mode: a fit's normal is drawn towards level "
+                                    "(up, from the live alignment) as if the writing "
+                                    "spread this much (RMS) less along any tilt from it: a "
+                                    "line of words hardly shows how the paper tilts across "
+                                    "it; 0 = off", at_least=0, at_most=1.0)
         air_speed_mps: float = param(
             1.0, "offline fit: when the hand's fast (95th-percentile) speed is at least this "
             "(an arm drawing in the air, 2-3 m/s; handwriting about 0.25 m/s) and the "
@@ -228,19 +233,29 @@ class Plane:
         # live: per-sample plane from past samples only. Until the first fit: a level desk
         # through the first known position (the hand waiting on it); refits come quickly
         # while little has been seen (after a quarter of the time so far, at least
-        # _LIVE_MIN_REFIT_S apart), then every live_refit_s.
+        # _LIVE_MIN_REFIT_S apart), then every live_refit_s. Level is up as the live
+        # alignment in force puts it (before one, a level camera's y axis).
         t = s.trajectory.t_s
         normals = np.tile(planes.AXIS_NORMALS["y"], (t.size, 1))
         known = np.flatnonzero(np.all(np.isfinite(pos), axis=1))
         if known.size == 0:
             return s
+        ups = s.diagnostics.get("live_up_kinect")
         points = np.repeat(pos[known[:1]], t.size, axis=0)
         boundary = t[known[0]] + _LIVE_FIRST_FIT_S
         previous = normals[0]  # the level desk assumed until the first fit
+        pinned = False
         while boundary <= t[-1]:
             upto = int(np.searchsorted(t, boundary, side="right"))
+            level = planes.AXIS_NORMALS["y"]
+            if ups is not None and upto > 0 and np.any(ups[upto - 1] != 0.0):
+                level = ups[upto - 1]
+            if not pinned:  # still the level desk, now as the IMU sees level
+                normals[upto:] = previous = level
             if _pins_plane(pos[:upto]):
-                normal, point, _ = planes.fit_plane(pos[:upto], inlier_m=cfg.inlier_m)
+                pinned = True
+                normal, point, _ = planes.fit_plane(pos[:upto], inlier_m=cfg.inlier_m,
+                                                    level=level, level_m=cfg.live_level_m)
                 # the paper's pen-up side does not turn over between refits: a fit of
                 # about the plane in force keeps its side (the vote can flip on a track
                 # that the Kinect's slow error bends)
