@@ -366,6 +366,13 @@ class ParsedFile:
     def damaged(self) -> bool:
         return bool(self.damage)
 
+    @property
+    def intact(self) -> bool:
+        """Closed properly and read whole: every stream has its footer, and no byte was cut
+        off or skipped (a repaired copy would hold the same)."""
+        return (bool(self.streams) and not self.truncated and not self.damaged
+                and all(s.footer is not None for s in self.streams.values()))
+
 
 class _Cut(Exception):
     """The data ended inside a chunk."""
@@ -905,6 +912,7 @@ class RepairReport:
     sample_counts: dict
     damaged_bytes: int = 0  # implausible bytes left out of the copy
     damaged_places: int = 0
+    intact: bool = False  # nothing to repair: no copy written (out is None)
 
 
 def repair(path, *, out: Optional[str] = None,
@@ -914,11 +922,14 @@ def repair(path, *, out: Optional[str] = None,
     whole samples of a cut-off last chunk re-packed, then boundary and stream footers.
 
     The original is never modified; ``out`` defaults to ``<name>.repaired.xdf`` and is
-    never overwritten. ``require_samples``: raise DataError, writing nothing, when no
+    never overwritten. An intact file is left as it is: nothing is written and the report
+    says ``intact``. ``require_samples``: raise DataError, writing nothing, when no
     stream holds a single sample (a copy would only pretend to be a session).
     """
     path = str(path)
     parsed = parse_file(path)
+    if parsed.intact:  # a copy would only add a second file to tell apart from it
+        return RepairReport(path, None, parsed.size_bytes, 0, 0, 0, {}, intact=True)
     if require_samples and not any(p.size for s in parsed.streams.values() for p in s.t_parts):
         what = "no stream header" if not parsed.streams else "no samples in any stream"
         raise DataError(f"{path}: nothing to salvage ({what} in its {parsed.size_bytes} "

@@ -281,6 +281,21 @@ def test_repair_of_streams_without_samples(capsys, tmp_path):
     assert _leftovers(tmp_path) == ["empty.xdf"]
 
 
+def test_repair_of_an_intact_session_says_so_and_writes_nothing(capsys, tmp_path):
+    path = tmp_path / "whole.xdf"
+    writer = sx.SessionWriter(str(path))
+    imu = writer.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    writer.append(imu, [1.0, 1.005], np.zeros((2, len(sx.IMU_CHANNELS))))
+    writer.close()
+    before = path.read_bytes()
+    assert main(["repair", str(path), "--out", str(tmp_path / "copy.xdf")]) == 0
+    captured = capsys.readouterr()
+    assert captured.out == (f"{path}: intact (every stream closed with its footer, no damaged "
+                            "or cut-off bytes): nothing to repair, nothing written\n")
+    assert captured.err == ""
+    assert _leftovers(tmp_path) == ["whole.xdf"] and path.read_bytes() == before
+
+
 def _cut_after_one_sample(path):
     """A session file whose recorder stopped abruptly after one IMU sample."""
     writer = sx.SessionWriter(str(path))

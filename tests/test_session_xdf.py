@@ -137,6 +137,21 @@ def test_repair_keeps_the_original_and_refuses_to_overwrite(tmp_path):
         sx.repair(path, out=str(path))  # the flag the user gave is named
 
 
+def test_repair_leaves_an_intact_session_alone(tmp_path):
+    """A closed session has nothing to repair: it wrote a copy anyway (with a Boundary
+    chunk more), a second file to tell apart from the first."""
+    path = tmp_path / "s.xdf"
+    _write_demo(path)
+    report = sx.repair(path)
+    assert report.intact and report.out is None and report.footers_added == 0
+    assert sorted(os.listdir(tmp_path)) == ["s.xdf"]
+    # one byte short of its last footer, it is not intact
+    (tmp_path / "cut.xdf").write_bytes(path.read_bytes()[:-1])
+    report = sx.repair(tmp_path / "cut.xdf")
+    assert not report.intact and report.footers_added == 3
+    assert (tmp_path / "cut.repaired.xdf").exists()
+
+
 def test_a_damaged_length_byte_skips_to_the_next_boundary(tmp_path):
     path = tmp_path / "s.xdf"
     w = sx.SessionWriter(str(path))

@@ -1,5 +1,5 @@
 """`handfuse-capture repair`: complete a session cut off by a crash, or leave out its damaged
-bytes (the original is kept)."""
+bytes (the original is kept); an intact session is left alone."""
 
 from __future__ import annotations
 
@@ -20,6 +20,10 @@ def run(args) -> int:
     if args.out is not None:  # XDF bytes named r.csv would later be read as a CSV
         check_name("--out", args.out, "XDF")
     report = repair(args.session, out=args.out, require_samples=True)
+    if report.intact:
+        print(f"{report.source}: intact (every stream closed with its footer, no damaged or "
+              "cut-off bytes): nothing to repair, nothing written")
+        return 0
     counts = ", ".join(f"{name} {n}" for name, n in report.sample_counts.items()) or "complete"
     damaged = (f"left out {report.damaged_bytes} damaged bytes at {report.damaged_places} "
                "place(s), " if report.damaged_places else "")
