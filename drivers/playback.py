@@ -16,6 +16,8 @@ import numpy as np
 from drivers.base import Batch, Driver, DriverUrl, host_clock_s
 from handfuse_app.errors import DataError, DriverError, UsageError
 
+_STREAM_NAMES = {"imu": "IMU", "kinect": "Kinect"}
+
 #: source key -> [host time at which recording time ``t0`` plays, drivers open on it]
 _EPOCHS: dict = {}
 
@@ -48,6 +50,10 @@ class RecordingPlayer(Driver):
     def _load(self):
         raise NotImplementedError
 
+    def _source_text(self) -> str:
+        """What the source is called in messages (replay: its file)."""
+        return "the source"
+
     def _source_key(self) -> tuple:
         query = tuple(sorted((k, v) for k, v in self.url.query.items() if k != "stream"))
         return (type(self).__name__, self.url.netloc, self.url.path, query)
@@ -56,7 +62,11 @@ class RecordingPlayer(Driver):
         rec = self._load()
         data = rec.imu if self.stream == "imu" else rec.kinect
         if data is None or len(data) == 0:  # the file's fault, not the device's: exit 2
-            raise DataError(f"{self.url.text}: the source has no {self.stream} samples")
+            other = "kinect" if self.stream == "imu" else "imu"
+            has_other = getattr(rec, other) is not None and len(getattr(rec, other)) > 0
+            raise DataError(f"{self.url.text}: {self._source_text()} has no "
+                            f"{_STREAM_NAMES[self.stream]} samples"
+                            + (f" (only {_STREAM_NAMES[other]} samples)" if has_other else ""))
         self.recording = rec
         self._data = data
         starts = [s.t_s[0] for s in (rec.imu, rec.kinect) if s is not None and len(s)]

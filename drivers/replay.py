@@ -1,8 +1,10 @@
 """``replay://FILE?speed=1[&stream=imu|kinect][&loop=1]``: recorded data through the live path.
 
 FILE is a session ``.xdf``, a directory with ``imu.csv`` / ``kinect.csv`` (or one of those
-files), or a UTD-MHAD ``*_inertial.mat`` (its ``*_skeleton.mat`` is found next to it, or
-given as ``skeleton=PATH``). ``speed`` paces the playback (2 = twice real time, 0 = as fast
+files: the pair in its directory plays), any other interchange CSV (played as the stream
+asked for: an imu.csv's columns, or a kinect.csv's with ``stream=kinect``), or a UTD-MHAD
+``*_inertial.mat`` (its ``*_skeleton.mat`` is found next to it, or given as
+``skeleton=PATH``). ``speed`` paces the playback (2 = twice real time, 0 = as fast
 as possible); the recorded spacing of the samples is kept either way.
 ``replay://rel/path.xdf`` is relative to the working directory, ``replay:///abs/path.xdf``
 absolute.
@@ -15,6 +17,10 @@ from pathlib import Path
 from drivers.base import DriverUrl
 from drivers.playback import RecordingPlayer
 from handfuse_app.errors import UsageError
+
+
+# a CSV of these names plays with its sibling: the IMU and the Kinect of one session
+_PAIR_NAMES = ("imu.csv", "kinect.csv")
 
 
 class ReplayDriver(RecordingPlayer):
@@ -36,10 +42,31 @@ class ReplayDriver(RecordingPlayer):
         name = path.name.lower()
         if name.endswith(".mat"):
             return self._load_utd(path)
-        if path.is_file() and name.endswith(".csv"):
-            path = path.parent  # imu.csv / kinect.csv: the pair in that directory
+        if path.is_file() and name in _PAIR_NAMES:
+            path = path.parent  # the IMU and the Kinect of one session, as a directory plays
+        elif path.is_file() and name.endswith(".csv"):
+            # the file itself: its directory was read instead, and blamed ("has neither
+            # imu.csv nor kinect.csv") for an empty.csv beside them
+            return self._load_csv(path)
+        elif path.is_file() and not name.endswith((".xdf", ".xdfz")):
+            raise UsageError(f"{self.url.text}: {path} is not a file replay plays (a "
+                             "session .xdf, an interchange .csv, a UTD-MHAD *_inertial.mat, "
+                             "or a directory with imu.csv / kinect.csv)")
         from handfuse_app.inputs import load_recording_path
         return load_recording_path(path)
+
+    def _load_csv(self, path: Path):
+        """One interchange CSV as the stream asked for; its reader names what is wrong with
+        it (empty, only a header, a bad row or column)."""
+        from handfuse_app import interchange
+        from handfuse_app.samples import Recording
+
+        if self.stream == "kinect":
+            return Recording(None, interchange.read_kinect_csv(path), name=path.stem)
+        return Recording(interchange.read_imu_csv(path), None, name=path.stem)
+
+    def _source_text(self) -> str:
+        return str(self.path)
 
     def open(self) -> None:
         super().open()

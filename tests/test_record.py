@@ -721,6 +721,69 @@ def test_replaying_a_cut_off_session_says_so(tmp_path, capsys):
     assert "the session file is cut off" in err and "repair" in err
 
 
+def _replay_dir(tmp_path):
+    """A directory with a good imu.csv and kinect.csv, and bad CSV files beside them."""
+    from handfuse_app.interchange import write_imu_csv, write_kinect_csv
+    from handfuse_app.samples import ImuStream, KinectStream
+
+    t = np.arange(100) / 200
+    write_imu_csv(tmp_path / "imu.csv", ImuStream(t, np.tile([0, 0, 1.0], (100, 1)),
+                                                  np.zeros((100, 3))))
+    tk = np.arange(10) / 30
+    write_kinect_csv(tmp_path / "kinect.csv", KinectStream(tk, np.ones((10, 3)),
+                                                           np.full(10, 2, np.int8)))
+    (tmp_path / "empty.csv").write_text("")
+    (tmp_path / "header.csv").write_text("# a comment\nt,ax,ay,az,gx,gy,gz\n")
+    (tmp_path / "garbage.csv").write_text("hello world\nnot, a, table\n")
+    (tmp_path / "notes.txt").write_text("t,ax,ay,az,gx,gy,gz\n")
+    return tmp_path
+
+
+@pytest.mark.parametrize("url, message", [
+    ("{d}/empty.csv", "{d}/empty.csv: empty file (no header row)"),
+    ("{d}/header.csv", "{d}/header.csv: no data rows after the header"),
+    ("{d}/garbage.csv", "{d}/garbage.csv: missing column(s) t, ax, ay, az, gx, gy, gz (header "
+                        "is: hello world; expected t,ax,ay,az,gx,gy,gz)"),
+    ("{d}/missing.csv", "replay://{d}/missing.csv?speed=0: {d}/missing.csv does not exist"),
+    ("{d}/notes.txt", "replay://{d}/notes.txt?speed=0: {d}/notes.txt is not a file replay plays (a "
+                      "session .xdf, an interchange .csv, a UTD-MHAD *_inertial.mat, or a "
+                      "directory with imu.csv / kinect.csv)"),
+    ("{d}/k.xdf", "replay://{d}/k.xdf?speed=0: {d}/k.xdf has no IMU samples (only Kinect "
+                  "samples)"),
+])
+def test_a_bad_replay_file_is_named_with_what_is_wrong(tmp_path, capsys, url, message):
+    """replay://DIR/empty.csv read DIR instead, and blamed it: 'DIR: directory has neither
+    imu.csv nor kinect.csv' (or, with those beside it, played them without a word)."""
+    from handfuse_app import cli
+    from handfuse_app.session_xdf import MOCAP_CHANNELS
+
+    d = _replay_dir(tmp_path)
+    writer = SessionWriter(str(d / "k.xdf"))  # a Kinect and no IMU
+    kinect = writer.add_stream(name="k", type="Mocap", channels=MOCAP_CHANNELS, rate_hz=30)
+    writer.append(kinect, [0.0, 1 / 30], [[0.1, 0.2, 1.5, 2], [0.1, 0.2, 1.5, 2]])
+    writer.close()
+    out = tmp_path / "out" / "r.xdf"
+    out.parent.mkdir()
+    capsys.readouterr()
+    assert cli.main(["record", "--imu", "replay://" + url.format(d=d) + "?speed=0", "--out",
+                     str(out), "--duration", "0.3", "--quiet", "--no-live"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"handfuse-capture record: {message.format(d=d)}\n"
+    assert not out.exists()
+
+
+def test_a_replayed_csv_of_another_name_plays_itself(tmp_path, capsys):
+    from handfuse_app import cli
+
+    d = _replay_dir(tmp_path)
+    lines = (d / "imu.csv").read_text().splitlines()
+    (d / "first.csv").write_text("\n".join(lines[:61]) + "\n")  # the header, 60 samples
+    out = tmp_path / "r.xdf"
+    assert cli.main(["record", "--imu", f"replay://{d}/first.csv?speed=0", "--out", str(out),
+                     "--duration", "0.3", "--quiet", "--no-live"]) == 0
+    assert len(read_session(out).imu) == 60  # not the 100 of the imu.csv beside it
+
+
 @pytest.mark.parametrize("signum, reason", [
     (signal.SIGTERM, "terminated (SIGTERM)"),
     (signal.SIGHUP, "hung up (SIGHUP: the terminal closed)"),
