@@ -38,16 +38,19 @@ class _Parser(argparse.ArgumentParser):
 
 class _StoreOnce(argparse._StoreAction):
     """A one-value option given twice is refused: argparse keeps the last silently, and
-    `--png a.png --png b.png` then wrote one page where two were asked for."""
+    `--png a.png --png b.png` then wrote one page where two were asked for. So is an
+    option given once in each of its spellings (record's --duration and --duration-s)."""
 
     def __call__(self, parser, namespace, values, option_string=None):
         if option_string is not None:
             given = parser.given_once
             shown = " ".join(values) if isinstance(values, list) else values  # --batch a b
             if self.dest in given:
-                parser.error(f"{'/'.join(self.option_strings)} given twice ({given[self.dest]} "
-                             f"and {shown}): it takes one value")
-            given[self.dest] = shown
+                first, value = given[self.dest]
+                what = (f"{first} given twice" if first == option_string
+                        else f"{first} and {option_string} are one option, given twice")
+                parser.error(f"{what} ({value} and {shown}): it takes one value")
+            given[self.dest] = (option_string, shown)
         super().__call__(parser, namespace, values, option_string)
 
 

@@ -144,6 +144,33 @@ def test_a_one_value_option_given_twice_is_refused(capsys, argv, prog, flag):
 
 
 @pytest.mark.parametrize("argv, message", [
+    (["--duration", "1", "--duration-s", "2"],
+     "--duration and --duration-s are one option, given twice (1.0 and 2.0)"),
+    (["--duration-s", "1", "--duration-s=2"], "--duration-s given twice (1.0 and 2.0)"),
+])
+def test_record_takes_duration_in_one_spelling_once(capsys, tmp_path, argv, message):
+    out = tmp_path / "r.xdf"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["record", "--imu", "sim://writing", "--out", str(out)] + argv)
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == (f"handfuse-capture record: error: {message}: it takes "
+                                       "one value\n")
+    assert not out.exists()
+
+
+def test_record_takes_duration_s_as_simulate_spells_it(capsys, tmp_path):
+    """simulate takes --duration-s, record only --duration: the one refused the other's."""
+    out = tmp_path / "r.xdf"
+    assert main(["record", "--imu", "sim://writing", "--out", str(out), "--duration-s", "0.3",
+                 "--quiet", "--no-live"]) == 0
+    assert capsys.readouterr().out.endswith("markers (duration reached)\n")
+    assert 0.2 < np.ptp(sx.read_session(out).imu.t_s) < 0.6
+    with pytest.raises(SystemExit):
+        main(["record", "--help"])
+    assert "--duration S, --duration-s S" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
     # each ended in a Python traceback (OverflowError, FileNotFoundError) or served on
     (["--tcp-port", "70000"], "--tcp-port: must be between 0 and 65535, got 70000"),
     (["--tcp-port", "-5"], "--tcp-port: must be between 0 and 65535, got -5"),

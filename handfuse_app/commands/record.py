@@ -21,8 +21,10 @@ def add_arguments(parser) -> None:
                              "kinect+tcp://127.0.0.1:5555 (may be given more than once)")
     parser.add_argument("--out", required=True, metavar="SESSION.xdf",
                         help="session file to create (never overwritten)")
-    parser.add_argument("--duration", type=float, metavar="S",
-                        help="stop after S seconds (default: until Ctrl-C)")
+    # --duration-s as simulate spells it; --duration is the contract's name
+    parser.add_argument("--duration", "--duration-s", dest="duration", type=float, metavar="S",
+                        help="stop after S seconds (default: until Ctrl-C); --duration-s is "
+                             "the same option")
     parser.add_argument("--profile", metavar="NAME",
                         help="calibration profile stored with the session and used live: "
                              "NAME, NAME@SERIAL or NAME#N (the newest calibration for the "
