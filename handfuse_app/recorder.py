@@ -319,20 +319,26 @@ class Recorder:
         elapsed = now_s - start_s
         s = self.imu.stats
         imu_silent_s = now_s - (self._imu_last_data_s or start_s)
+        imu_connected = getattr(self.imu, "connected", None)
         imu_receiving = _receiving(self.imu_rate, imu_silent_s, now_s, start_s, width=5,
-                                   connected=getattr(self.imu, "connected", None))
+                                   connected=imu_connected)
         parts = [f"{int(elapsed // 60):02d}:{elapsed % 60:04.1f}",
                  f"IMU {imu_receiving} dropped {s.dropped_frames} crc {s.crc_failures}"]
         for i, k in enumerate(self.kinects):
             samples = self.kinect_samples[i]
-            # no frame yet: "tracked 0%" read as a wrist the camera does not see
-            tracked = f"{100 * self.kinect_tracked[i] / samples:3.0f}%" if samples else " --"
+            silent_s = now_s - (self._kinect_last_data_s[i] or start_s)
+            connected = getattr(k, "connected", None)
+            # no frame yet: "tracked 0%" read as a wrist the camera does not see; a link
+            # that dropped: the share it had read as the camera's view now
+            known = samples and (i in self._ended or not _link_down(silent_s, connected))
+            tracked = f"{100 * self.kinect_tracked[i] / samples:3.0f}%" if known else " --"
             receiving = ("source ended" if i in self._ended else _receiving(
-                self.kinect_rates[i], now_s - (self._kinect_last_data_s[i] or start_s),
-                now_s, start_s, width=4, connected=getattr(k, "connected", None)))
+                self.kinect_rates[i], silent_s, now_s, start_s, width=4, connected=connected))
             parts.append(f"Kinect{'' if i == 0 else i + 1} {receiving} tracked {tracked}")
         battery = s.extra.get("battery_mv")
-        parts.append(f"battery {battery / 1000:.2f} V" if battery else "battery --")
+        # the board's last reading, not its battery now, while its link is down
+        fresh = battery and not _link_down(imu_silent_s, imu_connected)
+        parts.append(f"battery {battery / 1000:.2f} V" if fresh else "battery --")
         pos = self.live.position()
         if pos is not None and np.all(np.isfinite(pos[1])):
             _, p = pos
@@ -466,6 +472,12 @@ class Recorder:
             w.set_footer_info(sid, {"driver_stats": _stats_dict(k)})
             w.add_clock_mapping(sid, getattr(k, "clock_offsets", []))
         w.close()
+
+
+def _link_down(silent_s: float, connected: Optional[bool]) -> bool:
+    """A device's link is lost (its driver says so), or it has been silent long enough to
+    read as lost (a driver that cannot tell)."""
+    return connected is False or silent_s >= _STALE_AFTER_S
 
 
 def _receiving(rate: _Rate, silent_s: float, now_s: float, start_s: float, *,

@@ -147,19 +147,23 @@ def test_device_clock_wrap_keeps_host_time_increasing(board):
     assert np.diff(t).min() >= 0.0025 - 1e-9
 
 
+def _stream(board, stop, battery_mv=(None,)):
+    """Answer the host and stream frames until ``stop``; every 20th frame is followed by a
+    status frame of ``battery_mv[0]`` unless that is None."""
+    i = 0
+    while not stop.is_set():
+        board.poll_commands()
+        if board.streaming:
+            board.write(_frame(i))
+            if battery_mv[0] is not None and i % 20 == 0:
+                board.write(p.encode_status(battery_mv=battery_mv[0]))
+            i += 1
+        time.sleep(0.002)
+
+
 def test_port_vanishing_reconnects_and_marks_the_gap(board):
     stop = threading.Event()
-
-    def stream():
-        i = 0
-        while not stop.is_set():
-            board.poll_commands()
-            if board.streaming:
-                board.write(_frame(i))
-                i += 1
-            time.sleep(0.002)
-
-    th = threading.Thread(target=stream, daemon=True)
+    th = threading.Thread(target=_stream, args=(board, stop), daemon=True)
     th.start()
     d = _open(board)
     try:
@@ -182,6 +186,38 @@ def test_port_vanishing_reconnects_and_marks_the_gap(board):
     assert any(e.startswith("reconnected") and "gap" in e for e in events)
     assert d.stats.reconnects == 1
     assert board.commands.count("START") == 2  # the board was restarted after reconnecting
+
+
+def test_a_reconnected_board_has_its_battery_read_anew(board):
+    """The reading from before the gap stood as the board's battery after a reconnect
+    (the board may have been swapped or restarted) until its next status frame."""
+    battery_mv = [3900]
+    stop = threading.Event()
+
+    def read_until(predicate):
+        deadline = time.monotonic() + 10
+        while not predicate() and time.monotonic() < deadline:
+            d.read(timeout_s=0.05)
+        return predicate()
+
+    th = threading.Thread(target=_stream, args=(board, stop, battery_mv), daemon=True)
+    th.start()
+    d = _open(board)
+    try:
+        assert read_until(lambda: d.stats.extra.get("battery_mv") == 3900)
+        battery_mv[0] = None  # no status frame from here on
+        board.vanish()
+        assert read_until(lambda: not d.connected)
+        board.reappear()
+        assert read_until(lambda: d.stats.reconnects == 1)
+        _collect(d, 50)
+        assert "battery_mv" not in d.stats.extra and "low_battery" not in d.stats.extra
+        battery_mv[0] = 3700
+        assert read_until(lambda: d.stats.extra.get("battery_mv") == 3700)
+    finally:
+        stop.set()
+        th.join(5)
+        d.close()
 
 
 def test_the_board_survives_its_port_vanishing_under_its_own_thread():

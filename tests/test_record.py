@@ -294,6 +294,51 @@ def test_the_status_line_says_a_silent_device_is_lost_and_its_position_old(tmp_p
         rec.writer.close()
 
 
+class _QuietKinect(_QuietImu):
+    kind = "kinect"
+    info = {"url": "quiet-kinect://", "kind": "kinect"}
+
+    def deliver(self, n=3):
+        from handfuse_app.samples import KinectStream
+        t = self._t_s + np.arange(n) / 30
+        self._t_s = t[-1] + 1 / 30
+        self.next_batch = KinectStream(t, np.tile([0.1, 0.2, 1.5], (n, 1)),
+                                       np.full(n, 2, np.int8))
+
+
+def test_the_status_line_shows_battery_and_tracked_unknown_while_a_link_is_down(tmp_path):
+    """After a link dropped the status line went on showing the last battery reading and
+    the tracked share as if they were the devices' now."""
+    from drivers.base import host_clock_s
+
+    imu, kinect = _QuietImu(), _QuietKinect()
+    imu.stats.extra["battery_mv"] = 4000
+    rec = Recorder(imu=imu, kinects=[kinect], writer=SessionWriter(str(tmp_path / "q.xdf")),
+                   status=StatusLine(io.StringIO()), live=False)
+    start = host_clock_s()
+    try:
+        imu.deliver()
+        kinect.deliver()
+        rec._poll_once(start, start)
+        now = host_clock_s()
+        text = rec.status_text(now, start)
+        assert "tracked 100%" in text and "battery 4.00 V" in text, text
+        text = rec.status_text(now + 3.0, start)  # both silent for 3 s
+        assert "tracked  --" in text and "battery --" in text, text
+        # a driver that says its link is down: at once, before a second of silence
+        imu.connected = kinect.connected = False
+        text = rec.status_text(now, start)
+        assert "tracked  --" in text and "battery --" in text, text
+        imu.connected = kinect.connected = True  # the links are back, and so are the data
+        imu.deliver()
+        kinect.deliver()
+        rec._poll_once(host_clock_s(), start)
+        text = rec.status_text(host_clock_s(), start)
+        assert "tracked 100%" in text and "battery 4.00 V" in text, text
+    finally:
+        rec.writer.close()
+
+
 def test_the_first_status_line_does_not_read_as_a_dead_device(tmp_path):
     """Before a device's first second it read "IMU 0.0 Hz ... Kinect 0.0 Hz tracked 0%"."""
     from drivers.base import host_clock_s

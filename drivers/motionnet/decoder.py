@@ -40,9 +40,11 @@ class MotionNetDecoder:
         self._seq_high = 0  # seq unwrapped past 65535
 
     def new_epoch(self) -> None:
-        """After a reconnect: a partial frame is garbage and the device may have restarted."""
+        """After a reconnect: a partial frame is garbage and the device may have restarted
+        (its status, the battery, is unknown until it sends one)."""
         self.parser.reset()
         self.clock.reset()
+        self.status = None
         self._last_seq = None
         self._last_t_us = None
 

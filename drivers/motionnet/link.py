@@ -96,6 +96,9 @@ class MotionNetLink(Driver):
         gap_s = now - (self._lost_at_s or now)
         self.stats.reconnects += 1
         self.decoder.new_epoch()
+        # the battery is read anew: the reading from before the gap is not the board's now
+        for key in ("battery_mv", "low_battery"):
+            self.stats.extra.pop(key, None)
         self.mark(f"reconnected: {self.describe()} after {gap_s:.3f} s gap", now)
         self._lost_at_s = None
 
