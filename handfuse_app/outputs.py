@@ -101,6 +101,11 @@ def write_trajectory_output(path: Path, result, *, command: str, trajectory=None
 
     comments = (f"handfuse {command}, pipeline {result.pipeline.name}, "
                 f"mode {result.signals.mode}" + (f", {what}" if what else ""),)
+    truth = getattr(result.recording, "truth", None)
+    if truth is not None and len(truth.t_s):  # a simulated session: evaluate checks it
+        from handfuse_app.source_truth import comment
+
+        comments += (comment(truth),)
     trajectory = result.trajectory if trajectory is None else trajectory
     try:
         replace_safely(path, lambda p: write_trajectory_csv(p, trajectory, comments=comments))

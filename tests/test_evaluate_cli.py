@@ -176,7 +176,7 @@ def test_evaluate_bad_inputs_exit_2(session, tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "bad.csv" in err and "missing column" in err
 
 
-def test_evaluating_against_another_session_warns(tmp_path):
+def test_evaluating_against_another_session_refuses_or_warns(tmp_path):
     for name, shape in (("a", "words"), ("b", "rectangle")):
         assert main(["simulate", "--shape", shape, "--out", str(tmp_path / name)]) == 0
     traj = tmp_path / "a.csv"
@@ -186,6 +186,14 @@ def test_evaluating_against_another_session_warns(tmp_path):
     other = subprocess.run([sys.executable, "-m", "handfuse_app", "evaluate", str(traj),
                             str(tmp_path / "b")], capture_output=True, text=True, timeout=120)
     assert same.returncode == 0 and "warning" not in same.stderr
+    # the truth it was fused with is noted in it: another is refused (it was scored)
+    assert other.returncode == 2 and other.stdout == "" and other.stderr.count("\n") == 1
+    assert "was fused from another session" in other.stderr
+    # a trajectory that notes no truth (an older one) is still only warned about
+    bare = tmp_path / "bare.csv"
+    bare.write_text("".join(line for line in open(traj) if "source truth" not in line))
+    other = subprocess.run([sys.executable, "-m", "handfuse_app", "evaluate", str(bare),
+                            str(tmp_path / "b")], capture_output=True, text=True, timeout=120)
     assert other.returncode == 0 and "not the same session?" in other.stderr
     # the truth and trajectory of one session, the Kinect baselines of the other (the
     # same length of session: only where the wrist was tells them apart)
@@ -195,6 +203,70 @@ def test_evaluating_against_another_session_warns(tmp_path):
     assert kinect.returncode == 0
     assert f"the Kinect of {tmp_path / 'b' / 'kinect.csv'} is" in kinect.stderr
     assert "not the same session?" in kinect.stderr
+
+
+def _simulated(tmp_path, name, *flags):
+    out = tmp_path / name
+    assert main(["simulate", "--shape", "rectangle", "--out", str(out), *flags]) == 0
+    return out
+
+
+def test_a_trajectory_fused_from_another_session_is_refused(session, tmp_path, capsys):
+    """Evaluated against another simulated session (another seed, another length), a
+    fused trajectory gave a table of meaningless numbers, exit 0, at most a warning."""
+    fused = tmp_path / "fused.csv"
+    assert main(["fuse", str(session), "--out", str(fused)]) == 0
+    others = {"seed 5": _simulated(tmp_path, "seed5", "--seed", "5", "--outages", "1"),
+              "20 s": _simulated(tmp_path, "long", "--seed", "4", "--duration-s", "20")}
+    for what, other in others.items():
+        capsys.readouterr()
+        assert main(["evaluate", str(fused), str(other)]) == 2, what
+        captured = capsys.readouterr()
+        assert captured.out == "" and captured.err.count("\n") == 1, what
+        assert captured.err.startswith(f"handfuse-capture evaluate: TRAJECTORY {fused}: was "
+                                       f"fused from another session: TRUTH {other}/truth.csv "
+                                       "is "), captured.err
+
+
+def test_a_part_of_the_session_is_not_refused(session, tmp_path, capsys):
+    """Its own session's truth in another form: a part of the trajectory, a part of the
+    truth, the truth written with fewer digits, the same truth with other Kinect outages."""
+    fused = tmp_path / "fused.csv"
+    assert main(["fuse", str(session), "--out", str(fused)]) == 0
+    lines = fused.read_text().splitlines(keepends=True)
+    head = [line for line in lines if line.startswith(("#", "t,"))]
+    rows = lines[len(head):]
+    part = tmp_path / "part.csv"  # 3 s to 8 s of it
+    part.write_text("".join(head + [r for r in rows if 3.0 <= float(r.split(",")[0]) <= 8.0]))
+    truth_lines = (session / "truth.csv").read_text().splitlines(keepends=True)
+    truth_head = [line for line in truth_lines if line.startswith(("#", "t,"))]
+    truth_rows = truth_lines[len(truth_head):]
+    cut, rounded = tmp_path / "cut", tmp_path / "rounded"
+    cut.mkdir()
+    rounded.mkdir()
+    (cut / "truth.csv").write_text("".join(truth_head + truth_rows[len(truth_rows) // 3:]))
+    (rounded / "truth.csv").write_text("".join(truth_head + [
+        ",".join(f"{float(v):.3f}" if i < 4 else v for i, v in enumerate(r.split(",")))
+        for r in truth_rows]))
+    same_truth = _simulated(tmp_path, "outages", "--seed", "4", "--outages", "3")
+    for traj, truth in ((part, session), (fused, cut), (fused, rounded), (fused, same_truth)):
+        capsys.readouterr()
+        assert main(["evaluate", str(traj), str(truth)]) == 0, (traj, truth)
+        captured = capsys.readouterr()
+        assert "RMSE all (cm)" in captured.out and "pen-down F1" in captured.out
+        # the truth it notes is this one: no "not the same session?" for a part of it
+        assert captured.err == "", (traj, truth, captured.err)
+
+
+def test_a_trajectory_that_barely_overlaps_the_truth_is_refused(session, tmp_path, capsys):
+    truth = load_session_dir(session).truth
+    span_s = truth.t_s[-1] - truth.t_s[0]
+    later = tmp_path / "later.csv"  # the same length, 70 % of it after the truth's end
+    write_trajectory_csv(later, Trajectory(truth.t_s + 0.7 * span_s, truth.pos_m,
+                                           pen=truth.pen_down))
+    assert main(["evaluate", str(later), str(session)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "under half of the shorter: not the same session" in err, err
 
 
 def test_a_failing_evaluation_is_one_line_without_the_span_warning(session, tmp_path, capsys):

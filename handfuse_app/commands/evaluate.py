@@ -67,13 +67,42 @@ def format_table(result: dict) -> str:
 
 def _warn_if_other_session(traj_path, t_traj_s, truth_path, t_truth_s) -> None:
     """A trajectory scored against another session's truth gives numbers, not an error:
-    say so when the two spans differ in length."""
+    say so when the two spans differ in length. For a trajectory that notes no truth: one
+    that does was checked against it (and a part of its session is scored without a word)."""
     import sys
 
     span_traj_s, span_truth_s = t_traj_s[-1] - t_traj_s[0], t_truth_s[-1] - t_truth_s[0]
     if abs(span_traj_s - span_truth_s) > 0.05 * max(span_traj_s, span_truth_s):
         sys.stderr.write(f"warning: {traj_path} spans {span_traj_s:.1f} s, {truth_path} "
                          f"{span_truth_s:.1f} s: not the same session?\n")
+
+
+# a part of a session (either file cut) shares all of the shorter span; less than half
+# of it shared is two recordings that only brush in time
+_MIN_SHARED_SPAN = 0.5
+
+
+def _refuse_other_session(traj_path, t_traj_s, truth_path, truth) -> bool:
+    """Refuse what is clearly another session's truth: the two spans barely overlap, or
+    the truth the trajectory was fused with (noted in it) is not this one. True when that
+    note shows it is this one."""
+    from handfuse_app.source_truth import OTHER_SESSION_M, offset_m, read_points
+
+    t_truth_s = truth.t_s
+    shared_s = min(t_traj_s[-1], t_truth_s[-1]) - max(t_traj_s[0], t_truth_s[0])
+    shorter_s = min(t_traj_s[-1] - t_traj_s[0], t_truth_s[-1] - t_truth_s[0])
+    if shared_s < _MIN_SHARED_SPAN * shorter_s:
+        raise UsageError(f"TRAJECTORY {traj_path} ({t_traj_s[0]:.2f}-{t_traj_s[-1]:.2f} s) "
+                         f"and TRUTH {truth_path} ({t_truth_s[0]:.2f}-{t_truth_s[-1]:.2f} s) "
+                         f"share {shared_s:.2f} s, under half of the shorter: not the same "
+                         "session")
+    points = read_points(traj_path)
+    found = offset_m(points, truth) if points is not None else None
+    if found is not None and found[0] > OTHER_SESSION_M:
+        raise UsageError(f"TRAJECTORY {traj_path}: was fused from another session: TRUTH "
+                         f"{truth_path} is {found[0] * 100:.1f} cm from the truth it "
+                         f"notes (median of {found[1]} points at the same times)")
+    return found is not None
 
 
 # a session's own Kinect frames sit within centimetres of its truth (noise, latency and
@@ -145,7 +174,8 @@ def run(args) -> int:
     kinect = read_kinect_csv(kinect_path) if kinect_path is not None else None
     result = evaluate(trajectory=trajectory, truth=truth, kinect=kinect)
     # after the scoring: if it fails, its error is the one line a user gets
-    _warn_if_other_session(args.trajectory, trajectory.t_s, truth_path, truth.t_s)
+    if not _refuse_other_session(args.trajectory, trajectory.t_s, truth_path, truth):
+        _warn_if_other_session(args.trajectory, trajectory.t_s, truth_path, truth.t_s)
     if kinect is not None:
         _warn_if_other_kinect(kinect_path, kinect, truth_path, truth)
     if args.json:
