@@ -79,8 +79,9 @@ class Flatten:
         residual_m = np.where(down, height_m - basis @ coef, 0.0)
         width = max(3, int(round(cfg.window_s / (step * dt_s))))
         surface_m = pen_stage.masked_running_mean(residual_m, down, width)
-        # the coarse samples stand for the step after them: steps far below a millimetre
-        surface_m = np.repeat(surface_m, step)[:traj.t_s.size]
+        # between the coarse samples linearly (a bridged gap's straight line stays straight)
+        surface_m = np.interp(np.arange(traj.t_s.size), np.arange(0, traj.t_s.size, step),
+                              surface_m)
         pos = traj.pos_m - surface_m[:, None] * normal
         extra = dict(traj.extra)
         if "height_m" in extra:
