@@ -66,7 +66,8 @@ def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0,
         centre = pts[keep].mean(axis=0)  # PCA about the mean (a median skews it)
         rel = pts[keep] - centre
         if level is not None and level_m > 0:  # a tilt by theta costs level_m^2 sin^2 theta
-            scatter = rel.T @ rel / len(rel) + level_m ** 2 * (np.eye(3) - np.outer(level, level))
+            tilt = np.eye(3) - np.outer(level, level)
+            scatter = rel.T @ rel / len(rel) + level_m ** 2 * tilt
             normal = np.linalg.eigh(scatter)[1][:, 0]
         else:
             normal = np.linalg.svd(rel, full_matrices=False)[2][-1]

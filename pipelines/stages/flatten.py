@@ -7,8 +7,9 @@ see (its acceleration is far below the accelerometer's own slow error). That par
 removed from the whole track: the running mean of the pen-down heights off the plane that
 fits them best, carried across the pen lifts, so the lifts keep their height. The error's
 part within the plane is not seen by the writing and stays. Live output is left as it is:
-the causal plane and pen state are too rough for it (a trailing mean on them: simulated
-pen-down error 0.77x -> 1.09x hold).
+the causal plane and pen state are too rough for it (tried on simulated writing: a
+trailing mean on them took the pen-down error from 0.77x to 1.09x hold; on the plane of
+all past pen-down samples by least squares, to 0.76x).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from pipelines.stages import pen as pen_stage
 
 # the wander is slow: its mean is estimated at ~100 Hz (an hour holds 720k samples)
 _STEP_S = 0.01
+# a plane's three coefficients need no more pen-down samples than this
+_FIT_POINTS = 50_000
 
 
 @stage("flatten")
@@ -63,29 +66,36 @@ class Flatten:
         dt_s = pen_stage.sample_step_s(traj.t_s)
         step = max(1, int(round(_STEP_S / dt_s)))
         pos = traj.pos_m[::step]
-        down = traj.pen[::step] & np.all(np.isfinite(pos), axis=1)
+        down = traj.pen[::step].copy()
         if guessed is not None:
             down &= ~guessed[::step]
-        if np.count_nonzero(down) < 3:
-            return s
         # heights off the plane that fits the pen-down samples best (the plane stage's,
         # tilted by least squares): what that plane explains is the paper, however the
         # Kinect's error bent it; a tilted plane counted as wander moved whole strokes
-        rel = pos - s.plane_point_m
-        in_plane = rel @ np.column_stack(planes.page_axes(normal))
-        basis = np.column_stack([np.ones(len(pos)), in_plane])
-        height_m = rel @ normal
-        coef = np.linalg.lstsq(basis[down], height_m[down], rcond=None)[0]
-        residual_m = np.where(down, height_m - basis @ coef, 0.0)
+        point = s.plane_point_m
+        u, v = planes.page_axes(normal)
+        rows = np.flatnonzero(down)
+        rows = rows[::max(1, rows.size // _FIT_POINTS)]
+        rel = pos[rows] - point
+        rel = rel[np.all(np.isfinite(rel), axis=1)]
+        if len(rel) < 3:
+            return s
+        basis = np.column_stack([np.ones(len(rel)), rel @ u, rel @ v])
+        coef = np.linalg.lstsq(basis, rel @ normal, rcond=None)[0]
+        # the height off that plane along the normal, as one product per coarse sample
+        off_plane = normal - coef[1] * u - coef[2] * v
+        residual_m = pos @ off_plane - (point @ off_plane + coef[0])
+        down &= np.isfinite(residual_m)
+        residual_m[~down] = 0.0
         width = max(3, int(round(cfg.window_s / (step * dt_s))))
         surface_m = pen_stage.masked_running_mean(residual_m, down, width)
         # between the coarse samples linearly (a bridged gap's straight line stays straight)
         surface_m = np.interp(np.arange(traj.t_s.size), np.arange(0, traj.t_s.size, step),
                               surface_m)
-        pos = traj.pos_m - surface_m[:, None] * normal
+        pos = traj.pos_m.copy()
+        for axis in range(3):  # an (n, 3) temporary is 17 MB an hour
+            pos[:, axis] -= surface_m * normal[axis]
         extra = dict(traj.extra)
         if "height_m" in extra:
             extra["height_m"] = extra["height_m"] - surface_m
-        return replace(s, trajectory=replace(traj, pos_m=pos, extra=extra),
-                       diagnostics=s.with_diagnostics(
-                           flattened_rms_m=float(np.sqrt(np.mean(surface_m ** 2)))))
+        return replace(s, trajectory=replace(traj, pos_m=pos, extra=extra))
