@@ -2,7 +2,9 @@
 
 import io
 import json
+import re
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +67,20 @@ def test_a_repeated_pose_in_a_recording_counts_once(tmp_path, capsys):
                  "--profiles-dir", str(tmp_path / "p"), "--yes"])
     out = capsys.readouterr().out
     assert code == 0 and "10 static segment(s), 1 dropped as repeats" in out
+
+
+def test_pose_times_count_from_the_recording_start(tmp_path, capsys):
+    # a session file's times are its host's LSL clock: the poses are listed from its start
+    truth = random_sensor_errors(np.random.default_rng(15))
+    imu = simulate_session(errors=truth, ups=nine_pose_ups(extra=0), seed=15, hold_s=4.0)
+    path = tmp_path / "late.csv"
+    write_imu_csv(path, replace(imu, t_s=imu.t_s + 47848.0))
+    code = main(["calibrate", "--from", str(path), "--profile", "sim",
+                 "--profiles-dir", str(tmp_path / "p"), "--yes"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    starts = [float(m.group(1)) for m in re.finditer(r"^  pose \d+: ([0-9.]+)-", out, re.M)]
+    assert len(starts) == 9 and 0.0 <= min(starts) < max(starts) < imu.t_s[-1] - imu.t_s[0]
 
 
 def test_declining_to_save_saves_nothing(tmp_path, capsys, monkeypatch):

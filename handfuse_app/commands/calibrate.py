@@ -138,12 +138,16 @@ def _from_file(args, console):
     found = poses_from_recording(imu, stillness=stillness, gyro_std_threshold=gyro_threshold)
     dropped = f", {found.duplicates} dropped as repeats of a longer one" if found.duplicates else ""
     console.say(f"{args.from_file}: {found.segments} static segment(s){dropped}; "
-                f"{len(found.captures)} distinct pose(s):")
+                f"{len(found.captures)} distinct pose(s), in seconds from the recording's "
+                "start:")
     from handfuse_app.calibration.poses import describe_up
 
+    # a session file's clock is the host's LSL clock (hours since boot): 47848.67 s says
+    # nothing about where in the recording a pose was
+    t0_s = float(imu.t_s[0]) if len(imu.t_s) else 0.0
     for k, capture in enumerate(found.captures, start=1):
-        console.say(f"  pose {k}: {capture.t_start_s:7.2f}-{capture.t_stop_s:7.2f} s, "
-                    f"{capture.samples} samples, {describe_up(capture.up)}")
+        console.say(f"  pose {k}: {capture.t_start_s - t0_s:.2f}-{capture.t_stop_s - t0_s:.2f} "
+                    f"s, {capture.samples} samples, {describe_up(capture.up)}")
     return found.captures, loaded.gyro_units_known, loaded.serial, str(args.from_file)
 
 
