@@ -49,7 +49,9 @@ class _StoreOnce(argparse._StoreAction):
                 first, value = given[self.dest]
                 what = (f"{first} given twice" if first == option_string
                         else f"{first} and {option_string} are one option, given twice")
-                parser.error(f"{what} ({value} and {shown}): it takes one value")
+                takes = (f"give all its values after one {first}" if self.nargs == "+"
+                         else "it takes one value")
+                parser.error(f"{what} ({value} and {shown}): {takes}")
             given[self.dest] = (option_string, shown)
         super().__call__(parser, namespace, values, option_string)
 

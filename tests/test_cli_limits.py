@@ -143,6 +143,15 @@ def test_a_one_value_option_given_twice_is_refused(capsys, argv, prog, flag):
     assert err.count("\n") == 1
 
 
+def test_an_option_of_many_values_given_twice_says_to_give_them_once(capsys):
+    # export --batch takes many inputs: "it takes one value" told the user the wrong thing
+    with pytest.raises(SystemExit) as exit_info:
+        main(["export", "--batch", "a", "b", "--batch", "c", "--out-dir", "d"])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == ("handfuse-capture export: error: --batch given twice "
+                                       "(a b and c): give all its values after one --batch\n")
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--duration", "1", "--duration-s", "2"],
      "--duration and --duration-s are one option, given twice (1.0 and 2.0)"),

@@ -217,6 +217,13 @@ def test_written_yaml_is_the_documented_schema(tmp_path):
     assert rec["poses"] == 9 and rec["residual_mg"] == 0.05
 
 
+def test_list_of_no_profiles_yet_still_shows_the_bundled_one(tmp_path, capsys):
+    # "(none yet)" above a listed profile read as a contradiction: none is of the user's
+    assert main(["profile", "list", "--profiles-dir", str(tmp_path / "new")]) == 0
+    out = capsys.readouterr().out
+    assert "(none of your own yet; calibrate makes one)" in out and "default (bundled)" in out
+
+
 def test_list_marks_a_damaged_profile_and_shows_the_rest(tmp_path, capsys):
     store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
                           directory=tmp_path)

@@ -508,6 +508,11 @@ def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
     assert r.returncode == 2 and "already exists" in r.stderr and str(existing) in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert existing.read_bytes() == b"keep me"
+    # --force replaces a live page, never a recording: the refusal says so
+    r = _run(["record", "--imu", "sim://writing", "--out", str(existing), "--duration", "1",
+              "--force"])
+    assert r.returncode == 2 and "not even with --force" in r.stderr
+    assert existing.read_bytes() == b"keep me"
     r = _run(["record", "--imu", "sim://writing", "--out", str(tmp_path / "no" / "s.xdf")])
     assert r.returncode == 2 and "does not exist" in r.stderr
     r = _run(["record", "--imu", "sim://writing?stream=kinect", "--out", str(tmp_path / "k.xdf")])

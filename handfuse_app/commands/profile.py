@@ -96,7 +96,9 @@ def _list(store, directory, *, as_json: bool = False) -> int:
     if as_json:
         print(json.dumps({"directory": str(directory), "profiles": listed}, indent=2))
         return 0
-    print(f"profiles in {directory}" + ("" if directory.is_dir() else " (none yet)"))
+    # the bundled ones are listed with them, so "none yet" is of the user's own
+    print(f"profiles in {directory}" + ("" if directory.is_dir() else
+                                        " (none of your own yet; calibrate makes one)"))
     for item in listed:
         if "damaged" in item:
             print(f"  {item['name']}: DAMAGED ({item['damaged']})")

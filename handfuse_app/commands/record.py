@@ -112,7 +112,8 @@ def _record(args, hand_over_signals) -> int:
         raise UsageError(f"--duration: must be a positive number of seconds, got "
                          f"{args.duration:g} (leave it out to record until Ctrl-C)")
     if os.path.lexists(args.out):
-        raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it")
+        raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it (a "
+                         "recording is never overwritten, not even with --force)")
     check_name("--out", args.out, "XDF")
     _check_directory("--out", args.out)
     if args.live_page:
