@@ -205,6 +205,25 @@ def test_evaluating_against_another_session_refuses_or_warns(tmp_path):
     assert "not the same session?" in kinect.stderr
 
 
+def test_a_track_noting_no_truth_far_from_a_session_of_the_same_length_is_warned_about(
+        tmp_path):
+    # fused from interchange files it notes no truth, and two rectangles of one length
+    # share their time span: the wrist, 6 cm away, tells them apart (it was scored in
+    # silence: 7.4 cm pen-down RMSE "fused", against 1.1 cm for its own session)
+    for seed in ("0", "1"):
+        assert main(["simulate", "--seed", seed, "--out", str(tmp_path / seed)]) == 0
+    traj = tmp_path / "one.csv"
+    assert main(["fuse", "--imu", str(tmp_path / "1" / "imu.csv"), "--kinect",
+                 str(tmp_path / "1" / "kinect.csv"), "--out", str(traj)]) == 0
+    assert "source truth" not in traj.read_text()
+    runs = {seed: subprocess.run([sys.executable, "-m", "handfuse_app", "evaluate", str(traj),
+                                  str(tmp_path / seed)], capture_output=True, text=True,
+                                 timeout=120) for seed in ("0", "1")}
+    assert runs["0"].returncode == 0 and "cm from" in runs["0"].stderr
+    assert "not the same session?" in runs["0"].stderr
+    assert runs["1"].returncode == 0 and "warning" not in runs["1"].stderr
+
+
 def _simulated(tmp_path, name, *flags):
     out = tmp_path / name
     assert main(["simulate", "--shape", "rectangle", "--out", str(out), *flags]) == 0

@@ -65,16 +65,46 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def _warn_if_other_session(traj_path, t_traj_s, truth_path, t_truth_s) -> None:
+# a session's own fused track lies within a few centimetres of its truth for most of the
+# time (the thesis preset's too: simulated words 1-2 cm on pen-down samples); another
+# session's simulated wrist was 5-18 cm away (median)
+_OTHER_TRACK_M = 0.04
+
+
+def _warn_if_other_session(traj_path, trajectory, truth_path, truth) -> None:
     """A trajectory scored against another session's truth gives numbers, not an error:
-    say so when the two spans differ in length. For a trajectory that notes no truth: one
-    that does was checked against it (and a part of its session is scored without a word)."""
+    say so when the two spans differ in length, or when the track lies mostly far from the
+    truth. For a trajectory that notes no truth: one that does was checked against it (and
+    a part of its session is scored without a word)."""
     import sys
 
+    import numpy as np
+
+    t_traj_s, t_truth_s = trajectory.t_s, truth.t_s
     span_traj_s, span_truth_s = t_traj_s[-1] - t_traj_s[0], t_truth_s[-1] - t_truth_s[0]
     if abs(span_traj_s - span_truth_s) > 0.05 * max(span_traj_s, span_truth_s):
         sys.stderr.write(f"warning: {traj_path} spans {span_traj_s:.1f} s, {truth_path} "
                          f"{span_truth_s:.1f} s: not the same session?\n")
+        return
+    median_m = _median_distance_m(t_traj_s, trajectory.pos_m,
+                                  np.all(np.isfinite(trajectory.pos_m), axis=1), truth)
+    if median_m is not None and median_m > _OTHER_TRACK_M:
+        sys.stderr.write(f"warning: {traj_path} is {median_m * 100:.0f} cm from {truth_path} "
+                         "(median; a session's own fused track is within a few): not the "
+                         "same session? (or a track without the Kinect)\n")
+
+
+def _median_distance_m(t_s, pos_m, usable, truth):
+    """Median distance of the usable rows inside the truth's span from the truth at their
+    times; None when there are none."""
+    import numpy as np
+
+    rows = usable & (t_s >= truth.t_s[0]) & (t_s <= truth.t_s[-1])
+    if not rows.any():
+        return None
+    truth_m = np.column_stack([np.interp(t_s[rows], truth.t_s, truth.pos_m[:, i])
+                               for i in range(3)])
+    return float(np.median(np.linalg.norm(pos_m[rows] - truth_m, axis=1)))
 
 
 # a part of a session (either file cut) shares all of the shorter span; less than half
@@ -115,15 +145,9 @@ def _warn_if_other_kinect(kinect_path, kinect, truth_path, truth) -> None:
     when its tracked frames lie mostly far from the truth at their times."""
     import sys
 
-    import numpy as np
-
-    frames = kinect.tracked & (kinect.t_s >= truth.t_s[0]) & (kinect.t_s <= truth.t_s[-1])
-    if not frames.any():
-        return  # scoring found no overlap and said so, or has nothing to compare
-    truth_m = np.column_stack([np.interp(kinect.t_s[frames], truth.t_s, truth.pos_m[:, i])
-                               for i in range(3)])
-    median_m = float(np.median(np.linalg.norm(kinect.pos_m[frames] - truth_m, axis=1)))
-    if median_m > _OTHER_KINECT_M:
+    # none: scoring found no overlap and said so, or has nothing to compare
+    median_m = _median_distance_m(kinect.t_s, kinect.pos_m, kinect.tracked, truth)
+    if median_m is not None and median_m > _OTHER_KINECT_M:
         sys.stderr.write(f"warning: the Kinect of {kinect_path} is {median_m * 100:.0f} cm from "
                          f"{truth_path} (median): not the same session?\n")
 
@@ -175,7 +199,7 @@ def run(args) -> int:
     result = evaluate(trajectory=trajectory, truth=truth, kinect=kinect)
     # after the scoring: if it fails, its error is the one line a user gets
     if not _refuse_other_session(args.trajectory, trajectory.t_s, truth_path, truth):
-        _warn_if_other_session(args.trajectory, trajectory.t_s, truth_path, truth.t_s)
+        _warn_if_other_session(args.trajectory, trajectory, truth_path, truth)
     if kinect is not None:
         _warn_if_other_kinect(kinect_path, kinect, truth_path, truth)
     if args.json:
