@@ -98,9 +98,12 @@ def write_trajectory_output(path: Path, result, *, command: str, trajectory=None
     """The fused trajectory CSV (or another trajectory of the result, named by what in
     the comment line), written by replace_safely."""
     from handfuse_app.interchange import write_trajectory_csv
+    from handfuse_app.report import pipeline_file
 
-    comments = (f"handfuse {command}, pipeline {result.pipeline.name}, "
-                f"mode {result.signals.mode}" + (f", {what}" if what else ""),)
+    source = pipeline_file(result.pipeline)
+    comments = (f"handfuse {command}, pipeline {result.pipeline.name}"
+                + ("" if source is None else f" from {source}")
+                + f", mode {result.signals.mode}" + (f", {what}" if what else ""),)
     truth = getattr(result.recording, "truth", None)
     if truth is not None and len(truth.t_s):  # a simulated session: evaluate checks it
         from handfuse_app.source_truth import comment

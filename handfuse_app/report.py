@@ -42,15 +42,21 @@ def summary_line(result, page_pen_share=None) -> str:
     return "; ".join(parts)
 
 
-def pipeline_text(result) -> str:
-    """'pipeline default (offline)'; a user's file is named as well, 'pipeline default
-    (mine.yaml, offline)': a copy of default.yaml also calls itself 'default'."""
+def pipeline_file(pipeline) -> str | None:
+    """The file name of a user's pipeline (None for a preset): a copy of default.yaml also
+    calls itself 'default'."""
     from pipelines.engine import PRESET_DIR
 
-    pipeline = result.pipeline
     preset = Path(pipeline.source).resolve().parent == PRESET_DIR
-    where = "" if preset else f"{Path(pipeline.source).name}, "
-    return f"pipeline {pipeline.name} ({where}{result.signals.mode})"
+    return None if preset else Path(pipeline.source).name
+
+
+def pipeline_text(result) -> str:
+    """'pipeline default (offline)'; a user's file is named as well, 'pipeline default
+    (mine.yaml, offline)'."""
+    name = pipeline_file(result.pipeline)
+    where = "" if name is None else f"{name}, "
+    return f"pipeline {result.pipeline.name} ({where}{result.signals.mode})"
 
 
 # the devices of a recording start and stop within about this much of each other

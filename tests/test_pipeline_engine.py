@@ -205,8 +205,13 @@ def test_a_user_pipeline_file_is_named_in_the_summary_and_its_name_is_text(tmp_p
     assert main(["fuse", str(session), "--pipeline", str(mine), "--out",
                  str(tmp_path / "t.csv")]) == 0
     assert "pipeline default (mine.yaml, offline)" in capsys.readouterr().out
+    # ... and in the trajectory it wrote, which said 'pipeline default' as the preset's
+    assert (tmp_path / "t.csv").read_text().startswith(
+        "# handfuse fuse, pipeline default from mine.yaml, mode offline\n")
     assert main(["fuse", str(session), "--out", str(tmp_path / "u.csv")]) == 0
     assert "pipeline default (offline)" in capsys.readouterr().out
+    assert (tmp_path / "u.csv").read_text().startswith(
+        "# handfuse fuse, pipeline default, mode offline\n")
     mine.write_text(mine.read_text().replace("name: default", "name: [1, 2]"))
     assert main(["fuse", str(session), "--pipeline", str(mine), "--out",
                  str(tmp_path / "v.csv")]) == 2
