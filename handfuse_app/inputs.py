@@ -141,15 +141,21 @@ def resolve_mode(args, pipeline) -> str:
     return "live" if pipeline.name == "live" else "offline"
 
 
-def calibration_from_args(args, recording):
+def calibration_from_args(args, recording, *, say=None):
+    """The calibration --profile names for the recording's board; say(text) is given one
+    line on which one that is."""
     from profiles.calibration import ImuCalibration
 
     if getattr(args, "profile", None) is None:  # --profile "" is a bad name, not none
         return ImuCalibration.identity()
-    from profiles.store import recording_serial, resolve_calibration
+    from profiles.store import recording_serial, resolve_calibration_described
 
     serial = recording_serial(recording.meta) if recording is not None else None
-    return resolve_calibration(args.profile, args.profiles_dir, serial=serial)
+    calibration, text = resolve_calibration_described(args.profile, args.profiles_dir,
+                                                      serial=serial)
+    if say is not None:
+        say(text)
+    return calibration
 
 
 def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
@@ -253,8 +259,9 @@ def fuse_from_args(args) -> FusionResult:
     require_imu(recording)  # before the warnings: an unusable input is one error line
     for warning in input_warnings(recording):
         sys.stderr.write(f"warning: {warning}\n")
+    calibration = calibration_from_args(args, recording, say=print)
     result = fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
-                  calibration=calibration_from_args(args, recording))
+                  calibration=calibration)
     for warning in stage_warnings(result):
         sys.stderr.write(f"warning: {warning}\n")
     return result

@@ -227,14 +227,26 @@ def resolve_calibration(name: str | None, profiles_dir: str | None,
                         serial: str | None = None) -> ImuCalibration:
     """The calibration fuse / export / record apply. ``name`` is ``NAME[@SERIAL][#WHICH]``;
     None means no profile (identity). ``serial`` is the recording's board, if known."""
+    return resolve_calibration_described(name, profiles_dir, serial)[0]
+
+
+def resolve_calibration_described(name: str | None, profiles_dir: str | None,
+                                  serial: str | None = None) -> tuple[ImuCalibration, str]:
+    """resolve_calibration, and one line on which calibration that is ('' for none): a
+    recording that names no board gets the profile's only one, which deserves a word."""
     if name is None:
-        return ImuCalibration.identity()
+        return ImuCalibration.identity(), ""
     base, named_serial, which = parse_selector(name)
     directory = profiles_directory(profiles_dir)
     profile, entry = load_profile(base, directory)
-    _, _, record = select_record(profile, source=str(entry.path),
-                                 serial=named_serial or serial, which=which)
-    return record.calibration
+    key, number, record = select_record(profile, source=str(entry.path),
+                                        serial=named_serial or serial, which=which)
+    board = "any board" if key == ANY_DEVICE else f"board {key}"
+    text = (f"calibration: profile '{profile.name}', {board}, calibration {number} of "
+            f"{len(profile.devices[key])} ({record.date})")
+    if named_serial is None and serial is None and key != ANY_DEVICE:
+        text += "; the recording names no board: the profile's only one"
+    return record.calibration, text
 
 
 def add_profile_arguments(parser, *, required: bool = False) -> None:

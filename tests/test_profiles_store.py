@@ -293,3 +293,24 @@ def test_delete_of_one_calibration_says_it_deletes_profiles(tmp_path, capsys, se
     with pytest.raises(SystemExit):
         main(["profile", "delete", "--help"])
     assert "every calibration in it" in capsys.readouterr().out
+
+
+def test_fuse_says_which_calibration_it_applied(tmp_path, capsys):
+    # a simulated session names no board: the profile's only one was applied in silence
+    for date in ("2026-12-01T00:00:00Z", "2026-12-02T00:00:00Z"):
+        store.add_calibration("alice", serial="MN1", record=_record(date),
+                              directory=tmp_path / "p")
+    assert main(["simulate", "--shape", "rectangle", "--out", str(tmp_path / "s")]) == 0
+    capsys.readouterr()
+    assert main(["fuse", str(tmp_path / "s"), "--profile", "alice", "--profiles-dir",
+                 str(tmp_path / "p"), "--out", str(tmp_path / "t.csv")]) == 0
+    out = capsys.readouterr().out
+    assert ("calibration: profile 'alice', board MN1, calibration 2 of 2 "
+            "(2026-12-02T00:00:00Z); the recording names no board: the profile's only one"
+            ) in out
+    assert main(["fuse", str(tmp_path / "s"), "--profile", "alice@MN1#1", "--profiles-dir",
+                 str(tmp_path / "p"), "--out", str(tmp_path / "u.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "board MN1, calibration 1 of 2 (2026-12-01T00:00:00Z)\n" in out  # named: no note
+    assert main(["fuse", str(tmp_path / "s"), "--out", str(tmp_path / "v.csv")]) == 0
+    assert "calibration:" not in capsys.readouterr().out
