@@ -4,6 +4,7 @@ naming the flag or file; an interrupted simulate leaves no session that looks wh
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -330,6 +331,22 @@ def test_repair_of_an_intact_session_says_so_and_writes_nothing(capsys, tmp_path
                             "or cut-off bytes): nothing to repair, nothing written\n")
     assert captured.err == ""
     assert _leftovers(tmp_path) == ["whole.xdf"] and path.read_bytes() == before
+
+
+def test_repair_says_the_whole_samples_of_a_cut_off_chunk_are_kept(capsys, tmp_path):
+    # it said "dropped 4163 cut-off bytes, salvaged 46 samples" of a copy that kept them
+    path = tmp_path / "cut.xdf"
+    writer = sx.SessionWriter(str(path))
+    imu = writer.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    for start_s in (1.0, 1.25):
+        writer.append(imu, start_s + np.arange(50) * 0.005,
+                      np.zeros((50, len(sx.IMU_CHANNELS))))
+        writer.flush()
+    path.write_bytes(path.read_bytes()[:-300])  # the recorder stopped inside the last chunk
+    assert main(["repair", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"re-packed the \d+ whole samples of \d+ cut-off bytes \(the rest "
+                     r"dropped\), added 1 footers \(MotionNet 96\)\n$", out), out
 
 
 def _cut_after_one_sample(path):

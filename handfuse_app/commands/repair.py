@@ -27,7 +27,10 @@ def run(args) -> int:
     counts = ", ".join(f"{name} {n}" for name, n in report.sample_counts.items()) or "complete"
     damaged = (f"left out {report.damaged_bytes} damaged bytes at {report.damaged_places} "
                "place(s), " if report.damaged_places else "")
-    print(f"wrote {report.out}: kept {report.kept_bytes} bytes, {damaged}dropped "
-          f"{report.dropped_bytes} cut-off bytes, salvaged {report.salvaged_samples} samples, "
+    # the whole samples of a cut-off chunk are written anew: the copy can be the larger
+    cut = (f"re-packed the {report.salvaged_samples} whole samples of {report.dropped_bytes} "
+           "cut-off bytes (the rest dropped)" if report.salvaged_samples
+           else f"dropped {report.dropped_bytes} cut-off bytes")
+    print(f"wrote {report.out}: kept {report.kept_bytes} bytes as they were, {damaged}{cut}, "
           f"added {report.footers_added} footers ({counts})")
     return 0
