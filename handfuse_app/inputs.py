@@ -83,7 +83,9 @@ def load_recording(args) -> "Recording":  # noqa: F821
     given = [name for name, value in (("SESSION", args.session), ("--utd", args.utd))
              if value] + (["--imu/--kinect"] if (args.imu or args.kinect) else [])
     if len(given) > 1:
-        raise UsageError(f"give one input: {' or '.join(given)} were all given")
+        both = " and ".join(given) if len(given) == 2 else \
+            f"{', '.join(given[:-1])} and {given[-1]}"
+        raise UsageError(f"give one input, not {len(given)}: {both} were given")
     if not given:
         raise UsageError("no input: give a SESSION, --imu/--kinect files or --utd INERTIAL "
                          "SKELETON")
@@ -268,5 +270,14 @@ def fuse_from_args(args) -> FusionResult:
 
 
 def stage_warnings(result: FusionResult) -> list[str]:
-    """What the pipeline's stages had to say, each naming the pipeline file."""
-    return [f"{result.pipeline.source}: {w}" for w in result.signals.warnings]
+    """What the pipeline's stages had to say, each naming the pipeline file; and that the
+    default preset run causally is not the live preset (simulated words seed 1 with two
+    outages: pen-down 1.92 cm against the live preset's 1.81)."""
+    from handfuse_app.report import pipeline_file
+
+    warnings = [f"{result.pipeline.source}: {w}" for w in result.signals.warnings]
+    if result.signals.causal and result.pipeline.name == "default" and \
+            pipeline_file(result.pipeline) is None:
+        warnings.append("--pipeline default --mode live runs the offline preset's settings "
+                        "causally; the live preset is tuned for that (--mode live alone)")
+    return warnings

@@ -144,6 +144,13 @@ def test_a_one_value_option_given_twice_is_refused(capsys, argv, prog, flag):
     assert err.count("\n") == 1
 
 
+def test_two_inputs_at_once_are_named(capsys):
+    # "give one input: SESSION or --imu/--kinect were all given"
+    assert main(["fuse", "s", "--imu", "imu.csv", "--out", "t.csv"]) == 2
+    assert capsys.readouterr().err == ("handfuse-capture fuse: give one input, not 2: SESSION "
+                                       "and --imu/--kinect were given\n")
+
+
 def test_an_option_of_many_values_given_twice_says_to_give_them_once(capsys):
     # export --batch takes many inputs: "it takes one value" told the user the wrong thing
     with pytest.raises(SystemExit) as exit_info:

@@ -2,6 +2,7 @@
 
 import pytest
 import yaml
+from conftest import run_cli
 
 from handfuse_app.errors import ConfigError
 from pipelines.engine import PRESETS, describe_stages, load_pipeline, parse_pipeline
@@ -217,6 +218,19 @@ def test_a_user_pipeline_file_is_named_in_the_summary_and_its_name_is_text(tmp_p
                  str(tmp_path / "v.csv")]) == 2
     assert capsys.readouterr().err.strip() == \
         f"handfuse-capture fuse: {mine}: name: expected text, got [1, 2]"
+
+
+def test_the_default_preset_run_live_points_to_the_live_preset(tmp_path):
+    from handfuse_app.cli import main
+
+    session = tmp_path / "s"
+    assert main(["simulate", "--shape", "rectangle", "--out", str(session)]) == 0
+    default_live = run_cli("fuse", session, "--pipeline", "default", "--mode", "live",
+                           "--out", tmp_path / "a.csv")
+    assert default_live.returncode == 0
+    assert "the live preset is tuned for that (--mode live alone)" in default_live.stderr
+    live = run_cli("fuse", session, "--mode", "live", "--out", tmp_path / "b.csv")
+    assert live.returncode == 0 and "warning" not in live.stderr
 
 
 def test_parameters_at_the_stage_names_indent_are_named(tmp_path):

@@ -524,8 +524,10 @@ def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
     assert r.stderr.endswith("--kinect sim://writing: is an IMU, not a Kinect stream\n")
     for duration in ("inf", "nan", "0", "-1"):  # inf ran until the source ended
         r = _run(["record", "--imu", "sim://writing", "--out", str(tmp_path / "d.xdf"),
-                  "--duration", duration])
-        assert r.returncode == 2 and r.stderr.startswith("handfuse-capture record: --duration:")
+                  "--duration-s", duration])
+        # either spelling is named: '--duration-s -1' was refused as '--duration: ...'
+        assert r.returncode == 2 and r.stderr.startswith(
+            "handfuse-capture record: --duration (--duration-s): ")
         assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "d.xdf").exists()
         assert f"got {duration} (" in r.stderr  # as typed ('-1' was quoted as '-1.0')
 

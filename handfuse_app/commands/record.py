@@ -109,8 +109,8 @@ def _record(args, hand_over_signals) -> int:
     if args.live_page and args.no_live:
         raise UsageError("--live-page needs the live fusion; drop --no-live")
     if args.duration is not None and not 0 < args.duration < float("inf"):
-        raise UsageError(f"--duration: must be a positive number of seconds, got "
-                         f"{args.duration:g} (leave it out to record until Ctrl-C)")
+        raise UsageError(f"--duration (--duration-s): must be a positive number of seconds, "
+                         f"got {args.duration:g} (leave it out to record until Ctrl-C)")
     if os.path.lexists(args.out):
         raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it (a "
                          "recording is never overwritten, not even with --force)")
