@@ -71,10 +71,21 @@ class _CommandParser(_Parser):
 
     def parse_known_args(self, args=None, namespace=None):
         self.given_once = {}
+        self.typed = list(sys.argv[1:] if args is None else args)
         namespace, extras = super().parse_known_args(args, namespace)
         if extras:
             self.error(f"unrecognized arguments: {' '.join(extras)}")
         return namespace, extras
+
+    def error(self, message: str) -> None:
+        # a mistyped option makes the one meant missing: `--outt x.csv` was refused as
+        # "the following arguments are required: --out", the typo unnamed
+        if message.startswith("the following arguments are required"):
+            unknown = [a for a in getattr(self, "typed", ()) if a.startswith("--")
+                       and a.split("=", 1)[0] not in self._option_string_actions]
+            if unknown:
+                message = f"unrecognized arguments: {' '.join(unknown)} ({message})"
+        super().error(message)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -144,6 +144,19 @@ def test_a_one_value_option_given_twice_is_refused(capsys, argv, prog, flag):
     assert err.count("\n") == 1
 
 
+def test_a_mistyped_required_option_is_named(capsys):
+    # '--outt x.csv' was refused as "the following arguments are required: --out" alone
+    with pytest.raises(SystemExit) as exit_info:
+        main(["fuse", "s", "--outt", "x.csv"])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == ("handfuse-capture fuse: error: unrecognized arguments: "
+                                       "--outt (the following arguments are required: --out)\n")
+    with pytest.raises(SystemExit):  # nothing mistyped: the plain message
+        main(["fuse", "s"])
+    assert capsys.readouterr().err == ("handfuse-capture fuse: error: the following arguments "
+                                       "are required: --out\n")
+
+
 def test_two_inputs_at_once_are_named(capsys):
     # "give one input: SESSION or --imu/--kinect were all given"
     assert main(["fuse", "s", "--imu", "imu.csv", "--out", "t.csv"]) == 2
