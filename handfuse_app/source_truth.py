@@ -63,14 +63,17 @@ def _parse(text: str) -> Optional[np.ndarray]:
 def offset_m(points: np.ndarray, truth) -> Optional[tuple[float, int]]:
     """(median distance in metres of the truth from the points inside its span, how many
     points that is); None when too few lie inside to tell."""
-    t = points[:, 0]
-    inside = (t >= truth.t_s[0]) & (t <= truth.t_s[-1])
-    if inside.sum() < _MIN_POINTS:
-        return None
-    at = np.column_stack([np.interp(t[inside], truth.t_s, truth.pos_m[:, i])
-                          for i in range(3)])
-    distance_m = np.linalg.norm(at - points[inside, 1:], axis=1)
-    distance_m = distance_m[np.isfinite(distance_m)]
+    distance_m = distances_m(points[:, 0], points[:, 1:], truth)
     if distance_m.size < _MIN_POINTS:
         return None
     return float(np.median(distance_m)), int(distance_m.size)
+
+
+def distances_m(t_s: np.ndarray, pos_m: np.ndarray, truth) -> np.ndarray:
+    """The distances of positions (n, 3) at times t_s from the truth at the same times,
+    for those inside the truth's span and known."""
+    inside = (t_s >= truth.t_s[0]) & (t_s <= truth.t_s[-1])
+    at = np.column_stack([np.interp(t_s[inside], truth.t_s, truth.pos_m[:, i])
+                          for i in range(3)])
+    distance_m = np.linalg.norm(at - pos_m[inside], axis=1)
+    return distance_m[np.isfinite(distance_m)]

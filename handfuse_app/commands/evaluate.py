@@ -99,12 +99,10 @@ def _median_distance_m(t_s, pos_m, usable, truth):
     times; None when there are none."""
     import numpy as np
 
-    rows = usable & (t_s >= truth.t_s[0]) & (t_s <= truth.t_s[-1])
-    if not rows.any():
-        return None
-    truth_m = np.column_stack([np.interp(t_s[rows], truth.t_s, truth.pos_m[:, i])
-                               for i in range(3)])
-    return float(np.median(np.linalg.norm(pos_m[rows] - truth_m, axis=1)))
+    from handfuse_app.source_truth import distances_m
+
+    distance_m = distances_m(t_s[usable], pos_m[usable], truth)
+    return float(np.median(distance_m)) if distance_m.size else None
 
 
 # a part of a session (either file cut) shares all of the shorter span; less than half
