@@ -75,6 +75,12 @@ def test_bad_settings_name_the_key():
             build_settings(pen_stage.Pen.Settings, raw, "pen")
 
 
+def test_fast_speed_is_the_95th_percentile_of_the_known_speeds():
+    speeds = np.concatenate([np.linspace(0.0, 1.0, 101), [np.inf, np.nan]])  # inf: unknown
+    assert pen_stage.fast_speed_mps(speeds) == pytest.approx(0.95)
+    assert pen_stage.fast_speed_mps(np.array([np.inf, np.nan])) == 0.0
+
+
 def test_clean_runs_closes_short_gaps_and_drops_short_strokes():
     t = np.arange(100) / 100.0
     pen = np.zeros(100, bool)

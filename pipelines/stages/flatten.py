@@ -57,8 +57,7 @@ class Flatten:
             return s
         if cfg.air_speed_mps > 0:
             _, speed = pen_stage.sampled_speed_mps(traj.t_s, traj.pos_m, cfg.speed_smooth_s)
-            speed = speed[np.isfinite(speed)]
-            if speed.size and np.percentile(speed, 95) >= cfg.air_speed_mps:
+            if pen_stage.fast_speed_mps(speed) >= cfg.air_speed_mps:
                 return s
         normal = s.plane_normal
         # a held or bridged position is no measurement of where the wrist was

@@ -93,6 +93,13 @@ def sampled_speed_mps(t_s: np.ndarray, pos_m: np.ndarray, smooth_s: float, *,
     return idx, speed
 
 
+def fast_speed_mps(speed_mps: np.ndarray) -> float:
+    """The hand's fast speed: the 95th percentile of the known (finite) speeds, 0 for none
+    (an arm drawing in the air reaches 2-3 m/s, handwriting about 0.25 m/s)."""
+    known = speed_mps[np.isfinite(speed_mps)]
+    return float(np.percentile(known, 95)) if known.size else 0.0
+
+
 def masked_running_mean(values: np.ndarray, mask: np.ndarray, width: int) -> np.ndarray:
     """Centred running mean of values[mask] over width samples, interpolated where a window
     holds none of them."""
@@ -343,11 +350,9 @@ class Pen:
         cfg = self.settings
         dt_s = sample_step_s(t_s) if t_s.size > 1 else 1.0
         speed = track_speed_mps(pos_m, dt_s, cfg.speed_smooth_s) if t_s.size > 3 else None
-        fast_mps = 0.0
-        if speed is not None:
-            fast = speed[::max(1, speed.size // 50_000)]
-            fast = fast[np.isfinite(fast)]
-            fast_mps = float(np.percentile(fast, 95)) if fast.size else 0.0
+        # a percentile needs no more than ~50k samples (an hour holds 720k)
+        fast_mps = 0.0 if speed is None else \
+            fast_speed_mps(speed[::max(1, speed.size // 50_000)])
         down_m, split_down_m, ratio = self._thresholds(height_m)
         # the split finds the writing layer however thick it is (air drawing, a tilted
         # plane); on a desk the pen lifts lie below a split with a hand resting far away,

@@ -137,9 +137,8 @@ class Plane:
             return heights_m
         dt_s = pen_stage.sample_step_s(t_s)
         speed = pen_stage.track_speed_mps(pos_m, dt_s, cfg.speed_smooth_s)
-        fast = speed[::max(1, n // 50_000)]  # a percentile needs no more samples
-        fast = fast[np.isfinite(fast)]
-        fast_mps = float(np.percentile(fast, 95)) if fast.size else 0.0
+        # a percentile needs no more samples
+        fast_mps = pen_stage.fast_speed_mps(speed[::max(1, n // 50_000)])
         if fast_mps >= cfg.air_speed_mps:  # in the air the strokes themselves swing in depth
             return heights_m
         resting = _resting_hand(speed, cfg.rest_share * fast_mps, dt_s)
@@ -199,8 +198,7 @@ class Plane:
                 span = (int(rows[cut]), int(rows[n - cut - 1]) + 1) if n else (0, 0)
             normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
             idx, speed = pen_stage.sampled_speed_mps(s.trajectory.t_s, pos, cfg.speed_smooth_s)
-            finite = speed[np.isfinite(speed)]
-            fast_mps = float(np.percentile(finite, 95)) if finite.size else 0.0
+            fast_mps = pen_stage.fast_speed_mps(speed)
             air = cfg.air_speed_mps > 0 and fast_mps >= cfg.air_speed_mps
             if air and n:
                 normal = self._air_normal(pos, span, normal, (idx, speed, fast_mps))
