@@ -36,6 +36,26 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(EXIT_BAD_INPUT)
 
 
+def _as_typed(parser, option_string: str, values) -> str:
+    """The option's value as the user typed it ('100', not the parsed 100.0): the token
+    after this spelling's next occurrence, or after its '='."""
+    typed = getattr(parser, "typed", [])
+    counts = parser.typed_seen
+    wanted = counts.get(option_string, 0)
+    counts[option_string] = wanted + 1
+    seen = 0
+    for i, token in enumerate(typed):
+        if token == option_string or token.startswith(option_string + "="):
+            if seen == wanted:
+                if "=" in token:
+                    return token.split("=", 1)[1]
+                if not isinstance(values, list) and i + 1 < len(typed):
+                    return typed[i + 1]
+                break
+            seen += 1
+    return " ".join(map(str, values)) if isinstance(values, list) else str(values)
+
+
 class _StoreOnce(argparse._StoreAction):
     """A one-value option given twice is refused: argparse keeps the last silently, and
     `--png a.png --png b.png` then wrote one page where two were asked for. So is an
@@ -44,7 +64,7 @@ class _StoreOnce(argparse._StoreAction):
     def __call__(self, parser, namespace, values, option_string=None):
         if option_string is not None:
             given = parser.given_once
-            shown = " ".join(values) if isinstance(values, list) else values  # --batch a b
+            shown = _as_typed(parser, option_string, values)
             if self.dest in given:
                 first, value = given[self.dest]
                 what = (f"{first} given twice" if first == option_string
@@ -71,6 +91,7 @@ class _CommandParser(_Parser):
 
     def parse_known_args(self, args=None, namespace=None):
         self.given_once = {}
+        self.typed_seen = {}
         self.typed = list(sys.argv[1:] if args is None else args)
         namespace, extras = super().parse_known_args(args, namespace)
         if extras:

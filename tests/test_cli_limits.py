@@ -144,6 +144,13 @@ def test_a_one_value_option_given_twice_is_refused(capsys, argv, prog, flag):
     assert err.count("\n") == 1
 
 
+def test_a_value_given_twice_is_quoted_as_typed(capsys):
+    # "--dpi given twice (100.0 and 100.0)": the parsed values, not what the user typed
+    with pytest.raises(SystemExit):
+        main(["export", "s.xdf", "--png", "a.png", "--dpi", "100", "--dpi=1e2"])
+    assert "--dpi given twice (100 and 1e2)" in capsys.readouterr().err
+
+
 def test_a_mistyped_required_option_is_named(capsys):
     # '--outt x.csv' was refused as "the following arguments are required: --out" alone
     with pytest.raises(SystemExit) as exit_info:
@@ -175,8 +182,8 @@ def test_an_option_of_many_values_given_twice_says_to_give_them_once(capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["--duration", "1", "--duration-s", "2"],
-     "--duration and --duration-s are one option, given twice (1.0 and 2.0)"),
-    (["--duration-s", "1", "--duration-s=2"], "--duration-s given twice (1.0 and 2.0)"),
+     "--duration and --duration-s are one option, given twice (1 and 2)"),
+    (["--duration-s", "1", "--duration-s=2"], "--duration-s given twice (1 and 2)"),
 ])
 def test_record_takes_duration_in_one_spelling_once(capsys, tmp_path, argv, message):
     out = tmp_path / "r.xdf"
