@@ -41,17 +41,48 @@ def input_files_of(source) -> set[Path]:
 
 
 def is_recording(path: Path) -> bool:
-    """An existing file that holds a recording: a session file (XDF), or one of a session
-    directory's files (the recorded or simulated data beside imu.csv)."""
+    """An existing file that holds a recording: a session file (XDF), one of a session
+    directory's files (the recorded or simulated data beside imu.csv), or a CSV of
+    recorded samples by any name (a lab's alice_t3_imu.csv). A symbolic link is judged by
+    the file it points to."""
+    path = Path(path)
     if not path.is_file():
         return False
+    path = path.resolve()
     if path.name in _SESSION_DIR_FILES and (path.parent / "imu.csv").is_file():
         return True
     try:
         with open(path, "rb") as f:
-            return f.read(len(_XDF_MAGIC)) == _XDF_MAGIC
+            top = f.read(_CSV_TOP_BYTES)
     except OSError:
         return False
+    return top.startswith(_XDF_MAGIC) or _holds_samples(top)
+
+
+# What a recording's CSV header or comments carry (DESIGN.md section 4): IMU columns, the
+# Kinect's tracking state, or the simulator's ground truth. A trajectory fuse wrote has none.
+_IMU_COLUMNS = {"ax", "ay", "az", "gx", "gy", "gz"}
+_KINECT_COLUMNS = {"x", "y", "z", "state"}
+_TRUTH_COMMENT = "ground truth"
+_CSV_TOP_BYTES = 64 * 1024
+
+
+def _holds_samples(top: bytes) -> bool:
+    """Whether the top of a file reads as a CSV of recorded samples or ground truth."""
+    try:
+        text = top.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return False
+    for line in text.splitlines():
+        stripped = line.strip()
+        if stripped.startswith("#"):
+            if stripped[1:].strip().lower().startswith(_TRUTH_COMMENT):
+                return True
+            continue
+        if stripped:
+            columns = {c.strip().lower() for c in stripped.split(",")}
+            return _IMU_COLUMNS <= columns or _KINECT_COLUMNS <= columns
+    return False
 
 
 def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset()) -> Path:

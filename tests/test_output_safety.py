@@ -133,6 +133,35 @@ def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
     _one_line_exit_2(r, "--out", "name it t.csv")
 
 
+def test_a_recording_csv_by_any_name_or_link_is_never_replaced(tmp_path):
+    """Only imu.csv / kinect.csv / truth.csv beside an imu.csv were known: --force made a
+    lab's b_imu.csv (another trial's recording) a trajectory, and so through a link."""
+    session, other = tmp_path / "w", tmp_path / "other"
+    for path in (session, other):
+        assert subprocess.run(CLI + ["simulate", "--shape", "words", "--words", "1", "--out",
+                                     str(path)], cwd=REPO, capture_output=True).returncode == 0
+    victims = {}
+    for name in ("imu", "kinect", "truth"):
+        victims[tmp_path / f"b_{name}.csv"] = (other / f"{name}.csv").read_bytes()
+        (tmp_path / f"b_{name}.csv").write_bytes(victims[tmp_path / f"b_{name}.csv"])
+    link = tmp_path / "link.csv"
+    link.symlink_to(other / "imu.csv")
+    for out in [*victims, link]:
+        for args in (["fuse", str(session), "--out", str(out)],
+                     ["export", str(session), "--csv", str(out)]):
+            r = subprocess.run(CLI + args + ["--force"], cwd=REPO, capture_output=True,
+                               text=True)
+            _one_line_exit_2(r, "holds a recording", "not even with --force")
+    assert all(path.read_bytes() == data for path, data in victims.items())
+    assert (other / "imu.csv").read_bytes() == (tmp_path / "b_imu.csv").read_bytes()
+    # a trajectory fuse wrote is replaced with --force, as before
+    out = tmp_path / "t.csv"
+    for _ in range(2):
+        r = subprocess.run(CLI + ["fuse", str(session), "--out", str(out), "--force"],
+                           cwd=REPO, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+
+
 @pytest.mark.parametrize("url, message", [
     ("sim://writing?shape=bogus", "parameter 'shape' must be one of rectangle, triangle, star, "
                                   "words, got 'bogus'"),
