@@ -133,6 +133,25 @@ def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
     _one_line_exit_2(r, "--out", "name it t.csv")
 
 
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc (a "
+                    "directory no file can be made in, even by root)")
+def test_an_output_that_cannot_be_made_is_refused_before_any_is_written(tmp_path):
+    """export --png r0.png --svg /proc/x.svg failed on the SVG with the PNG written and not
+    named: the retry then failed on 'r0.png: file exists'."""
+    session = tmp_path / "w"
+    assert subprocess.run(CLI + ["simulate", "--shape", "words", "--words", "1", "--out",
+                                 str(session)], cwd=REPO, capture_output=True).returncode == 0
+    page = tmp_path / "w.png"
+    r = subprocess.run(CLI + ["export", str(session), "--png", str(page), "--svg",
+                              "/proc/x.svg"], cwd=REPO, capture_output=True, text=True)
+    _one_line_exit_2(r, "--svg /proc/x.svg: cannot write there")
+    assert not page.exists() and not list(tmp_path.glob(".*probe*"))
+    for args in (["fuse", str(session), "--out", "/proc/t.csv"],
+                 ["plot", str(session), "--out", "/proc/x.png"]):
+        r = subprocess.run(CLI + args, cwd=REPO, capture_output=True, text=True)
+        _one_line_exit_2(r, "/proc/", "cannot write there")
+
+
 def test_a_recording_csv_by_any_name_or_link_is_never_replaced(tmp_path):
     """Only imu.csv / kinect.csv / truth.csv beside an imu.csv were known: --force made a
     lab's b_imu.csv (another trial's recording) a trajectory, and so through a link."""
