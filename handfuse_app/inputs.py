@@ -8,6 +8,7 @@ interchange files, or --utd INERTIAL.mat SKELETON.mat.
 from __future__ import annotations
 
 import argparse
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,8 +39,10 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
 def load_recording_path(path) -> "Recording":  # noqa: F821
     """A session file (.xdf) or a directory holding imu.csv and/or kinect.csv."""
     path = Path(path)
-    if not path.exists():
-        raise DataError(f"{path}: no such file or directory")
+    try:
+        os.stat(path)
+    except OSError as exc:  # a link loop or a too-long name is not "no such file"
+        raise DataError(f"{path}: {(exc.strerror or 'cannot be read').lower()}") from exc
     if path.is_dir():
         recording = _load_session_dir(path)
         # as for --imu/--kinect: on two clocks the fusion ran without a word ("pen down 0%")
@@ -254,11 +257,16 @@ def _gyro_looks_like_rad_s(imu) -> bool:
     return bool(moving_g > 0.05 and np.percentile(np.linalg.norm(imu.gyro_dps, axis=1), 99.9) < 3.0)
 
 
-def fuse_from_args(args) -> FusionResult:
+def fuse_from_args(args, *, check_outputs=None) -> FusionResult:
+    """Load and fuse the input the shared flags name. check_outputs() runs once the input
+    has been read, before the fusion: a bad input is named before an output that exists
+    (the user told to add --force learnt only then that the input was bad)."""
     import sys
 
     recording = load_recording(args)
     require_imu(recording)  # before the warnings: an unusable input is one error line
+    if check_outputs is not None:
+        check_outputs()
     for warning in input_warnings(recording):
         sys.stderr.write(f"warning: {warning}\n")
     calibration = calibration_from_args(args, recording, say=print)

@@ -151,6 +151,21 @@ def test_a_value_given_twice_is_quoted_as_typed(capsys):
     assert "--dpi given twice (100 and 1e2)" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("command, flag, name", [("fuse", "--out", "t.csv"),
+                                                 ("export", "--png", "p.png"),
+                                                 ("plot", "--out", "p.png")])
+def test_a_bad_input_is_named_before_an_output_that_exists(capsys, tmp_path, command, flag,
+                                                           name):
+    # with the output there the user heard only "file exists (use --force to overwrite)"
+    # and learnt that the input was bad once --force was added
+    (tmp_path / name).write_text("an earlier output")
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    assert main([command, str(empty), flag, str(tmp_path / name)]) == 2
+    assert "a single CSV is not a session" in capsys.readouterr().err
+    assert (tmp_path / name).read_text() == "an earlier output"
+
+
 def test_a_mistyped_required_option_is_named(capsys):
     # '--outt x.csv' was refused as "the following arguments are required: --out" alone
     with pytest.raises(SystemExit) as exit_info:

@@ -119,7 +119,8 @@ def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
     shutil.copytree(session, named_imu)
     for args in (["fuse", str(session), "--out", str(other)],
                  ["export", str(session), "--csv", str(other)],
-                 ["export", str(tmp_path / "other.xdf"), "--csv", str(session / "imu.csv")],
+                 # (from a readable session: a bad input is named first, nothing written)
+                 ["export", str(named_imu), "--csv", str(session / "imu.csv")],
                  # a session directory named imu: its CSV output would be its own imu.csv
                  ["export", "--batch", str(named_imu), "--out-dir", str(named_imu),
                   "--formats", "csv"]):

@@ -132,8 +132,8 @@ def _run_single(args, options) -> int:
             raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
     from handfuse_app.outputs import input_files
 
-    _check_outputs(outputs, args.force, input_files(args))
-    result = fuse_from_args(args)
+    result = fuse_from_args(args, check_outputs=lambda: _check_outputs(
+        outputs, args.force, input_files(args)))
     report = export_result(result, outputs, options)
     for warning in report.warnings:
         sys.stderr.write(f"warning: {warning}\n")

@@ -14,14 +14,20 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from pathlib import Path
+
     from handfuse_app.inputs import fuse_from_args
     from handfuse_app.outputs import (check_name, check_output, input_files,
                                       write_trajectory_output)
     from handfuse_app.report import summary_line
 
-    out = check_output("--out", args.out, force=args.force, inputs=input_files(args))
-    check_name("--out", out, "CSV")
-    result = fuse_from_args(args)
+    out = Path(args.out)
+
+    def check_out():
+        check_output("--out", out, force=args.force, inputs=input_files(args))
+        check_name("--out", out, "CSV")
+
+    result = fuse_from_args(args, check_outputs=check_out)
     write_trajectory_output(out, result, command="fuse")
     print(f"wrote {out} ({len(result.trajectory)} rows); {summary_line(result)}")
     return 0

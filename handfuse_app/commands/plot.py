@@ -84,8 +84,8 @@ def run(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise UsageError(f"--out {out}: unknown figure format (use .png, .svg or .pdf)")
-    check_output("--out", out, force=args.force, inputs=input_files(args))
-    result = fuse_from_args(args)
+    result = fuse_from_args(args, check_outputs=lambda: check_output(
+        "--out", out, force=args.force, inputs=input_files(args)))
     facts = write_comparison(out, result, title=args.title)
     note = "; IMU-only curve clipped to the axes (it drifts off)" if facts["imu_clipped"] else ""
     if facts["imu_flat"]:
