@@ -75,6 +75,22 @@ def test_live_page_replaces_an_earlier_page_and_says_when_there_is_nothing_to_dr
         "reached the live fusion)"]
 
 
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc (Linux)")
+def test_a_live_page_that_cannot_be_created_is_refused_before_recording(tmp_path):
+    """No file can be made in /proc, though root passes its permission bits: the recording
+    went on, the page failing a second in, and ended saying no Kinect position had come."""
+    session = tmp_path / "s.xdf"
+    r = _record("--imu", WORDS, "--kinect", WORDS + "&stream=kinect", "--out", str(session),
+                "--duration", "1", "--live-page", "/proc/handfuse-page.png")
+    _one_line_exit_2(r, "--live-page /proc/handfuse-page.png: ", "directory /proc")
+    assert not session.exists() and "Traceback" not in r.stderr
+    # the check leaves nothing behind where it can create a file
+    r = _record("--imu", WORDS, "--out", str(session), "--duration", "0.5",
+                "--live-page", str(tmp_path / "page.png"))
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["s.xdf"]
+
+
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux)")
 def test_a_full_disk_and_a_file_as_profile_directory_are_one_line_each(tmp_path):
     session = tmp_path / "w"
