@@ -141,6 +141,7 @@ class _LiveView:
         self._page_period_s = _PAGE_PERIOD_S
         self.pages_written = 0
         self._page_failed = False
+        self.page_failure: Optional[str] = None  # why drawing stopped, for the last word
         self._imu: list = []
         self._kinect: list = []
         self._last_push_s = -1e9
@@ -212,7 +213,18 @@ class _LiveView:
             self._page_period_s = max(_PAGE_PERIOD_S, cost_s / _PAGE_MAX_CPU_SHARE)
         except Exception as exc:  # noqa: BLE001
             self._page_failed = True
+            self.page_failure = _page_failure(exc)
             self.status.message(f"--live-page disabled: {exc}")
+
+
+def _page_failure(exc: Exception) -> str:
+    """Why the live page stopped being drawn, in words for the recording's last lines: a
+    file that could not be written (write_png's error carries the OSError), or another
+    failure as it was said."""
+    cause = exc if isinstance(exc, OSError) else exc.__cause__
+    if isinstance(cause, OSError):
+        return f"writing it failed: {cause.strerror or cause}"
+    return f"drawing it failed: {exc}"
 
 
 class Recorder:

@@ -91,6 +91,30 @@ def test_a_live_page_that_cannot_be_created_is_refused_before_recording(tmp_path
     assert sorted(os.listdir(tmp_path)) == ["s.xdf"]
 
 
+def test_a_live_page_whose_writing_fails_mid_way_says_so_at_the_end(tmp_path, monkeypatch,
+                                                                     capsys):
+    """The page could not be written (a disk gone read-only during the recording): the last
+    word blamed the Kinect ('no Kinect position reached the live fusion')."""
+    import errno
+
+    from handfuse_app import cli, outputs
+
+    def read_only(path, write):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+
+    monkeypatch.setattr(outputs, "replace_safely", read_only)
+    page = tmp_path / "live.png"
+    # 6 s: the simulated writing starts 2.6 s in (see above)
+    assert cli.main(["record", "--imu", WORDS, "--kinect", WORDS + "&stream=kinect",
+                     "--out", str(tmp_path / "a.xdf"), "--duration", "6", "--live-page",
+                     str(page), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1] == (
+        f"warning: --live-page {page}: no page was drawn (writing it failed: "
+        f"{os.strerror(errno.EROFS)})"), err
+    assert "no Kinect position" not in err and not page.exists()
+
+
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux)")
 def test_a_full_disk_and_a_file_as_profile_directory_are_one_line_each(tmp_path):
     session = tmp_path / "w"

@@ -167,7 +167,15 @@ def _record(args, hand_over_signals) -> int:
             except Exception:  # noqa: BLE001 - closing must not hide the real error
                 pass
     try:
-        if args.live_page and recorder.live.pages_written == 0:
+        live = recorder.live
+        if args.live_page and live.page_failure and live.pages_written == 0:
+            sys.stderr.write(f"warning: --live-page {args.live_page}: no page was drawn "
+                             f"({live.page_failure})\n")
+        elif args.live_page and live.page_failure:
+            sys.stderr.write(f"warning: --live-page {args.live_page}: it stopped being "
+                             f"redrawn mid-way ({live.page_failure}); it shows the recording "
+                             "only up to then\n")
+        elif args.live_page and live.pages_written == 0:
             sys.stderr.write(f"warning: --live-page {args.live_page}: no page was drawn (no "
                              "Kinect position reached the live fusion)\n")
         print(_summary_line(summary, args.duration, live=not args.no_live), flush=True)
