@@ -185,7 +185,8 @@ def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
 
 
 def session_file_warnings(recording) -> list[str]:
-    """A session file read only in part: cut off at the end, or damaged bytes skipped."""
+    """A session file read only in part (cut off at the end, or damaged bytes skipped),
+    or never closed."""
     warnings = []
     meta = recording.meta or {}
     if meta.get("damage_warning"):
@@ -195,6 +196,11 @@ def session_file_warnings(recording) -> list[str]:
         warnings.append(f"{path}: the session file is cut off (a recorder stopped abruptly); "
                         f"its whole samples were read ('handfuse-capture repair {path}' "
                         "writes a closed copy)")
+    elif meta.get("unclosed"):  # ended between two chunks: not cut off, but never closed
+        path = meta.get("path", recording.name)
+        warnings.append(f"{path}: the session file was not closed (a recorder stopped "
+                        "abruptly, or is still recording); every sample in it was read "
+                        f"('handfuse-capture repair {path}' writes a closed copy)")
     return warnings
 
 

@@ -367,6 +367,13 @@ class ParsedFile:
         return bool(self.damage)
 
     @property
+    def unclosed(self) -> bool:
+        """Whole chunks to the end, but a stream without its footer: the recorder was
+        stopped between two chunks (kill -9, a power cut) before it could close the file."""
+        return (bool(self.streams) and not self.truncated
+                and any(s.footer is None for s in self.streams.values()))
+
+    @property
     def intact(self) -> bool:
         """Closed properly and read whole: every stream has its footer, and no byte was cut
         off or skipped (a repaired copy would hold the same)."""
@@ -809,6 +816,7 @@ def read_session(path) -> "Recording":
 
     ``meta`` carries: ``streams`` (headers and footers by type), ``markers`` [(t_s, text)],
     ``kinect_streams`` (every Mocap stream, the first is ``kinect``), ``truncated``,
+    ``unclosed`` (not cut off, but a stream lacks its footer),
     ``salvaged_samples``, ``damaged`` and ``damage_warning`` (one line, None for a clean
     file), ``profile`` and ``devices`` when the recorder stored them.
     """
@@ -821,6 +829,7 @@ def read_session(path) -> "Recording":
     markers: list = []
     meta: dict = {"path": path, "size_bytes": parsed.size_bytes,
                   "file_header": parsed.header, "truncated": parsed.truncated,
+                  "unclosed": parsed.unclosed,
                   "salvaged_samples": parsed.salvaged_samples, "damaged": parsed.damaged,
                   "damage_warning": (session_checks.damage_warning(path, parsed.damage)
                                      if parsed.damage else None),

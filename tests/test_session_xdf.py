@@ -152,6 +152,54 @@ def test_repair_leaves_an_intact_session_alone(tmp_path):
     assert (tmp_path / "cut.repaired.xdf").exists()
 
 
+def _chunk_starts(data: bytes):
+    """(offset, tag) of each chunk of a whole session file, after its 'XDF:' magic."""
+    at, starts = 4, []
+    while at < len(data):
+        length, body = sx._read_varlen(memoryview(data), at)
+        starts.append((at, struct.unpack_from("<H", data, body)[0]))
+        at = body + length
+    return starts
+
+
+def test_a_session_that_was_never_closed_is_read_with_a_warning(tmp_path, capsys):
+    """Killed between two chunks (kill -9): no byte is cut off, but no stream has its
+    footer. fuse and export read it without a word, and 'repair' then added 3 footers."""
+    from handfuse_app.cli import main
+    from handfuse_app.inputs import session_file_warnings
+
+    whole = tmp_path / "whole.xdf"
+    _write_demo(whole, n_imu=2000)
+    assert session_file_warnings(sx.read_session(whole)) == []
+    data = whole.read_bytes()
+    first_footer = next(at for at, tag in _chunk_starts(data) if tag == sx.TAG_STREAM_FOOTER)
+    killed = tmp_path / "killed.xdf"
+    killed.write_bytes(data[:first_footer])  # stopped as it began to write the footers
+    never = tmp_path / "never.xdf"
+    _write_demo(never, close=False)  # no boundary, clock offsets or footers: as after SIGKILL
+    for path in (killed, never):
+        rec = sx.read_session(path)
+        assert rec.meta["unclosed"] and not rec.meta["truncated"]
+        assert session_file_warnings(rec) == [
+            f"{path}: the session file was not closed (a recorder stopped abruptly, or is "
+            f"still recording); every sample in it was read ('handfuse-capture repair "
+            f"{path}' writes a closed copy)"]
+    assert len(sx.read_session(killed).imu) == 2000
+    assert main(["fuse", str(killed), "--out", str(tmp_path / "t.csv")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert [line for line in err if "not closed" in line] == [
+        f"warning: {killed}: the session file was not closed (a recorder stopped abruptly, "
+        f"or is still recording); every sample in it was read ('handfuse-capture repair "
+        f"{killed}' writes a closed copy)"]
+    # the closed copy repair writes is read without it; one cut mid-chunk keeps its own
+    repaired = sx.read_session(sx.repair(killed).out)
+    assert not repaired.meta["unclosed"] and session_file_warnings(repaired) == []
+    cut = tmp_path / "cut.xdf"
+    cut.write_bytes(data[:first_footer - 3])
+    warnings = session_file_warnings(sx.read_session(cut))
+    assert len(warnings) == 1 and "the session file is cut off" in warnings[0]
+
+
 def test_a_damaged_length_byte_skips_to_the_next_boundary(tmp_path):
     path = tmp_path / "s.xdf"
     w = sx.SessionWriter(str(path))
