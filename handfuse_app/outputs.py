@@ -102,23 +102,31 @@ def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset(
         raise UsageError(f"{flag} {path}: directory {path.parent} does not exist")
     if path.exists() and not force:
         raise UsageError(f"{flag} {path}: file exists (use --force to overwrite)")
-    _check_writable(flag, path)
+    check_writable(flag, path)
     return path
 
 
-def _check_writable(flag: str, path: Path) -> None:
-    """Refuse a directory no file can be made in (read-only, /proc), before the work: found
-    only when writing, an export had written its other outputs by then. Probed as
-    replace_safely writes: a temporary file beside the (link's target) file."""
+def check_writable(flag: str, path) -> None:
+    """Refuse a directory no file can be made in (/proc, a read-only disk), before the work:
+    its permission bits do not tell (root passes them), and found only when writing, an
+    export had written its other outputs by then and a recording went on without its live
+    page. Probed as replace_safely writes: a temporary file beside the (link's target)
+    file. A full disk is the machine's failure (exit 1), as in write_error."""
+    import tempfile
+
+    path = Path(path)
     if path.exists() and not path.is_file():  # a device or FIFO is written into
         return
     target = path.resolve() if path.is_symlink() else path
-    probe = target.with_name(f".{target.name}.probe{os.getpid()}")
     try:
-        os.close(os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+        fd, probe = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.")
     except OSError as exc:
-        raise UsageError(f"{flag} {path}: cannot write there ({exc.strerror or exc})") from exc
-    probe.unlink(missing_ok=True)
+        reason = exc.strerror or str(exc)
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            raise HandfuseError(f"{flag} {path}: cannot make a file there ({reason})") from exc
+        raise UsageError(f"{flag} {path}: cannot write there ({reason})") from exc
+    os.close(fd)
+    os.unlink(probe)
 
 
 def replace_safely(path, write) -> None:

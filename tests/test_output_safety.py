@@ -82,7 +82,7 @@ def test_a_live_page_that_cannot_be_created_is_refused_before_recording(tmp_path
     session = tmp_path / "s.xdf"
     r = _record("--imu", WORDS, "--kinect", WORDS + "&stream=kinect", "--out", str(session),
                 "--duration", "1", "--live-page", "/proc/handfuse-page.png")
-    _one_line_exit_2(r, "--live-page /proc/handfuse-page.png: ", "directory /proc")
+    _one_line_exit_2(r, "--live-page /proc/handfuse-page.png: cannot write there")
     assert not session.exists() and "Traceback" not in r.stderr
     # the check leaves nothing behind where it can create a file
     r = _record("--imu", WORDS, "--out", str(session), "--duration", "0.5",
@@ -186,7 +186,7 @@ def test_an_output_that_cannot_be_made_is_refused_before_any_is_written(tmp_path
     r = subprocess.run(CLI + ["export", str(session), "--png", str(page), "--svg",
                               "/proc/x.svg"], cwd=REPO, capture_output=True, text=True)
     _one_line_exit_2(r, "--svg /proc/x.svg: cannot write there")
-    assert not page.exists() and not list(tmp_path.glob(".*probe*"))
+    assert not page.exists() and not list(tmp_path.glob(".*"))
     for args in (["fuse", str(session), "--out", "/proc/t.csv"],
                  ["plot", str(session), "--out", "/proc/x.png"]):
         r = subprocess.run(CLI + args, cwd=REPO, capture_output=True, text=True)

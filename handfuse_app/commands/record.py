@@ -258,30 +258,9 @@ def _check_live_page(page: str, out: str, *, force: bool) -> None:
         if not force:  # a page exported by hand was replaced without a word
             raise UsageError(f"--live-page {page}: already exists (use --force to replace "
                              "it)")
-    _check_can_create("--live-page", page)
+    from handfuse_app.outputs import check_writable
 
-
-def _check_can_create(flag: str, path: str) -> None:
-    """A file can be created beside path (as the page's temporary file is, then renamed
-    over it): create one and remove it. The directory's permission bits do not tell
-    (root passes them in /proc, or on a read-only mount's directory): the recording went
-    on with the page failing a second in."""
-    import errno
-    import tempfile
-
-    from handfuse_app.errors import HandfuseError
-
-    directory = os.path.dirname(os.path.realpath(path))
-    try:
-        fd, probe = tempfile.mkstemp(dir=directory, prefix=f".{os.path.basename(path)}.")
-    except OSError as exc:
-        reason = exc.strerror or str(exc)
-        error = (HandfuseError if exc.errno in (errno.ENOSPC, errno.EDQUOT)  # the machine's
-                 else UsageError)
-        raise error(f"{flag} {path}: cannot create a file in directory {directory} "
-                    f"({reason})") from exc
-    os.close(fd)
-    os.unlink(probe)
+    check_writable("--live-page", page)
 
 
 def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
