@@ -200,10 +200,38 @@ def test_evaluating_against_another_session_refuses_or_warns(tmp_path):
     kinect = subprocess.run([sys.executable, "-m", "handfuse_app", "evaluate", str(traj),
                              str(tmp_path / "a"), "--kinect", str(tmp_path / "b" / "kinect.csv")],
                             capture_output=True, text=True, timeout=120)
-    assert kinect.returncode == 0
-    assert f"the Kinect of {tmp_path / 'b' / 'kinect.csv'} is" in kinect.stderr
-    assert "not the same session?" in kinect.stderr
+    assert kinect.returncode == 2 and kinect.stdout == "" and kinect.stderr.count("\n") == 1
+    assert f"--kinect {tmp_path / 'b' / 'kinect.csv'}: is " in kinect.stderr
+    assert kinect.stderr.strip().endswith("not the same session"), kinect.stderr
 
+
+
+def test_another_sessions_kinect_is_refused_and_its_own_is_not(session, tmp_path, capsys):
+    """Another session's Kinect only got a warning, then its baselines were scored: a
+    table of meaningless ratios, exit 0. Its own Kinect, copied elsewhere, or lagging
+    a second (3-8 cm from the truth) beside its truth, is scored."""
+    traj = _traj_with_offset(session, tmp_path, np.array([0.01, 0.0, 0.0]))
+    other = _simulated(tmp_path, "seed5", "--seed", "5", "--outages", "1")
+    capsys.readouterr()
+    assert main(["evaluate", str(traj), str(session), "--kinect",
+                 str(other / "kinect.csv")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1, captured.err
+    assert captured.err.startswith(f"handfuse-capture evaluate: --kinect {other}/kinect.csv: "
+                                   f"is "), captured.err
+    assert f"cm from TRUTH {session}/truth.csv" in captured.err
+    assert captured.err.strip().endswith("not the same session")
+    copy = tmp_path / "copy.csv"
+    copy.write_bytes((session / "kinect.csv").read_bytes())
+    lagging = _simulated(tmp_path, "lag", "--seed", "5", "--latency-ms", "1000")
+    lagging_traj = _traj_with_offset(lagging, tmp_path / "lag", np.zeros(3))
+    for argv in ([str(traj), str(session), "--kinect", str(copy)],
+                 [str(lagging_traj), str(lagging)],
+                 [str(lagging_traj), str(lagging / "truth.csv"), "--kinect",
+                  str(lagging / "kinect.csv")]):
+        assert main(["evaluate", *argv]) == 0, argv
+        captured = capsys.readouterr()
+        assert "kinect hold" in captured.out and captured.err == "", (argv, captured.err)
 
 def test_a_track_noting_no_truth_far_from_a_session_of_the_same_length_is_warned_about(
         tmp_path):

@@ -133,21 +133,29 @@ def _refuse_other_session(traj_path, t_traj_s, truth_path, truth) -> bool:
     return found is not None
 
 
-# a session's own Kinect frames sit within centimetres of its truth (noise, latency and
-# the slow joint error); another session's wrist is elsewhere for most of the time
-_OTHER_KINECT_M = 0.10
+# the median distance of a Kinect's tracked frames from a truth at their times, measured
+# on 44 simulated sessions (4 shapes x 3 planes x 3 seeds, and 8 with other lags, outage
+# lengths and durations; 1-3 outages each): a session's own Kinect 1.0-2.2 cm at 0-200 ms
+# of lag (the default 50: 1.1-1.5), 2.4-3.6 cm at 500 ms; another session's (1892 pairs)
+# 24 cm in the median, 36 pairs under 5 cm, all of one shape (the same seed on a desk and
+# tilted, or two seeds in one plane; 2.3 cm at the least): near twins no distance tells
+# from the session's own
+_OTHER_KINECT_M = 0.05
 
 
-def _warn_if_other_kinect(kinect_path, kinect, truth_path, truth) -> None:
-    """Baselines from another session's Kinect would be scored without complaint: say so
-    when its tracked frames lie mostly far from the truth at their times."""
-    import sys
-
+def _refuse_other_kinect(kinect_path, kinect, truth_path, truth) -> None:
+    """Baselines from another session's Kinect were scored without complaint: refuse
+    a Kinect whose tracked frames lie mostly far from the truth at their times. The
+    kinect.csv beside the truth.csv is the session's own: not measured (a simulated lag
+    of a second puts it 3-8 cm from its truth)."""
+    if kinect_path.resolve().parent == Path(truth_path).resolve().parent:
+        return
     # none: scoring found no overlap and said so, or has nothing to compare
     median_m = _median_distance_m(kinect.t_s, kinect.pos_m, kinect.tracked, truth)
     if median_m is not None and median_m > _OTHER_KINECT_M:
-        sys.stderr.write(f"warning: the Kinect of {kinect_path} is {median_m * 100:.0f} cm from "
-                         f"{truth_path} (median): not the same session?\n")
+        raise UsageError(f"--kinect {kinect_path}: is {median_m * 100:.0f} cm from TRUTH "
+                         f"{truth_path} (median of its tracked frames; a session's own is "
+                         f"within {_OTHER_KINECT_M * 100:.0f}): not the same session")
 
 
 # the first comment line of what simulate and fuse/export write
@@ -196,10 +204,11 @@ def run(args) -> int:
     kinect = read_kinect_csv(kinect_path) if kinect_path is not None else None
     result = evaluate(trajectory=trajectory, truth=truth, kinect=kinect)
     # after the scoring: if it fails, its error is the one line a user gets
-    if not _refuse_other_session(args.trajectory, trajectory.t_s, truth_path, truth):
+    noted = _refuse_other_session(args.trajectory, trajectory.t_s, truth_path, truth)
+    if kinect is not None:  # before any warning: a refusal is the one line
+        _refuse_other_kinect(kinect_path, kinect, truth_path, truth)
+    if not noted:
         _warn_if_other_session(args.trajectory, trajectory, truth_path, truth)
-    if kinect is not None:
-        _warn_if_other_kinect(kinect_path, kinect, truth_path, truth)
     if args.json:
         print(json.dumps(result, indent=1))
     else:
