@@ -25,3 +25,33 @@ def test_the_record_example_records_the_whole_simulated_rectangle():
     quoted = re.search(r"`recorded ([0-9.]+) s to s\.xdf: ([0-9]+) IMU samples", text)
     assert quoted and float(quoted.group(1)) == round(recording.imu.t_s[-1], 1)
     assert abs(int(quoted.group(2)) - len(recording.imu.t_s)) <= 5  # the blocks' edges
+
+
+def _try_it_block() -> list[str]:
+    section = README[README.index("## Try it"):]
+    block = section[section.index("```sh\n") + len("```sh\n"):]
+    return [line for line in block[:block.index("```")].splitlines()
+            if line.strip() and not line.startswith("#")]
+
+
+def test_the_try_it_block_writes_into_a_scratch_directory_git_ignores():
+    """It wrote a9.*, words* and utd-pages/ into the repository root, and a second run was
+    refused (the outputs existed)."""
+    import os
+    import shlex
+
+    lines = _try_it_block()
+    made = re.fullmatch(r"rm -rf (\w+) && mkdir \1 && cd \1", lines[0])
+    assert made, lines[0]
+    scratch = made.group(1)
+    assert f"/{scratch}/" in (REPO / ".gitignore").read_text().splitlines()
+    # the tool and the recordings, from inside it (the recordings beside the clone)
+    names = dict(word.split("=", 1) for word in shlex.split(lines[1]))
+    here = REPO / scratch
+    assert os.path.normpath(here / names["H"]) == str(REPO / ".venv" / "bin" / "handfuse-capture")
+    assert os.path.normpath(here / names["U"]) == str(REPO.parent / "shared" / "data" / "utd-mhad")
+    # every output stays in it
+    outputs = [words[i + 1] for line in lines[2:] for words in [shlex.split(line)]
+               for i, word in enumerate(words[:-1])
+               if word in ("--out", "--out-dir", "--png", "--svg", "--csv", "--inkml")]
+    assert len(outputs) >= 8 and all(not o.startswith(("/", "..", "$")) for o in outputs), outputs
