@@ -95,8 +95,24 @@ class _CommandParser(_Parser):
         self.typed = list(sys.argv[1:] if args is None else args)
         namespace, extras = super().parse_known_args(args, namespace)
         if extras:
-            self.error(f"unrecognized arguments: {' '.join(extras)}")
+            self.error(self._too_many(namespace, extras)
+                       or f"unrecognized arguments: {' '.join(extras)}")
         return namespace, extras
+
+    def _too_many(self, namespace, extras):
+        """`fuse r0 w2 --out x.csv`: the message for words beyond a command's one
+        positional argument ('unrecognized arguments: w2' did not say one SESSION is
+        taken); None when the extras are not only such words (an unknown option's value
+        is one of them)."""
+        positional = [a for a in self._actions if not a.option_strings
+                      and not isinstance(a, argparse._SubParsersAction)]
+        if len(positional) != 1 or positional[0].nargs not in (None, "?"):
+            return None
+        taken = getattr(namespace, positional[0].dest, None)
+        if taken is None or any(e.startswith("-") for e in extras):
+            return None
+        name = positional[0].metavar or positional[0].dest.upper()
+        return f"give one {name}, not {1 + len(extras)}: {' '.join([str(taken), *extras])}"
 
     def error(self, message: str) -> None:
         # a mistyped option makes the one meant missing: `--outt x.csv` was refused as

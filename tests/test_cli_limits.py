@@ -127,6 +127,25 @@ def test_an_unknown_argument_is_named_by_the_command_that_refuses_it(capsys, arg
     assert capsys.readouterr().err == f"{prog}: error: unrecognized arguments: {extra}\n"
 
 
+
+@pytest.mark.parametrize("argv, prog, message", [
+    (["fuse", "r0", "w2", "--out", "x.csv"], "fuse", "give one SESSION, not 2: r0 w2"),
+    (["export", "--png", "x.png", "r0", "w2", "w3"], "export",
+     "give one SESSION, not 3: r0 w2 w3"),
+    (["plot", "r0", "w2", "--out", "x.png"], "plot", "give one SESSION, not 2: r0 w2"),
+    (["repair", "a.xdf", "b.xdf"], "repair", "give one SESSION.xdf, not 2: a.xdf b.xdf"),
+    (["profile", "show", "alice", "bob"], "profile show", "give one NAME, not 2: alice bob"),
+    # an unknown option's value is no second session
+    (["fuse", "r0", "--bogus", "3", "--out", "x.csv"], "fuse",
+     "unrecognized arguments: --bogus 3"),
+])
+def test_a_second_session_is_named_as_one_too_many(capsys, argv, prog, message):
+    """fuse r0 w2 said 'unrecognized arguments: w2', not that one SESSION is taken."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == f"handfuse-capture {prog}: error: {message}\n"
+
 @pytest.mark.parametrize("argv, prog, flag", [
     (["export", "s.xdf", "--png", "a.png", "--png", "b.png"], "export", "--png"),
     (["export", "s.xdf", "--png=a.png", "--png", "b.png"], "export", "--png"),
