@@ -145,7 +145,13 @@ def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kin
         fig.suptitle(title, parse_math=False)
     try:
         fig.savefig(path, dpi=dpi)
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
+        # worded as the other commands' outputs ('cannot write the plot ([Errno 2] No
+        # such file or directory: ...)' repeated the path), a full disk exit 1 as theirs
+        from handfuse_app.outputs import write_error
+
+        raise write_error(path, "plot", exc) from exc
+    except ValueError as exc:
         raise UsageError(f"{path}: cannot write the plot ({exc})") from exc
     return {"imu_clipped": imu_clipped}
 

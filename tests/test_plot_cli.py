@@ -93,3 +93,30 @@ def test_the_title_names_a_pipeline_file_as_the_summary_line_does(tmp_path, monk
     write_comparison(tmp_path / "fig.png", result)
     assert titles[0].endswith(": pipeline default (mine.yaml, offline)"), titles
     assert summary_line(result).startswith("pipeline default (mine.yaml, offline); ")
+
+
+def test_a_figure_that_cannot_be_written_reads_as_the_other_outputs(tmp_path, monkeypatch,
+                                                                       capsys):
+    """'cannot write the plot ([Errno 2] No such file or directory: '/proc/x.png')': the
+    path twice, in Python's words; export and fuse give the reason alone, and a full disk
+    exits 1 ('writing ... failed')."""
+    import errno
+    import os
+
+    from matplotlib.figure import Figure
+
+    from handfuse_app.cli import main
+
+    session = tmp_path / "sim"
+    assert main(["simulate", "--out", str(session), "--duration-s", "5"]) == 0
+    out = tmp_path / "fig.png"
+    for code, status, said in ((errno.ENOENT, 2, "cannot write the plot file"),
+                               (errno.ENOSPC, 1, "writing the plot file failed")):
+        def savefig(self, path, **_):
+            raise OSError(code, os.strerror(code), str(path))
+
+        monkeypatch.setattr(Figure, "savefig", savefig)
+        capsys.readouterr()
+        assert main(["plot", str(session), "--out", str(out)]) == status
+        assert capsys.readouterr().err.splitlines() == [
+            f"handfuse-capture plot: {out}: {said} ({os.strerror(code)})"]
