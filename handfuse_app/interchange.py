@@ -116,12 +116,35 @@ def _columns(path: Path, header: list[str], required: tuple[str, ...],
     missing = [c for c in required if c not in header]
     if missing:
         raise DataError(f"{path}: missing column(s) {', '.join(missing)} "
-                        f"(header is: {','.join(header)}; expected {','.join(required)})")
+                        f"(header is: {','.join(header)}; expected {','.join(required)})"
+                        + _header_hint(header, missing))
     duplicated = sorted({c for c in header if header.count(c) > 1})
     if duplicated:
         raise DataError(f"{path}: column(s) {', '.join(duplicated)} appear more than once")
     return {c: header.index(c) for c in required + optional if c in header}
 
+
+
+# what a spreadsheet's export may separate its cells with instead
+_OTHER_SEPARATORS = (";", "\t", "|", " ")
+
+
+def _header_hint(header: list[str], missing: list[str]) -> str:
+    """Why columns that seem to be there are missing: the header is separated by another
+    character (a spreadsheet's 't;ax;ay;...' is one column), or its names are not lower
+    case ('T,AX,...'); '' when neither finds a missing column."""
+    hints = []
+    cells = header
+    for separator in _OTHER_SEPARATORS:
+        split = [name.strip() for cell in header for name in cell.split(separator)]
+        if any(separator in cell for cell in header) and \
+                any(c in split or c in (n.lower() for n in split) for c in missing):
+            hints.append(f"the header is separated by {separator!r}, not ','")
+            cells = split
+            break
+    if any(c not in cells and c in (n.lower() for n in cells) for c in missing):
+        hints.append("column names are lower case")
+    return "".join(f"; {hint}" for hint in hints)
 
 def _fast_matrix(body: str, index: dict[str, int], width: int,
                  allow_empty: tuple[str, ...]) -> np.ndarray | None:

@@ -57,6 +57,14 @@ def test_round_trip_with_optional_columns(tmp_path):
     ("comments only", "# nothing here\n", "empty file"),
     ("header only", IMU_HEADER + "\n", "no data rows"),
     ("missing column", "t,ax,ay,az,gx,gy\n0,0,0,1,0,0\n", "missing column(s) gz"),
+    # a spreadsheet's export: one line naming every column missing, not why
+    ("semicolons", "t;ax;ay;az;gx;gy;gz\n0;0;0;1;0;0;0\n",
+     "missing column(s) t, ax, ay, az, gx, gy, gz (header is: t;ax;ay;az;gx;gy;gz; expected "
+     "t,ax,ay,az,gx,gy,gz); the header is separated by ';', not ','"),
+    ("upper case", "T,AX,AY,AZ,GX,GY,GZ\n0,0,0,1,0,0,0\n",
+     "expected t,ax,ay,az,gx,gy,gz); column names are lower case"),
+    ("both", "T;AX;AY;AZ;GX;GY;GZ\n0;0;0;1;0;0;0\n",
+     "; the header is separated by ';', not ','; column names are lower case"),
     ("duplicate time", IMU_HEADER + "\n0,0,0,1,0,0,0\n0,0,0,1,0,0,0\n",
      "row 3, column 't': duplicate timestamp 0"),
     ("decreasing time", IMU_HEADER + "\n0.01,0,0,1,0,0,0\n0.005,0,0,1,0,0,0\n",
@@ -86,6 +94,14 @@ def test_bad_imu_file_is_one_line_and_exit_2(tmp_path, name, text, fragment):
     assert not out.exists()
 
 
+
+@pytest.mark.parametrize("header", ["t,ax,ay,az,gx,gy", "hello world", "time;acc"])
+def test_a_missing_column_gets_no_hint_that_would_not_find_it(tmp_path, header):
+    path = _write(tmp_path, "imu.csv", header + "\n0,0,0,1,0,0\n")
+    with pytest.raises(DataError) as info:
+        read_imu_csv(path)
+    assert str(info.value).endswith(f"(header is: {header}; expected t,ax,ay,az,gx,gy,gz)")
+
 @pytest.mark.parametrize("text, fragment", [
     ("t,x,y,z,state\n0,,,,0\n0.033,,,,0\n", "no tracked sample"),
     # the row is the file's line, as for the other columns (it was one line on)
@@ -97,6 +113,7 @@ def test_bad_imu_file_is_one_line_and_exit_2(tmp_path, name, text, fragment):
     ("t,x,y,z,state\n0,0.1,0.2,1.0,2\n0.033,1e30,0.2,1.0,2\n",
      "row 3: x,y,z 1e30 m from the camera, not plausible in metres"),
     ("t,x,y,state\n0,0,0,2\n", "missing column(s) z"),
+    ("T,X,Y,Z,STATE\n0,0.1,0.2,1.0,2\n", "expected t,x,y,z,state); column names are lower case"),
 ])
 def test_bad_kinect_file_is_one_line_and_exit_2(tmp_path, text, fragment):
     imu = _write(tmp_path, "imu.csv", IMU_HEADER + "\n" + _imu_rows())
