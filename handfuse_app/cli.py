@@ -56,6 +56,14 @@ def _as_typed(parser, option_string: str, values) -> str:
     return " ".join(map(str, values)) if isinstance(values, list) else str(values)
 
 
+def _path(text: str) -> str:
+    """A file or directory argument (type="path"): an empty one is refused, as Path('') is
+    the current directory ('--out .: is a directory', 'fuse ""' read the directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("empty path (give a file or directory name)")
+    return text
+
+
 class _StoreOnce(argparse._StoreAction):
     """A one-value option given twice is refused: argparse keeps the last silently, and
     `--png a.png --png b.png` then wrote one page where two were asked for. So is an
@@ -87,6 +95,7 @@ class _CommandParser(_Parser):
         # the registry is shared with argument groups: their options are checked too
         self.register("action", None, _StoreOnce)
         self.register("action", "store", _StoreOnce)
+        self.register("type", "path", _path)
         self.given_once = {}
 
     def parse_known_args(self, args=None, namespace=None):

@@ -16,11 +16,11 @@ from handfuse_app.errors import DataError, UsageError
 
 
 def add_input_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("session", nargs="?", metavar="SESSION",
+    parser.add_argument("session", type="path", nargs="?", metavar="SESSION",
                         help="a session: .xdf file, or a directory with imu.csv and kinect.csv")
-    parser.add_argument("--imu", metavar="F", help="interchange imu.csv")
-    parser.add_argument("--kinect", metavar="F", help="interchange kinect.csv")
-    parser.add_argument("--utd", nargs=2, metavar=("INERTIAL.mat", "SKELETON.mat"),
+    parser.add_argument("--imu", type="path", metavar="F", help="interchange imu.csv")
+    parser.add_argument("--kinect", type="path", metavar="F", help="interchange kinect.csv")
+    parser.add_argument("--utd", type="path", nargs=2, metavar=("INERTIAL.mat", "SKELETON.mat"),
                         help="a UTD-MHAD trial (right-wrist IMU + skeleton)")
     parser.add_argument("--pipeline", default=None, metavar="NAME|PATH",
                         help="preset (default, thesis, live) or a pipeline YAML file "

@@ -185,6 +185,22 @@ def test_a_bad_input_is_named_before_an_output_that_exists(capsys, tmp_path, com
     assert (tmp_path / name).read_text() == "an earlier output"
 
 
+@pytest.mark.parametrize("argv, name", [
+    (["fuse", "s", "--out", ""], "--out"),  # was "--out .: is a directory"
+    (["fuse", "", "--out", "t.csv"], "SESSION"),  # read the current directory
+    (["export", "s", "--png", ""], "--png"),  # was "no output: give at least one of ..."
+    (["export", "--batch", "s", "--out-dir", " "], "--out-dir"),
+    (["record", "--imu", "sim://writing", "--out", ""], "--out"),
+    (["evaluate", "t.csv", ""], "TRUTH"),
+])
+def test_an_empty_path_is_refused_by_name(capsys, argv, name):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err.endswith(
+        f"error: argument {name}: empty path (give a file or directory name)\n")
+
+
 def test_a_mistyped_required_option_is_named(capsys):
     # '--outt x.csv' was refused as "the following arguments are required: --out" alone
     with pytest.raises(SystemExit) as exit_info:

@@ -18,7 +18,7 @@ _OUTAGE_S = 1.0
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--out", default="out/demo", metavar="DIR",
+    parser.add_argument("--out", type="path", default="out/demo", metavar="DIR",
                         help="output directory, owned by the demo (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
 

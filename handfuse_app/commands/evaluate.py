@@ -14,11 +14,13 @@ _ROWS = (("all", "RMSE all"), ("pen_down", "RMSE pen down"), ("outage", "RMSE in
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("trajectory", metavar="TRAJECTORY", help="trajectory.csv from fuse")
-    parser.add_argument("truth", metavar="TRUTH",
+    parser.add_argument("trajectory", type="path",
+                        metavar="TRAJECTORY", help="trajectory.csv from fuse")
+    parser.add_argument("truth", type="path", metavar="TRUTH",
                         help="truth.csv, or a simulated session directory (its kinect.csv is "
                              "then used for the baselines)")
-    parser.add_argument("--kinect", metavar="CSV", help="kinect.csv for the Kinect-only baselines")
+    parser.add_argument("--kinect", type="path",
+                        metavar="CSV", help="kinect.csv for the Kinect-only baselines")
     parser.add_argument("--json", action="store_true", help="machine-readable output")
 
 

@@ -19,11 +19,13 @@ def add_arguments(parser) -> None:
 
     add_input_arguments(parser)
     out = parser.add_argument_group("outputs (at least one; never overwritten without --force)")
-    out.add_argument("--png", metavar="PAGE.png", help="raster page (OpenCV, anti-aliased)")
-    out.add_argument("--svg", metavar="PAGE.svg", help="vector page in millimetres")
-    out.add_argument("--inkml", metavar="PAGE.inkml", help="W3C InkML traces (mm and seconds)")
-    out.add_argument("--csv", metavar="trajectory.csv", help="the fused trajectory")
-    out.add_argument("--page-csv", metavar="page_track.csv",
+    out.add_argument("--png", type="path",
+                     metavar="PAGE.png", help="raster page (OpenCV, anti-aliased)")
+    out.add_argument("--svg", type="path", metavar="PAGE.svg", help="vector page in millimetres")
+    out.add_argument("--inkml", type="path",
+                     metavar="PAGE.inkml", help="W3C InkML traces (mm and seconds)")
+    out.add_argument("--csv", type="path", metavar="trajectory.csv", help="the fused trajectory")
+    out.add_argument("--page-csv", type="path", metavar="page_track.csv",
                      help="the track the page is drawn from, as a trajectory CSV: with --mode "
                           "live the live filter's inputs smoothed over the whole run (the "
                           "causal rows are --csv), offline the same as --csv; evaluate "
@@ -54,7 +56,8 @@ def add_arguments(parser) -> None:
     batch.add_argument("--batch", nargs="+", metavar="DIR_OR_GLOB",
                        help="export many sessions: session directories, .xdf files, UTD-MHAD "
                             "*_inertial.mat files, directories of them, or quoted globs")
-    batch.add_argument("--out-dir", metavar="D", help="with --batch: where <name>.png etc. go")
+    batch.add_argument("--out-dir", type="path",
+                       metavar="D", help="with --batch: where <name>.png etc. go")
     batch.add_argument("--formats", default=None, metavar="LIST",
                        help="with --batch: comma-separated of png,svg,inkml,csv,page_csv "
                             "(<name>.page.csv: as --page-csv) (default: png,svg)")

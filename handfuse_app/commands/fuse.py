@@ -7,7 +7,7 @@ def add_arguments(parser) -> None:
     from handfuse_app.inputs import add_input_arguments
 
     add_input_arguments(parser)
-    parser.add_argument("--out", required=True, metavar="trajectory.csv",
+    parser.add_argument("--out", type="path", required=True, metavar="trajectory.csv",
                         help="where to write the fused trajectory (not overwritten unless "
                              "--force)")
     parser.add_argument("--force", action="store_true", help="overwrite --out if it exists")

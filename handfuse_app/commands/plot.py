@@ -9,7 +9,7 @@ def add_arguments(parser) -> None:
     from handfuse_app.inputs import add_input_arguments
 
     add_input_arguments(parser)
-    parser.add_argument("--out", required=True, metavar="fig.png",
+    parser.add_argument("--out", type="path", required=True, metavar="fig.png",
                         help="the figure (.png, .svg or .pdf; not overwritten unless --force)")
     parser.add_argument("--title", default=None,
                         help="figure title (default: the recording's name and pipeline)")

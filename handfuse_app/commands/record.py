@@ -19,7 +19,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--kinect", action="append", default=[], metavar="URL",
                         help="Kinect wrist stream, e.g. kinect+lsl://?type=Mocap or "
                              "kinect+tcp://127.0.0.1:5555 (may be given more than once)")
-    parser.add_argument("--out", required=True, metavar="SESSION.xdf",
+    parser.add_argument("--out", type="path", required=True, metavar="SESSION.xdf",
                         help="session file to create (never overwritten)")
     # --duration-s as simulate spells it; --duration is the contract's name
     parser.add_argument("--duration", "--duration-s", dest="duration", type=float, metavar="S",
@@ -35,7 +35,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--note", action="append", default=[], metavar="TEXT",
                         help="a note for the markers stream (lines typed on stdin while "
                              "recording become notes too)")
-    parser.add_argument("--live-page", metavar="PAGE.png",
+    parser.add_argument("--live-page", type="path", metavar="PAGE.png",
                         help="re-render the live fused page into this PNG once a second "
                              "(less often once drawing it takes more than 5%% of a core; an "
                              "existing page is replaced only with --force)")
