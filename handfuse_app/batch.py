@@ -64,6 +64,25 @@ def choose_plane(signals, plane: Optional[str]):
     return strokes.override_plane(signals, plane)
 
 
+# A page this far off the writing's own plane shows it edge-on (cos 60 deg: half its size)
+_EDGE_ON_DEG = 60.0
+
+
+def _edge_on_warning(signals, plane, given: Optional[str]) -> Optional[str]:
+    """A warning where --plane x/y/z is far from the plane the writing lies in (the plane
+    stage's fit): the page then shows the strokes edge-on, squashed into a line."""
+    import numpy as np
+
+    fitted = signals.plane_normal
+    if plane is None or given not in ("x", "y", "z") or fitted is None:
+        return None
+    angle_deg = float(np.degrees(np.arccos(min(1.0, abs(float(np.dot(plane[0], fitted)))))))
+    if angle_deg < _EDGE_ON_DEG:
+        return None
+    return (f"--plane {given}: the writing lies {angle_deg:.0f} degrees off that plane, so the "
+            "page shows it edge-on; without --plane the page is drawn on the writing's own")
+
+
 def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport:
     """Write ``outputs`` ({format: path}) for a FusionResult."""
     from handfuse_app import render, strokes
@@ -74,9 +93,12 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
         from pipelines.live_page import result_page
 
         signals = result_page(signals, result.pipeline)
-    page = strokes.extract(signals, plane=choose_plane(signals, options.plane),
-                           all_points=options.all_points)
+    plane = choose_plane(signals, options.plane)
+    page = strokes.extract(signals, plane=plane, all_points=options.all_points)
     written, warnings, layout = [], [], None
+    edge_on = _edge_on_warning(signals, plane, options.plane)
+    if edge_on:
+        warnings.append(edge_on)
     writers = {"png": render.write_png, "svg": render.write_svg}
     for fmt in FORMATS:
         if fmt not in outputs:

@@ -125,13 +125,19 @@ def test_utd_trial_paths_match_pen_strokes(tmp_path):
 def test_plane_override_and_page_warning(session, tmp_path):
     svg = tmp_path / "x.svg"
     # the desk rectangle seen on the plane normal to z (the camera's xy plane) is a line
-    # 20 cm wide; at true scale it fits, so no warning
+    # 20 cm wide; at true scale it fits the page, but it is drawn edge-on, which is said
+    # (it was drawn without a word)
     done = run_cli("export", session, "--svg", svg, "--plane", "z", "--all-points")
     assert done.returncode == 0, done.stderr
     extent_mm = np.ptp(_path_points(_svg_paths(svg)[1][0]), axis=0)
     assert extent_mm[0] == pytest.approx(RECT_W_M * 1000, abs=6.0)
     assert extent_mm[1] < 20.0
-    assert "warning" not in done.stderr
+    warnings = [line for line in done.stderr.splitlines() if line.startswith("warning")]
+    assert len(warnings) == 1 and "--plane z: the writing lies" in warnings[0]
+    assert "edge-on" in warnings[0]
+    # on the desk's own plane (normal y) no such warning
+    done = run_cli("export", session, "--svg", tmp_path / "y.svg", "--plane", "y", "--fit")
+    assert done.returncode == 0 and "edge-on" not in done.stderr, done.stderr
 
 
 def test_oversized_strokes_warn(tmp_path):
