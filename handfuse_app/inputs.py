@@ -241,6 +241,11 @@ def input_warnings(recording) -> list[str]:
     warnings = session_file_warnings(recording)
     if (recording.meta or {}).get("trial_mismatch"):
         warnings.append(recording.meta["trial_mismatch"])
+    kinects = (recording.meta or {}).get("kinect_streams") or ()
+    if len(kinects) > 1:  # the first was fused without a word
+        names = ", ".join(f"'{k.source}'" for k in kinects)
+        warnings.append(f"{input_label(recording)}: {len(kinects)} Kinect streams ({names}): "
+                        f"fused with the first, '{kinects[0].source}'")
     if recording.kinect is None:
         warnings.append(f"{input_label(recording)}: no Kinect track: positions are IMU dead "
                         "reckoning and drift within seconds (orientation is reliable)")

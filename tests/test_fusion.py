@@ -268,6 +268,17 @@ def test_utd_timing_assumption_is_checked_by_the_alignment():
     assert max(abs(x) for x in lat) < 0.15, lat
 
 
+def test_an_offline_run_that_never_aligned_says_so_in_the_live_words():
+    # it read "failed: too little motion seen by both sensors; ..." in a line of exit 0
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+
+    still = fuse(simulate_session(shape="words", seed=0, duration_s=2.5))
+    line = summary_line(still)
+    assert "no IMU-to-Kinect alignment (too little motion seen by both sensors): the IMU " \
+        "was not used for position" in line and "failed" not in line
+
+
 def test_a_live_run_that_never_aligned_says_the_imu_was_not_used():
     # a still hand: nothing to fit the IMU-to-Kinect rotation from (the summary said
     # "Kinect tracked 100%; pen down 93%" and nothing of the IMU)

@@ -200,6 +200,30 @@ def test_a_session_that_was_never_closed_is_read_with_a_warning(tmp_path, capsys
     assert len(warnings) == 1 and "the session file is cut off" in warnings[0]
 
 
+def test_a_session_of_two_kinects_names_the_one_fused(tmp_path):
+    # the first Mocap stream was fused without a word
+    from handfuse_app.inputs import input_warnings
+
+    path = tmp_path / "two.xdf"
+    w = sx.SessionWriter(str(path))
+    imu = w.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    kinects = [w.add_stream(name=name, type="Mocap", channels=sx.MOCAP_CHANNELS, rate_hz=30)
+               for name in ("Kinect", "Kinect2")]
+    t = 100.0 + np.arange(400) / 200.0
+    w.append(imu, t, np.column_stack([np.tile([0.0, 0.0, 1.0], (400, 1)), np.zeros((400, 3)),
+                                      np.zeros((400, 3)), np.arange(400)]))
+    tk = 100.0 + np.arange(60) / 30.0
+    for kin in kinects:
+        w.append(kin, tk, np.column_stack([np.tile([0.1, 0.2, 1.5], (60, 1)), np.full(60, 2)]))
+    w.close()
+    rec = sx.read_session(str(path))
+    assert [w.split(": ", 1)[1] for w in input_warnings(rec) if "Kinect streams" in w] == [
+        "2 Kinect streams ('Kinect', 'Kinect2'): fused with the first, 'Kinect'"]
+    _write_demo(tmp_path / "one.xdf")
+    assert not [w for w in input_warnings(sx.read_session(str(tmp_path / "one.xdf")))
+                if "Kinect streams" in w]
+
+
 def test_a_damaged_length_byte_skips_to_the_next_boundary(tmp_path):
     path = tmp_path / "s.xdf"
     w = sx.SessionWriter(str(path))

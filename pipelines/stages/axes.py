@@ -205,8 +205,9 @@ class Axes:
             if fit is None:
                 return replace(s, acc_kinect_mps2=np.zeros_like(acc_e), latency_s=np.zeros(n),
                                diagnostics=s.with_diagnostics(
-                                   alignment="failed: too little motion seen by both sensors; "
-                                             "the IMU is not used for position"))
+                                   alignment="no IMU-to-Kinect alignment (too little motion "
+                                             "seen by both sensors): the IMU was not used "
+                                             "for position"))
             acc_k, heading = self.to_kinect(s, fit)
             return replace(s, acc_kinect_mps2=acc_k, latency_s=np.full(n, fit.latency_s),
                            diagnostics=s.with_diagnostics(alignment=fit, **heading))
