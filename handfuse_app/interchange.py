@@ -124,7 +124,6 @@ def _columns(path: Path, header: list[str], required: tuple[str, ...],
     return {c: header.index(c) for c in required + optional if c in header}
 
 
-
 # what a spreadsheet's export may separate its cells with instead
 _OTHER_SEPARATORS = (";", "\t", "|", " ")
 
@@ -145,6 +144,7 @@ def _header_hint(header: list[str], missing: list[str]) -> str:
     if any(c not in cells and c in (n.lower() for n in cells) for c in missing):
         hints.append("column names are lower case")
     return "".join(f"; {hint}" for hint in hints)
+
 
 def _fast_matrix(body: str, index: dict[str, int], width: int,
                  allow_empty: tuple[str, ...]) -> np.ndarray | None:

@@ -30,9 +30,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--shape", choices=_SHAPES, default="rectangle",
                         help="what the wrist writes (default: rectangle, a US-letter border)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--out", type="path",
-                        metavar="DIR", help="new or empty directory to write into "
-                                                      "(required unless --serve)")
+    parser.add_argument("--out", type="path", metavar="DIR",
+                        help="new or empty directory to write into (required unless --serve)")
     parser.add_argument("--plane", choices=_PLANES, default="desk",
                         help="desk (horizontal; the default), air (vertical, facing the "
                              "camera) or tilted")
