@@ -157,7 +157,7 @@ def _refuse_other_kinect(kinect_path, kinect, truth_path, truth) -> None:
     if median_m is not None and median_m > _OTHER_KINECT_M:
         raise UsageError(f"--kinect {kinect_path}: is {median_m * 100:.0f} cm from TRUTH "
                          f"{truth_path} (median of its tracked frames; a session's own is "
-                         f"within {_OTHER_KINECT_M * 100:.0f}): not the same session")
+                         f"within {_OTHER_KINECT_M * 100:.0f} cm): not the same session")
 
 
 # the first comment line of what simulate and fuse/export write
