@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 from pathlib import Path
+from typing import Optional
 
 from handfuse_app.errors import HandfuseError, UsageError
 
@@ -41,48 +43,65 @@ def input_files_of(source) -> set[Path]:
 
 
 def is_recording(path: Path) -> bool:
-    """An existing file that holds a recording: a session file (XDF), one of a session
-    directory's files (the recorded or simulated data beside imu.csv), or a CSV of
-    recorded samples by any name (a lab's alice_t3_imu.csv). A symbolic link is judged by
-    the file it points to."""
+    """An existing file that holds a recording (see recording_kind)."""
+    return recording_kind(path) is not None
+
+
+def recording_kind(path) -> Optional[str]:
+    """What recording an existing file holds, or None: a session file (XDF), one of a
+    session directory's files (the recorded or simulated data beside imu.csv), a MATLAB
+    file (UTD-MHAD's trials), or a CSV of recorded samples by any name and in any of the
+    separators a spreadsheet uses (a lab's alice_t3_imu.csv, imucal's sessions). A symbolic
+    link is judged by the file it points to."""
     path = Path(path)
     if not path.is_file():
-        return False
+        return None
     path = path.resolve()
     if path.name in _SESSION_DIR_FILES and (path.parent / "imu.csv").is_file():
-        return True
+        return f"a session's {path.name}"
     try:
         with open(path, "rb") as f:
             top = f.read(_CSV_TOP_BYTES)
     except OSError:
-        return False
-    return top.startswith(_XDF_MAGIC) or _holds_samples(top)
+        return None
+    if top.startswith(_XDF_MAGIC):
+        return "a session file"
+    if top.startswith(_MAT_MAGICS):
+        return "a MATLAB file"
+    return _samples_kind(top)
 
 
+_MAT_MAGICS = (b"MATLAB", b"\x89HDF")  # MATLAB up to v7, and v7.3 (HDF5)
 # What a recording's CSV header or comments carry (DESIGN.md section 4): IMU columns, the
 # Kinect's tracking state, or the simulator's ground truth. A trajectory fuse wrote has none.
 _IMU_COLUMNS = {"ax", "ay", "az", "gx", "gy", "gz"}
 _KINECT_COLUMNS = {"x", "y", "z", "state"}
 _TRUTH_COMMENT = "ground truth"
 _CSV_TOP_BYTES = 64 * 1024
+_CELL_SEPARATORS = re.compile(r"[,;\t|]")
 
 
-def _holds_samples(top: bytes) -> bool:
-    """Whether the top of a file reads as a CSV of recorded samples or ground truth."""
+def _samples_kind(top: bytes) -> Optional[str]:
+    """'IMU samples', 'Kinect samples' or 'ground truth' where the top of a file reads as
+    such a CSV; None otherwise."""
     try:
         text = top.decode("utf-8-sig")
     except UnicodeDecodeError:
-        return False
+        return None
     for line in text.splitlines():
         stripped = line.strip()
         if stripped.startswith("#"):
             if stripped[1:].strip().lower().startswith(_TRUTH_COMMENT):
-                return True
+                return "ground truth"
             continue
         if stripped:
-            columns = {c.strip().lower() for c in stripped.split(",")}
-            return _IMU_COLUMNS <= columns or _KINECT_COLUMNS <= columns
-    return False
+            columns = {c.strip().strip('"').lower() for c in _CELL_SEPARATORS.split(stripped)}
+            # acc_x / gyr_x and the like: imucal's sessions, other loggers
+            if _IMU_COLUMNS <= columns or (any(c.startswith("acc") for c in columns)
+                                           and any(c.startswith("gyr") for c in columns)):
+                return "IMU samples"
+            return "Kinect samples" if _KINECT_COLUMNS <= columns else None
+    return None
 
 
 def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset()) -> Path:
@@ -91,9 +110,14 @@ def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset(
     if path.resolve() in inputs:
         raise UsageError(f"{flag} {path}: is one of the inputs (a recording is never "
                          "overwritten, not even with --force)")
-    if is_recording(path):
-        raise UsageError(f"{flag} {path}: holds a recording (a recording is never "
+    kind = recording_kind(path)
+    if kind is not None:
+        raise UsageError(f"{flag} {path}: holds a recording ({kind}; a recording is never "
                          "overwritten, not even with --force)")
+    if path.is_file() and not os.stat(path).st_mode & 0o222:
+        # the rename replaced it, protection and all (and root passes any check)
+        raise UsageError(f"{flag} {path}: is write-protected (not overwritten, not even "
+                         "with --force)")
     if path.is_dir():
         raise UsageError(f"{flag} {path}: is a directory (give a file name)")
     if not path.parent.is_dir():

@@ -174,6 +174,39 @@ def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
     _one_line_exit_2(r, "--out", "name it t.csv")
 
 
+def test_recordings_in_other_formats_and_write_protected_files_are_never_replaced(tmp_path):
+    """--force replaced a UTD-MHAD .mat behind a link named a.png, an imu.csv saved with
+    ';' (a European spreadsheet's), imucal's calibration sessions (acc_x, gyr_x, ...),
+    and a chmod 444 file (the rename ignores the file's own protection)."""
+    session = tmp_path / "w"
+    assert subprocess.run(CLI + ["simulate", "--shape", "words", "--words", "1", "--out",
+                                 str(session)], cwd=REPO, capture_output=True).returncode == 0
+    imu_text = (session / "imu.csv").read_text()
+    mat = tmp_path / "a9_inertial.mat"
+    mat.write_bytes(b"MATLAB 5.0 MAT-file, Platform: PCWIN64" + b"\0" * 200)
+    (tmp_path / "a.png").symlink_to(mat)
+    victims = {tmp_path / "semi.csv": imu_text.replace(",", ";"),
+               tmp_path / "tabs.csv": (session / "kinect.csv").read_text().replace(",", "\t"),
+               tmp_path / "imucal.csv": "part,samples,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n"
+                                        "x_a,1,-2052.0,-28.0,-73.0,1.0,0.0,-5.0\n"}
+    for path, text in victims.items():
+        path.write_text(text)
+    protected = tmp_path / "kept.csv"
+    assert subprocess.run(CLI + ["fuse", str(session), "--out", str(protected)], cwd=REPO,
+                          capture_output=True).returncode == 0
+    protected.chmod(0o444)
+    kept = protected.read_bytes()
+    runs = [(["export", str(session), "--png", str(tmp_path / "a.png")], "a MATLAB file"),
+            (["fuse", str(session), "--out", str(protected)], "is write-protected")]
+    runs += [(["fuse", str(session), "--out", str(path)], "holds a recording")
+             for path in victims]
+    for args, needle in runs:
+        r = subprocess.run(CLI + args + ["--force"], cwd=REPO, capture_output=True, text=True)
+        _one_line_exit_2(r, needle, "not even with --force")
+    assert mat.read_bytes().startswith(b"MATLAB 5.0") and protected.read_bytes() == kept
+    assert all(path.read_text() == text for path, text in victims.items())
+
+
 @pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc (a "
                     "directory no file can be made in, even by root)")
 def test_an_output_that_cannot_be_made_is_refused_before_any_is_written(tmp_path):
