@@ -163,12 +163,10 @@ def calibration_from_args(args, recording, *, say=None):
     return calibration
 
 
-def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
-         calibration=None) -> FusionResult:
-    """Run a pipeline on a recording (the library entry point behind `fuse`)."""
+def fusion_pipeline(pipeline_name: str):
+    """The pipeline a name or file gives, refused (ConfigError) when it cannot make a
+    trajectory."""
     from pipelines.engine import load_pipeline
-    from pipelines.signals import Signals
-    from profiles.calibration import ImuCalibration
 
     pipeline = load_pipeline(pipeline_name)
     if "kalman" not in pipeline.stage_names:  # the only stage that makes a trajectory
@@ -176,6 +174,16 @@ def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
 
         raise ConfigError(f"{pipeline.source}: stages: no 'kalman' stage, so the pipeline "
                           "would produce no trajectory")
+    return pipeline
+
+
+def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
+         calibration=None) -> FusionResult:
+    """Run a pipeline on a recording (the library entry point behind `fuse`)."""
+    from pipelines.signals import Signals
+    from profiles.calibration import ImuCalibration
+
+    pipeline = fusion_pipeline(pipeline_name)
     if mode is None:
         mode = "live" if pipeline.name == "live" else "offline"
     require_imu(recording)
@@ -269,18 +277,23 @@ def _gyro_looks_like_rad_s(imu) -> bool:
 
 
 def fuse_from_args(args, *, check_outputs=None) -> FusionResult:
-    """Load and fuse the input the shared flags name. check_outputs() runs once the input
-    has been read, before the fusion: a bad input is named before an output that exists
-    (the user told to add --force learnt only then that the input was bad)."""
+    """Load and fuse the input the shared flags name. check_outputs() runs once the input,
+    the pipeline and the profile have been read, before the fusion: a bad one is named
+    before an output that exists (the user told to add --force learnt only then that the
+    input was bad, or the pipeline file mistyped)."""
     import sys
 
     recording = load_recording(args)
     require_imu(recording)  # before the warnings: an unusable input is one error line
+    fusion_pipeline(args.pipeline)
+    said = []  # which calibration: told after the warnings, as before
+    calibration = calibration_from_args(args, recording, say=said.append)
     if check_outputs is not None:
         check_outputs()
     for warning in input_warnings(recording):
         sys.stderr.write(f"warning: {warning}\n")
-    calibration = calibration_from_args(args, recording, say=print)
+    for line in said:
+        print(line)
     result = fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
                   calibration=calibration)
     for warning in stage_warnings(result):

@@ -16,6 +16,7 @@ import pytest
 from conftest import REPO, run_cli
 from handfuse_app import session_xdf as sx
 from handfuse_app.cli import main
+from handfuse_app.simulator import simulate_session, write_session_dir
 from handfuse_app.simulation import files
 
 
@@ -182,6 +183,18 @@ def test_a_bad_input_is_named_before_an_output_that_exists(capsys, tmp_path, com
     empty.write_text("")
     assert main([command, str(empty), flag, str(tmp_path / name)]) == 2
     assert "a single CSV is not a session" in capsys.readouterr().err
+    # ... and so is a mistyped pipeline file or a profile that is not there
+    session = write_session_dir(tmp_path / "s", simulate_session(shape="words", seed=0,
+                                                                 n_words=1))
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("schema: 1\nstages:\n  - madgwick: {beta_rad_per_sec: 1}\n"
+                    "  - kalman: {}\n")
+    assert main([command, str(session), flag, str(tmp_path / name), "--pipeline",
+                 str(typo)]) == 2
+    assert "madgwick.beta_rad_per_sec: unknown parameter" in capsys.readouterr().err
+    assert main([command, str(session), flag, str(tmp_path / name), "--profile", "nosuch",
+                 "--profiles-dir", str(tmp_path / "profiles")]) == 2
+    assert "no profile named 'nosuch'" in capsys.readouterr().err
     assert (tmp_path / name).read_text() == "an earlier output"
 
 
