@@ -338,6 +338,20 @@ def test_swapped_arguments_are_named(session, tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1 and "is a simulated session's ground truth" in err
 
 
+def test_a_recording_given_as_the_trajectory_is_named(session, tmp_path, capsys):
+    # kinect.csv as the trajectory was scored as if fused (its error in the 'fused' column)
+    copied = tmp_path / "wrist.csv"
+    copied.write_bytes((session / "kinect.csv").read_bytes())
+    for given, kind in ((session / "kinect.csv", "a session's kinect.csv"),
+                        (copied, "Kinect samples"), (session / "imu.csv", "a session's imu.csv")):
+        capsys.readouterr()
+        assert main(["evaluate", str(given), str(session)]) == 2
+        err = capsys.readouterr().err
+        assert err.strip().endswith(f"holds a recording ({kind}), not a trajectory (fuse "
+                                    "--out or export --csv writes one)"), err
+        assert len(err.strip().splitlines()) == 1
+
+
 def test_a_truth_file_with_a_byte_order_mark_reads_as_without(session, tmp_path, capsys):
     # "truth.csv: missing column(s) t, x, y, z, pen" (imu.csv and kinect.csv took the mark),
     # and given as the trajectory it was scored, not named as swapped

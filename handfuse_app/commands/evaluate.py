@@ -182,6 +182,13 @@ def _refuse_swapped(trajectory_path: Path, truth_path: Path) -> None:
     if _first_line(truth_path).startswith(_FUSED_MARK):
         raise UsageError(f"TRUTH {truth_path}: is a fused trajectory (the arguments are "
                          "TRAJECTORY TRUTH)")
+    from handfuse_app.outputs import recording_kind
+
+    # a kinect.csv as the trajectory was scored as if fused: its error in the 'fused' column
+    kind = recording_kind(trajectory_path)
+    if kind is not None:
+        raise UsageError(f"TRAJECTORY {trajectory_path}: holds a recording ({kind}), not a "
+                         "trajectory (fuse --out or export --csv writes one)")
 
 
 def run(args) -> int:
