@@ -22,7 +22,7 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--kinect", type="path", metavar="F", help="interchange kinect.csv")
     parser.add_argument("--utd", type="path", nargs=2, metavar=("INERTIAL.mat", "SKELETON.mat"),
                         help="a UTD-MHAD trial (right-wrist IMU + skeleton)")
-    parser.add_argument("--pipeline", default=None, metavar="NAME|PATH",
+    parser.add_argument("--pipeline", type="path", default=None, metavar="NAME|PATH",
                         help="preset (default, thesis, live) or a pipeline YAML file "
                              "(default: default, or live with --mode live)")
     parser.add_argument("--mode", choices=("offline", "live"), default=None,
@@ -31,7 +31,7 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", metavar="NAME",
                         help="calibration profile to apply: NAME, NAME@SERIAL or NAME#N (the "
                              "newest calibration for the board unless one is named)")
-    parser.add_argument("--profiles-dir", metavar="DIR",
+    parser.add_argument("--profiles-dir", type="path", metavar="DIR",
                         help="where profiles live (default: per-user config directory, or "
                              "$HANDFUSE_PROFILES)")
 

@@ -205,6 +205,10 @@ def test_a_bad_input_is_named_before_an_output_that_exists(capsys, tmp_path, com
     (["export", "--batch", "s", "--out-dir", " "], "--out-dir"),
     (["record", "--imu", "sim://writing", "--out", ""], "--out"),
     (["evaluate", "t.csv", ""], "TRUTH"),
+    (["calibrate", "--from", "", "--profile", "me"], "--from"),  # "device URL 'None' ..."
+    (["fuse", "s", "--out", "t.csv", "--pipeline", ""], "--pipeline"),  # ".: cannot read"
+    (["repair", ""], "SESSION.xdf"),  # "repair: : cannot read the session"
+    (["profile", "list", "--profiles-dir", ""], "--profiles-dir"),
 ])
 def test_an_empty_path_is_refused_by_name(capsys, argv, name):
     with pytest.raises(SystemExit) as exit_info:

@@ -27,14 +27,14 @@ def add_arguments(parser) -> None:
     source.add_argument("--device", metavar="URL",
                         help="live sensor, e.g. motionnet+serial:///dev/rfcomm0 or "
                              "sim://nine-pose?speed=10")
-    source.add_argument("--from", dest="from_file", metavar="FILE",
+    source.add_argument("--from", type="path", dest="from_file", metavar="FILE",
                         help="a recording: imu.csv, a session .xdf, imucal's annotated "
                              "session (part,samples,acc_*,gyr_*; raw counts) or its Ferraris "
                              "session (n_samples,...; m/s^2, poses from <stem>_list.json); its "
                              "static segments are the poses")
     parser.add_argument("--profile", metavar="NAME", required=True,
                         help="the user's profile the calibration is added to")
-    parser.add_argument("--profiles-dir", metavar="DIR",
+    parser.add_argument("--profiles-dir", type="path", metavar="DIR",
                         help="profile directory (default: $HANDFUSE_PROFILES or the per-user "
                              "config directory)")
     parser.add_argument("--model", choices=("auto", "frosio9", "axis6"), default="auto",

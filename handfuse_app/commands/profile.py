@@ -13,7 +13,7 @@ def add_arguments(parser) -> None:
                        ("show", "show a profile's calibrations"),
                        ("delete", "delete a profile (its file)")):
         sub = actions.add_parser(name, help=text, description=text)
-        sub.add_argument("--profiles-dir", metavar="DIR",
+        sub.add_argument("--profiles-dir", type="path", metavar="DIR",
                          help="profile directory (default: $HANDFUSE_PROFILES or the per-user "
                               "config directory)")
         parents.append(sub)

@@ -29,7 +29,7 @@ def add_arguments(parser) -> None:
                         help="calibration profile stored with the session and used live: "
                              "NAME, NAME@SERIAL or NAME#N (the newest calibration for the "
                              "board unless one is named)")
-    parser.add_argument("--profiles-dir", metavar="DIR",
+    parser.add_argument("--profiles-dir", type="path", metavar="DIR",
                         help="profile directory (default: $HANDFUSE_PROFILES or the per-user "
                              "config directory)")
     parser.add_argument("--note", action="append", default=[], metavar="TEXT",

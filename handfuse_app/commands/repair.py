@@ -8,7 +8,7 @@ HELP = ("repair a session file cut off by a crash or a full disk, or with damage
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("session", metavar="SESSION.xdf", help="the damaged session")
+    parser.add_argument("session", type="path", metavar="SESSION.xdf", help="the damaged session")
     parser.add_argument("--out", type="path", metavar="FILE",
                         help="repaired copy (default SESSION.repaired.xdf; never overwritten)")
 
