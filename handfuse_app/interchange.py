@@ -143,6 +143,11 @@ def _header_hint(header: list[str], missing: list[str]) -> str:
             break
     if any(c not in cells and c in (n.lower() for n in cells) for c in missing):
         hints.append("column names are lower case")
+    # another file of a session given in this one's place (kinect.csv as --imu or TRUTH)
+    names = {n.lower() for n in cells}
+    for kind, columns in (("an IMU file's", IMU_COLUMNS), ("a Kinect file's", KINECT_COLUMNS)):
+        if set(columns) <= names and not set(missing) <= names:
+            hints.append(f"the header is {kind} ({','.join(columns)})")
     return "".join(f"; {hint}" for hint in hints)
 
 

@@ -65,6 +65,9 @@ def test_round_trip_with_optional_columns(tmp_path):
      "expected t,ax,ay,az,gx,gy,gz); column names are lower case"),
     ("both", "T;AX;AY;AZ;GX;GY;GZ\n0;0;0;1;0;0;0\n",
      "; the header is separated by ';', not ','; column names are lower case"),
+    # the session's kinect.csv given as --imu: the columns it lacks, and not why
+    ("a kinect file", "t,x,y,z,state\n0,0.1,0.2,1.0,2\n",
+     "expected t,ax,ay,az,gx,gy,gz); the header is a Kinect file's (t,x,y,z,state)"),
     ("duplicate time", IMU_HEADER + "\n0,0,0,1,0,0,0\n0,0,0,1,0,0,0\n",
      "row 3, column 't': duplicate timestamp 0"),
     ("decreasing time", IMU_HEADER + "\n0.01,0,0,1,0,0,0\n0.005,0,0,1,0,0,0\n",
@@ -101,6 +104,7 @@ def test_a_missing_column_gets_no_hint_that_would_not_find_it(tmp_path, header):
     with pytest.raises(DataError) as info:
         read_imu_csv(path)
     assert str(info.value).endswith(f"(header is: {header}; expected t,ax,ay,az,gx,gy,gz)")
+
 
 @pytest.mark.parametrize("text, fragment", [
     ("t,x,y,z,state\n0,,,,0\n0.033,,,,0\n", "no tracked sample"),
