@@ -33,9 +33,13 @@ def _load_variable(path: Path, name: str) -> np.ndarray:
     except Exception as exc:  # scipy raises several types for a damaged file
         raise DataError(f"{path}: not a readable MATLAB .mat file ({exc})") from exc
     if name not in content:
-        found = ", ".join(k for k in content if not k.startswith("__")) or "none"
-        raise DataError(f"{path}: no variable '{name}' (found: {found}); is this a "
-                        "UTD-MHAD file?")
+        found = [k for k in content if not k.startswith("__")]
+        # the other file of a trial in this one's place: --utd SKELETON INERTIAL
+        other = {"d_iner": "d_skel", "d_skel": "d_iner"}.get(name)
+        why = ("the files are given as --utd INERTIAL.mat SKELETON.mat, in that order"
+               if other in found else "is this a UTD-MHAD file?")
+        raise DataError(f"{path}: no variable '{name}' (found: {', '.join(found) or 'none'}); "
+                        + why)
     return np.asarray(content[name], dtype=float)
 
 

@@ -20,3 +20,22 @@ def test_utd_files_of_different_trials_are_named_in_a_warning(tmp_path):
     mixed = load_utd(tmp_path / "a9_s1_t1_inertial.mat", tmp_path / "a10_s1_t1_skeleton.mat")
     assert any("name different trials (a9_s1_t1 and a10_s1_t1)" in w
                for w in input_warnings(mixed))
+
+
+def test_swapped_utd_files_are_named_as_swapped(tmp_path):
+    # "no variable 'd_iner' (found: d_skel); is this a UTD-MHAD file?" for --utd SKEL INER
+    import numpy as np
+    import pytest
+    from scipy.io import savemat
+
+    from handfuse_app.errors import DataError
+    from handfuse_app.utd_mhad import load_utd
+
+    savemat(tmp_path / "a_inertial.mat", {"d_iner": np.zeros((150, 6))})
+    savemat(tmp_path / "a_skeleton.mat", {"d_skel": np.zeros((20, 3, 40))})
+    savemat(tmp_path / "other.mat", {"data": np.zeros(3)})
+    with pytest.raises(DataError, match="the files are given as --utd INERTIAL.mat "
+                                        "SKELETON.mat, in that order"):
+        load_utd(tmp_path / "a_skeleton.mat", tmp_path / "a_inertial.mat")
+    with pytest.raises(DataError, match=r"\(found: data\); is this a UTD-MHAD file\?"):
+        load_utd(tmp_path / "other.mat", tmp_path / "a_skeleton.mat")
