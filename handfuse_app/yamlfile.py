@@ -29,9 +29,24 @@ def load_yaml(path: Path, *, what: str = "file"):
         raise ConfigError(f"{path}: line {exc.line}: '{exc.key}' is given twice in one "
                           "mapping") from exc
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}: damaged {what}, not valid YAML{where}") from exc
+        raise ConfigError(f"{path}: {what} is not valid YAML{_yaml_problem(exc, text)}") \
+            from exc
+
+
+def _yaml_problem(exc, text: str) -> str:
+    """' at line N: why' for a YAML error: the parser's own words (an unclosed bracket), or
+    that a tab indents the line, the common slip (YAML indents with spaces only)."""
+    mark = getattr(exc, "problem_mark", None)
+    if mark is None:
+        return ""
+    lines = text.splitlines()
+    line = lines[mark.line] if mark.line < len(lines) else ""
+    if "\t" in line[: mark.column + 1]:
+        why = "a tab indents it (YAML indents with spaces)"
+    else:
+        why = (getattr(exc, "problem", None) or "").replace("'<stream end>'", "the end of "
+                                                               "the file")
+    return f" at line {mark.line + 1}" + (f": {why}" if why else "")
 
 
 def item_lines(path: Path, key: str) -> tuple:

@@ -124,8 +124,8 @@ def test_a_damaged_profile_is_named_before_the_poses(tmp_path, capsys):
                  "--profile", "carol", "--profiles-dir", str(tmp_path)])
     out, err = capsys.readouterr()
     assert code == 2 and err.strip().splitlines() == [
-        f"handfuse-capture calibrate: {tmp_path / 'carol.yaml'}: damaged profile, not valid "
-        "YAML at line 3"]
+        f"handfuse-capture calibrate: {tmp_path / 'carol.yaml'}: profile is not valid YAML "
+        "at line 3: expected the node content, but found the end of the file"]
     assert "Pose 1" not in out  # the user was not asked for the nine poses first
 
 

@@ -85,6 +85,9 @@ def _write(tmp_path, text):
     ("schema: 1\nstages:\n  - lowpass: {}\nextra: 1\n2: x\n", "2: unknown key"),
     ("schema: 1\nstages:\n  - lowpass: {6: 6, gyro: 6}\n", "stage 1 (line 3): lowpass.6: unknown"),
     ("schema: 1\nstages: [\n", "not valid YAML"),
+    # a tab was "damaged pipeline, not valid YAML at line 3", the cause unsaid
+    ("schema: 1\nstages:\n\t- kalman: {}\n",
+     "pipeline is not valid YAML at line 3: a tab indents it (YAML indents with spaces)"),
     ("schema: 1\nstages:\n  - lowpass: {order: 2, order: 4}\n",
      "line 3: 'order' is given twice in one mapping"),
     ("schema: 1\nschema: 1\nstages:\n  - lowpass: {}\n", "line 2: 'schema' is given twice"),

@@ -145,7 +145,7 @@ def test_dates_are_read_as_the_moments_they_are(tmp_path):
 
 def test_damaged_file_is_a_clear_error(tmp_path):
     (tmp_path / "alice.yaml").write_text("schema_version: 1\ndevices: {MN1: [\n")
-    with pytest.raises(ConfigError, match=r"alice.yaml: damaged profile, not valid YAML"):
+    with pytest.raises(ConfigError, match=r"alice.yaml: profile is not valid YAML"):
         store.resolve_calibration("alice", str(tmp_path))
 
 
