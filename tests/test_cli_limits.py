@@ -391,6 +391,14 @@ def test_sigterm_while_writing_leaves_no_session(tmp_path):
 
 # --- repair of a file with nothing in it --------------------------------------------------
 
+def test_repair_of_a_session_directory_says_what_repair_mends(capsys, tmp_path):
+    # "cannot read the session (Is a directory)"
+    assert main(["repair", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip().endswith(
+        "is a directory; repair mends a session file (.xdf), and a directory's CSV files "
+        "are read as they are")
+
+
 def test_repair_of_a_file_with_no_stream_header(capsys, tmp_path):
     path = tmp_path / "t2.xdf"
     path.write_bytes(b"XDF:" + bytes(6))

@@ -14,11 +14,17 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    import os
+
+    from handfuse_app.errors import UsageError
     from handfuse_app.outputs import check_name
     from handfuse_app.session_xdf import repair
 
     if args.out is not None:  # XDF bytes named r.csv would later be read as a CSV
         check_name("--out", args.out, "XDF")
+    if os.path.isdir(args.session):  # "cannot read the session (Is a directory)"
+        raise UsageError(f"{args.session}: is a directory; repair mends a session file "
+                         "(.xdf), and a directory's CSV files are read as they are")
     report = repair(args.session, out=args.out, require_samples=True)
     if report.intact:
         print(f"{report.source}: intact (every stream closed with its footer, no damaged or "
