@@ -21,8 +21,13 @@ from handfuse_app.simulation import files
 
 
 def _fails(capsys, *argv: str) -> str:
-    """Run the CLI in-process; it must exit 2 with exactly one stderr line, returned."""
-    assert main(list(argv)) == 2
+    """Run the CLI in-process; it must exit 2 (returned, or raised by argparse) with
+    exactly one stderr line, returned."""
+    try:
+        code = main(list(argv))
+    except SystemExit as exit_info:
+        code = exit_info.code
+    assert code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     return err.strip()
@@ -122,11 +127,7 @@ def test_an_unknown_argument_is_named_by_the_command_that_refuses_it(capsys, arg
     """profile list --json (before list took it) said 'handfuse-capture: error:
     unrecognized arguments: --json', naming no command, where a missing argument names
     'handfuse-capture profile show'."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    assert exit_info.value.code == 2
-    assert capsys.readouterr().err == f"{prog}: error: unrecognized arguments: {extra}\n"
-
+    assert _fails(capsys, *argv) == f"{prog}: error: unrecognized arguments: {extra}"
 
 
 @pytest.mark.parametrize("argv, prog, message", [
@@ -142,10 +143,8 @@ def test_an_unknown_argument_is_named_by_the_command_that_refuses_it(capsys, arg
 ])
 def test_a_second_session_is_named_as_one_too_many(capsys, argv, prog, message):
     """fuse r0 w2 said 'unrecognized arguments: w2', not that one SESSION is taken."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    assert exit_info.value.code == 2
-    assert capsys.readouterr().err == f"handfuse-capture {prog}: error: {message}\n"
+    assert _fails(capsys, *argv) == f"handfuse-capture {prog}: error: {message}"
+
 
 @pytest.mark.parametrize("argv, prog, flag", [
     (["export", "s.xdf", "--png", "a.png", "--png", "b.png"], "export", "--png"),
@@ -156,19 +155,14 @@ def test_a_second_session_is_named_as_one_too_many(capsys, argv, prog, message):
 ])
 def test_a_one_value_option_given_twice_is_refused(capsys, argv, prog, flag):
     """argparse keeps the last value: --png a.png --png b.png wrote b.png alone."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err
-    assert err.startswith(f"handfuse-capture {prog}: error: {flag} given twice (")
-    assert err.count("\n") == 1
+    assert _fails(capsys, *argv).startswith(f"handfuse-capture {prog}: error: {flag} given "
+                                            "twice (")
 
 
 def test_a_value_given_twice_is_quoted_as_typed(capsys):
     # "--dpi given twice (100.0 and 100.0)": the parsed values, not what the user typed
-    with pytest.raises(SystemExit):
-        main(["export", "s.xdf", "--png", "a.png", "--dpi", "100", "--dpi=1e2"])
-    assert "--dpi given twice (100 and 1e2)" in capsys.readouterr().err
+    assert "--dpi given twice (100 and 1e2)" in _fails(
+        capsys, "export", "s.xdf", "--png", "a.png", "--dpi", "100", "--dpi=1e2")
 
 
 @pytest.mark.parametrize("command, flag, name", [("fuse", "--out", "t.csv"),
@@ -211,24 +205,17 @@ def test_a_bad_input_is_named_before_an_output_that_exists(capsys, tmp_path, com
     (["profile", "list", "--profiles-dir", ""], "--profiles-dir"),
 ])
 def test_an_empty_path_is_refused_by_name(capsys, argv, name):
-    with pytest.raises(SystemExit) as exit_info:
-        main(argv)
-    assert exit_info.value.code == 2
-    assert capsys.readouterr().err.endswith(
-        f"error: argument {name}: empty path (give a file or directory name)\n")
+    assert _fails(capsys, *argv).endswith(
+        f"error: argument {name}: empty path (give a file or directory name)")
 
 
 def test_a_mistyped_required_option_is_named(capsys):
     # '--outt x.csv' was refused as "the following arguments are required: --out" alone
-    with pytest.raises(SystemExit) as exit_info:
-        main(["fuse", "s", "--outt", "x.csv"])
-    assert exit_info.value.code == 2
-    assert capsys.readouterr().err == ("handfuse-capture fuse: error: unrecognized arguments: "
-                                       "--outt (the following arguments are required: --out)\n")
-    with pytest.raises(SystemExit):  # nothing mistyped: the plain message
-        main(["fuse", "s"])
-    assert capsys.readouterr().err == ("handfuse-capture fuse: error: the following arguments "
-                                       "are required: --out\n")
+    assert _fails(capsys, "fuse", "s", "--outt", "x.csv") == (
+        "handfuse-capture fuse: error: unrecognized arguments: --outt (the following "
+        "arguments are required: --out)")
+    assert _fails(capsys, "fuse", "s") == (  # nothing mistyped: the plain message
+        "handfuse-capture fuse: error: the following arguments are required: --out")
 
 
 def test_two_inputs_at_once_are_named(capsys):
@@ -240,11 +227,9 @@ def test_two_inputs_at_once_are_named(capsys):
 
 def test_an_option_of_many_values_given_twice_says_to_give_them_once(capsys):
     # export --batch takes many inputs: "it takes one value" told the user the wrong thing
-    with pytest.raises(SystemExit) as exit_info:
-        main(["export", "--batch", "a", "b", "--batch", "c", "--out-dir", "d"])
-    assert exit_info.value.code == 2
-    assert capsys.readouterr().err == ("handfuse-capture export: error: --batch given twice "
-                                       "(a b and c): give all its values after one --batch\n")
+    assert _fails(capsys, "export", "--batch", "a", "b", "--batch", "c", "--out-dir", "d") == (
+        "handfuse-capture export: error: --batch given twice (a b and c): give all its "
+        "values after one --batch")
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -254,11 +239,8 @@ def test_an_option_of_many_values_given_twice_says_to_give_them_once(capsys):
 ])
 def test_record_takes_duration_in_one_spelling_once(capsys, tmp_path, argv, message):
     out = tmp_path / "r.xdf"
-    with pytest.raises(SystemExit) as exit_info:
-        main(["record", "--imu", "sim://writing", "--out", str(out)] + argv)
-    assert exit_info.value.code == 2
-    assert capsys.readouterr().err == (f"handfuse-capture record: error: {message}: it takes "
-                                       "one value\n")
+    assert _fails(capsys, "record", "--imu", "sim://writing", "--out", str(out), *argv) == (
+        f"handfuse-capture record: error: {message}: it takes one value")
     assert not out.exists()
 
 
