@@ -178,12 +178,14 @@ def fusion_pipeline(pipeline_name: str):
 
 
 def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
-         calibration=None) -> FusionResult:
-    """Run a pipeline on a recording (the library entry point behind `fuse`)."""
+         calibration=None, pipeline=None) -> FusionResult:
+    """Run a pipeline on a recording (the library entry point behind `fuse`): the one
+    pipeline_name gives, or an already loaded `pipeline`."""
     from pipelines.signals import Signals
     from profiles.calibration import ImuCalibration
 
-    pipeline = fusion_pipeline(pipeline_name)
+    if pipeline is None:
+        pipeline = fusion_pipeline(pipeline_name)
     if mode is None:
         mode = "live" if pipeline.name == "live" else "offline"
     require_imu(recording)
@@ -285,7 +287,7 @@ def fuse_from_args(args, *, check_outputs=None) -> FusionResult:
 
     recording = load_recording(args)
     require_imu(recording)  # before the warnings: an unusable input is one error line
-    fusion_pipeline(args.pipeline)
+    pipeline = fusion_pipeline(args.pipeline)
     said = []  # which calibration: told after the warnings, as before
     calibration = calibration_from_args(args, recording, say=said.append)
     if check_outputs is not None:
@@ -294,8 +296,7 @@ def fuse_from_args(args, *, check_outputs=None) -> FusionResult:
         sys.stderr.write(f"warning: {warning}\n")
     for line in said:
         print(line)
-    result = fuse(recording, pipeline_name=args.pipeline, mode=args.mode,
-                  calibration=calibration)
+    result = fuse(recording, pipeline=pipeline, mode=args.mode, calibration=calibration)
     for warning in stage_warnings(result):
         sys.stderr.write(f"warning: {warning}\n")
     return result
