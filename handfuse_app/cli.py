@@ -39,8 +39,7 @@ class _Parser(argparse.ArgumentParser):
 def _as_typed(parser, option_string: str, values) -> str:
     """The option's value as the user typed it ('100', not the parsed 100.0): the token
     after this spelling's next occurrence, or after its '='."""
-    typed = getattr(parser, "typed", [])
-    counts = parser.typed_seen
+    typed, counts = parser.typed, parser.typed_seen
     wanted = counts.get(option_string, 0)
     counts[option_string] = wanted + 1
     seen = 0

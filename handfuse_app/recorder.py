@@ -140,8 +140,8 @@ class _LiveView:
         self._last_page_s = -1e9
         self._page_period_s = _PAGE_PERIOD_S
         self.pages_written = 0
-        self._page_failed = False
-        self.page_failure: Optional[str] = None  # why drawing stopped, for the last word
+        # why drawing the page stopped (None: it has not), for the recording's last word
+        self.page_failure: Optional[str] = None
         self._imu: list = []
         self._kinect: list = []
         self._last_push_s = -1e9
@@ -191,7 +191,7 @@ class _LiveView:
             return None
 
     def maybe_render(self, now_s: float, *, force: bool = False) -> None:
-        if (self.fuser is None or not self.live_page or self._page_failed
+        if (self.fuser is None or not self.live_page or self.page_failure is not None
                 or (now_s - self._last_page_s < self._page_period_s and not force)):
             return
         self._last_page_s = now_s
@@ -212,7 +212,6 @@ class _LiveView:
             cost_s = time.thread_time() - started_s
             self._page_period_s = max(_PAGE_PERIOD_S, cost_s / _PAGE_MAX_CPU_SHARE)
         except Exception as exc:  # noqa: BLE001
-            self._page_failed = True
             self.page_failure = _page_failure(exc)
             self.status.message(f"--live-page disabled: {exc}")
 
