@@ -215,4 +215,4 @@ def check_name(flag: str, path, what: str, suffixes: tuple = ()) -> None:
         return
     if path.suffix.lower() not in suffixes:
         raise UsageError(f"{flag} {path}: the file would hold {what}; name it "
-                         f"{path.with_suffix(suffixes[0]).name}")
+                         f"{path.with_suffix(suffixes[0])}")

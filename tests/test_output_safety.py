@@ -39,7 +39,7 @@ def test_live_page_never_replaces_the_recording_or_another_file(tmp_path):
     assert victim.read_bytes() == b"XDF:not a picture" and not session.exists()
     r = _record("--imu", WORDS, "--out", str(session), "--duration", "1",
                 "--live-page", str(tmp_path / "page.svg"))
-    _one_line_exit_2(r, "--live-page", "name it")
+    _one_line_exit_2(r, "--live-page", f"name it {tmp_path / 'page.png'}")
     r = _record("--imu", WORDS, "--out", str(session), "--duration", "1",
                 "--live-page", str(tmp_path / "nodir" / "page.png"))
     _one_line_exit_2(r, "--live-page", "does not exist")
@@ -171,7 +171,7 @@ def test_csv_outputs_never_replace_a_recording_even_with_force(tmp_path):
     assert (named_imu / "imu.csv").read_bytes() == imu_before
     r = subprocess.run(CLI + ["fuse", str(session), "--out", str(tmp_path / "t.png")], cwd=REPO,
                        capture_output=True, text=True)
-    _one_line_exit_2(r, "--out", "name it t.csv")
+    _one_line_exit_2(r, "--out", f"name it {tmp_path / 't.csv'}")
 
 
 def test_recordings_in_other_formats_and_write_protected_files_are_never_replaced(tmp_path):
