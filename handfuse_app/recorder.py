@@ -86,10 +86,20 @@ class _Rate:
     def rate_hz(self, now_s: float, start_s: float) -> Optional[float]:
         """What arrived within the window before now_s: a device that went quiet reads 0,
         not the rate it had when it last sent something. None in the first 0.2 s, too soon
-        to tell (the first status line read "Kinect 0.0 Hz")."""
+        to tell (the first status line read "Kinect 0.0 Hz").
+
+        Counted between the window's first and last reads, the first read's samples left
+        out (they arrived before it): a window holding 19 or 20 reads of a 200-Hz board
+        read 10 times a second swung 190-200 Hz. Silence past a read's usual gap counts."""
         span = min(self.window_s, now_s - start_s)
-        recent = sum(n for t, n in self._hist if now_s - t <= self.window_s)
-        return recent / span if span > 0.2 else None
+        if span <= 0.2:
+            return None
+        recent = [(t, n) for t, n in self._hist if now_s - t <= self.window_s]
+        if len(recent) < 2 or recent[-1][0] - recent[0][0] <= 0.2:
+            return sum(n for _, n in recent) / span
+        first_s, last_s = recent[0][0], recent[-1][0]
+        quiet_s = max(0.0, now_s - last_s - 2 * _POLL_PERIOD_S)
+        return sum(n for _, n in recent[1:]) / (last_s - first_s + quiet_s)
 
 
 class StatusLine:

@@ -517,11 +517,14 @@ def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
     assert r.returncode == 2 and "does not exist" in r.stderr
     r = _run(["record", "--imu", "sim://writing?stream=kinect", "--out", str(tmp_path / "k.xdf")])
     assert r.returncode == 2
-    assert r.stderr.endswith("--imu sim://writing?stream=kinect: is a Kinect stream, not an IMU\n")
-    r = _run(["record", "--imu", "sim://writing", "--kinect", "sim://writing", "--out",
-              str(tmp_path / "k.xdf")])
+    assert r.stderr.endswith("--imu sim://writing?stream=kinect: is a Kinect stream, not an IMU "
+                             "(the same simulation's IMU: sim://writing)\n")
+    r = _run(["record", "--imu", "sim://writing?shape=words&seed=3", "--kinect",
+              "sim://writing?shape=words&seed=3", "--out", str(tmp_path / "k.xdf")])
     assert r.returncode == 2
-    assert r.stderr.endswith("--kinect sim://writing: is an IMU, not a Kinect stream\n")
+    assert r.stderr.endswith("--kinect sim://writing?shape=words&seed=3: is an IMU, not a Kinect "
+                             "stream (the same simulation's Kinect: "
+                             "sim://writing?shape=words&seed=3&stream=kinect)\n")
     for duration in ("inf", "nan", "0", "-1"):  # inf ran until the source ended
         r = _run(["record", "--imu", "sim://writing", "--out", str(tmp_path / "d.xdf"),
                   "--duration-s", duration])
@@ -618,6 +621,12 @@ def test_a_device_gone_quiet_reads_zero_hz_and_the_summary_says_how_much_was_sto
     for k in range(20):
         rate.add(1.0 + 0.1 * k, 20)  # 200 Hz until t = 2.9 s
     assert 190 < rate.rate_hz(2.95, 0.0) < 210
+    steady = _Rate(window_s=2.0)
+    for k in range(200):  # 200 Hz read ten times a second: steady whatever the moment
+        steady.add(0.1 * k, 20)
+        for now_s in 0.1 * k + np.array([0.0, 0.03, 0.07]):
+            if now_s > 3.0:
+                assert abs(steady.rate_hz(now_s, 0.0) - 200.0) < 1.0, now_s
     assert rate.rate_hz(6.0, 0.0) == 0.0  # nothing since: not the rate it last had
     assert rate.rate_hz(0.1, 0.0) is None  # too soon to tell
     out = tmp_path / "s.xdf"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
 from handfuse_app.errors import UsageError
 from handfuse_app.outputs import check_name
@@ -125,10 +126,12 @@ def _record(args, hand_over_signals) -> int:
     drivers = [_driver("--imu", args.imu, open_driver)] + \
         [_driver("--kinect", url, open_driver) for url in args.kinect]
     if drivers[0].kind != "imu":
-        raise UsageError(f"--imu {args.imu}: is {_kind_name(drivers[0].kind)}, not an IMU")
+        raise UsageError(f"--imu {args.imu}: is {_kind_name(drivers[0].kind)}, not an IMU"
+                         f"{_sim_stream_hint(args.imu, 'imu')}")
     for url, d in zip(args.kinect, drivers[1:]):
         if d.kind != "kinect":
-            raise UsageError(f"--kinect {url}: is {_kind_name(d.kind)}, not a Kinect stream")
+            raise UsageError(f"--kinect {url}: is {_kind_name(d.kind)}, not a Kinect stream"
+                             f"{_sim_stream_hint(url, 'kinect')}")
     if not args.no_live:
         # the live fusion's imports (numba, scipy) and its kernels' loading take about a
         # second, their compiling on a machine that has none cached half a minute: before
@@ -211,6 +214,19 @@ def _drop_the_terminal() -> None:
     import sys
 
     sys.stdout = sys.stderr = open(os.devnull, "w")
+
+
+def _sim_stream_hint(url: str, wanted: str) -> str:
+    """For a simulated session's URL given as the wrong one of the pair: the URL of the
+    other stream (one simulation is both devices, told apart by its stream= parameter)."""
+    parts = urlsplit(url)
+    if parts.scheme != "sim":
+        return ""
+    query = [(k, v) for k, v in parse_qsl(parts.query) if k != "stream"]
+    if wanted == "kinect":
+        query.append(("stream", "kinect"))
+    fixed = urlunsplit(parts._replace(query=urlencode(query, safe=",")))
+    return f" (the same simulation's {'Kinect' if wanted == 'kinect' else 'IMU'}: {fixed})"
 
 
 def _kind_name(kind: str) -> str:
