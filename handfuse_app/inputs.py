@@ -12,7 +12,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from handfuse_app.errors import DataError, UsageError
+from handfuse_app.errors import DataError, UsageError, one_line
 
 
 def add_input_arguments(parser: argparse.ArgumentParser) -> None:
@@ -147,20 +147,75 @@ def resolve_mode(args, pipeline) -> str:
 
 
 def calibration_from_args(args, recording, *, say=None):
-    """The calibration --profile names for the recording's board; say(text) is given one
-    line on which one that is."""
+    """The calibration --profile names for the recording's board, else the one `record
+    --profile` stored in the session (recorded_calibration); say(text) is given one line
+    on which one that is."""
     from profiles.calibration import ImuCalibration
 
+    meta = recording.meta if recording is not None else {}
+    stored = recorded_calibration(meta)
     if getattr(args, "profile", None) is None:  # --profile "" is a bad name, not none
-        return ImuCalibration.identity()
-    from profiles.store import recording_serial, resolve_calibration_described
+        if stored is None:
+            return ImuCalibration.identity()
+        calibration, name = stored
+        text = (f"calibration: stored with the recording (profile '{name}'); "
+                "--profile default fuses without it")
+    else:
+        import numpy as np
 
-    serial = recording_serial(recording.meta) if recording is not None else None
-    calibration, text = resolve_calibration_described(args.profile, args.profiles_dir,
-                                                      serial=serial)
+        from profiles.store import recording_serial, resolve_calibration_described
+
+        serial = recording_serial(meta) if recording is not None else None
+        calibration, text = resolve_calibration_described(args.profile, args.profiles_dir,
+                                                          serial=serial)
+        if stored is not None:
+            same = all(np.allclose(getattr(calibration, f), getattr(stored[0], f), atol=1e-6)
+                       for f in ("offset_g", "scale", "gyro_bias_dps"))
+            text += (", as stored with the recording" if same else
+                     f", in place of the one stored with the recording ('{stored[1]}')")
     if say is not None:
         say(text)
     return calibration
+
+
+def recorded_calibration(meta: dict):
+    """(calibration, profile name) that `record --profile` stored in a session's IMU
+    header (meta 'profile', as read_session gives it), or None where there is none. It
+    was the profile's calibration for the recording's board when it was recorded: later
+    calibrations into the same profile do not change what the session was recorded with."""
+    desc = meta.get("profile")
+    if not desc:
+        return None
+    from profiles.calibration import ImuCalibration
+    from profiles.schema import gyro_bias_problem, offset_problem, scale_problem
+
+    name = str(desc.get("name", "")) if isinstance(desc, dict) else ""
+    where = f"{meta.get('path', 'the session')}: the calibration stored with it ('{name}')"
+    try:
+        acc, gyro = desc["accelerometer"], desc["gyroscope"]
+        offset_g = _numbers(acc["offset_g"], 3)
+        scale = _numbers(acc["scale"], 9).reshape(3, 3)
+        bias_dps = _numbers(gyro["bias_dps"], 3)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DataError(f"{where} is damaged ({one_line(exc)}); --profile NAME gives "
+                        "another, --profile default none") from exc
+    for what, problem in (("its offset", offset_problem(offset_g)),
+                          ("its scale matrix", scale_problem(scale)),
+                          ("its gyro bias", gyro_bias_problem(bias_dps))):
+        if problem:
+            raise DataError(f"{where}: {what} {problem}; --profile NAME gives another, "
+                            "--profile default none")
+    return ImuCalibration(offset_g, scale, bias_dps), name
+
+
+def _numbers(text, count: int):
+    """count finite numbers from a header's space-separated text."""
+    import numpy as np
+
+    values = np.array([float(x) for x in str(text).split()])
+    if values.size != count or not np.all(np.isfinite(values)):
+        raise ValueError(f"expected {count} finite numbers, got {str(text)[:40]!r}")
+    return values
 
 
 def fusion_pipeline(pipeline_name: str):
