@@ -374,6 +374,9 @@ class Pen:
             surface_m = masked_running_mean(np.where(ok, h, 0.0), ok, width)
             # held between coarse samples: the steps are far below the thresholds
             height_m = height_m - np.repeat(surface_m, step)[:height_m.size]
+            # the thresholds follow the layer as detrended: its spread before was mostly
+            # the drift just taken out, and a lift as high as that drift stayed ink
+            down_m = self._thresholds(height_m)[0]
         pen = hysteresis(height_m, down_m=down_m, up_m=down_m * ratio)
         if speed is not None:
             rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
