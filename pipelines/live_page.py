@@ -90,23 +90,42 @@ def smoothed_track(inputs: FilterInputs, kalman_settings) -> np.ndarray:
 # while the hand is still: its noise is 0.03-0.05 m/s^2, writing moves it by 0.5-2 m/s^2
 _STILL_MPS2 = 0.15
 _STILL_WINDOW_S = 0.25
+# ... and the track moves less than this over _STILL_MOVE_WINDOW_S: a hand drawing a
+# straight line at a steady speed accelerates as little as a still one (simulated
+# triangles: the IMU alone called 95 % of the drawing still, and the live page showed 1 %
+# of it); the track's jitter and its settling at the start before the IMU is aligned
+# stay below it (2 cm did not: a recording stopped in its still start drew ink)
+_STILL_MOVE_M = 0.03
+_STILL_MOVE_WINDOW_S = 0.5
 
 
-def imu_still(t_s: np.ndarray, acc_mps2: np.ndarray) -> np.ndarray:
+def imu_still(t_s: np.ndarray, acc_mps2: np.ndarray,
+              pos_m: Optional[np.ndarray] = None) -> np.ndarray:
     """(n,) where the hand is still by the IMU: the acceleration's RMS deviation from its
     running mean over _STILL_WINDOW_S below _STILL_MPS2 (an uncalibrated board's offset
-    and the tilt's gravity leak are constant over that long: they do not count)."""
+    and the tilt's gravity leak are constant over that long: they do not count), and
+    where the track pos_m (n, 3) is known, moving less than _STILL_MOVE_M over
+    _STILL_MOVE_WINDOW_S about the sample."""
     from scipy import ndimage
 
     from pipelines.stages.pen import sample_step_s
 
     if t_s.size < 3:
         return np.zeros(t_s.size, dtype=bool)
-    width = max(3, int(round(_STILL_WINDOW_S / sample_step_s(t_s))))
+    step_s = sample_step_s(t_s)
+    width = max(3, int(round(_STILL_WINDOW_S / step_s)))
     mean = ndimage.uniform_filter1d(acc_mps2, width, axis=0, mode="nearest")
     square = ndimage.uniform_filter1d(acc_mps2 ** 2, width, axis=0, mode="nearest")
     variance = np.clip(square - mean ** 2, 0.0, None).sum(axis=1)
-    return variance < _STILL_MPS2 ** 2
+    still = variance < _STILL_MPS2 ** 2
+    if pos_m is not None:
+        half = max(1, int(round(0.5 * _STILL_MOVE_WINDOW_S / step_s)))
+        index = np.arange(t_s.size)
+        later = pos_m[np.minimum(index + half, t_s.size - 1)]
+        earlier = pos_m[np.maximum(index - half, 0)]
+        moved_m = np.linalg.norm(later - earlier, axis=1)
+        still &= ~(moved_m >= _STILL_MOVE_M)  # unknown (NaN): the IMU's word alone
+    return still
 
 
 def page_signals(trajectory: Trajectory, inputs: FilterInputs, stages: dict) -> Signals:
@@ -123,7 +142,7 @@ def page_signals(trajectory: Trajectory, inputs: FilterInputs, stages: dict) -> 
     diagnostics = {"kinect_from_earth": inputs.rotation}
     if inputs.acc_earth_mps2 is not None and inputs.t_s.size:
         still = np.zeros(len(trajectory), dtype=bool)
-        still[:n] = imu_still(inputs.t_s, inputs.acc_earth_mps2)[:n]
+        still[:n] = imu_still(inputs.t_s, inputs.acc_earth_mps2, pos[:inputs.t_s.size])[:n]
         diagnostics["imu_still"] = still
     s = Signals(None, None, mode=OFFLINE,
                 trajectory=replace(trajectory, pos_m=pos, pen=None, extra={}),

@@ -230,3 +230,29 @@ def test_a_short_page_whose_hand_never_seems_to_rest_stays_on_the_desk():
     assert page.plane_normal @ rec.truth.plane_normal > 0.99
     pen = np.interp(rec.truth.t_s, page.trajectory.t_s, page.trajectory.pen.astype(float)) > 0.5
     assert metrics.pen_f1(pen, rec.truth.pen_down) > 0.8
+
+
+def test_a_hand_drawing_a_straight_line_steadily_is_not_still():
+    """It accelerates as little as a still hand: the live page of a simulated triangle,
+    its sides drawn at a steady speed, showed 1 % of the drawing."""
+    from pipelines.live_page import imu_still
+
+    t = np.arange(0, 4, 0.005)
+    acc = np.random.default_rng(1).normal(0, 0.04, (t.size, 3))
+    pos = np.zeros((t.size, 3))
+    steady = (t > 1.0) & (t < 3.0)
+    pos[:, 0] = 0.15 * np.clip(t - 1.0, 0.0, 2.0)  # 15 cm/s from 1 s to 3 s
+    assert imu_still(t, acc)[steady].all()  # the IMU alone cannot tell
+    still = imu_still(t, acc, pos)
+    assert not still[steady].any()
+    assert still[t < 0.7].all() and still[t > 3.3].all()
+    pos[~steady] = np.nan  # where the track is not known, the IMU's word stands
+    assert imu_still(t, acc, pos)[~steady].all()
+
+
+@pytest.mark.parametrize("shape, seed", [("triangle", 1), ("rectangle", 9), ("star", 9)])
+def test_live_pages_of_straight_sided_shapes_show_the_drawing(shape, seed):
+    rec = simulate_session(shape=shape, seed=seed)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    page = result_page(result.signals, result.pipeline)
+    assert _pen_f1(page.trajectory, rec.truth) > 0.9
