@@ -189,6 +189,10 @@ def track_speed_mps(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarr
 # a movement lasts at least this long; shorter blips of speed are no movement
 MIN_MOVEMENT_S = 0.15
 
+# the offline pen thresholds: at most this many times those of the writing layer as
+# detrended (see Pen._offline)
+_DETRENDED_MARGIN = 1.25
+
 # no IMU sample for this long (a Bluetooth stall) lifts the pen: nothing is known there,
 # and a stroke drawn across it is a straight line the hand never drew
 IMU_GAP_S = 0.1
@@ -375,8 +379,14 @@ class Pen:
             # held between coarse samples: the steps are far below the thresholds
             height_m = height_m - np.repeat(surface_m, step)[:height_m.size]
             # the thresholds follow the layer as detrended: its spread before was mostly
-            # the drift just taken out, and a lift as high as that drift stayed ink
-            down_m = self._thresholds(height_m)[0]
+            # the drift just taken out, and a lift no higher than that drift stayed ink.
+            # With a margin for the drift's bumps a 3-s mean cannot follow, and never
+            # above the thresholds before (simulated words seeds 0-79 and triangles,
+            # stars, rectangles seeds 0-39: 3 lifts drawn and 6 strokes broken, against
+            # 13 and 6 before; the detrended spread alone: none and 11; 1.25 times it
+            # unbounded: 4 and 2, but 3-s live pages lost their first strokes, page F1
+            # 0.86 -> 0.64 over words seeds 0-5)
+            down_m = min(down_m, _DETRENDED_MARGIN * self._thresholds(height_m)[0])
         pen = hysteresis(height_m, down_m=down_m, up_m=down_m * ratio)
         if speed is not None:
             rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
