@@ -120,3 +120,71 @@ def test_absent_dongle_is_a_driver_error(monkeypatch):
     monkeypatch.setattr(h.MotionNetHidDriver, "transport_factory", FakeDongle)
     with pytest.raises(DriverError, match="1209:a55a"):
         open_driver("motionnet+hid://1209:a55a").open()
+
+
+class _FakeHidModule:
+    """The hidapi module as far as HidapiTransport uses it: ``device()`` whose open fails
+    as hidapi's does ("open failed") for anything not in ``connected``, and
+    ``enumerate()`` listing ``connected``."""
+
+    def __init__(self, connected, *, held=False):
+        self.connected = connected  # [(vid, pid, serial)]
+        self.held = held  # every open fails, as when another program holds the device
+
+    def enumerate(self, vid=0, pid=0):
+        return [{"vendor_id": v, "product_id": p, "serial_number": s, "product_string": ""}
+                for v, p, s in self.connected if vid in (0, v) and pid in (0, p)]
+
+    def device(self):
+        module = self
+
+        class _Device:
+            def open(self, vid, pid, serial=None):
+                if module.held or not any((v, p) == (vid, pid) and serial in (None, s)
+                                          for v, p, s in module.connected):
+                    raise OSError("open failed")
+
+        return _Device()
+
+
+@pytest.mark.parametrize("connected, url, said", [
+    ([], "motionnet+hid://1234:5678",
+     "no HID device 1234:5678 is connected (hidapi lists no HID device at all)"),
+    ([(0x046D, 0xC52B, "A"), (0x046D, 0xC52B, "B"), (0x8087, 0x0A2B, "")],
+     "motionnet+hid://1234:5678",
+     "no HID device 1234:5678 is connected (connected: 046d:c52b, 8087:0a2b; "
+     "'handfuse-capture devices' lists them with their URLs)"),
+    ([(0x1234, 0x5678, "D1")], "motionnet+hid://1234:5678?serial=D2",
+     "no HID device 1234:5678 with serial 'D2' is connected (the ones connected have "
+     "serial 'D1')")])
+def test_an_absent_hid_device_is_a_bad_url_exit_2(monkeypatch, capsys, tmp_path, connected,
+                                                  url, said):
+    # was "cannot open HID device 1234:5678: open failed", exit 1, as if it had failed
+    import sys
+
+    from handfuse_app import cli
+    from handfuse_app.errors import DeviceNotFoundError
+
+    monkeypatch.setitem(sys.modules, "hid", _FakeHidModule(connected))
+    with pytest.raises(DeviceNotFoundError) as info:
+        open_driver(url).open()
+    assert str(info.value) == said and info.value.exit_code == 2
+    out = tmp_path / "s.xdf"
+    assert cli.main(["record", "--imu", url, "--out", str(out), "--duration", "1",
+                     "--no-live", "--quiet"]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"handfuse-capture record: --imu {url}: "
+                                                    f"{said}"]
+    assert not out.exists()
+
+
+def test_a_connected_hid_device_that_will_not_open_stays_a_driver_error(monkeypatch):
+    # listed but not opened (another program holds it, no permission): the device's
+    # failure, exit 1, not a bad URL
+    import sys
+
+    monkeypatch.setitem(sys.modules, "hid", _FakeHidModule([(0x1234, 0x5678, "D1")],
+                                                           held=True))
+    with pytest.raises(DriverError, match="cannot open HID device 1234:5678: open failed") \
+            as info:
+        open_driver("motionnet+hid://1234:5678").open()
+    assert info.value.exit_code == 1

@@ -283,10 +283,40 @@ def test_a_baud_rate_below_one_is_a_bad_url_exit_2(board, tmp_path, baud):
     assert not (tmp_path / "s.xdf").exists()
 
 
-def test_port_that_cannot_be_opened_is_a_driver_error(tmp_path):
-    not_a_tty = tmp_path / "plain_file"
-    not_a_tty.write_text("")
-    d = MotionNetSerialDriver(DriverUrl.parse(f"motionnet+serial://{not_a_tty}"))
-    with pytest.raises(DriverError, match="cannot open serial port") as info:
+def test_port_that_cannot_be_opened_is_a_driver_error(board, monkeypatch):
+    # a port that is there but will not open (another program holds it) is the device's
+    # failure, exit 1; a plain file stood in for one here until it became a bad URL
+    import serial
+
+    def busy(*_, **__):
+        raise serial.SerialException("[Errno 16] Device or resource busy")
+
+    monkeypatch.setattr(serial, "Serial", busy)
+    d = MotionNetSerialDriver(DriverUrl.parse(f"motionnet+serial://{board.link}"))
+    with pytest.raises(DriverError, match="cannot open serial port .*busy") as info:
         d.open()
     assert info.value.exit_code == 1
+
+
+@pytest.mark.parametrize("kind", ["regular file", "directory"])
+def test_a_file_or_directory_named_as_the_port_is_a_bad_url_exit_2(tmp_path, kind):
+    # a regular file read "Could not configure port: (25, 'Inappropriate ioctl for
+    # device')", exit 1, as if the port had failed
+    path = tmp_path / "port"
+    if kind == "directory":
+        path.mkdir()
+    else:
+        path.write_bytes(b"not a port")
+    d = MotionNetSerialDriver(DriverUrl.parse(f"motionnet+serial://{path}"))
+    with pytest.raises(DeviceNotFoundError) as info:
+        d.open()
+    assert info.value.exit_code == 2
+    result = run_cli("record", "--imu", f"motionnet+serial://{path}",
+                     "--out", tmp_path / "s.xdf", "--duration", "1", "--no-live")
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.splitlines() == [
+        f"handfuse-capture record: --imu motionnet+serial://{path}: {path}: is a {kind}, "
+        "not a serial port ('handfuse-capture devices' lists the ones here)"]
+    assert not (tmp_path / "s.xdf").exists()
+    if kind == "regular file":
+        assert path.read_bytes() == b"not a port"  # opened by pyserial, left as it was

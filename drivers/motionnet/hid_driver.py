@@ -16,13 +16,15 @@ from typing import Optional
 
 from drivers.base import DriverUrl
 from drivers.motionnet.link import LinkLost, MotionNetLink
-from handfuse_app.errors import DriverError, MissingDependencyError, UsageError
+from handfuse_app.errors import (DeviceNotFoundError, DriverError, MissingDependencyError,
+                                 UsageError)
 
 REPORT_LEN = 64
 INPUT_REPORT_ID = 0x01
 COMMAND_REPORT_ID = 0x02
 MAX_PAYLOAD = REPORT_LEN - 2
 _MAX_REPORTS_PER_READ = 256  # drain a backlog, but return even if the device never pauses
+_SHOWN_DEVICES = 6  # the connected VID:PIDs an absent device's error names (one line)
 
 
 def unpack_report(report: bytes) -> Optional[bytes]:
@@ -68,7 +70,14 @@ class HidapiTransport:
         except ImportError as exc:
             raise MissingDependencyError("hidapi", "motionnet+hid://") from exc
         self._dev = hid.device()
-        self._dev.open(vid, pid, serial)
+        try:
+            self._dev.open(vid, pid, serial)
+        except OSError as exc:
+            # hidapi says only "open failed", for an absent device and a busy one alike
+            absent = _absence(hid, vid, pid, serial)
+            if absent is not None:
+                raise DeviceNotFoundError(absent) from exc
+            raise
         # hidapi's read with timeout 0 would block forever otherwise
         self._dev.set_nonblocking(1)
         self.product = self._dev.get_product_string() or ""
@@ -85,6 +94,34 @@ class HidapiTransport:
         self._dev.close()
 
 
+def _vid_pid_text(vid: int, pid: int) -> str:
+    return f"{vid:04x}:{pid:04x}"
+
+
+def _absence(hid, vid: int, pid: int, serial: Optional[str]) -> Optional[str]:
+    """Why no device VID:PID (with that serial) could be opened, when hidapi's list of the
+    connected ones says it is not there, naming what is; None when it is there (or the
+    list cannot be had), so the failure to open it is the device's."""
+    try:
+        connected = [(d["vendor_id"], d["product_id"], d.get("serial_number") or "")
+                     for d in hid.enumerate()]
+    except Exception:  # noqa: BLE001 - without the list, the open failure is all there is
+        return None
+    wanted = _vid_pid_text(vid, pid)
+    serials = sorted({s for v, p, s in connected if (v, p) == (vid, pid)})
+    if serials and serial is not None and serial not in serials:
+        return (f"no HID device {wanted} with serial '{serial}' is connected (the ones "
+                f"connected have serial {', '.join(repr(s) for s in serials)})")
+    if serials:
+        return None
+    others = sorted({_vid_pid_text(v, p) for v, p, _ in connected})
+    if not others:
+        return f"no HID device {wanted} is connected (hidapi lists no HID device at all)"
+    shown = ", ".join(others[:_SHOWN_DEVICES]) + (", ..." if len(others) > _SHOWN_DEVICES else "")
+    return (f"no HID device {wanted} is connected (connected: {shown}; 'handfuse-capture "
+            "devices' lists them with their URLs)")
+
+
 class MotionNetHidDriver(MotionNetLink):
     schemes = ("motionnet+hid",)
     #: how a transport is made; tests replace it with a stand-in
@@ -98,7 +135,7 @@ class MotionNetHidDriver(MotionNetLink):
         self.bad_reports = 0
 
     def describe(self) -> str:
-        return f"HID device {self.vid:04x}:{self.pid:04x}"
+        return f"HID device {_vid_pid_text(self.vid, self.pid)}"
 
     def transport_info(self) -> dict:
         out = {"transport": "hid", "vid": f"{self.vid:04x}", "pid": f"{self.pid:04x}"}

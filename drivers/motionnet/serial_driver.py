@@ -10,6 +10,8 @@ URL parameters: ``baud`` (115200), ``reconnect`` (1; 0 makes a lost port a Drive
 from __future__ import annotations
 
 import os
+import stat
+from typing import Optional
 
 from drivers.base import DriverUrl
 from drivers.motionnet.link import LinkLost, MotionNetLink
@@ -49,8 +51,9 @@ class MotionNetSerialDriver(MotionNetLink):
             port = serial.Serial(self.port, baudrate=self.baud, timeout=0, write_timeout=0.5)
             port.reset_input_buffer()
         except (serial.SerialException, OSError, ValueError) as exc:
-            if self.port.startswith("/") and not os.path.exists(self.port):
-                raise DeviceNotFoundError(f"{self.port}: no such serial port ('handfuse-capture "
+            not_a_port = _not_a_port(self.port)
+            if not_a_port is not None:
+                raise DeviceNotFoundError(f"{self.port}: {not_a_port} ('handfuse-capture "
                                           "devices' lists the ones here)") from exc
             raise DriverError(f"cannot open serial port {self.port}: "
                               f"{getattr(exc, 'strerror', None) or exc}") from exc
@@ -85,3 +88,23 @@ class MotionNetSerialDriver(MotionNetLink):
                 port.close()
             except Exception:  # noqa: BLE001 - the port is gone already
                 pass
+
+
+# what a path is when it cannot be a serial port; pyserial opened a regular file and then
+# failed on its settings ("Inappropriate ioctl for device"), as the port's fault (exit 1)
+_NOT_A_PORT = {stat.S_IFREG: "is a regular file", stat.S_IFDIR: "is a directory",
+               stat.S_IFIFO: "is a named pipe", stat.S_IFSOCK: "is a socket"}
+
+
+def _not_a_port(port: str) -> Optional[str]:
+    """Why the path a URL names is no serial port at all ("no such serial port", "is a
+    regular file, not a serial port"), or None: a device node that failed to open (busy,
+    no permission), or a name that is no path (COM3)."""
+    try:
+        mode = os.stat(port).st_mode
+    except FileNotFoundError:
+        return "no such serial port" if port.startswith("/") else None
+    except OSError:
+        return None
+    what = _NOT_A_PORT.get(stat.S_IFMT(mode))
+    return None if what is None else f"{what}, not a serial port"
