@@ -535,6 +535,33 @@ def test_existing_file_and_bad_paths_are_clear_errors(tmp_path):
         assert f"got {duration} (" in r.stderr  # as typed ('-1' was quoted as '-1.0')
 
 
+@pytest.mark.parametrize("flag, url, hint", [
+    # replay:// is both streams of a recording, as sim:// is of a simulation: the refusal
+    # named neither the other stream's URL nor stream=kinect
+    ("--kinect", "replay://s.xdf?speed=0",
+     "is an IMU, not a Kinect stream (the same recording's Kinect: "
+     "replay://s.xdf?speed=0&stream=kinect)"),
+    ("--imu", "replay:///data/s.xdf?stream=kinect&speed=0",
+     "is a Kinect stream, not an IMU (the same recording's IMU: replay:///data/s.xdf?speed=0)"),
+])
+def test_a_replayed_session_given_as_the_wrong_stream_names_the_right_url(tmp_path, capsys,
+                                                                           flag, url, hint):
+    from handfuse_app import cli
+
+    out = tmp_path / "x.xdf"
+    imu = "replay://s.xdf?speed=0" if flag == "--kinect" else url
+    argv = ["record", "--imu", imu, "--out", str(out), "--no-live", "--quiet"]
+    assert cli.main(argv + (["--kinect", url] if flag == "--kinect" else [])) == 2
+    assert capsys.readouterr().err.splitlines() == [f"handfuse-capture record: {flag} {url}: "
+                                                    f"{hint}"]
+    assert not out.exists()
+    with pytest.raises(SystemExit):
+        cli.main(["record", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "sim://writing?stream=kinect, replay://s.xdf?stream=kinect" in help_text
+    assert "stream=kinect is its Kinect" in help_text
+
+
 def test_full_disk_is_a_clear_error_and_the_data_is_kept(tmp_path):
     out = tmp_path / "full.xdf"
     limit = 60_000  # bytes: the file-size limit stands in for a full disk

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+from urllib.parse import parse_qsl, urlencode, urlsplit
 
 from handfuse_app.errors import UsageError
 from handfuse_app.outputs import check_name
@@ -16,10 +16,14 @@ HELP = "record a session from a MotionNet IMU (and a Kinect) into an XDF file"
 def add_arguments(parser) -> None:
     parser.add_argument("--imu", required=True, metavar="URL",
                         help="IMU device, e.g. motionnet+serial:///dev/rfcomm0?baud=115200, "
-                             "motionnet+hid://VID:PID, sim://writing, replay://s.xdf")
+                             "motionnet+hid://VID:PID, sim://writing, replay://s.xdf (a "
+                             "simulated or replayed session's IMU; stream=kinect is its "
+                             "Kinect)")
     parser.add_argument("--kinect", action="append", default=[], metavar="URL",
-                        help="Kinect wrist stream, e.g. kinect+lsl://?type=Mocap or "
-                             "kinect+tcp://127.0.0.1:5555 (may be given more than once)")
+                        help="Kinect wrist stream, e.g. kinect+lsl://?type=Mocap, "
+                             "kinect+tcp://127.0.0.1:5555, or a simulated or replayed "
+                             "session's: sim://writing?stream=kinect, "
+                             "replay://s.xdf?stream=kinect (may be given more than once)")
     parser.add_argument("--out", type="path", required=True, metavar="SESSION.xdf",
                         help="session file to create (never overwritten)")
     # --duration-s as simulate spells it; --duration is the contract's name
@@ -127,11 +131,11 @@ def _record(args, hand_over_signals) -> int:
         [_driver("--kinect", url, open_driver) for url in args.kinect]
     if drivers[0].kind != "imu":
         raise UsageError(f"--imu {args.imu}: is {_kind_name(drivers[0].kind)}, not an IMU"
-                         f"{_sim_stream_hint(args.imu, 'imu')}")
+                         f"{_stream_hint(args.imu, 'imu')}")
     for url, d in zip(args.kinect, drivers[1:]):
         if d.kind != "kinect":
             raise UsageError(f"--kinect {url}: is {_kind_name(d.kind)}, not a Kinect stream"
-                             f"{_sim_stream_hint(url, 'kinect')}")
+                             f"{_stream_hint(url, 'kinect')}")
     if not args.no_live:
         # the live fusion's imports (numba, scipy) and its kernels' loading take about a
         # second, their compiling on a machine that has none cached half a minute: before
@@ -216,17 +220,26 @@ def _drop_the_terminal() -> None:
     sys.stdout = sys.stderr = open(os.devnull, "w")
 
 
-def _sim_stream_hint(url: str, wanted: str) -> str:
-    """For a simulated session's URL given as the wrong one of the pair: the URL of the
-    other stream (one simulation is both devices, told apart by its stream= parameter)."""
+# the schemes whose one URL is both devices of a session, told apart by stream=imu|kinect
+# (drivers.playback), and what a user calls that session
+_TWO_STREAM_SOURCES = {"sim": "simulation", "replay": "recording"}
+
+
+def _stream_hint(url: str, wanted: str) -> str:
+    """For a simulated or replayed session's URL given as the wrong one of the pair: the
+    URL of the other stream."""
     parts = urlsplit(url)
-    if parts.scheme != "sim":
+    source = _TWO_STREAM_SOURCES.get(parts.scheme)
+    if source is None:
         return ""
     query = [(k, v) for k, v in parse_qsl(parts.query) if k != "stream"]
     if wanted == "kinect":
         query.append(("stream", "kinect"))
-    fixed = urlunsplit(parts._replace(query=urlencode(query, safe=",")))
-    return f" (the same simulation's {'Kinect' if wanted == 'kinect' else 'IMU'}: {fixed})"
+    # the URL as typed up to its query (urlunsplit drops the // before an empty host:
+    # replay:///abs/s.xdf came back as replay:/abs/s.xdf)
+    base = url.split("?", 1)[0]
+    fixed = base + (f"?{urlencode(query, safe=',/')}" if query else "")
+    return f" (the same {source}'s {'Kinect' if wanted == 'kinect' else 'IMU'}: {fixed})"
 
 
 def _kind_name(kind: str) -> str:
