@@ -121,6 +121,11 @@ class Driver(abc.ABC):
         None where the driver cannot tell. The recorder's status line says which."""
         return None
 
+    def silence_hint(self) -> str:
+        """What to check when the device sent no sample at all, as one clause ("check that
+        the board is switched on ..."); "" where the driver has nothing to suggest."""
+        return ""
+
     @property
     def info(self) -> dict:
         """Device description for the session header (serial, rate_hz, units...)."""

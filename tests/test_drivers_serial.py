@@ -320,3 +320,27 @@ def test_a_file_or_directory_named_as_the_port_is_a_bad_url_exit_2(tmp_path, kin
     assert not (tmp_path / "s.xdf").exists()
     if kind == "regular file":
         assert path.read_bytes() == b"not a port"  # opened by pyserial, left as it was
+
+
+@pytest.mark.parametrize("board_does, hint", [
+    ("nothing", "check that the board is switched on, paired or plugged in as {port}, and "
+                "sending at 115200 baud (?baud= sets the rate)"),
+    ("noise", "2000 bytes came but no MotionNet frame: check the baud rate (115200 here, "
+              "?baud= sets it; the board's is 115200 unless it was changed)"),
+    ("info only", "the board (serial MN000042) answered but streamed no samples: switch it "
+                  "off and on again")])
+def test_a_board_that_sends_no_sample_is_told_apart_by_what_came(board, board_does, hint):
+    # record's last word on a session without IMU samples says what to check: the
+    # port's state tells a silent line from one at the wrong rate or a stuck board
+    feeder = None
+    if board_does == "noise":  # a line at another rate: its answers to INFO and START
+        board.info_frame = b"\x00\xff" * 500
+    if board_does != "nothing":
+        feeder = _Feeder(board, b"")
+    d = _open(board, "?open_timeout_s=0.5")
+    try:
+        _collect(d, 1, timeout_s=1.0, feeder=feeder)
+        assert d.stats.samples == 0
+        assert d.silence_hint() == hint.format(port=board.port)
+    finally:
+        d.close()

@@ -730,6 +730,52 @@ def test_a_device_that_cannot_be_opened_is_named_by_its_flag(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
+@pytest.mark.parametrize("stopped_by", ["duration", "Ctrl-C"])
+def test_a_port_where_no_board_answers_keeps_the_session_and_says_so(tmp_path, capsys,
+                                                                     monkeypatch, stopped_by):
+    """A serial port with no board behind it recorded '0 IMU samples (0.00 s of them)',
+    exit 0. The session is closed and kept (it holds the notes), the last line says no
+    sample came and what to check, and the exit status is a failure's (Ctrl-C: 130)."""
+    from handfuse_app import cli
+    from handfuse_app.recorder import Recorder
+
+    if stopped_by == "Ctrl-C":
+        polls = []
+        poll_once = Recorder._poll_once
+
+        def interrupted_on_the_third(self, now, start_s):
+            polls.append(now)
+            if len(polls) == 3:
+                raise KeyboardInterrupt
+            poll_once(self, now, start_s)
+
+        monkeypatch.setattr(Recorder, "_poll_once", interrupted_on_the_third)
+    board = PtyBoard(link=str(tmp_path / "rfcomm0"))  # never polled: nothing answers
+    out = tmp_path / "u.xdf"
+    url = f"motionnet+serial://{board.link}?open_timeout_s=0.2"
+    try:
+        rc = cli.main(["record", "--imu", url, "--out", str(out), "--duration", "0.5",
+                       "--no-live", "--quiet", "--note", "left hand, desk"])
+    finally:
+        board.close()
+    assert rc == (130 if stopped_by == "Ctrl-C" else 1)
+    captured = capsys.readouterr()
+    assert captured.out == ""  # no summary of samples that are not there
+    [line] = captured.err.splitlines()
+    match = re.fullmatch(
+        rf"handfuse-capture record: --imu {re.escape(url)}: no IMU sample arrived from it in "
+        r"([\d.]+) s: check that the board is switched on, paired or plugged in as "
+        rf"{re.escape(board.link)}, and sending at 115200 baud \(\?baud= sets the rate\); "
+        rf"{re.escape(str(out))} is kept \(it holds 3 markers\)", line)
+    assert match, line
+    assert 0.2 <= float(match.group(1)) < 30  # the open's wait and the recording's
+    session = read_session(out)
+    assert session.imu is None or len(session.imu) == 0
+    texts = [text for _, text in session.meta["markers"]]
+    stop = "stop: interrupted (Ctrl-C)" if stopped_by == "Ctrl-C" else "stop: duration reached"
+    assert sorted(texts) == sorted(["start", "note: left hand, desk", stop])
+
+
 def test_the_warm_up_says_why_it_waits_only_to_a_terminal():
     # a fresh numba cache under load printed it into captured stderr, before the one line
     # of a device error

@@ -144,6 +144,12 @@ class MotionNetHidDriver(MotionNetLink):
                        usb_serial=getattr(self._dev, "serial_number", ""))
         return out
 
+    def _silent_link_hint(self) -> str:
+        return "check that the board is switched on and paired with the dongle"
+
+    def _garbled_link_hint(self) -> str:
+        return f"check that {self.describe()} is a MotionNet dongle"
+
     def _connect(self) -> None:
         try:
             self._dev = self.transport_factory(self.vid, self.pid, self.serial_filter)

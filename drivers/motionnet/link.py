@@ -149,6 +149,27 @@ class MotionNetLink(Driver):
     def transport_info(self) -> dict:
         return {}
 
+    def _silent_link_hint(self) -> str:
+        """What to check on this transport when nothing came over it (subclasses)."""
+        return "check that the board is switched on and connected"
+
+    def _garbled_link_hint(self) -> str:
+        """What to check on this transport when bytes came but no frame (subclasses)."""
+        return "check that the device is a MotionNet board"
+
+    def silence_hint(self) -> str:
+        """What the link's state says about a board that sent no sample: nothing came at
+        all, bytes came that were no frames (a serial line at another rate), or the board
+        answered INFO and never streamed."""
+        d = self.decoder
+        if d.info is not None:
+            return (f"the board (serial {d.info.serial or '?'}) answered but streamed no "
+                    "samples: switch it off and on again")
+        if d.parser.garbage_bytes:
+            return (f"{d.parser.garbage_bytes} bytes came but no MotionNet frame: "
+                    f"{self._garbled_link_hint()}")
+        return self._silent_link_hint()
+
     @property
     def info(self) -> dict:
         d = self.decoder

@@ -39,6 +39,15 @@ class MotionNetSerialDriver(MotionNetLink):
     def transport_info(self) -> dict:
         return {"transport": "serial", "port": self.port, "baud": self.baud}
 
+    def _silent_link_hint(self) -> str:
+        return (f"check that the board is switched on, paired or plugged in as {self.port}, "
+                f"and sending at {self.baud} baud (?baud= sets the rate)")
+
+    def _garbled_link_hint(self) -> str:
+        # bytes at the wrong rate decode as noise: the likeliest cause by far
+        return (f"check the baud rate ({self.baud} here, ?baud= sets it; the board's is "
+                "115200 unless it was changed)")
+
     def _connect(self) -> None:
         if self._serial_mod is None:
             try:

@@ -106,8 +106,9 @@ def _record(args, hand_over_signals) -> int:
     import io
     import sys
 
+    from drivers.base import host_clock_s
     from drivers.registry import open_driver
-    from handfuse_app.errors import EXIT_INTERRUPTED
+    from handfuse_app.errors import EXIT_FAILURE, EXIT_INTERRUPTED
     from handfuse_app.recorder import Recorder, StatusLine, stdin_for_notes
     from handfuse_app.session_xdf import SessionWriter
 
@@ -148,6 +149,8 @@ def _record(args, hand_over_signals) -> int:
         named = list(zip(["--imu"] + ["--kinect"] * len(args.kinect), [args.imu] + args.kinect,
                          drivers))
         for flag, url, d in named[1:] + named[:1]:
+            if d is drivers[0]:  # how long it had to send, should it send nothing
+                imu_opened_s = host_clock_s()
             _named_errors(flag, url, d.open)
             opened.append(d)
             for warning in getattr(d, "warnings", ()):  # a replayed file read in part
@@ -163,6 +166,7 @@ def _record(args, hand_over_signals) -> int:
                             live=not args.no_live)
         hand_over_signals()
         summary = recorder.run()
+        imu_waited_s = host_clock_s() - imu_opened_s
     except BaseException:
         if writer is not None:
             writer.abandon()  # closed already if the recorder could; else 'repair' completes it
@@ -173,6 +177,18 @@ def _record(args, hand_over_signals) -> int:
                 d.close()
             except Exception:  # noqa: BLE001 - closing must not hide the real error
                 pass
+    interrupted = summary.stop_reason.startswith("interrupted")
+    if summary.imu_samples == 0:
+        # the session stays (its notes, a Kinect's samples), but one without its IMU is no
+        # recording: a failure (exit 1), said in place of the summary, as a stop before the
+        # recording began says nothing was recorded
+        try:
+            sys.stderr.write("handfuse-capture record: "
+                             f"{_no_imu_samples(args, summary, imu_waited_s, drivers[0])}\n")
+            sys.stderr.flush()
+        except OSError:  # the terminal hung up
+            _drop_the_terminal()
+        return EXIT_INTERRUPTED if interrupted else EXIT_FAILURE
     try:
         live = recorder.live
         if args.live_page and live.page_failure and live.pages_written == 0:
@@ -188,15 +204,24 @@ def _record(args, hand_over_signals) -> int:
         print(_summary_line(summary, args.duration, live=not args.no_live), flush=True)
     except OSError:  # the terminal hung up: the session is closed, and its status stands
         _drop_the_terminal()
-    return EXIT_INTERRUPTED if summary.stop_reason.startswith("interrupted") else 0
+    return EXIT_INTERRUPTED if interrupted else 0
+
+
+def _no_imu_samples(args, summary, waited_s: float, imu) -> str:
+    """The last word on a session that holds no IMU sample: how long the IMU had, what to
+    check (the driver's advice), and that the file is kept, with what it does hold."""
+    held = f"{summary.markers} markers"
+    if summary.kinect_samples:
+        held = f"{_kinect_text(summary.kinect_samples)}, {held}"
+    hint = imu.silence_hint()
+    return (f"--imu {args.imu}: no IMU sample arrived from it in {waited_s:.1f} s"
+            f"{': ' + hint if hint else ''}; {summary.path} is kept (it holds {held})")
 
 
 def _summary_line(summary, asked_s, *, live: bool) -> str:
     """The last line: the seconds of samples the file holds (a stop held up by the live
     fusion's start or cut short by a device is said as it is, not as the time asked)."""
-    counts = summary.kinect_samples
-    kinect = ("no Kinect" if not counts else f"{counts[0]} Kinect samples" if len(counts) == 1
-              else "Kinect samples " + " + ".join(str(n) for n in counts) + " (one per Kinect)")
+    kinect = _kinect_text(summary.kinect_samples)
     stop = summary.stop_reason
     late = summary.late_stop(asked_s)
     if late is not None:
@@ -204,6 +229,12 @@ def _summary_line(summary, asked_s, *, live: bool) -> str:
     return (f"recorded {_seconds_text(summary.stored_span_s)} s to {summary.path}: "
             f"{summary.imu_samples} IMU samples ({_seconds_text(summary.imu_span_s)} s of "
             f"them), {kinect}, {summary.markers} markers ({stop})")
+
+
+def _kinect_text(counts: list) -> str:
+    """The Kinect samples a session holds, one count per Kinect."""
+    return ("no Kinect" if not counts else f"{counts[0]} Kinect samples" if len(counts) == 1
+            else "Kinect samples " + " + ".join(str(n) for n in counts) + " (one per Kinect)")
 
 
 def _seconds_text(seconds: float) -> str:
