@@ -33,6 +33,10 @@ _POLL_PERIOD_S = 0.1
 # A device silent this long reads as lost in the status line (and the position, which
 # the IMU drives, as old): the drivers reconnect on their own, so the recording goes on.
 _STALE_AFTER_S = 1.0
+# A stretch this long between IMU samples is a gap in the summary, not data: a hundred of a
+# 200-Hz board's sample periods, and below the second after which the status line calls a
+# device lost, so a drop too short to show there is not counted as samples either.
+_IMU_GAP_S = 0.5
 # The live fuser gets what arrived this often.
 _LIVE_PUSH_PERIOD_S = 0.2
 # The live page is redrawn once a second, or less often once drawing it (from the whole
@@ -57,6 +61,14 @@ class RecordSummary:
     #: it the live fusion took: a late stop is explained by it
     longest_poll_s: float = 0.0
     longest_poll_live_s: float = 0.0
+    #: the stretches within imu_span_s without IMU samples (a device lost and back), in
+    #: the order they came
+    imu_gaps_s: tuple = ()
+
+    @property
+    def imu_covered_s(self) -> float:
+        """The seconds of imu_span_s that samples cover: the gaps are not data."""
+        return max(0.0, self.imu_span_s - sum(self.imu_gaps_s))
 
     def late_stop(self, asked_s: Optional[float]) -> Optional[str]:
         """Why the duration was reached well past asked_s ("0.75 s in: ..."), or None: the
@@ -277,6 +289,7 @@ class Recorder:
         self.kinect_rates = [_Rate() for _ in self.kinects]
         self.imu_samples = 0
         self._imu_span_s = None  # (first, last) IMU sample time
+        self._imu_gaps_s: list = []  # see RecordSummary.imu_gaps_s
         self._stored_span_s = None  # (first, last) sample time of any device
         self._longest_poll = (0.0, 0.0)  # (seconds, of which the live view's)
         self.kinect_samples = [0] * len(self.kinects)
@@ -304,6 +317,10 @@ class Recorder:
         self.writer.append(self.imu_id, batch.t_s,
                            np.column_stack([batch.acc_g, batch.gyro_dps, mag, seq]))
         self.imu_samples += n
+        if n:
+            before = [] if self._imu_span_s is None else [self._imu_span_s[1]]
+            steps_s = np.diff(np.concatenate([before, batch.t_s]))
+            self._imu_gaps_s += steps_s[steps_s > _IMU_GAP_S].tolist()
         self._imu_span_s = _extend_span(self._imu_span_s, batch.t_s)
         self._stored_span_s = _extend_span(self._stored_span_s, batch.t_s)
 
@@ -418,7 +435,8 @@ class Recorder:
         return RecordSummary(self.writer.path, end_s - start_s, self.imu_samples,
                              list(self.kinect_samples), self.markers, self._stop_reason,
                              self._stats(), _span_length_s(self._imu_span_s),
-                             _span_length_s(self._stored_span_s), *self._longest_poll)
+                             _span_length_s(self._stored_span_s), *self._longest_poll,
+                             tuple(self._imu_gaps_s))
 
     def _last_read(self, end_s: float) -> None:
         """What the devices delivered after the loop's last read but before the stop (up to

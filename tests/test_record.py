@@ -690,6 +690,51 @@ def test_the_summary_gives_the_seconds_the_file_holds(tmp_path):
                          r"for [\d.]+ s; --no-live records without it\)", r.stdout), r.stdout
 
 
+def test_the_summary_gives_the_seconds_samples_cover_and_names_the_gaps(tmp_path):
+    """A board dropped for 5.3 s and back read '3954 IMU samples (25.1 s of them)': the gap
+    was counted as data. A stretch without samples is left out and named."""
+    from handfuse_app.commands.record import _summary_line
+    from handfuse_app.recorder import RecordSummary
+    from handfuse_app.samples import ImuStream
+
+    class DroppedImu(_QuietImu):
+        """2 s at 200 Hz, a 0.3-s hiccup, 1 s, a 1.5-s drop, 1 s; then the source ends."""
+
+        def __init__(self):
+            super().__init__()
+            t_s, self.batches = 0.0, []
+            for n, then_silent_s in ((400, 0.3), (200, 1.5), (200, 0.0)):
+                t = t_s + np.arange(n) / 200
+                t_s = t[-1] + 1 / 200 + then_silent_s
+                self.batches.append(ImuStream(t, np.tile([0.0, 0.0, 1.0], (n, 1)),
+                                              np.zeros((n, 3))))
+
+        def read(self, *, timeout_s=0.1):
+            if not self.batches:
+                raise EOFError
+            return self.batches.pop(0)
+
+    out = tmp_path / "gap.xdf"
+    summary = Recorder(imu=DroppedImu(), kinects=[], writer=SessionWriter(str(out)),
+                       status=StatusLine(io.StringIO()), live=False).run()
+    assert summary.imu_samples == 800
+    t = read_session(out).imu.t_s
+    assert np.diff(t).max() == pytest.approx(1.505)  # the file holds the drop as it came
+    np.testing.assert_allclose(summary.imu_gaps_s, [1.505])  # the hiccup is data
+    assert summary.imu_covered_s == pytest.approx(1.995 + 0.305 + 0.995 + 0.995)
+    line = _summary_line(summary, None, live=False)
+    assert f"800 IMU samples ({_seconds(summary.imu_covered_s)} s of them; 1 gap of 1.5 s), " \
+        "no Kinect, " in line, line
+    assert _seconds(summary.imu_covered_s) == "4.3"
+    many = RecordSummary("s.xdf", 40.0, 5000, [], 2, "duration reached", imu_span_s=40.0,
+                         stored_span_s=40.0, imu_gaps_s=(1.0, 5.3, 2.1, 0.7))
+    assert "5000 IMU samples (30.9 s of them; 4 gaps, the longest 5.3 s, 2.1 s, 1.0 s), " \
+        in _summary_line(many, None, live=False)
+    two = RecordSummary("s.xdf", 40.0, 5000, [], 2, "duration reached", imu_span_s=40.0,
+                        stored_span_s=40.0, imu_gaps_s=(0.8, 5.3))
+    assert "(33.9 s of them; 2 gaps: 5.3 s, 0.80 s), " in _summary_line(two, None, live=False)
+
+
 def test_a_late_stop_is_put_down_to_what_held_the_loop_up():
     from handfuse_app.recorder import RecordSummary
 

@@ -227,8 +227,20 @@ def _summary_line(summary, asked_s, *, live: bool) -> str:
     if late is not None:
         stop += f" {late}" + ("; --no-live records without it" if live else "")
     return (f"recorded {_seconds_text(summary.stored_span_s)} s to {summary.path}: "
-            f"{summary.imu_samples} IMU samples ({_seconds_text(summary.imu_span_s)} s of "
-            f"them), {kinect}, {summary.markers} markers ({stop})")
+            f"{summary.imu_samples} IMU samples ({_seconds_text(summary.imu_covered_s)} s of "
+            f"them{_gaps_text(summary.imu_gaps_s)}), {kinect}, {summary.markers} markers "
+            f"({stop})")
+
+
+def _gaps_text(gaps_s) -> str:
+    """'; 1 gap of 5.3 s', '; 2 gaps: 5.3 s, 1.2 s', '; 7 gaps, the longest 5.3 s, 2.1 s,
+    1.0 s' (the longest first), or '' without any."""
+    if not gaps_s:
+        return ""
+    longest = ", ".join(f"{_seconds_text(g)} s" for g in sorted(gaps_s, reverse=True)[:3])
+    if len(gaps_s) == 1:
+        return f"; 1 gap of {longest}"
+    return f"; {len(gaps_s)} gaps{':' if len(gaps_s) <= 3 else ', the longest'} {longest}"
 
 
 def _kinect_text(counts: list) -> str:
