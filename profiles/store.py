@@ -74,6 +74,21 @@ def check_serial(serial: str, flag: str) -> str:
     return serial
 
 
+def check_not_bundled(name: str) -> str:
+    """A name calibrate may save under. A bundled profile's name is refused, as delete
+    refuses to delete it: the user's file of that name would hide the bundled one, and
+    every other board would find no calibration in it."""
+    bundled = _bundled(name)
+    if bundled is None:
+        return name
+    profile = read_profile_file(bundled)
+    what = (profile.description or "a calibration") + (
+        ", for any board" if ANY_DEVICE in profile.devices else "")
+    raise UsageError(f"--profile {name}: '{name}' is the profile bundled with handfuse: "
+                     f"{what}; a calibration saved under its name would hide it from every "
+                     "other board: choose another name")
+
+
 def parse_selector(text: str) -> tuple[str, str | None, str | None]:
     """``NAME[@SERIAL][#WHICH]`` -> (name, serial or None, which or None)."""
     rest, _, which = text.partition("#")
@@ -156,8 +171,9 @@ def write_profile(profile: Profile, directory: Path) -> Path:
 def add_calibration(name: str, *, serial: str, record: CalibrationRecord,
                     directory: Path) -> Path:
     """Append a calibration for a board to a user profile (created if new); older ones stay."""
+    check_not_bundled(name)
     entry = find_profile(name, directory)
-    if entry is not None and not entry.bundled:
+    if entry is not None:
         profile = read_profile_file(entry.path, expected_name=name)
     else:
         profile = Profile(name=name)

@@ -118,6 +118,24 @@ def test_a_serial_no_selector_could_name_is_refused(tmp_path, capsys, serial, pr
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("source", ["--device", "--from"])
+def test_the_bundled_profiles_name_is_refused_before_the_poses(tmp_path, capsys, source):
+    given = "sim://nine-pose?speed=1000" if source == "--device" else \
+        str(_session_csv(tmp_path, 16)[1])
+    code = main(["calibrate", source, given, "--yes", "--profile", "default",
+                 "--profiles-dir", str(tmp_path / "p")])
+    out, err = _one_stderr_line(capsys)
+    assert code == 2 and err == (
+        "handfuse-capture calibrate: --profile default: 'default' is the profile bundled with "
+        "handfuse: identity calibration (no offset, unit scale, no gyro bias), for any "
+        "board; a calibration saved under its name would hide it from every other board: "
+        "choose another name")
+    assert "Pose 1" not in out and "pose 1:" not in out  # neither wizard nor fit ran
+    assert not (tmp_path / "p").exists()
+    assert main(["profile", "list", "--profiles-dir", str(tmp_path / "p")]) == 0
+    assert "default (bundled)" in capsys.readouterr().out
+
+
 def test_a_damaged_profile_is_named_before_the_poses(tmp_path, capsys):
     (tmp_path / "carol.yaml").write_text("schema_version: 1\ndevices: [\n")
     code = main(["calibrate", "--device", "sim://nine-pose?speed=1000", "--yes",

@@ -56,6 +56,16 @@ def test_bundled_default_is_the_identity_for_any_board(tmp_path):
         store.delete_profile("default", tmp_path)
 
 
+def test_no_calibration_is_added_under_a_bundled_profiles_name(tmp_path):
+    # it was: default.yaml of one board hid the identity, and every other board then found
+    # "no calibration for device ..." in 'default'
+    with pytest.raises(UsageError, match="'default' is the profile bundled with handfuse"):
+        store.add_calibration("default", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
+                              directory=tmp_path)
+    assert not list(tmp_path.iterdir())
+    assert store.resolve_calibration("default", str(tmp_path), "MN2").is_identity
+
+
 def test_environment_variable_and_flag_choose_the_directory(tmp_path, monkeypatch):
     monkeypatch.setenv(store.ENV_VAR, str(tmp_path / "env"))
     assert store.profiles_directory(None) == tmp_path / "env"

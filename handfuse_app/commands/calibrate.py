@@ -67,6 +67,7 @@ def run(args) -> int:
     from profiles import store
 
     store.check_name(args.profile)
+    store.check_not_bundled(args.profile)  # before the poses, not after them
     if args.serial is not None:
         store.check_serial(args.serial, "--serial")
     _source_flags(args)
