@@ -267,6 +267,33 @@ def test_a_fit_too_poor_to_save_is_bad_input(tmp_path, capsys):
     assert not (tmp_path / "p" / "sim.yaml").exists()
 
 
+def test_axis6_on_a_sensor_with_cross_axis_errors_points_to_the_full_model(tmp_path, capsys):
+    # it said a pose had probably moved, though the same poses fit the full model to 0.05 mg
+    truth = random_sensor_errors(np.random.default_rng(22))
+    imu = simulate_session(errors=truth, ups=nine_pose_ups(extra=5), seed=22, hold_s=4.0)
+    path = tmp_path / "imu.csv"
+    write_imu_csv(path, imu)
+    code = main(["calibrate", "--from", str(path), "--profile", "sim", "--yes", "--model",
+                 "axis6", "--profiles-dir", str(tmp_path / "p")])
+    _, err = _one_stderr_line(capsys)
+    assert code == 2 and "moved" not in err, err
+    assert re.fullmatch(rf"handfuse-capture calibrate: {re.escape(str(path))}: calibration not "
+                        r"saved: residual [0-9.]+ mg RMS is above 3 mg with --model axis6, "
+                        r"which has no cross-axis terms; the full model \(frosio9\) fits "
+                        r"these poses to 0\.0[0-9] mg: leave --model out", err), err
+    assert main(["calibrate", "--from", str(path), "--profile", "sim", "--yes",
+                 "--profiles-dir", str(tmp_path / "p")]) == 0
+
+
+def test_the_wizard_with_axis6_names_the_missing_cross_axis_terms(tmp_path, capsys):
+    code = main(["calibrate", "--device", "sim://nine-pose?speed=1000", "--yes", "--model",
+                 "axis6", "--profile", "w", "--profiles-dir", str(tmp_path)])
+    _, err = _one_stderr_line(capsys)
+    assert code == 2 and "with --model axis6, which has no cross-axis terms: " in err, err
+    assert "leave --model out for the full model (frosio9)" in err
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_capture_too_short_to_average_saves_nothing(tmp_path, capsys):
     """--capture-s 0.01 saved a calibration (the 1-s stillness window was averaged instead)."""
     profiles = tmp_path / "profiles"

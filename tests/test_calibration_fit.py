@@ -111,6 +111,37 @@ def test_a_pose_that_moved_is_reported_not_accepted():
     assert any("residual" in p and "redo" in p for p in outcome.problems)
 
 
+def _cross_axis_readings(*, poses):
+    """Noise-free readings of a sensor with 1 % cross-axis terms, which axis6 cannot fit."""
+    ups = np.vstack([PLANNED_UPS, np.random.default_rng(5).normal(size=(poses - 9, 3))])
+    ups /= np.linalg.norm(ups, axis=1, keepdims=True)
+    scale = np.array([[1.02, 0.01, -0.01], [0.01, 0.98, 0.01], [-0.01, 0.01, 1.01]])
+    return _raw(ups, offset_g=np.array([0.02, -0.01, 0.03]), scale=scale)
+
+
+def test_axis6_missing_cross_axis_terms_is_not_blamed_on_a_moved_pose():
+    v = _cross_axis_readings(poses=12)
+    assert assess(_captures(v), model=FROSIO9).ok
+    (problem,) = assess(_captures(v), model=AXIS6).problems
+    assert "a pose probably moved" not in problem
+    assert problem.startswith("residual ") and problem.endswith(
+        " mg with --model axis6, which has no cross-axis terms; the full model (frosio9) "
+        "fits these poses to 0.00 mg: leave --model out")
+    # on nine poses the full model fits exactly whatever they are: it cannot clear a pose
+    (problem,) = assess(_captures(_cross_axis_readings(poses=9)), model=AXIS6).problems
+    assert "no cross-axis terms: the sensor's cross-axis error, or a pose that moved" in problem
+    assert "leave --model out" in problem
+
+
+def test_axis6_with_a_moved_pose_the_full_model_cannot_fit_still_says_so():
+    v = _cross_axis_readings(poses=12)
+    v[4] *= 1.06
+    assert not assess(_captures(v), model=FROSIO9).ok
+    problems = assess(_captures(v), model=AXIS6).problems
+    assert any("a pose probably moved" in p for p in problems)
+    assert not any("cross-axis" in p for p in problems)
+
+
 def test_poses_too_alike_are_reported():
     rng = np.random.default_rng(4)
     ups = np.array([0.0, 0.0, 1.0]) + 0.15 * rng.normal(size=(9, 3))  # all nearly face up

@@ -108,6 +108,30 @@ def gyro_bias_dps(captures: list[PoseCapture]) -> np.ndarray:
     return (weights[:, None] * means).sum(axis=0) / weights.sum()
 
 
+def _residual_problem(fit: FitResult, acc_means_g: np.ndarray) -> str:
+    """Why the residual is too high. A model without cross-axis terms misses on a sensor
+    that has them however still the poses were; where the full model fits the same poses,
+    blaming a moved pose sent the user to redo a good calibration."""
+    above = f"residual {fit.residual_after_mg:.1f} mg RMS is above {MAX_RESIDUAL_MG:.0f} mg"
+    poses = len(acc_means_g)
+    if fit.model != FROSIO9 and poses >= N_PARAMS[FROSIO9]:
+        full = fit_accelerometer(acc_means_g, model=FROSIO9)
+        if full.converged and full.residual_after_mg <= MAX_RESIDUAL_MG and \
+                full.condition_number < MAX_CONDITION_NUMBER:
+            if poses > N_PARAMS[FROSIO9]:
+                return (f"{above} with --model {fit.model}, which has no cross-axis terms; "
+                        f"the full model ({FROSIO9}) fits these poses to "
+                        f"{full.residual_after_mg:.2f} mg: leave --model out")
+            # as many poses as its unknowns: the full model fits them exactly whatever they
+            # are, so its residual cannot rule out a moved pose
+            return (f"{above} with --model {fit.model}, which has no cross-axis terms: the "
+                    "sensor's cross-axis error, or a pose that moved; leave --model out for "
+                    f"the full model ({FROSIO9}), which has them (it fits nine poses exactly, "
+                    "so more poses would tell which)")
+    return (f"{above}: a pose probably moved while it was captured; redo the calibration "
+            "on a steady surface")
+
+
 def assess(captures: list[PoseCapture], *, model: str = FROSIO9,
            gyro_calibrated: bool = True) -> CalibrationOutcome:
     """Fit ``model`` to the captures and list what is wrong with the result."""
@@ -126,9 +150,7 @@ def assess(captures: list[PoseCapture], *, model: str = FROSIO9,
     if not fit.converged:
         problems.append("the fit did not converge: redo the poses, holding each one still")
     if fit.residual_after_mg > MAX_RESIDUAL_MG:
-        problems.append(f"residual {fit.residual_after_mg:.1f} mg RMS is above "
-                        f"{MAX_RESIDUAL_MG:.0f} mg: a pose probably moved while it was "
-                        "captured; redo the calibration on a steady surface")
+        problems.append(_residual_problem(fit, np.array([c.acc_mean_g for c in captures])))
     if not fit.condition_number < MAX_CONDITION_NUMBER:
         problems.append("the poses are too alike to determine every parameter "
                         f"(conditioning {fit.condition_number:.1f}, closest poses "
