@@ -161,6 +161,20 @@ def test_an_unknown_layout_names_the_accepted_ones(tmp_path, capsys):
         assert layout in err
 
 
+@pytest.mark.parametrize("name", ["text.txt", "imu.dat"])
+def test_a_file_of_no_known_kind_names_every_accepted_input(tmp_path, capsys, name):
+    # it named only sessions (.xdf or a directory), not the CSV tables calibrate reads
+    path = tmp_path / name
+    path.write_text("hello\n")
+    assert _calibrate(path, tmp_path / "p") == 2
+    err = _one_error_line(capsys)
+    assert err.startswith(f"handfuse-capture calibrate: {path}: not a recording calibrate "
+                          "reads; expected a session .xdf, a directory with imu.csv, or a "
+                          ".csv in one of these layouts: handfuse imu.csv (t,ax"), err
+    for layout in ("annotated session (part,samples", "Ferraris session (n_samples"):
+        assert layout in err
+
+
 def test_counts_flags_are_refused_for_the_m_s2_layout(tmp_path, capsys):
     path = _still_session(tmp_path, None)
     assert _calibrate(path, tmp_path / "p", "--acc-lsb-per-g", "2048") == 2

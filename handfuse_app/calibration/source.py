@@ -25,6 +25,8 @@ _TABLE_COLUMNS = ("acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z")
 #: imucal's section names: six static poses (axis up / down) and three rotations.
 STATIC_POSES = ("x_p", "x_a", "y_p", "y_a", "z_p", "z_a")
 ROTATIONS = ("x_rot", "y_rot", "z_rot")
+#: What the session reader takes as a file (a directory is the other kind of session).
+SESSION_SUFFIXES = (".xdf", ".xdfz")
 CSV_LAYOUTS = ("handfuse imu.csv (t,ax,ay,az,gx,gy,gz)",
                "imucal annotated session (part,samples,acc_x..acc_z,gyr_x..gyr_z)",
                "imucal Ferraris session (n_samples,acc_x..acc_z,gyr_x..gyr_z in m/s^2, "
@@ -161,6 +163,11 @@ def _read_any(path: Path, *, rate_hz: float) -> _Read:
         shown = shown if len(shown) <= 60 else shown[:57] + "..."
         raise DataError(f"{path}: header '{shown}' is not a layout calibrate reads; "
                         f"expected {'; '.join(CSV_LAYOUTS)}")
+    if not path.is_dir() and path.suffix.lower() not in SESSION_SUFFIXES:
+        # the session reader names only sessions: calibrate's CSV tables went unmentioned
+        raise DataError(f"{path}: not a recording calibrate reads; expected a session .xdf, "
+                        "a directory with imu.csv, or a .csv in one of these layouts: "
+                        f"{'; '.join(CSV_LAYOUTS)}")
     from handfuse_app.inputs import load_recording_path
 
     recording = load_recording_path(path)  # a session file or directory
