@@ -169,6 +169,20 @@ def test_raw_counts_shorter_than_one_stillness_window_find_no_pose(tmp_path, cap
     assert "annotated.csv: found 0 distinct static pose(s)" in err
 
 
+@pytest.mark.parametrize("header, row", [
+    ("t,ax,ay,az,gx,gy,gz", "0,0,0,1,0,0,0"),
+    ("part,samples,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z", "x_p,0,2048,0,0,0,0,0")])
+def test_a_recording_of_one_sample_is_one_line(tmp_path, capsys, header, row):
+    # one sample has no sample rate: the stillness window was NaN samples long, a traceback
+    path = tmp_path / "one.csv"
+    path.write_text(f"{header}\n{row}\n")
+    code = main(["calibrate", "--from", str(path), "--profile", "x", "--yes",
+                 "--profiles-dir", str(tmp_path / "p")])
+    _, err = _one_stderr_line(capsys)
+    assert code == 2 and err == (f"handfuse-capture calibrate: {path}: only 1 IMU sample; "
+                                 "each pose needs a few seconds of them, held still")
+
+
 def _ferraris_comparable(cal_json, *, acc_lsb_per_g):
     """imucal's Ferraris model, acc_ms2 = R^-1 K^-1 (counts - b), as per-axis offset in g and
     per-axis scale on readings in g (v = counts / lsb): a_g = (lsb / grav) R^-1 K^-1 (v - b/lsb),

@@ -196,6 +196,9 @@ def load_calibration_source(path, *, acc_lsb_per_g: float | None = None,
                          f"samples at 50-1000 Hz), got {number_text(rate_hz)}")
     read = _read_any(path, rate_hz=rate_hz)
     imu, serial = read.imu, read.serial
+    if len(imu) < 2:  # no sample rate to find stillness over: a NaN window, a traceback
+        raise DataError(f"{path}: {'no IMU samples' if len(imu) == 0 else 'only 1 IMU sample'}"
+                        "; each pose needs a few seconds of them, held still")
     notes = [f"no time column: assuming {rate_hz:g} Hz (--rate-hz)"] if read.rate_assumed else []
     notes += read.notes
     if read.units_fixed:
