@@ -215,16 +215,24 @@ def select_record(profile: Profile, *, source: str, serial: str | None = None,
     records = devices[key]
     if which is None:
         return key, len(records), records[-1]
-    if which.isdigit():
-        number = int(which)
-        if not 1 <= number <= len(records):
-            raise ConfigError(f"{where}: device '{key}' has calibrations 1..{len(records)}, "
-                              f"not #{which}")
-        return key, number, records[number - 1]
-    matches = [i for i, r in enumerate(records) if r.date.startswith(which)]
-    if not matches:
-        raise ConfigError(f"{where}: device '{key}' has no calibration dated '{which}...'")
+    if which.isdigit() and 1 <= int(which) <= len(records):
+        return key, int(which), records[int(which) - 1]
+    matches = [] if which.isdigit() else [i for i, r in enumerate(records)
+                                          if r.date.startswith(which)]
+    if not matches:  # one message for every miss: '#-1' was "no calibration dated '-1...'"
+        raise ConfigError(f"{where}: no calibration #{which} for device '{key}', "
+                          f"{_numbering(records)}")
     return key, matches[-1] + 1, records[matches[-1]]
+
+
+def _numbering(records) -> str:
+    """What '#' can name of a device's calibrations (numbered in the order they were added)."""
+    n = len(records)
+    if n == 1:
+        numbers, dated = "#N is the N-th (#1 here)", "its date"
+    else:
+        numbers, dated = f"#N is the N-th, #1 the oldest to #{n} the newest", "one's date"
+    return f"which has {n}: {numbers}, or the start of {dated} (#{records[-1].date[:10]})"
 
 
 def recording_serial(meta: dict) -> str | None:

@@ -84,8 +84,24 @@ def test_device_choice(tmp_path):
         store.resolve_calibration("alice", str(tmp_path))
     with pytest.raises(ConfigError, match="no calibration for device 'MN9'"):
         store.resolve_calibration("alice", str(tmp_path), "MN9")
-    with pytest.raises(ConfigError, match="1..1, not #5"):
+    with pytest.raises(ConfigError, match="no calibration #5 for device 'MN1', which has 1"):
         store.resolve_calibration("alice@MN1#5", str(tmp_path))
+
+
+@pytest.mark.parametrize("which", ["-1", "0", "3", "x", "2027"])
+def test_a_calibration_number_that_names_none_says_what_n_means(tmp_path, capsys, which):
+    # '#-1' said "has no calibration dated '-1...'": neither what #N is nor how many there are
+    for date in ("2026-12-01T00:00:00Z", "2026-12-02T00:00:00Z"):
+        store.add_calibration("alice", serial="MN1", record=_record(date), directory=tmp_path)
+    assert main(["profile", "show", f"alice#{which}", "--profiles-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"handfuse-capture profile: profile 'alice' ({tmp_path / 'alice.yaml'}): "
+                   f"no calibration #{which} for device 'MN1', which has 2: #N is the N-th, "
+                   "#1 the oldest to #2 the newest, or the start of one's date "
+                   "(#2026-12-02)\n")
+    with pytest.raises(ConfigError, match=r"which has 1: #N is the N-th \(#1 here\), or the "
+                                          r"start of its date \(#2026-01-01\)"):
+        store.resolve_calibration(f"default#{which}", str(tmp_path))
 
 
 @pytest.mark.parametrize("mutate, key, message", [
