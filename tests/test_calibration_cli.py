@@ -88,8 +88,21 @@ def test_declining_to_save_saves_nothing(tmp_path, capsys, monkeypatch):
     _typing(monkeypatch, "n\n")
     code = main(["calibrate", "--from", str(path), "--profile", "sim",
                  "--profiles-dir", str(tmp_path / "p")])
-    assert code == 1 and "Nothing saved." in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert code == 1 and out.endswith("? [y/N] n\nNothing saved.\n")  # asked and answered
     assert not (tmp_path / "p" / "sim.yaml").exists()
+
+
+def test_no_terminal_and_no_yes_says_how_to_save(tmp_path, capsys, monkeypatch):
+    # a script got the question, "Nothing saved." and exit 1, but not how to save
+    _, path = _session_csv(tmp_path, 14)
+    _typing(monkeypatch, "")
+    code = main(["calibrate", "--from", str(path), "--profile", "sim",
+                 "--profiles-dir", str(tmp_path / "p")])
+    out = capsys.readouterr().out
+    assert code == 1 and out.endswith(
+        "? [y/N] \nNothing saved: no terminal to ask at; add --yes to save without asking.\n")
+    assert not (tmp_path / "p").exists()
 
 
 def test_from_a_recorded_session_files_it_under_the_boards_serial(tmp_path, capsys):

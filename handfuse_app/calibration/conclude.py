@@ -66,7 +66,10 @@ def conclude(captures: list[PoseCapture], *, console: Console, requested_model: 
                         + (f" (and {more} more problem(s), listed above)" if more else ""))
     if not console.confirm(f"Save this calibration to profile '{profile}' for device "
                            f"'{serial}'?", assume_yes=assume_yes):
-        console.say("Nothing saved.")
+        # no answer and no terminal (a script): say how it would save, as profile delete does
+        unanswered = not console.interactive and not console.last_answer
+        console.say("Nothing saved: no terminal to ask at; add --yes to save without asking."
+                    if unanswered else "Nothing saved.")
         return NOT_SAVED
     fit = outcome.fit
     record = CalibrationRecord(date=utc_now_iso(), calibration=outcome.calibration,

@@ -27,6 +27,7 @@ class Console:
         self._eof = False
         self._bar_open = False
         self._bar_filled = -1
+        self.last_answer: str | None = None  # what ask() read last ('' for none)
 
     @property
     def interactive(self) -> bool:
@@ -105,7 +106,8 @@ class Console:
                 line = self._take_line()
         if not self.interactive:  # nobody's terminal echoed the answer
             self.stdout.write(f"{line or ''}\n")
-        return line or ""
+        self.last_answer = line or ""
+        return self.last_answer
 
     def confirm(self, prompt: str, *, assume_yes: bool = False) -> bool:
         if assume_yes:
