@@ -170,6 +170,18 @@ def test_describe_up_in_plain_words():
     assert describe_up([0.7, 0, 0.72]).startswith("face up, tilted 44 deg toward right edge")
 
 
+def test_the_instructions_name_the_ends_as_the_report_does():
+    # the prompts said "connector end" where the report said "top end up": one end, two names
+    texts = {p.up_body: p.instruction for p in PLANNED_POSES}
+    assert not any("connector end" in text for text in texts.values())
+    assert describe_up([0, 1, 0]) == "top end up" and "the top end " in texts[(0.0, 1.0, 0.0)]
+    assert describe_up([0, -1, 0]) == "bottom end up"
+    assert "on its top end, bottom end up" in texts[(0.0, -1.0, 0.0)]
+    tilted = texts[(0.0, -np.sqrt(0.5), np.sqrt(0.5))]
+    assert "bottom end raised, top end down" in tilted
+    assert describe_up([0, -0.7, 0.72]).startswith("face up, tilted 44 deg toward bottom end")
+
+
 def test_static_poses_cut_back_to_back_are_two_segments():
     # As in imucal's annotated session: the moves between poses were cut out.
     rng = np.random.default_rng(8)

@@ -1,8 +1,10 @@
 """The nine calibration poses, in plain words, and how to describe a pose the sensor reports.
 
-Body frame of the MotionNet board: x toward its right edge, y toward its top end (the
-connector), z out of its face (the component side). At rest the accelerometer reads +1 g
-along the axis pointing up, so a pose is named by its "up" vector in the body frame.
+Body frame of the MotionNet board: x toward its right edge, y toward its top end (the end
+with the connector), z out of its face (the component side). At rest the accelerometer
+reads +1 g along the axis pointing up, so a pose is named by its "up" vector in the body
+frame. Instructions and reports name the ends alike, top and bottom: a prompt's "connector
+end" beside a report's "top end up" read as two different ends.
 """
 
 from __future__ import annotations
@@ -34,12 +36,13 @@ PLANNED_POSES: tuple[Pose, ...] = (
     Pose((0.0, 0.0, -1.0), "Turn it over: flat on the table, face down."),
     Pose((1.0, 0.0, 0.0), "Stand it on its left edge, so the right edge points up."),
     Pose((-1.0, 0.0, 0.0), "Stand it on its right edge, so the left edge points up."),
-    Pose((0.0, 1.0, 0.0), "Stand it on its bottom end, connector end pointing up."),
-    Pose((0.0, -1.0, 0.0), "Stand it upside down on its connector end, bottom end up."),
+    Pose((0.0, 1.0, 0.0), "Stand it on its bottom end, so the top end (the one with the "
+                        "connector) points up."),
+    Pose((0.0, -1.0, 0.0), "Stand it upside down on its top end, bottom end up."),
     Pose((_H, 0.0, _H), "Face up, tilted sideways by 45 degrees: right edge raised "
                         "(lean it against something, halfway between flat and standing)."),
     Pose((0.0, -_H, _H), "Face up, tilted lengthwise by 45 degrees: bottom end raised, "
-                         "connector end down on the table."),
+                         "top end down on the table."),
     Pose((-_H, _H, 0.0), "Stand it on its bottom-right corner, face vertical, tilted 45 "
                          "degrees so the top-left corner is the highest point."),
 )
