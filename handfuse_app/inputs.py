@@ -190,6 +190,8 @@ def recorded_calibration(meta: dict):
     from profiles.schema import gyro_bias_problem, offset_problem, scale_problem
 
     name = str(desc.get("name", "")) if isinstance(desc, dict) else ""
+    if isinstance(desc, dict) and not {"accelerometer", "gyroscope"} & desc.keys():
+        return None  # a name alone: nothing to apply
     where = f"{meta.get('path', 'the session')}: the calibration stored with it ('{name}')"
     try:
         acc, gyro = desc["accelerometer"], desc["gyroscope"]
@@ -279,7 +281,9 @@ def require_imu(recording) -> None:
         raise DataError(f"{input_label(recording)}: no IMU data; fusion needs at least "
                         "imu.csv")
     if len(recording.imu) < 10:
-        raise DataError(f"{recording.imu.source}: only {len(recording.imu)} IMU samples; "
+        from handfuse_app.report import count
+
+        raise DataError(f"{recording.imu.source}: only {count(len(recording.imu), 'IMU sample')}; "
                         "need at least 10")
     import numpy as np  # here, not at the top: `--help` must not pay for numpy
 

@@ -339,3 +339,19 @@ def test_the_shortest_capture_is_the_stillness_window():
     from handfuse_app.commands.calibrate import MIN_CAPTURE_S
 
     assert MIN_CAPTURE_S == Stillness().window_s
+
+
+def test_a_session_whose_imu_stream_is_empty_says_so(tmp_path, capsys):
+    # a recorder that heard nothing from its board writes the stream without samples:
+    # "has no IMU stream" sent the user looking for a stream that is there
+    from handfuse_app import session_xdf as sx
+
+    path = tmp_path / "empty.xdf"
+    writer = sx.SessionWriter(str(path))
+    writer.add_stream(name="MotionNet", type="IMU", channels=sx.IMU_CHANNELS, rate_hz=200)
+    writer.close()
+    code = main(["calibrate", "--from", str(path), "--profile", "x", "--yes",
+                 "--profiles-dir", str(tmp_path / "p")])
+    _, err = _one_stderr_line(capsys)
+    assert code == 2 and err == (f"handfuse-capture calibrate: {path}: its IMU stream holds "
+                                 "no samples to calibrate from")

@@ -85,3 +85,7 @@ def test_a_damaged_stored_calibration_is_named_with_the_way_round_it(damage, nam
 
 def test_a_session_recorded_without_a_profile_has_none():
     assert recorded_calibration({"path": "s.xdf"}) is None
+
+
+def test_a_stored_profile_name_without_its_calibration_applies_nothing():
+    assert recorded_calibration({"path": "s.xdf", "profile": {"name": "alice"}}) is None

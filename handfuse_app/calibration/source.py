@@ -172,7 +172,10 @@ def _read_any(path: Path, *, rate_hz: float) -> _Read:
 
     recording = load_recording_path(path)  # a session file or directory
     if recording.imu is None:
-        raise DataError(f"{path}: has no IMU stream to calibrate from")
+        # a recorder that heard nothing from its board still writes the (empty) stream
+        empty = any(s.get("type") == "IMU" for s in recording.meta.get("streams", []))
+        raise DataError(f"{path}: " + ("its IMU stream holds no samples to calibrate from"
+                                       if empty else "has no IMU stream to calibrate from"))
     from profiles.store import recording_serial
 
     return _Read(recording.imu, serial=recording_serial(recording.meta))
