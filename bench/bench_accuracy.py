@@ -298,20 +298,25 @@ def _table(title: str, rows: dict, baseline: str) -> None:
             print(f"pen-down F1 ({what}), median over cases: {np.median(f1):.2f}")
 
 
-def _pages_the_right_way_up(seeds=range(20)) -> None:
-    """Sessions whose pen-up side (the writing plane's normal) is found, offline and on the
-    live page: the wrong side mirrors the page and reads the strokes as pen lifts."""
+def _pages(seeds=range(20)) -> None:
+    """Per shape, offline and on the live page: whether the pen-up side (the writing
+    plane's normal) is found (the wrong side mirrors the page and reads the strokes as pen
+    lifts), and the pen strokes as a page shows them (pen-down F1, lifts drawn as lines,
+    strokes broken)."""
+    from handfuse_app import metrics
     from handfuse_app.inputs import fuse
     from handfuse_app.simulator import simulate_session
     from pipelines.live_page import result_page
 
     shapes = ("rectangle", "triangle", "star", "words")
     wrong = {"offline": [], "live page": [], "live rows": []}
+    strokes = {(shape, view): [] for shape in shapes for view in ("offline", "live page")}
     for shape in shapes:
         for seed in seeds:
             rec = simulate_session(shape=shape, seed=seed)
             up = rec.truth.plane_normal
-            if fuse(rec).signals.plane_normal @ up < 0.95:
+            offline = fuse(rec).signals
+            if offline.plane_normal @ up < 0.95:
                 wrong["offline"].append(f"{shape} {seed}")
             live = fuse(rec, pipeline_name="live", mode="live")
             # the causal rows' plane, refitted from past samples: wrong on over 5 % of rows
@@ -320,12 +325,28 @@ def _pages_the_right_way_up(seeds=range(20)) -> None:
             page = result_page(live.signals, live.pipeline)
             if page.plane_normal is None or page.plane_normal @ up < 0.95:
                 wrong["live page"].append(f"{shape} {seed}")
+            for view, traj in (("offline", offline.trajectory), ("live page", page.trajectory)):
+                pen = np.interp(rec.truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+                strokes[shape, view].append(
+                    (metrics.pen_f1(pen, rec.truth.pen_down),
+                     *metrics.stroke_errors(pen, rec.truth.pen_down, rec.truth.t_s)))
     total = len(shapes) * len(seeds)
     print(f"\nPen-up side of the writing plane found (the page not mirrored), simulated "
           f"{', '.join(shapes)}, seeds {seeds[0]}-{seeds[-1]}:")
     for label, cases in wrong.items():
         print(f"  {label:10s} {total - len(cases)} of {total}" +
               (f" (wrong: {', '.join(cases)})" if cases else ""))
+    print(f"Pen strokes as the page shows them, seeds {seeds[0]}-{seeds[-1]} per shape: "
+          "pen-down F1 median (lowest); pen lifts drawn as lines and strokes broken, summed")
+    print(f"  {'shape':10s} {'offline':>13s} {'drawn':>6s} {'broken':>6s} "
+          f"{'live page':>13s} {'drawn':>6s} {'broken':>6s}")
+    for shape in shapes:
+        cells = []
+        for view in ("offline", "live page"):
+            f1, drawn, broken = np.array(strokes[shape, view]).T
+            cells.append(f"{np.median(f1):6.3f} ({f1.min():.2f}) {int(drawn.sum()):6d} "
+                         f"{int(broken.sum()):6d}")
+        print(f"  {shape:10s} {cells[0]} {cells[1]}")
 
 
 def _bounding_boxes() -> None:
@@ -357,7 +378,7 @@ def main() -> None:
     from pathlib import Path
 
     _bounding_boxes()
-    _pages_the_right_way_up()
+    _pages()
     _table("Simulated writing, pen-down samples ('+20ms': the live track 20 ms on, scored "
            "against the wrist now, lower when the track lags; 'true acc': live with a "
            "perfect IMU; 'cal': with the accelerometer calibrated by the nine-pose wizard "

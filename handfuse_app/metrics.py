@@ -59,6 +59,26 @@ def pen_f1(pen_est, pen_true) -> float:
     return 1.0 if tp + wrong == 0 else 2.0 * tp / (2.0 * tp + wrong)
 
 
+def _inner_runs(mask: np.ndarray) -> list:
+    """[start, stop) of the runs of True that neither start nor end the session."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return [(a, b) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
+            if a > 0 and b < mask.size]
+
+
+def stroke_errors(pen_est, pen_true, t_s, *, min_break_s: float = 0.1) -> tuple[int, int]:
+    """What a page shows wrong that a per-sample F1 hides: (lifts drawn, strokes broken).
+    A lift is drawn where the estimate has the pen down over most of a pen lift between
+    strokes (a straight line the hand moved in the air); a stroke is broken by a pen-up of
+    the estimate at least min_break_s long lying (nine tenths of it) within one stroke."""
+    est = np.asarray(pen_est, dtype=bool)
+    true = np.asarray(pen_true, dtype=bool)
+    drawn = sum(1 for a, b in _inner_runs(~true) if est[a:b].mean() > 0.5)
+    broken = sum(1 for a, b in _inner_runs(~est)
+                 if true[a:b].mean() > 0.9 and t_s[b - 1] - t_s[a] >= min_break_s)
+    return drawn, broken
+
+
 def _tracked_frames(kinect: KinectStream):
     keep = (kinect.state == TRACKED) & np.all(np.isfinite(kinect.pos_m), axis=1)
     if not keep.any():

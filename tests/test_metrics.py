@@ -9,7 +9,7 @@ import pytest
 
 from handfuse_app.errors import DataError
 from handfuse_app.metrics import (evaluate, in_intervals, kinect_cubic, kinect_hold,
-                                  outage_intervals, pen_f1, plane_axes)
+                                  outage_intervals, pen_f1, plane_axes, stroke_errors)
 from handfuse_app.samples import KinectStream, Trajectory, TruthTrack
 
 
@@ -141,3 +141,14 @@ def test_no_time_overlap_is_a_data_error():
     traj = Trajectory(truth.t_s + 100.0, truth.pos_m)
     with pytest.raises(DataError, match="do not overlap"):
         evaluate(trajectory=traj, truth=truth, kinect=None)
+
+
+def test_stroke_errors_count_lifts_drawn_and_strokes_broken():
+    t = np.arange(0, 10, 0.01)
+    truth = (t > 1) & (t < 9) & ~((t > 4) & (t < 5))  # two strokes, one lift between
+    assert stroke_errors(truth, truth, t) == (0, 0)
+    drawn = (t > 1) & (t < 9)  # the lift drawn as ink
+    assert stroke_errors(drawn, truth, t) == (1, 0)
+    broken = truth & ~((t > 2) & (t < 2.3)) & ~((t > 6) & (t < 6.05))
+    assert stroke_errors(broken, truth, t) == (0, 1)  # 0.05 s is no break
+    assert stroke_errors(np.zeros_like(truth), truth, t) == (0, 0)
