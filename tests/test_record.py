@@ -1026,3 +1026,23 @@ def test_the_kernel_cache_is_found_beside_the_kernels():
 
     hysteresis(np.zeros(3), 0.1, 0.2)
     assert first_run.kernels_cached()
+
+
+@pytest.mark.parametrize("cached", [True, False])
+def test_the_compile_note_is_for_a_machine_without_the_compiled_kernels(monkeypatch, capsys,
+                                                                        cached):
+    """A slow start on a busy machine read 'kernels are compiled on the first run' long
+    after they were."""
+    import time
+
+    from handfuse_app import first_run
+    from handfuse_app.commands import record as record_command
+    import pipelines.live
+
+    monkeypatch.setattr(first_run, "NOTE_AFTER_S", 0.05)
+    monkeypatch.setattr(first_run, "note_wanted", lambda stream, quiet=False: True)
+    monkeypatch.setattr(first_run, "kernels_cached", lambda: cached)
+    monkeypatch.setattr(pipelines.live, "warm_up", lambda with_page: time.sleep(0.3))
+    record_command._warm_up_live_fusion(with_page=False, quiet=False)
+    said = capsys.readouterr().err
+    assert ("compiled on the first run" in said) == (not cached)

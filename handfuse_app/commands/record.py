@@ -340,13 +340,15 @@ def _warm_up_live_fusion(*, with_page: bool, quiet: bool) -> None:
     import sys
     import threading
 
-    from handfuse_app.first_run import NOTE_AFTER_S, note_wanted
+    from handfuse_app.first_run import NOTE_AFTER_S, kernels_cached, note_wanted
 
     note = threading.Timer(NOTE_AFTER_S, lambda: sys.stderr.write(
         "preparing the live fusion: its kernels are compiled on the first run on a machine "
         "(about half a minute, once; --no-live records without it) ...\n"))
     note.daemon = True
-    if note_wanted(sys.stderr, quiet):
+    # with the kernels cached a slow start is a busy machine, not compiling: no note (it
+    # told of half a minute's compiling on a machine that had them)
+    if note_wanted(sys.stderr, quiet) and not kernels_cached():
         note.start()
     try:
         from pipelines.live import warm_up
