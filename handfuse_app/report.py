@@ -27,7 +27,8 @@ def summary_line(result, page_pen_share=None) -> str:
                      f"({np.linalg.norm(learnt):.1f} deg/s)")
     if s.kinect is not None:
         share = float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0
-        parts.append(f"Kinect tracked {share:.0%}" + _uncovered_ends_text(s))
+        parts.append(f"Kinect tracked {share:.0%}" + _frame_gaps_text(s.kinect.t_s) +
+                     _uncovered_ends_text(s))
     jumped = s.diagnostics.get("kinect_jumped_frames")
     if jumped:
         parts.append(f"{count(jumped, 'Kinect frame')} left out where the joint jumped away "
@@ -57,6 +58,23 @@ def pipeline_text(result) -> str:
     name = pipeline_file(result.pipeline)
     where = "" if name is None else f"{name}, "
     return f"pipeline {result.pipeline.name} ({where}{result.signals.mode})"
+
+
+# frames further apart than this are a gap (a bridge that dropped out), which the share of
+# tracked frames does not show: a 5.4-s drop read "Kinect tracked 100%"
+_FRAME_GAP_S = 0.5
+
+
+def _frame_gaps_text(t_s: np.ndarray) -> str:
+    """' (1 gap of 5.4 s without frames)', ' (3 gaps without frames, the longest 5.4 s)',
+    or ''."""
+    gaps_s = np.diff(t_s)
+    gaps_s = gaps_s[gaps_s > _FRAME_GAP_S]
+    if gaps_s.size == 0:
+        return ""
+    if gaps_s.size == 1:
+        return f" (1 gap of {gaps_s[0]:.1f} s without frames)"
+    return f" ({gaps_s.size} gaps without frames, the longest {gaps_s.max():.1f} s)"
 
 
 # the devices of a recording start and stop within about this much of each other

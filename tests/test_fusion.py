@@ -292,3 +292,19 @@ def test_a_live_run_that_never_aligned_says_the_imu_was_not_used():
         summary_line(result)
     moving = fuse(simulate_session(shape="words", seed=0), pipeline_name="live", mode="live")
     assert "alignment fit" in summary_line(moving) and "no IMU-to" not in summary_line(moving)
+
+
+def test_the_summary_names_a_kinect_that_dropped_out(tmp_path):
+    # a bridge down for 5.4 s sent no frames at all: "Kinect tracked 100%" said nothing of it
+    from dataclasses import replace
+
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=0)
+    assert "without frames" not in summary_line(fuse(rec))
+    k = rec.kinect
+    kept = (k.t_s < 6.0) | (k.t_s > 11.4)
+    dropped = replace(rec, kinect=replace(k, t_s=k.t_s[kept], pos_m=k.pos_m[kept],
+                                          state=k.state[kept]))
+    assert "Kinect tracked 100% (1 gap of 5.4 s without frames)" in summary_line(fuse(dropped))
