@@ -518,7 +518,8 @@ class LiveFuser:
                               np.vstack([self._meas_pos.view, np.zeros((waiting, 3))]),
                               np.vstack([self._meas_var.view, np.full((waiting, 3), np.inf)]),
                               np.concatenate([self._meas_lead.view, np.zeros(waiting)]),
-                              self._acc_earth.view, rotation, self._bias_unknown.view)
+                              self._acc_earth.view, rotation, self._bias_unknown.view,
+                              self._kinect_upto(np.inf), self.latency_s)
         return page_signals(self.trajectory(with_pen=False), inputs, self._stages)
 
     @property

@@ -46,9 +46,13 @@ def test_page_is_closer_to_the_truth_than_the_causal_rows(words):
     # two outages bend the causal track; the smoothed page bridges them from both sides
     assert _pen_down_rmse_m(page, rec.truth) < 0.85 * _pen_down_rmse_m(rows, rec.truth)
     assert _wiggle_m(page.pos_m) < 0.2 * _wiggle_m(rows.pos_m)
-    # unknown before the first Kinect frame, on the page as in the rows
+    # unknown before the first Kinect frame; the page places it where it was taken (the
+    # latency known now), the rows where it arrived
     known = np.all(np.isfinite(rows.pos_m), axis=1)
-    assert not known[0] and np.array_equal(known, np.all(np.isfinite(page.pos_m), axis=1))
+    on_page = np.all(np.isfinite(page.pos_m), axis=1)
+    first_taken_s = rec.kinect.t_s[0] - result.signals.latency_s[-1]
+    assert not known[0] and on_page[known].all()
+    assert not on_page[page.t_s < first_taken_s - 0.01].any()
     assert result.trajectory.pen is not page.pen  # the causal rows keep their own pen state
 
 
@@ -256,3 +260,49 @@ def test_live_pages_of_straight_sided_shapes_show_the_drawing(shape, seed):
     result = fuse(rec, pipeline_name="live", mode="live")
     page = result_page(result.signals, result.pipeline)
     assert _pen_f1(page.trajectory, rec.truth) > 0.9
+
+
+def test_the_page_places_every_frame_with_the_latency_known_now():
+    """The live filter placed the frames before its latency was fixed with none; the page
+    places them all with the latency known at its time."""
+    rec = simulate_session(shape="words", seed=2)
+    result = fuse(rec, pipeline_name="live", mode="live")
+    s = result.signals
+    latency_s = float(s.latency_s[-1])
+    assert latency_s > 0.03 and s.latency_s[0] == 0.0  # fixed a few seconds in
+    stages = {stage.stage_name: stage for stage in result.pipeline.stages}
+    from pipelines.live_page import FilterInputs, placed_now
+
+    pos, var, lead = s.diagnostics["live_measurements"]
+    inputs = FilterInputs(s.imu.t_s, s.acc_kinect_mps2, pos, var, lead, kinect=s.kinect,
+                          latency_s=latency_s)
+    placed = placed_now(inputs, stages["sync"])
+    rows = np.flatnonzero(np.isfinite(placed.var_m2[:, 0]))
+    taken_s = s.imu.t_s[rows] - placed.lead_s[rows]
+    stamps = rec.kinect.t_s[rec.kinect.tracked]
+    # every row's frame was taken its stamp less the latency known now
+    nearest = stamps[np.searchsorted(stamps, taken_s + latency_s - 1e-9)]
+    assert np.allclose(taken_s, nearest - latency_s, atol=1e-9)
+    # ... where the filter's own rows before the latency was fixed had none
+    early = np.flatnonzero(np.isfinite(var[:, 0]) & (s.latency_s == 0.0))
+    assert early.size > 30
+    assert placed_now(FilterInputs(s.imu.t_s, s.acc_kinect_mps2, pos, var, lead), stages["sync"]
+                      ).var_m2 is var  # without the frames: the filter's own
+
+
+def test_live_pages_of_fast_air_drawing_follow_the_kinect():
+    """UTD-MHAD a8_s1_t3, an X drawn in the air: the latency (about 125 ms) was fixed 2 s
+    into the 3.5-s trial, the frames before were placed with none, and the page lost the
+    X's second stroke (12-14 cm RMS off the Kinect)."""
+    from bench.bench_accuracy import _latency_applied_s, _on
+    from handfuse_app.utd_mhad import load_utd
+    from tests.conftest import shared_data
+
+    inertial = shared_data("utd-mhad", "a8_s1_t3_inertial.mat")
+    rec = load_utd(inertial, str(inertial).replace("_inertial", "_skeleton"))
+    result = fuse(rec, pipeline_name="live", mode="live")
+    page = result_page(result.signals, result.pipeline).trajectory
+    k = rec.kinect
+    off_m = np.linalg.norm(_on(k.t_s - _latency_applied_s(result.signals), page.t_s,
+                               page.pos_m) - k.pos_m, axis=1)
+    assert np.sqrt(np.nanmean(off_m ** 2)) < 0.06

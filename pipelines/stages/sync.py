@@ -88,19 +88,18 @@ class Sync:
             boundary += _LIVE_SIGMA_REFIT_S
         return out
 
-    def run(self, s: Signals) -> Signals:
-        if s.imu is None or s.kinect is None:
-            return s
+    def place(self, t_imu: np.ndarray, kinect, latency: np.ndarray, *, causal: bool):
+        """The frames on the IMU clock: (held positions (n, 3), variances (n, 3), infinite
+        where no frame lands, leads (n,) as Signals.kinect_lead_s, the noise sigma (3,),
+        the number of measurements), each frame corrected by the latency (n,) in force
+        at the sample it arrives at."""
         cfg = self.settings
-        t_imu = s.imu.t_s
         n = t_imu.size
-        kinect = s.kinect
-        latency = s.latency_s if s.latency_s is not None else np.zeros(n)
         arrival = frame_arrival_index(t_imu, kinect.t_s)
         lag_s = latency[np.minimum(arrival, n - 1)]
         target = frame_arrival_index(t_imu, kinect.t_s - lag_s)
         usable = kinect.tracked & (target < n)
-        if s.causal:
+        if causal:
             # live: a frame whose (latency-corrected) sample the filter had already passed
             # when the frame arrived is too late to use (only at the moment the latency
             # first becomes known)
@@ -132,7 +131,7 @@ class Sync:
             sigma_m = np.full(3, cfg.kinect_sigma_m)
         elif cfg.sigma == "first_samples":
             sigma_m = np.nanstd(held[: cfg.sigma_samples], axis=0)
-        elif s.causal:
+        elif causal:
             sigma_m = self._causal_sigma_m(kinect, t_imu)
         else:
             sigma_m = robust_noise_sigma_m(kinect)
@@ -145,7 +144,16 @@ class Sync:
         var[inferred] = cfg.inferred_factor * var_tracked[inferred]
         if sigma_m.ndim == 2:
             sigma_m = sigma_m[-1]
+        return held, var, lead_s, sigma_m, int(is_measurement.sum())
+
+    def run(self, s: Signals) -> Signals:
+        if s.imu is None or s.kinect is None:
+            return s
+        n = s.imu.t_s.size
+        latency = s.latency_s if s.latency_s is not None else np.zeros(n)
+        held, var, lead_s, sigma_m, count = self.place(s.imu.t_s, s.kinect, latency,
+                                                       causal=s.causal)
         return replace(s, kinect_on_imu_m=held, kinect_var_m2=var, kinect_lead_s=lead_s,
                        diagnostics=s.with_diagnostics(
                            kinect_sigma_m=sigma_m,
-                           kinect_measurements=int(is_measurement.sum())))
+                           kinect_measurements=count))
