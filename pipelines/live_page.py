@@ -138,7 +138,7 @@ def placed_now(inputs: FilterInputs, sync_stage) -> FilterInputs:
     fixes the latency the filter places frames with none, and a drawing arm outruns that:
     UTD-MHAD's live pages, whose latencies of 100-190 ms were fixed 2-3 s into 3-4-s
     trials, strayed 5.2 cm RMS from the Kinect (median over the 31 trials; 15 cm at worst,
-    an X without its second stroke), 2.5 cm placed now (offline 2.0 cm)."""
+    an X without its second stroke), 2.9 cm placed now (offline 2.0 cm)."""
     if inputs.kinect is None or len(inputs.kinect) == 0 or not inputs.latency_s:
         return inputs  # no latency known: placed as the filter placed them
     held, var, lead, _, _ = sync_stage.place(
