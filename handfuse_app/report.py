@@ -99,23 +99,32 @@ def _uncovered_ends_text(s) -> str:
 def _latency_text(s, fit) -> str:
     """'Kinect latency 46 ms' and how it was found (assumed; or, live, what the filter works
     with)."""
+    if s.causal and s.latency_s is not None and s.latency_s.size:
+        return _live_latency_text(s)
     latency_s = s.diagnostics.get("latency_s", fit.latency_s)  # the latency stage's, if any
     note = " (assumed: the motion does not show it)" \
         if s.diagnostics.get("latency_assumed") else ""
-    if not s.causal and "latency_s" not in s.diagnostics and not fit.latency_found:
+    if "latency_s" not in s.diagnostics and not fit.latency_found:
         # no latency stage to assume one: what the fit left (0 ms) read as measured
         note = " (the motion does not show it: none applied)"
-    delays = s.diagnostics.get("filter_delay_s")
-    if delays and fit.latency_found:
-        # live: the fit compares the low-passed streams; the Kinect's own latency is what
-        # it found plus the IMU's filter delay (less the Kinect's)
-        shift_s = delays["imu"] - delays["kinect"]
-        if abs(shift_s) >= 0.0005:
-            side = "behind" if latency_s >= 0 else "ahead of"
-            note = (f" ({abs(latency_s) * 1000:.0f} ms {side} the IMU as the live filter "
-                    f"low-passes it)")
-            latency_s += shift_s
     return f"Kinect latency {latency_s * 1000:.0f} ms{note}"
+
+
+def _live_latency_text(s) -> str:
+    """Live: the latency the filter applied (fixed once two fits agreed on one; the last
+    fit's own, shown before, could differ or be none), and as the Kinect's own delay: the
+    fits compare the low-passed streams, so theirs is the Kinect's less the IMU's filter
+    delay (plus the Kinect's)."""
+    applied_s = float(s.latency_s[-1])
+    if not applied_s:  # it read "0 ms", as if measured
+        return "Kinect latency none applied (the live fits did not agree on one)"
+    delays = s.diagnostics.get("filter_delay_s")
+    shift_s = delays["imu"] - delays["kinect"] if delays else 0.0
+    if abs(shift_s) < 0.0005:
+        return f"Kinect latency {applied_s * 1000:.0f} ms"
+    side = "behind" if applied_s >= 0 else "ahead of"
+    return (f"Kinect latency {(applied_s + shift_s) * 1000:.0f} ms ({abs(applied_s) * 1000:.0f} "
+            f"ms {side} the IMU as the live filter low-passes it)")
 
 
 def pen_share(trajectory):

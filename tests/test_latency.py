@@ -130,14 +130,33 @@ def test_live_latency_is_reported_as_the_kinects_own():
     assert delay_s > 0.005
     rec = simulate_session(shape="words", seed=3, kinect_latency_s=0.05)
     result = fuse(rec, pipeline_name="live", mode="live")
-    fit = result.signals.diagnostics["alignment"]
+    applied_s = float(result.signals.latency_s[-1])  # what the filter works with
     line = summary_line(result)
     shown = re.search(r"Kinect latency (\d+) ms \((\d+) ms behind the IMU as the live filter "
                       r"low-passes it\)", line)
     assert shown, line
     reported_ms, fitted_ms = map(int, shown.groups())
-    assert fitted_ms == round(fit.latency_s * 1000)
-    assert abs(reported_ms - (fit.latency_s + delay_s) * 1000) <= 1
+    assert fitted_ms == round(applied_s * 1000)
+    assert abs(reported_ms - (applied_s + delay_s) * 1000) <= 1
     assert abs(reported_ms - 50) < abs(fitted_ms - 50)  # closer to the simulated 50 ms
     # offline nothing is delayed: the plain number
     assert re.search(r"Kinect latency \d+ ms, alignment", summary_line(fuse(rec)))
+
+
+def test_the_live_summary_gives_the_latency_the_filter_applied():
+    """It gave the last fit's (0 ms where that fit found none, as if measured), not the one
+    the filter had fixed, or that none was ever fixed (a slowly drawn rectangle)."""
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+
+    never = fuse(simulate_session(shape="rectangle", seed=5), pipeline_name="live",
+                 mode="live")
+    assert not never.signals.latency_s.any()
+    line = summary_line(never)
+    assert "Kinect latency none applied (the live fits did not agree on one)" in line
+    fixed = fuse(simulate_session(shape="rectangle", seed=2, n_random_outages=2),
+                 pipeline_name="live", mode="live")
+    applied_ms = round(float(fixed.signals.latency_s[-1]) * 1000)
+    assert applied_ms > 0
+    assert f"({applied_ms} ms behind the IMU as the live filter low-passes it)" in \
+        summary_line(fixed)
