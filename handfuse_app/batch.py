@@ -68,19 +68,52 @@ def choose_plane(signals, plane: Optional[str]):
 _EDGE_ON_DEG = 60.0
 
 
-def _edge_on_warning(signals, plane, given: Optional[str]) -> Optional[str]:
-    """A warning where --plane x/y/z is far from the plane the writing lies in (the plane
-    stage's fit): the page then shows the strokes edge-on, squashed into a line."""
+def _fixed_plane_axis(pipeline) -> Optional[str]:
+    """The Kinect axis a pipeline's plane stage draws on ('y' for the thesis preset's xz
+    plane), or None where it fits the writing's own plane (or has no plane stage)."""
+    for stage in getattr(pipeline, "stages", ()):
+        if stage.stage_name == "plane" and stage.settings.normal in ("x", "y", "z"):
+            return stage.settings.normal
+    return None
+
+
+def _edge_on_warning(signals, plane, given: Optional[str], pipeline=None) -> Optional[str]:
+    """A warning where the page's plane, --plane x/y/z or a pipeline's fixed axis (the
+    thesis preset's xz plane), is far from the plane the writing lies in (the plane stage's
+    fit, else a fit to the track): the page then shows the strokes edge-on, squashed into a
+    line (the thesis preset drew every UTD-MHAD trial, written in the air facing the
+    camera, as a zig-zag seen from above, and its --plane z, face-on, was warned of)."""
     import numpy as np
 
-    fitted = signals.plane_normal
-    if plane is None or given not in ("x", "y", "z") or fitted is None:
+    from pipelines import planes
+    from pipelines.stages.plane import Plane
+
+    fixed = _fixed_plane_axis(pipeline)
+    axis = given if given in ("x", "y", "z") else (fixed if given is None else None)
+    if axis is None or signals.trajectory is None:
         return None
-    angle_deg = float(np.degrees(np.arccos(min(1.0, abs(float(np.dot(plane[0], fitted)))))))
+    if fixed is None:
+        writing = signals.plane_normal
+    else:  # the pipeline drew on an axis: what the track itself lies in
+        pos = signals.trajectory.pos_m
+        known = np.all(np.isfinite(pos), axis=1)
+        if np.count_nonzero(known) < 3:
+            return None
+        writing = planes.fit_plane(pos[known], inlier_m=Plane.Settings().inlier_m)[0]
+    if writing is None:
+        return None
+    angle_deg = float(np.degrees(np.arccos(min(1.0, abs(float(
+        np.dot(planes.AXIS_NORMALS[axis], writing)))))))
     if angle_deg < _EDGE_ON_DEG:
         return None
-    return (f"--plane {given}: the writing lies {angle_deg:.0f} degrees off that plane, so the "
-            "page shows it edge-on; without --plane the page is drawn on the writing's own")
+    if given is not None:
+        where = f"--plane {given}: the writing lies {angle_deg:.0f} degrees off that plane"
+    else:
+        where = (f"the {pipeline.name} pipeline draws on the plane normal to the Kinect's "
+                 f"{axis} axis: the writing lies {angle_deg:.0f} degrees off it")
+    fix = ("without --plane the page is drawn on the writing's own" if fixed is None
+           else "--plane fit draws it on the writing's own")
+    return f"{where}, so the page shows it edge-on; {fix}"
 
 
 def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport:
@@ -96,7 +129,7 @@ def export_result(result, outputs: dict, options: ExportOptions) -> ExportReport
     plane = choose_plane(signals, options.plane)
     page = strokes.extract(signals, plane=plane, all_points=options.all_points)
     written, warnings, layout = [], [], None
-    edge_on = _edge_on_warning(signals, plane, options.plane)
+    edge_on = _edge_on_warning(signals, plane, options.plane, result.pipeline)
     if edge_on:
         warnings.append(edge_on)
     writers = {"png": render.write_png, "svg": render.write_svg}

@@ -277,3 +277,22 @@ def test_page_csv_is_the_live_pages_track_and_evaluate_scores_it(tmp_path):
     assert again.returncode == 2 and "--page-csv" in again.stderr
     misnamed = run_cli("export", session, "--page-csv", tmp_path / "page.txt")
     assert misnamed.returncode == 2 and f"would hold CSV; name it {tmp_path / 'page.csv'}" in misnamed.stderr
+
+
+def test_the_thesis_presets_fixed_plane_warns_of_writing_in_the_air(tmp_path):
+    """The thesis preset draws on the Kinect's xz plane: writing in the air facing the
+    camera came out as a zig-zag seen from above without a word, and --plane z, which
+    draws it face-on, was the one warned of."""
+    session = tmp_path / "air"
+    assert run_cli("simulate", "--shape", "words", "--seed", "1", "--plane", "air",
+                   "--out", session).returncode == 0
+    done = run_cli("export", session, "--pipeline", "thesis", "--png", tmp_path / "a.png")
+    assert done.returncode == 0, done.stderr
+    assert "warning: the thesis pipeline draws on the plane normal to the Kinect's y axis" \
+        in done.stderr and "edge-on; --plane fit draws it on the writing's own" in done.stderr
+    for plane in ("z", "fit"):
+        done = run_cli("export", session, "--pipeline", "thesis", "--plane", plane, "--png",
+                       tmp_path / f"{plane}.png")
+        assert done.returncode == 0 and "edge-on" not in done.stderr, done.stderr
+    done = run_cli("export", session, "--png", tmp_path / "d.png")  # the default fits
+    assert done.returncode == 0 and "edge-on" not in done.stderr, done.stderr
