@@ -283,8 +283,8 @@ def require_imu(recording) -> None:
     if len(recording.imu) < 10:
         from handfuse_app.report import count
 
-        raise DataError(f"{recording.imu.source}: only {count(len(recording.imu), 'IMU sample')}; "
-                        "need at least 10")
+        raise DataError(f"{recording.imu.source}: only "
+                        f"{count(len(recording.imu), 'IMU sample')}; need at least 10")
     import numpy as np  # here, not at the top: `--help` must not pay for numpy
 
     for what, values in (("accelerometer", recording.imu.acc_g),

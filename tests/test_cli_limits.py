@@ -454,7 +454,8 @@ def test_repair_names_its_copy_as_xdf(capsys, tmp_path):
     path = _cut_after_one_sample(tmp_path / "cut.xdf")
     out = tmp_path / "cut.csv"
     assert _fails(capsys, "repair", str(path), "--out", str(out)) == (
-        f"handfuse-capture repair: --out {out}: the file would hold XDF; name it {tmp_path / 'cut.xdf'}")
+        f"handfuse-capture repair: --out {out}: the file would hold XDF; name it "
+        f"{tmp_path / 'cut.xdf'}")
     assert _leftovers(tmp_path) == ["cut.xdf"]
 
 

@@ -177,7 +177,8 @@ def test_existing_output_is_not_overwritten(session, tmp_path):
     (("--svg", "{d}/p.svg", "--csv", "{d}/p.svg"), "--csv"),
     (("--svg", "{d}/p.svg", "--jobs", "2"), "--jobs"),
     (("--svg", "{d}/p.svg", "--formats", "png"), "--formats"),
-    (("--png", "{d}/page.jpg",), "--png {d}/page.jpg: the file would hold PNG; name it {d}/page.png"),
+    (("--png", "{d}/page.jpg",),
+     "--png {d}/page.jpg: the file would hold PNG; name it {d}/page.png"),
     (("--svg", "{d}/page.png",), "--svg"),
 ])
 def test_bad_flags_one_line(session, tmp_path, flags, named):
@@ -276,7 +277,8 @@ def test_page_csv_is_the_live_pages_track_and_evaluate_scores_it(tmp_path):
     again = run_cli("export", session, "--page-csv", offline_page)
     assert again.returncode == 2 and "--page-csv" in again.stderr
     misnamed = run_cli("export", session, "--page-csv", tmp_path / "page.txt")
-    assert misnamed.returncode == 2 and f"would hold CSV; name it {tmp_path / 'page.csv'}" in misnamed.stderr
+    assert misnamed.returncode == 2
+    assert f"would hold CSV; name it {tmp_path / 'page.csv'}" in misnamed.stderr
 
 
 def test_the_thesis_presets_fixed_plane_warns_of_writing_in_the_air(tmp_path):
