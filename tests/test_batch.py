@@ -96,6 +96,7 @@ def test_batch_never_overwrites_without_force(sessions, tmp_path):
     (("--out-dir", "{d}/o", "--jobs", "0"), "--jobs"),
     (("--out-dir", "{d}/o", "--formats", "gif"), "--formats"),
     (("--out-dir", "{d}/o", "--formats", ""), "--formats: give at least one"),
+    (("--out-dir", "{d}/o", "--formats", "png,svg,PNG"), "--formats: png is given twice"),
     (("--out-dir", "{d}/o", "--pipeline", "nosuch"), "nosuch"),
 ])
 def test_batch_bad_flags(sessions, tmp_path, flags, named):

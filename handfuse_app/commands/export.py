@@ -173,6 +173,9 @@ def _run_batch(args, options) -> int:
         raise UsageError(f"--formats: {unknown[0]} is not one of {', '.join(FORMATS)}")
     if not formats:
         raise UsageError(f"--formats: give at least one of {', '.join(FORMATS)}")
+    twice = sorted({f for f in formats if formats.count(f) > 1})
+    if twice:  # as a flag given twice is: the user may have meant another format
+        raise UsageError(f"--formats: {twice[0]} is given twice")
     if args.jobs is not None and not 1 <= args.jobs <= MAX_JOBS:
         raise UsageError(f"--jobs: must be between 1 and {MAX_JOBS}, got {args.jobs}")
     out_dir = Path(args.out_dir)
