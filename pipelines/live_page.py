@@ -134,15 +134,17 @@ def imu_still(t_s: np.ndarray, acc_mps2: np.ndarray,
 
 def placed_now(inputs: FilterInputs, sync_stage) -> FilterInputs:
     """The inputs with every Kinect frame so far placed on the IMU clock with the latency
-    known now (sync_stage.place; the noise as the live filter had it). Until the live fit
-    fixes the latency the filter places frames with none, and a drawing arm outruns that:
-    UTD-MHAD's live pages, whose latencies of 100-190 ms were fixed 2-3 s into 3-4-s
-    trials, strayed 5.2 cm RMS from the Kinect (median over the 31 trials; 15 cm at worst,
-    an X without its second stroke), 2.9 cm placed now (offline 2.0 cm)."""
+    known now, and the noise estimated from all of them (sync_stage.place as offline: the
+    live filter's noise, re-estimated every 5 s over the frames so far, made each page of
+    a 10-min session cost 0.4 s, against 13 ms). Until the live fit fixes the latency the
+    filter places frames with none, and a drawing arm outruns that: UTD-MHAD's live pages,
+    whose latencies of 100-190 ms were fixed 2-3 s into 3-4-s trials, strayed 5.2 cm RMS
+    from the Kinect (median over the 31 trials; 15 cm at worst, an X without its second
+    stroke), 2.5 cm placed now (offline 2.0 cm)."""
     if inputs.kinect is None or len(inputs.kinect) == 0 or not inputs.latency_s:
         return inputs  # no latency known: placed as the filter placed them
     held, var, lead, _, _ = sync_stage.place(
-        inputs.t_s, inputs.kinect, np.full(inputs.t_s.size, inputs.latency_s), causal=True)
+        inputs.t_s, inputs.kinect, np.full(inputs.t_s.size, inputs.latency_s), causal=False)
     return replace(inputs, pos_m=held, var_m2=var, lead_s=lead)
 
 
