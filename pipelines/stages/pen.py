@@ -189,6 +189,13 @@ def track_speed_mps(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarr
 # a movement lasts at least this long; shorter blips of speed are no movement
 MIN_MOVEMENT_S = 0.15
 
+def _sampled_finite(height_m: np.ndarray) -> np.ndarray:
+    """The finite heights of at most ~50k evenly spread samples: plenty for a distribution
+    (an hour holds 720k)."""
+    sampled = height_m[::max(1, height_m.size // 50_000)]
+    return sampled[np.isfinite(sampled)]
+
+
 # the offline pen thresholds: at most this many times those of the writing layer as
 # detrended (see Pen._offline)
 _DETRENDED_MARGIN = 1.25
@@ -337,17 +344,22 @@ class Pen:
         up_m / down_m)."""
         cfg = self.settings
         ratio = cfg.up_m / cfg.down_m
-        # a distribution needs no more than ~50k samples (an hour holds 720k)
-        finite = height_m[::max(1, height_m.size // 50_000)]
-        finite = finite[np.isfinite(finite)]
+        finite = _sampled_finite(height_m)
         if finite.size == 0:
             return cfg.down_m, cfg.down_m, ratio
-        layer = finite[np.abs(finite) < 5 * cfg.up_m + 3 * np.median(np.abs(finite))]
-        spread_m = planes.robust_spread(layer)
-        down_m = max(cfg.down_m, cfg.spread_factor * spread_m)
+        down_m = self._layer_down_m(finite)
         split_m = two_cluster_split(finite) if cfg.split_share > 0 else float("nan")
         split_down_m = max(down_m, cfg.split_share * split_m) if np.isfinite(split_m) else down_m
         return down_m, split_down_m, ratio
+
+    def _layer_down_m(self, finite_m: np.ndarray) -> float:
+        """down_m from the spread of the writing layer in the finite heights finite_m
+        (_sampled_finite); cfg.down_m where there are none."""
+        cfg = self.settings
+        if finite_m.size == 0:
+            return cfg.down_m
+        layer = finite_m[np.abs(finite_m) < 5 * cfg.up_m + 3 * np.median(np.abs(finite_m))]
+        return max(cfg.down_m, cfg.spread_factor * planes.robust_spread(layer))
 
     def _offline(self, t_s: np.ndarray, pos_m: np.ndarray, height_m: np.ndarray,
                  imu_still: np.ndarray | None = None) -> np.ndarray:
@@ -386,7 +398,8 @@ class Pen:
             # 13 and 6 before; the detrended spread alone: none and 11; 1.25 times it
             # unbounded: 4 and 2, but 3-s live pages lost their first strokes, page F1
             # 0.86 -> 0.64 over words seeds 0-5)
-            down_m = min(down_m, _DETRENDED_MARGIN * self._thresholds(height_m)[0])
+            down_m = min(down_m,
+                         _DETRENDED_MARGIN * self._layer_down_m(_sampled_finite(height_m)))
         pen = hysteresis(height_m, down_m=down_m, up_m=down_m * ratio)
         if speed is not None:
             rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
