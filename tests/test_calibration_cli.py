@@ -83,25 +83,18 @@ def test_pose_times_count_from_the_recording_start(tmp_path, capsys):
     assert len(starts) == 9 and 0.0 <= min(starts) < max(starts) < imu.t_s[-1] - imu.t_s[0]
 
 
-def test_declining_to_save_saves_nothing(tmp_path, capsys, monkeypatch):
-    _, path = _session_csv(tmp_path, 14)
-    _typing(monkeypatch, "n\n")
-    code = main(["calibrate", "--from", str(path), "--profile", "sim",
-                 "--profiles-dir", str(tmp_path / "p")])
-    out = capsys.readouterr().out
-    assert code == 1 and out.endswith("? [y/N] n\nNothing saved.\n")  # asked and answered
-    assert not (tmp_path / "p" / "sim.yaml").exists()
-
-
-def test_no_terminal_and_no_yes_says_how_to_save(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("typed, ending", [
+    ("n\n", "? [y/N] n\nNothing saved.\n"),  # asked and answered
     # a script got the question, "Nothing saved." and exit 1, but not how to save
+    ("", "? [y/N] \nNothing saved: no terminal to ask at; add --yes to save without asking.\n"),
+])
+def test_not_saving_saves_nothing_and_says_how_to(tmp_path, capsys, monkeypatch, typed, ending):
     _, path = _session_csv(tmp_path, 14)
-    _typing(monkeypatch, "")
+    _typing(monkeypatch, typed)
     code = main(["calibrate", "--from", str(path), "--profile", "sim",
                  "--profiles-dir", str(tmp_path / "p")])
     out = capsys.readouterr().out
-    assert code == 1 and out.endswith(
-        "? [y/N] \nNothing saved: no terminal to ask at; add --yes to save without asking.\n")
+    assert code == 1 and out.endswith(ending)
     assert not (tmp_path / "p").exists()
 
 
