@@ -66,15 +66,24 @@ _FRAME_GAP_S = 0.5
 
 
 def _frame_gaps_text(t_s: np.ndarray) -> str:
-    """' (1 gap of 5.4 s without frames)', ' (3 gaps without frames, the longest 5.4 s)',
-    or ''."""
+    """' (no frames in 1 gap of 5.4 s)' (gaps_text), or ''."""
     gaps_s = np.diff(t_s)
     gaps_s = gaps_s[gaps_s > _FRAME_GAP_S]
-    if gaps_s.size == 0:
-        return ""
-    if gaps_s.size == 1:
-        return f" (1 gap of {gaps_s[0]:.1f} s without frames)"
-    return f" ({gaps_s.size} gaps without frames, the longest {gaps_s.max():.1f} s)"
+    return f" (no frames in {gaps_text(gaps_s)})" if gaps_s.size else ""
+
+
+def gaps_text(gaps_s) -> str:
+    """'1 gap of 5.3 s', '2 gaps: 5.3 s, 1.2 s', '7 gaps, the longest 5.3 s, 2.1 s, 1.0 s'
+    (the longest first) for a non-empty list of gaps in seconds."""
+    longest = ", ".join(f"{seconds_text(g)} s" for g in sorted(gaps_s, reverse=True)[:3])
+    if len(gaps_s) == 1:
+        return f"1 gap of {longest}"
+    return f"{len(gaps_s)} gaps{':' if len(gaps_s) <= 3 else ', the longest'} {longest}"
+
+
+def seconds_text(seconds: float) -> str:
+    """A length of recording: hundredths below a second (a short one is not '0.0 s')."""
+    return f"{seconds:.2f}" if seconds < 1 else f"{seconds:.1f}"
 
 
 # the devices of a recording start and stop within about this much of each other

@@ -302,9 +302,9 @@ def test_the_summary_names_a_kinect_that_dropped_out(tmp_path):
     from handfuse_app.simulator import simulate_session
 
     rec = simulate_session(shape="words", seed=0)
-    assert "without frames" not in summary_line(fuse(rec))
+    assert "no frames in" not in summary_line(fuse(rec))
     k = rec.kinect
     kept = (k.t_s < 6.0) | (k.t_s > 11.4)
     dropped = replace(rec, kinect=replace(k, t_s=k.t_s[kept], pos_m=k.pos_m[kept],
                                           state=k.state[kept]))
-    assert "Kinect tracked 100% (1 gap of 5.4 s without frames)" in summary_line(fuse(dropped))
+    assert "Kinect tracked 100% (no frames in 1 gap of 5.4 s)" in summary_line(fuse(dropped))

@@ -221,37 +221,23 @@ def _no_imu_samples(args, summary, waited_s: float, imu) -> str:
 def _summary_line(summary, asked_s, *, live: bool) -> str:
     """The last line: the seconds of samples the file holds (a stop held up by the live
     fusion's start or cut short by a device is said as it is, not as the time asked)."""
+    from handfuse_app.report import gaps_text, seconds_text
+
     kinect = _kinect_text(summary.kinect_samples)
+    gaps = f"; {gaps_text(summary.imu_gaps_s)}" if len(summary.imu_gaps_s) else ""
     stop = summary.stop_reason
     late = summary.late_stop(asked_s)
     if late is not None:
         stop += f" {late}" + ("; --no-live records without it" if live else "")
-    return (f"recorded {_seconds_text(summary.stored_span_s)} s to {summary.path}: "
-            f"{summary.imu_samples} IMU samples ({_seconds_text(summary.imu_covered_s)} s of "
-            f"them{_gaps_text(summary.imu_gaps_s)}), {kinect}, {summary.markers} markers "
-            f"({stop})")
-
-
-def _gaps_text(gaps_s) -> str:
-    """'; 1 gap of 5.3 s', '; 2 gaps: 5.3 s, 1.2 s', '; 7 gaps, the longest 5.3 s, 2.1 s,
-    1.0 s' (the longest first), or '' without any."""
-    if not gaps_s:
-        return ""
-    longest = ", ".join(f"{_seconds_text(g)} s" for g in sorted(gaps_s, reverse=True)[:3])
-    if len(gaps_s) == 1:
-        return f"; 1 gap of {longest}"
-    return f"; {len(gaps_s)} gaps{':' if len(gaps_s) <= 3 else ', the longest'} {longest}"
+    return (f"recorded {seconds_text(summary.stored_span_s)} s to {summary.path}: "
+            f"{summary.imu_samples} IMU samples ({seconds_text(summary.imu_covered_s)} s of "
+            f"them{gaps}), {kinect}, {summary.markers} markers ({stop})")
 
 
 def _kinect_text(counts: list) -> str:
     """The Kinect samples a session holds, one count per Kinect."""
     return ("no Kinect" if not counts else f"{counts[0]} Kinect samples" if len(counts) == 1
             else "Kinect samples " + " + ".join(str(n) for n in counts) + " (one per Kinect)")
-
-
-def _seconds_text(seconds: float) -> str:
-    """A recording's length: hundredths below a second (a short one is not '0.0 s')."""
-    return f"{seconds:.2f}" if seconds < 1 else f"{seconds:.1f}"
 
 
 def _drop_the_terminal() -> None:
