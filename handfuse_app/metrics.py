@@ -59,11 +59,11 @@ def pen_f1(pen_est, pen_true) -> float:
     return 1.0 if tp + wrong == 0 else 2.0 * tp / (2.0 * tp + wrong)
 
 
-def _inner_runs(mask: np.ndarray) -> list:
+def inner_runs(mask: np.ndarray) -> list:
     """[start, stop) of the runs of True that neither start nor end the session."""
-    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return [(a, b) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
-            if a > 0 and b < mask.size]
+    from handfuse_app.strokes import runs
+
+    return [(a, b) for a, b in runs(mask) if a > 0 and b < mask.size]
 
 
 def stroke_errors(pen_est, pen_true, t_s, *, min_break_s: float = 0.1) -> tuple[int, int]:
@@ -73,8 +73,8 @@ def stroke_errors(pen_est, pen_true, t_s, *, min_break_s: float = 0.1) -> tuple[
     the estimate at least min_break_s long lying (nine tenths of it) within one stroke."""
     est = np.asarray(pen_est, dtype=bool)
     true = np.asarray(pen_true, dtype=bool)
-    drawn = sum(1 for a, b in _inner_runs(~true) if est[a:b].mean() > 0.5)
-    broken = sum(1 for a, b in _inner_runs(~est)
+    drawn = sum(1 for a, b in inner_runs(~true) if est[a:b].mean() > 0.5)
+    broken = sum(1 for a, b in inner_runs(~est)
                  if true[a:b].mean() > 0.9 and t_s[b - 1] - t_s[a] >= min_break_s)
     return drawn, broken
 

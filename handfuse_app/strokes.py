@@ -23,7 +23,8 @@ class Strokes:
         return len(self.points_m)
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of each run of True in mask."""
     edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
@@ -50,7 +51,7 @@ def extract(signals, *, plane: tuple[np.ndarray, np.ndarray] | None = None,
     pen = traj.pen if (traj.pen is not None and not all_points) else np.ones(len(traj), bool)
     page = planes.project(traj.pos_m, normal, point)
     points, times = [], []
-    for start, stop in _runs(pen):
+    for start, stop in runs(pen):
         if stop - start >= 2:
             points.append(page[start:stop])
             times.append(traj.t_s[start:stop])

@@ -603,12 +603,6 @@ def test_a_start_between_the_thresholds_is_pen_up():
     assert pen.tolist() == [False, False, True, True, False, False]
 
 
-def _inner_pen_up_runs(pen_down: np.ndarray) -> list:
-    edges = np.diff(np.concatenate([[0], (~pen_down).astype(np.int8), [0]]))
-    runs = zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
-    return [(a, b) for a, b in runs if a > 0 and b < pen_down.size]
-
-
 def test_every_lift_between_words_is_pen_up_where_the_drift_widened_the_layer():
     """Words seed 18: the fused writing layer wandered 1.6 cm (the Kinect's slow error)
     before it was detrended, the thresholds took that spread, and two lifts of 1.5-2 cm
@@ -617,7 +611,7 @@ def test_every_lift_between_words_is_pen_up_where_the_drift_widened_the_layer():
     truth = rec.truth
     traj = fuse(rec).trajectory
     pen = np.interp(truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
-    lifts = _inner_pen_up_runs(truth.pen_down)
+    lifts = metrics.inner_runs(~truth.pen_down)
     assert len(lifts) == 3
     drawn = [round(float(truth.t_s[a]), 2) for a, b in lifts if pen[a:b].mean() > 0.5]
     assert drawn == []
