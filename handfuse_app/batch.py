@@ -283,7 +283,8 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
         ok, code = True, 0
         # what export says of its input too: a page drawn from IMU dead reckoning alone
         # (no Kinect track) or from a gyroscope in rad/s was exported without a word
-        warnings = [*input_warnings(recording), *stage_warnings(result), *report.warnings]
+        warnings = [*input_warnings(recording, live=result.signals.causal),
+                    *stage_warnings(result), *report.warnings]
     except HandfuseError as exc:
         ok, message, code, warnings = False, one_line(exc), exc.exit_code, ()
     except Exception as exc:  # noqa: BLE001 - one broken session must not stop the batch

@@ -51,16 +51,25 @@ def integrate_position(*, t_s, acc_mps2, start_pos_m, start_index: int = 0) -> n
 
 def from_signals(signals) -> Optional[np.ndarray]:
     """Dead reckoning on the IMU clock from the first tracked Kinect position (None
-    without an IMU). Without a Kinect, it starts from the fused track's first row."""
+    without an IMU). Without a Kinect, it starts from the fused track's first row. Live,
+    it starts where the live alignment began: before it the acceleration in the Kinect
+    frame is unknown (zero), and a curve standing still there would read as a perfect IMU."""
     if signals.imu is None or len(signals.imu) == 0:
         return None
     t = np.asarray(signals.imu.t_s, dtype=float)
     kinect = signals.kinect
     start_index = 0
+    if signals.causal and kinect is not None:
+        aligned = signals.diagnostics.get("live_aligned_from")
+        if aligned is None:  # never aligned: nothing to integrate
+            return np.full((t.size, 3), np.nan)
+        start_index = int(aligned[0])
     if kinect is not None and np.any(kinect.tracked):
-        first = int(np.flatnonzero(kinect.tracked)[0])
+        tracked = np.flatnonzero(kinect.tracked)
+        later = tracked[kinect.t_s[tracked] >= t[start_index]]
+        first = int(later[0] if later.size else tracked[-1])
         start_pos = kinect.pos_m[first]
-        start_index = min(int(np.searchsorted(t, kinect.t_s[first])), t.size - 1)
+        start_index = max(start_index, min(int(np.searchsorted(t, kinect.t_s[first])), t.size - 1))
     elif signals.trajectory is not None and len(signals.trajectory):
         start_pos = signals.trajectory.pos_m[0]
     else:

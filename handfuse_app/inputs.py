@@ -243,12 +243,18 @@ def fuse(recording, *, pipeline_name: str = "default", mode: str | None = None,
 
     if pipeline is None:
         pipeline = fusion_pipeline(pipeline_name)
-    if mode is None:
-        mode = "live" if pipeline.name == "live" else "offline"
+    mode = resolved_mode(pipeline, mode)
     require_imu(recording)
     signals = Signals(recording.imu, recording.kinect, mode=mode,
                       calibration=calibration or ImuCalibration.identity())
     return FusionResult(recording, pipeline.run(signals), pipeline)
+
+
+def resolved_mode(pipeline, mode: str | None) -> str:
+    """--mode as given, else live for the live preset and offline for any other."""
+    if mode is not None:
+        return mode
+    return "live" if pipeline.name == "live" else "offline"
 
 
 def session_file_warnings(recording) -> list[str]:
@@ -305,8 +311,9 @@ def _session_holds(meta: dict) -> str:
                                    for s in streams)
 
 
-def input_warnings(recording) -> list[str]:
-    """What a user should know about the input before trusting the output."""
+def input_warnings(recording, *, live: bool = False) -> list[str]:
+    """What a user should know about the input before trusting the output (fused live or
+    offline)."""
     warnings = session_file_warnings(recording)
     if (recording.meta or {}).get("trial_mismatch"):
         warnings.append(recording.meta["trial_mismatch"])
@@ -315,7 +322,11 @@ def input_warnings(recording) -> list[str]:
         names = ", ".join(f"'{k.source}'" for k in kinects)
         warnings.append(f"{input_label(recording)}: {len(kinects)} Kinect streams ({names}): "
                         f"fused with the first, '{kinects[0].source}'")
-    if recording.kinect is None:
+    if recording.kinect is None and live:  # the live filter starts at a frame
+        warnings.append(f"{input_label(recording)}: no Kinect track: live mode gives no "
+                        "positions, only the orientation (it places the IMU by the Kinect; "
+                        "offline, without --mode live, dead-reckons the IMU alone)")
+    elif recording.kinect is None:
         warnings.append(f"{input_label(recording)}: no Kinect track: positions are IMU dead "
                         "reckoning and drift within seconds (orientation is reliable)")
     if recording.imu is not None and _gyro_looks_like_rad_s(recording.imu):
@@ -351,7 +362,8 @@ def fuse_from_args(args, *, check_outputs=None) -> FusionResult:
     calibration = calibration_from_args(args, recording, say=said.append)
     if check_outputs is not None:
         check_outputs()
-    for warning in input_warnings(recording):
+    for warning in input_warnings(recording,
+                                  live=resolved_mode(pipeline, args.mode) == "live"):
         sys.stderr.write(f"warning: {warning}\n")
     for line in said:
         print(line)

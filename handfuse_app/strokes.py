@@ -33,14 +33,20 @@ def plane_of(signals) -> tuple[np.ndarray, np.ndarray]:
     """The fitted writing plane, or the thesis' xz plane through the track."""
     if signals.plane_normal is not None:
         return signals.plane_normal, signals.plane_point_m
-    pos = signals.trajectory.pos_m
-    return planes.AXIS_NORMALS["y"].copy(), np.nanmedian(pos, axis=0)
+    return planes.AXIS_NORMALS["y"].copy(), _middle(signals.trajectory.pos_m)
 
 
 def override_plane(signals, axis: str):
     """Project onto the plane normal to a Kinect axis instead of the fitted one."""
     normal = planes.AXIS_NORMALS[axis].copy()
-    return normal, np.nanmedian(signals.trajectory.pos_m, axis=0)
+    return normal, _middle(signals.trajectory.pos_m)
+
+
+def _middle(pos_m: np.ndarray) -> np.ndarray:
+    """The median point of a track's finite rows (the origin for a track with none: a live
+    track without a Kinect has no position at all)."""
+    finite = np.all(np.isfinite(pos_m), axis=1)
+    return np.median(pos_m[finite], axis=0) if finite.any() else np.zeros(3)
 
 
 def extract(signals, *, plane: tuple[np.ndarray, np.ndarray] | None = None,

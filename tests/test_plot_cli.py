@@ -44,9 +44,55 @@ def test_plot_simulated_session_with_occlusions(tmp_path):
     out = tmp_path / "fig.svg"
     done = run_cli("plot", session, "--out", out)
     assert done.returncode == 0, done.stderr
-    assert "2 Kinect occlusion(s)" in done.stdout
+    assert "2 Kinect outages" in done.stdout
     text = out.read_text()
     assert text.lstrip().startswith("<?xml") and "</svg>" in text
+
+
+def test_live_imu_only_curve_starts_where_the_live_alignment_began():
+    """Live, the acceleration in the Kinect frame is zero until the first alignment fit:
+    the IMU-only curve stood still there and read as a perfect IMU (a simulated triangle
+    for its first 6 s while the wrist moved 27 cm)."""
+    from handfuse_app.deadreckon import from_signals
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="triangle", seed=3, duration_s=12.0)
+    signals = fuse(rec, pipeline_name="live").signals
+    aligned = signals.diagnostics["live_aligned_from"][0]
+    assert aligned > 0
+    curve = from_signals(signals)
+    drawn = np.flatnonzero(np.all(np.isfinite(curve), axis=1))
+    assert drawn[0] >= aligned and np.isnan(curve[:aligned]).all()
+    offline = from_signals(fuse(rec, pipeline_name="default").signals)
+    assert np.isfinite(offline[aligned // 2]).all()  # offline it starts at the first frame
+
+
+def test_the_figure_summary_names_what_the_figure_leaves_out():
+    from handfuse_app.commands.plot import figure_text
+
+    facts = dict(strokes=1, occlusions=None, imu_flat=False, imu_from_s=None,
+                 imu_clipped=False)
+    assert figure_text(facts, live=True) == "1 stroke, no Kinect: live mode gives no positions"
+    assert "the IMU's dead reckoning" in figure_text(facts, live=False)
+    facts.update(occlusions=1, imu_from_s=1.04, imu_clipped=True)
+    assert figure_text(facts, live=True) == (
+        "1 stroke, 1 Kinect outage; IMU-only curve from 1.0 s (where the live alignment "
+        "began), clipped to the axes as it drifts off")
+
+
+def test_live_without_a_kinect_says_there_are_no_positions(tmp_path):
+    """The warning said 'positions are IMU dead reckoning' over rows with no position, and
+    numpy's All-NaN warning leaked from the plane of a track with none."""
+    session = tmp_path / "sim"
+    assert run_cli("simulate", "--out", session, "--seed", "1").returncode == 0
+    (session / "kinect.csv").unlink()
+    done = run_cli("plot", "--imu", session / "imu.csv", "--mode", "live", "--out", tmp_path / "f.png")
+    assert done.returncode == 0, done.stderr
+    assert "live mode gives no positions" in done.stderr and "dead reckoning" not in \
+        done.stderr.split("live mode gives no positions")[0]
+    assert "RuntimeWarning" not in done.stderr
+    assert "0 strokes, no Kinect: live mode gives no positions" in done.stdout
 
 
 def test_plot_refuses_to_overwrite_and_bad_suffix(tmp_path):

@@ -32,17 +32,19 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
 
     from handfuse_app import deadreckon, strokes
     from handfuse_app.plotting import plot_comparison
+    from handfuse_app.render import clean_strokes
     from handfuse_app.report import pipeline_text
 
     signals, recording = result.signals, result.recording
     traj = result.trajectory
-    imu_only = deadreckon.from_signals(signals)
+    kinect = signals.kinect
+    # without a Kinect the fused track is the IMU's dead reckoning: one curve, not two
+    imu_only = deadreckon.from_signals(signals) if kinect is not None else None
     if imu_only is not None and len(imu_only) != len(traj):
         # the trajectory is not on the IMU clock (e.g. a Kinect-rate output): resample
         imu_t = signals.imu.t_s
         imu_only = np.column_stack([np.interp(traj.t_s, imu_t, imu_only[:, i], left=np.nan,
                                               right=np.nan) for i in range(3)])
-    kinect = signals.kinect
     occlusions = occlusion_intervals(kinect)
     page_pen_share = None
     if signals.causal:  # the plane panel shows the page, as export draws it
@@ -68,9 +70,35 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
         truth_m=None if truth is None else truth.pos_m,
         title=title if title is not None else f"{recording.name}: {pipeline_text(result)}")
     acc = signals.acc_kinect_mps2
-    flat = acc is None or not np.any(np.nan_to_num(acc))
-    return dict(facts, occlusions=len(occlusions), strokes=len(page), imu_flat=flat,
-                page_pen_share=page_pen_share)
+    flat = kinect is not None and (acc is None or not np.any(np.nan_to_num(acc)))
+    # live, the IMU-only curve starts where the alignment began (None: from the start)
+    drawn = np.flatnonzero(np.all(np.isfinite(imu_only), axis=1)) if imu_only is not None \
+        else np.zeros(0, int)
+    imu_from_s = float(traj.t_s[drawn[0]] - t0) if signals.causal and drawn.size else None
+    return dict(facts, occlusions=None if kinect is None else len(occlusions),
+                strokes=len(clean_strokes(page.points_m)), imu_flat=flat,
+                imu_from_s=imu_from_s, page_pen_share=page_pen_share)
+
+
+def figure_text(facts: dict, *, live: bool) -> str:
+    """What the figure shows that a reader should know: '3 strokes, 2 Kinect outages;
+    IMU-only curve from 1.0 s (where the live alignment began)'."""
+    from handfuse_app.report import count
+
+    strokes = count(facts["strokes"], "stroke")
+    if facts["occlusions"] is None:
+        return strokes + (", no Kinect: live mode gives no positions" if live else
+                          ", no Kinect: the fused track is the IMU's dead reckoning")
+    text = f"{strokes}, {count(facts['occlusions'], 'Kinect outage')}"
+    if facts["imu_flat"]:
+        return text + "; no IMU-only curve (no IMU acceleration in the Kinect frame: the " \
+                      "pipeline found no IMU-to-Kinect alignment)"
+    notes = []
+    if facts["imu_from_s"] is not None and facts["imu_from_s"] > 0.05:
+        notes.append(f"from {facts['imu_from_s']:.1f} s (where the live alignment began)")
+    if facts["imu_clipped"]:
+        notes.append("clipped to the axes as it drifts off")
+    return text + ("; IMU-only curve " + ", ".join(notes) if notes else "")
 
 
 def run(args) -> int:
@@ -79,7 +107,7 @@ def run(args) -> int:
     from handfuse_app.errors import UsageError
     from handfuse_app.inputs import fuse_from_args
     from handfuse_app.outputs import check_output, input_files
-    from handfuse_app.report import count, summary_line
+    from handfuse_app.report import summary_line
 
     out = Path(args.out)
     if out.suffix.lower() not in (".png", ".svg", ".pdf"):
@@ -87,10 +115,5 @@ def run(args) -> int:
     result = fuse_from_args(args, check_outputs=lambda: check_output(
         "--out", out, force=args.force, inputs=input_files(args)))
     facts = write_comparison(out, result, title=args.title)
-    note = "; IMU-only curve clipped to the axes (it drifts off)" if facts["imu_clipped"] else ""
-    if facts["imu_flat"]:
-        note = "; IMU-only curve is flat (no IMU acceleration in the Kinect frame: the " \
-               "pipeline found no IMU-to-Kinect alignment)"
-    print(f"wrote {out} ({count(facts['strokes'], 'stroke')}, {facts['occlusions']} Kinect "
-          f"occlusion(s){note}); {summary_line(result, facts['page_pen_share'])}")
+    print(f"wrote {out} ({figure_text(facts, live=result.signals.causal)}); {summary_line(result, facts['page_pen_share'])}")
     return 0
