@@ -11,6 +11,7 @@ from __future__ import annotations
 import glob
 import os
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -239,15 +240,39 @@ def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], lis
                                      "*_inertial.mat)", EXIT_BAD_INPUT))
                 continue
             found.append((kind[0], str(path), kind[1]))
-    inputs, names = [], set()
-    for name, source, kind in found:
-        unique, n = name, 2
-        while unique in names:  # two sessions with one name must not overwrite each other
-            unique, n = f"{name}-{n}", n + 1
-        names.add(unique)
+    inputs = []
+    for (_, source, kind), unique in zip(found, _unique_names(found)):
         outputs = {fmt: str(Path(out_dir) / f"{unique}{SUFFIXES[fmt]}") for fmt in formats}
         inputs.append(BatchInput(unique, source, kind, outputs))
     return inputs, bad
+
+
+def _unique_names(found) -> list[str]:
+    """One output name per session: its own name, or where two sessions share one
+    (subject1/session1, subject2/session1) the folders above it until they differ
+    (subject1-session1), so a name says which recording it came from whatever the order
+    of the arguments; numbered only if even the folders agree."""
+    names = [name for name, _, _ in found]
+    folders = [Path(source).resolve().parent.parts[1:] for _, source, _ in found]
+    depth = [0] * len(found)
+    while True:
+        clashes = {n for n, c in Counter(names).items() if c > 1}
+        grown = False
+        for i, name in enumerate(names):
+            if name in clashes and depth[i] < len(folders[i]):
+                depth[i] += 1
+                names[i] = f"{folders[i][-depth[i]]}-{name}"
+                grown = True
+        if not grown:
+            break
+    taken, unique = set(), []
+    for name in names:
+        label, n = name, 2
+        while label in taken:  # the same folders all the way up
+            label, n = f"{name}-{n}", n + 1
+        taken.add(label)
+        unique.append(label)
+    return unique
 
 
 def _load(item: BatchInput):

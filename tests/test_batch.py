@@ -155,11 +155,27 @@ def test_collect_inputs_names_and_skips(tmp_path):
         [str(tmp_path / "a" / "session"), str(tmp_path / "b" / "session"),
          str(tmp_path / "*.mat"), str(tmp_path / "notes.txt")],
         formats=("png",), out_dir=tmp_path / "o")
-    assert [i.name for i in inputs] == ["session", "session-2", "t1"]
+    # two sessions of one name are told apart by their folders ('session-2' did not say
+    # which, and swapped with the order of the arguments)
+    assert [i.name for i in inputs] == ["a-session", "b-session", "t1"]
     assert [i.kind for i in inputs] == ["session", "session", "utd"]
-    assert inputs[1].outputs == {"png": str(tmp_path / "o" / "session-2.png")}
+    assert inputs[1].outputs == {"png": str(tmp_path / "o" / "b-session.png")}
     assert sorted(b.name for b in bad) == [str(tmp_path / "lonely_skeleton.mat"),
                                            str(tmp_path / "notes.txt")]
+
+
+def test_clashing_names_take_folders_until_they_differ(tmp_path):
+    from handfuse_app.batch import _unique_names
+
+    found = [("s1", str(tmp_path / "lab" / "p1" / "day" / "s1"), "session"),
+             ("s1", str(tmp_path / "lab" / "p2" / "day" / "s1"), "session"),
+             ("s1", str(tmp_path / "lab" / "p2" / "s1.xdf"), "xdf"),
+             ("s2", str(tmp_path / "lab" / "p1" / "s2"), "session")]
+    names = _unique_names(found)
+    assert names == ["p1-day-s1", "p2-day-s1", "p2-s1", "s2"]
+    assert _unique_names(found[::-1]) == names[::-1]  # whatever the order of the arguments
+    same = _unique_names([found[0], found[0]])  # the same folders all the way up
+    assert same[0].endswith("-lab-p1-day-s1") and same[1] == same[0] + "-2"
 
 
 @pytest.mark.parametrize("jobs", ["100000", "1025", "-1"])
