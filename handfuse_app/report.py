@@ -116,7 +116,18 @@ def _latency_text(s, fit) -> str:
     if "latency_s" not in s.diagnostics and not fit.latency_found:
         # no latency stage to assume one: what the fit left (0 ms) read as measured
         note = " (the motion does not show it: none applied)"
+    elif latency_s == fit.latency_s and fit.latency_found and _edge_note(fit):
+        note = f" ({_edge_note(fit)})"
     return f"Kinect latency {latency_s * 1000:.0f} ms{note}"
+
+
+def _edge_note(fit) -> str:
+    """A latency at the end of the range the alignment fit tries read as measured (-50 ms
+    on two UTD-MHAD trials: the Kinect ahead of the IMU)."""
+    if not getattr(fit, "latency_edge", 0):
+        return ""
+    end = "lowest" if fit.latency_edge < 0 else "highest"
+    return f"the {end} the fit tries: not pinned down"
 
 
 def _live_latency_text(s) -> str:
@@ -127,13 +138,16 @@ def _live_latency_text(s) -> str:
     applied_s = float(s.latency_s[-1])
     if not applied_s:  # it read "0 ms", as if measured
         return "Kinect latency none applied (the live fits did not agree on one)"
+    fit = s.diagnostics.get("alignment")
+    note = _edge_note(fit) if fit is not None and applied_s == fit.latency_s else ""
     delays = s.diagnostics.get("filter_delay_s")
     shift_s = delays["imu"] - delays["kinect"] if delays else 0.0
     if abs(shift_s) < 0.0005:
-        return f"Kinect latency {applied_s * 1000:.0f} ms"
+        return f"Kinect latency {applied_s * 1000:.0f} ms" + (f" ({note})" if note else "")
     side = "behind" if applied_s >= 0 else "ahead of"
     return (f"Kinect latency {(applied_s + shift_s) * 1000:.0f} ms ({abs(applied_s) * 1000:.0f} "
-            f"ms {side} the IMU as the live filter low-passes it)")
+            f"ms {side} the IMU as the live filter low-passes it" +
+            (f"; {note})" if note else ")"))
 
 
 def pen_share(trajectory):

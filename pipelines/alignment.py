@@ -51,6 +51,9 @@ class Alignment:
     # same motion; near 0 when the Kinect's "motion" is only noise (a still start)
     energy_ratio: float = 1.0
     latency_score: float = 0.0  # share of the acceleration explained at latency_s
+    # -1 / +1: latency_s is the lowest / highest lag tried (the best of the range, not a
+    # minimum the motion pins down); 0 inside the range
+    latency_edge: int = 0
 
 
 def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0
@@ -213,15 +216,16 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     t_a, acc_k = kinect_motion(kinect, low_hz=acc_low_hz, high_hz=acc_high_hz, derivative=2,
                                t_end_s=min(t_end_s, t_k[-1]), edge_s=edge_s,
                                differentiate=differentiate)
-    lag, found, lag_score = 0.0, False, 0.0
+    lag, found, lag_score, edge = 0.0, False, 0.0, 0
     if t_a.size >= _MIN_FIT_SAMPLES:
         acc_scores, _, _ = _scan(t_a, acc_k, grid, _band(acc_grid, acc_low_hz, acc_high_hz), lags,
                               rotation)
         if np.any(np.isfinite(acc_scores)) and np.max(acc_scores) >= _ACC_LAG_MIN_SCORE:
-            _, lag = _best_lag(lags, acc_scores)
+            best_acc, lag = _best_lag(lags, acc_scores)
             found, lag_score = True, float(np.max(acc_scores))
+            edge = -1 if best_acc == 0 else (1 if best_acc == lags.size - 1 else 0)
     return Alignment(rotation, float(lag), score, int(t_k.size), found, float(ratios[best]),
-                     lag_score)
+                     lag_score, edge)
 
 
 def heading_drift(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStream, *,

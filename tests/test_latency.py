@@ -160,3 +160,16 @@ def test_the_live_summary_gives_the_latency_the_filter_applied():
     assert applied_ms > 0
     assert f"({applied_ms} ms behind the IMU as the live filter low-passes it)" in \
         summary_line(fixed)
+
+
+@pytest.mark.parametrize("latency_s", [0.23, 0.05])
+def test_a_latency_at_the_end_of_the_range_tried_is_not_reported_as_measured(latency_s):
+    """Two UTD-MHAD trials read 'Kinect latency -50 ms' as if measured: the lowest lag the
+    alignment tries. A Kinect 230 ms late is past the highest it tries (190 ms)."""
+    from handfuse_app.report import summary_line
+
+    line = summary_line(fuse(_words(latency_s), pipeline_name="default"))
+    if latency_s > 0.2:
+        assert "Kinect latency 190 ms (the highest the fit tries: not pinned down)" in line, line
+    else:
+        assert "not pinned down" not in line and "Kinect latency 5" in line, line
