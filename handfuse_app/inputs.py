@@ -271,8 +271,11 @@ def session_file_warnings(recording) -> list[str]:
                         "writes a closed copy)")
     elif meta.get("unclosed"):  # ended between two chunks: not cut off, but never closed
         path = meta.get("path", recording.name)
+        # beside damage skipped, 'every sample in it was read' contradicted that line
+        read = "the rest of it was read" if meta.get("damage_warning") else \
+            "every sample in it was read"
         warnings.append(f"{path}: the session file was not closed (a recorder stopped "
-                        "abruptly, or is still recording); every sample in it was read "
+                        f"abruptly, or is still recording); {read} "
                         f"('handfuse-capture repair {path}' writes a closed copy)")
     return warnings
 

@@ -430,7 +430,8 @@ def test_repair_says_the_whole_samples_of_a_cut_off_chunk_are_kept(capsys, tmp_p
     assert main(["repair", str(path)]) == 0
     out = capsys.readouterr().out
     assert re.search(r"re-packed the \d+ whole samples of \d+ cut-off bytes \(the rest "
-                     r"dropped\), added 1 footers \(MotionNet 96\)\n$", out), out
+                     r"dropped\), closed 1 stream with a footer \(MotionNet: 96 samples\)\n$",
+                     out), out
 
 
 def _cut_after_one_sample(path):
@@ -446,7 +447,7 @@ def _cut_after_one_sample(path):
 def test_repair_still_writes_a_copy_when_one_sample_survives(capsys, tmp_path):
     path = _cut_after_one_sample(tmp_path / "one.xdf")
     assert main(["repair", str(path)]) == 0
-    assert "MotionNet 1" in capsys.readouterr().out
+    assert "(MotionNet: 1 sample)" in capsys.readouterr().out
     assert (tmp_path / "one.repaired.xdf").stat().st_size > path.stat().st_size
 
 

@@ -380,3 +380,17 @@ def test_bytes_that_read_as_nan_in_an_imu_reading_are_damage(tmp_path):
     assert 4000 - 3 <= len(rec.imu) < 4000 and rec.meta["damaged"]
     again = sx.read_session(sx.repair(path).out)
     assert not again.meta["damaged"] and len(again.imu) == len(rec.imu)
+
+
+def test_a_damaged_session_never_closed_is_not_said_to_be_read_whole(tmp_path):
+    """'damaged data skipped: ... s of samples lost' was followed by 'the session file was
+    not closed ...; every sample in it was read'."""
+    from handfuse_app.inputs import session_file_warnings
+
+    path = tmp_path / "s.xdf"
+    _write_demo(path, n_imu=2000, close=False)
+    _overwrite(path, path.stat().st_size // 2, np.random.default_rng(3).bytes(200))
+    warnings = session_file_warnings(sx.read_session(path))
+    assert len(warnings) == 2 and "damaged data skipped" in warnings[0]
+    assert "was not closed" in warnings[1] and "the rest of it was read" in warnings[1]
+    assert "every sample" not in warnings[1]

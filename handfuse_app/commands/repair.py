@@ -30,13 +30,17 @@ def run(args) -> int:
         print(f"{report.source}: intact (every stream closed with its footer, no damaged or "
               "cut-off bytes): nothing to repair, nothing written")
         return 0
-    counts = ", ".join(f"{name} {n}" for name, n in report.sample_counts.items()) or "complete"
-    damaged = (f"left out {report.damaged_bytes} damaged bytes at {report.damaged_places} "
-               "place(s), " if report.damaged_places else "")
+    from handfuse_app.report import count
+
+    # the streams the copy closes, with what each holds
+    closed = ", ".join(f"{name}: {count(n, 'sample')}" for name, n in report.sample_counts.items())
+    damaged = (f"left out {report.damaged_bytes} damaged bytes at "
+               f"{count(report.damaged_places, 'place')}, " if report.damaged_places else "")
     # the whole samples of a cut-off chunk are written anew: the copy can be the larger
     cut = (f"re-packed the {report.salvaged_samples} whole samples of {report.dropped_bytes} "
            "cut-off bytes (the rest dropped)" if report.salvaged_samples
            else f"dropped {report.dropped_bytes} cut-off bytes")
+    footers = "a footer" if report.footers_added == 1 else "footers"
     print(f"wrote {report.out}: kept {report.kept_bytes} bytes as they were, {damaged}{cut}, "
-          f"added {report.footers_added} footers ({counts})")
+          f"closed {count(report.footers_added, 'stream')} with {footers} ({closed})")
     return 0
