@@ -28,6 +28,8 @@ def _load_variable(path: Path, name: str) -> np.ndarray:
 
     if not path.exists():
         raise DataError(f"{path}: no such file")
+    if not path.is_file():  # loadmat then looked for '<path>.mat' and said that was missing
+        raise DataError(f"{path}: is a directory, not a UTD-MHAD .mat file")
     try:
         content = loadmat(str(path))
     except Exception as exc:  # scipy raises several types for a damaged file

@@ -111,6 +111,14 @@ def test_bad_spec_values_raise_usage_error_naming_the_option(kwargs, option):
     assert str(info.value).startswith(option + ":") and "\n" not in str(info.value)
 
 
+def test_the_widest_margin_says_what_it_leaves():
+    # "(a a4 page is 210 mm wide: 1 mm is left to draw on)": margins of 104 mm leave 2 mm
+    with pytest.raises(UsageError) as info:
+        PageSpec(page="a4", margin_mm=1000)
+    assert str(info.value) == ("--margin-mm: must be between 0 and 104 (the a4 page is 210 mm "
+                               "wide: the widest margins leave 2 mm to draw on), got 1000")
+
+
 def test_a_number_out_of_range_is_quoted_as_typed():
     # "--dpi 0" was answered "got 0.0"
     with pytest.raises(UsageError, match=r"--dpi: must be between 10 and 1200, got 0$"):

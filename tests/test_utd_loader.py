@@ -39,3 +39,16 @@ def test_swapped_utd_files_are_named_as_swapped(tmp_path):
         load_utd(tmp_path / "a_skeleton.mat", tmp_path / "a_inertial.mat")
     with pytest.raises(DataError, match=r"\(found: data\); is this a UTD-MHAD file\?"):
         load_utd(tmp_path / "other.mat", tmp_path / "a_skeleton.mat")
+
+
+def test_a_directory_given_as_a_utd_file_is_named_as_one(tmp_path):
+    # loadmat looked for '<dir>.mat' and said "No such file or directory: 'sess.mat'"
+    import pytest
+
+    from handfuse_app.errors import DataError
+    from handfuse_app.utd_mhad import load_utd
+
+    (tmp_path / "sess").mkdir()
+    with pytest.raises(DataError) as info:
+        load_utd(tmp_path / "sess", tmp_path / "sess")
+    assert str(info.value) == f"{tmp_path / 'sess'}: is a directory, not a UTD-MHAD .mat file"
