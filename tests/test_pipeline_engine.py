@@ -280,6 +280,15 @@ def test_a_gyro_bias_averaged_over_more_than_the_recording_is_said():
                             "all",)
     fewer = replace(Calibrate.Settings(), gyro_bias="first_samples", gyro_bias_samples=100)
     assert Calibrate(fewer).run(Signals(rec.imu, None)).warnings == ()
+    # the default's still start: no rest can be that long ('no still start' without a word)
+    stage = Calibrate(replace(Calibrate.Settings(), gyro_bias="still_start",
+                              gyro_bias_samples=10 ** 20))
+    out = stage.run(Signals(rec.imu, None))
+    assert out.warnings == (f"calibrate: gyro_bias_samples {10 ** 20} is more than the "
+                            f"recording's {len(rec.imu)} samples: no still start can be that "
+                            "long, so the gyro bias is learnt while moving",)
+    still = replace(Calibrate.Settings(), gyro_bias="still_start", gyro_bias_samples=100)
+    assert Calibrate(still).run(Signals(rec.imu, None)).warnings == ()
 
 
 def test_a_latency_nothing_found_or_assumed_is_not_reported_as_measured(tmp_path, capsys):

@@ -79,6 +79,10 @@ class Calibrate:
                 # too short a rest: not even a profile's bias is today's (it changes with
                 # every power-up and with temperature), so it is learnt from here on
                 unknown_from = lead
+            if n > len(s.imu):  # the summary's 'no still start' then blamed the recording
+                warning = (f"calibrate: gyro_bias_samples {n} is more than the recording's "
+                           f"{len(s.imu)} samples: no still start can be that long, so the "
+                           "gyro bias is learnt while moving")
             if s.causal:  # live: the bias is known only once the still start is over
                 gyro_dps = gyro_dps.copy()
                 gyro_dps[lead:] -= bias_dps
