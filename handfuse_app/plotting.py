@@ -64,7 +64,7 @@ def _limits(columns: list[np.ndarray]) -> Optional[tuple[float, float]]:
 def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kinect_m=None,
                     occlusions_s: Sequence[tuple[float, float]] = (),
                     plane_strokes_m: Optional[Sequence[np.ndarray]] = None,
-                    truth_t_s=None, truth_m=None, title: str = "",
+                    truth_t_s=None, truth_m=None, title: str = "", kinect_label: str = "Kinect",
                     figsize_in: tuple[float, float] = (13.0, 8.0), dpi: float = 100) -> dict:
     """Write the comparison figure to ``path`` (format from the suffix: .png, .svg, .pdf).
 
@@ -72,7 +72,8 @@ def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kin
     kinect_t_s (m,) with kinect_m (m, 3) (NaN rows are gaps); truth_t_s with truth_m;
     occlusions_s a list of (t0_s, t1_s); plane_strokes_m a list of (k, 2) strokes in
     metres on the writing plane (None: the fused track projected on the Kinect xz plane,
-    as in thesis Fig. 7e). The image is ``figsize_in * dpi`` pixels.
+    as in thesis Fig. 7e); kinect_label the Kinect's legend entry. The image is
+    ``figsize_in * dpi`` pixels.
     Returns ``{"imu_clipped": bool}``: whether the IMU-only curve ran off the axes.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -130,7 +131,7 @@ def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kin
         legend.append((Line2D([], [], color=COLOURS["imu"]),
                        "IMU-only (clipped)" if imu_clipped else "IMU-only"))
     if kinect is not None:
-        legend.append((Line2D([], [], color=COLOURS["kinect"]), "Kinect"))
+        legend.append((Line2D([], [], color=COLOURS["kinect"]), kinect_label))
     legend.append((Line2D([], [], color=COLOURS["fused"]), "fused"))
     if truth is not None:
         legend.append((Line2D([], [], color=COLOURS["truth"], linestyle="--"), "truth"))

@@ -166,3 +166,28 @@ def test_a_figure_that_cannot_be_written_reads_as_the_other_outputs(tmp_path, mo
         assert main(["plot", str(session), "--out", str(out)]) == status
         assert capsys.readouterr().err.splitlines() == [
             f"handfuse-capture plot: {out}: {said} ({os.strerror(code)})"]
+
+
+def test_the_kinect_is_drawn_where_its_frames_were_taken(tmp_path, monkeypatch):
+    """At its stamps the fused track led the Kinect by the latency (120 ms on a UTD-MHAD
+    X) and the figure read as misaligned."""
+    from handfuse_app import plotting
+    from handfuse_app.commands.plot import write_comparison
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=2, kinect_latency_s=0.07)
+    result = fuse(rec, pipeline_name="default")
+    latency_s = result.signals.diagnostics["latency_s"]
+    assert abs(latency_s - 0.07) < 0.015
+    drawn = {}
+
+    def plot_comparison(path, **kwargs):
+        drawn.update(kwargs)
+        return {"imu_clipped": False}
+
+    monkeypatch.setattr(plotting, "plot_comparison", plot_comparison)
+    write_comparison(tmp_path / "fig.png", result)
+    t0 = result.trajectory.t_s[0]
+    np.testing.assert_allclose(drawn["kinect_t_s"], rec.kinect.t_s - latency_s - t0)
+    assert drawn["kinect_label"] == f"Kinect (taken {latency_s * 1000:.0f} ms before its stamps)"

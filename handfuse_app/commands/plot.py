@@ -25,6 +25,15 @@ def occlusion_intervals(kinect) -> list[tuple[float, float]]:
     return [(float(a), float(b)) for a, b in outage_intervals(kinect)]
 
 
+def _kinect_shift_s(signals) -> float:
+    """How long before its stamps a Kinect frame was taken, as the pipeline found in the
+    end (live: the latency fixed last; the live filter placed earlier frames with none)."""
+    latency = signals.latency_s
+    if signals.kinect is None or latency is None or not latency.size:
+        return 0.0
+    return float(latency[-1])
+
+
 def write_comparison(path, result, *, title: str | None = None) -> dict:
     """The comparison figure for a FusionResult (shared with `demo`); returns plot_comparison's
     facts plus the number of occlusions and strokes."""
@@ -60,11 +69,18 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
     truth = recording.truth
     # time since the session's start: a recording's stamps are its host clock's (thousands)
     t0 = float(traj.t_s[0]) if len(traj) else 0.0
+    # the Kinect where its frames were taken, as fusion placed them: at their stamps the
+    # fused track led them by the latency (120 ms on a UTD-MHAD X) and read as misaligned
+    shift_s = _kinect_shift_s(signals)
+    kinect_label = "Kinect"
+    if shift_s:
+        side = "before" if shift_s > 0 else "after"
+        kinect_label = f"Kinect (taken {abs(shift_s) * 1000:.0f} ms {side} its stamps)"
     facts = plot_comparison(
         path, t_s=traj.t_s - t0, fused_m=traj.pos_m, imu_only_m=imu_only,
-        kinect_t_s=None if kinect is None else kinect.t_s - t0,
-        kinect_m=None if kinect is None else kinect.pos_m,
-        occlusions_s=[(a - t0, b - t0) for a, b in occlusions],
+        kinect_t_s=None if kinect is None else kinect.t_s - shift_s - t0,
+        kinect_m=None if kinect is None else kinect.pos_m, kinect_label=kinect_label,
+        occlusions_s=[(a - shift_s - t0, b - shift_s - t0) for a, b in occlusions],
         plane_strokes_m=page.points_m,
         truth_t_s=None if truth is None else truth.t_s - t0,
         truth_m=None if truth is None else truth.pos_m,
