@@ -250,6 +250,14 @@ def test_a_track_noting_no_truth_far_from_a_session_of_the_same_length_is_warned
     assert runs["0"].returncode == 0 and "cm from" in runs["0"].stderr
     assert "not the same session?" in runs["0"].stderr
     assert runs["1"].returncode == 0 and "warning" not in runs["1"].stderr
+    # of another length and far away: both reasons on the one line (a UTD-MHAD track 187 cm
+    # from a simulated truth was told only of the spans)
+    assert main(["simulate", "--seed", "0", "--duration-s", "8", "--out",
+                 str(tmp_path / "short")]) == 0
+    short = subprocess.run([sys.executable, "-m", "handfuse_app", "evaluate", str(traj),
+                            str(tmp_path / "short")], capture_output=True, text=True, timeout=120)
+    warning = [line for line in short.stderr.splitlines() if line.startswith("warning")]
+    assert len(warning) == 1 and " spans " in warning[0] and " cm from " in warning[0], warning
 
 
 def _simulated(tmp_path, name, *flags):

@@ -34,6 +34,8 @@ def _ratio(value) -> str:
 
 def format_table(result: dict) -> str:
     """The readable report: lengths in cm, ratios fused / baseline."""
+    from handfuse_app.report import count
+
     methods = result["methods"]
     names = [n for n in ("fused", "kinect_hold", "kinect_cubic") if n in methods]
     bases = [n for n in names if n != "fused"]
@@ -47,7 +49,8 @@ def format_table(result: dict) -> str:
     width = max(14, 1 + max(len(c) for c in cells + boxes))
     head = f"{'':22}" + "".join(f"{_LABELS[n]:>{width}}" for n in names) + \
         "".join(f"{'fused/' + _LABELS[n].split()[1]:>{width}}" for n in bases)
-    kinect = (f"{result['n_outage']} in {len(result['outages_s'])} Kinect outage(s)" if bases
+    kinect = (f"{result['n_outage']} in {count(len(result['outages_s']), 'Kinect outage')}"
+              if bases
               else "no Kinect given (--kinect): no baselines, no outages")
     lines = [f"{result['n_samples']} samples, {result['t_start_s']:.2f}-{result['t_end_s']:.2f} s, "
              f"{result['n_pen_down']} pen down, {kinect}", head]
@@ -84,16 +87,21 @@ def _warn_if_other_session(traj_path, trajectory, truth_path, truth) -> None:
 
     t_traj_s, t_truth_s = trajectory.t_s, truth.t_s
     span_traj_s, span_truth_s = t_traj_s[-1] - t_traj_s[0], t_truth_s[-1] - t_truth_s[0]
+    # both reasons, where both hold: a UTD-MHAD track scored against a simulated truth
+    # 187 cm away was told only of the spans
+    reasons = []
     if abs(span_traj_s - span_truth_s) > 0.05 * max(span_traj_s, span_truth_s):
-        sys.stderr.write(f"warning: {traj_path} spans {span_traj_s:.1f} s, {truth_path} "
-                         f"{span_truth_s:.1f} s: not the same session?\n")
-        return
+        reasons.append(f"spans {span_traj_s:.1f} s, {truth_path} {span_truth_s:.1f} s")
     median_m = _median_distance_m(t_traj_s, trajectory.pos_m,
                                   np.all(np.isfinite(trajectory.pos_m), axis=1), truth)
     if median_m is not None and median_m > _OTHER_TRACK_M:
-        sys.stderr.write(f"warning: {traj_path} is {median_m * 100:.0f} cm from {truth_path} "
-                         "(median; a session's own fused track is within a few): not the "
-                         "same session? (or a track without the Kinect)\n")
+        reasons.append(f"is {median_m * 100:.0f} cm from {truth_path} (median; a session's "
+                       "own fused track is within a few)")
+    if reasons:
+        without = "" if len(reasons) > 1 or median_m is None or median_m <= _OTHER_TRACK_M \
+            else " (or a track without the Kinect)"
+        sys.stderr.write(f"warning: {traj_path} {' and '.join(reasons)}: not the same "
+                         f"session?{without}\n")
 
 
 def _median_distance_m(t_s, pos_m, usable, truth):
