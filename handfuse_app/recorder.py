@@ -64,6 +64,9 @@ class RecordSummary:
     #: the stretches within imu_span_s without IMU samples (a device lost and back), in
     #: the order they came
     imu_gaps_s: tuple = ()
+    #: how long before the stop each device last sent (None: never sent), IMU first: a
+    #: device lost and not back by the stop
+    silent_at_end_s: tuple = ()
 
     @property
     def imu_covered_s(self) -> float:
@@ -295,6 +298,7 @@ class Recorder:
         self.kinect_samples = [0] * len(self.kinects)
         # host time of each device's last batch (None: none yet), for the status line
         self._imu_last_data_s: Optional[float] = None
+        self._imu_garbage_at_data = 0  # the driver's unframed bytes at that batch
         self._kinect_last_data_s: list = [None] * len(self.kinects)
         self.kinect_tracked = [0] * len(self.kinects)
         self.markers = 0
@@ -358,8 +362,10 @@ class Recorder:
         s = self.imu.stats
         imu_silent_s = now_s - (self._imu_last_data_s or start_s)
         imu_connected = getattr(self.imu, "connected", None)
+        # bytes kept coming that made no frame (a serial line at another rate): not silence
+        unframed = int(s.extra.get("garbage_bytes", 0)) > self._imu_garbage_at_data
         imu_receiving = _receiving(self.imu_rate, imu_silent_s, now_s, start_s, width=5,
-                                   connected=imu_connected)
+                                   connected=imu_connected, unframed=unframed)
         parts = [f"{int(elapsed // 60):02d}:{elapsed % 60:04.1f}",
                  f"IMU {imu_receiving} dropped {s.dropped_frames} crc {s.crc_failures}"]
         for i, k in enumerate(self.kinects):
@@ -432,11 +438,18 @@ class Recorder:
         self._finish()
         if failure is not None:
             raise failure
+        # when each last sent (read times: host clock, whatever a driver stamps); a finite
+        # source that ended (a replay) was not lost
+        imu_ended = self._stop_reason == "the IMU source ended"
+        last = [end_s if imu_ended else self._imu_last_data_s,
+                *(end_s if i in self._ended else t
+                  for i, t in enumerate(self._kinect_last_data_s))]
+        silent = tuple(None if t is None else max(0.0, end_s - t) for t in last)
         return RecordSummary(self.writer.path, end_s - start_s, self.imu_samples,
                              list(self.kinect_samples), self.markers, self._stop_reason,
                              self._stats(), _span_length_s(self._imu_span_s),
                              _span_length_s(self._stored_span_s), *self._longest_poll,
-                             tuple(self._imu_gaps_s))
+                             tuple(self._imu_gaps_s), silent)
 
     def _last_read(self, end_s: float) -> None:
         """What the devices delivered after the loop's last read but before the stop (up to
@@ -468,6 +481,7 @@ class Recorder:
             self._write_imu(batch)
             self.imu_rate.add(t_read, len(batch))
             self._imu_last_data_s = t_read
+            self._imu_garbage_at_data = int(self.imu.stats.extra.get("garbage_bytes", 0))
             self.live.push(batch)
         self._drain_events(self.imu, "imu")
         for i, k in enumerate(self.kinects):
@@ -520,12 +534,15 @@ def _link_down(silent_s: float, connected: Optional[bool]) -> bool:
 
 
 def _receiving(rate: _Rate, silent_s: float, now_s: float, start_s: float, *,
-               width: int, connected: Optional[bool] = None) -> str:
+               width: int, connected: Optional[bool] = None, unframed: bool = False) -> str:
     """'200.0 Hz', or how long a device has been silent, and whether its driver is
     reconnecting or still connected to a source that sends nothing (connected: the
-    driver's own word; None for a driver that cannot tell)."""
+    driver's own word; None for a driver that cannot tell), or only bytes that made no
+    frame (unframed)."""
     if silent_s >= _STALE_AFTER_S:
         why = {False: " (reconnecting)", True: " (connected, nothing sent)"}.get(connected, "")
+        if unframed and connected is not False:
+            why = " (bytes come, but no frame: check the baud rate)"
         return f"no data for {silent_s:.1f} s{why}"
     hz = rate.rate_hz(now_s, start_s)
     return f"{'--' if hz is None else format(hz, '.1f'):>{width}} Hz"

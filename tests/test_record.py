@@ -1046,3 +1046,61 @@ def test_the_compile_note_is_for_a_machine_without_the_compiled_kernels(monkeypa
     record_command._warm_up_live_fusion(with_page=False, quiet=False)
     said = capsys.readouterr().err
     assert ("compiled on the first run" in said) == (not cached)
+
+
+def test_the_summary_names_dropped_frames_and_a_device_lost_at_the_end():
+    """A server killed 10 s into a 25-s recording: 'recorded 6.7 s ...: 1294 IMU samples
+    (6.5 s of them), 196 Kinect samples, 4 markers (duration reached)', not a word of the
+    18.5 s without either device; nor of 635 frames dropped on a shared port."""
+    from handfuse_app.commands.record import _summary_line
+    from handfuse_app.recorder import RecordSummary
+
+    summary = RecordSummary("s.xdf", 25.0, 1294, [196], 4, "duration reached",
+                            stats={"imu": {"dropped_frames": 635}}, imu_span_s=6.5,
+                            stored_span_s=6.7, silent_at_end_s=(18.5, 18.3))
+    line = _summary_line(summary, 25.0, live=False)
+    assert "1294 IMU samples (6.5 s of them; 635 frames dropped on the link), " in line, line
+    assert line.endswith("(duration reached; the IMU sent nothing in its last 18.5 s: lost at "
+                         "6.5 s and not back; Kinect sent nothing in its last 18.3 s: lost at "
+                         "6.7 s and not back)"), line
+    fine = RecordSummary("s.xdf", 25.0, 5000, [750], 4, "duration reached", imu_span_s=25.0,
+                         stored_span_s=25.0, silent_at_end_s=(0.02, 0.03))
+    assert _summary_line(fine, 25.0, live=False).endswith("4 markers (duration reached)")
+
+
+def test_a_recording_whose_board_goes_silent_says_so_at_the_end(tmp_path):
+    from drivers.base import host_clock_s
+    from handfuse_app.samples import ImuStream
+
+    class GoesSilent(_QuietImu):
+        """Sends for 0.3 s, then nothing."""
+
+        def __init__(self):
+            super().__init__()
+            self.started_s = None
+
+        def read(self, *, timeout_s=0.1):
+            now = host_clock_s()
+            self.started_s = self.started_s or now
+            if now - self.started_s > 0.3:
+                return None
+            return ImuStream(np.array([now]), np.array([[0.0, 0.0, 1.0]]), np.zeros((1, 3)))
+
+    writer = SessionWriter(str(tmp_path / "s.xdf"))
+    summary = Recorder(imu=GoesSilent(), kinects=[], writer=writer, duration_s=2.6,
+                       status=StatusLine(io.StringIO()), live=False).run()
+    assert summary.silent_at_end_s[0] == pytest.approx(2.3, abs=0.15)
+
+
+def test_the_status_line_tells_bytes_without_frames_from_silence():
+    # a serial line at another rate: 'no data for 5.0 s (connected, nothing sent)' while
+    # 36096 bytes came that made no frame
+    from handfuse_app.recorder import _Rate, _receiving
+
+    rate = _Rate()
+    assert _receiving(rate, 5.0, 10.0, 0.0, width=5, connected=True) == \
+        "no data for 5.0 s (connected, nothing sent)"
+    assert _receiving(rate, 5.0, 10.0, 0.0, width=5, connected=True, unframed=True) == \
+        "no data for 5.0 s (bytes come, but no frame: check the baud rate)"
+    assert _receiving(rate, 5.0, 10.0, 0.0, width=5, connected=False, unframed=True) == \
+        "no data for 5.0 s (reconnecting)"

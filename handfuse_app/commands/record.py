@@ -221,17 +221,40 @@ def _no_imu_samples(args, summary, waited_s: float, imu) -> str:
 def _summary_line(summary, asked_s, *, live: bool) -> str:
     """The last line: the seconds of samples the file holds (a stop held up by the live
     fusion's start or cut short by a device is said as it is, not as the time asked)."""
-    from handfuse_app.report import gaps_text, seconds_text
+    from handfuse_app.report import count, gaps_text, seconds_text
 
     kinect = _kinect_text(summary.kinect_samples)
     gaps = f"; {gaps_text(summary.imu_gaps_s)}" if len(summary.imu_gaps_s) else ""
+    dropped = int(summary.stats.get("imu", {}).get("dropped_frames", 0))
+    if dropped:  # frames the board sent that never arrived (its sequence numbers say so)
+        gaps += f"; {count(dropped, 'frame')} dropped on the link"
     stop = summary.stop_reason
     late = summary.late_stop(asked_s)
     if late is not None:
         stop += f" {late}" + ("; --no-live records without it" if live else "")
+    for lost in _lost_at_end(summary):
+        stop += f"; {lost}"
     return (f"recorded {seconds_text(summary.stored_span_s)} s to {summary.path}: "
             f"{summary.imu_samples} IMU samples ({seconds_text(summary.imu_covered_s)} s of "
             f"them{gaps}), {kinect}, {summary.markers} markers ({stop})")
+
+
+# a device silent this long before the stop was lost, not between two batches
+_LOST_AT_END_S = 2.0
+
+
+def _lost_at_end(summary) -> list[str]:
+    """The devices that sent nothing in the last seconds before the stop ('the IMU sent
+    nothing in its last 18.6 s: lost at 6.7 s and not back'); the summary said only
+    'duration reached' of a recording whose devices had gone 18 s before."""
+    names = ["the IMU"] + [f"Kinect{'' if i == 0 else i + 1}"
+                           for i in range(len(summary.kinect_samples))]
+    lost = []
+    for name, silent_s in zip(names, summary.silent_at_end_s):
+        if silent_s is not None and silent_s >= _LOST_AT_END_S:
+            lost.append(f"{name} sent nothing in its last {silent_s:.1f} s: lost at "
+                        f"{summary.elapsed_s - silent_s:.1f} s and not back")
+    return lost
 
 
 def _kinect_text(counts: list) -> str:
