@@ -124,6 +124,19 @@ def test_a_serial_no_selector_could_name_is_refused(tmp_path, capsys, serial, pr
     assert not list(tmp_path.iterdir())
 
 
+def test_a_kinect_url_given_as_the_device_is_refused_in_one_line(tmp_path, capsys):
+    # it showed 'Pose 1 of 9' and ended in "AttributeError: 'KinectStream' object has no
+    # attribute 'acc_g'"
+    code = main(["calibrate", "--device", "sim://writing?stream=kinect", "--yes",
+                 "--profile", "eve", "--profiles-dir", str(tmp_path)])
+    captured = capsys.readouterr()
+    assert code == 2 and "Pose 1" not in captured.out
+    assert captured.err == ("handfuse-capture calibrate: --device sim://writing?stream=kinect: "
+                            "is a Kinect stream, not an IMU (the same simulation's IMU: "
+                            "sim://writing)\n")
+    assert not list(tmp_path.iterdir())
+
+
 @pytest.mark.parametrize("source", ["--device", "--from"])
 def test_the_bundled_profiles_name_is_refused_before_the_poses(tmp_path, capsys, source):
     given = "sim://nine-pose?speed=1000" if source == "--device" else \

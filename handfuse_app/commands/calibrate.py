@@ -156,7 +156,11 @@ def _from_device(args, console):
     from drivers.registry import open_driver
     from handfuse_app.calibration.wizard import Wizard, WizardSettings
 
+    from handfuse_app.commands.record import require_kind
+
     driver = open_driver(args.device)
+    # a Kinect URL ran into the poses and ended in a traceback ('no attribute acc_g')
+    require_kind("--device", args.device, driver, "imu")
     settings = WizardSettings(poses=args.poses, capture_s=args.capture_s)
     with driver:
         serial = driver.info.get("serial")

@@ -130,13 +130,9 @@ def _record(args, hand_over_signals) -> int:
 
     drivers = [_driver("--imu", args.imu, open_driver)] + \
         [_driver("--kinect", url, open_driver) for url in args.kinect]
-    if drivers[0].kind != "imu":
-        raise UsageError(f"--imu {args.imu}: is {_kind_name(drivers[0].kind)}, not an IMU"
-                         f"{_stream_hint(args.imu, 'imu')}")
+    require_kind("--imu", args.imu, drivers[0], "imu")
     for url, d in zip(args.kinect, drivers[1:]):
-        if d.kind != "kinect":
-            raise UsageError(f"--kinect {url}: is {_kind_name(d.kind)}, not a Kinect stream"
-                             f"{_stream_hint(url, 'kinect')}")
+        require_kind("--kinect", url, d, "kinect")
     if not args.no_live:
         # the live fusion's imports (numba, scipy) and its kernels' loading take about a
         # second, their compiling on a machine that has none cached half a minute: before
@@ -275,6 +271,15 @@ def _drop_the_terminal() -> None:
 # the schemes whose one URL is both devices of a session, told apart by stream=imu|kinect
 # (drivers.playback), and what a user calls that session
 _TWO_STREAM_SOURCES = {"sim": "simulation", "replay": "recording"}
+
+
+def require_kind(flag: str, url: str, driver, wanted: str) -> None:
+    """A UsageError unless the driver a URL opened gives the kind of stream the flag
+    takes ('--imu sim://writing?stream=kinect: is a Kinect stream, not an IMU (the same
+    simulation's IMU: sim://writing)'); shared with calibrate --device."""
+    if driver.kind != wanted:
+        raise UsageError(f"{flag} {url}: is {_kind_name(driver.kind)}, not "
+                         f"{_kind_name(wanted)}{_stream_hint(url, wanted)}")
 
 
 def _stream_hint(url: str, wanted: str) -> str:
