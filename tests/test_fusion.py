@@ -275,8 +275,30 @@ def test_an_offline_run_that_never_aligned_says_so_in_the_live_words():
 
     still = fuse(simulate_session(shape="words", seed=0, duration_s=2.5))
     line = summary_line(still)
-    assert "no IMU-to-Kinect alignment (too little motion seen by both sensors): the IMU " \
-        "was not used for position" in line and "failed" not in line
+    assert "no IMU-to-Kinect alignment (the IMU explains 28% of the Kinect's motion, 30% is " \
+        "needed: too little motion, or not one wrist and one session): the IMU was not used " \
+        "for position" in line and "failed" not in line, line
+
+
+def test_an_alignment_refused_for_its_score_says_so():
+    """A 10-min recording whose fit scored 0.08 read 'too little motion seen by both
+    sensors'; here the IMU of one session and the Kinect of another."""
+    from dataclasses import replace
+
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+
+    words, star = simulate_session(shape="words", seed=0), simulate_session(shape="star", seed=9)
+    line = summary_line(fuse(replace(words, kinect=star.kinect)))
+    assert "no IMU-to-Kinect alignment (the IMU explains 19% of the Kinect's motion, 30% is " \
+        "needed: too little motion, or not one wrist and one session)" in line, line
+    from pipelines.stages.axes import Axes
+
+    ratio = Axes(replace(Axes.Settings(), min_energy_ratio=0.7, max_energy_ratio=1.6))
+    fit = type("Fit", (), {"score": 0.9, "energy_ratio": 0.05})()
+    assert ratio.unusable_reason(fit) == ("the IMU saw 0.05 times as much motion as the "
+                                          "Kinect, 0.7-1.6 is needed")
+    assert ratio.unusable_reason(None) == "too little motion seen by both sensors"
 
 
 def test_a_live_run_that_never_aligned_says_the_imu_was_not_used():

@@ -185,6 +185,19 @@ class Axes:
                                  **self.fit_options(s.causal))
         return fit if self.usable(fit) else None
 
+    def unusable_reason(self, fit) -> str:
+        """Why a fit is not used, in words: a 10-min recording whose fit scored 0.08 was
+        said to show 'too little motion'."""
+        cfg = self.settings
+        if fit is None:
+            return "too little motion seen by both sensors"
+        if fit.score < cfg.min_score:
+            return (f"the IMU explains {fit.score:.0%} of the Kinect's motion, "
+                    f"{cfg.min_score:.0%} is needed: too little motion, or not one wrist and "
+                    "one session")
+        return (f"the IMU saw {fit.energy_ratio:.2f} times as much motion as the Kinect, "
+                f"{cfg.min_energy_ratio:g}-{cfg.max_energy_ratio:g} is needed")
+
     def usable(self, fit) -> bool:
         cfg = self.settings
         return fit is not None and fit.score >= cfg.min_score and \
@@ -201,13 +214,14 @@ class Axes:
         if cfg.mapping == "identity" or s.kinect is None:
             return replace(s, acc_kinect_mps2=acc_e.copy(), latency_s=np.zeros(n))
         if not s.causal:
-            fit = self._fit(s, np.inf)
-            if fit is None:
+            fit = alignment.estimate(s.imu.t_s, s.acc_earth_mps2, s.kinect, t_end_s=np.inf,
+                                     **self.fit_options(False))
+            if not self.usable(fit):
                 return replace(s, acc_kinect_mps2=np.zeros_like(acc_e), latency_s=np.zeros(n),
                                diagnostics=s.with_diagnostics(
-                                   alignment="no IMU-to-Kinect alignment (too little motion "
-                                             "seen by both sensors): the IMU was not used "
-                                             "for position"))
+                                   alignment=f"no IMU-to-Kinect alignment "
+                                             f"({self.unusable_reason(fit)}): the IMU was "
+                                             "not used for position"))
             acc_k, heading = self.to_kinect(s, fit)
             return replace(s, acc_kinect_mps2=acc_k, latency_s=np.full(n, fit.latency_s),
                            diagnostics=s.with_diagnostics(alignment=fit, **heading))
