@@ -204,9 +204,11 @@ def select_record(profile: Profile, *, source: str, serial: str | None = None,
         raise ConfigError(f"{where}: has no calibrations")
     if serial is not None:
         key = serial if serial in devices else ANY_DEVICE if ANY_DEVICE in devices else None
-        if key is None:
+        if key is None:  # the way to apply another board's anyway, for who means to
+            other = next(iter(devices))
             raise ConfigError(f"{where}: no calibration for device '{serial}' "
-                              f"(has: {', '.join(devices)})")
+                              f"(has: {', '.join(devices)}); calibrate this board, or name "
+                              f"another's as {profile.name}@{other}")
     elif len(devices) == 1:
         key = next(iter(devices))
     else:

@@ -82,8 +82,11 @@ def test_device_choice(tmp_path):
     assert store.resolve_calibration("alice", str(tmp_path), "MN2").offset_g[0] == 0.04
     with pytest.raises(ConfigError, match="several devices"):
         store.resolve_calibration("alice", str(tmp_path))
-    with pytest.raises(ConfigError, match="no calibration for device 'MN9'"):
+    with pytest.raises(ConfigError, match="no calibration for device 'MN9'") as info:
         store.resolve_calibration("alice", str(tmp_path), "MN9")
+    # the way on: a simulated nine-pose board (SIM9P000) is not the writing one (SIM00001)
+    assert str(info.value).endswith("(has: MN1, MN2); calibrate this board, or name "
+                                    "another's as alice@MN1")
     with pytest.raises(ConfigError, match="no calibration #5 for device 'MN1', which has 1"):
         store.resolve_calibration("alice@MN1#5", str(tmp_path))
 
