@@ -12,7 +12,7 @@ import glob
 import os
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Optional
 
@@ -95,12 +95,15 @@ def _edge_on_warning(signals, plane, given: Optional[str], pipeline=None) -> Opt
         return None
     if fixed is None:
         writing = signals.plane_normal
-    else:  # the pipeline drew on an axis: what the track itself lies in
-        pos = signals.trajectory.pos_m
-        known = np.all(np.isfinite(pos), axis=1)
+    else:  # the pipeline drew on an axis: the plane the default's stage fits to the track
+        known = np.all(np.isfinite(signals.trajectory.pos_m), axis=1)
         if np.count_nonzero(known) < 3:
             return None
-        writing = planes.fit_plane(pos[known], inlier_m=Plane.Settings().inlier_m)[0]
+        # its middle half, as the default preset fits it: a plane through the whole track,
+        # approach and retreat too, put two UTD-MHAD trials 59-60 degrees off xz (no
+        # warning), whose pages were as edge-on as the 29 others
+        fit = Plane(replace(Plane.Settings(), normal="fit", fit_middle_share=0.5))
+        writing = fit.run(signals).plane_normal
     if writing is None:
         return None
     angle_deg = float(np.degrees(np.arccos(min(1.0, abs(float(

@@ -298,3 +298,16 @@ def test_the_thesis_presets_fixed_plane_warns_of_writing_in_the_air(tmp_path):
         assert done.returncode == 0 and "edge-on" not in done.stderr, done.stderr
     done = run_cli("export", session, "--png", tmp_path / "d.png")  # the default fits
     assert done.returncode == 0 and "edge-on" not in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize("trial", ["a8_s1_t2", "a9_s1_t2"])
+def test_the_thesis_preset_warns_of_every_utd_trial_it_draws_edge_on(tmp_path, trial):
+    """29 of the 31 UTD-MHAD trials were warned of; these two, as edge-on, were not: a
+    plane through their whole thesis track, approach and retreat too, lay 59-60 degrees
+    off xz (the default preset's fit: 84-90)."""
+    inertial = shared_data("utd-mhad", f"{trial}_inertial.mat")
+    skeleton = shared_data("utd-mhad", f"{trial}_skeleton.mat")
+    done = run_cli("export", "--utd", inertial, skeleton, "--pipeline", "thesis", "--fit",
+                   "--png", tmp_path / "t.png")
+    assert done.returncode == 0, done.stderr
+    assert "edge-on; --plane fit draws it on the writing's own" in done.stderr, done.stderr
