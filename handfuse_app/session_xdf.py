@@ -357,6 +357,10 @@ class ParsedFile:
     salvaged_samples: int = 0  # complete samples recovered from a cut-off Samples chunk
     salvaged: Optional[tuple] = None  # (stream id, t, values) of those samples
     damage: list = field(default_factory=list)  # session_checks.Damage, in file order
+    # streams whose chunks were skipped for want of their header (it was damaged)
+    lost_stream_ids: set = field(default_factory=set)
+    magic_damaged: bool = False  # the first 4 bytes were not 'XDF:' (read all the same)
+    file_header_damaged: bool = False  # the chunk after the magic could not be read
 
     @property
     def truncated(self) -> bool:
@@ -527,15 +531,19 @@ class _Head:
     tag: int
     content: int  # offset of the content (after the tag)
     end: int  # offset after the chunk; may lie past the end of a cut-off file
+    stream_id: Optional[int] = None  # for the chunks of one stream (headers, samples, ...)
 
 
 _FIXED_LENGTH = {TAG_BOUNDARY: 2 + len(BOUNDARY_UUID), TAG_CLOCK_OFFSET: 2 + 4 + 16}
 _STREAM_TAGS = (TAG_STREAM_HEADER, TAG_SAMPLES, TAG_CLOCK_OFFSET, TAG_STREAM_FOOTER)
+# A StreamHeader's XML is at most tens of kB (LabRecorder's largest carry channel
+# locations); a "header" longer than this found after damage is taken for random bytes.
+_MAX_STREAM_HEADER_BYTES = 16 << 20
 
 
-def _chunk_head(buf: memoryview, pos: int, streams: dict) -> Optional[_Head]:
-    """The chunk header at ``pos`` if it is plausible: a length width XDF allows, a known
-    tag, a length its tag can have, and (for samples, offsets, footers) a declared stream."""
+def _chunk_shape(buf: memoryview, pos: int) -> Optional[_Head]:
+    """The chunk header at ``pos`` if its form is one XDF allows: a length width of 1, 4
+    or 8, a known tag, a length its tag can have (and room for a stream id)."""
     try:
         length, body_start = _read_varlen(buf, pos)
     except (_Cut, ValueError):
@@ -545,57 +553,133 @@ def _chunk_head(buf: memoryview, pos: int, streams: dict) -> Optional[_Head]:
     tag = buf[body_start] | buf[body_start + 1] << 8
     if tag in _FIXED_LENGTH and length != _FIXED_LENGTH[tag]:
         return None
+    sid = None
     if tag in _STREAM_TAGS:
         if length < 6 or body_start + 6 > len(buf):
             return None
         sid = struct.unpack_from("<I", buf, body_start + 2)[0]
-        if (sid in streams) != (tag != TAG_STREAM_HEADER):
-            return None  # a second header for a stream, or data of an undeclared one
     elif tag not in (TAG_FILE_HEADER, TAG_BOUNDARY):
         return None
-    return _Head(tag, body_start + 2, body_start + length)
+    return _Head(tag, body_start + 2, body_start + length, sid)
+
+
+def _chunk_head(buf: memoryview, pos: int, streams: dict) -> Optional[_Head]:
+    """The chunk header at ``pos`` if it is plausible: of a form XDF allows, and (for
+    samples, offsets, footers) of a declared stream, or (a stream header) of a new one."""
+    head = _chunk_shape(buf, pos)
+    if head is None or head.stream_id is None:
+        return head
+    if (head.stream_id in streams) != (head.tag != TAG_STREAM_HEADER):
+        return None  # a second header for a stream, or data of an undeclared one
+    return head
+
+
+def _info_xml(raw) -> Optional[dict]:
+    """A header's or footer's XML as a dict; None unless it parses with the ``<info>``
+    root XDF gives both (bytes mistaken for a chunk after damage almost never parse)."""
+    try:
+        root = ET.fromstring(bytes(raw))
+    except (ET.ParseError, ValueError):
+        return None
+    if root.tag != "info":
+        return None
+    info = _xml_to_dict(root)
+    return info if isinstance(info, dict) else {}
+
+
+def _plausible_stream_header(content: memoryview) -> bool:
+    """A stream header to resume at: XML with the ``<info>`` root that says how its
+    samples are laid out (pyxdf, too, needs channel_count and channel_format)."""
+    if len(content) > _MAX_STREAM_HEADER_BYTES:
+        return False
+    info = _info_xml(content[4:])
+    if info is None or "channel_count" not in info or "channel_format" not in info:
+        return False
+    try:
+        _check_stream_header(info)
+    except (ValueError, TypeError):  # TypeError: an element where a number belongs
+        return False
+    return True
 
 
 def _plausible_chunk_at(buf: memoryview, pos: int, streams: dict) -> bool:
-    """A complete chunk at ``pos`` whose content fits its header, followed by the end of
-    the file or another plausible header: where reading can resume after damage."""
+    """A complete chunk at ``pos`` whose content fits its header: where reading can resume
+    after damage. Each kind is checked by what random bytes cannot fake (the boundary's
+    UUID, XML that parses, a sample count that matches the length, finite stamps), so a
+    chunk right before more damage, or before a chunk of a stream whose header was lost,
+    is still read."""
     head = _chunk_head(buf, pos, streams)
-    if head is None or head.end > len(buf):
-        return False
+    if head is None or head.end > len(buf) or head.tag == TAG_FILE_HEADER:
+        return False  # the file header is only ever the first chunk, never resumed at
     content = buf[head.content:head.end]
-    if head.tag == TAG_BOUNDARY and bytes(content) != BOUNDARY_UUID:
+    if head.tag == TAG_BOUNDARY:
+        return bytes(content) == BOUNDARY_UUID
+    if head.tag == TAG_STREAM_HEADER:
+        return _plausible_stream_header(content)
+    if head.tag == TAG_STREAM_FOOTER:
+        return _info_xml(content[4:]) is not None
+    if head.tag == TAG_CLOCK_OFFSET:
+        return bool(np.isfinite(struct.unpack_from("<dd", content, 4)).all())
+    try:
+        t, _, stamped, _, _ = _decode_samples(streams[head.stream_id], content[4:],
+                                              partial=False)
+    except (_Bad, ValueError):
         return False
-    if head.tag == TAG_SAMPLES:
-        stream = streams[struct.unpack_from("<I", content)[0]]
-        try:
-            t, _, stamped, _, _ = _decode_samples(stream, content[4:], partial=False)
-        except (_Bad, ValueError):
-            return False
-        if stamped is not None or not np.isfinite(t).all():
-            return False
-    return head.end == len(buf) or _chunk_head(buf, head.end, streams) is not None
+    return stamped is None and bool(np.isfinite(t).all())
 
 
-def _next_chunk(data: bytes, buf: memoryview, start: int, streams: dict) -> int:
-    """Offset of the first plausible chunk after ``start``, or -1. Looks for the bytes a
-    chunk of each kind starts its content with (tag and stream id, or the boundary's
-    UUID) and checks the header in front of them."""
+# A chunk's tag follows its length, which is 1, 4 or 8 bytes after a width byte.
+_TAG_BACKS = (2, 5, 9)
+# A stream header's XML follows its tag and stream id; found by its start, for the
+# header of any stream (one whose id is not known yet, too).
+_STREAM_HEADER_PATTERNS = [(start, tuple(back + 6 for back in _TAG_BACKS))
+                           for start in (b"<?xml", b"<info")]
+
+
+def _resync_patterns(streams: dict) -> list:
+    """(bytes a chunk's content starts with, how far before them the chunk starts) for
+    every chunk reading can resume at: a boundary, any stream header, and the samples,
+    offsets and footers of the streams declared so far."""
     patterns = [(struct.pack("<H", TAG_BOUNDARY) + BOUNDARY_UUID, (2,))]
+    patterns += _STREAM_HEADER_PATTERNS
     for sid in streams:
         for tag in (TAG_SAMPLES, TAG_CLOCK_OFFSET, TAG_STREAM_FOOTER):
-            # the tag follows a 1-, 4- or 8-byte length and its width byte
-            patterns.append((struct.pack("<HI", tag, sid), (2, 5, 9)))
-    best = -1
-    for pattern, backs in patterns:
-        found = data.find(pattern, start)
-        while found >= 0 and (best < 0 or found - 9 < best):
-            good = [found - back for back in backs
-                    if found - back >= start and _plausible_chunk_at(buf, found - back, streams)]
-            if good:
-                best = min(good + ([best] if best >= 0 else []))
-                break
-            found = data.find(pattern, found + 1)
-    return best
+            patterns.append((struct.pack("<HI", tag, sid), _TAG_BACKS))
+    return patterns
+
+
+class _Resync:
+    """Finds the first plausible chunk after damage. Remembers where each pattern occurs
+    next: reading only moves forward, and a long session that lost one stream's header
+    resumes after each of that stream's chunks (thousands of times) without searching
+    the rest of the file again for a pattern found far ahead (or nowhere)."""
+
+    def __init__(self, data: bytes, buf: memoryview):
+        self.data, self.buf = data, buf
+        self._next_at: dict = {}  # pattern -> its first occurrence not ruled out, or -1
+
+    def _occurrence(self, pattern: bytes, start: int) -> int:
+        """Where ``pattern`` next occurs at or after ``start`` (-1: nowhere)."""
+        at = self._next_at.get(pattern)
+        if at is None or 0 <= at < start:
+            at = self._next_at[pattern] = self.data.find(pattern, start)
+        return at
+
+    def next_chunk(self, start: int, streams: dict, patterns=None) -> int:
+        """Offset of the first plausible chunk at or after ``start``, or -1."""
+        best = -1
+        for pattern, backs in patterns or _resync_patterns(streams):
+            found = self._occurrence(pattern, start)
+            while found >= 0 and (best < 0 or found - max(backs) < best):
+                good = [found - back for back in backs if found - back >= start
+                        and _plausible_chunk_at(self.buf, found - back, streams)]
+                if good:
+                    best = min(good + ([best] if best >= 0 else []))
+                    break
+                # ruled out for good: streams are only ever added, and a chunk's checks
+                # depend only on its own stream's header
+                found = self._occurrence(pattern, found + 1)
+        return best
 
 
 def _take_chunk(head: _Head, pos: int, buf: memoryview, parsed: ParsedFile) -> bool:
@@ -648,10 +732,21 @@ def _check_stream_header(info: dict) -> None:
         raise ValueError("implausible channel_count")
 
 
+# Without its 'XDF:' magic a file is read as a damaged session only if a stream header
+# (checked as after any damage) lies this near its start: the recorder declares its
+# streams before their first samples, so a session whose first bytes were overwritten
+# still holds one there, while a text file or an image holds none. The bound also keeps
+# refusing a large file that is no session quick.
+_MAGICLESS_HEADER_WITHIN_BYTES = 1 << 20
+# What repair writes for a file header it could not read (XDF readers expect one first).
+_REPAIRED_FILE_HEADER = {"version": "1.0", "repaired": "1", "original_file_header": "damaged"}
+
+
 def parse_file(path: str) -> ParsedFile:
     """Read every complete chunk; keep whole samples of a cut-off last chunk; skip damaged
     bytes (implausible chunk headers, implausible samples) and resume at the next
-    plausible chunk, noting each skip in ``damage``."""
+    plausible chunk (a boundary, any stream's header, a declared stream's chunk), noting
+    each skip in ``damage``. A damaged magic or file header costs only those bytes."""
     try:
         with open(path, "rb") as f:
             data = f.read()
@@ -659,25 +754,87 @@ def parse_file(path: str) -> ParsedFile:
         raise DataError(f"{path}: cannot read the session ({os.strerror(exc.errno)})") from exc
     if not data:
         raise DataError(f"{path}: the file is empty (0 bytes): no session in it")
-    if data[:4] != MAGIC:
-        raise DataError(f"{path}: not an XDF file (no 'XDF:' magic)")
     buf = memoryview(data)
-    parsed = ParsedFile({}, {}, 4, len(data))
-    pos = 4
+    parsed = ParsedFile({}, {}, len(MAGIC), len(data))
+    if data[:len(MAGIC)] != MAGIC:
+        if not _holds_a_stream_header(data):
+            raise DataError(f"{path}: not an XDF file (no 'XDF:' magic)")
+        _note_damage(parsed, buf, 0, len(MAGIC))  # overwritten; the chunks start after it
+    resync = _Resync(data, buf)
+    pos = len(MAGIC)
     while pos < len(buf):
         head = _chunk_head(buf, pos, parsed.streams)
         if head is not None and head.end <= len(buf) and _take_chunk(head, pos, buf, parsed):
             pos = parsed.complete_bytes = head.end
             continue
-        resume = _next_chunk(data, buf, pos + 1, parsed.streams)
+        resume = resync.next_chunk(pos + 1, parsed.streams)
+        if resume < 0 and _whole_chunks(buf, pos, len(buf)) is not None:
+            resume = len(buf)  # whole chunks not read end the file: damage, not a cut
         if resume < 0:  # nothing readable follows: the file was cut off here
             if head is not None and head.end > len(buf) and head.tag == TAG_SAMPLES:
                 _add_cut_chunk(buf, pos, head, parsed.streams)
             break
-        parsed.damage.append(session_checks.Damage(pos, resume - pos, (pos, resume), b""))
+        _note_damage(parsed, buf, pos, resume)
         pos = parsed.complete_bytes = resume
+    parsed.lost_stream_ids -= parsed.streams.keys()  # declared after all: not lost
+    _mend_file_start(parsed)  # before _check_samples adds damage inside chunks
     _check_samples(parsed)
     return parsed
+
+
+def _holds_a_stream_header(data: bytes) -> bool:
+    """Whether a file without the 'XDF:' magic is a session whose first bytes were
+    damaged: a plausible stream header near its start."""
+    start = data[:_MAGICLESS_HEADER_WITHIN_BYTES]
+    return _Resync(start, memoryview(start)).next_chunk(0, {}, _STREAM_HEADER_PATTERNS) >= 0
+
+
+def _note_damage(parsed: ParsedFile, buf: memoryview, start: int, end: int) -> None:
+    """Skipped bytes [start, end): one damaged place with the stretch just before it if
+    they touch (a chunk found after damage that then did not read is the same damage),
+    and the streams whose chunks they are if their header was never read."""
+    last = parsed.damage[-1] if parsed.damage else None
+    if last is not None and last.span[1] == start:
+        last.skipped_bytes += end - start
+        last.span = (last.span[0], end)
+    else:
+        parsed.damage.append(session_checks.Damage(start, end - start, (start, end), b""))
+    parsed.lost_stream_ids |= _undeclared_stream_ids(buf, start, end, parsed.streams)
+
+
+def _whole_chunks(buf: memoryview, start: int, end: int) -> Optional[list]:
+    """The chunk headers that exactly fill [start, end) (of forms XDF allows), or None."""
+    heads, pos = [], start
+    while pos < end:
+        head = _chunk_shape(buf, pos)
+        if head is None or head.end > end:
+            return None
+        heads.append(head)
+        pos = head.end
+    return heads
+
+
+def _undeclared_stream_ids(buf: memoryview, start: int, end: int, streams: dict) -> set:
+    """Ids of undeclared streams whose samples, offsets or footers fill skipped bytes,
+    only when whole chunks fill them exactly (so no id is read out of random bytes):
+    streams whose header was damaged, named in the warning as wholly lost."""
+    return {head.stream_id for head in _whole_chunks(buf, start, end) or ()
+            if head.tag != TAG_STREAM_HEADER and head.stream_id is not None
+            and head.stream_id not in streams}
+
+
+def _mend_file_start(parsed: ParsedFile) -> None:
+    """Whether bytes skipped at the start held the magic, or the file header (XDF's first
+    chunk, at byte 4), and what repair writes in their place: the magic again, and a
+    file header for one that could not be read."""
+    first = parsed.damage[0] if parsed.damage else None
+    if first is None or first.span[0] > len(MAGIC):
+        return
+    parsed.magic_damaged = first.span[0] == 0
+    parsed.file_header_damaged = first.span[1] > len(MAGIC)
+    first.replacement = ((MAGIC if parsed.magic_damaged else b"")
+                         + (_chunk(TAG_FILE_HEADER, _xml("info", _REPAIRED_FILE_HEADER))
+                            if parsed.file_header_damaged else b""))
 
 
 def _add_cut_chunk(buf: memoryview, pos: int, head: _Head, streams: dict) -> None:
@@ -831,8 +988,7 @@ def read_session(path) -> "Recording":
                   "file_header": parsed.header, "truncated": parsed.truncated,
                   "unclosed": parsed.unclosed,
                   "salvaged_samples": parsed.salvaged_samples, "damaged": parsed.damaged,
-                  "damage_warning": (session_checks.damage_warning(path, parsed.damage)
-                                     if parsed.damage else None),
+                  "damage_warning": _damage_warning(path, parsed),
                   "streams": [], "devices": {}}
     for s in parsed.streams.values():
         t = _apply_clock_offsets(s.time_stamps(), s.clock_offsets)
@@ -861,6 +1017,36 @@ def read_session(path) -> "Recording":
     meta["kinect_streams"] = kinects
     name = os.path.splitext(os.path.basename(path))[0]
     return Recording(imu=imu, kinect=kinects[0] if kinects else None, meta=meta, name=name)
+
+
+def _damage_warning(path: str, parsed: ParsedFile) -> Optional[str]:
+    """The line on the damage (None for none), led by what the bytes and seconds it counts
+    do not tell: a damaged file header, and streams lost whole with their header."""
+    if not parsed.damage:
+        return None
+    line = session_checks.damage_warning(path, parsed.damage)
+    lost = _wholly_lost(parsed)
+    if not lost:
+        return line
+    return f"{path}: {'; '.join(lost)}; {line.removeprefix(f'{path}: ')}"
+
+
+def _wholly_lost(parsed: ParsedFile) -> list[str]:
+    """What was lost as a whole: the file header, the streams whose header was damaged."""
+    lost = []
+    if parsed.file_header_damaged:
+        lost.append("the file header was damaged"
+                    + (" (its 'XDF:' magic too)" if parsed.magic_damaged else ""))
+    elif parsed.magic_damaged:
+        lost.append("the file's 'XDF:' magic was damaged")
+    ids = ", ".join(map(str, sorted(parsed.lost_stream_ids)))
+    if len(parsed.lost_stream_ids) == 1:
+        lost.append(f"the header of stream {ids} was damaged, so none of its samples could "
+                    "be read")
+    elif parsed.lost_stream_ids:
+        lost.append(f"the headers of streams {ids} were damaged, so none of their samples "
+                    "could be read")
+    return lost
 
 
 def _column(labels: list[str], name: str, path: str, s: ParsedStream) -> int:
@@ -972,7 +1158,10 @@ def repair(path, *, out: Optional[str] = None,
         f.write(prefix + tail)
         f.flush()
         os.fsync(f.fileno())
-    return RepairReport(path, out, len(prefix),
+    # a magic and file header written anew in place of damaged ones were not kept
+    anew = (len(parsed.damage[0].replacement)
+            if parsed.magic_damaged or parsed.file_header_damaged else 0)
+    return RepairReport(path, out, len(prefix) - anew,
                         parsed.size_bytes - parsed.complete_bytes, parsed.salvaged_samples,
                         len(footers), counts,
                         damaged_bytes=sum(d.skipped_bytes for d in parsed.damage),
