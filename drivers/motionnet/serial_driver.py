@@ -1,14 +1,17 @@
 """``motionnet+serial://PORT?baud=115200``: a MotionNet board on a serial port (pyserial).
 
-Bluetooth SPP (``/dev/rfcomm0``) or USB serial. The port may vanish (Bluetooth drops, a
-cable is pulled): ``read`` then returns None while it reopens the port with back-off,
-and marks the outage as an event so the session shows the gap.
+Bluetooth SPP (``/dev/rfcomm0``) or USB serial. The port is opened exclusively (pyserial's
+``exclusive``, an advisory lock): a second ``record`` on it is refused rather than
+sharing the board's bytes with the first and stopping the board under it. The port may
+vanish (Bluetooth drops, a cable is pulled): ``read`` then returns None while it reopens
+the port with back-off, and marks the outage as an event so the session shows the gap.
 URL parameters: ``baud`` (115200), ``reconnect`` (1; 0 makes a lost port a DriverError),
 ``open_timeout_s`` (2: how long ``open`` waits for the first INFO frame; 0 skips waiting).
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import stat
 from typing import Optional
@@ -57,16 +60,28 @@ class MotionNetSerialDriver(MotionNetLink):
             self._serial_mod = serial
         serial = self._serial_mod
         try:
-            port = serial.Serial(self.port, baudrate=self.baud, timeout=0, write_timeout=0.5)
+            # exclusive: a second reader would split the board's bytes with this one, and
+            # its STOP on closing would stop the board under this recording
+            port = serial.Serial(self.port, baudrate=self.baud, timeout=0, write_timeout=0.5,
+                                 exclusive=True)
             port.reset_input_buffer()
         except (serial.SerialException, OSError, ValueError) as exc:
-            not_a_port = _not_a_port(self.port)
-            if not_a_port is not None:
-                raise DeviceNotFoundError(f"{self.port}: {not_a_port} ('handfuse-capture "
-                                          "devices' lists the ones here)") from exc
-            raise DriverError(f"cannot open serial port {self.port}: "
-                              f"{getattr(exc, 'strerror', None) or exc}") from exc
+            raise self._open_error(exc) from exc
         self._serial = port
+
+    def _open_error(self, exc: Exception) -> DriverError:
+        """The one-line error for a port pyserial could not open: a path that is no port
+        at all is the URL's fault (exit 2), a busy or failing port the device's (exit 1)."""
+        if getattr(exc, "errno", None) in _BUSY_ERRNOS:
+            return DriverError(f"cannot open serial port {self.port}: it is in use by another "
+                               "program (another 'handfuse-capture record' or 'calibrate'?); "
+                               "stop that one, or name another port")
+        not_a_port = _not_a_port(self.port)
+        if not_a_port is not None:
+            return DeviceNotFoundError(f"{self.port}: {not_a_port} ('handfuse-capture "
+                                       "devices' lists the ones here)")
+        return DriverError(f"cannot open serial port {self.port}: "
+                           f"{getattr(exc, 'strerror', None) or exc}")
 
     def _read_bytes(self, timeout_s: float) -> bytes:
         serial = self._serial_mod
@@ -99,10 +114,15 @@ class MotionNetSerialDriver(MotionNetLink):
                 pass
 
 
+# the port is held by another program: the lock pyserial's ``exclusive`` takes is held
+# (EWOULDBLOCK), or a driver that allows one opener at a time refused the open (EBUSY)
+_BUSY_ERRNOS = {errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY}
+
 # what a path is when it cannot be a serial port; pyserial opened a regular file and then
 # failed on its settings ("Inappropriate ioctl for device"), as the port's fault (exit 1)
 _NOT_A_PORT = {stat.S_IFREG: "is a regular file", stat.S_IFDIR: "is a directory",
-               stat.S_IFIFO: "is a named pipe", stat.S_IFSOCK: "is a socket"}
+               stat.S_IFIFO: "is a named pipe", stat.S_IFSOCK: "is a socket",
+               stat.S_IFCHR: "is a character device that is not a terminal"}
 
 
 def _not_a_port(port: str) -> Optional[str]:
@@ -115,5 +135,22 @@ def _not_a_port(port: str) -> Optional[str]:
         return "no such serial port" if port.startswith("/") else None
     except OSError:
         return None
-    what = _NOT_A_PORT.get(stat.S_IFMT(mode))
+    kind = stat.S_IFMT(mode)
+    if kind == stat.S_IFCHR and _is_terminal(port) is not False:
+        return None  # a terminal (a serial port) that failed, or one that cannot be asked
+    what = _NOT_A_PORT.get(kind)
     return None if what is None else f"{what}, not a serial port"
+
+
+def _is_terminal(path: str) -> Optional[bool]:
+    """Whether the character device at ``path`` is a terminal (every serial port is one;
+    /dev/null is not), or None when it cannot be opened to ask. Called only after pyserial
+    has opened it and failed, so opening it once more changes nothing."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError:
+        return None
+    try:
+        return os.isatty(fd)
+    finally:
+        os.close(fd)
