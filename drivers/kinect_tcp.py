@@ -28,17 +28,45 @@ from handfuse_app.errors import DriverError, UsageError
 from handfuse_app.samples import NOT_TRACKED
 
 
+_MAX_TCP_PORT = 65535  # port 0 is "any free port" to a server, no port to connect to
+
+
+def _host_and_port(url: DriverUrl) -> tuple[str, int]:
+    """HOST and PORT of ``kinect+tcp://HOST:PORT``; a UsageError, before any device
+    opens, for a missing part or a port no socket can have (99999 was tried as a
+    connection, and read as the device's failure: 'Connection refused', exit 1)."""
+    host, colon, port = url.netloc.rpartition(":")
+    if not host or not colon or not port:
+        raise UsageError(f"device URL '{url.text}' needs HOST:PORT "
+                         "(e.g. kinect+tcp://127.0.0.1:5555)")
+    number = int(port) if port.isascii() and port.isdigit() else None
+    if number is None or not 1 <= number <= _MAX_TCP_PORT:
+        raise UsageError(f"device URL '{url.text}': the port must be a number from 1 to "
+                         f"{_MAX_TCP_PORT}, got '{port}'")
+    return host.strip("[]"), number
+
+
+def _connect_failure(exc: OSError, host: str, port: int) -> str:
+    """Why a connection to the bridge failed, and what to check."""
+    if isinstance(exc, ConnectionRefusedError):
+        return (f"nothing is listening there (connection refused); check that the Kinect "
+                f"bridge, or 'handfuse-capture simulate --serve', is running on {host} "
+                f"and serving port {port}")
+    if isinstance(exc, socket.gaierror):
+        return f"unknown host '{host}' ({exc.strerror or exc}); check its name"
+    if isinstance(exc, TimeoutError):  # socket.timeout is TimeoutError since Python 3.10
+        return (f"no answer (timed out); check that {host} is up and reachable and that no "
+                f"firewall blocks port {port}")
+    return f"{exc.strerror or exc}; check that the bridge is running on {host}:{port}"
+
+
 class KinectTcpDriver(Driver):
     kind = "kinect"
     schemes = ("kinect+tcp",)
 
     def __init__(self, url: DriverUrl):
         super().__init__(url)
-        host, _, port = url.netloc.rpartition(":")
-        if not host or not port.isdigit():
-            raise UsageError(f"device URL '{url.text}' needs HOST:PORT "
-                             "(e.g. kinect+tcp://127.0.0.1:5555)")
-        self.host, self.port = host.strip("[]"), int(port)
+        self.host, self.port = _host_and_port(url)
         self.joint = url.param("joint", "WristRight", str)
         self.body = url.param("body", None, int)
         self.max_line = url.param("max_line", 65536, int)
@@ -60,7 +88,7 @@ class KinectTcpDriver(Driver):
                                             timeout=self.connect_timeout_s)
         except OSError as exc:
             raise DriverError(f"cannot connect to the Kinect bridge at {self.host}:{self.port}: "
-                              f"{exc.strerror or exc}") from exc
+                              f"{_connect_failure(exc, self.host, self.port)}") from exc
         sock.setblocking(False)
         self._sock = sock
         self._buf.clear()

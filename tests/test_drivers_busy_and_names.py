@@ -3,7 +3,8 @@ device: each as a user met it, on real channels (a pty, loopback TCP, LSL on loc
 
 - a serial port another record holds is refused, not shared (the second's STOP stopped
   the board under the first);
-- /dev/null is no serial port (it failed as the port's fault, in pyserial's words).
+- /dev/null is no serial port (it failed as the port's fault, in pyserial's words);
+- a TCP port no socket can have is a bad URL, and a refused connection says what to check.
 """
 
 import pytest
@@ -13,7 +14,8 @@ from drivers.base import DriverUrl
 from drivers.motionnet import protocol as p
 from drivers.motionnet.pty_board import PtyBoard
 from drivers.motionnet.serial_driver import MotionNetSerialDriver
-from handfuse_app.errors import DeviceNotFoundError, DriverError
+from drivers.registry import open_driver
+from handfuse_app.errors import DeviceNotFoundError, DriverError, UsageError
 
 
 # -- a serial port in use --------------------------------------------------------------
@@ -90,4 +92,47 @@ def test_dev_null_is_no_serial_port_exit_2(tmp_path):
         "handfuse-capture record: --imu motionnet+serial:///dev/null: /dev/null: is a "
         "character device that is not a terminal, not a serial port ('handfuse-capture "
         "devices' lists the ones here)"]
+    assert not (tmp_path / "s.xdf").exists()
+
+
+# -- kinect+tcp:// ports ----------------------------------------------------------------
+@pytest.mark.parametrize("port", ["99999", "65536", "0", "-1", "abc", "5555x"])
+def test_a_tcp_port_no_socket_can_have_is_a_bad_url_before_anything_opens(port):
+    url = f"kinect+tcp://127.0.0.1:{port}"
+    with pytest.raises(UsageError) as info:
+        open_driver(url)
+    assert str(info.value) == (f"device URL '{url}': the port must be a number from 1 to "
+                               f"65535, got '{port}'")
+
+
+def test_record_with_a_port_above_65535_exits_2_before_the_imu_opens(board, tmp_path):
+    url = "kinect+tcp://127.0.0.1:99999"
+    result = run_cli("record", "--imu", f"motionnet+serial://{board.port}", "--kinect", url,
+                     "--out", tmp_path / "s.xdf", "--duration", "1", "--no-live")
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.splitlines() == [
+        f"handfuse-capture record: device URL '{url}': the port must be a number from 1 to "
+        "65535, got '99999'"]
+    board.poll_commands()
+    assert board.commands == [] and not (tmp_path / "s.xdf").exists()
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:  # bound, never listening: a connection to it is refused
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_refused_tcp_connection_says_what_to_check(tmp_path):
+    port = _free_port()
+    url = f"kinect+tcp://127.0.0.1:{port}"
+    result = run_cli("record", "--imu", "sim://writing", "--kinect", url,
+                     "--out", tmp_path / "s.xdf", "--duration", "1", "--no-live")
+    assert result.returncode == 1, result.stderr
+    assert result.stderr.splitlines() == [
+        f"handfuse-capture record: --kinect {url}: cannot connect to the Kinect bridge at "
+        f"127.0.0.1:{port}: nothing is listening there (connection refused); check that the "
+        "Kinect bridge, or 'handfuse-capture simulate --serve', is running on 127.0.0.1 and "
+        f"serving port {port}"]
     assert not (tmp_path / "s.xdf").exists()
