@@ -118,15 +118,54 @@ def check_serve_args(args) -> None:
         raise UsageError(f"--serve-for: must be a positive number of seconds, got "
                          f"{number_text(args.serve_for)}")
     if not (math.isfinite(args.burst_ms) and 0 < args.burst_ms <= _MAX_BURST_MS):
-        raise UsageError(f"--burst-ms: must be between 0 and {_MAX_BURST_MS:g} ms, got "
-                         f"{number_text(args.burst_ms)}")
+        raise UsageError(f"--burst-ms: must be more than 0 and at most {_MAX_BURST_MS:g} ms, "
+                         f"got {number_text(args.burst_ms)}")
     if args.pty_link:
-        if os.path.lexists(args.pty_link) and not os.path.islink(args.pty_link):
-            raise UsageError(f"--pty-link {args.pty_link}: exists and is not a symlink; "
-                             "refusing to replace it")
-        folder = os.path.dirname(os.path.abspath(args.pty_link))
-        if not os.path.isdir(folder):
-            raise UsageError(f"--pty-link {args.pty_link}: no directory {folder} to put it in")
+        _check_pty_link(args.pty_link)
+
+
+def _check_pty_link(link: str) -> None:
+    """A UsageError for a --pty-link that is not ours to replace: another file, a link in a
+    missing directory, or the link of a server that is running now (taken over, it was
+    deleted when this server stopped, and the first one's board was gone for good)."""
+    from handfuse_app.errors import UsageError
+
+    if os.path.lexists(link) and not os.path.islink(link):
+        raise UsageError(f"--pty-link {link}: exists and is not a symlink; refusing to "
+                         "replace it")
+    folder = os.path.dirname(os.path.abspath(link))
+    if not os.path.isdir(folder):
+        raise UsageError(f"--pty-link {link}: no directory {folder} to put it in")
+    held = _held_pty(link)
+    if held is not None:
+        raise UsageError(f"--pty-link {link}: in use by a running server (another "
+                         f"'simulate --serve'; it points at {held}, which is open); stop that "
+                         "one or choose another --pty-link")
+
+
+def _held_pty(link: str) -> "str | None":
+    """The pty a symlink points at when a server holds it open, else None (not a link,
+    dangling, or stale).
+
+    A /dev/pts node exists only while a process holds the pty's master (Linux removes it
+    when the master closes, even with the slave still open), so a server that stopped, or
+    was killed, leaves a dangling link. Its number is reused by the next pty opened,
+    though (a terminal's, say): a node made after the link (its ctime, set when the pty
+    is allocated and not changed by reads, writes or settings, later than the link's
+    mtime) is not the one the link was made for, and the link is stale. Asking which
+    process holds the pty (/proc/*/fd) would need another user's processes' fds; locking
+    the pty would lock out the recorder's own exclusive open of the port."""
+    if not os.path.islink(link):
+        return None
+    target = os.path.realpath(link)
+    if not target.startswith("/dev/pts/"):
+        return None
+    try:
+        node = os.stat(target)
+        made = os.lstat(link)
+    except OSError:  # dangling: nobody holds that pty now
+        return None
+    return target if node.st_ctime_ns <= made.st_mtime_ns else None
 
 
 def run_serve(args) -> int:

@@ -1,0 +1,110 @@
+"""`simulate --serve` beside another one: its pty link is its own.
+
+A second server on the link of a running one took the link over and deleted it on exit,
+stranding the first. Servers run as users run them (a fresh interpreter each).
+"""
+
+import argparse
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from conftest import REPO, run_cli
+from handfuse_app import serve
+from handfuse_app.cli import main
+from handfuse_app.errors import UsageError
+
+
+@contextlib.contextmanager
+def _server(*flags: str):
+    """A `simulate --serve` process; yields (process, the device URLs it printed)."""
+    expected = 3 - ("--no-lsl" in flags) - ("--no-tcp" in flags)
+    with subprocess.Popen([sys.executable, "-m", "handfuse_app", "simulate", "--serve",
+                           "--serve-for", "60", *flags],
+                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                          text=True) as proc:
+        try:
+            urls = []
+            for line in proc.stdout:
+                if "://" in line:
+                    urls.append(line.strip())
+                if len(urls) == expected:
+                    break
+            assert len(urls) == expected, "the server did not get ready"
+            yield proc, urls
+        finally:
+            # SIGTERM stops a server as Ctrl-C does (closing its pty and link); leaving
+            # the with-block waits for it (--serve-for bounds the wait)
+            proc.terminate()
+
+
+def _args(link) -> argparse.Namespace:
+    return argparse.Namespace(tcp_port=0, serve_for=1.0, burst_ms=20.0, pty_link=str(link))
+
+
+# -- the pty link ----------------------------------------------------------------------
+def test_a_second_server_on_the_link_of_a_running_one_is_refused(tmp_path):
+    link = tmp_path / "pty1"
+    with _server("--no-lsl", "--no-tcp", "--pty-link", str(link)) as (first, urls):
+        assert urls == [f"motionnet+serial://{link}"]
+        target = os.readlink(link)
+        result = run_cli("simulate", "--serve", "--no-lsl", "--no-tcp", "--serve-for", "1",
+                         "--pty-link", link, timeout=60)
+        assert result.returncode == 2, result.stderr
+        assert result.stderr.splitlines() == [
+            f"handfuse-capture simulate: --pty-link {link}: in use by a running server "
+            f"(another 'simulate --serve'; it points at {target}, which is open); stop that "
+            "one or choose another --pty-link"]
+        assert os.readlink(link) == target and first.poll() is None  # still serving
+    assert not os.path.lexists(link)  # the first server removed its own link on exit
+
+
+def test_a_dangling_link_is_replaced_as_before(tmp_path):
+    link = tmp_path / "pty1"
+    master, slave = os.openpty()
+    gone = os.ttyname(slave)
+    os.close(slave)
+    os.close(master)  # the pty is gone: what a killed server leaves behind
+    os.symlink(gone, link)
+    result = run_cli("simulate", "--serve", "--no-lsl", "--no-tcp", "--serve-for", "0.3",
+                     "--pty-link", link, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert f"motionnet+serial://{link}" in result.stdout
+    assert not os.path.lexists(link)  # served, and removed on exit
+
+
+def test_a_link_to_a_pty_that_is_open_is_in_use(tmp_path):
+    link = tmp_path / "pty1"
+    master, slave = os.openpty()
+    try:
+        os.symlink(os.ttyname(slave), link)  # made after the pty, as a server makes it
+        with pytest.raises(UsageError, match="in use by a running server"):
+            serve.check_serve_args(_args(link))
+    finally:
+        os.close(slave)
+        os.close(master)
+    serve.check_serve_args(_args(link))  # closed: the link dangles, and may be replaced
+
+
+def test_a_link_to_a_pty_number_reused_since_is_stale(tmp_path):
+    # a killed server's link; its pty's number since given to another pty (a terminal's)
+    link = tmp_path / "pty1"
+    master, slave = os.openpty()
+    try:
+        os.symlink(os.ttyname(slave), link)
+        made_s = os.stat(os.ttyname(slave)).st_ctime - 3600  # the link is an hour older
+        os.utime(link, (made_s, made_s), follow_symlinks=False)
+        serve.check_serve_args(_args(link))  # no error: that pty is not the link's
+    finally:
+        os.close(slave)
+        os.close(master)
+
+
+def test_burst_ms_zero_says_the_bound_is_exclusive(capsys):
+    assert main(["simulate", "--serve", "--no-lsl", "--no-tcp", "--burst-ms", "0"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "handfuse-capture simulate: --burst-ms: must be more than 0 and at most 1000 ms, got 0"]
