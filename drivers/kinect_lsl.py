@@ -1,4 +1,5 @@
-"""``kinect+lsl://?type=Mocap[&name=...][&joint=WristRight]``: a Kinect joint over LSL.
+"""``kinect+lsl://?type=Mocap[&name=...][&source_id=...][&hostname=...][&joint=WristRight]``:
+a Kinect joint over LSL.
 
 The Kinect LSL apps publish ``<Joint>_X/_Y/_Z`` (metres) and ``<Joint>_Conf`` (tracking
 state / 2) channels; they are picked by label, never by position. LSL timestamps are on
@@ -6,18 +7,31 @@ the sender's clock: the inlet's time correction (refreshed every few seconds) mo
 onto this host's clock (pylsl.local_clock, the same monotonic clock as host_clock_s).
 A stream that goes silent for ``lost_after_s`` (0.5 s) is reported NotTracked; the inlet
 recovers it (also when the sender restarts) and samples flow again.
+A URL that more than one stream matches is refused, naming the URLs that select each:
+taking whichever answered first would record another camera (or another simulation) than
+the user meant, without a word.
 """
 
 from __future__ import annotations
 
+import itertools
 from typing import Optional
+from urllib.parse import quote
 
 import numpy as np
 
 from drivers.base import Batch, Driver, DriverUrl, host_clock_s
 from drivers.kinect_common import LostWatch, kinect_batch
 from drivers.lsl_library import import_pylsl
-from handfuse_app.errors import DriverError, MissingDependencyError
+from handfuse_app.errors import DriverError, MissingDependencyError, UsageError
+
+#: the URL parameters that select a stream by the properties LSL resolves on
+_SELECTING_PARAMS = ("name", "source_id", "hostname")
+#: liblsl's resolve returns as soon as ``minimum`` streams answered: after the first, this
+#: long more is given to a second one (streams on one host answer within a millisecond;
+#: half a second covers a LAN, and a stream whose first answer was lost answers the next
+#: query LSL sends)
+_SECOND_STREAM_WAIT_S = 0.5
 
 
 class KinectLslDriver(Driver):
@@ -29,6 +43,7 @@ class KinectLslDriver(Driver):
         self.stream_type = url.param("type", "Mocap", str)
         self.stream_name = url.param("name", "", str)
         self.source_id = url.param("source_id", "", str)
+        self.hostname = url.param("hostname", "", str)
         self.joint = url.param("joint", "WristRight", str)
         self.resolve_timeout_s = url.param("timeout_s", 5.0, float)
         self.watch = LostWatch(self, lost_after_s=url.param("lost_after_s", 0.5, float),
@@ -40,18 +55,22 @@ class KinectLslDriver(Driver):
         self.clock_offsets: list = []  # (host_s, time correction s)
         self._stream_info: dict = {}
 
+    def _predicate(self) -> str:
+        """The LSL query: the type, and each selecting property the URL gives."""
+        props = [("type", self.stream_type)] + [
+            (k, v) for k, v in (("name", self.stream_name), ("source_id", self.source_id),
+                                ("hostname", self.hostname)) if v]
+        return " and ".join(f"{k}='{v}'" for k, v in props)
+
     def _resolve(self, pylsl):
-        props = [("type", self.stream_type)]
-        if self.stream_name:
-            props.append(("name", self.stream_name))
-        if self.source_id:
-            props.append(("source_id", self.source_id))
-        pred = " and ".join(f"{k}='{v}'" for k, v in props)
+        pred = self._predicate()
         found = pylsl.resolve_bypred(pred, 1, self.resolve_timeout_s)
         if not found:
             raise DriverError(f"{self.url.text}: no LSL stream with {pred} found within "
                               f"{self.resolve_timeout_s:g} s")
-        return found[0]
+        more = pylsl.resolve_bypred(pred, 2, min(_SECOND_STREAM_WAIT_S,
+                                                 self.resolve_timeout_s))
+        return only_match(self.url, _unique_streams(found + more))
 
     def open(self) -> None:
         try:
@@ -154,3 +173,71 @@ def _joint_columns(labels: list[str], joint: str, where: str) -> list:
     conf = f"{joint}_conf".lower()
     cols.append(lower.index(conf) if conf in lower else None)
     return cols
+
+
+def _unique_streams(infos: list) -> list:
+    """One StreamInfo per stream (its uid), as two resolves may both return it."""
+    by_uid = {}
+    for info in infos:
+        by_uid.setdefault(info.uid(), info)
+    return list(by_uid.values())
+
+
+def _described(info) -> dict:
+    return {"name": info.name(), "source_id": info.source_id(), "hostname": info.hostname()}
+
+
+def only_match(url: DriverUrl, infos: list):
+    """The one stream of ``infos`` (StreamInfos matching ``url``); a UsageError naming the
+    URL that selects each when there are more."""
+    if len(infos) == 1:
+        return infos[0]
+    streams = [_described(info) for info in infos]
+    listed = ", ".join(f"source_id '{s['source_id']}' on {s['hostname']}" for s in streams)
+    urls = selecting_urls(streams, query=url.query)
+    if urls is None:
+        pick = "they cannot be told apart (same name, source_id and host): stop all but one"
+    else:
+        pick = "select one: " + " or ".join(urls)
+    raise UsageError(f"{url.text}: {len(streams)} LSL streams match ({listed}); {pick}")
+
+
+def selecting_urls(streams: list[dict], *, query: dict) -> Optional[list[str]]:
+    """A ``kinect+lsl://`` URL for each stream (dicts with ``name``, ``source_id``,
+    ``hostname``) that selects it alone: ``query`` plus the fewest of those properties
+    that tell the streams apart; None where none do."""
+    keys = _telling_keys(streams, given=set(query))
+    if keys is None:
+        return None
+    return [lsl_url({**query, **{k: s[k] for k in keys}}) for s in streams]
+
+
+def listing_urls(streams: list[dict]) -> list[str]:
+    """The URL the ``devices`` listing prints for each Mocap stream: its type and name,
+    and what tells it from the other streams of that name (as two ``simulate --serve``
+    publish the same name; their source_ids differ)."""
+    urls = []
+    for stream in streams:
+        query = {"type": "Mocap", "name": stream["name"]}
+        namesakes = [s for s in streams if s["name"] == stream["name"]]
+        own = selecting_urls(namesakes, query=query) if len(namesakes) > 1 else None
+        urls.append(own[namesakes.index(stream)] if own else lsl_url(query))
+    return urls
+
+
+def _telling_keys(streams: list[dict], *, given: set) -> Optional[tuple]:
+    """The fewest selecting properties, beyond those given, whose values differ between
+    every two streams (an empty value selects nothing: the driver ignores it)."""
+    free = [k for k in _SELECTING_PARAMS if k not in given]
+    for size in range(len(free) + 1):
+        for keys in itertools.combinations(free, size):
+            values = [tuple(s[k] for k in keys) for s in streams]
+            if len(set(values)) == len(streams) and all(all(v) for v in values):
+                return keys
+    return None
+
+
+def lsl_url(query: dict) -> str:
+    """A kinect+lsl:// URL of these query parameters, each value quoted."""
+    return "kinect+lsl://?" + "&".join(f"{k}={quote(str(v), safe='')}"
+                                       for k, v in query.items())

@@ -89,11 +89,19 @@ class _TcpBridge:
         self.server.close()
 
 
-def _lsl_outlet(name: str):
+def lsl_source_id(name: str) -> str:
+    """The source_id of this run's LSL outlet: the name and this process. Two servers
+    publish the same name (the default one); their source_ids tell them apart, and
+    ``&source_id=`` selects one. (An inlet follows a restarted sender only under the same
+    source_id: a restarted server is a new simulated device, as its new board clock is.)"""
+    return f"{name}-pid{os.getpid()}"
+
+
+def _lsl_outlet(name: str, source_id: str):
     from drivers.lsl_library import import_pylsl
 
     pylsl = import_pylsl()
-    info = pylsl.StreamInfo(name, "Mocap", len(LSL_CHANNELS), 30.0, "float32", name)
+    info = pylsl.StreamInfo(name, "Mocap", len(LSL_CHANNELS), 30.0, "float32", source_id)
     chans = info.desc().append_child("channels")
     for label in LSL_CHANNELS:
         ch = chans.append_child("channel")
@@ -172,6 +180,7 @@ def run_serve(args) -> int:
     import numpy as np
 
     from drivers.base import host_clock_s
+    from drivers.kinect_lsl import lsl_url
     from drivers.motionnet import protocol as p
     from drivers.motionnet.pty_board import PtyBoard
     from drivers.sim import encode_imu_frames, simulated_recording
@@ -184,8 +193,9 @@ def run_serve(args) -> int:
     t0 = min(imu.t_s[0], kin.t_s[0] if kin is not None else imu.t_s[0])
     length_s = max(imu.t_s[-1], kin.t_s[-1] if kin is not None else 0) - t0 + 1.0 / 30
     bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)  # fails first if busy
+    source_id = lsl_source_id(args.lsl_name)
     try:
-        outlet = None if args.no_lsl else _lsl_outlet(args.lsl_name)
+        outlet = None if args.no_lsl else _lsl_outlet(args.lsl_name, source_id)
     except BaseException:
         if bridge is not None:
             bridge.close()
@@ -196,7 +206,9 @@ def run_serve(args) -> int:
     print("simulated devices ready (Ctrl-C to stop):", flush=True)
     print(f"  motionnet+serial://{board.port}", flush=True)
     if outlet is not None:
-        print(f"  kinect+lsl://?type=Mocap&name={args.lsl_name}", flush=True)
+        # the URL that selects this run's outlet, also while another server publishes
+        print("  " + lsl_url({"type": "Mocap", "name": args.lsl_name,
+                               "source_id": source_id}), flush=True)
     if bridge is not None:
         print(f"  kinect+tcp://127.0.0.1:{bridge.port}", flush=True)
     rng = np.random.default_rng(1)

@@ -4,12 +4,16 @@ device: each as a user met it, on real channels (a pty, loopback TCP, LSL on loc
 - a serial port another record holds is refused, not shared (the second's STOP stopped
   the board under the first);
 - /dev/null is no serial port (it failed as the port's fault, in pyserial's words);
-- a TCP port no socket can have is a bad URL, and a refused connection says what to check.
+- a TCP port no socket can have is a bad URL, and a refused connection says what to check;
+- an LSL URL two streams match is refused, naming the URL that selects each.
 """
+
+import uuid
 
 import pytest
 
 from conftest import run_cli
+from drivers import kinect_lsl
 from drivers.base import DriverUrl
 from drivers.motionnet import protocol as p
 from drivers.motionnet.pty_board import PtyBoard
@@ -136,3 +140,96 @@ def test_a_refused_tcp_connection_says_what_to_check(tmp_path):
         "Kinect bridge, or 'handfuse-capture simulate --serve', is running on 127.0.0.1 and "
         f"serving port {port}"]
     assert not (tmp_path / "s.xdf").exists()
+
+
+# -- an LSL URL two streams match ---------------------------------------------------------
+def _outlet(name, source_id):
+    pylsl = pytest.importorskip("pylsl")
+    info = pylsl.StreamInfo(name, "Mocap", 4, 30, "float32", source_id)
+    chans = info.desc().append_child("channels")
+    for label in ("WristRight_X", "WristRight_Y", "WristRight_Z", "WristRight_Conf"):
+        chans.append_child("channel").append_child_value("label", label)
+    return pylsl.StreamOutlet(info)
+
+
+@pytest.fixture
+def two_namesakes():
+    """Two LSL Mocap streams of one name, as two `simulate --serve` publish."""
+    name = f"k-{uuid.uuid4().hex[:8]}"
+    ids = (f"{name}-pid1", f"{name}-pid2")
+    outlets = [_outlet(name, sid) for sid in ids]
+    yield name, ids
+    del outlets
+
+
+def test_an_lsl_url_two_streams_match_is_refused_naming_each_streams_url(two_namesakes):
+    import socket
+    name, ids = two_namesakes
+    url = f"kinect+lsl://?type=Mocap&name={name}"
+    with pytest.raises(UsageError) as info:
+        open_driver(url).open()
+    host = socket.gethostname()
+    text = str(info.value)
+    assert info.value.exit_code == 2
+    assert text.startswith(f"{url}: 2 LSL streams match (source_id '")
+    for sid in ids:  # either order: that in which they answered
+        assert f"source_id '{sid}' on {host}" in text
+        assert f"{url}&source_id={sid}" in text
+    assert "; select one: " in text and " or " in text
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_the_source_id_in_the_url_selects_one_of_them(two_namesakes, which):
+    name, ids = two_namesakes
+    d = open_driver(f"kinect+lsl://?type=Mocap&name={name}&source_id={ids[which]}")
+    d.open()
+    try:
+        assert d.info["source_id"] == ids[which]
+    finally:
+        d.close()
+
+
+def test_record_with_an_ambiguous_lsl_url_exits_2_in_one_line(two_namesakes, tmp_path):
+    name, _ = two_namesakes
+    url = f"kinect+lsl://?type=Mocap&name={name}"
+    result = run_cli("record", "--imu", "sim://writing", "--kinect", url,
+                     "--out", tmp_path / "s.xdf", "--duration", "1", "--no-live")
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"handfuse-capture record: {url}: 2 LSL "
+                                                   "streams match")
+    assert not (tmp_path / "s.xdf").exists()
+
+
+def _stream(name, source_id, hostname):
+    return {"name": name, "source_id": source_id, "hostname": hostname}
+
+
+def test_selecting_urls_take_the_fewest_properties_that_tell_the_streams_apart():
+    # stand-ins for resolved streams: two hosts cannot be had in a test
+    query = {"type": "Mocap", "name": "kinect"}
+    by_id = [_stream("kinect", "cam-1", "lab"), _stream("kinect", "cam-2", "lab")]
+    assert kinect_lsl.selecting_urls(by_id, query=query) == [
+        "kinect+lsl://?type=Mocap&name=kinect&source_id=cam-1",
+        "kinect+lsl://?type=Mocap&name=kinect&source_id=cam-2"]
+    by_host = [_stream("kinect", "cam", "lab-a"), _stream("kinect", "cam", "lab-b")]
+    assert kinect_lsl.selecting_urls(by_host, query=query) == [
+        "kinect+lsl://?type=Mocap&name=kinect&hostname=lab-a",
+        "kinect+lsl://?type=Mocap&name=kinect&hostname=lab-b"]
+    # no name given: the names tell them apart; an empty source_id selects nothing
+    by_name = [_stream("left cam", "", "lab"), _stream("right", "", "lab")]
+    assert kinect_lsl.selecting_urls(by_name, query={"type": "Mocap", "joint": "HandRight"}) \
+        == ["kinect+lsl://?type=Mocap&joint=HandRight&name=left%20cam",
+            "kinect+lsl://?type=Mocap&joint=HandRight&name=right"]
+    twins = [_stream("kinect", "cam", "lab"), _stream("kinect", "cam", "lab")]
+    assert kinect_lsl.selecting_urls(twins, query=query) is None
+
+
+def test_the_devices_listing_urls_tell_namesakes_apart_and_leave_others_short():
+    streams = [_stream("handfuse-sim-kinect", "handfuse-sim-kinect-pid7", "vm"),
+               _stream("handfuse-sim-kinect", "handfuse-sim-kinect-pid9", "vm"),
+               _stream("KinectV2", "KinectV2", "lab")]
+    assert kinect_lsl.listing_urls(streams) == [
+        "kinect+lsl://?type=Mocap&name=handfuse-sim-kinect&source_id=handfuse-sim-kinect-pid7",
+        "kinect+lsl://?type=Mocap&name=handfuse-sim-kinect&source_id=handfuse-sim-kinect-pid9",
+        "kinect+lsl://?type=Mocap&name=KinectV2"]

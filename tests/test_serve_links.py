@@ -1,7 +1,8 @@
-"""`simulate --serve` beside another one: its pty link is its own.
+"""`simulate --serve` beside another one: its pty link and its LSL outlet are its own.
 
 A second server on the link of a running one took the link over and deleted it on exit,
-stranding the first. Servers run as users run them (a fresh interpreter each).
+stranding the first; two servers published one LSL stream name and source_id, so no URL
+could pick either. Servers run as users run them (a fresh interpreter each).
 """
 
 import argparse
@@ -10,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import uuid
 
 import pytest
 
@@ -108,3 +110,23 @@ def test_burst_ms_zero_says_the_bound_is_exclusive(capsys):
     assert main(["simulate", "--serve", "--no-lsl", "--no-tcp", "--burst-ms", "0"]) == 2
     assert capsys.readouterr().err.splitlines() == [
         "handfuse-capture simulate: --burst-ms: must be more than 0 and at most 1000 ms, got 0"]
+
+
+# -- the LSL outlet ----------------------------------------------------------------------
+def test_two_servers_publish_source_ids_their_printed_urls_select(tmp_path):
+    pytest.importorskip("pylsl")
+    from drivers.registry import open_driver
+
+    name = f"hf-sim-{uuid.uuid4().hex[:8]}"
+    common = ("--no-tcp", "--lsl-name", name)
+    with _server(*common, "--pty-link", str(tmp_path / "a")) as (first, (_, first_url)), \
+            _server(*common, "--pty-link", str(tmp_path / "b")) as (second, (_, second_url)):
+        assert first_url == (f"kinect+lsl://?type=Mocap&name={name}"
+                             f"&source_id={name}-pid{first.pid}")
+        assert second_url == (f"kinect+lsl://?type=Mocap&name={name}"
+                              f"&source_id={name}-pid{second.pid}")
+        for url, proc in ((first_url, first), (second_url, second)):
+            with open_driver(url) as kinect:
+                assert kinect.info["source_id"] == f"{name}-pid{proc.pid}"
+        with pytest.raises(UsageError, match="2 LSL streams match"):
+            open_driver(f"kinect+lsl://?type=Mocap&name={name}").open()
