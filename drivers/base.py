@@ -128,7 +128,11 @@ class Driver(abc.ABC):
 
     @property
     def info(self) -> dict:
-        """Device description for the session header (serial, rate_hz, units...)."""
+        """Device description for the session header (serial, rate_hz, units...).
+
+        ``serial`` names an IMU board: profiles file its calibrations under it, and the
+        recorder makes it the stream's source_id; ``source_id`` is a stream's own name for
+        its sender (LSL's). A driver playing a recording gives the recorded device's."""
         return {"url": self.url.text, "kind": self.kind}
 
     def mark(self, text: str, t_s: Optional[float] = None) -> None:

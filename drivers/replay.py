@@ -93,4 +93,37 @@ class ReplayDriver(RecordingPlayer):
         out.update(device=f"replay of {self.path.name}", file=str(self.path))
         if self.stream == "kinect":
             out.setdefault("joint", "WristRight")
+        if self._data is not None:
+            out.update(self._recorded_identity())
         return out
+
+    def _recorded_identity(self) -> dict:
+        """Who recorded the stream being played, as a live device names itself: the IMU
+        board's ``serial`` (which profiles file a calibration under, and the recorder
+        stores as the stream's source_id) and the recorded stream's ``source_id``. Without
+        them a replayed board was 'unknown' to calibrate and its source_id the URL."""
+        from profiles.store import recording_serial
+
+        meta = self.recording.meta or {}
+        out = {}
+        header = _stream_header(meta, _XDF_TYPES[self.stream], self._data.source)
+        if header.get("source_id"):
+            out["source_id"] = str(header["source_id"])
+        serial = recording_serial(meta) if self.stream == "imu" else None
+        if serial:
+            out["serial"] = serial
+        return out
+
+
+#: the XDF stream type each stream a replay plays comes from
+_XDF_TYPES = {"imu": "IMU", "kinect": "Mocap"}
+
+
+def _stream_header(meta: dict, xdf_type: str, name: str) -> dict:
+    """The header of a session file's stream of this type and name ({} where the recording
+    is no session file, as an interchange CSV pair)."""
+    for stream in meta.get("streams") or ():
+        header = stream.get("header") or {}
+        if stream.get("type") == xdf_type and str(header.get("name")) == name:
+            return header
+    return {}

@@ -5,11 +5,14 @@ device: each as a user met it, on real channels (a pty, loopback TCP, LSL on loc
   the board under the first);
 - /dev/null is no serial port (it failed as the port's fault, in pyserial's words);
 - a TCP port no socket can have is a bad URL, and a refused connection says what to check;
-- an LSL URL two streams match is refused, naming the URL that selects each.
+- an LSL URL two streams match is refused, naming the URL that selects each;
+- a replayed session names its board as the board named itself (profiles made from a
+  replay were filed under 'unknown').
 """
 
 import uuid
 
+import numpy as np
 import pytest
 
 from conftest import run_cli
@@ -19,6 +22,7 @@ from drivers.motionnet import protocol as p
 from drivers.motionnet.pty_board import PtyBoard
 from drivers.motionnet.serial_driver import MotionNetSerialDriver
 from drivers.registry import open_driver
+from handfuse_app.cli import main
 from handfuse_app.errors import DeviceNotFoundError, DriverError, UsageError
 
 
@@ -233,3 +237,69 @@ def test_the_devices_listing_urls_tell_namesakes_apart_and_leave_others_short():
         "kinect+lsl://?type=Mocap&name=handfuse-sim-kinect&source_id=handfuse-sim-kinect-pid7",
         "kinect+lsl://?type=Mocap&name=handfuse-sim-kinect&source_id=handfuse-sim-kinect-pid9",
         "kinect+lsl://?type=Mocap&name=KinectV2"]
+
+
+# -- the board a replay names -------------------------------------------------------------
+def _session(path, *, imu_rows=None, serial="MN000042", kinect_source_id="cam-7"):
+    """A session as record writes one: the board's serial in the IMU stream's device
+    description and as its source_id; the Kinect's own source_id. ``imu_rows``: (t_s,
+    values in IMU_CHANNELS order); a board at rest by default."""
+    from handfuse_app.session_xdf import IMU_CHANNELS, MOCAP_CHANNELS, SessionWriter
+    if imu_rows is None:
+        t = np.arange(400) / 200
+        imu_rows = t, np.column_stack([np.tile([0, 0, 1.0], (400, 1)), np.zeros((400, 6)),
+                                       np.arange(400)])
+    w = SessionWriter(str(path))
+    device = {"url": "motionnet+serial:///dev/rfcomm0", "kind": "imu", "device": "MotionNet",
+              "serial": serial}
+    a = w.add_stream(name="MotionNet", type="IMU", channels=IMU_CHANNELS, rate_hz=200,
+                     desc={"device": device}, source_id=serial)
+    b = w.add_stream(name="Kinect", type="Mocap", channels=MOCAP_CHANNELS, rate_hz=30,
+                     source_id=kinect_source_id)
+    w.append(a, *imu_rows)
+    tk = np.arange(60) / 30
+    w.append(b, tk, np.column_stack([np.ones((60, 3)), np.full(60, 2)]))
+    w.close()
+    return path
+
+
+def _nine_poses(seed: int):
+    """The samples of a board going through the calibration poses (sim://nine-pose's)."""
+    from handfuse_app.calibration.simulate import (nine_pose_ups, random_sensor_errors,
+                                                   simulate_session)
+    imu = simulate_session(errors=random_sensor_errors(np.random.default_rng(seed)),
+                           ups=nine_pose_ups(extra=0), seed=seed + 1, hold_s=6.0,
+                           move_s=2.0, t0_s=100.0)
+    n = len(imu)
+    return imu.t_s, np.column_stack([imu.acc_g, imu.gyro_dps, np.zeros((n, 3)), np.arange(n)])
+
+
+def test_a_replay_names_the_recorded_board_and_streams_as_they_named_themselves(tmp_path):
+    path = _session(tmp_path / "s.xdf")
+    with open_driver(f"replay://{path}?speed=0") as imu:
+        assert imu.info["serial"] == "MN000042" and imu.info["source_id"] == "MN000042"
+    with open_driver(f"replay://{path}?speed=0&stream=kinect") as kinect:
+        assert kinect.info["source_id"] == "cam-7" and "serial" not in kinect.info
+
+
+def test_a_session_recorded_from_a_replay_keeps_the_boards_serial(tmp_path, capsys):
+    from handfuse_app.session_xdf import read_session
+    source = _session(tmp_path / "s.xdf")
+    out = tmp_path / "again.xdf"
+    assert main(["record", "--imu", f"replay://{source}?speed=0", "--out", str(out),
+                 "--no-live", "--quiet"]) == 0
+    capsys.readouterr()
+    imu = [s for s in read_session(out).meta["streams"] if s["type"] == "IMU"]
+    assert imu[0]["header"]["source_id"] == "MN000042"  # it was 'replay://...?speed=0'
+
+
+def test_calibrating_from_a_replay_files_it_under_the_recorded_board(tmp_path, capsys):
+    from profiles import store
+    session = _session(tmp_path / "np.xdf", imu_rows=_nine_poses(8), serial="SIM9P008")
+    code = main(["calibrate", "--device", f"replay://{session}?speed=200", "--profile",
+                 "frank", "--yes", "--profiles-dir", str(tmp_path / "p")])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "for device 'SIM9P008'?" in out  # it was 'unknown'
+    profile, _ = store.load_profile("frank", tmp_path / "p")
+    assert list(profile.devices) == ["SIM9P008"]
