@@ -282,7 +282,8 @@ class Recorder:
                 name=str(info.get("name", f"Kinect{'' if i == 0 else i + 1}")), type="Mocap",
                 channels=MOCAP_CHANNELS, rate_hz=float(info.get("rate_hz", 30) or 30),
                 desc={"device": info, "joint": str(info.get("joint", "WristRight"))},
-                source_id=str(info.get("url"))))
+                # the camera's own id where it names one (LSL, a replay), as the IMU's serial
+                source_id=str(info.get("source_id") or info.get("url"))))
         self.marker_id = writer.add_stream(name="handfuse markers", type="Markers",
                                            channels=[("marker", "")], rate_hz=0,
                                            fmt="string")

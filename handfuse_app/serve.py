@@ -89,12 +89,13 @@ class _TcpBridge:
         self.server.close()
 
 
-def lsl_source_id(name: str) -> str:
-    """The source_id of this run's LSL outlet: the name and this process. Two servers
-    publish the same name (the default one); their source_ids tell them apart, and
-    ``&source_id=`` selects one. (An inlet follows a restarted sender only under the same
-    source_id: a restarted server is a new simulated device, as its new board clock is.)"""
-    return f"{name}-pid{os.getpid()}"
+def lsl_source_id(name: str, session: str) -> str:
+    """The source_id of the LSL outlet: the name and the simulated session it serves
+    ('handfuse-sim-kinect-words-seed2'). Two servers of two sessions publish the same name
+    (the default one); their source_ids tell them apart, and ``&source_id=`` selects one.
+    Not the process: a recording follows a restarted sender only under the same
+    source_id, and a server restarted on the same session is the same simulated Kinect."""
+    return f"{name}-{session}"
 
 
 def _lsl_outlet(name: str, source_id: str):
@@ -193,7 +194,7 @@ def run_serve(args) -> int:
     t0 = min(imu.t_s[0], kin.t_s[0] if kin is not None else imu.t_s[0])
     length_s = max(imu.t_s[-1], kin.t_s[-1] if kin is not None else 0) - t0 + 1.0 / 30
     bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)  # fails first if busy
-    source_id = lsl_source_id(args.lsl_name)
+    source_id = lsl_source_id(args.lsl_name, _session_label(args))
     try:
         outlet = None if args.no_lsl else _lsl_outlet(args.lsl_name, source_id)
     except BaseException:
@@ -261,6 +262,14 @@ def run_serve(args) -> int:
 _SIMULATE_OPTIONS = {"duration_s": "duration_s", "plane": "plane", "laps": "laps",
                      "words": "n_words", "outages": "n_random_outages", "outage_s": "outage_len_s",
                      "static_s": "static_start_s", "heading_deg": "heading_deg"}
+
+
+def _session_label(args) -> str:
+    """'words-seed2' ('-air' for a plane other than the desk): what tells two served
+    simulations apart."""
+    label = f"{getattr(args, 'shape', None) or 'rectangle'}-seed{getattr(args, 'seed', None) or 0}"
+    plane = getattr(args, "plane", None)
+    return label + (f"-{plane}" if plane and plane != "desk" else "")
 
 
 def _simulation_options(args) -> dict:

@@ -262,8 +262,8 @@ def test_record_takes_duration_s_as_simulate_spells_it(capsys, tmp_path):
     (["--tcp-port", "-5"], "--tcp-port: must be between 0 and 65535, got -5"),
     (["--serve-for", "nan"], "--serve-for: must be a positive number of seconds, got nan"),
     (["--serve-for", "-1"], "--serve-for: must be a positive number of seconds, got -1"),
-    (["--burst-ms", "-5"], "--burst-ms: must be between 0 and 1000 ms, got -5"),
-    (["--burst-ms", "nan"], "--burst-ms: must be between 0 and 1000 ms, got nan"),
+    (["--burst-ms", "-5"], "--burst-ms: must be more than 0 and at most 1000 ms, got -5"),
+    (["--burst-ms", "nan"], "--burst-ms: must be more than 0 and at most 1000 ms, got nan"),
 ])
 def test_simulate_serve_flags_are_bounded(capsys, argv, message):
     assert _fails(capsys, "simulate", "--serve", "--no-lsl", *argv) == \

@@ -4,6 +4,8 @@ import json
 import uuid
 from types import SimpleNamespace
 
+import pytest
+
 from handfuse_app import cli
 from handfuse_app.commands import devices
 
@@ -66,3 +68,18 @@ def test_devices_lists_the_simulated_devices_and_they_open():
         driver = registry.open_driver(url)
         driver.open()
         driver.close()
+
+
+def test_two_lsl_cameras_of_one_name_are_listed_with_urls_that_tell_them_apart(capsys):
+    """Two served simulations (or two cameras) publishing one name were both listed as
+    kinect+lsl://?type=Mocap&name=..., a URL record then refuses as matching two."""
+    pylsl = pytest.importorskip("pylsl")
+    name = f"dev-{uuid.uuid4().hex[:8]}"
+    outlets = [pylsl.StreamOutlet(pylsl.StreamInfo(name, "Mocap", 4, 30, "float32", sid))
+               for sid in (f"{name}-a", f"{name}-b")]
+    assert cli.main(["devices", "--json", "--lsl-wait", "1.0"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    del outlets
+    urls = sorted(s["url"] for s in found["lsl"] if s["name"] == name)
+    assert urls == [f"kinect+lsl://?type=Mocap&name={name}&source_id={name}-a",
+                    f"kinect+lsl://?type=Mocap&name={name}&source_id={name}-b"]

@@ -119,14 +119,16 @@ def test_two_servers_publish_source_ids_their_printed_urls_select(tmp_path):
 
     name = f"hf-sim-{uuid.uuid4().hex[:8]}"
     common = ("--no-tcp", "--lsl-name", name)
-    with _server(*common, "--pty-link", str(tmp_path / "a")) as (first, (_, first_url)), \
-            _server(*common, "--pty-link", str(tmp_path / "b")) as (second, (_, second_url)):
+    with _server(*common, "--seed", "2", "--shape", "words", "--pty-link",
+                 str(tmp_path / "a")) as (first, (_, first_url)), \
+            _server(*common, "--seed", "9", "--shape", "star", "--pty-link",
+                    str(tmp_path / "b")) as (second, (_, second_url)):
         assert first_url == (f"kinect+lsl://?type=Mocap&name={name}"
-                             f"&source_id={name}-pid{first.pid}")
+                             f"&source_id={name}-words-seed2")
         assert second_url == (f"kinect+lsl://?type=Mocap&name={name}"
-                              f"&source_id={name}-pid{second.pid}")
-        for url, proc in ((first_url, first), (second_url, second)):
+                              f"&source_id={name}-star-seed9")
+        for url, session in ((first_url, "words-seed2"), (second_url, "star-seed9")):
             with open_driver(url) as kinect:
-                assert kinect.info["source_id"] == f"{name}-pid{proc.pid}"
+                assert kinect.info["source_id"] == f"{name}-{session}"
         with pytest.raises(UsageError, match="2 LSL streams match"):
             open_driver(f"kinect+lsl://?type=Mocap&name={name}").open()

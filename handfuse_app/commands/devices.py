@@ -60,19 +60,19 @@ def hid_devices() -> list[dict]:
 
 
 def lsl_streams(wait_s: float) -> list[dict]:
-    from urllib.parse import quote
-
+    from drivers.kinect_lsl import listing_urls
     from drivers.lsl_library import import_pylsl
 
     pylsl = import_pylsl()
     out = []
     for info in pylsl.resolve_streams(wait_time=wait_s):
-        entry = {"name": info.name(), "type": info.type(), "channels": info.channel_count(),
-                 "rate_hz": info.nominal_srate(), "source_id": info.source_id(),
-                 "hostname": info.hostname()}
-        if info.type() == "Mocap":
-            entry["url"] = f"kinect+lsl://?type=Mocap&name={quote(info.name())}"
-        out.append(entry)
+        out.append({"name": info.name(), "type": info.type(),
+                    "channels": info.channel_count(), "rate_hz": info.nominal_srate(),
+                    "source_id": info.source_id(), "hostname": info.hostname()})
+    # two streams of one name (two served simulations, two cameras) listed one URL
+    mocap = [e for e in out if e["type"] == "Mocap"]
+    for entry, url in zip(mocap, listing_urls(mocap)):
+        entry["url"] = url
     return sorted(out, key=lambda e: (e["type"], e["name"]))
 
 
