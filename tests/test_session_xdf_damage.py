@@ -205,3 +205,15 @@ def test_random_bytes_at_several_chunks_cost_those_chunks(tmp_path, seed):
                 "of their samples") in warning
     else:
         assert "the header of stream" not in warning
+
+
+def test_repair_of_damage_alone_does_not_speak_of_closing_no_stream(tmp_path, capsys):
+    # 'closed 0 streams with footers ()' when every stream had its footer already
+    from handfuse_app.cli import main
+
+    path = tmp_path / "s.xdf"
+    _write_demo(path)  # closed: footers written
+    _overwrite(path, path.stat().st_size // 2, np.random.default_rng(3).bytes(200))
+    assert main(["repair", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "damaged bytes at" in out and "closed 0" not in out and "()" not in out, out

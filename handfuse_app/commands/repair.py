@@ -41,6 +41,9 @@ def run(args) -> int:
            "cut-off bytes (the rest dropped)" if report.salvaged_samples
            else f"dropped {report.dropped_bytes} cut-off bytes")
     footers = "a footer" if report.footers_added == 1 else "footers"
-    print(f"wrote {report.out}: kept {report.kept_bytes} bytes as they were, {damaged}{cut}, "
-          f"closed {count(report.footers_added, 'stream')} with {footers} ({closed})")
+    # every stream closed already (damage alone): 'closed 0 streams with footers ()'
+    closing = (f", closed {count(report.footers_added, 'stream')} with {footers} ({closed})"
+               if report.footers_added else "")
+    print(f"wrote {report.out}: kept {report.kept_bytes} bytes as they were, {damaged}{cut}"
+          f"{closing}")
     return 0
