@@ -60,6 +60,9 @@ def check_name(name: str) -> str:
     if not isinstance(name, str) or not _NAME.match(name):
         raise UsageError(f"profile name {name!r}: use letters, digits, '_', '.', '-' "
                          "(at most 64, not starting with '.' or '-')")
+    if name.lower().endswith(SUFFIX):  # 'a.yaml' was saved as a.yaml.yaml
+        raise UsageError(f"profile name {name!r}: a profile is named without its file's "
+                         f"{SUFFIX} (name it {name[:-len(SUFFIX)]!r})")
     return name
 
 
@@ -91,8 +94,14 @@ def check_not_bundled(name: str) -> str:
 
 def parse_selector(text: str) -> tuple[str, str | None, str | None]:
     """``NAME[@SERIAL][#WHICH]`` -> (name, serial or None, which or None)."""
-    rest, _, which = text.partition("#")
-    name, _, serial = rest.partition("@")
+    rest, hash_, which = text.partition("#")
+    if hash_ and not which:
+        raise UsageError(f"--profile {text}: no number after '#' (NAME#N names the N-th "
+                         "calibration, as 'profile show' numbers them)")
+    name, at, serial = rest.partition("@")
+    if at and not serial:  # 'carol@' was taken as carol, the recording's own board
+        raise UsageError(f"--profile {text}: no board after '@' (NAME@SERIAL names one; "
+                         f"NAME alone, the recording's)")
     return check_name(name), (serial or None), (which or None)
 
 

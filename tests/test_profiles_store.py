@@ -343,3 +343,19 @@ def test_fuse_says_which_calibration_it_applied(tmp_path, capsys):
     assert "board MN1, calibration 1 of 2 (2026-12-01T00:00:00Z)\n" in out  # named: no note
     assert main(["fuse", str(tmp_path / "s"), "--out", str(tmp_path / "v.csv")]) == 0
     assert "calibration:" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("selector, message", [
+    # 'carol@' applied the recording's own board's, 'a.yaml' was saved as a.yaml.yaml
+    ("carol@", "--profile carol@: no board after '@' (NAME@SERIAL names one; NAME alone, "
+               "the recording's)"),
+    ("carol#", "--profile carol#: no number after '#' (NAME#N names the N-th calibration, "
+               "as 'profile show' numbers them)"),
+    ("a.yaml", "profile name 'a.yaml': a profile is named without its file's .yaml (name it "
+               "'a')"),
+])
+def test_a_selector_with_nothing_after_its_mark_or_a_file_suffix_is_refused(selector, message):
+    with pytest.raises(UsageError) as info:
+        store.parse_selector(selector)
+    assert str(info.value) == message
+    assert store.parse_selector("carol@MN1#2") == ("carol", "MN1", "2")
