@@ -132,7 +132,8 @@ class SessionWriter:
             raise UsageError(f"{self.path}: already exists; refusing to overwrite it "
                              "(choose another --out)") from exc
         except OSError as exc:
-            raise UsageError(f"{self.path}: cannot create the session file "
+            # named by record's flag, as every other output is by its own
+            raise UsageError(f"--out {self.path}: cannot create the session file "
                              f"({os.strerror(exc.errno)})") from exc
         now = self._clock()
         self._last_flush = now

@@ -1104,3 +1104,11 @@ def test_the_status_line_tells_bytes_without_frames_from_silence():
         "no data for 5.0 s (bytes come, but no frame: check the baud rate)"
     assert _receiving(rate, 5.0, 10.0, 0.0, width=5, connected=False, unframed=True) == \
         "no data for 5.0 s (reconnecting)"
+
+
+def test_a_session_file_that_cannot_be_created_names_the_flag():
+    # '/sys/x.xdf: cannot create the session file (Permission denied)' named no flag
+    r = _run(["record", "--imu", "sim://writing", "--out", "/proc/x.xdf", "--duration", "1"])
+    assert r.returncode == 2 and r.stderr.startswith(
+        "handfuse-capture record: --out /proc/x.xdf: cannot create the session file ("), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
