@@ -43,7 +43,13 @@ class DriverUrl:
         if not parts.scheme:
             raise UsageError(f"device URL '{text}' has no scheme (e.g. sim://writing, "
                              "motionnet+serial:///dev/rfcomm0)")
-        query = {k: v[-1] for k, v in parse_qs(parts.query, keep_blank_values=True).items()}
+        given = parse_qs(parts.query, keep_blank_values=True)
+        twice = next((k for k, v in given.items() if len(v) > 1), None)
+        if twice is not None:  # '?baud=115200&baud=9600' took the last without a word
+            values = ", ".join(given[twice])
+            raise UsageError(f"device URL '{text}': parameter '{twice}' is given "
+                             f"{len(given[twice])} times ({values}); give it once")
+        query = {k: v[0] for k, v in given.items()}
         return cls(text, parts.scheme.lower(), unquote(parts.netloc), unquote(parts.path), query)
 
     def param(self, name: str, default, kind=str):

@@ -304,6 +304,15 @@ def test_a_misspelt_url_parameter_is_named_not_ignored(url, unknown, a_known_one
     assert a_known_one in message.split("(known: ")[1].rstrip(")").split(", ")
 
 
+def test_a_url_parameter_given_twice_is_refused():
+    # '?baud=115200&baud=9600' took the last without a word
+    with pytest.raises(UsageError) as info:
+        DriverUrl.parse("motionnet+serial:///dev/rfcomm0?baud=115200&baud=9600")
+    assert str(info.value) == ("device URL 'motionnet+serial:///dev/rfcomm0?baud=115200&"
+                               "baud=9600': parameter 'baud' is given 2 times (115200, 9600); "
+                               "give it once")
+
+
 def test_every_documented_sim_parameter_is_known():
     url = ("sim://writing?shape=words&seed=3&stream=kinect&speed=2&loop=1&plane=air"
            "&duration_s=20&outages=1")
