@@ -361,3 +361,17 @@ def test_a_session_whose_imu_stream_is_empty_says_so(tmp_path, capsys):
     _, err = _one_stderr_line(capsys)
     assert code == 2 and err == (f"handfuse-capture calibrate: {path}: its IMU stream holds "
                                  "no samples to calibrate from")
+
+
+def test_a_replay_that_ends_before_the_poses_points_to_from(tmp_path, capsys):
+    # 'the device stopped after 0 of 9 poses' of a replay at speed=0, which arrives in one
+    # batch; calibrate --from reads the same recording whole
+    session = tmp_path / "np.xdf"
+    assert main(["record", "--imu", "sim://nine-pose?speed=1000", "--out", str(session),
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    code = main(["calibrate", "--device", f"replay://{session}?speed=0", "--yes",
+                 "--profile", "zed", "--profiles-dir", str(tmp_path / "p")])
+    err = capsys.readouterr().err
+    assert code == 1 and err.rstrip().endswith(
+        f"the device stopped after 0 of 9 poses; a recording calibrates with --from {session}")

@@ -116,8 +116,13 @@ class Wizard:
             try:
                 batch = self.driver.read(timeout_s=0.1)
             except EOFError as exc:
+                # a replay at speed=0 arrives in one batch, of which the wizard keeps only
+                # the last seconds: --from reads a recording whole
+                url = self.driver.url
+                hint = (f"; a recording calibrates with --from {url.netloc + url.path}"
+                        if url.scheme == "replay" else "")
                 raise DriverError(f"{self.driver.url.text}: the device stopped after "
-                                  f"{len(self.taken)} of {settings.poses} poses") from exc
+                                  f"{len(self.taken)} of {settings.poses} poses{hint}") from exc
             if batch is None or len(batch) == 0:
                 continue
             samples.add(batch)
