@@ -192,3 +192,26 @@ def test_progress_into_a_log_is_one_line_per_capture_not_a_pile_of_redraws():
         console.progress(k / 30, "capturing")
     console.say("done")
     assert out.getvalue() == f"\r  [{'#' * 30}] 100% capturing\ndone\n"
+
+
+def test_a_pose_other_than_the_one_asked_for_is_kept_and_said(clock, monkeypatch):
+    """Asked 'face up', the user laid it face down: 'Pose 1 captured: saw face down' and
+    nothing more, as if that were what was asked."""
+    planned = sim.nine_pose_ups
+
+    def swapped(**kwargs):
+        ups = list(planned(**kwargs))
+        ups[0], ups[1] = ups[1], ups[0]  # face down first, then face up
+        return ups
+
+    monkeypatch.setattr(sim, "nine_pose_ups", swapped)
+    driver = _driver("seed=3&speed=5")
+    console, out = _console()
+    with driver:
+        captures = Wizard(driver, console=console).run()
+    assert len(captures) == 9
+    text = out.getvalue()
+    assert "Pose 1 captured: saw face down" in text and \
+        "(asked for face up: kept, as any distinct pose serves the fit)." in text, text
+    third = text.split("Pose 3 captured: saw ")[1].split("\n")[0]
+    assert "asked for" not in third  # from the third on, what was asked

@@ -16,13 +16,15 @@ import numpy as np
 from handfuse_app.calibration.assess import PoseCapture
 from handfuse_app.calibration.console import Console
 from handfuse_app.calibration.poses import (MIN_POSE_SEPARATION_DEG, PLANNED_POSES, angle_deg,
-                                            closest_pose, describe_up)
+                                            closest_pose, describe_up, unit)
 from handfuse_app.calibration.static import Stillness, is_still
 from handfuse_app.errors import DriverError
 
 WAIT_STILL, CAPTURE, WAIT_MOVE = "wait-still", "capture", "wait-move"
 _ANY_POSE = ("Any orientation unlike those taken so far (for example halfway between two "
              "of them).")
+# a pose this far from the one asked for is another one (the 45-degree tilts are 45 off)
+_OTHER_POSE_DEG = 30.0
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,11 @@ class Wizard:
         k = len(self.taken)
         text = PLANNED_POSES[k].instruction if k < len(PLANNED_POSES) else _ANY_POSE
         return f"Pose {k + 1} of {self.settings.poses}: {text}"
+
+    def _asked_up(self):
+        """The up the next pose's instruction asks for (None past the planned poses)."""
+        k = len(self.taken)
+        return unit(PLANNED_POSES[k].up_body) if k < len(PLANNED_POSES) else None
 
     def _still_window(self, samples: _Samples) -> tuple[bool, np.ndarray | None, float]:
         """(still, mean acc over the window, window start time) for the trailing window."""
@@ -155,9 +162,16 @@ class Wizard:
                         gyro_mean_dps=samples.gyro_dps[pick].mean(axis=0),
                         samples=int(pick.sum()), t_start_s=capture_start_s,
                         t_stop_s=samples.now_s)
+                    asked = self._asked_up()
                     self.taken.append(capture)
+                    # the fit takes any distinct poses, so another one is kept; but the
+                    # user who put it face down for 'face up' should hear of it
+                    other = (f" (asked for {describe_up(asked)}: kept, as any distinct pose "
+                             "serves the fit)" if asked is not None and
+                             angle_deg(capture.up, asked) > _OTHER_POSE_DEG else "")
                     self.console.say(f"Pose {len(self.taken)} captured: saw "
-                                     f"{describe_up(capture.up)} ({capture.samples} samples).")
+                                     f"{describe_up(capture.up)} ({capture.samples} "
+                                     f"samples){other}.")
                     self._state, last_up = WAIT_MOVE, capture.up
                     if len(self.taken) < settings.poses:
                         self.console.say(self._instruction())
