@@ -58,7 +58,7 @@ def test_live_page_replaces_an_earlier_page_and_says_when_there_is_nothing_to_dr
     # without --force it stays (it was replaced without a word)
     r = _record("--imu", WORDS, "--out", str(tmp_path / "a.xdf"), "--duration", "1",
                 "--live-page", str(page))
-    _one_line_exit_2(r, "--live-page", "already exists (use --force to replace it)")
+    _one_line_exit_2(r, "--live-page", "file exists (use --force to overwrite)")
     assert page.read_bytes() == earlier and not (tmp_path / "a.xdf").exists()
     # 6 s: the simulated writing starts 2.6 s in; with 4 s the page once had no stroke yet
     # on a machine busy with two test runs

@@ -342,8 +342,8 @@ def _check_live_page(page: str, out: str, *, force: bool) -> None:
                 raise UsageError(f"--live-page {page}: exists and is not a PNG image; "
                                  "refusing to overwrite it")
         if not force:  # a page exported by hand was replaced without a word
-            raise UsageError(f"--live-page {page}: already exists (use --force to replace "
-                             "it)")
+            # worded as every other output that --force may overwrite
+            raise UsageError(f"--live-page {page}: file exists (use --force to overwrite)")
     from handfuse_app.outputs import check_writable
 
     check_writable("--live-page", page)
