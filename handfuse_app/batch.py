@@ -198,10 +198,22 @@ def _classify(path: Path) -> Optional[tuple[str, str]]:
     return None
 
 
+def _sessions_below(folder: Path) -> list[Path]:
+    """The sessions in a folder and the folders below it (a folder per participant:
+    recs/p1/s1.xdf was skipped without a word); a session directory is not looked into."""
+    found = []
+    for path in sorted(folder.iterdir()):
+        if _classify(path):
+            found.append(path)
+        elif path.is_dir() and not path.is_symlink():  # a link could loop back up
+            found.extend(_sessions_below(path))
+    return found
+
+
 def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], list[JobResult]]:
     """Expand directories and globs into sessions; what is not a session becomes a failure.
 
-    A directory that is not itself a session stands for the sessions directly inside it.
+    A directory that is not itself a session stands for the sessions in it and below it.
     A UTD-MHAD `_skeleton.mat` stands for its trial (exported once, from the pair).
     """
     found: list[tuple[str, str, str]] = []
@@ -216,7 +228,7 @@ def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], lis
         expanded = []
         for path in matches:
             if path.is_dir() and not _is_session_dir(path):
-                inside = [p for p in sorted(path.iterdir()) if _classify(p)]
+                inside = _sessions_below(path)
                 if not inside:
                     bad.append(JobResult(str(path), False, "directory holds no sessions "
                                          "(imu.csv/kinect.csv, .xdf or *_inertial.mat)",

@@ -164,6 +164,22 @@ def test_collect_inputs_names_and_skips(tmp_path):
                                            str(tmp_path / "notes.txt")]
 
 
+def test_a_directory_stands_for_the_sessions_at_any_depth(tmp_path):
+    """recs/p1/s1.xdf and recs/p2/s1.xdf were skipped without a word ('4 inputs, 4
+    exported'), and one level deeper the folder 'holds no sessions'."""
+    for parent in ("p1", "p2/day1"):
+        folder = tmp_path / "recs" / parent
+        folder.mkdir(parents=True)
+        (folder / "s1.xdf").write_bytes(b"")
+    session = tmp_path / "recs" / "p1" / "dir-session"
+    session.mkdir()
+    (session / "imu.csv").write_text("t,ax,ay,az,gx,gy,gz\n")
+    (session / "inner.xdf").write_bytes(b"")  # a session directory is not looked into
+    inputs, bad = collect_inputs([str(tmp_path / "recs")], formats=("png",),
+                                 out_dir=tmp_path / "o")
+    assert [i.name for i in inputs] == ["dir-session", "p1-s1", "day1-s1"] and not bad
+
+
 def test_clashing_names_take_folders_until_they_differ(tmp_path):
     from handfuse_app.batch import _unique_names
 
