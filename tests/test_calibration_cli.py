@@ -98,6 +98,20 @@ def test_not_saving_saves_nothing_and_says_how_to(tmp_path, capsys, monkeypatch,
     assert not (tmp_path / "p").exists()
 
 
+def test_the_wizard_without_a_terminal_or_yes_is_refused_before_the_poses(tmp_path, capsys,
+                                                                         monkeypatch):
+    # nine poses taken (minutes with a real board), then "Nothing saved: no terminal to ask at"
+    _typing(monkeypatch, "")
+    code = main(["calibrate", "--device", "sim://nine-pose?speed=1000", "--profile", "alice",
+                 "--profiles-dir", str(tmp_path / "p")])
+    captured = capsys.readouterr()
+    assert code == 2 and "Pose 1" not in captured.out
+    assert captured.err == ("handfuse-capture calibrate: --device: no terminal to ask at the "
+                            "end whether to save the calibration; add --yes to save a good fit "
+                            "without asking\n")
+    assert not (tmp_path / "p").exists()
+
+
 def test_from_a_recorded_session_files_it_under_the_boards_serial(tmp_path, capsys):
     session = tmp_path / "cal.xdf"
     assert main(["record", "--imu", "sim://nine-pose?seed=8&extra=0&speed=50",

@@ -85,6 +85,11 @@ def run(args) -> int:
     if entry is not None and not entry.bundled:
         store.read_profile_file(entry.path, expected_name=args.profile)
     console = Console()
+    if not args.from_file and not args.yes and not console.interactive:
+        # the wizard's poses took minutes, then 'Nothing saved: no terminal to ask at'
+        # (a line piped in is read as a wizard command during the poses, not as the answer)
+        raise UsageError("--device: no terminal to ask at the end whether to save the "
+                         "calibration; add --yes to save a good fit without asking")
     if args.from_file:
         captures, gyro_known, serial, source = _from_file(args, console)
     else:
