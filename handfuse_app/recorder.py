@@ -572,19 +572,33 @@ def _stats_dict(driver: Driver) -> dict:
 
 
 def install_stop_signals(on_stop: Callable[..., None]) -> dict:
-    """SIGTERM, and SIGHUP (the terminal closed, an SSH session dropped), call on_stop with
-    what happened and the signal's number: the recorder ends its loop as Ctrl-C does, and
-    the session is closed with its footers. A SIGHUP that is ignored (nohup) stays ignored:
+    """Ctrl-C (SIGINT), SIGTERM, and SIGHUP (the terminal closed, an SSH session dropped),
+    call on_stop with what happened and the signal's number: the recorder ends its loop,
+    and the session is closed with its footers (a second Ctrl-C raises KeyboardInterrupt). A SIGHUP that is ignored (nohup) stays ignored:
     the recording is meant to outlive the terminal. Returns the handlers replaced."""
     reasons = {signal.SIGTERM: "terminated (SIGTERM)"}
     hangup = getattr(signal, "SIGHUP", None)  # not on Windows
     if hangup is not None and signal.getsignal(hangup) == signal.SIG_DFL:
         reasons[hangup] = "hung up (SIGHUP: the terminal closed)"
     previous = {}
+    pressed = []
+
+    def ctrl_c(number, _):
+        # the first Ctrl-C ends the loop between two polls, as SIGTERM does: raised as
+        # KeyboardInterrupt it could land inside the live fusion's update and leave its
+        # arrays unequal (the final live page then failed: 'could not broadcast ...');
+        # a second one interrupts at once (a poll that hangs)
+        pressed.append(number)
+        if len(pressed) > 1:
+            raise KeyboardInterrupt
+        on_stop("interrupted (Ctrl-C)", number)
+
     try:
         for signum, reason in reasons.items():
             previous[signum] = signal.signal(
                 signum, lambda number, _, reason=reason: on_stop(reason, number))
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, ctrl_c)
     except ValueError:  # not the main thread
         pass
     return previous

@@ -1112,3 +1112,23 @@ def test_a_session_file_that_cannot_be_created_names_the_flag():
     assert r.returncode == 2 and r.stderr.startswith(
         "handfuse-capture record: --out /proc/x.xdf: cannot create the session file ("), r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_ctrl_c_ends_the_loop_between_polls_and_a_second_interrupts_at_once():
+    """Raised as KeyboardInterrupt inside the live fusion's update, a Ctrl-C left its
+    arrays unequal and the final live page failed ('could not broadcast input array from
+    shape (1016,3) into shape (976,3)')."""
+    from handfuse_app.recorder import install_stop_signals, restore_stop_signals
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is not Python's default here")
+    said = []
+    previous = install_stop_signals(lambda reason, number: said.append((reason, number)))
+    try:
+        signal.raise_signal(signal.SIGINT)  # handled, not raised
+        assert said == [("interrupted (Ctrl-C)", signal.SIGINT)]
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+    finally:
+        restore_stop_signals(previous)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
