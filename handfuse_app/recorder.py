@@ -495,6 +495,10 @@ class Recorder:
                 self.mark(f"kinect{'' if i == 0 else i + 1}: the source ended")
                 continue
             if kb is not None and len(kb):
+                # an LSL inlet hands over the frames its outlet sent before it was opened
+                # (0.6 s of them: 'recorded 3.6 s' for --duration 3): not this recording's
+                kb = kb.slice(kb.t_s >= start_s)
+            if kb is not None and len(kb):
                 self._write_kinect(i, kb)
                 self.kinect_rates[i].add(t_read, len(kb))
                 self._kinect_last_data_s[i] = t_read

@@ -1132,3 +1132,39 @@ def test_ctrl_c_ends_the_loop_between_polls_and_a_second_interrupts_at_once():
     finally:
         restore_stop_signals(previous)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_kinect_frames_from_before_the_recording_are_not_stored(tmp_path):
+    """An LSL inlet hands over the frames its outlet sent before it was opened: the
+    Kinect began 0.64 s before the first IMU sample ('recorded 3.6 s' for --duration 3)."""
+    from drivers.base import DriverStats, host_clock_s
+    from handfuse_app.samples import KinectStream
+
+    class BufferedKinect:
+        kind = "kinect"
+        info = {"url": "buffered://", "kind": "kinect"}
+
+        def __init__(self):
+            self.stats, self.sent = DriverStats(), False
+
+        def read(self, *, timeout_s=0.0):
+            if self.sent:
+                return None
+            self.sent = True
+            now = host_clock_s()
+            t = now + np.arange(-20, 3) / 30.0  # 20 frames from before the start
+            return KinectStream(t, np.tile([0.1, 0.2, 1.5], (t.size, 1)),
+                                np.full(t.size, 2, dtype=np.int8))
+
+        def drain_events(self):
+            return []
+
+    out = tmp_path / "k.xdf"
+    imu = _QuietImu()
+    recorder = Recorder(imu=imu, kinects=[BufferedKinect()], writer=SessionWriter(str(out)),
+                        duration_s=0.3, status=StatusLine(io.StringIO()), live=False)
+    summary = recorder.run()
+    rec = read_session(out)
+    start_s = rec.meta["markers"][0][0]
+    assert summary.kinect_samples == [len(rec.kinect)] and 0 < len(rec.kinect) <= 3
+    assert rec.kinect.t_s[0] >= start_s
