@@ -38,6 +38,9 @@ def summary_line(result, page_pen_share=None) -> str:
         if s.causal and page_pen_share is not None:
             parts.append(f"pen down {page_pen_share:.0%} on the page "
                          f"({np.mean(traj.pen):.0%} in the causal rows)")
+        elif s.causal:  # fuse writes the causal rows: their share is not the page's
+            parts.append(f"pen down {np.mean(traj.pen):.0%} in the causal rows (export "
+                         "--mode live gives the page's)")
         else:
             parts.append(f"pen down {np.mean(traj.pen):.0%}")
     return "; ".join(parts)

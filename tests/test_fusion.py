@@ -330,3 +330,14 @@ def test_the_summary_names_a_kinect_that_dropped_out(tmp_path):
     dropped = replace(rec, kinect=replace(k, t_s=k.t_s[kept], pos_m=k.pos_m[kept],
                                           state=k.state[kept]))
     assert "Kinect tracked 100% (no frames in 1 gap of 5.4 s)" in summary_line(fuse(dropped))
+
+
+def test_a_live_fuse_says_its_pen_share_is_the_causal_rows():
+    # 'pen down 91%' for a page whose share is 54%: export said '(91% in the causal rows)'
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+
+    result = fuse(simulate_session(shape="words", seed=1, duration_s=6.0), pipeline_name="live")
+    line = summary_line(result)
+    assert re.search(r"; pen down \d+% in the causal rows \(export --mode live gives the "
+                     r"page's\)$", line), line
