@@ -32,8 +32,8 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
                         help="calibration profile to apply: NAME, NAME@SERIAL or NAME#N (the "
                              "newest calibration for the board unless one is named)")
     parser.add_argument("--profiles-dir", type="path", metavar="DIR",
-                        help="where profiles live (default: per-user config directory, or "
-                             "$HANDFUSE_PROFILES)")
+                        help="profile directory (default: $HANDFUSE_PROFILES or the per-user "
+                             "config directory)")
 
 
 def load_recording_path(path) -> "Recording":  # noqa: F821

@@ -25,11 +25,16 @@ LSL_CHANNELS = ("WristRight_X", "WristRight_Y", "WristRight_Z", "WristRight_Conf
 def add_serve_arguments(parser) -> None:
     """Flags of ``simulate --serve`` (the simulate command owns --shape / --seed)."""
     group = parser.add_argument_group("serving simulated devices (--serve)")
+    # here, not among the session's options: the flags below go with it
+    group.add_argument("--serve", action="store_true",
+                       help="serve the session live, on the transports real devices use, to "
+                            "try record without hardware: the MotionNet board on a "
+                            "pseudo-terminal, the Kinect on LSL and on a loopback TCP bridge")
     group.add_argument("--pty-link", metavar="PATH",
-                       help="also expose the MotionNet pty under this symlink")
+                       help="also expose the MotionNet pseudo-terminal under this symlink")
     group.add_argument("--tcp-port", type=int, default=5555, metavar="N",
-                       help="loopback port of the NDJSON Kinect bridge (0: any free port; "
-                            "default 5555)")
+                       help="loopback port of the Kinect bridge (one JSON line per frame; "
+                            "0: any free port; default 5555)")
     group.add_argument("--lsl-name", default="handfuse-sim-kinect", metavar="NAME",
                        help="name of the LSL Mocap outlet")
     group.add_argument("--no-lsl", action="store_true", help="do not publish on LSL")
