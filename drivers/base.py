@@ -41,8 +41,12 @@ class DriverUrl:
     def parse(cls, text: str) -> "DriverUrl":
         parts = urlsplit(text)
         if not parts.scheme:
-            raise UsageError(f"device URL '{text}' has no scheme (e.g. sim://writing, "
-                             "motionnet+serial:///dev/rfcomm0)")
+            # a bare device path: the URL it stands for ('/dev/ttyS0' was answered with
+            # rfcomm0's)
+            example = f"motionnet+serial://{text}" if text.startswith("/dev/") else \
+                "motionnet+serial:///dev/rfcomm0"
+            raise UsageError(f"device URL '{text}' has no scheme (e.g. {example}, "
+                             "sim://writing)")
         given = parse_qs(parts.query, keep_blank_values=True)
         twice = next((k for k, v in given.items() if len(v) > 1), None)
         if twice is not None:  # '?baud=115200&baud=9600' took the last without a word

@@ -447,7 +447,8 @@ def _cut_after_one_sample(path):
 def test_repair_still_writes_a_copy_when_one_sample_survives(capsys, tmp_path):
     path = _cut_after_one_sample(tmp_path / "one.xdf")
     assert main(["repair", str(path)]) == 0
-    assert "(MotionNet: 1 sample)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "(MotionNet: 1 sample)" in out and "whole samples" not in out
     assert (tmp_path / "one.repaired.xdf").stat().st_size > path.stat().st_size
 
 

@@ -304,6 +304,12 @@ def test_a_misspelt_url_parameter_is_named_not_ignored(url, unknown, a_known_one
     assert a_known_one in message.split("(known: ")[1].rstrip(")").split(", ")
 
 
+def test_a_bare_device_path_is_answered_with_its_own_url():
+    with pytest.raises(UsageError) as info:
+        DriverUrl.parse("/dev/ttyS0")
+    assert "(e.g. motionnet+serial:///dev/ttyS0, sim://writing)" in str(info.value)
+
+
 def test_a_url_parameter_given_twice_is_refused():
     # '?baud=115200&baud=9600' took the last without a word
     with pytest.raises(UsageError) as info:

@@ -311,3 +311,12 @@ def test_the_thesis_preset_warns_of_every_utd_trial_it_draws_edge_on(tmp_path, t
                    "--png", tmp_path / "t.png")
     assert done.returncode == 0, done.stderr
     assert "edge-on; --plane fit draws it on the writing's own" in done.stderr, done.stderr
+
+
+def test_out_dir_without_batch_is_named_before_no_output(tmp_path):
+    # 'no output: give at least one of --png, ...' to a user who gave --out-dir, not --batch
+    session = tmp_path / "s"
+    assert run_cli("simulate", "--out", session).returncode == 0
+    done = run_cli("export", session, "--out-dir", tmp_path / "pages")
+    assert done.returncode == 2
+    assert done.stderr.strip() == "handfuse-capture export: --out-dir: only used with --batch"

@@ -811,7 +811,8 @@ def test_a_port_where_no_board_answers_keeps_the_session_and_says_so(tmp_path, c
         rf"handfuse-capture record: --imu {re.escape(url)}: no IMU sample arrived from it in "
         r"([\d.]+) s: check that the board is switched on, paired or plugged in as "
         rf"{re.escape(board.link)}, and sending at 115200 baud \(\?baud= sets the rate\); "
-        rf"{re.escape(str(out))} is kept \(it holds 3 markers\)", line)
+        rf"{re.escape(str(out))} is kept \(it holds 3 markers\): record again to another "
+        r"--out", line)
     assert match, line
     assert 0.2 <= float(match.group(1)) < 30  # the open's wait and the recording's
     session = read_session(out)

@@ -127,12 +127,12 @@ def _run_single(args, options) -> int:
     from handfuse_app.report import summary_line
 
     outputs = {fmt: getattr(args, fmt) for fmt in _OUTPUT_FLAGS if getattr(args, fmt)}
+    for flag in ("out_dir", "jobs", "formats"):  # before 'no output': --out-dir is one
+        if getattr(args, flag) is not None:
+            raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
     if not outputs:
         raise UsageError("no output: give at least one of --png, --svg, --inkml, --csv, "
                          "--page-csv")
-    for flag in ("out_dir", "jobs", "formats"):
-        if getattr(args, flag) is not None:
-            raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
     from handfuse_app.outputs import input_files
 
     result = fuse_from_args(args, check_outputs=lambda: _check_outputs(

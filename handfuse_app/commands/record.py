@@ -211,7 +211,8 @@ def _no_imu_samples(args, summary, waited_s: float, imu) -> str:
         held = f"{_kinect_text(summary.kinect_samples)}, {held}"
     hint = imu.silence_hint()
     return (f"--imu {args.imu}: no IMU sample arrived from it in {waited_s:.1f} s"
-            f"{': ' + hint if hint else ''}; {summary.path} is kept (it holds {held})")
+            f"{': ' + hint if hint else ''}; {summary.path} is kept (it holds {held}): "
+            "record again to another --out")
 
 
 def _summary_line(summary, asked_s, *, live: bool) -> str:

@@ -37,8 +37,8 @@ def run(args) -> int:
     damaged = (f"left out {report.damaged_bytes} damaged bytes at "
                f"{count(report.damaged_places, 'place')}, " if report.damaged_places else "")
     # the whole samples of a cut-off chunk are written anew: the copy can be the larger
-    cut = (f"re-packed the {report.salvaged_samples} whole samples of {report.dropped_bytes} "
-           "cut-off bytes (the rest dropped)" if report.salvaged_samples
+    cut = (f"re-packed the {count(report.salvaged_samples, 'whole sample')} of "
+           f"{report.dropped_bytes} cut-off bytes (the rest dropped)" if report.salvaged_samples
            else f"dropped {report.dropped_bytes} cut-off bytes")
     footers = "a footer" if report.footers_added == 1 else "footers"
     # every stream closed already (damage alone): 'closed 0 streams with footers ()'
