@@ -578,8 +578,9 @@ def _stats_dict(driver: Driver) -> dict:
 def install_stop_signals(on_stop: Callable[..., None]) -> dict:
     """Ctrl-C (SIGINT), SIGTERM, and SIGHUP (the terminal closed, an SSH session dropped),
     call on_stop with what happened and the signal's number: the recorder ends its loop,
-    and the session is closed with its footers (a second Ctrl-C raises KeyboardInterrupt). A SIGHUP that is ignored (nohup) stays ignored:
-    the recording is meant to outlive the terminal. Returns the handlers replaced."""
+    and the session is closed with its footers (a second Ctrl-C raises KeyboardInterrupt).
+    A SIGHUP that is ignored (nohup) stays ignored: the recording is meant to outlive the
+    terminal. Returns the handlers replaced."""
     reasons = {signal.SIGTERM: "terminated (SIGTERM)"}
     hangup = getattr(signal, "SIGHUP", None)  # not on Windows
     if hangup is not None and signal.getsignal(hangup) == signal.SIG_DFL:

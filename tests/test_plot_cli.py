@@ -87,7 +87,8 @@ def test_live_without_a_kinect_says_there_are_no_positions(tmp_path):
     session = tmp_path / "sim"
     assert run_cli("simulate", "--out", session, "--seed", "1").returncode == 0
     (session / "kinect.csv").unlink()
-    done = run_cli("plot", "--imu", session / "imu.csv", "--mode", "live", "--out", tmp_path / "f.png")
+    done = run_cli("plot", "--imu", session / "imu.csv", "--mode", "live", "--out",
+                   tmp_path / "f.png")
     assert done.returncode == 0, done.stderr
     assert "live mode gives no positions" in done.stderr and "dead reckoning" not in \
         done.stderr.split("live mode gives no positions")[0]

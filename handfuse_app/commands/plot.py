@@ -131,5 +131,6 @@ def run(args) -> int:
     result = fuse_from_args(args, check_outputs=lambda: check_output(
         "--out", out, force=args.force, inputs=input_files(args)))
     facts = write_comparison(out, result, title=args.title)
-    print(f"wrote {out} ({figure_text(facts, live=result.signals.causal)}); {summary_line(result, facts['page_pen_share'])}")
+    shown = figure_text(facts, live=result.signals.causal)
+    print(f"wrote {out} ({shown}); {summary_line(result, facts['page_pen_share'])}")
     return 0
