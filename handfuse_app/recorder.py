@@ -33,6 +33,8 @@ _POLL_PERIOD_S = 0.1
 # A device silent this long reads as lost in the status line (and the position, which
 # the IMU drives, as old): the drivers reconnect on their own, so the recording goes on.
 _STALE_AFTER_S = 1.0
+# Kinect frames stamped this little before the recording began came from a buffer
+_EARLY_FRAMES_S = 60.0
 # A stretch this long between IMU samples is a gap in the summary, not data: a hundred of a
 # 200-Hz board's sample periods, and below the second after which the status line calls a
 # device lost, so a drop too short to show there is not counted as samples either.
@@ -496,8 +498,11 @@ class Recorder:
                 continue
             if kb is not None and len(kb):
                 # an LSL inlet hands over the frames its outlet sent before it was opened
-                # (0.6 s of them: 'recorded 3.6 s' for --duration 3): not this recording's
-                kb = kb.slice(kb.t_s >= start_s)
+                # (0.6 s of them: 'recorded 3.6 s' for --duration 3): not this recording's.
+                # Only those stamped on the host clock just before: a driver on a clock of
+                # its own (stamps from 0) is not cut
+                early = (kb.t_s < start_s) & (kb.t_s > start_s - _EARLY_FRAMES_S)
+                kb = kb.slice(~early)
             if kb is not None and len(kb):
                 self._write_kinect(i, kb)
                 self.kinect_rates[i].add(t_read, len(kb))
