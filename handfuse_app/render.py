@@ -11,7 +11,9 @@ top-left corner, x to the right and y down, so all three outputs line up exactly
 
 At true scale (``fit=False``) ``scale_mm_per_m`` is 1000 (1 m of wrist motion is 1000 mm
 on paper) and the strokes' bounding box is centred on the page; with ``fit=True`` they are
-scaled uniformly to fill the area inside the margins.
+scaled uniformly to fill the area inside the margins. The bounding box is that of the
+strokes as drawn: a curve through timed samples can swing beyond them (at a sharp jump by
+centimetres), and it is the curve that has to stay inside the margins.
 """
 
 from __future__ import annotations
@@ -105,7 +107,7 @@ class Layout:
     page_h_mm: float
     scale_mm_per_m: float
     offset_mm: tuple[float, float]
-    ink_bbox_mm: Optional[tuple[float, float, float, float]]  # x0, y0, x1, y1 of stroke centrelines
+    ink_bbox_mm: Optional[tuple[float, float, float, float]]  # x0, y0, x1, y1 of drawn centrelines
     outside_page: bool
     n_strokes: int
     n_points: int
@@ -176,48 +178,153 @@ def _clean(strokes_m, t_s_per_stroke=None, *, name: str = "strokes_m"):
 
 
 def _prepare(strokes_m, spec: PageSpec, t_s_per_stroke=None):
+    """(strokes, times, curves, layout): the cleaned strokes, their times (or None), the
+    curve each is drawn as (None: through its points as they are) and the page layout."""
     if not isinstance(spec, PageSpec):
         raise UsageError(f"spec: expected a PageSpec, got {type(spec).__name__}")
     strokes, times = _clean(strokes_m, t_s_per_stroke)
-    return strokes, times, _layout_clean(strokes, spec)
+    curves = _curves(strokes, times, _largest_scale_mm_per_m(strokes, spec))
+    return strokes, times, curves, _layout_clean(strokes, curves, spec)
 
 
-def _through_samples(strokes: list, times: Optional[list], lay: "Layout") -> list:
-    """Strokes as curves in time through their samples (a C2 cubic spline per stroke,
-    so the wrist's velocity stays continuous), split into chords of at most
-    _CURVE_STEP_MM on paper. Without times a stroke's points are corners (a polygon
-    stays a polygon); a stroke whose times do not increase is left as it is."""
+def _pieces(pts_m: np.ndarray, scale_mm_per_m: float) -> np.ndarray:
+    """How many chords each sample interval of a stroke is drawn with at this scale."""
+    chord_mm = np.linalg.norm(np.diff(pts_m, axis=0), axis=1) * scale_mm_per_m
+    return np.clip(np.ceil(chord_mm / _CURVE_STEP_MM), 1, _CURVE_MAX_PIECES).astype(int)
+
+
+@dataclass(frozen=True)
+class _Curve:
+    """A stroke's curve in time through its samples (a C2 cubic spline, so the wrist's
+    velocity stays continuous), and how far it can swing between them as drawn."""
+
+    spline: object  # scipy.interpolate.CubicSpline over the stroke's times
+    lo_m: np.ndarray  # (2,) least u, v the curve reaches between samples where it is drawn
+    hi_m: np.ndarray  # (2,) greatest u, v
+
+
+def _curves(strokes: list, times: Optional[list], largest_scale_mm_per_m: float) -> list:
+    """Per stroke, the _Curve it is drawn as, or None where it is drawn through its points:
+    without times (a polygon stays a polygon), with fewer than 3 points, with times that
+    do not increase, or when no sample interval is long enough on paper to be split even
+    at the largest scale the page can have (the page is then drawn exactly as sampled)."""
     if times is None:
-        return strokes
+        return [None] * len(strokes)
     from scipy.interpolate import CubicSpline
 
     out = []
     for pts, t in zip(strokes, times):
-        chord_mm = np.linalg.norm(np.diff(pts, axis=0), axis=1) * lay.scale_mm_per_m
-        pieces = np.clip(np.ceil(chord_mm / _CURVE_STEP_MM), 1, _CURVE_MAX_PIECES).astype(int)
-        if len(pts) < 3 or np.all(pieces == 1) or np.any(np.diff(t) <= 0):
-            out.append(pts)
+        curved = _pieces(pts, largest_scale_mm_per_m) > 1
+        if len(pts) < 3 or not curved.any() or np.any(np.diff(t) <= 0):
+            out.append(None)
             continue
-        # each sample interval i gets pieces[i] sub-steps; the samples themselves are kept
-        fraction = np.concatenate([np.arange(k) / k for k in pieces])
-        interval = np.repeat(np.arange(len(pieces)), pieces)
-        t_new = np.append(t[interval] + fraction * np.diff(t)[interval], t[-1])
-        out.append(CubicSpline(t, pts, axis=0)(t_new))
+        spline = CubicSpline(t, pts, axis=0)
+        # Exact bounds from where the spline turns, not from points drawn at some scale:
+        # the fitted scale then cannot feed back on the extent it is fitted to.
+        turns_m = _turning_values_m(spline, curved)
+        out.append(_Curve(spline, turns_m.min(axis=0), turns_m.max(axis=0)))
     return out
 
 
-def layout(strokes_m: Sequence[np.ndarray], spec: PageSpec) -> Layout:
-    """The millimetre transform for these strokes on this page, with user-facing warnings."""
-    return _prepare(strokes_m, spec)[2]
+def _turning_values_m(spline, intervals: np.ndarray) -> np.ndarray:
+    """(2k, 2): for each chosen sample interval, u where du/dt = 0 and v where dv/dt = 0
+    inside it (two candidates per interval and axis; the interval's start where none).
+
+    A cubic piece c0 x^3 + c1 x^2 + c2 x + c3 (x = time since the interval's start, up to
+    its length h) is at its extremes at its ends (samples) or where 3 c0 x^2 + 2 c1 x + c2
+    = 0. A candidate that is not a root inside (0, h) is replaced by x = 0, the sample,
+    and any x in [0, h] gives a point on the curve: no candidate can reach beyond it.
+    """
+    c = spline.c[:, intervals, :]  # (4, k, 2)
+    h = np.diff(spline.x)[intervals][:, None]
+    a, b, lin = 3.0 * c[0], 2.0 * c[1], c[2]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # the roots as q / a and lin / q: no cancellation, and lin / q is the one root of
+        # a linear derivative (a = 0)
+        q = -0.5 * (b + np.copysign(np.sqrt(b * b - 4.0 * a * lin), b))
+        candidates = (q / a, lin / q)
+    values = []
+    for x in candidates:
+        x = np.where(np.isfinite(x) & (x > 0.0) & (x < h), x, 0.0)
+        values.append(((c[0] * x + c[1]) * x + c[2]) * x + c[3])
+    return np.concatenate(values)
 
 
-def _layout_clean(strokes: list[np.ndarray], spec: PageSpec) -> Layout:
+def _through_samples(strokes: list, curves: list, scale_mm_per_m: float) -> list:
+    """Strokes as drawn: each _Curve split into chords of at most _CURVE_STEP_MM on paper
+    (up to _CURVE_MAX_PIECES per sample interval); the rest as they are."""
+    out = []
+    for pts, curve in zip(strokes, curves):
+        pieces = None if curve is None else _pieces(pts, scale_mm_per_m)
+        if pieces is None or np.all(pieces == 1):
+            out.append(pts)
+            continue
+        # each sample interval i gets pieces[i] sub-steps j / pieces[i], j = 0, 1, ...;
+        # the samples themselves are kept
+        t = curve.spline.x
+        interval = np.repeat(np.arange(len(pieces)), pieces)
+        first_step = np.cumsum(pieces) - pieces
+        fraction = (np.arange(len(interval)) - first_step[interval]) / pieces[interval]
+        t_new = np.append(t[interval] + fraction * np.diff(t)[interval], t[-1])
+        out.append(curve.spline(t_new))
+    return out
+
+
+def layout(strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
+           t_s_per_stroke: Optional[Sequence[np.ndarray]] = None) -> Layout:
+    """The millimetre transform for these strokes on this page, with user-facing warnings.
+    With t_s_per_stroke it is that of the pages drawing them as curves in time."""
+    return _prepare(strokes_m, spec, t_s_per_stroke)[3]
+
+
+def _page_mm(spec: PageSpec, orientation: str) -> tuple[float, float]:
+    """(width, height) of the page in mm; orientation is "portrait" or "landscape"."""
+    portrait_w_mm, portrait_h_mm = PAGE_SIZES_MM[spec.page]
+    if orientation == "landscape":
+        return portrait_h_mm, portrait_w_mm
+    return portrait_w_mm, portrait_h_mm
+
+
+def _fit_scale_mm_per_m(extent_mm: np.ndarray, page_mm: tuple[float, float],
+                        margin_mm: float) -> float:
+    """The scale that makes an extent (u, v), in mm at true scale, fill the page inside
+    its margins."""
+    room_mm = np.array(page_mm) - 2.0 * margin_mm
+    used = extent_mm > 1e-9  # a straight horizontal/vertical line has one zero extent
+    if not used.any():
+        return 1000.0
+    return 1000.0 * float(np.min(room_mm[used] / extent_mm[used]))
+
+
+def _largest_scale_mm_per_m(strokes: list, spec: PageSpec) -> float:
+    """A bound on the scale the page of these strokes gets: 1000 at true scale, else the
+    larger of the samples' fits to the page either way up. A curve only adds extent, so
+    the fit to it is no larger, and an interval split into chords at the page's scale is
+    also split at this one (where its curve's turns are counted)."""
+    if not spec.fit or not strokes:
+        return 1000.0
+    every = np.concatenate(strokes)
+    extent_mm = (every.max(axis=0) - every.min(axis=0)) * 1000.0
+    return max(_fit_scale_mm_per_m(extent_mm, _page_mm(spec, turn), spec.margin_mm)
+               for turn in ("portrait", "landscape"))
+
+
+def _drawn_bounds_m(strokes: list, curves: list) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) in metres of the strokes as drawn: samples and the curves between them."""
+    every = np.concatenate(strokes)
+    lo_m, hi_m = every.min(axis=0), every.max(axis=0)
+    for curve in curves:
+        if curve is not None:
+            lo_m, hi_m = np.minimum(lo_m, curve.lo_m), np.maximum(hi_m, curve.hi_m)
+    return lo_m, hi_m
+
+
+def _layout_clean(strokes: list[np.ndarray], curves: list, spec: PageSpec) -> Layout:
     warnings: list[str] = []
     portrait_w_mm, portrait_h_mm = PAGE_SIZES_MM[spec.page]
     n_points = int(sum(len(s) for s in strokes))
     if strokes:
-        every = np.concatenate(strokes)
-        lo_m, hi_m = every.min(axis=0), every.max(axis=0)
+        lo_m, hi_m = _drawn_bounds_m(strokes, curves)
     else:
         lo_m = hi_m = np.zeros(2)
         warnings.append("no strokes with 2 or more finite points; the page is blank")
@@ -230,15 +337,11 @@ def _layout_clean(strokes: list[np.ndarray], spec: PageSpec) -> Layout:
                          and extent_mm[1] <= portrait_h_mm + _EDGE_TOLERANCE_MM)
         # Fitted strokes always fit; landscape then just makes wide writing bigger.
         orientation = "landscape" if wide and (spec.fit or not fits_portrait) else "portrait"
-    page_w_mm, page_h_mm = ((portrait_h_mm, portrait_w_mm) if orientation == "landscape"
-                            else (portrait_w_mm, portrait_h_mm))
+    page_w_mm, page_h_mm = _page_mm(spec, orientation)
 
     scale = 1000.0
     if spec.fit and strokes:
-        room_mm = np.array([page_w_mm, page_h_mm]) - 2.0 * spec.margin_mm
-        used = extent_mm > 1e-9  # a straight horizontal/vertical line has one zero extent
-        if used.any():
-            scale = 1000.0 * float(np.min(room_mm[used] / extent_mm[used]))
+        scale = _fit_scale_mm_per_m(extent_mm, (page_w_mm, page_h_mm), spec.margin_mm)
 
     centre_m = (lo_m + hi_m) / 2.0
     offset_mm = (page_w_mm / 2.0 - scale * centre_m[0], page_h_mm / 2.0 + scale * centre_m[1])
@@ -253,7 +356,7 @@ def _layout_clean(strokes: list[np.ndarray], spec: PageSpec) -> Layout:
         outside = bool(too_wide or too_tall)  # centred, so only the size can overflow
         name = f"{spec.page} {orientation}"
         if outside and not any(_crosses_page(stroke, scale, offset_mm, page_w_mm, page_h_mm)
-                               for stroke in strokes):
+                               for stroke in _through_samples(strokes, curves, scale)):
             # a big circle centred on the page passes around it: a blank page said only
             # "larger than the page"
             warnings.append(f"strokes are {x1 - x0:.0f} x {y1 - y0:.0f} mm and none of them "
@@ -344,10 +447,10 @@ def render_png_array(strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
                      t_s_per_stroke: Optional[Sequence[np.ndarray]] = None) -> np.ndarray:
     """The page as a BGR uint8 image (h_px, w_px, 3): white paper, blue-black ink.
     With t_s_per_stroke (times per point) strokes are drawn as curves in time."""
-    strokes, times, lay = _prepare(strokes_m, spec, t_s_per_stroke)
+    strokes, _, curves, lay = _prepare(strokes_m, spec, t_s_per_stroke)
     import cv2
 
-    cover = _coverage(_through_samples(strokes, times, lay), lay, spec)
+    cover = _coverage(_through_samples(strokes, curves, lay.scale_mm_per_m), lay, spec)
     lut_bgr = np.ascontiguousarray(_palette()[:, ::-1]).reshape(1, 256, 3)
     return cv2.LUT(cv2.cvtColor(cover, cv2.COLOR_GRAY2BGR), lut_bgr)
 
@@ -356,8 +459,8 @@ def write_png(path, strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
               t_s_per_stroke: Optional[Sequence[np.ndarray]] = None) -> Layout:
     """Write the page as an indexed PNG with its DPI in a pHYs chunk; returns the Layout.
     With t_s_per_stroke (times per point) strokes are drawn as curves in time."""
-    strokes, times, lay = _prepare(strokes_m, spec, t_s_per_stroke)
-    cover = _coverage(_through_samples(strokes, times, lay), lay, spec)
+    strokes, _, curves, lay = _prepare(strokes_m, spec, t_s_per_stroke)
+    cover = _coverage(_through_samples(strokes, curves, lay.scale_mm_per_m), lay, spec)
     _write_atomic(path, encode_indexed_png(cover, palette_rgb=_palette(), dpi=spec.dpi), "PNG")
     return lay
 
@@ -437,8 +540,8 @@ def write_svg(path, strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
               t_s_per_stroke: Optional[Sequence[np.ndarray]] = None) -> Layout:
     """Write the page as SVG in millimetres (one <path> per stroke); returns the Layout.
     With t_s_per_stroke (times per point) strokes are drawn as curves in time."""
-    strokes, times, lay = _prepare(strokes_m, spec, t_s_per_stroke)
-    strokes = _through_samples(strokes, times, lay)
+    strokes, _, curves, lay = _prepare(strokes_m, spec, t_s_per_stroke)
+    strokes = _through_samples(strokes, curves, lay.scale_mm_per_m)
     w, h = lay.page_w_mm, lay.page_h_mm
     parts = [
         '<?xml version="1.0" encoding="UTF-8"?>\n',
@@ -468,7 +571,7 @@ def write_inkml(path, strokes_m: Sequence[np.ndarray], spec: PageSpec, *,
     ``t_s_per_stroke``, when given, is a list parallel to ``strokes_m`` of (k,) times in
     seconds, one per point. Returns the Layout.
     """
-    strokes, times, lay = _prepare(strokes_m, spec, t_s_per_stroke)
+    strokes, times, _, lay = _prepare(strokes_m, spec, t_s_per_stroke)
     channels = ['<channel name="X" type="decimal" units="mm"/>',
                 '<channel name="Y" type="decimal" units="mm"/>']
     if times is not None:
