@@ -138,8 +138,9 @@ def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kin
     if spans:
         legend.append((Patch(facecolor="0.6", alpha=0.3), "Kinect occluded"))
     handles, labels = zip(*legend)
-    time_axes[0].legend(handles, labels, loc="lower left", bbox_to_anchor=(0.0, 1.02),
-                        ncol=len(handles), frameon=False, borderaxespad=0.0)
+    # under the whole figure: over the time axes alone, a long entry ('Kinect (taken 56 ms
+    # before its stamps)') made the layout squeeze them to make room for it
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(handles), frameon=False)
 
     _plane_view(plane_ax, plane_strokes_m, fused, kinect)
     if title:  # the user's text as typed: '$' is not a mathtext delimiter ('cost $5 and $6')

@@ -97,3 +97,26 @@ def test_unwritable_path_is_a_usage_error(tmp_path):
     t, truth = square_track(100)
     with pytest.raises(UsageError, match="cannot write"):
         plot_comparison(tmp_path / "no" / "x.png", t_s=t, fused_m=truth, dpi=20)
+
+
+def test_a_long_legend_entry_does_not_squeeze_the_time_axes(tmp_path, monkeypatch):
+    """'Kinect (taken 56 ms before its stamps)' over the time axes made the layout narrow
+    them by a third, leaving a wide gap before the writing plane."""
+    from matplotlib.figure import Figure
+
+    widths = {}
+    save = Figure.savefig
+
+    def measure(fig, path, **kwargs):
+        save(fig, path, **kwargs)  # the layout is done on drawing
+        widths[path.name] = fig.axes[0].get_position().width
+
+    monkeypatch.setattr(Figure, "savefig", measure)
+    t = np.linspace(0, 10, 500)
+    track = np.column_stack([np.sin(t), np.cos(t), t / 10]) * 0.1
+    for name, label in (("short.png", "Kinect"),
+                        ("long.png", "Kinect (taken 56 ms before its stamps)")):
+        plot_comparison(tmp_path / name, t_s=t, fused_m=track, imu_only_m=track,
+                        kinect_t_s=t, kinect_m=track, truth_t_s=t, truth_m=track,
+                        occlusions_s=[(2.0, 3.0)], kinect_label=label, title="t")
+    assert widths["long.png"] == pytest.approx(widths["short.png"], rel=0.01), widths
