@@ -46,7 +46,7 @@ def test_from_simulated_session_recovers_the_truth(tmp_path, capsys, seed):
                  "--profiles-dir", str(tmp_path / "p"), "--yes"])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "9 distinct pose(s)" in out and "Frosio 9-parameter" in out
+    assert "9 distinct poses" in out and "Frosio 9-parameter" in out
     cal = store.resolve_calibration("sim", str(tmp_path / "p"), "SIM1")
     assert np.max(np.abs(cal.offset_g - truth.offset_g)) < 0.001
     assert np.max(np.abs(cal.scale - truth.scale)) < 0.001
@@ -66,7 +66,7 @@ def test_a_repeated_pose_in_a_recording_counts_once(tmp_path, capsys):
     code = main(["calibrate", "--from", str(path), "--profile", "sim",
                  "--profiles-dir", str(tmp_path / "p"), "--yes"])
     out = capsys.readouterr().out
-    assert code == 0 and "10 static segment(s), 1 dropped as repeats" in out
+    assert code == 0 and "10 static segments, 1 dropped as repeats" in out
 
 
 def test_pose_times_count_from_the_recording_start(tmp_path, capsys):
@@ -199,7 +199,7 @@ def test_raw_counts_shorter_than_one_stillness_window_find_no_pose(tmp_path, cap
                  "--profiles-dir", str(tmp_path), "--yes"])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1, err
-    assert "annotated.csv: found 0 distinct static pose(s)" in err
+    assert "annotated.csv: found 0 distinct static poses" in err
 
 
 @pytest.mark.parametrize("header, row", [
@@ -272,7 +272,7 @@ def test_imucal_session_refused_for_the_nine_parameter_model(tmp_path, capsys):
     code = main(["calibrate", "--from", str(IMUCAL / "annotated_session.csv"),
                  "--profile", "imucal", "--profiles-dir", str(tmp_path), "--model", "frosio9"])
     err = capsys.readouterr().err
-    assert code == 2 and "found 6 distinct static pose(s)" in err and "at least 9" in err
+    assert code == 2 and "found 6 distinct static poses" in err and "at least 9" in err
 
 
 def _one_stderr_line(capsys):

@@ -52,10 +52,10 @@ def test_imucal_ferraris_session_matches_the_ferraris_closed_form(tmp_path, caps
     assert "m/s^2 (dividing by 9.80665)" in out
     if with_list:
         assert "poses labelled in example_ferraris_session_list.json" in out
-        assert "6 static segment(s); 6 distinct pose(s)" in out
+        assert "6 static segments; 6 distinct poses" in out
     else:
         assert "no example_ferraris_session_list.json beside it" in out
-        assert "6 distinct pose(s)" in out
+        assert "6 distinct poses" in out
     assert "6 poses cannot determine the full" in out and "six-parameter" in out
     cal = store.resolve_calibration("f", str(tmp_path / "p"))
     offset_g, scale, gyro_bias = _ferraris_reference(csv_path, list_path)
@@ -92,12 +92,12 @@ def test_only_the_labelled_static_ranges_are_poses(tmp_path, capsys):
     code = _calibrate(path, tmp_path / "p", "--rate-hz", str(RATE_HZ))
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "6 static segment(s); 6 distinct pose(s)" in out and "six-parameter" in out
+    assert "6 static segments; 6 distinct poses" in out and "six-parameter" in out
 
     (tmp_path / "session_list.json").unlink()  # without labels all nine are found
     code = _calibrate(path, tmp_path / "p", "--rate-hz", str(RATE_HZ))
     out = capsys.readouterr().out
-    assert code == 0 and "9 distinct pose(s)" in out and "Frosio 9-parameter" in out
+    assert code == 0 and "9 distinct poses" in out and "Frosio 9-parameter" in out
     cal = store.resolve_calibration("f", str(tmp_path / "p"))
     assert np.max(np.abs(cal.offset_g - truth.offset_g)) < 0.001  # m/s^2 -> g is right
 

@@ -206,7 +206,7 @@ def test_profile_cli_list_show_json_delete(tmp_path, capsys):
                           directory=tmp_path)
     assert main(["profile", "list", "--profiles-dir", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "alice: 1 device(s), 2 calibration(s)" in out and "default (bundled)" in out
+    assert "alice: 1 device, 2 calibrations" in out and "default (bundled)" in out
 
     # as show and devices take --json ("unrecognized arguments")
     assert main(["profile", "list", "--json", "--profiles-dir", str(tmp_path)]) == 0
@@ -226,7 +226,7 @@ def test_profile_cli_list_show_json_delete(tmp_path, capsys):
     # no terminal to ask at: refused, the profile kept (every calibration went, unasked)
     assert main(["profile", "delete", "alice", "--profiles-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "would delete 2 calibration(s)" in err and "give --yes to confirm" in err
+    assert "would delete 2 calibrations" in err and "give --yes to confirm" in err
     assert (tmp_path / "alice.yaml").exists()
     assert main(["profile", "delete", "alice", "--yes", "--profiles-dir", str(tmp_path)]) == 0
     assert not (tmp_path / "alice.yaml").exists()
@@ -259,7 +259,7 @@ def test_list_marks_a_damaged_profile_and_shows_the_rest(tmp_path, capsys):
     (tmp_path / "zed.yaml").write_text("schema_version: 99\ndevices: {}\n")
     assert main(["profile", "list", "--profiles-dir", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "alice: 1 device(s)" in out
+    assert "alice: 1 device" in out
     assert "zed: DAMAGED" in out and "zed.yaml: schema_version: is 99, newer" in out
 
 

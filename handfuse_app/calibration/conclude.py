@@ -14,6 +14,7 @@ from handfuse_app.calibration.assess import (MAX_CONDITION_NUMBER, MODEL_NAMES, 
 from handfuse_app.calibration.console import Console
 from handfuse_app.calibration.fit import AXIS6, FROSIO9, N_PARAMS, geometry_condition_number
 from handfuse_app.errors import DataError
+from handfuse_app.report import count
 from profiles.schema import CalibrationRecord, utc_now_iso
 
 AUTO = "auto"
@@ -28,8 +29,8 @@ def choose_model(captures: list[PoseCapture], *, requested: str, console: Consol
     n = len(captures)
     if n < N_PARAMS[AXIS6] or (requested == FROSIO9 and n < N_PARAMS[FROSIO9]):
         need = N_PARAMS[FROSIO9 if requested == FROSIO9 else AXIS6]
-        raise DataError(f"{source}: found {n} distinct static pose(s); the fit needs at least "
-                        f"{need} (hold each orientation still for a few seconds)")
+        raise DataError(f"{source}: found {count(n, 'distinct static pose')}; the fit needs "
+                        f"at least {need} (hold each orientation still for a few seconds)")
     if requested != AUTO:
         return requested
     ups = [c.up for c in captures]
@@ -63,7 +64,7 @@ def conclude(captures: list[PoseCapture], *, console: Console, requested_model: 
             console.say(f"  - {problem}")
         more = len(outcome.problems) - 1
         raise DataError(f"{source}: calibration not saved: {outcome.problems[0]}"
-                        + (f" (and {more} more problem(s), listed above)" if more else ""))
+                        + (f" (and {count(more, 'more problem')}, listed above)" if more else ""))
     if not console.confirm(f"Save this calibration to profile '{profile}' for device "
                            f"'{serial}'?", assume_yes=assume_yes):
         # no answer and no terminal (a script): say how it would save, as profile delete does

@@ -126,6 +126,8 @@ def _source_flags(args) -> None:
 
 
 def _from_file(args, console):
+    from handfuse_app.report import count
+
     from handfuse_app.calibration.offline import poses_from_recording
     from handfuse_app.calibration.source import load_calibration_source
     from handfuse_app.calibration.static import Stillness, quiet_gyro_threshold
@@ -143,8 +145,8 @@ def _from_file(args, console):
                                               width=int(stillness.window_s * imu.rate_hz))
     found = poses_from_recording(imu, stillness=stillness, gyro_std_threshold=gyro_threshold)
     dropped = f", {found.duplicates} dropped as repeats of a longer one" if found.duplicates else ""
-    console.say(f"{args.from_file}: {found.segments} static segment(s){dropped}; "
-                f"{len(found.captures)} distinct pose(s), in seconds from the recording's "
+    console.say(f"{args.from_file}: {count(found.segments, 'static segment')}{dropped}; "
+                f"{count(len(found.captures), 'distinct pose')}, in seconds from the recording's "
                 "start:")
     from handfuse_app.calibration.poses import describe_up
 

@@ -151,8 +151,8 @@ def run(args) -> int:
 
     meta = simulated.meta
     print(f"handfuse demo: a US-letter rectangle written on a desk, simulated with ground "
-          f"truth (seed {args.seed}, {meta['duration_s']:.1f} s, {len(meta['outages_s'])} "
-          f"Kinect outage(s) of {_OUTAGE_S:g} s)")
+          f"truth (seed {args.seed}, {meta['duration_s']:.1f} s, "
+          f"{count(len(meta['outages_s']), 'Kinect outage')} of {_OUTAGE_S:g} s)")
     print(f"  session:     {session}/ (imu.csv, kinect.csv, truth.csv, meta.json)")
     print(f"  trajectory:  {out / 'trajectory.csv'}")
     print(f"  page:        {out / 'page.png'}  {out / 'page.svg'}  (letter, fitted at "

@@ -58,6 +58,8 @@ def run(args) -> int:
 def _delete_confirmed(store, directory, name: str) -> bool:
     """Asked at a terminal; without one a UsageError: a user's calibrations went at once,
     unasked, even from a script."""
+    from handfuse_app.report import count
+
     import sys
 
     from handfuse_app.errors import ConfigError, UsageError
@@ -67,7 +69,7 @@ def _delete_confirmed(store, directory, name: str) -> bool:
         return True  # delete_profile says why it will not
     try:
         profile = store.read_profile_file(entry.path, expected_name=name)
-        what = f"{sum(len(r) for r in profile.devices.values())} calibration(s)"
+        what = count(sum(len(r) for r in profile.devices.values()), "calibration")
     except ConfigError:
         what = "a damaged profile"
     if not sys.stdin.isatty():
@@ -78,6 +80,8 @@ def _delete_confirmed(store, directory, name: str) -> bool:
 
 
 def _list(store, directory, *, as_json: bool = False) -> int:
+    from handfuse_app.report import count
+
     import json
 
     from handfuse_app.errors import ConfigError
@@ -104,8 +108,8 @@ def _list(store, directory, *, as_json: bool = False) -> int:
             print(f"  {item['name']}: DAMAGED ({item['damaged']})")
             continue
         tag = " (bundled)" if item["bundled"] else ""
-        print(f"  {item['name']}{tag}: {item['devices']} device(s), {item['calibrations']} "
-              f"calibration(s), newest {item['newest'] or '-'}")
+        print(f"  {item['name']}{tag}: {count(item['devices'], 'device')}, "
+              f"{count(item['calibrations'], 'calibration')}, newest {item['newest'] or '-'}")
     return 0
 
 

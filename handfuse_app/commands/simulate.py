@@ -258,6 +258,8 @@ def _interrupt(signum, frame):
 
 
 def _write(args) -> int:
+    from handfuse_app.report import count
+
     from handfuse_app.simulator import simulate_session, write_session_dir
 
     static_s = args.static_s
@@ -273,7 +275,8 @@ def _write(args) -> int:
     print(f"{meta['shape']} {_WHERE.get(meta['plane'], meta['plane'])}, seed {meta['seed']}: "
           f"{meta['duration_s']:.1f} s, {len(recording.imu)} IMU samples at "
           f"{meta['imu_rate_hz']:g} Hz, {len(recording.kinect)} Kinect frames, "
-          f"{len(meta['outages_s'])} outage(s), {len(meta['kinect_outliers'])} outlier frame(s), "
+          f"{count(len(meta['outages_s']), 'outage')}, "
+          f"{count(len(meta['kinect_outliers']), 'outlier frame')}, "
           f"heading {meta['heading_deg']:.1f} deg, latency {meta['kinect_latency_s'] * 1e3:.0f} ms"
           + ("" if meta["imu_errors"] else ", ideal IMU"))
     if meta.get("sheets", 1) > 1:
