@@ -177,10 +177,24 @@ def write_profile(profile: Profile, directory: Path) -> Path:
     return target
 
 
+def check_no_case_twin(name: str, directory: Path) -> str:
+    """A name calibrate may make a profile under: not one that differs only in case from a
+    profile there is ('Alice' beside 'alice', 'DEFAULT' beside the bundled 'default'): on a
+    case-insensitive file system (macOS, Windows) the two are one file."""
+    twin = next((e.name for e in list_profiles(directory)
+                 if e.name != name and e.name.lower() == name.lower()), None)
+    if twin is not None:
+        raise UsageError(f"--profile {name}: profile '{twin}' exists, and names that differ "
+                         f"only in case are one file on macOS and Windows: use '{twin}' or "
+                         "another name")
+    return name
+
+
 def add_calibration(name: str, *, serial: str, record: CalibrationRecord,
                     directory: Path) -> Path:
     """Append a calibration for a board to a user profile (created if new); older ones stay."""
     check_not_bundled(name)
+    check_no_case_twin(name, directory)
     entry = find_profile(name, directory)
     if entry is not None:
         profile = read_profile_file(entry.path, expected_name=name)

@@ -389,3 +389,22 @@ def test_a_replay_that_ends_before_the_poses_points_to_from(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 1 and err.rstrip().endswith(
         f"the device stopped after 0 of 9 poses; a recording calibrates with --from {session}")
+
+
+@pytest.mark.parametrize("name, twin", [("Alice", "alice"), ("DEFAULT", "default")])
+def test_a_name_differing_only_in_case_from_a_profile_is_refused(tmp_path, capsys, name, twin):
+    # 'alice' and 'Alice' were two profiles (one file on macOS and Windows); 'DEFAULT' was
+    # taken while 'default' was refused
+    directory = tmp_path / "p"
+    _, path = _session_csv(tmp_path, 13)
+    assert main(["calibrate", "--from", str(path), "--profile", "alice", "--yes",
+                 "--profiles-dir", str(directory)]) == 0
+    capsys.readouterr()
+    before = sorted(p.name for p in directory.iterdir())
+    code = main(["calibrate", "--from", str(path), "--profile", name, "--yes",
+                 "--profiles-dir", str(directory)])
+    err = capsys.readouterr().err
+    assert code == 2 and err == (f"handfuse-capture calibrate: --profile {name}: profile "
+                                 f"'{twin}' exists, and names that differ only in case are one "
+                                 f"file on macOS and Windows: use '{twin}' or another name\n")
+    assert sorted(p.name for p in directory.iterdir()) == before
