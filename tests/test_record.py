@@ -1169,3 +1169,19 @@ def test_kinect_frames_from_before_the_recording_are_not_stored(tmp_path):
     start_s = rec.meta["markers"][0][0]
     assert summary.kinect_samples == [len(rec.kinect)] and 0 < len(rec.kinect) <= 3
     assert rec.kinect.t_s[0] >= start_s
+
+
+def test_an_imu_and_a_kinect_of_two_simulations_are_warned_of(tmp_path):
+    # seed 3's IMU and seed 4's Kinect were recorded as one session without a word
+    imu = "sim://writing?shape=words&seed=3"
+    r = _run(["record", "--imu", imu, "--kinect", "sim://writing?shape=words&seed=4&stream=kinect",
+              "--out", str(tmp_path / "a.xdf"), "--duration", "0.5", "--no-live", "--quiet"])
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == ("warning: --kinect sim://writing?shape=words&seed=4&stream=kinect: not "
+                        "the simulation --imu plays, so the wrist it tracks is another (the "
+                        "same simulation's Kinect: sim://writing?shape=words&seed=3&stream="
+                        "kinect)\n"), r.stderr
+    same = _run(["record", "--imu", imu, "--kinect", "sim://writing?stream=kinect&seed=3&"
+                 "shape=words", "--out", str(tmp_path / "b.xdf"), "--duration", "0.5",
+                 "--no-live", "--quiet"])
+    assert same.returncode == 0 and "warning" not in same.stderr, same.stderr

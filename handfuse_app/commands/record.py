@@ -133,6 +133,9 @@ def _record(args, hand_over_signals) -> int:
     require_kind("--imu", args.imu, drivers[0], "imu")
     for url, d in zip(args.kinect, drivers[1:]):
         require_kind("--kinect", url, d, "kinect")
+        other = _other_session(args.imu, url)
+        if other:
+            sys.stderr.write(f"warning: --kinect {url}: {other}\n")
     if not args.no_live:
         # the live fusion's imports (numba, scipy) and its kernels' loading take about a
         # second, their compiling on a machine that has none cached half a minute: before
@@ -272,6 +275,25 @@ def _drop_the_terminal() -> None:
 # the schemes whose one URL is both devices of a session, told apart by stream=imu|kinect
 # (drivers.playback), and what a user calls that session
 _TWO_STREAM_SOURCES = {"sim": "simulation", "replay": "recording"}
+
+
+def _other_session(imu_url: str, kinect_url: str) -> str:
+    """Where --imu and --kinect are the two streams of simulations or recordings that
+    differ (seed 3 and seed 4 were recorded as one session without a word): what that
+    means and the URL of the IMU's own Kinect; "" otherwise."""
+    imu, kinect = urlsplit(imu_url), urlsplit(kinect_url)
+    source = _TWO_STREAM_SOURCES.get(imu.scheme)
+    if source is None or kinect.scheme != imu.scheme:
+        return ""
+
+    def session(parts):  # the URL without its stream choice, order-free
+        query = sorted((k, v) for k, v in parse_qsl(parts.query) if k != "stream")
+        return parts.netloc, parts.path, query
+
+    if session(imu) == session(kinect):
+        return ""
+    return (f"not the {source} --imu plays, so the wrist it tracks is another"
+            f"{_stream_hint(imu_url, 'kinect')}")
 
 
 def require_kind(flag: str, url: str, driver, wanted: str) -> None:
