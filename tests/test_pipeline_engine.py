@@ -262,9 +262,14 @@ def test_a_blank_name_or_description_is_as_if_not_given(tmp_path):
     assert (pipeline.name, pipeline.description) == ("mine", "")
 
 
-def test_a_gyro_bias_averaged_over_more_than_the_recording_is_said():
-    """calibrate: {gyro_bias: first_samples, gyro_bias_samples: 100000} on a 3632-sample
-    session averaged the whole writing into the bias without a word."""
+@pytest.mark.parametrize("gyro_bias, too_many, said", [
+    # first_samples: 100000 on a 3632-sample session averaged the writing into the bias
+    ("first_samples", 100000, "the gyro bias is their mean, motion and all"),
+    # still_start: no rest can be that long ('no still start' without a word)
+    ("still_start", 10 ** 20, "no still start can be that long, so the gyro bias is learnt "
+                              "while moving"),
+])
+def test_a_gyro_bias_over_more_samples_than_the_recording_is_said(gyro_bias, too_many, said):
     from dataclasses import replace
 
     from handfuse_app.simulator import simulate_session
@@ -272,23 +277,11 @@ def test_a_gyro_bias_averaged_over_more_than_the_recording_is_said():
     from pipelines.stages.calibrate import Calibrate
 
     rec = simulate_session(shape="words", seed=1, n_words=1)
-    stage = Calibrate(replace(Calibrate.Settings(), gyro_bias="first_samples",
-                              gyro_bias_samples=100000))
-    out = stage.run(Signals(rec.imu, None))
-    assert out.warnings == (f"calibrate: gyro_bias_samples 100000 is more than the recording's "
-                            f"{len(rec.imu)} samples: the gyro bias is their mean, motion and "
-                            "all",)
-    fewer = replace(Calibrate.Settings(), gyro_bias="first_samples", gyro_bias_samples=100)
-    assert Calibrate(fewer).run(Signals(rec.imu, None)).warnings == ()
-    # the default's still start: no rest can be that long ('no still start' without a word)
-    stage = Calibrate(replace(Calibrate.Settings(), gyro_bias="still_start",
-                              gyro_bias_samples=10 ** 20))
-    out = stage.run(Signals(rec.imu, None))
-    assert out.warnings == (f"calibrate: gyro_bias_samples {10 ** 20} is more than the "
-                            f"recording's {len(rec.imu)} samples: no still start can be that "
-                            "long, so the gyro bias is learnt while moving",)
-    still = replace(Calibrate.Settings(), gyro_bias="still_start", gyro_bias_samples=100)
-    assert Calibrate(still).run(Signals(rec.imu, None)).warnings == ()
+    for n, expected in ((too_many, (f"calibrate: gyro_bias_samples {too_many} is more than "
+                                    f"the recording's {len(rec.imu)} samples: {said}",)),
+                        (100, ())):
+        settings = replace(Calibrate.Settings(), gyro_bias=gyro_bias, gyro_bias_samples=n)
+        assert Calibrate(settings).run(Signals(rec.imu, None)).warnings == expected
 
 
 def test_a_latency_nothing_found_or_assumed_is_not_reported_as_measured(tmp_path, capsys):
