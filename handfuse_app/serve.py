@@ -192,14 +192,14 @@ def run_serve(args) -> int:
     from drivers.sim import encode_imu_frames, simulated_recording
 
     check_serve_args(args)
-    rec = simulated_recording(shape=getattr(args, "shape", None) or "rectangle",
-                              seed=getattr(args, "seed", None) or 0,
-                              **_simulation_options(args))
+    shape, seed = getattr(args, "shape", None) or "rectangle", getattr(args, "seed", None) or 0
+    options = _simulation_options(args)
+    rec = simulated_recording(shape=shape, seed=seed, **options)
     imu, kin = rec.imu, rec.kinect
     t0 = min(imu.t_s[0], kin.t_s[0] if kin is not None else imu.t_s[0])
     length_s = max(imu.t_s[-1], kin.t_s[-1] if kin is not None else 0) - t0 + 1.0 / 30
     bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)  # fails first if busy
-    source_id = lsl_source_id(args.lsl_name, _session_label(args))
+    source_id = lsl_source_id(args.lsl_name, _session_label(shape, seed, options))
     try:
         outlet = None if args.no_lsl else _lsl_outlet(args.lsl_name, source_id)
     except BaseException:
@@ -269,12 +269,11 @@ _SIMULATE_OPTIONS = {"duration_s": "duration_s", "plane": "plane", "laps": "laps
                      "static_s": "static_start_s", "heading_deg": "heading_deg"}
 
 
-def _session_label(args) -> str:
+def _session_label(shape: str, seed: int, options: dict) -> str:
     """'words-seed2' ('-air' for a plane other than the desk): what tells two served
     simulations apart."""
-    label = f"{getattr(args, 'shape', None) or 'rectangle'}-seed{getattr(args, 'seed', None) or 0}"
-    plane = getattr(args, "plane", None)
-    return label + (f"-{plane}" if plane and plane != "desk" else "")
+    plane = options.get("plane")
+    return f"{shape}-seed{seed}" + (f"-{plane}" if plane and plane != "desk" else "")
 
 
 def _simulation_options(args) -> dict:
