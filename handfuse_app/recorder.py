@@ -281,7 +281,7 @@ class Recorder:
         for i, k in enumerate(self.kinects):
             info = k.info
             self.kinect_ids.append(writer.add_stream(
-                name=str(info.get("name", f"Kinect{'' if i == 0 else i + 1}")), type="Mocap",
+                name=str(info.get("name", kinect_name(i))), type="Mocap",
                 channels=MOCAP_CHANNELS, rate_hz=float(info.get("rate_hz", 30) or 30),
                 desc={"device": info, "joint": str(info.get("joint", "WristRight"))},
                 # the camera's own id where it names one (LSL, a replay), as the IMU's serial
@@ -381,7 +381,7 @@ class Recorder:
             tracked = f"{100 * self.kinect_tracked[i] / samples:3.0f}%" if known else " --"
             receiving = ("source ended" if i in self._ended else _receiving(
                 self.kinect_rates[i], silent_s, now_s, start_s, width=4, connected=connected))
-            parts.append(f"Kinect{'' if i == 0 else i + 1} {receiving} tracked {tracked}")
+            parts.append(f"{kinect_name(i)} {receiving} tracked {tracked}")
         battery = s.extra.get("battery_mv")
         # the board's last reading, not its battery now, while its link is down
         fresh = battery and not _link_down(imu_silent_s, imu_connected)
@@ -494,7 +494,7 @@ class Recorder:
                 kb = k.read(timeout_s=0.0)
             except EOFError:
                 self._ended.add(i)
-                self.mark(f"kinect{'' if i == 0 else i + 1}: the source ended")
+                self.mark(f"{kinect_name(i).lower()}: the source ended")
                 continue
             if kb is not None and len(kb):
                 # an LSL inlet hands over the frames its outlet sent before it was opened
@@ -509,7 +509,7 @@ class Recorder:
                 self._kinect_last_data_s[i] = t_read
                 if i == 0:  # the fuser follows one Kinect: the first
                     self.live.push(kb)
-            self._drain_events(k, f"kinect{'' if i == 0 else i + 1}")
+            self._drain_events(k, kinect_name(i).lower())
         self._read_notes()
         self.writer.poll()
         live_from_s = host_clock_s()
@@ -535,6 +535,12 @@ class Recorder:
             w.set_footer_info(sid, {"driver_stats": _stats_dict(k)})
             w.add_clock_mapping(sid, getattr(k, "clock_offsets", []))
         w.close()
+
+
+def kinect_name(i: int) -> str:
+    """The i-th Kinect (from 0) as the status line, the markers and the summary name it:
+    'Kinect', 'Kinect2', ..."""
+    return "Kinect" if i == 0 else f"Kinect{i + 1}"
 
 
 def _link_down(silent_s: float, connected: Optional[bool]) -> bool:

@@ -128,7 +128,7 @@ class Wizard:
                 url = self.driver.url
                 hint = (f"; a recording calibrates with --from {url.netloc + url.path}"
                         if url.scheme == "replay" else "")
-                raise DriverError(f"{self.driver.url.text}: the device stopped after "
+                raise DriverError(f"{url.text}: the device stopped after "
                                   f"{len(self.taken)} of {settings.poses} poses{hint}") from exc
             if batch is None or len(batch) == 0:
                 continue

@@ -247,8 +247,9 @@ def _lost_at_end(summary) -> list[str]:
     """The devices that sent nothing in the last seconds before the stop ('the IMU sent
     nothing in its last 18.6 s: lost at 6.7 s and not back'); the summary said only
     'duration reached' of a recording whose devices had gone 18 s before."""
-    names = ["the IMU"] + [f"Kinect{'' if i == 0 else i + 1}"
-                           for i in range(len(summary.kinect_samples))]
+    from handfuse_app.recorder import kinect_name
+
+    names = ["the IMU"] + [kinect_name(i) for i in range(len(summary.kinect_samples))]
     lost = []
     for name, silent_s in zip(names, summary.silent_at_end_s):
         if silent_s is not None and silent_s >= _LOST_AT_END_S:
