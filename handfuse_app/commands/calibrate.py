@@ -127,11 +127,10 @@ def _source_flags(args) -> None:
 
 
 def _from_file(args, console):
-    from handfuse_app.report import count
-
     from handfuse_app.calibration.offline import poses_from_recording
     from handfuse_app.calibration.source import load_calibration_source
     from handfuse_app.calibration.static import Stillness, quiet_gyro_threshold
+    from handfuse_app.report import count
 
     loaded = load_calibration_source(args.from_file, acc_lsb_per_g=args.acc_lsb_per_g,
                                      gyro_lsb_per_dps=args.gyro_lsb_per_dps,
@@ -163,7 +162,6 @@ def _from_file(args, console):
 def _from_device(args, console):
     from drivers.registry import open_driver
     from handfuse_app.calibration.wizard import Wizard, WizardSettings
-
     from handfuse_app.commands.record import require_kind
 
     driver = open_driver(args.device)

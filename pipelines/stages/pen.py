@@ -189,6 +189,7 @@ def track_speed_mps(pos_m: np.ndarray, dt_s: float, smooth_s: float) -> np.ndarr
 # a movement lasts at least this long; shorter blips of speed are no movement
 MIN_MOVEMENT_S = 0.15
 
+
 def _sampled_finite(height_m: np.ndarray) -> np.ndarray:
     """The finite heights of at most ~50k evenly spread samples: plenty for a distribution
     (an hour holds 720k)."""
