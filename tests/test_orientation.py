@@ -251,7 +251,7 @@ def test_the_tilt_through_a_still_start_is_the_accelerometers(mode):
             assert _up_error_deg(q[-1], imu.acc_g[:still].mean(axis=0)) < 0.5
     assert errors[True] < 0.1
     if mode == "live":  # without the rule 2.5 deg/s of horizontal bias ran on for 2 s
-        assert 2.5 < errors[False] < 3.5  # the README's "about 3 degrees"
+        assert 2.5 < errors[False] < 3.5  # docs/pipelines.md's "about 3 degrees"
 
 
 def test_offline_init_averages_the_readings_in_the_first_samples_frame():
