@@ -55,3 +55,24 @@ def test_the_try_it_block_writes_into_a_scratch_directory_git_ignores():
                for i, word in enumerate(words[:-1])
                if word in ("--out", "--out-dir", "--png", "--svg", "--csv", "--inkml")]
     assert len(outputs) >= 8 and all(not o.startswith(("/", "..", "$")) for o in outputs), outputs
+
+
+def test_the_device_block_uses_commands_and_flags_the_cli_knows():
+    """'With your devices' is for users with hardware: no test runs it against a board, so at
+    least every line of it must parse as the CLI spells its commands and flags."""
+    import shlex
+
+    from handfuse_app.cli import build_parser
+
+    section = README[README.index("## With your devices"):]
+    block = section[section.index("```sh\n") + len("```sh\n"):]
+    block = block[:block.index("```")].replace("\\\n", " ")
+    lines = [line.split("#")[0] if " # " in line or "  #" in line else line
+             for line in block.splitlines() if line.strip()]
+    assert len(lines) >= 5
+    parser = build_parser()
+    for line in lines:
+        words = shlex.split(line)
+        assert words[0] == "handfuse-capture", line
+        args = parser.parse_args(words[1:])  # argparse exits (SystemExit) on an unknown flag
+        assert args.command == words[1], line
