@@ -346,8 +346,9 @@ def write_kinect_csv(path, kinect: KinectStream, *, comments: tuple[str, ...] = 
                 ["%.6f", "%.6f", "%.6f", "%.6f", "%d"], comments)
 
 
-def write_trajectory_csv(path, trajectory: Trajectory, *, comments: tuple[str, ...] = ()) -> None:
-    """t,x,y,z first, then qw,qx,qy,qz, sx,sy,sz, pen and extra columns when present."""
+def _trajectory_layout(trajectory: Trajectory) -> tuple[list[str], list[np.ndarray], list[str]]:
+    """Header, column blocks and formats of a trajectory CSV: t,x,y,z first, then
+    qw,qx,qy,qz, sx,sy,sz, pen and extra columns when present."""
     header = list(TRAJECTORY_COLUMNS)
     columns = [trajectory.t_s[:, None], trajectory.pos_m]
     formats = ["%.6f", "%.6f", "%.6f", "%.6f"]
@@ -367,7 +368,43 @@ def write_trajectory_csv(path, trajectory: Trajectory, *, comments: tuple[str, .
         header.append(name)
         columns.append(np.asarray(values, dtype=float)[:, None])
         formats.append("%.6g")
+    return header, columns, formats
+
+
+def write_trajectory_csv(path, trajectory: Trajectory, *, comments: tuple[str, ...] = ()) -> None:
+    """t,x,y,z first, then qw,qx,qy,qz, sx,sy,sz, pen and extra columns when present."""
+    header, columns, formats = _trajectory_layout(trajectory)
     _write_rows(Path(path), header, columns, formats, comments)
+
+
+KINECT_FRAME = "Kinect camera space (x to the sensor's left, y up, z away from it)"
+IMU_ONLY_FRAME = "IMU dead reckoning from where it started (no Kinect placed it)"
+# What each column a pipeline writes holds, for the comment line above the header: the
+# header's names are a contract (DESIGN.md section 4) and carry no units. An extra column
+# not listed here is named without a unit.
+_COLUMN_MEANINGS = {
+    "t": "t s, on the recording's clock",
+    "qw": "qw,qx,qy,qz IMU orientation, sensor body to IMU earth (Hamilton, scalar first)",
+    "sx": "sx,sy,sz m, standard deviations of x,y,z",
+    "pen": "pen 1 down, 0 up",
+    "height_m": "height_m m off the writing surface along the page's normal (+: lifted)",
+}
+
+
+def trajectory_columns_comment(trajectory: Trajectory, *, frame: str = KINECT_FRAME) -> str:
+    """The comment line (without '# ') giving the unit and meaning of each column a
+    trajectory CSV of this trajectory holds, positions in ``frame``."""
+    header, _, _ = _trajectory_layout(trajectory)
+    empty = "" if np.all(np.isfinite(trajectory.pos_m)) else ", empty where not known yet"
+    parts = []
+    for name in header:
+        if name == "x":
+            parts.append(f"x,y,z m, {frame}{empty}")
+        elif name in _COLUMN_MEANINGS:
+            parts.append(_COLUMN_MEANINGS[name])
+        elif name not in TRAJECTORY_COLUMNS + ("qx", "qy", "qz", "sy", "sz"):
+            parts.append(name)
+    return "columns: " + "; ".join(parts)
 
 
 def read_trajectory_csv(path) -> Trajectory:

@@ -176,7 +176,8 @@ def write_trajectory_output(path: Path, result, *, command: str, trajectory=None
                             what: str = "") -> None:
     """The fused trajectory CSV (or another trajectory of the result, named by what in
     the comment line), written by replace_safely."""
-    from handfuse_app.interchange import write_trajectory_csv
+    from handfuse_app.interchange import (IMU_ONLY_FRAME, KINECT_FRAME,
+                                          trajectory_columns_comment, write_trajectory_csv)
     from handfuse_app.report import pipeline_file
 
     source = pipeline_file(result.pipeline)
@@ -189,6 +190,10 @@ def write_trajectory_output(path: Path, result, *, command: str, trajectory=None
 
         comments += (comment(truth),)
     trajectory = result.trajectory if trajectory is None else trajectory
+    # the header's names are a contract and carry no units: a reader finds them here
+    frame = KINECT_FRAME if getattr(result.recording, "kinect", None) is not None \
+        else IMU_ONLY_FRAME
+    comments += (trajectory_columns_comment(trajectory, frame=frame),)
     try:
         replace_safely(path, lambda p: write_trajectory_csv(p, trajectory, comments=comments))
     except OSError as exc:  # named as the user gave it, not the temporary file

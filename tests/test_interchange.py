@@ -170,7 +170,7 @@ def test_imu_only_fuse_writes_orientation(tmp_path):
     out = tmp_path / "trajectory.csv"
     result = run_cli("fuse", "--imu", imu, "--out", out)
     assert result.returncode == 0, result.stderr
-    header = out.read_text().splitlines()[1]
+    header = [ln for ln in out.read_text().splitlines() if not ln.startswith("#")][0]
     assert header.startswith("t,x,y,z,qw,qx,qy,qz")
 
 
@@ -236,3 +236,39 @@ def test_an_error_below_a_blank_line_names_its_own_line(tmp_path):
     kinect.write_text("t,x,y,z,state\n0.0,0,0,1,2\n\n\n0.033,0,0,1,7\n")
     with pytest.raises(DataError, match=r"kinect.csv: row 5, column 'state': 7 is not 0"):
         read_kinect_csv(kinect)
+
+
+def _columns_comment(path):
+    """The comment line right above a trajectory CSV's header, and the header."""
+    lines = path.read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if not ln.startswith("#"))
+    return lines[at - 1], lines[at].split(",")
+
+
+def test_trajectory_csv_names_each_columns_unit(tmp_path):
+    """The header's names are a contract without units (x, sx, height_m ...): a user
+    reading the CSV into pandas or numpy had to guess metres or millimetres, and what
+    height_m and the empty x,y,z of a live run's first rows were. A comment line above
+    the header now says, for the columns the file holds."""
+    imu = _write(tmp_path, "imu.csv", IMU_HEADER + "\n" + _imu_rows(n=400))
+    # the Kinect's first frame 0.2 s after the IMU's first sample
+    kinect = _write(tmp_path, "kinect.csv", "t,x,y,z,state\n" + "\n".join(
+        f"{0.2 + i / 30:.6f},0.1,{0.01 * i},1.0,2" for i in range(50)))
+    for mode, name in (("offline", "fused.csv"), ("live", "live.csv")):
+        out = tmp_path / name
+        assert run_cli("fuse", "--imu", imu, "--kinect", kinect, "--mode", mode,
+                       "--out", out).returncode == 0
+        comment, header = _columns_comment(out)
+        assert comment.startswith("# columns: t s")
+        assert "x,y,z m, Kinect camera space" in comment
+        for group in ("qw,qx,qy,qz", "sx,sy,sz m", "pen 1 down"):
+            assert group in comment
+        assert {"pen", "height_m"} <= set(header)
+        assert "height_m m off the writing surface" in comment
+        # the live filter has no position before the first frame: its rows say so
+        assert ("empty where not known yet" in comment) == (mode == "live")
+        assert read_trajectory_csv(out).pos_m.shape == (400, 3)  # still a trajectory
+    out = tmp_path / "imu_only.csv"
+    assert run_cli("fuse", "--imu", imu, "--out", out).returncode == 0
+    comment, _ = _columns_comment(out)
+    assert "x,y,z m, IMU dead reckoning" in comment and "Kinect camera" not in comment
