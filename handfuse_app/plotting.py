@@ -145,8 +145,13 @@ def plot_comparison(path, *, t_s, fused_m, imu_only_m=None, kinect_t_s=None, kin
     _plane_view(plane_ax, plane_strokes_m, fused, kinect)
     if title:  # the user's text as typed: '$' is not a mathtext delimiter ('cost $5 and $6')
         fig.suptitle(title, parse_math=False)
+    from matplotlib import rc_context
+
     try:
-        fig.savefig(path, dpi=dpi)
+        # TrueType, not matplotlib's Type 3 default: the PDF checks of conferences and
+        # journals (IEEE PDF eXpress, ACM's) refuse a PDF with Type 3 fonts in it
+        with rc_context({"pdf.fonttype": 42, "ps.fonttype": 42}):
+            fig.savefig(path, dpi=dpi)
     except OSError as exc:
         # worded as the other commands' outputs ('cannot write the plot ([Errno 2] No
         # such file or directory: ...)' repeated the path), a full disk exit 1 as theirs

@@ -120,3 +120,17 @@ def test_a_long_legend_entry_does_not_squeeze_the_time_axes(tmp_path, monkeypatc
                         kinect_t_s=t, kinect_m=track, truth_t_s=t, truth_m=track,
                         occlusions_s=[(2.0, 3.0)], kinect_label=label, title="t")
     assert widths["long.png"] == pytest.approx(widths["short.png"], rel=0.01), widths
+
+
+def test_a_pdf_figure_embeds_truetype_not_type3_fonts(tmp_path):
+    """matplotlib's default writes its text as Type 3 fonts, which the PDF checks of
+    conferences and journals (IEEE PDF eXpress, ACM's) refuse: a figure from plot --out
+    fig.pdf could not go into a paper as it was."""
+    t, truth = square_track(300)
+    path = tmp_path / "fig.pdf"
+    plot_comparison(path, t_s=t, fused_m=truth, title="words", dpi=30)
+    data = path.read_bytes()  # matplotlib writes its font dictionaries uncompressed
+    # TrueType outlines, whole or as a composite (CID) font, embedded
+    assert data.startswith(b"%PDF") and (b"/Subtype /TrueType" in data
+                                         or b"/Subtype /CIDFontType2" in data)
+    assert b"/FontFile2" in data and b"/Type3" not in data
