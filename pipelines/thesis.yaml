@@ -5,7 +5,8 @@ schema: 1
 name: thesis
 description: The thesis' fusion scheme exactly, including its hand-tuning.
 stages:
-  # Stage 1: 2nd-order Butterworth, cutoffs 6 Hz (acc), 6 Hz (gyro), 2 Hz (Kinect).
+  # Stage 1: 2nd-order Butterworth, cutoffs 6 Hz (acc), 6 Hz (gyro), 2 Hz (Kinect); run
+  # forwards and backwards (zero phase: the thesis does not say; docs/pipelines.md).
   - lowpass: {acc_cutoff_hz: 6.0, gyro_cutoff_hz: 6.0, kinect_cutoff_hz: 2.0, order: 2}
   # Stage 2: a = S (v - O) from the profile (Frosio); gyro bias = mean of the first 200
   # samples, which assumes the sensor is static then.
@@ -15,7 +16,9 @@ stages:
   - madgwick: {beta_rad_per_s: 0.1, init: identity}
   # Stage 4: eqs. 5-6 (rotate to the IMU earth frame, subtract 1 g on z) ...
   - gravity: {}
-  # ... and eqs. 7-9: x_K = -x_E, y_K = -z_E, z_K = y_E; the user keeps the axes parallel.
+  # ... and eqs. 7-9: x_K = -x_E, y_K = z_E, z_K = y_E; the user keeps the axes parallel.
+  # (The thesis prints y_K = -z_E for an earth z pointing down; eq. 6 and Madgwick have it
+  # up, where that sign would turn the Kinect's y upside down: pipelines/stages/axes.py.)
   - axes: {mapping: thesis}
   # Stage 5: zero-order hold of the 30 Hz Kinect onto the 200 Hz IMU; held and occluded
   # samples get an infinite variance. Kinect sigma from the first 200 samples. Hand-tuning

@@ -79,3 +79,16 @@ def test_turning_by_steps_equals_turning_every_sample():
                       for h, a in zip(np.interp(t, centres, heading), acc)])
     # held for 1 s, the heading is at most 0.1 degree off: 0.2 % of the acceleration
     assert np.max(np.linalg.norm(stepped - exact, axis=1) / np.linalg.norm(acc, axis=1)) < 2e-3
+
+
+def test_the_thesis_axis_map_is_a_rotation_that_keeps_up_up():
+    """Eq. 8 as printed (y_K = -z_E, for an earth z pointing down) in the z-up earth frame
+    the gravity stage uses turned the Kinect's y upside down: a reflection, which pulled
+    the thesis preset's fused height the wrong way wherever the IMU carried it."""
+    from handfuse_app.simulation.session import kinect_from_earth
+    from pipelines.stages.axes import THESIS_MAP
+
+    assert np.isclose(np.linalg.det(THESIS_MAP), 1.0)
+    np.testing.assert_allclose(THESIS_MAP @ [0.0, 0.0, 1.0], [0.0, 1.0, 0.0])  # up is Kinect y
+    # the simulator's sensor with its axes lined up, as the thesis asks
+    np.testing.assert_allclose(THESIS_MAP, kinect_from_earth(0.0), atol=1e-12)

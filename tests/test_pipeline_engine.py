@@ -23,6 +23,10 @@ def test_thesis_preset_is_the_thesis():
     assert stages["axes"].mapping == "thesis"
     assert stages["kalman"].model == "thesis" and not stages["kalman"].smoother
     assert stages["calibrate"].gyro_bias_samples == 200
+    assert stages["madgwick"].beta_rad_per_s == 0.1
+    assert (stages["sync"].sigma, stages["sync"].sigma_samples,
+            stages["sync"].tracked_factor) == ("first_samples", 200, 0.01)
+    assert stages["plane"].normal == "y" and "pen" not in stages  # the Kinect xz plane
 
 
 def _write(tmp_path, text):

@@ -11,9 +11,13 @@ from pipelines import alignment, limits
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
-# Thesis eqs. 7-9: x_kinect = -x_earth, y_kinect = -z_earth, z_kinect = y_earth.
+# Thesis eqs. 7-9: x_kinect = -x_earth, z_kinect = y_earth, and y_kinect = z_earth. The
+# thesis prints y_kinect = -z_earth for an earth frame "where z is pointed downward", but its
+# eq. 6 (subtract 1 g on z) and the Madgwick frame have z up, as here: in that frame its
+# minus sign would point the Kinect's y down (the map a reflection, not a rotation), so the
+# IMU would pull the fused height the wrong way (in the page's xz plane nothing changes).
 THESIS_MAP = np.array([[-1.0, 0.0, 0.0],
-                       [0.0, 0.0, -1.0],
+                       [0.0, 0.0, 1.0],
                        [0.0, 1.0, 0.0]])
 
 
