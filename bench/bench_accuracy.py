@@ -357,14 +357,22 @@ def _bounding_boxes() -> None:
 
     print("\nUS-letter rectangle (21.6 x 27.9 cm), bounding-box error per in-plane axis, cm "
           f"(median over seeds {SEEDS[0]}-{SEEDS[-1]}; the thesis reports about 2 cm per axis)")
-    for drift_m, label in ((0.01, "Kinect with its slow systematic error (1 cm RMS)"),
-                           (0.0, "the same Kinect without that error (what fusion alone "
-                            "can fix)")):
+    # the thesis' own set-up: the sensor's axes lined up with the camera's (its fixed
+    # mapping needs that), a 30-s still start, the accelerometer calibrated (its stage 2)
+    thesis_setup = {"heading_deg": 0.0, "static_start_s": 30.0}
+    for drift_m, setup, label in (
+            (0.01, {}, "Kinect with its slow systematic error (1 cm RMS)"),
+            (0.0, {}, "the same Kinect without that error (what fusion alone can fix)"),
+            (0.01, thesis_setup, "the thesis' set-up (axes lined up, a 30-s still start, "
+             "the wizard's calibration), Kinect with its slow error")):
         errors = {"thesis": [], "default": [], "kinect_hold": []}
         for seed in SEEDS:
-            rec = simulate_session(shape="rectangle", seed=seed, kinect_drift_m=drift_m)
+            rec = simulate_session(shape="rectangle", seed=seed, kinect_drift_m=drift_m,
+                                   **setup)
+            calibration = _wizard_calibration(rec) if setup else None
             for name in ("thesis", "default"):
-                ev = metrics.evaluate(trajectory=fuse(rec, pipeline_name=name).trajectory,
+                ev = metrics.evaluate(trajectory=fuse(rec, pipeline_name=name,
+                                                      calibration=calibration).trajectory,
                                       truth=rec.truth, kinect=rec.kinect)
                 errors[name].append(ev["methods"]["fused"]["bbox_error_m"])
             errors["kinect_hold"].append(ev["methods"]["kinect_hold"]["bbox_error_m"])
