@@ -36,14 +36,17 @@ PRESETS = ("default", "thesis", "live")
 STAGE_MODULES = ("lowpass", "calibrate", "orientation", "gravity", "axes", "latency", "sync",
                  "kalman", "plane", "pen", "flatten")
 
-# The order stages run in, each reading what earlier ones wrote, and the stage each cannot
+# The order stages run in, each reading what earlier ones wrote, and the stages each cannot
 # do without. Listed otherwise, a stage found nothing to work on and passed the signals on
 # untouched (calibrate after madgwick, pen before plane), or kalman failed naming the wrong
-# stage ('madgwick, axes, kalman': "needs the axes stage before it").
+# stage ('madgwick, axes, kalman': "needs the axes stage before it"). Without sync the
+# Kalman filter gets no Kinect frame and dead-reckons the IMU alone: a minimal pipeline
+# of madgwick, gravity, axes and kalman ran without a word to 5 m off the truth.
 STAGE_ORDER = ("lowpass", "calibrate", "madgwick", "gravity", "axes", "latency", "sync",
                "kalman", "plane", "pen", "flatten")
-STAGE_NEEDS = {"gravity": "madgwick", "axes": "gravity", "latency": "axes", "kalman": "axes",
-               "plane": "kalman", "pen": "plane", "flatten": "pen"}
+STAGE_NEEDS = {"gravity": ("madgwick",), "axes": ("gravity",), "latency": ("axes",),
+               "kalman": ("axes", "sync"), "plane": ("kalman",), "pen": ("plane",),
+               "flatten": ("pen",)}
 
 _REGISTRY: dict[str, type] = {}
 # A number to YAML 1.2 and JSON, text to PyYAML's YAML 1.1, which wants a point and a signed
@@ -218,9 +221,10 @@ class Pipeline:
                 raise ConfigError(f"{where}: stage '{name}' must come before '{later[0]}' "
                                   f"({_stage_ref(names.index(later[0]), self.lines)}); "
                                   f"stages run in the order {', '.join(STAGE_ORDER)}")
-            need = STAGE_NEEDS.get(name)
-            if need is not None and need not in names:
-                raise ConfigError(f"{where}: stage '{name}' needs stage '{need}' before it")
+            missing = [need for need in STAGE_NEEDS.get(name, ()) if need not in names]
+            if missing:
+                raise ConfigError(f"{where}: stage '{name}' needs stage '{missing[0]}' "
+                                  "before it")
 
 
 def _stage_ref(index: int, lines: tuple) -> str:

@@ -100,7 +100,8 @@ def test_held_positions_do_not_count_as_the_paper():
 
 def test_flatten_needs_the_pen_stage_and_comes_after_it():
     base = {"schema": 1, "stages": [{"lowpass": {}}, {"madgwick": {}}, {"gravity": {}},
-                                    {"axes": {}}, {"kalman": {}}, {"plane": {}}]}
+                                    {"axes": {}}, {"sync": {}}, {"kalman": {}},
+                                    {"plane": {}}]}
     with pytest.raises(ConfigError, match="stage 'flatten' needs stage 'pen'"):
         parse_pipeline(dict(base, stages=base["stages"] + [{"flatten": {}}]),
                        "p.yaml").check_order()

@@ -108,7 +108,7 @@ def test_bad_pipeline_names_file_and_key(tmp_path, text, fragment):
 
 def test_inf_is_taken_where_it_means_no_limit(tmp_path):
     path = _write(tmp_path, "schema: 1\nstages:\n  - madgwick\n  - gravity\n"
-                            "  - axes: {max_energy_ratio: .inf}\n"
+                            "  - axes: {max_energy_ratio: .inf}\n  - sync\n"
                             "  - kalman: {live_imu_only_max_s: .inf}\n")
     stages = {s.stage_name: s.settings for s in load_pipeline(path).stages}
     assert stages["kalman"].live_imu_only_max_s == float("inf")
@@ -125,7 +125,10 @@ def test_inf_is_taken_where_it_means_no_limit(tmp_path):
      "stage 5 (line 2): stage 'latency' must come before 'sync' (stage 4 (line 2))"),
     # was "the Kalman stage needs the axes stage before it", of a list with axes before it
     ("madgwick, axes, kalman", "stage 2 (line 2): stage 'axes' needs stage 'gravity' before it"),
-    ("madgwick, gravity, axes, kalman, pen", "stage 5 (line 2): stage 'pen' needs stage 'plane'"),
+    ("madgwick, gravity, axes, sync, kalman, pen",
+     "stage 6 (line 2): stage 'pen' needs stage 'plane'"),
+    # without sync the filter saw no Kinect frame: IMU dead reckoning, 5 m off, unsaid
+    ("madgwick, gravity, axes, kalman", "stage 4 (line 2): stage 'kalman' needs stage 'sync'"),
 ])
 def test_stages_out_of_order_or_without_what_they_read_name_the_file(tmp_path, stages,
                                                                       fragment):
@@ -139,7 +142,7 @@ def test_a_number_written_with_an_exponent_is_a_number(tmp_path):
     # PyYAML reads 1e-3 and 1.5e1 as text (YAML 1.1): "expected a number, got '1e-3'"
     path = _write(tmp_path, "schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: 1.5e1}\n"
                             "  - madgwick\n  - gravity\n  - axes\n"
-                            "  - latency: {lag_step_s: 5E-3}\n  - kalman\n")
+                            "  - latency: {lag_step_s: 5E-3}\n  - sync\n  - kalman\n")
     stages = {s.stage_name: s.settings for s in load_pipeline(path).stages}
     assert (stages["lowpass"].acc_cutoff_hz, stages["latency"].lag_step_s) == (15.0, 0.005)
 
