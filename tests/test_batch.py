@@ -108,6 +108,19 @@ def test_batch_bad_flags(sessions, tmp_path, flags, named):
     assert not (tmp_path / "o").exists()
 
 
+def test_batch_names_a_pipeline_that_makes_no_trajectory_once(sessions, tmp_path):
+    # it was one "no 'kalman' stage" line per session, each after its fusion was tried
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("schema: 1\nstages:\n  - lowpass: {}\n")
+    done = run_cli("export", "--batch", sessions / "sim1", sessions / "sim2", "--out-dir",
+                   tmp_path / "o", "--pipeline", mine)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"handfuse-capture export: {mine}: stages: no 'kalman' stage, so the pipeline would "
+        "produce no trajectory"]
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("pattern", ["", "  "])
 def test_batch_refuses_a_blank_pattern(sessions, tmp_path, pattern):
     # run where sessions are: '' was the current directory, and they were exported

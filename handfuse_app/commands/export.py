@@ -193,9 +193,9 @@ def _run_batch(args, options) -> int:
         if existing:
             more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
             raise UsageError(f"--out-dir: {existing[0]} exists{more} (use --force to overwrite)")
-    from pipelines.engine import load_pipeline
+    from handfuse_app.inputs import fusion_pipeline
 
-    load_pipeline(options.pipeline)  # a bad --pipeline is one error, not one per session
+    fusion_pipeline(options.pipeline)  # a bad --pipeline is one error, not one per session
     if options.profile is not None:  # ... and so is a profile that is not there
         from profiles import store
 
