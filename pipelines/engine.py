@@ -262,10 +262,12 @@ def parse_pipeline(document: Any, source: str, lines: tuple = ()) -> Pipeline:
             item = {item: {}}
         if isinstance(item, dict) and len(item) > 1:
             first, *rest = item
+            # a stage below another without its '- ', whether or not the first has
+            # parameters ("- lowpass: {...}" then "  madgwick: {}")
+            if first in known and rest[0] in known:
+                raise ConfigError(f"{where}: '{rest[0]}' is at the indent of '{first}'; "
+                                  f"each stage is its own list item ('- {rest[0]}: ...')")
             if first in known and item[first] is None:  # "- lowpass:" then a key below it
-                if rest[0] in known:
-                    raise ConfigError(f"{where}: '{rest[0]}' is at the indent of '{first}'; "
-                                      f"each stage is its own list item ('- {rest[0]}: ...')")
                 raise ConfigError(f"{where}: '{rest[0]}' is at the indent of '{first}'; a "
                                   f"stage's parameters go under it, indented further, or as "
                                   f"'{first}: {{{rest[0]}: ...}}'")

@@ -258,6 +258,14 @@ def test_parameters_at_the_stage_names_indent_are_named(tmp_path):
     with pytest.raises(ConfigError, match=r"stage 1 \(line 3\): 'calibrate' is at the indent of "
                                           r"'lowpass'; each stage is its own list item"):
         load_pipeline(str(path))
+    # ... and so is one below a stage with parameters (it was "each stage is 'name:
+    # {parameters}'", the stage's own '- ' forgotten unsaid)
+    path.write_text("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: 15.0}\n"
+                    "    madgwick: {}\n")
+    with pytest.raises(ConfigError, match=r"stage 1 \(line 3\): 'madgwick' is at the indent of "
+                                          r"'lowpass'; each stage is its own list item "
+                                          r"\('- madgwick: ...'\)$"):
+        load_pipeline(str(path))
 
 
 def test_a_blank_name_or_description_is_as_if_not_given(tmp_path):
