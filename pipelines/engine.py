@@ -69,22 +69,27 @@ def registry() -> dict[str, type]:
 
 
 def param(default, doc: str, *, above: float | None = None, at_least: float | None = None,
-          at_most: float | None = None, infinite: bool = False, **kwargs):
+          at_most: float | None = None, infinite: bool = False, zero_is_off: bool = False,
+          **kwargs):
     """A settings field with its documentation; `above` / `at_least` / `at_most` bound a
     number (None passes: an optional setting left unset; at_most keeps out values no
     sensor or hand comes near, which run without error to a blank page); `infinite` lets
-    .inf mean "no limit"."""
+    .inf mean "no limit"; `zero_is_off` lets 0 through the bounds, where it turns the
+    setting off and a value just above it ended in a traceback or a scan without end."""
     return dataclasses.field(default=default, metadata={"doc": doc, "above": above,
                                                         "at_least": at_least,
                                                         "at_most": at_most,
-                                                        "infinite": infinite}, **kwargs)
+                                                        "infinite": infinite,
+                                                        "zero_is_off": zero_is_off},
+                             **kwargs)
 
 
 def _bound_problem(settings) -> tuple[str, str] | None:
     """The first field outside the bounds its param() declares."""
     for f in dataclasses.fields(settings):
         value = getattr(settings, f.name)
-        if value is None or isinstance(value, bool):
+        if value is None or isinstance(value, bool) or \
+                (value == 0 and f.metadata.get("zero_is_off")):
             continue
         # .inf passes every lower bound, and most stages turn it into a window length or a
         # gain, where it ends in a traceback deep in numpy: only "no limit" settings take it.
@@ -92,10 +97,11 @@ def _bound_problem(settings) -> tuple[str, str] | None:
                 not (value > 0 and f.metadata.get("infinite")):
             return f.name, f"must be a finite number, got {'.inf' if value > 0 else '-.inf'}"
         above, at_least = f.metadata.get("above"), f.metadata.get("at_least")
+        off = "0 (off) or " if f.metadata.get("zero_is_off") else ""
         if above is not None and not value > above:
-            return f.name, f"must be > {number_text(above)}, got {number_text(value)}"
+            return f.name, f"must be {off}> {number_text(above)}, got {number_text(value)}"
         if at_least is not None and not value >= at_least:
-            return f.name, f"must be >= {number_text(at_least)}, got {number_text(value)}"
+            return f.name, f"must be {off}>= {number_text(at_least)}, got {number_text(value)}"
         at_most = f.metadata.get("at_most")
         if at_most is not None and not value <= at_most:
             return f.name, f"must be <= {number_text(at_most)}, got {number_text(value)}"
@@ -323,8 +329,9 @@ def describe_stages() -> str:
 
 
 def _bounds_text(metadata) -> str:
-    """' [> 0, <= 1000]': the bounds a param() declares ('' for none)."""
+    """' [> 0, <= 1000]', ' [0 or >= 0.01]': the bounds a param() declares ('' for none)."""
     parts = [f"{sign} {number_text(metadata[key])}" for key, sign in
              (("above", ">"), ("at_least", ">="), ("at_most", "<="))
              if metadata.get(key) is not None]
-    return f" [{', '.join(parts)}]" if parts else ""
+    off = "0 or " if parts and metadata.get("zero_is_off") else ""
+    return f" [{off}{', '.join(parts)}]" if parts else ""

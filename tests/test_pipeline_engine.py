@@ -49,7 +49,8 @@ def _write(tmp_path, text):
     ("schema: 1\nstages:\n  - lowpass: {order: true}\n",
      "lowpass.order: expected a whole number, got true"),
     ("schema: 1\nstages:\n  - madgwick: {init: magic}\n", "madgwick.init: 'magic' is not one of"),
-    ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: -1}\n", "lowpass.acc_cutoff_hz: must be >= 0"),
+    ("schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: -1}\n",
+     "lowpass.acc_cutoff_hz: must be 0 (off) or >= 0.01, got -1"),
     # .nan and .inf in the same words
     ("schema: 1\nstages:\n  - sync: {inferred_factor: .nan}\n",
      "sync.inferred_factor: must be a finite number, got .nan"),
@@ -181,6 +182,7 @@ def test_the_stage_list_gives_each_parameter_its_bounds():
     assert " = 3.0 [> 0, <= 1000]  " in lines["coast_sigma_mps2"]
     assert " = 0.1 [>= 0, <= 10]  " in lines["beta_rad_per_s"]
     assert " = True  " in lines["level_unpinned"]  # none declared
+    assert " = 6.0 [0 or >= 0.01]  " in lines["acc_cutoff_hz"]
 
 
 @pytest.mark.parametrize("stage, value, message", [
@@ -191,10 +193,28 @@ def test_the_stage_list_gives_each_parameter_its_bounds():
     ("axes: {live_refit_s: 1.0e-9}", "live_refit_s", "must be >= 0.25"),
     ("axes: {live_min_refit_s: 0.01}", "live_min_refit_s", "must be >= 0.25"),
     ("pen: {stop_phase_factor: 0.5}", "stop_phase_factor", "must be >= 1"),
+    # values next to 0 or far beyond any session ended in a traceback (a singular filter
+    # design, an empty argmax, 173 GiB or a replay of no sample) or never ended
+    ("lowpass: {kinect_cutoff_hz: 1.0e-9}", "kinect_cutoff_hz", r"must be 0 \(off\) or >= 0.01"),
+    ("axes: {fit_low_hz: 1.0e-9}", "fit_low_hz", "must be >= 0.01"),
+    ("axes: {lag_fit_low_hz: 1.0e-9}", "lag_fit_low_hz", "must be >= 0.01"),
+    ("axes: {heading_window_s: 1.0e-9}", "heading_window_s", r"must be 0 \(off\) or >= 1"),
+    ("latency: {lag_step_s: 1.0e-9}", "lag_step_s", "must be >= 0.001"),
+    ("pen: {stop_window_s: 0.01}", "stop_window_s", r"must be 0 \(off\) or >= 0.05"),
+    ("pen: {stop_window_s: 1.0e6}", "stop_window_s", "must be <= 600"),
+    ("pen: {surface_window_s: 1.0e6}", "surface_window_s", "must be <= 600"),
+    ("kalman: {live_replay_s: 1.0e-9}", "live_replay_s", r"must be 0 \(off\) or >= 0.1"),
+    ("plane: {live_refit_s: 1.0e-9}", "live_refit_s", "must be >= 0.25"),
 ])
 def test_declared_bounds_are_enforced(stage, value, message):
     with pytest.raises(ConfigError, match=f"{value}: {message}"):
         parse_pipeline(yaml.safe_load(f"schema: 1\nstages:\n  - {stage}\n"), "p.yaml")
+
+
+@pytest.mark.parametrize("stage", ["lowpass: {acc_cutoff_hz: 0}", "axes: {heading_window_s: 0}",
+                                   "pen: {stop_window_s: 0}", "kalman: {live_replay_s: 0}"])
+def test_zero_turns_a_setting_off_below_its_bounds(stage):
+    parse_pipeline(yaml.safe_load(f"schema: 1\nstages:\n  - {stage}\n"), "p.yaml")
 
 
 def test_an_unset_optional_bounded_setting_passes():
@@ -324,7 +344,7 @@ def test_bound_messages_quote_the_value_and_none_reads_as_null(tmp_path):
 
     low = tmp_path / "low.yaml"
     low.write_text("schema: 1\nstages:\n  - kalman: {live_replay_s: -1}\n")
-    with pytest.raises(ConfigError, match=r"live_replay_s: must be >= 0, got -1$"):
+    with pytest.raises(ConfigError, match=r"live_replay_s: must be 0 \(off\) or >= 0.1, got -1$"):
         load_pipeline(str(low))
     for spelling in ("none", "None", "null"):
         path = tmp_path / f"{spelling}.yaml"

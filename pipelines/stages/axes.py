@@ -45,11 +45,13 @@ class Axes:
                                  at_least=-limits.LATENCY_S, at_most=limits.LATENCY_S)
         lag_max_s: float = param(0.2, "largest Kinect latency considered",
                                  at_least=-limits.LATENCY_S, at_most=limits.LATENCY_S)
-        fit_low_hz: float = param(0.3, "motion is compared in this band (low edge) ...")
+        fit_low_hz: float = param(0.3, "motion is compared in this band (low edge) ...",
+                                  at_least=limits.MIN_CUTOFF_HZ)
         fit_high_hz: float = param(2.5, "... to this high edge")
         lag_fit_low_hz: Optional[float] = param(None, "the latency is fitted on accelerations "
                                                  "in this band (low edge; None: twice "
-                                                 "fit_low_hz) ...")
+                                                 "fit_low_hz) ...",
+                                                 at_least=limits.MIN_CUTOFF_HZ)
         lag_fit_high_hz: Optional[float] = param(None, "... to this high edge (None: twice "
                                                   "fit_high_hz)")
         level_prior: float = param(0.1, "weight of the 'level camera' prior in the rotation "
@@ -83,11 +85,12 @@ class Axes:
         live_edge_s: float = param(0.3, "live mode: the newest track this long is left out "
                                    "of a fit (spline end effects); less keeps short trials "
                                    "usable early", at_least=0, at_most=_MAX_EDGE_S)
+        # windows start every half window: 1e-9 s asked for 2e10 of them (173 GiB)
         heading_window_s: float = param(0.0, "the IMU's heading, which nothing holds without "
                                         "a magnetometer, is re-fitted about the vertical over "
                                         "windows this long (live: the latest one) in sessions "
                                         "longer than two of them (0: one rotation throughout)",
-                                        at_least=0)
+                                        at_least=1.0, zero_is_off=True)
 
         def validate(self):
             if self.lag_max_s <= self.lag_min_s:

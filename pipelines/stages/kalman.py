@@ -370,7 +370,8 @@ class Kalman:
             "this long before it on the IMU (the alignment fit saw those samples, so "
             "this stays causal), unless the hand moves faster than live_imu_only_fast_mps: "
             "an outage soon after then starts with the accelerometer bias learnt (a still "
-            "start shows it) instead of its prior; 0 = off", at_least=0, at_most=900.0)
+            "start shows it) instead of its prior; 0 = off", at_least=0.1, at_most=900.0,
+            zero_is_off=True)  # a replay without an IMU sample in it was a traceback
         end_imu_only_max_s: float = param(
             1.0, "bias, offline: before the first and after the last Kinect frame, where "
             "no frame on the far side anchors the smoother, the track follows the IMU alone "

@@ -84,8 +84,9 @@ class Latency:
                                  at_least=-limits.LATENCY_S, at_most=limits.LATENCY_S)
         lag_max_s: float = param(0.16, "largest Kinect latency considered",
                                  at_least=-limits.LATENCY_S, at_most=limits.LATENCY_S)
+        # each candidate is a filter run: 1e-9 s asked for 1.8e8 of them, a scan without end
         lag_step_s: float = param(0.01, "spacing of the candidates (refined between them)",
-                                  above=0, at_most=limits.LATENCY_S)
+                                  at_least=0.001, at_most=limits.LATENCY_S)
         scan_s: float = param(120.0, "the first this many seconds of the session are used", above=0)
         min_contrast: float = param(0.3, "the best candidate must beat the worst by this "
                                     "share of its score, else the axes stage's latency stays",

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import signal as sps
 
+from pipelines import limits
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
@@ -89,9 +90,12 @@ class LowPass:
 
     @dataclass(frozen=True)
     class Settings:
-        acc_cutoff_hz: float = param(6.0, "accelerometer cutoff (0 = off)", at_least=0)
-        gyro_cutoff_hz: float = param(6.0, "gyroscope cutoff (0 = off)", at_least=0)
-        kinect_cutoff_hz: float = param(2.0, "Kinect position cutoff (0 = off)", at_least=0)
+        acc_cutoff_hz: float = param(6.0, "accelerometer cutoff (0 = off)",
+                                     at_least=limits.MIN_CUTOFF_HZ, zero_is_off=True)
+        gyro_cutoff_hz: float = param(6.0, "gyroscope cutoff (0 = off)",
+                                      at_least=limits.MIN_CUTOFF_HZ, zero_is_off=True)
+        kinect_cutoff_hz: float = param(2.0, "Kinect position cutoff (0 = off)",
+                                        at_least=limits.MIN_CUTOFF_HZ, zero_is_off=True)
         order: int = param(2, "Butterworth order")
 
         def validate(self):

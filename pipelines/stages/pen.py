@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import ndimage
 
-from pipelines import planes
+from pipelines import limits, planes
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
 
@@ -257,7 +257,8 @@ class Pen:
                             at_most=1.0)
         surface_window_s: float = param(0.0, "the surface height is tracked as a low "
                                         "percentile over this window (slow drift); 0 = off "
-                                        "(on simulated words it cost pen-down F1)", at_least=0)
+                                        "(on simulated words it cost pen-down F1)", at_least=0,
+                                        at_most=limits.WINDOW_S)
         surface_percentile: float = param(20.0, "percentile of heights taken as the surface")
         min_gap_s: float = param(0.08, "shorter pen-ups are closed", at_least=0)
         min_stroke_s: float = param(0.08, "shorter strokes are dropped", at_least=0)
@@ -278,8 +279,11 @@ class Pen:
         detrend_window_s: float = param(3.0, "offline: the mean pen-down height over this "
                                         "window is taken as the surface (removes slow drift "
                                         "of the fused height); 0 = off", at_least=0)
+        # stops are looked for every 10 ms: a shorter reach holds too few to find one in
+        # (0.015 s was a traceback), and 1e6 s a search without end
         stop_window_s: float = param(1.0, "offline: pen-up edges move out to where the hand "
-                                     "next stops, at most this far; 0 = off", at_least=0)
+                                     "next stops, at most this far; 0 = off", at_least=0.05,
+                                     at_most=limits.WINDOW_S, zero_is_off=True)
         stop_max_share: float = param(0.4, "offline: widening takes at most this share of "
                                       "the stroke on either side (at most 0.5: every "
                                       "stroke keeps a part)")

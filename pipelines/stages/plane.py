@@ -81,7 +81,9 @@ class Plane:
         fit_middle_share: float = param(1.0, "fit to this share of the samples in the middle "
                                         "of the session (the approach from and return to a "
                                         "resting hand at the ends would tilt the plane)")
-        live_refit_s: float = param(5.0, "live mode: refit this often, from past samples", above=0)
+        # as the axes stage's live_refit_s; a refit every 1e-9 s never came to the end
+        live_refit_s: float = param(5.0, "live mode: refit this often, from past samples",
+                                    at_least=0.25)
         live_level_m: float = param(0.0, "live mode: a fit's normal is drawn towards level "
                                     "(up, from the live alignment) as if the writing "
                                     "spread this much (RMS) less along any tilt from it: a "
