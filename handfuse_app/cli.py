@@ -19,7 +19,7 @@ from handfuse_app.errors import (EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_INTERRUPTED,
 
 # Order is the order shown in --help.
 COMMANDS = ("demo", "fuse", "export", "plot", "evaluate", "simulate", "record", "repair",
-            "devices", "calibrate", "profile")
+            "devices", "calibrate", "profile", "pipelines")
 
 
 class _Parser(argparse.ArgumentParser):

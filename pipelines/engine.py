@@ -328,6 +328,19 @@ def describe_stages() -> str:
     return "\n".join(lines)
 
 
+def describe_pipeline(pipeline: Pipeline) -> str:
+    """A pipeline's stages as its file would list them, each with the settings that differ
+    from the stage's defaults ('  - lowpass: {acc_cutoff_hz: 8.0}'): what a copied and
+    edited preset really changes."""
+    lines = []
+    for step in pipeline.stages:
+        changed = [f"{f.name}: {_as_yaml(getattr(step.settings, f.name))}"
+                   for f in dataclasses.fields(step.settings)
+                   if getattr(step.settings, f.name) != f.default]
+        lines.append(f"  - {step.stage_name}: {{{', '.join(changed)}}}")
+    return "\n".join(lines)
+
+
 def _bounds_text(metadata) -> str:
     """' [> 0, <= 1000]', ' [0 or >= 0.01]': the bounds a param() declares ('' for none)."""
     parts = [f"{sign} {number_text(metadata[key])}" for key, sign in
