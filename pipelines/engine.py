@@ -316,9 +316,11 @@ def load_pipeline(name_or_path: str) -> Pipeline:
 
 
 def describe_stages() -> str:
-    """Human-readable list of every stage and parameter with its default (for docs/--help)."""
+    """Human-readable list of every stage and parameter with its default (for docs/--help),
+    the stages in the order they run (as a pipeline file lists them; alphabetically, axes
+    came first and lowpass ninth)."""
     lines = []
-    for name, cls in sorted(registry().items()):
+    for name, cls in sorted(registry().items(), key=lambda item: STAGE_ORDER.index(item[0])):
         summary = (cls.__doc__ or "").strip().split("\n\n")[0]  # a summary may wrap lines
         lines.append(f"{name}: {' '.join(summary.split())}")
         for f in dataclasses.fields(cls.Settings):

@@ -5,7 +5,8 @@ import yaml
 from conftest import run_cli
 
 from handfuse_app.errors import ConfigError
-from pipelines.engine import PRESETS, describe_stages, load_pipeline, parse_pipeline
+from pipelines.engine import (PRESETS, STAGE_ORDER, describe_stages, load_pipeline,
+                              parse_pipeline)
 
 
 @pytest.mark.parametrize("name", PRESETS)
@@ -164,6 +165,8 @@ def test_missing_pipeline_file_is_a_config_error():
 def test_every_stage_summary_is_whole_sentences():
     summaries = [line for line in describe_stages().splitlines() if not line.startswith("  ")]
     assert len(summaries) == 11
+    # in the order they run, as a pipeline file lists them
+    assert [line.split(":")[0] for line in summaries] == list(STAGE_ORDER)
     for line in summaries:  # the pen stage's wraps onto a second docstring line
         assert line.endswith("."), line
 
