@@ -123,6 +123,23 @@ def test_out_with_serve_is_refused(capsys, tmp_path, monkeypatch):
     assert "--out: not used with --serve" in capsys.readouterr().err
 
 
+def test_the_table_names_the_pipeline_the_trajectory_was_fused_by(session, tmp_path, capsys):
+    """Re-processing a recording with two pipelines gave two tables alike, neither saying
+    which was which; a trajectory that notes nothing is scored as before."""
+    from pipelines.engine import PRESET_DIR
+
+    mine = tmp_path / "mine.yaml"
+    mine.write_text((PRESET_DIR / "default.yaml").read_text())
+    fused = tmp_path / "mine.csv"
+    assert main(["fuse", str(session), "--pipeline", str(mine), "--out", str(fused)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(fused), str(session)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == \
+        f"{fused}: handfuse fuse, pipeline default from mine.yaml, mode offline"
+    assert main(["evaluate", str(_traj_with_offset(session, tmp_path, 0.0)), str(session)]) == 0
+    assert capsys.readouterr().out.startswith(f"{load_session_dir(session).truth.t_s.size} ")
+
+
 def test_evaluate_a_session_dir_prints_the_table(session, tmp_path, capsys):
     traj = _traj_with_offset(session, tmp_path, np.array([0.0, 0.0, 0.02]))
     assert main(["evaluate", str(traj), str(session)]) == 0

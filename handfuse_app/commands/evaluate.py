@@ -229,5 +229,8 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(result, indent=1))
     else:
+        made = _first_line(Path(args.trajectory))
+        if made.startswith(_FUSED_MARK):  # two pipelines' tables look alike
+            print(f"{args.trajectory}: {made[len('# '):].strip()}")
         print(format_table(result))
     return 0
