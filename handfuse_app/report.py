@@ -58,9 +58,14 @@ def pipeline_file(pipeline) -> str | None:
 def pipeline_text(result) -> str:
     """'pipeline default (offline)'; a user's file is named as well, 'pipeline default
     (mine.yaml, offline)'."""
-    name = pipeline_file(result.pipeline)
+    return pipeline_label(result.pipeline, result.signals.mode)
+
+
+def pipeline_label(pipeline, mode: str) -> str:
+    """pipeline_text before a run: of the pipeline and the mode it will run in."""
+    name = pipeline_file(pipeline)
     where = "" if name is None else f"{name}, "
-    return f"pipeline {result.pipeline.name} ({where}{result.signals.mode})"
+    return f"pipeline {pipeline.name} ({where}{mode})"
 
 
 # frames further apart than this are a gap (a bridge that dropped out), which the share of

@@ -10,6 +10,7 @@ import pytest
 
 from conftest import run_cli, shared_data
 from handfuse_app.batch import collect_inputs
+from pipelines.engine import PRESET_DIR
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +64,21 @@ def test_batch_of_one_says_one_input(sessions, tmp_path):
     done = run_cli("export", "--batch", sessions / "sim1", "--out-dir", tmp_path / "o",
                    "--formats", "svg")
     assert done.returncode == 0, done.stderr
-    assert "batch: 1 input, 1 exported, 0 failed" in done.stdout
+    assert "batch: 1 input, 1 exported, 0 failed, pipeline default (offline), into " \
+        in done.stdout
+
+
+def test_batch_names_the_pipeline_it_exported_with(sessions, tmp_path):
+    # the sessions' lines and the batch's said nothing of it: mine.yaml used, or not?
+    mine = tmp_path / "mine.yaml"
+    mine.write_text((PRESET_DIR / "live.yaml").read_text())
+    done = run_cli("export", "--batch", sessions / "sim1", "--out-dir", tmp_path / "o",
+                   "--formats", "csv", "--pipeline", mine)
+    assert done.returncode == 0, done.stderr
+    assert "batch: 1 input, 1 exported, 0 failed, pipeline live (mine.yaml, live), into " \
+        in done.stdout
+    assert (tmp_path / "o" / "sim1.csv").read_text().startswith(
+        "# handfuse export, pipeline live from mine.yaml, mode live\n")
 
 
 def test_batch_one_job_has_no_speed_up_and_formats(sessions, tmp_path):

@@ -153,7 +153,7 @@ def _run_batch(args, options) -> int:
 
     from handfuse_app.batch import FORMATS, collect_inputs, run_batch
     from handfuse_app.errors import UsageError
-    from handfuse_app.report import count
+    from handfuse_app.report import count, pipeline_label
 
     given = [flag for fmt, flag in _OUTPUT_FLAGS.items() if getattr(args, fmt)]
     if given:
@@ -193,9 +193,10 @@ def _run_batch(args, options) -> int:
         if existing:
             more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
             raise UsageError(f"--out-dir: {existing[0]} exists{more} (use --force to overwrite)")
-    from handfuse_app.inputs import fusion_pipeline
+    from handfuse_app.inputs import fusion_pipeline, resolved_mode
 
-    fusion_pipeline(options.pipeline)  # a bad --pipeline is one error, not one per session
+    # a bad --pipeline is one error, not one per session
+    pipeline = fusion_pipeline(options.pipeline)
     if options.profile is not None:  # ... and so is a profile that is not there
         from profiles import store
 
@@ -220,9 +221,11 @@ def _run_batch(args, options) -> int:
     summary = run_batch(inputs, options, jobs=_worker_count(args.jobs, len(inputs)),
                         on_result=report)
     failed = len(summary.failed) + len(bad)
+    # the sessions' own lines do not say it: was mine.yaml used, offline or live?
     line = (f"batch: {count(len(inputs) + len(bad), 'input')}, "
-            f"{len(inputs) - len(summary.failed)} "
-            f"exported, {failed} failed, into {out_dir}/ in {summary.wall_s:.2f} s wall")
+            f"{len(inputs) - len(summary.failed)} exported, {failed} failed, "
+            f"{pipeline_label(pipeline, resolved_mode(pipeline, options.mode))}, into "
+            f"{out_dir}/ in {summary.wall_s:.2f} s wall")
     if summary.jobs > 1:
         line += (f" with {summary.jobs} worker processes; one process would have needed "
                  f"{summary.one_process_s:.2f} s (start-up {summary.preload_s:.2f} s + the "
