@@ -38,6 +38,8 @@ def test_a_cutoff_above_nyquist_warns_once_naming_setting_rate_and_cutoff_used()
 def test_two_settings_too_high_are_one_line():
     (line,) = _run(acc_cutoff_hz=30.0, gyro_cutoff_hz=100.0).warnings
     assert "acc_cutoff_hz 30 Hz" in line and "gyro_cutoff_hz 100 Hz" in line
+    # as the file spells it (it said 1e+12)
+    assert "acc_cutoff_hz 1e12 Hz is above" in _run(acc_cutoff_hz=1e12).warnings[0]
 
 
 @pytest.mark.parametrize("cutoff_hz", [6.0, 24.0, 0.0])

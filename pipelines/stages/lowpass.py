@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import signal as sps
 
+from handfuse_app.errors import number_text
 from pipelines import limits
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
@@ -39,9 +40,9 @@ def _nyquist_warning(cutoffs: list[tuple[str, float, float, str]]) -> str | None
     for name, cutoff_hz, rate_hz, what in cutoffs:
         used_hz = _clamped_cutoff_hz(cutoff_hz, rate_hz) if cutoff_hz > 0 else None
         if used_hz is not None:
-            parts.append(f"{name} {cutoff_hz:g} Hz is above the Nyquist frequency of the "
-                         f"{rate_hz:.4g}-Hz {what} ({0.5 * rate_hz:.4g} Hz); filtering at "
-                         f"{used_hz:.4g} Hz")
+            parts.append(f"{name} {number_text(cutoff_hz)} Hz is above the Nyquist frequency "
+                         f"of the {rate_hz:.4g}-Hz {what} ({0.5 * rate_hz:.4g} Hz); filtering "
+                         f"at {used_hz:.4g} Hz")
     return "lowpass: " + "; ".join(parts) if parts else None
 
 
