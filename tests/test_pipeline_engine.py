@@ -186,6 +186,13 @@ def test_the_stage_list_gives_each_parameter_its_bounds():
     assert " = 0.1 [>= 0, <= 10]  " in lines["beta_rad_per_s"]
     assert " = True  " in lines["level_unpinned"]  # none declared
     assert " = 6.0 [0 or >= 0.01]  " in lines["acc_cutoff_hz"]
+    # ranges once checked only by the stage, unlisted here and quoting no value
+    # ("lowpass.order: must be between 1 and 8")
+    for name, bounds in (("order", "[>= 1, <= 8]"), ("min_score", "[>= 0, <= 1]"),
+                         ("fit_middle_share", "[>= 0.1, <= 1]"),
+                         ("surface_percentile", "[>= 0, <= 100]"),
+                         ("stop_max_share", "[>= 0, <= 0.5]"), ("stop_dip_share", "[> 0, <= 1]")):
+        assert f" {bounds}  " in lines[name], lines[name]
 
 
 @pytest.mark.parametrize("stage, value, message", [
@@ -196,6 +203,8 @@ def test_the_stage_list_gives_each_parameter_its_bounds():
     ("axes: {live_refit_s: 1.0e-9}", "live_refit_s", "must be >= 0.25"),
     ("axes: {live_min_refit_s: 0.01}", "live_min_refit_s", "must be >= 0.25"),
     ("pen: {stop_phase_factor: 0.5}", "stop_phase_factor", "must be >= 1"),
+    ("lowpass: {order: 9}", "order", "must be <= 8, got 9$"),
+    ("pen: {surface_percentile: 120}", "surface_percentile", "must be <= 100, got 120$"),
     # values next to 0 or far beyond any session ended in a traceback (a singular filter
     # design, an empty argmax, 173 GiB or a replay of no sample) or never ended
     ("lowpass: {kinect_cutoff_hz: 1.0e-9}", "kinect_cutoff_hz", r"must be 0 \(off\) or >= 0.01"),

@@ -57,7 +57,8 @@ class Axes:
         level_prior: float = param(0.1, "weight of the 'level camera' prior in the rotation "
                                    "fit, as a share of the motion's energy (it steadies "
                                    "fits from little or planar motion)", at_least=0)
-        min_score: float = param(0.3, "fits explaining less of the motion are not used")
+        min_score: float = param(0.3, "fits explaining less of the motion are not used",
+                                 at_least=0, at_most=1)
         min_energy_ratio: float = param(0.0, "fits where the IMU saw less than this share "
                                         "of the Kinect's motion (RMS velocity) are not used: "
                                         "a still start's Kinect noise fits any rotation")
@@ -97,8 +98,6 @@ class Axes:
                 return "lag_max_s", "must be larger than lag_min_s"
             if self.max_energy_ratio < self.min_energy_ratio:
                 return "max_energy_ratio", "must be >= min_energy_ratio (no fit could pass)"
-            if not 0 <= self.min_score <= 1:
-                return "min_score", "must be between 0 and 1"
             if not 0 < self.fit_low_hz < self.fit_high_hz < 25:
                 return "fit_high_hz", "need 0 < fit_low_hz < fit_high_hz < 25"
             lag_low = 2 * self.fit_low_hz if self.lag_fit_low_hz is None else self.lag_fit_low_hz

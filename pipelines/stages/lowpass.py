@@ -97,12 +97,7 @@ class LowPass:
                                       at_least=limits.MIN_CUTOFF_HZ, zero_is_off=True)
         kinect_cutoff_hz: float = param(2.0, "Kinect position cutoff (0 = off)",
                                         at_least=limits.MIN_CUTOFF_HZ, zero_is_off=True)
-        order: int = param(2, "Butterworth order")
-
-        def validate(self):
-            if not 1 <= self.order <= 8:
-                return "order", "must be between 1 and 8"
-            return None
+        order: int = param(2, "Butterworth order", at_least=1, at_most=8)
 
     def __init__(self, settings: Settings):
         self.settings = settings

@@ -259,7 +259,8 @@ class Pen:
                                         "percentile over this window (slow drift); 0 = off "
                                         "(on simulated words it cost pen-down F1)", at_least=0,
                                         at_most=limits.WINDOW_S)
-        surface_percentile: float = param(20.0, "percentile of heights taken as the surface")
+        surface_percentile: float = param(20.0, "percentile of heights taken as the surface",
+                                          at_least=0, at_most=100)
         min_gap_s: float = param(0.08, "shorter pen-ups are closed", at_least=0)
         min_stroke_s: float = param(0.08, "shorter strokes are dropped", at_least=0)
         spread_factor: float = param(1.0, "thresholds grow to this many times the robust "
@@ -286,11 +287,12 @@ class Pen:
                                      at_most=limits.WINDOW_S, zero_is_off=True)
         stop_max_share: float = param(0.4, "offline: widening takes at most this share of "
                                       "the stroke on either side (at most 0.5: every "
-                                      "stroke keeps a part)")
+                                      "stroke keeps a part)", at_least=0, at_most=0.5)
         stop_dip_share: float = param(0.6, "offline: a stop is a speed minimum at most this "
                                       "share of the fastest speed between it and the edge "
                                       "(smaller wiggles are passed over; an arm's raise can "
-                                      "flow into the first stroke, slowing to only 55 %)")
+                                      "flow into the first stroke, slowing to only 55 %)",
+                                      above=0, at_most=1)
         stop_phase_factor: float = param(1.5, "offline: a slow phase that goes on past the "
                                          "stop (speed below this many times the stop's) "
                                          "counts as one stop at its slowest moment", at_least=1)
@@ -312,14 +314,8 @@ class Pen:
         def validate(self):
             if not self.down_m <= self.up_m:
                 return "up_m", "need 0 < down_m <= up_m"
-            if not 0 <= self.surface_percentile <= 100:
-                return "surface_percentile", "must be between 0 and 100"
             if not 0 <= self.split_share < 1:
                 return "split_share", "must be >= 0 and < 1"
-            if not 0 < self.stop_dip_share <= 1:
-                return "stop_dip_share", "must be > 0 and <= 1"
-            if not 0 <= self.stop_max_share <= 0.5:
-                return "stop_max_share", "must be between 0 and 0.5"
             return None
 
     def __init__(self, settings: Settings):

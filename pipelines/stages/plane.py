@@ -80,7 +80,8 @@ class Plane:
         inlier_m: float = param(0.03, "points this close to the plane count as on it", above=0)
         fit_middle_share: float = param(1.0, "fit to this share of the samples in the middle "
                                         "of the session (the approach from and return to a "
-                                        "resting hand at the ends would tilt the plane)")
+                                        "resting hand at the ends would tilt the plane)",
+                                        at_least=0.1, at_most=1.0)
         # as the axes stage's live_refit_s; a refit every 1e-9 s never came to the end
         live_refit_s: float = param(5.0, "live mode: refit this often, from past samples",
                                     at_least=0.25)
@@ -113,11 +114,6 @@ class Plane:
                                   "its fast speed before it first moves and after it last "
                                   "moves is resting (as the pen stage's rest_share)", at_least=0)
         speed_smooth_s: float = param(0.05, "speed is measured over this long", at_least=0)
-
-        def validate(self):
-            if not 0.1 <= self.fit_middle_share <= 1.0:
-                return "fit_middle_share", "must be between 0.1 and 1"
-            return None
 
     def __init__(self, settings: Settings):
         self.settings = settings
