@@ -379,12 +379,17 @@ def fuse_from_args(args, *, check_outputs=None) -> FusionResult:
 def stage_warnings(result: FusionResult) -> list[str]:
     """What the pipeline's stages had to say, each naming the pipeline file; and that the
     default preset run causally is not the live preset (simulated words seed 1 with two
-    outages: pen-down 1.92 cm against the live preset's 1.81)."""
+    outages: pen-down 1.92 cm against the live preset's 1.81), nor the live preset run
+    offline the default (no smoother: 1.05 cm against 0.70)."""
     from handfuse_app.report import pipeline_file
 
     warnings = [f"{result.pipeline.source}: {w}" for w in result.signals.warnings]
-    if result.signals.causal and result.pipeline.name == "default" and \
-            pipeline_file(result.pipeline) is None:
+    preset = pipeline_file(result.pipeline) is None
+    if result.signals.causal and result.pipeline.name == "default" and preset:
         warnings.append("--pipeline default --mode live runs the offline preset's settings "
                         "causally; the live preset is tuned for that (--mode live alone)")
+    if not result.signals.causal and result.pipeline.name == "live" and preset:
+        warnings.append("--pipeline live --mode offline runs the live preset's settings "
+                        "offline, its smoother off; the default preset is tuned for that (no "
+                        "--pipeline)")
     return warnings

@@ -273,6 +273,14 @@ def test_the_default_preset_run_live_points_to_the_live_preset(tmp_path):
     assert "the live preset is tuned for that (--mode live alone)" in default_live.stderr
     live = run_cli("fuse", session, "--mode", "live", "--out", tmp_path / "b.csv")
     assert live.returncode == 0 and "warning" not in live.stderr
+    # ... and the live preset run offline to the default (words seed 1: pen-down 1.05 cm
+    # against 0.70, without a word)
+    live_offline = run_cli("fuse", session, "--pipeline", "live", "--mode", "offline",
+                           "--out", tmp_path / "c.csv")
+    assert live_offline.returncode == 0
+    assert live_offline.stderr == ("warning: --pipeline live --mode offline runs the live "
+                                   "preset's settings offline, its smoother off; the default "
+                                   "preset is tuned for that (no --pipeline)\n")
 
 
 def test_parameters_at_the_stage_names_indent_are_named(tmp_path):
