@@ -51,6 +51,56 @@ def test_thesis_filter_matches_filterpy():
     assert np.max(np.abs(ours - reference)) < 1e-9
 
 
+
+def test_thesis_preset_stages_match_filterpy_with_the_thesis_settings():
+    """The kernel alone was checked (above); the stages around it choose what the thesis
+    leaves open: the sigmas from the first 200 IMU samples (the Kinect's over its held
+    positions, at least 2 mm), the tracked Kinect variance times 0.01, x0 = [first Kinect
+    position, 0, 0], P0 = I, an infinite variance on held and occluded samples."""
+    filterpy = pytest.importorskip("filterpy.kalman")
+    from handfuse_app.samples import ImuStream, KinectStream
+    from pipelines.engine import load_pipeline
+    from pipelines.signals import Signals
+
+    rng = np.random.default_rng(11)
+    t = np.arange(900) / 200.0
+    wrist = np.column_stack([0.08 * np.sin(2.4 * t), 0.01 * t, 0.05 * np.cos(3.1 * t)])
+    acc = np.gradient(np.gradient(wrist, t, axis=0), t, axis=0) + rng.normal(0, 0.05, (900, 3))
+    t_k = np.arange(135) / 30.0
+    frames = np.column_stack([np.interp(t_k, t, wrist[:, j]) for j in range(3)])
+    frames += rng.normal(0, 0.004, frames.shape)
+    state = np.full(t_k.size, 2, dtype=np.int8)
+    state[60:75] = 0  # half a second occluded
+    frames[60:75] = np.nan
+    stages = {st.stage_name: st for st in load_pipeline("thesis").stages}
+    s = Signals(ImuStream(t, np.zeros((900, 3)), np.zeros((900, 3))),
+                KinectStream(t_k, frames, state), acc_kinect_mps2=acc, latency_s=np.zeros(900))
+    s = stages["sync"].run(s)
+    held, var = s.kinect_on_imu_m, s.kinect_var_m2
+    ours = stages["kalman"].run(s).trajectory.pos_m
+
+    sigma_acc = acc[:200].std(axis=0)
+    sigma_kinect = np.maximum(np.nanstd(held[:200], axis=0), 0.002)
+    for j in range(3):
+        kf = filterpy.KalmanFilter(dim_x=3, dim_z=2)
+        first = np.flatnonzero(np.isfinite(var[:, j]))[0]
+        kf.x, kf.P = np.array([held[first, j], 0.0, 0.0]), np.eye(3)
+        kf.H = np.array([[1.0, 0, 0], [0, 0, 1]])
+        reference = np.empty(900)
+        for k in range(900):
+            if k > 0:
+                h = t[k] - t[k - 1]
+                kf.F = np.array([[1, h, h * h / 2], [0, 1, h], [0, 0, 1]])
+                g = np.array([[h * h / 2], [h], [1.0]])
+                kf.Q = sigma_acc[j] ** 2 * (g @ g.T)
+                kf.predict()
+            r_kinect = 0.01 * sigma_kinect[j] ** 2 if np.isfinite(var[k, j]) else 1e30
+            kf.update(np.array([held[k, j], acc[k, j]]),
+                      R=np.diag([r_kinect, sigma_acc[j] ** 2]))
+            reference[k] = kf.x[0]
+        assert np.max(np.abs(ours[:, j] - reference)) < 1e-9, j
+
+
 def _bias_run(seed=3, gate=1e9):
     t, _, truth, acc, pos, var = _inputs(seed)
     a3 = np.column_stack([acc, acc, acc]) + np.array([0.0, 0.2, -0.1])  # biased axes
