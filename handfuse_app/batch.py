@@ -266,24 +266,35 @@ def _unique_names(found) -> list[str]:
     """One output name per session: its own name, or where two sessions share one
     (subject1/session1, subject2/session1) the folders above it until they differ
     (subject1-session1), so a name says which recording it came from whatever the order
-    of the arguments; numbered only if even the folders agree."""
-    names = [name for name, _, _ in found]
-    folders = [Path(source).resolve().parent.parts[1:] for _, source, _ in found]
+    of the arguments. Two of one name in one folder (p1/s1.xdf beside a simulated p1/s1/)
+    end in their file names instead (p1-s1.xdf, p1-s1): no folder tells them apart, and
+    they took every folder up to the root ('tmp-study-p1-s1', 'tmp-study-p1-s1-2').
+    Numbered only if even the file names agree."""
+    stems = [name for name, _, _ in found]
+    paths = [Path(source).resolve() for _, source, _ in found]
+    folders = [path.parent.parts[1:] for path in paths]
+    names = list(stems)
     depth = [0] * len(found)
     while True:
-        clashes = {n for n, c in Counter(names).items() if c > 1}
+        counts = Counter(names)
+        # the folders above tell a name's sessions apart only where they differ
+        apart = {n for n in counts if counts[n] > 1
+                 and len({f for f, m in zip(folders, names) if m == n}) > 1}
         grown = False
         for i, name in enumerate(names):
-            if name in clashes and depth[i] < len(folders[i]):
+            if name in apart and depth[i] < len(folders[i]):
                 depth[i] += 1
                 names[i] = f"{folders[i][-depth[i]]}-{name}"
                 grown = True
         if not grown:
             break
+    counts = Counter(names)
+    names = [name[: len(name) - len(stem)] + path.name if counts[name] > 1 else name
+             for name, stem, path in zip(names, stems, paths)]
     taken, unique = set(), []
     for name in names:
         label, n = name, 2
-        while label in taken:  # the same folders all the way up
+        while label in taken:  # the same file twice
             label, n = f"{name}-{n}", n + 1
         taken.add(label)
         unique.append(label)

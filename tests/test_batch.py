@@ -218,8 +218,25 @@ def test_clashing_names_take_folders_until_they_differ(tmp_path):
     names = _unique_names(found)
     assert names == ["p1-day-s1", "p2-day-s1", "p2-s1", "s2"]
     assert _unique_names(found[::-1]) == names[::-1]  # whatever the order of the arguments
-    same = _unique_names([found[0], found[0]])  # the same folders all the way up
-    assert same[0].endswith("-lab-p1-day-s1") and same[1] == same[0] + "-2"
+    assert _unique_names([found[0], found[0]]) == ["s1", "s1-2"]  # the same file twice
+
+
+def test_two_sessions_of_one_name_in_one_folder_end_in_their_file_names(tmp_path):
+    """A simulated p1/s1/ beside a recorded p1/s1.xdf: no folder tells them apart, and
+    both took every folder up to the root ('tmp-...-p1-s1' and 'tmp-...-p1-s1-2', which
+    did not say which was which)."""
+    for participant in ("p1", "p2"):
+        (tmp_path / "study" / participant).mkdir(parents=True)
+        (tmp_path / "study" / participant / "s1.xdf").write_bytes(b"")
+    (tmp_path / "study" / "p1" / "s1").mkdir()
+    (tmp_path / "study" / "p1" / "s1" / "imu.csv").write_text("t,ax,ay,az,gx,gy,gz\n")
+    inputs, bad = collect_inputs([str(tmp_path / "study")], formats=("png",),
+                                 out_dir=tmp_path / "o")
+    assert not bad
+    assert {i.name: i.source for i in inputs} == {
+        "p1-s1": str(tmp_path / "study" / "p1" / "s1"),
+        "p1-s1.xdf": str(tmp_path / "study" / "p1" / "s1.xdf"),
+        "p2-s1": str(tmp_path / "study" / "p2" / "s1.xdf")}
 
 
 @pytest.mark.parametrize("jobs", ["100000", "1025", "-1"])
