@@ -180,6 +180,7 @@ class JobResult:
     wall_s: float = 0.0
     cpu_s: float = 0.0
     warnings: tuple = ()
+    calibration: str = ""  # which calibration was applied, as export says it; "" for none
 
 
 def _is_session_dir(path: Path) -> bool:
@@ -321,11 +322,14 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
     from handfuse_app.inputs import calibration_from_args, fuse, input_warnings, stage_warnings
 
     wall0, cpu0 = time.perf_counter(), time.process_time()
+    # export's 'calibration: ...' line: a batch of recordings that carry one and sessions
+    # that do not fused them differently without a word
+    said = []
     try:
         recording = _load(item)
         calibration = calibration_from_args(
             SimpleNamespace(profile=options.profile, profiles_dir=options.profiles_dir),
-            recording)
+            recording, say=said.append)
         result = fuse(recording, pipeline_name=options.pipeline, mode=options.mode,
                       calibration=calibration)
         report = export_result(result, item.outputs, options)
@@ -342,7 +346,7 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
         ok, message, code, warnings = False, f"{type(exc).__name__}: {one_line(exc)}", \
             EXIT_FAILURE, ()
     return JobResult(item.name, ok, message, code, time.perf_counter() - wall0,
-                     time.process_time() - cpu0, tuple(warnings))
+                     time.process_time() - cpu0, tuple(warnings), "".join(said) if ok else "")
 
 
 def _preload(options: ExportOptions, *, warm_up: bool) -> None:

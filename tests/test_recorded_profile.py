@@ -89,3 +89,18 @@ def test_a_session_recorded_without_a_profile_has_none():
 
 def test_a_stored_profile_name_without_its_calibration_applies_nothing():
     assert recorded_calibration({"path": "s.xdf", "profile": {"name": "alice"}}) is None
+
+
+def test_a_batch_says_which_sessions_it_fused_with_a_calibration(recorded, tmp_path, capsys):
+    """A study's recordings carry their calibrations and its simulated sessions none: the
+    batch fused them differently and said only 'ok s: 1 stroke', where export names it."""
+    simulated = tmp_path / "sim"
+    assert main(["simulate", "--out", str(simulated), "--duration-s", "3"]) == 0
+    capsys.readouterr()
+    assert main(["export", "--batch", str(recorded), str(simulated), "--out-dir",
+                 str(tmp_path / "pages"), "--formats", "svg", "--jobs", "1"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    said = ("s: calibration: stored with the recording (profile 'alice'); --profile default "
+            "fuses without it")
+    assert [ln for ln in lines if "calibration" in ln] == [said]  # the simulated: none
+    assert lines[lines.index(said) - 1].startswith("ok s: ")  # under its session's line

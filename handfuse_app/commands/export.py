@@ -210,6 +210,8 @@ def _run_batch(args, options) -> int:
     def report(result) -> None:
         if result.ok:
             print(f"ok {result.name}: {result.message} ({result.wall_s:.1f} s)", flush=True)
+            if result.calibration:
+                print(f"{result.name}: {result.calibration}", flush=True)
             for warning in result.warnings:
                 named = warning.startswith(f"{result.name}: ")  # not 'r6e: r6e: no Kinect'
                 sys.stderr.write(f"warning: {'' if named else result.name + ': '}{warning}\n")
