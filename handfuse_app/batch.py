@@ -181,6 +181,7 @@ class JobResult:
     cpu_s: float = 0.0
     warnings: tuple = ()
     calibration: str = ""  # which calibration was applied, as export says it; "" for none
+    values: dict = field(default_factory=dict)  # report.summary_values, and the line itself
 
 
 def _is_session_dir(path: Path) -> bool:
@@ -315,7 +316,7 @@ def _load(item: BatchInput):
 
 def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
     """Load, fuse and write one session; never raises (the batch goes on)."""
-    from handfuse_app.report import count
+    from handfuse_app.report import count, summary_line, summary_values
 
     from types import SimpleNamespace
 
@@ -336,17 +337,20 @@ def export_one(item: BatchInput, options: ExportOptions) -> JobResult:
         names = ", ".join(Path(p).name for _, p in report.written)
         message = f"{count(report.n_strokes, 'stroke')} -> {names}"
         ok, code = True, 0
+        values = {**summary_values(result, report.page_pen_share), "strokes": report.n_strokes,
+                  "summary": summary_line(result, report.page_pen_share)}
         # what export says of its input too: a page drawn from IMU dead reckoning alone
         # (no Kinect track) or from a gyroscope in rad/s was exported without a word
         warnings = [*input_warnings(recording, live=result.signals.causal),
                     *stage_warnings(result), *report.warnings]
     except HandfuseError as exc:
-        ok, message, code, warnings = False, one_line(exc), exc.exit_code, ()
+        ok, message, code, warnings, values = False, one_line(exc), exc.exit_code, (), {}
     except Exception as exc:  # noqa: BLE001 - one broken session must not stop the batch
-        ok, message, code, warnings = False, f"{type(exc).__name__}: {one_line(exc)}", \
-            EXIT_FAILURE, ()
+        ok, message, code, warnings, values = False, f"{type(exc).__name__}: {one_line(exc)}", \
+            EXIT_FAILURE, (), {}
     return JobResult(item.name, ok, message, code, time.perf_counter() - wall0,
-                     time.process_time() - cpu0, tuple(warnings), "".join(said) if ok else "")
+                     time.process_time() - cpu0, tuple(warnings), "".join(said) if ok else "",
+                     values)
 
 
 def _preload(options: ExportOptions, *, warm_up: bool) -> None:
@@ -444,3 +448,68 @@ def run_batch(inputs: list[BatchInput], options: ExportOptions, *, jobs: int,
     order = {item.name: i for i, item in enumerate(inputs)}
     results.sort(key=lambda r: order.get(r.name, len(order)))
     return BatchSummary(tuple(results), time.perf_counter() - wall0, workers, preload_s)
+
+
+# One row per input; lengths and times carry their units, shares are 0-1; a blank cell is
+# what the summary line does not give (no alignment, no Kinect, a failed session)
+SUMMARY_COLUMNS = ("name", "source", "status", "exit_code", "error", "strokes", "outputs",
+                   "truth", "pipeline", "pipeline_file", "mode", "calibration",
+                   "kinect_latency_ms", "latency_assumed", "alignment_fit",
+                   "kinect_tracked_share", "pen_down_share", "warnings", "wall_s", "cpu_s",
+                   "summary")
+
+
+def summary_rows(inputs: list[BatchInput], results, bad, *, pipeline, mode: str) -> list[dict]:
+    """The rows of export --batch --summary: the inputs that were no session first (as
+    they are reported), then the sessions in the order of their outputs; each names the
+    batch's pipeline, failed or not, so two runs' tables can be joined. The truth is a
+    simulated session's directory, as `evaluate` takes it (its truth.csv alone gives no
+    Kinect baselines)."""
+    from handfuse_app.report import pipeline_file
+
+    items = {item.name: item for item in inputs}
+    run = {"pipeline": pipeline.name, "pipeline_file": pipeline_file(pipeline), "mode": mode}
+    rows = []
+    for result in (*bad, *results):
+        item = items.get(result.name)
+        source = item.source if item is not None else result.name
+        truth = Path(source) / "truth.csv"
+        row = {"name": result.name if item is not None else "", "source": source,
+               "status": "ok" if result.ok else "failed", "exit_code": result.exit_code,
+               "error": "" if result.ok else result.message,
+               "outputs": ";".join(item.outputs.values()) if item and result.ok else "",
+               "truth": source if truth.is_file() else "",
+               "calibration": result.calibration.removeprefix("calibration: "),
+               "warnings": " | ".join(result.warnings),
+               "wall_s": f"{result.wall_s:.2f}" if item else "",
+               "cpu_s": f"{result.cpu_s:.2f}" if item else "", **run, **result.values}
+        rows.append({key: _cell(row.get(key)) for key in SUMMARY_COLUMNS})
+    return rows
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):  # before int: True is an int
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def write_summary_csv(path, rows: list[dict]) -> None:
+    """The table, plain CSV (no comment lines: pandas.read_csv reads it as it is)."""
+    import csv
+
+    from handfuse_app.outputs import replace_safely, write_error
+
+    def write(target) -> None:
+        with open(target, "w", newline="", encoding="utf-8") as f:
+            writer = csv.DictWriter(f, fieldnames=SUMMARY_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    try:
+        replace_safely(path, write)
+    except OSError as exc:
+        raise write_error(path, "summary CSV", exc) from exc

@@ -46,6 +46,30 @@ def summary_line(result, page_pen_share=None) -> str:
     return "; ".join(parts)
 
 
+def summary_values(result, page_pen_share=None) -> dict:
+    """summary_line's numbers, for a table of sessions (export --batch --summary): None
+    where the line has none (no alignment, no Kinect, no pen state, live with no latency
+    applied). The latency is the Kinect's as the line gives it, live too."""
+    s = result.signals
+    fit = s.diagnostics.get("alignment")
+    latency_ms = assumed = score = None
+    if fit is not None and not isinstance(fit, str):
+        score = float(fit.score)
+        if s.causal and s.latency_s is not None and s.latency_s.size:
+            applied_s, shift_s = _live_latency_s(s)
+            latency_ms = (applied_s + shift_s) * 1000 if applied_s else None
+        else:
+            latency_ms = float(s.diagnostics.get("latency_s", fit.latency_s)) * 1000
+        assumed = bool(s.diagnostics.get("latency_assumed"))
+    tracked = None if s.kinect is None else \
+        (float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0)
+    pen = page_pen_share if s.causal and page_pen_share is not None else \
+        pen_share(s.trajectory)
+    return {"pipeline": result.pipeline.name, "pipeline_file": pipeline_file(result.pipeline),
+            "mode": s.mode, "kinect_latency_ms": latency_ms, "latency_assumed": assumed,
+            "alignment_fit": score, "kinect_tracked_share": tracked, "pen_down_share": pen}
+
+
 def pipeline_file(pipeline) -> str | None:
     """The file name of a user's pipeline (None for a preset): a copy of default.yaml also
     calls itself 'default'."""
@@ -143,19 +167,24 @@ def _live_latency_text(s) -> str:
     fit's own, shown before, could differ or be none), and as the Kinect's own delay: the
     fits compare the low-passed streams, so theirs is the Kinect's less the IMU's filter
     delay (plus the Kinect's)."""
-    applied_s = float(s.latency_s[-1])
+    applied_s, shift_s = _live_latency_s(s)
     if not applied_s:  # it read "0 ms", as if measured
         return "Kinect latency none applied (the live fits did not agree on one)"
     fit = s.diagnostics.get("alignment")
     note = _edge_note(fit) if fit is not None and applied_s == fit.latency_s else ""
-    delays = s.diagnostics.get("filter_delay_s")
-    shift_s = delays["imu"] - delays["kinect"] if delays else 0.0
     if abs(shift_s) < 0.0005:
         return f"Kinect latency {applied_s * 1000:.0f} ms" + (f" ({note})" if note else "")
     side = "behind" if applied_s >= 0 else "ahead of"
     return (f"Kinect latency {(applied_s + shift_s) * 1000:.0f} ms ({abs(applied_s) * 1000:.0f} "
             f"ms {side} the IMU as the live filter low-passes it" +
             (f"; {note})" if note else ")"))
+
+
+def _live_latency_s(s) -> tuple[float, float]:
+    """(the latency the live filter applied, what to add for the Kinect's own delay: the
+    IMU's low-pass delay less the Kinect's)."""
+    delays = s.diagnostics.get("filter_delay_s")
+    return float(s.latency_s[-1]), delays["imu"] - delays["kinect"] if delays else 0.0
 
 
 def pen_share(trajectory):

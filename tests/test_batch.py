@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import xml.etree.ElementTree as ET
@@ -285,3 +286,65 @@ def test_batch_writes_live_page_tracks(sessions, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["sim1.csv", "sim1.page.csv"]
     rows, page = ((out / name).read_text().splitlines() for name in ("sim1.csv", "sim1.page.csv"))
     assert "page track" in page[0] and len(rows) == len(page) and rows[2:] != page[2:]
+
+
+def test_batch_summary_is_a_table_of_the_sessions(sessions, tmp_path):
+    """--summary: one row per input, to read without scripting over the terminal's lines
+    (the batch printed only 'ok sim1: 1 stroke'; export's summary line, the calibration
+    and a simulated session's truth were nowhere in it)."""
+    import csv
+
+    out = tmp_path / "pages"
+    done = run_cli("export", "--batch", sessions, "--out-dir", out, "--formats", "csv",
+                   "--summary", out / "summary.csv")  # into the --out-dir it makes
+    assert done.returncode == 2, done.stderr  # the broken session
+    assert done.stdout.rstrip().endswith(f"; the sessions' table in {out / 'summary.csv'}")
+    with open(out / "summary.csv", newline="") as f:
+        rows = {row["name"]: row for row in csv.DictReader(f)}
+    assert sorted(rows) == ["broken", "sim1", "sim2"]
+    assert {n: (r["status"], r["exit_code"]) for n, r in rows.items()} == {
+        "broken": ("failed", "2"), "sim1": ("ok", "0"), "sim2": ("ok", "0")}
+    assert "imu.csv" in rows["broken"]["error"] and rows["broken"]["summary"] == ""
+    sim1 = rows["sim1"]
+    assert sim1["source"] == str(sessions / "sim1") and sim1["error"] == ""
+    assert sim1["truth"] == str(sessions / "sim1")  # evaluate's TRUTH, with its kinect.csv
+    assert sim1["outputs"] == str(out / "sim1.csv") and sim1["strokes"] == "1"
+    # every row names the batch's pipeline, the failed one too
+    assert {(r["pipeline"], r["pipeline_file"], r["mode"]) for r in rows.values()} == {
+        ("default", "", "offline")}
+    # the numbers are those of the line export prints for the session
+    single = run_cli("export", sessions / "sim1", "--svg", tmp_path / "sim1.svg")
+    line = single.stdout.strip().splitlines()[-1]
+    assert sim1["summary"] == line
+    latency = re.search(r"Kinect latency (\d+) ms", line).group(1)
+    assert abs(float(sim1["kinect_latency_ms"]) - int(latency)) <= 0.51  # the line rounds
+    assert sim1["latency_assumed"] == ("true" if "assumed" in line else "false")
+    assert f"alignment fit {float(sim1['alignment_fit']):.2f}" in line
+    assert f"Kinect tracked {float(sim1['kinect_tracked_share']):.0%}" in line
+    assert f"pen down {float(sim1['pen_down_share']):.0%}" in line
+    # what evaluate needs is in the row
+    scored = run_cli("evaluate", "--json", sim1["outputs"], sim1["truth"])
+    assert scored.returncode == 0, scored.stderr
+    assert "kinect_hold" in json.loads(scored.stdout)["ratios"]
+
+
+@pytest.mark.parametrize("summary, named", [
+    ("{d}/o/sim1.csv", "--summary {d}/o/sim1.csv: is an output of session sim1"),
+    ("{d}/summary.txt", "--summary {d}/summary.txt: the file would hold CSV"),
+    ("{d}/nodir/summary.csv", "--summary {d}/nodir/summary.csv: directory"),
+    ("{s}/sim1/truth.csv", "--summary {s}/sim1/truth.csv: is one of the inputs"),
+])
+def test_batch_summary_is_checked_before_any_work(sessions, tmp_path, summary, named):
+    done = run_cli("export", "--batch", sessions / "sim1", "--out-dir", tmp_path / "o",
+                   "--formats", "csv", "--summary", summary.format(d=tmp_path, s=sessions))
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and named.format(d=tmp_path, s=sessions) in lines[0], done.stderr
+    assert not (tmp_path / "o").exists() and done.stdout == ""
+
+
+def test_summary_without_batch_is_one_line(sessions, tmp_path):
+    done = run_cli("export", sessions / "sim1", "--svg", tmp_path / "p.svg", "--summary",
+                   tmp_path / "s.csv")
+    assert done.returncode == 2
+    assert done.stderr == "handfuse-capture export: --summary: only used with --batch\n"

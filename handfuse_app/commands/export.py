@@ -61,6 +61,10 @@ def add_arguments(parser) -> None:
     batch.add_argument("--formats", default=None, metavar="LIST",
                        help="with --batch: comma-separated of png,svg,inkml,csv,page_csv "
                             "(<name>.page.csv: as --page-csv) (default: png,svg)")
+    batch.add_argument("--summary", type="path", default=None, metavar="SUMMARY.csv",
+                       help="with --batch: a table of the sessions, one row each (source, "
+                            "outputs, truth, calibration, the numbers of export's summary "
+                            "line, warnings or the error), as CSV")
     batch.add_argument("--jobs", type=int, default=None, metavar="N",
                        help=f"with --batch: worker processes, 1 to {MAX_JOBS} (default: all "
                             f"cores); never more than the sessions, nor than "
@@ -127,7 +131,7 @@ def _run_single(args, options) -> int:
     from handfuse_app.report import summary_line
 
     outputs = {fmt: getattr(args, fmt) for fmt in _OUTPUT_FLAGS if getattr(args, fmt)}
-    for flag in ("out_dir", "jobs", "formats"):  # before 'no output': --out-dir is one
+    for flag in ("out_dir", "jobs", "formats", "summary"):  # before 'no output': --out-dir is one
         if getattr(args, flag) is not None:
             raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
     if not outputs:
@@ -193,6 +197,8 @@ def _run_batch(args, options) -> int:
         if existing:
             more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
             raise UsageError(f"--out-dir: {existing[0]} exists{more} (use --force to overwrite)")
+    if args.summary is not None:
+        _check_summary(Path(args.summary), inputs, args.force, out_dir)
     from handfuse_app.inputs import fusion_pipeline, resolved_mode
 
     # a bad --pipeline is one error, not one per session
@@ -235,9 +241,34 @@ def _run_batch(args, options) -> int:
                  f"{summary.speed_up():.2f}x")
     else:
         line += " in one process"
+    if args.summary is not None:
+        from handfuse_app.batch import summary_rows, write_summary_csv
+
+        write_summary_csv(args.summary, summary_rows(
+            inputs, summary.results, bad, pipeline=pipeline,
+            mode=resolved_mode(pipeline, options.mode)))
+        line += f"; the sessions' table in {args.summary}"
     print(line)
     codes = [r.exit_code for r in bad] + [summary.exit_code]
     return 2 if 2 in codes else max(codes)
+
+
+def _check_summary(path, inputs, force: bool, out_dir) -> None:
+    """--summary is checked as any output, and is none of the batch's own outputs; it may
+    go into the --out-dir the batch is about to make."""
+    from pathlib import Path
+
+    from handfuse_app.errors import UsageError
+    from handfuse_app.outputs import check_name, check_output, input_files_of
+
+    outputs = {Path(p).resolve(): item.name for item in inputs for p in item.outputs.values()}
+    if path.resolve() in outputs:
+        raise UsageError(f"--summary {path}: is an output of session "
+                         f"{outputs[path.resolve()]} (give another name)")
+    if out_dir.exists() or path.parent.resolve() != out_dir.resolve():
+        check_output("--summary", path, force=force,
+                     inputs=set().union(*(input_files_of(item.source) for item in inputs)))
+    check_name("--summary", path, "CSV")
 
 
 def _worker_count(requested, n_sessions: int) -> int:
