@@ -140,6 +140,23 @@ def test_the_table_names_the_pipeline_the_trajectory_was_fused_by(session, tmp_p
     assert capsys.readouterr().out.startswith(f"{load_session_dir(session).truth.t_s.size} ")
 
 
+def test_evaluate_json_names_what_it_scored_against_what(session, tmp_path, capsys):
+    """--json gave the numbers alone: a study's results from two pipelines, collected
+    with it, were told apart only by the file names a script kept beside them."""
+    fused = tmp_path / "fused.csv"
+    assert main(["fuse", str(session), "--pipeline", "thesis", "--out", str(fused)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(fused), str(session), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (result["trajectory"], result["fused_by"], result["truth"], result["kinect"]) == (
+        str(fused), "handfuse fuse, pipeline thesis, mode offline",
+        str(session / "truth.csv"), str(session / "kinect.csv"))
+    plain = _traj_with_offset(session, tmp_path, 0.0)  # notes nothing
+    assert main(["evaluate", str(plain), str(session / "truth.csv"), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["fused_by"] is None and result["kinect"] is None
+
+
 def test_evaluate_a_session_dir_prints_the_table(session, tmp_path, capsys):
     traj = _traj_with_offset(session, tmp_path, np.array([0.0, 0.0, 0.02]))
     assert main(["evaluate", str(traj), str(session)]) == 0

@@ -226,11 +226,17 @@ def run(args) -> int:
         _refuse_other_kinect(kinect_path, kinect, truth_path, truth)
     if not noted:
         _warn_if_other_session(args.trajectory, trajectory, truth_path, truth)
+    made = _first_line(Path(args.trajectory))
+    fused_by = made[len("# "):].strip() if made.startswith(_FUSED_MARK) else None
     if args.json:
-        print(json.dumps(result, indent=1))
+        # what was scored against what, as the table's first line says: a study's results
+        # from two pipelines, collected with --json, were alike but for their numbers
+        print(json.dumps({"trajectory": str(args.trajectory), "fused_by": fused_by,
+                          "truth": str(truth_path),
+                          "kinect": None if kinect_path is None else str(kinect_path),
+                          **result}, indent=1))
     else:
-        made = _first_line(Path(args.trajectory))
-        if made.startswith(_FUSED_MARK):  # two pipelines' tables look alike
-            print(f"{args.trajectory}: {made[len('# '):].strip()}")
+        if fused_by is not None:  # two pipelines' tables look alike
+            print(f"{args.trajectory}: {fused_by}")
         print(format_table(result))
     return 0
