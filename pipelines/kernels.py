@@ -513,6 +513,76 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
 
 
 @_jit
+def _second_order_pass_3(b, a, x, y, z):
+    """_iir_pass (below) for the usual case, a second-order filter on three columns (the
+    default low-pass on x, y, z), with the six delays held in registers: 4x as fast."""
+    b0, b1, b2, a1, a2 = b[0], b[1], b[2], a[1], a[2]
+    z00, z01, z02, z10, z11, z12 = z[0, 0], z[0, 1], z[0, 2], z[1, 0], z[1, 1], z[1, 2]
+    for i in range(x.shape[0]):
+        x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
+        y0 = z00 + b0 * x0
+        y1 = z01 + b0 * x1
+        y2 = z02 + b0 * x2
+        z00 = z10 + x0 * b1 - y0 * a1
+        z01 = z11 + x1 * b1 - y1 * a1
+        z02 = z12 + x2 * b1 - y2 * a1
+        z10 = x0 * b2 - y0 * a2
+        z11 = x1 * b2 - y1 * a2
+        z12 = x2 * b2 - y2 * a2
+        y[i, 0], y[i, 1], y[i, 2] = y0, y1, y2
+    z[0, 0], z[0, 1], z[0, 2], z[1, 0], z[1, 1], z[1, 2] = z00, z01, z02, z10, z11, z12
+
+
+@_jit
+def _iir_pass(b, a, x, y, z):
+    """One pass of the IIR filter (b, a) (a[0] == 1) down the rows of x (m, k), each
+    column its own signal, into y; z (len(b) - 1, k) the delays, advanced in place.
+
+    scipy.signal.lfilter's direct form II transposed with its operations in its order,
+    so the numbers are the same.
+    """
+    if b.shape[0] == 3 and x.shape[1] == 3:
+        _second_order_pass_3(b, a, x, y, z)
+        return
+    order = b.shape[0] - 1
+    for i in range(x.shape[0]):
+        for c in range(x.shape[1]):
+            xi = x[i, c]
+            yi = z[0, c] + b[0] * xi
+            for j in range(order - 1):
+                z[j, c] = z[j + 1, c] + xi * b[j + 1] - yi * a[j + 1]
+            z[order - 1, c] = xi * b[order] - yi * a[order]
+            y[i, c] = yi
+
+
+@_jit
+def filtfilt_odd(b, a, x, padlen, zi):
+    """scipy.signal.filtfilt(b, a, x, axis=0, padlen=padlen) with its default odd
+    extension, for x (n, k) with 0 < padlen < n and zi = scipy.signal.lfilter_zi(b, a):
+    the same numbers (see _iir_pass), laid out as scipy returns them (a reversed view).
+    scipy's lfilter loop is generic; on an hour of (n, 3) samples it takes ~4x as long."""
+    n, k = x.shape
+    ext = np.empty((n + 2 * padlen, k))
+    ext[padlen:padlen + n] = x
+    for i in range(padlen):
+        for c in range(k):
+            ext[padlen - 1 - i, c] = 2 * x[0, c] - x[i + 1, c]
+            ext[padlen + n + i, c] = 2 * x[n - 1, c] - x[n - 2 - i, c]
+    forward = np.empty_like(ext)
+    z = np.empty((zi.shape[0], k))
+    for j in range(zi.shape[0]):
+        for c in range(k):
+            z[j, c] = zi[j] * ext[0, c]
+    _iir_pass(b, a, ext, forward, z)
+    backward = ext  # the extension is done with: its memory takes the second pass
+    for j in range(zi.shape[0]):
+        for c in range(k):
+            z[j, c] = zi[j] * forward[-1, c]
+    _iir_pass(b, a, forward[::-1], backward, z)
+    return backward[::-1][padlen:padlen + n]
+
+
+@_jit
 def decaying_peak(values, t_s, tau_s, peak0, t0_s):
     """Per sample the largest of the values so far, each decayed by exp(-age / tau_s)
     since its own sample: how fast the hand has moved lately. A streaming caller passes

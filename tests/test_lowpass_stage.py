@@ -66,3 +66,20 @@ def test_fuse_of_a_50_hz_utd_trial_says_it_once(tmp_path, capsys):
     assert [line for line in err if "lowpass" in line] == [
         f"warning: {yaml_path}: lowpass: acc_cutoff_hz 30 Hz is above the Nyquist frequency "
         "of the 50-Hz IMU recording (25 Hz); filtering at 24.75 Hz"]
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 8])
+@pytest.mark.parametrize("columns", [1, 3, 4])
+def test_the_zero_phase_kernel_gives_scipys_filtfilt_bit_for_bit(order, columns):
+    from pipelines.kernels import filtfilt_odd
+
+    x = np.random.default_rng(order).normal(size=(2000, columns)).cumsum(axis=0)
+    b, a = sps.butter(order, 0.12)
+    padlen = 3 * len(b)
+    expected = sps.filtfilt(b, a, x, axis=0, padlen=padlen)
+    got = filtfilt_odd(b, a, x, padlen, sps.lfilter_zi(b, a))
+    assert np.array_equal(got, expected)
+    assert got.strides == expected.strides  # the same layout: later reductions sum alike
+    short = x[:40]
+    assert np.array_equal(filtfilt_odd.py_func(b, a, short, padlen, sps.lfilter_zi(b, a)),
+                          sps.filtfilt(b, a, short, axis=0, padlen=padlen))
