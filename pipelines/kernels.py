@@ -243,7 +243,8 @@ def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, l
                  sigma_acc, qv2, sigma_bias, gate, decay_s, xs, ps, offset, nis, inflation):
     """Run the forward filter over samples k_from..k_to-1, advancing x (3, 3) and
     P (3, 6) in place; the state after sample k goes to xs[k - offset], ps[k - offset]
-    (so a caller can keep the whole session or only one block of it).
+    (so a caller can keep the whole session or only one block of it), or nowhere where
+    xs has no rows (a pass that only checkpoints).
 
     The frame measured at sample k was taken lead_s[k] before it (frames fall between IMU
     samples): it is compared with the state carried back that far, p - lead v + lead^2 u / 2
@@ -251,6 +252,7 @@ def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, l
     nu = np.empty(3)
     S = np.empty(3)
     PH = np.empty((3, 3))
+    keep = xs.shape[0] > 0
     for k in range(k_from, k_to):
         if k > 0:
             dt = t_s[k] - t_s[k - 1]
@@ -301,8 +303,9 @@ def _filter_span(x, P, k_from, k_to, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, l
                     P[j, 3] -= k1 * g1
                     P[j, 4] -= k1 * g2
                     P[j, 5] -= k2 * g2
-        xs[k - offset] = x
-        ps[k - offset] = P
+        if keep:
+            xs[k - offset] = x
+            ps[k - offset] = P
 
 
 @_jit
@@ -376,14 +379,12 @@ def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc,
     C = np.empty((3, 3))
     D = np.empty((3, 3))
     E = np.empty((3, 3))
-    F = np.eye(3)
     pp = np.empty(6)
     for k in range(k_from, k_to - 1, -1):
         i = k - offset
         dt = t_s[k + 1] - t_s[k]
         qa2 = sigma_acc[k + 1] * sigma_acc[k + 1]
         f01, f02, f11, f12 = _transition(dt, imu_ok[k + 1], decay_s)
-        F[0, 1], F[0, 2], F[1, 1], F[1, 2] = f01, f02, f11, f12
         for j in range(3):
             for m in range(6):
                 pp[m] = ps[i, j, m]
@@ -395,10 +396,13 @@ def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc,
                                       acc_mps2[k, j], acc_mps2[k + 1, j], imu_ok[k + 1],
                                       decay_s)
             xp2 = xs[i, j, 2]
-            # C = Pf F^T Pp^-1
+            # C = Pf F^T Pp^-1; A = Pf F^T written out for F = [[1, f01, f02],
+            # [0, f11, f12], [0, 0, 1]]: leaving out the terms with F's zeros and ones
+            # changes no sum (at most a zero's sign) and A takes a sixth of the work
             for r in range(3):
-                for c in range(3):
-                    A[r, c] = Pf[r, 0] * F[c, 0] + Pf[r, 1] * F[c, 1] + Pf[r, 2] * F[c, 2]
+                A[r, 0] = Pf[r, 0] + Pf[r, 1] * f01 + Pf[r, 2] * f02
+                A[r, 1] = Pf[r, 1] * f11 + Pf[r, 2] * f12
+                A[r, 2] = Pf[r, 2]
             for r in range(3):
                 for c in range(3):
                     C[r, c] = A[r, 0] * Pp_inv[0, c] + A[r, 1] * Pp_inv[1, c] + \
@@ -485,8 +489,8 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
         p_start[b] = P
         k0 = b * block
         _filter_span(x, P, k0, min(n, k0 + block), t_s, acc_mps2, imu_ok, pos_m, pos_var_m2,
-                     lead_s, sigma_acc, qv2, sigma_bias, gate, decay_s, xs, ps, k0, nis,
-                     inflation)
+                     lead_s, sigma_acc, qv2, sigma_bias, gate, decay_s, xs[:0], ps[:0], k0,
+                     nis, inflation)
     position = np.empty((n, 3))
     var = np.empty((n, 3))
     bias = np.empty((n, 3), dtype=np.float32)
