@@ -347,8 +347,10 @@ def _gyro_looks_like_rad_s(imu) -> bool:
         return False
     import numpy as np
 
-    moving_g = np.percentile(np.linalg.norm(imu.acc_g - np.median(imu.acc_g, axis=0), axis=1), 99)
-    return bool(moving_g > 0.05 and np.percentile(np.linalg.norm(imu.gyro_dps, axis=1), 99.9) < 3.0)
+    from handfuse_app.rows import norms
+
+    moving_g = np.percentile(norms(imu.acc_g - np.median(imu.acc_g, axis=0)), 99)
+    return bool(moving_g > 0.05 and np.percentile(norms(imu.gyro_dps), 99.9) < 3.0)
 
 
 def fuse_from_args(args, *, check_outputs=None) -> FusionResult:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from handfuse_app.rows import all_finite, any_nonzero, norms
 from handfuse_app.errors import DataError, number_text
 from handfuse_app.samples import ImuStream, KinectStream, Trajectory, NOT_TRACKED
 
@@ -255,12 +256,12 @@ def read_imu_csv(path) -> ImuStream:
     _check_seconds(path, t_s, max_step_s=_IMU_MAX_STEP_S, what="IMU")
     acc_g = np.column_stack([col["ax"], col["ay"], col["az"]])
     gyro_dps = np.column_stack([col["gx"], col["gy"], col["gz"]])
-    over = np.flatnonzero(np.any(np.abs(acc_g) > _ACC_MAX_G, axis=1))
+    over = np.flatnonzero(any_nonzero(np.abs(acc_g) > _ACC_MAX_G))
     if over.size:
         raise DataError(f"{path}: columns ax,ay,az reach "
                         f"{number_text(np.max(np.abs(acc_g[over[0]])), 3)} "
                         f"at t = {t_s[over[0]]:.3f} s, not plausible in g (raw counts?)")
-    norm = np.median(np.linalg.norm(acc_g, axis=1))
+    norm = np.median(norms(acc_g))
     if norm > _MS2_MEDIAN_NORM_MIN:
         raise DataError(f"{path}: columns ax,ay,az look like m/s^2 (median |a| = {norm:.2f}); "
                         "imu.csv wants acceleration in g (divide by 9.80665)")
@@ -292,11 +293,11 @@ def read_kinect_csv(path) -> KinectStream:
         raise DataError(f"{path}: row {row}, column 'state': {float(state_raw[bad_state[0]]):g} "
                         "is not 0 (NotTracked), 1 (Inferred) or 2 (Tracked)")
     state = state_raw.astype(np.int8)
-    missing = (state > NOT_TRACKED) & ~np.all(np.isfinite(pos_m), axis=1)
+    missing = (state > NOT_TRACKED) & ~all_finite(pos_m)
     if missing.any():
         row = _data_line(path, header_line, int(np.flatnonzero(missing)[0]))
         raise DataError(f"{path}: row {row}: state is tracked but x,y,z are empty or not finite")
-    far = np.flatnonzero(np.any(np.abs(np.nan_to_num(pos_m)) > _KINECT_MAX_M, axis=1)
+    far = np.flatnonzero(any_nonzero(np.abs(np.nan_to_num(pos_m)) > _KINECT_MAX_M)
                          & (state > NOT_TRACKED))
     if far.size:
         row = _data_line(path, header_line, int(far[0]))

@@ -75,7 +75,9 @@ class KinectStream:
     @property
     def tracked(self) -> np.ndarray:
         """Boolean mask of samples with a usable position (Tracked or Inferred)."""
-        return (self.state > NOT_TRACKED) & np.all(np.isfinite(self.pos_m), axis=1)
+        from handfuse_app.rows import all_finite
+
+        return (self.state > NOT_TRACKED) & all_finite(self.pos_m)
 
     def slice(self, index) -> "KinectStream":
         return KinectStream(self.t_s[index], self.pos_m[index], self.state[index],

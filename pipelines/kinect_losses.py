@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from handfuse_app.rows import norms
+
 
 def bound_imu_only(t_s, position_m, var_m2, *, reach_s: float,
                    max_gap_s: float) -> np.ndarray:
@@ -66,7 +68,7 @@ def jumped_away_and_back(t_s, pos_m, var_m2, track_m, lead_s=None, *, min_step_m
     track_at_frames = np.column_stack([np.interp(t_frame, t_s, track_m[:, axis])
                                        for axis in range(3)])
     step = np.diff(pos_m[measured], axis=0) - np.diff(track_at_frames, axis=0)
-    size_m = np.linalg.norm(step, axis=1)
+    size_m = norms(step)
     var = var_m2[measured]
     sigmas2 = np.sum(step ** 2 / (var[1:] + var[:-1]), axis=1)
     jumps = np.flatnonzero((size_m >= min_step_m) & (sigmas2 > _JUMP_SIGMAS ** 2) &

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from handfuse_app.rows import all_finite
+
 AXIS_NORMALS = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]),
                 "z": np.array([0.0, 0.0, 1.0])}
 
@@ -55,7 +57,7 @@ def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0,
     little of how the paper tilts across it, and the Kinect's slow error bends it by as
     much (PCA alone put simulated desks 4-15 degrees off level live).
     """
-    finite = np.all(np.isfinite(points_m), axis=1)
+    finite = all_finite(points_m)
     pts = points_m[finite]
     if len(pts) > _PCA_POINTS:  # long sessions: an even subsample is plenty
         pts = pts[:: len(pts) // _PCA_POINTS + 1]
@@ -84,7 +86,7 @@ def flatness(points_m: np.ndarray) -> tuple[float, float]:
     """(least / middle spread, middle spread in m) of the finite points: a plane is only
     pinned down when the track spreads in two directions and far less in the third (a
     first stroke or two is a line, and any plane through it fits)."""
-    pts = points_m[np.all(np.isfinite(points_m), axis=1)]
+    pts = points_m[all_finite(points_m)]
     if len(pts) > _PCA_POINTS:
         pts = pts[:: len(pts) // _PCA_POINTS + 1]
     if len(pts) < 3:

@@ -7,6 +7,7 @@ from typing import Literal, NamedTuple, Optional
 
 import numpy as np
 
+from handfuse_app import rows
 from handfuse_app.errors import DataError
 from handfuse_app.samples import Trajectory
 from pipelines import limits
@@ -21,8 +22,8 @@ def motion_noise(acc_mps2: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
     A row of exact zeros is what the axes stage writes where no IMU-to-Kinect rotation
     is known yet (a real reading is never exactly zero on all three axes).
     """
-    imu_ok = np.any(acc_mps2 != 0.0, axis=1)
-    sigma = np.hypot(cfg.acc_sigma_mps2, cfg.acc_sigma_fraction * np.linalg.norm(acc_mps2, axis=1))
+    imu_ok = rows.any_nonzero(acc_mps2)
+    sigma = np.hypot(cfg.acc_sigma_mps2, cfg.acc_sigma_fraction * rows.norms(acc_mps2))
     sigma[~imu_ok] = cfg.coast_sigma_mps2
     return imu_ok, sigma
 

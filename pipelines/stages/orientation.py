@@ -7,6 +7,7 @@ from typing import Literal, Optional
 
 import numpy as np
 
+from handfuse_app import rows
 from pipelines import limits, quaternion
 from pipelines.engine import param, stage
 from pipelines.signals import Signals, gyro_bias_unknown_mask
@@ -57,7 +58,7 @@ def at_rest(acc_g: np.ndarray, gyro_dps: np.ndarray, *, window: int, gyro_max_dp
     (its acceleration swings the reading's direction).
     """
     reference = acc_g[0] if acc_g.shape[0] else np.zeros(3)
-    return rest_flags(acc_g, np.linalg.norm(gyro_dps, axis=1) >= gyro_max_dps,
+    return rest_flags(acc_g, rows.norms(gyro_dps) >= gyro_max_dps,
                       window=window, acc_std_g=acc_std_g, reference_g=reference)
 
 

@@ -7,6 +7,7 @@ from typing import Literal
 
 import numpy as np
 
+from handfuse_app.rows import all_finite
 from pipelines import planes
 from pipelines.engine import param, stage
 from pipelines.stages import pen as pen_stage
@@ -184,7 +185,7 @@ class Plane:
             if guessed is not None and guessed.any():
                 pos = np.where(guessed[:, None], np.nan, pos)
             # the middle share of the known samples (a slice when all are: no copy of an hour)
-            known = np.all(np.isfinite(pos), axis=1)
+            known = all_finite(pos)
             rows = None if known.all() else np.flatnonzero(known)
             n = pos.shape[0] if rows is None else rows.size
             cut = int(round(0.5 * (1.0 - cfg.fit_middle_share) * n))
@@ -208,7 +209,7 @@ class Plane:
                     else 1.0
                 resting = _resting_hand(speed, cfg.rest_share * fast_mps, step_s)
                 pts = pos[idx]
-                writing = pts[~resting & np.all(np.isfinite(pts), axis=1)]
+                writing = pts[~resting & all_finite(pts)]
                 candidates = {"fit": normal, "up": up}
                 wall = _wall_normal(writing, up)
                 # upright writing, and a resting hand to tell the wall's side by
