@@ -587,6 +587,44 @@ def filtfilt_odd(b, a, x, padlen, zi):
 
 
 @_jit
+def rest_window_flags(acc_g, fast, window, reference_g, var_max_g2):
+    """Per sample, whether the last `window` samples (fewer at the start) had no fast
+    one (fast (n,) bool) and an accelerometer vector whose variance (summed over the
+    axes, of acc_g (n, 3) less reference_g (3,)) stayed below var_max_g2.
+
+    The window sums are differences of running sums, each added up sample by sample as
+    numpy's cumsum does: the same numbers as the numpy version this replaced, in one pass
+    instead of seven cumsums over the session.
+    """
+    n = acc_g.shape[0]
+    running = np.zeros(6)  # per axis: sum of a, sum of a^2 since the first sample
+    history = np.zeros((window, 6))  # the running sums of the last window samples (a ring)
+    fast_count = 0
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        slot = i % window
+        count = min(i + 1, window)
+        var = 0.0
+        for axis in range(3):
+            a = acc_g[i, axis] - reference_g[axis]
+            running[2 * axis] += a
+            running[2 * axis + 1] += a * a
+            total, total2 = running[2 * axis], running[2 * axis + 1]
+            if i >= window:  # less the running sums from before the window
+                total -= history[slot, 2 * axis]
+                total2 -= history[slot, 2 * axis + 1]
+            mean = total / count
+            var += total2 / count - mean * mean
+        history[slot] = running
+        if fast[i]:
+            fast_count += 1
+        if i >= window and fast[i - window]:
+            fast_count -= 1
+        out[i] = fast_count == 0 and var < var_max_g2
+    return out
+
+
+@_jit
 def decaying_peak(values, t_s, tau_s, peak0, t0_s):
     """Per sample the largest of the values so far, each decayed by exp(-age / tau_s)
     since its own sample: how fast the hand has moved lately. A streaming caller passes

@@ -80,6 +80,40 @@ def test_rest_detection_looks_only_back(window):
     assert rest[:100].mean() > 0.9 and not rest[100:180].any()
 
 
+def _rest_flags_by_cumsums(acc_g, fast, window, acc_std_g, reference_g):
+    """rest_flags as it was written in numpy (trailing sums as differences of cumsums)."""
+    def trailing(x):
+        c = np.cumsum(x)
+        out = c.copy()
+        out[window:] -= c[:-window]
+        return out
+    count = np.minimum(np.arange(1, acc_g.shape[0] + 1), window)
+    var = np.zeros(acc_g.shape[0])
+    for axis in range(3):
+        a = acc_g[:, axis] - reference_g[axis]
+        mean = trailing(a) / count
+        var += trailing(a * a) / count - mean * mean
+    return (trailing(fast.astype(np.float64)) == 0) & (var < acc_std_g ** 2)
+
+
+@pytest.mark.parametrize("window", [1, 3, 50, 5000])
+def test_the_rest_kernel_gives_the_numpy_flags_exactly(window):
+    from pipelines.kernels import rest_window_flags
+    from pipelines.stages.orientation import rest_flags
+
+    rng = np.random.default_rng(window)
+    n = 3000
+    # a still sensor: the variance sits near the threshold, where rounding would show
+    acc = np.tile([0.1, -0.2, 1.0], (n, 1)) + rng.normal(0, 0.01, (n, 3))
+    fast = rng.random(n) < 0.01
+    expected = _rest_flags_by_cumsums(acc, fast, window, 0.017, acc[0])
+    assert 0 < expected.sum() < n
+    assert np.array_equal(rest_flags(acc, fast, window=window, acc_std_g=0.017,
+                                     reference_g=acc[0]), expected)
+    assert np.array_equal(rest_window_flags.py_func(acc, fast, window, acc[0], 0.017 ** 2),
+                          expected)
+
+
 def _flipped_sensor(n=1200, rate_hz=200.0):
     """Resting upside-down-ish (120 degrees from level) after a flip the gyro missed."""
     from handfuse_app.samples import ImuStream

@@ -24,27 +24,17 @@ def sample_intervals_s(t_s: np.ndarray) -> np.ndarray:
     return dt
 
 
-def _trailing_sum(x: np.ndarray, window: int) -> np.ndarray:
-    """Sum of x over the last `window` samples (fewer at the start): causal, O(n)."""
-    c = np.cumsum(x)
-    out = c.copy()
-    out[window:] -= c[:-window]
-    return out
-
-
 def rest_flags(acc_g: np.ndarray, fast: np.ndarray, *, window: int, acc_std_g: float,
                reference_g: np.ndarray) -> np.ndarray:
     """at_rest from the accelerometer (n, 3) and 'turning fast' per sample; reference_g
     (3,) is subtracted first (small numbers keep the running sums exact enough). A
     streaming caller passes the last window - 1 samples before the new ones and keeps
     the new flags."""
-    count = np.minimum(np.arange(1, acc_g.shape[0] + 1), window)
-    var = np.zeros(acc_g.shape[0])
-    for axis in range(3):
-        a = acc_g[:, axis] - reference_g[axis]
-        mean = _trailing_sum(a, window) / count
-        var += _trailing_sum(a * a, window) / count - mean * mean
-    return (_trailing_sum(fast.astype(np.float64), window) == 0) & (var < acc_std_g ** 2)
+    from pipelines.kernels import rest_window_flags
+
+    return rest_window_flags(np.asarray(acc_g, dtype=np.float64), np.asarray(fast, dtype=bool),
+                             int(window), np.asarray(reference_g, dtype=np.float64),
+                             acc_std_g ** 2)
 
 
 def at_rest(acc_g: np.ndarray, gyro_dps: np.ndarray, *, window: int, gyro_max_dps: float,
