@@ -17,6 +17,10 @@ def test_row_tests_and_norms_equal_numpys_bit_for_bit(columns):
         assert np.array_equal(rows.all_finite(view), np.all(np.isfinite(view), axis=1))
         assert np.array_equal(rows.any_nonzero(view), np.any(view != 0, axis=1))
         assert np.array_equal(rows.norms(view), np.linalg.norm(view, axis=1), equal_nan=True)
+        finite = view[rows.all_finite(view)]
+        for part in (finite, finite[1:], view):  # even and odd lengths, and NaN
+            assert np.array_equal(rows.column_medians(part), np.median(part, axis=0),
+                                  equal_nan=True)
 
 
 def test_integer_rows_are_normed_as_numpy_does():

@@ -110,37 +110,38 @@ class LowPass:
     def run(self, s: Signals) -> Signals:
         cfg = self.settings
         imu, kinect = s.imu, s.kinect
+        # each rate once: a median interval of an hour's IMU clock takes ~10 ms
+        imu_rate_hz = imu.rate_hz if imu is not None and len(imu) > 1 else None
+        kinect_rate_hz = kinect.rate_hz if kinect is not None and len(kinect) > 1 else None
         cutoffs = []
-        if imu is not None and len(imu) > 1:
-            cutoffs += [("acc_cutoff_hz", cfg.acc_cutoff_hz, imu.rate_hz, "IMU recording"),
-                        ("gyro_cutoff_hz", cfg.gyro_cutoff_hz, imu.rate_hz, "IMU recording")]
-        if kinect is not None and len(kinect) > 1:
-            cutoffs.append(("kinect_cutoff_hz", cfg.kinect_cutoff_hz, kinect.rate_hz,
+        if imu_rate_hz is not None:
+            cutoffs += [("acc_cutoff_hz", cfg.acc_cutoff_hz, imu_rate_hz, "IMU recording"),
+                        ("gyro_cutoff_hz", cfg.gyro_cutoff_hz, imu_rate_hz, "IMU recording")]
+        if kinect_rate_hz is not None:
+            cutoffs.append(("kinect_cutoff_hz", cfg.kinect_cutoff_hz, kinect_rate_hz,
                             "Kinect track"))
         warning = _nyquist_warning(cutoffs)
-        if imu is not None and len(imu) > 1:
-            rate_hz = imu.rate_hz
+        if imu_rate_hz is not None:
             imu = replace(
                 imu,
-                acc_g=lowpass(imu.acc_g, cutoff_hz=cfg.acc_cutoff_hz, rate_hz=rate_hz,
+                acc_g=lowpass(imu.acc_g, cutoff_hz=cfg.acc_cutoff_hz, rate_hz=imu_rate_hz,
                               order=cfg.order, causal=s.causal),
-                gyro_dps=lowpass(imu.gyro_dps, cutoff_hz=cfg.gyro_cutoff_hz, rate_hz=rate_hz,
-                                 order=cfg.order, causal=s.causal))
-        if kinect is not None and len(kinect) > 1 and cfg.kinect_cutoff_hz > 0:
+                gyro_dps=lowpass(imu.gyro_dps, cutoff_hz=cfg.gyro_cutoff_hz,
+                                 rate_hz=imu_rate_hz, order=cfg.order, causal=s.causal))
+        if kinect_rate_hz is not None and cfg.kinect_cutoff_hz > 0:
             pos_m = kinect.pos_m.copy()
-            rate_hz = kinect.rate_hz
             for seg in tracked_segments(kinect.t_s, kinect.tracked):
                 pos_m[seg] = lowpass(kinect.pos_m[seg], cutoff_hz=cfg.kinect_cutoff_hz,
-                                     rate_hz=rate_hz, order=cfg.order, causal=s.causal)
+                                     rate_hz=kinect_rate_hz, order=cfg.order, causal=s.causal)
             kinect = replace(kinect, pos_m=pos_m)
         diagnostics = s.with_warning(warning) if warning else s.diagnostics
         if s.causal:  # what the live latency fit sees is shifted by these delays
             delays = {"imu": 0.0, "kinect": 0.0}
-            if imu is not None and len(imu) > 1:
+            if imu_rate_hz is not None:
                 delays["imu"] = causal_delay_s(cutoff_hz=cfg.acc_cutoff_hz,
-                                               rate_hz=imu.rate_hz, order=cfg.order)
-            if kinect is not None and len(kinect) > 1:
+                                               rate_hz=imu_rate_hz, order=cfg.order)
+            if kinect_rate_hz is not None:
                 delays["kinect"] = causal_delay_s(cutoff_hz=cfg.kinect_cutoff_hz,
-                                                  rate_hz=kinect.rate_hz, order=cfg.order)
+                                                  rate_hz=kinect_rate_hz, order=cfg.order)
             diagnostics = dict(diagnostics, filter_delay_s=delays)
         return replace(s, imu=imu, kinect=kinect, diagnostics=diagnostics)

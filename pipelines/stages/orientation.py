@@ -52,10 +52,15 @@ def at_rest(acc_g: np.ndarray, gyro_dps: np.ndarray, *, window: int, gyro_max_dp
                       window=window, acc_std_g=acc_std_g, reference_g=reference)
 
 
-def rest_window_samples(settings, t_s: np.ndarray, *, causal: bool) -> int:
-    """The rest window in samples: from the median interval offline, from the first
-    interval in live mode (known from the second sample on)."""
-    step_s = float(t_s[1] - t_s[0]) if causal else float(np.median(np.diff(t_s)))
+def rest_window_samples(settings, t_s: np.ndarray, *, causal: bool,
+                        median_step_s: float | None = None) -> int:
+    """The rest window in samples: from the median interval offline (median_step_s where
+    the caller has it: an hour's takes ~10 ms), from the first interval in live mode
+    (known from the second sample on)."""
+    if causal:
+        step_s = float(t_s[1] - t_s[0])
+    else:
+        step_s = float(np.median(np.diff(t_s)) if median_step_s is None else median_step_s)
     return max(2, int(round(settings.rest_window_s / step_s)))
 
 
@@ -178,8 +183,9 @@ class Madgwick:
         else:
             q0 = self.initial_quaternion(imu, causal=s.causal)
         beta = self.gains(gyro_bias_unknown_mask(s))
+        dt_s = sample_intervals_s(imu.t_s)  # the first is the median interval
         if cfg.rest_beta_rad_per_s > 0 and len(imu) > 1:
-            window = rest_window_samples(cfg, imu.t_s, causal=s.causal)
+            window = rest_window_samples(cfg, imu.t_s, causal=s.causal, median_step_s=dt_s[0])
             beta[at_rest(imu.acc_g, imu.gyro_dps, window=window, gyro_max_dps=cfg.rest_gyro_dps,
                          acc_std_g=cfg.rest_acc_std_g)] = cfg.rest_beta_rad_per_s
         bias_gain = self.bias_gains(len(imu), s.gyro_bias_unknown_from)
@@ -187,7 +193,7 @@ class Madgwick:
         moving = slice(still, None)
         quat, bias_rads = madgwick_imu_bias(
             q0, np.zeros(3), np.radians(imu.gyro_dps[moving]),
-            np.ascontiguousarray(imu.acc_g[moving]), sample_intervals_s(imu.t_s)[moving],
+            np.ascontiguousarray(imu.acc_g[moving]), dt_s[moving],
             beta[moving], bias_gain[moving])
         if still:
             quat = np.concatenate([resting, quat])
