@@ -56,16 +56,18 @@ class Alignment:
     latency_edge: int = 0
 
 
-def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0
-            ) -> tuple[np.ndarray, float]:
+def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0,
+            energy: float | None = None) -> tuple[np.ndarray, float]:
     """Rotation R minimising sum |a_to - R a_from|^2, and trace(R H) (the fitted energy).
 
     prior_weight adds a pseudo-pair "earth up -> Kinect up" carrying that share of the
-    data's energy: a level camera is the likely case, and planar desk writing barely
-    excites the vertical axis.
+    data's energy (sqrt(sum |a_from|^2 sum |a_to|^2), energy where the caller has it): a
+    level camera is the likely case, and planar desk writing barely excites the vertical
+    axis.
     """
     h_data = a_from.T @ a_to  # sum of outer products from -> to
-    energy = np.sqrt(np.sum(a_from ** 2) * np.sum(a_to ** 2))
+    if energy is None:
+        energy = np.sqrt(np.sum(a_from ** 2) * np.sum(a_to ** 2))
     h = h_data + prior_weight * energy * np.outer([0.0, 0.0, 1.0], [0.0, 1.0, 0.0])
     u, _, vt = np.linalg.svd(h)
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
@@ -141,22 +143,29 @@ def _scan(t_k, kinect_values, grid, imu_values, lags, rotation=None, prior=_LEVE
     scores = np.full(lags.size, -np.inf)
     rotations = [None] * lags.size
     ratios = np.full(lags.size, np.nan)
+    imu_columns = [np.ascontiguousarray(imu_values[:, j]) for j in range(3)]  # once, not per lag
+    # C order, as a masked copy of it would be: np.sum adds in memory order
+    kinect_values = np.ascontiguousarray(kinect_values)
     for i, lag in enumerate(lags):
         t_e = t_k - lag  # IMU time matching each Kinect sample
         valid = (t_e >= grid[0]) & (t_e <= grid[-1])
-        if valid.sum() < _MIN_FIT_SAMPLES:
+        count = np.count_nonzero(valid)
+        if count < _MIN_FIT_SAMPLES:
             continue
-        a_e = np.column_stack([np.interp(t_e[valid], grid, imu_values[:, j]) for j in range(3)])
-        a_k = kinect_values[valid]
-        norm = np.sqrt(np.sum(a_e ** 2) * np.sum(a_k ** 2))
+        a_e = np.column_stack([np.interp(t_e[valid], grid, column) for column in imu_columns])
+        # the same rows as kinect_values[valid], without a boolean mask's slow row copy
+        a_k = kinect_values if count == valid.size else \
+            np.take(kinect_values, np.flatnonzero(valid), axis=0)
+        energy_e, energy_k = np.sum(a_e ** 2), np.sum(a_k ** 2)
+        norm = np.sqrt(energy_e * energy_k)
         if norm <= 0:
             continue
         if rotation is None:
-            rotations[i], fitted = _kabsch(a_e, a_k, prior)
+            rotations[i], fitted = _kabsch(a_e, a_k, prior, energy=norm)
         else:
             rotations[i], fitted = rotation, float(np.sum(a_k * (a_e @ rotation.T)))
         scores[i] = fitted / norm
-        ratios[i] = np.sqrt(np.sum(a_e ** 2) / np.sum(a_k ** 2))
+        ratios[i] = np.sqrt(energy_e / energy_k)
     return scores, rotations, ratios
 
 
