@@ -56,6 +56,13 @@ class Alignment:
     latency_edge: int = 0
 
 
+def _time_span(t_s: np.ndarray, from_s: float, to_s: float) -> slice:
+    """The samples of a sorted clock with from_s <= t_s <= to_s, as a slice: a boolean
+    mask's copy of an hour's (n, 3) rows takes ~25 ms, a slice none."""
+    return slice(int(np.searchsorted(t_s, from_s, side="left")),
+                 int(np.searchsorted(t_s, to_s, side="right")))
+
+
 def _kabsch(a_from: np.ndarray, a_to: np.ndarray, prior_weight: float = 0.0,
             energy: float | None = None) -> tuple[np.ndarray, float]:
     """Rotation R minimising sum |a_to - R a_from|^2, and trace(R H) (the fitted energy).
@@ -208,8 +215,8 @@ def estimate(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: KinectStre
     if t_k[-1] - t_k[0] > max_analysis_s:  # long sessions: the first stretch is plenty
         keep = t_k <= t_k[0] + max_analysis_s
         t_k, vel_k = t_k[keep], vel_k[keep]
-    upto = t_imu_s <= min(t_end_s, t_k[-1] + lag_max_s + 1.0)
-    if np.count_nonzero(upto) < 4:
+    upto = _time_span(t_imu_s, -np.inf, min(t_end_s, t_k[-1] + lag_max_s + 1.0))
+    if upto.stop - upto.start < 4:
         return None
     grid, acc_grid, vel_e = _imu_motion(t_imu_s[upto], acc_earth_mps2[upto], low_hz, high_hz)
     step_s = 1.0 / _GRID_RATE_HZ
@@ -252,6 +259,8 @@ def heading_drift(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: Kinec
     windows whose turned fit explains less than min_score of the motion are left out.
     window_s None: one window over all the data in the span.
     """
+    from pipelines.kernels import integrated_velocity
+
     rate_hz = _HEADING_GRID_RATE_HZ
     min_samples = int(_MIN_FIT_S * rate_hz)
     t_k, vel_k = kinect_motion(kinect, low_hz=low_hz, high_hz=high_hz, derivative=1,
@@ -262,15 +271,15 @@ def heading_drift(t_imu_s: np.ndarray, acc_earth_mps2: np.ndarray, kinect: Kinec
     empty = (np.empty(0), np.empty(0))
     if t_k.size < min_samples:
         return empty
-    upto = (t_imu_s >= t_k[0] - latency_s - 1.0) & (t_imu_s <= min(t_end_s, t_k[-1] + 1.0))
-    if np.count_nonzero(upto) < 4:
+    upto = _time_span(t_imu_s, t_k[0] - latency_s - 1.0, min(t_end_s, t_k[-1] + 1.0))
+    if upto.stop - upto.start < 4:
         return empty
     t_imu, acc_e = t_imu_s[upto], acc_earth_mps2[upto]
     # integrated at the IMU's own rate, then sampled: velocity is smooth enough for a
     # coarse grid, acceleration is not
-    vel_imu = np.cumsum(acc_e * np.diff(t_imu, prepend=t_imu[0])[:, None], axis=0)
+    vel_imu = integrated_velocity(np.ascontiguousarray(t_imu), acc_e)
     grid = np.arange(t_imu[0], t_imu[-1], 1.0 / rate_hz)
-    vel_e = _band(np.column_stack([np.interp(grid, t_imu, vel_imu[:, i]) for i in range(3)]),
+    vel_e = _band(np.column_stack([np.interp(grid, t_imu, vel_imu[i]) for i in range(3)]),
                   low_hz, high_hz, rate_hz)
     t_e = t_k - latency_s
     valid = (t_e >= grid[0]) & (t_e <= grid[-1])

@@ -625,6 +625,22 @@ def rest_window_flags(acc_g, fast, window, reference_g, var_max_g2):
 
 
 @_jit
+def integrated_velocity(t_s, acc):
+    """The running sum of acc (n, 3) times the time since the previous sample (0 for the
+    first), per axis: np.cumsum(acc * np.diff(t_s, prepend=t_s[0])[:, None], axis=0),
+    the same additions in one pass instead of two temporaries of an hour's (n, 3). Returned
+    as (3, n): each axis contiguous for np.interp (it copies a strided column)."""
+    n = t_s.shape[0]
+    out = np.empty((3, n))
+    for i in range(n):
+        dt = t_s[i] - t_s[i - 1] if i > 0 else t_s[0] - t_s[0]
+        for axis in range(3):
+            step = acc[i, axis] * dt
+            out[axis, i] = out[axis, i - 1] + step if i > 0 else step
+    return out
+
+
+@_jit
 def decaying_peak(values, t_s, tau_s, peak0, t0_s):
     """Per sample the largest of the values so far, each decayed by exp(-age / tau_s)
     since its own sample: how fast the hand has moved lately. A streaming caller passes

@@ -92,3 +92,17 @@ def test_the_thesis_axis_map_is_a_rotation_that_keeps_up_up():
     np.testing.assert_allclose(THESIS_MAP @ [0.0, 0.0, 1.0], [0.0, 1.0, 0.0])  # up is Kinect y
     # the simulator's sensor with its axes lined up, as the thesis asks
     np.testing.assert_allclose(THESIS_MAP, kinect_from_earth(0.0), atol=1e-12)
+
+
+def test_the_velocity_kernel_gives_numpys_running_sum_bit_for_bit():
+    from pipelines.kernels import integrated_velocity
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.004, 0.006, 500))
+    acc = rng.normal(size=(500, 3))
+    acc[0] = -1.0  # the first step is -0.0 in numpy: so it must be here
+    expected = np.cumsum(acc * np.diff(t, prepend=t[0])[:, None], axis=0)
+    for kernel in (integrated_velocity, integrated_velocity.py_func):
+        got = kernel(t, acc).T
+        assert np.array_equal(got, expected)
+        assert np.array_equal(np.signbit(got), np.signbit(expected))
