@@ -109,7 +109,8 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
     from pipelines.stages.lowpass import _GAP_FRAMES
 
     use = kinect.tracked & (kinect.t_s <= t_end_s)
-    t_f, pos_f = kinect.t_s[use], kinect.pos_m[use]
+    # compress: the rows x[mask] gives, ~4x as fast for an (n, 3) array
+    t_f, pos_f = kinect.t_s[use], kinect.pos_m.compress(use, axis=0)
     if t_f.size < 6 or t_f[-1] - t_f[0] < _MIN_SEGMENT_S:
         return np.empty(0), np.empty((0, 3))
     dt = 1.0 / rate_hz
@@ -131,7 +132,7 @@ def kinect_motion(kinect: KinectStream, *, low_hz: float, high_hz: float, deriva
     keep = (grid > t_f[0] + margin_s) & (grid < t_f[-1] - margin_s)
     for g in gaps:
         keep &= (grid < t_f[g] - gap_margin_s) | (grid > t_f[g + 1] + gap_margin_s)
-    return grid[keep], values[keep]
+    return grid[keep], values.compress(keep, axis=0)
 
 
 def _imu_motion(t_imu_s, acc_earth_mps2, low_hz, high_hz):

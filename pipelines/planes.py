@@ -58,7 +58,7 @@ def fit_plane(points_m: np.ndarray, *, inlier_m: float, trim_share: float = 0.0,
     much (PCA alone put simulated desks 4-15 degrees off level live).
     """
     finite = all_finite(points_m)
-    pts = points_m[finite]
+    pts = points_m.compress(finite, axis=0)  # points_m[finite], ~4x as fast
     if len(pts) > _PCA_POINTS:  # long sessions: an even subsample is plenty
         pts = pts[:: len(pts) // _PCA_POINTS + 1]
     if len(pts) < 3:
@@ -86,7 +86,7 @@ def flatness(points_m: np.ndarray) -> tuple[float, float]:
     """(least / middle spread, middle spread in m) of the finite points: a plane is only
     pinned down when the track spreads in two directions and far less in the third (a
     first stroke or two is a line, and any plane through it fits)."""
-    pts = points_m[all_finite(points_m)]
+    pts = points_m.compress(all_finite(points_m), axis=0)
     if len(pts) > _PCA_POINTS:
         pts = pts[:: len(pts) // _PCA_POINTS + 1]
     if len(pts) < 3:
