@@ -344,6 +344,22 @@ def kalman_pvb_filter(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, 
 
 
 @_jit
+def kalman_pvb_innovations(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s,
+                           sigma_acc, sigma_vel, sigma_bias, gate, decay_s):
+    """kalman_pvb_filter's normalised innovation squared (n,) alone (NaN where there was no
+    measurement): the same filter, keeping none of its states (a latency scan runs it once
+    per candidate delay)."""
+    n = t_s.shape[0]
+    nis = np.full(n, np.nan)
+    x = x0.copy()
+    P = p0.copy()
+    _filter_span(x, P, 0, n, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, lead_s, sigma_acc,
+                 sigma_vel * sigma_vel, sigma_bias, gate, decay_s, np.empty((0, 3, 3)),
+                 np.empty((0, 3, 6), dtype=np.float32), 0, nis, np.ones(n))
+    return nis
+
+
+@_jit
 def _inverse_sym(P, out):
     """Inverse of a symmetric 3x3 matrix stored as 6 numbers, into a full 3x3 array."""
     a, b, c, d, e, f = P[0], P[1], P[2], P[3], P[4], P[5]

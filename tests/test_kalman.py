@@ -177,6 +177,18 @@ def test_a_frame_between_samples_is_compared_at_its_own_time():
     assert np.mean(truth - at_samples) > 0.01
 
 
+def test_the_innovations_kernel_gives_the_filters_nis_exactly():
+    from pipelines.kernels import kalman_pvb_innovations
+
+    t, truth, a3, p3, v3, x0, p0 = _bias_run()
+    args = (x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02,
+            np.full(t.size, 0.05), 2.0, 0.15)
+    nis = kalman_pvb_filter(*args)[2]
+    assert np.isfinite(nis).any() and np.isnan(nis).any()
+    assert np.array_equal(kalman_pvb_innovations(*args), nis, equal_nan=True)
+    assert np.array_equal(kalman_pvb_innovations.py_func(*args), nis, equal_nan=True)
+
+
 def test_bias_state_learns_a_constant_accelerometer_bias():
     t, truth, a3, p3, v3, x0, p0 = _bias_run()
     xs, ps, _, _, _ = kalman_pvb_filter(x0, p0, t, a3, _ok(t), p3, v3, np.zeros(t.size), np.full(t.size, 0.5), 0.02, np.full(t.size, 0.05), 1e9, 0.15)

@@ -46,7 +46,7 @@ def _measurements(t_imu_s, kinect, lag_s, var_m2, inferred_factor):
 
 def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_factor=9.0):
     """Mean clipped normalised innovation of the Kinect frames per candidate latency."""
-    from pipelines.kernels import kalman_pvb_filter
+    from pipelines.kernels import kalman_pvb_innovations
     from pipelines.stages.kalman import Kalman, bias_walk, motion_noise
 
     cfg = Kalman.Settings()  # the recommended filter's noise model is the yardstick
@@ -64,7 +64,7 @@ def innovation_scores(t_imu_s, acc_mps2, kinect, lags_s, *, sigma_m, inferred_fa
             continue
         x0 = np.zeros((3, 3))
         x0[:, 0] = pos[measured[0]]
-        _, _, nis, _, _ = kalman_pvb_filter(
+        nis = kalman_pvb_innovations(
             x0, p0, t, acc, imu_ok, pos, var, lead, sigma_acc, cfg.vel_sigma_mps_per_sqrt_s,
             walk, cfg.gate_sigma, cfg.coast_decay_s)
         nis = nis[settled]
