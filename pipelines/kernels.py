@@ -383,8 +383,9 @@ def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc,
     xs[k - offset], ps[k - offset] hold the filtered state (3, 3) and covariance (3, 6) of
     sample k; the smoothed state replaces the filtered one in place. x_next (3, 3) and
     P_next (3, 3, 3) carry the smoothed state and covariance of the sample after the
-    span in, and of k_to out; var[k] gets the smoothed position variances. The predicted
-    covariances are recomputed rather than stored.
+    span in, and of k_to out (the covariance's upper triangle: it is symmetric, and the
+    lower one is neither read nor kept up to date); var[k] gets the smoothed position
+    variances. The predicted covariances are recomputed rather than stored.
     """
     # local copies and scratch: arrays the compiler knows are private keep this loop fast
     xn = x_next.copy()
@@ -439,8 +440,9 @@ def _smooth_span(xs, ps, offset, k_from, k_to, t_s, acc_mps2, imu_ok, sigma_acc,
             for r in range(3):
                 for c in range(3):
                     E[r, c] = C[r, 0] * D[0, c] + C[r, 1] * D[1, c] + C[r, 2] * D[2, c]
+            # the upper triangle only: the step before reads no other (D above)
             for r in range(3):
-                for c in range(3):
+                for c in range(r, 3):
                     Ps[j, r, c] = Pf[r, c] + E[r, 0] * C[c, 0] + E[r, 1] * C[c, 1] + \
                         E[r, 2] * C[c, 2]
             var[k, j] = Ps[j, 0, 0]
