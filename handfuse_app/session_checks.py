@@ -54,9 +54,13 @@ def _values_look_clean(values: np.ndarray, required: Optional[np.ndarray]) -> bo
     the ``required`` channels."""
     if values.size == 0 or values.dtype.kind != "f":
         return True
-    # per channel first: a boolean pass, no copy of the required columns (an hour is 720k rows)
-    if _applies(required, values) and np.isnan(values).any(axis=0)[required].any():
-        return False
+    # per channel first: a boolean pass, no copy of the required columns (an hour is 720k
+    # rows); only where there is a NaN at all (a clean IMU has none): numpy reduces the
+    # short rows of an (n, 10) mask over axis 0 some 20x slower than the whole mask
+    if _applies(required, values):
+        nan = np.isnan(values)
+        if nan.any() and nan.any(axis=0)[required].any():
+            return False
     top = np.fmax.reduce(values, axis=None)
     bottom = np.fmin.reduce(values, axis=None)
     if np.isnan(top):  # every value NaN: nothing to judge
