@@ -317,13 +317,22 @@ def to_kinect_turning(acc_earth_mps2: np.ndarray, t_s: np.ndarray, rotation: np.
     """rotation @ Rz(heading(t)) @ a per sample, the heading interpolated between window
     centres and held for step_s at a time (it turns by a fraction of a degree per second:
     one 3x3 product per step is as good as one per sample, and far cheaper)."""
-    out = np.empty_like(acc_earth_mps2)
+    acc = np.ascontiguousarray(acc_earth_mps2)
+    out = np.empty_like(acc)
     bounds = np.searchsorted(t_s, np.arange(t_s[0], t_s[-1] + step_s, step_s))
     bounds = np.append(np.unique(bounds), t_s.size)
-    for lo, hi in zip(bounds[:-1], bounds[1:]):
-        if hi <= lo:
-            continue
-        h = float(np.interp(0.5 * (t_s[lo] + t_s[hi - 1]), centres_s, heading_rad))
-        turned = rotation @ about_vertical(h)
-        np.matmul(acc_earth_mps2[lo:hi], turned.T, out=out[lo:hi])
+    lows, highs = bounds[:-1], bounds[1:]
+    lows, highs = lows[highs > lows], highs[highs > lows]
+    headings = np.interp(0.5 * (t_s[lows] + t_s[highs - 1]), centres_s, heading_rad)
+    # transposed views, as turned.T was per step: numpy picks its product by the layout
+    turned_t = np.array([rotation @ about_vertical(float(h)) for h in headings]
+                        ).transpose(0, 2, 1)
+    # runs of steps of one length as one stacked product: numpy makes the same 2-D product
+    # per step, without a Python-level call for each of an hour's 1800 steps
+    lengths = highs - lows
+    run_starts = np.flatnonzero(np.diff(lengths, prepend=-1) != 0)
+    for first, last in zip(run_starts, np.append(run_starts[1:], lengths.size)):
+        length, lo, hi = int(lengths[first]), int(lows[first]), int(highs[last - 1])
+        np.matmul(acc[lo:hi].reshape(-1, length, 3), turned_t[first:last],
+                  out=out[lo:hi].reshape(-1, length, 3))
     return out

@@ -106,3 +106,23 @@ def test_the_velocity_kernel_gives_numpys_running_sum_bit_for_bit():
         got = kernel(t, acc).T
         assert np.array_equal(got, expected)
         assert np.array_equal(np.signbit(got), np.signbit(expected))
+
+
+def test_turning_by_stacked_steps_gives_the_step_by_step_products():
+    rng = np.random.default_rng(5)
+    t = np.arange(20000) / 200.0
+    t = np.delete(t, np.r_[1000:1500, 7000:7037])  # gaps: steps of other lengths
+    acc = rng.normal(size=(t.size, 3))
+    rotation = alignment.about_vertical(0.3) @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    centres = np.linspace(t[0], t[-1], 7)
+    heading = rng.normal(0, 0.2, centres.size)
+    expected = np.empty_like(acc)  # one 3x3 product per 2-s step, as it was written
+    bounds = np.searchsorted(t, np.arange(t[0], t[-1] + 2.0, 2.0))
+    bounds = np.append(np.unique(bounds), t.size)
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        if hi > lo:
+            h = float(np.interp(0.5 * (t[lo] + t[hi - 1]), centres, heading))
+            turned = rotation @ alignment.about_vertical(h)
+            np.matmul(acc[lo:hi], turned.T, out=expected[lo:hi])
+    got = alignment.to_kinect_turning(acc, t, rotation, centres, heading)
+    assert np.array_equal(got, expected)
