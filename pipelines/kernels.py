@@ -581,8 +581,9 @@ def _iir_pass(b, a, x, y, z):
 def filtfilt_odd(b, a, x, padlen, zi):
     """scipy.signal.filtfilt(b, a, x, axis=0, padlen=padlen) with its default odd
     extension, for x (n, k) with 0 < padlen < n and zi = scipy.signal.lfilter_zi(b, a):
-    the same numbers (see _iir_pass), laid out as scipy returns them (a reversed view).
-    scipy's lfilter loop is generic; on an hour of (n, 3) samples it takes ~4x as long."""
+    the same numbers (see _iir_pass), in C order (scipy returns a reversed view, which the
+    stages after it copied twice for their kernels). scipy's lfilter loop is generic; on an
+    hour of (n, 3) samples it takes ~4x as long."""
     n, k = x.shape
     ext = np.empty((n + 2 * padlen, k))
     ext[padlen:padlen + n] = x
@@ -596,12 +597,13 @@ def filtfilt_odd(b, a, x, padlen, zi):
         for c in range(k):
             z[j, c] = zi[j] * ext[0, c]
     _iir_pass(b, a, ext, forward, z)
-    backward = ext  # the extension is done with: its memory takes the second pass
+    backward = ext  # the extension is done with: its memory takes the second pass,
+    # written back to front so that the result reads front to back
     for j in range(zi.shape[0]):
         for c in range(k):
             z[j, c] = zi[j] * forward[-1, c]
-    _iir_pass(b, a, forward[::-1], backward, z)
-    return backward[::-1][padlen:padlen + n]
+    _iir_pass(b, a, forward[::-1], backward[::-1], z)
+    return backward[padlen:padlen + n]
 
 
 @_jit
