@@ -535,9 +535,13 @@ def kalman_pvb_fused_smoothed(x0, p0, t_s, acc_mps2, imu_ok, pos_m, pos_var_m2, 
 
 
 @_jit
-def _second_order_pass_3(b, a, x, y, z):
-    """_iir_pass (below) for the usual case, a second-order filter on three columns (the
-    default low-pass on x, y, z), with the six delays held in registers: 4x as fast."""
+def _second_order_pass(b, a, x, y, z):
+    """One pass of the second-order IIR filter (b, a) (a[0] == 1) down the rows of x
+    (m, 3), each column its own signal, into y; z (2, 3) the delays, advanced in place.
+
+    scipy.signal.lfilter's direct form II transposed with its operations in its order, so
+    the numbers are the same; the six delays held in registers.
+    """
     b0, b1, b2, a1, a2 = b[0], b[1], b[2], a[1], a[2]
     z00, z01, z02, z10, z11, z12 = z[0, 0], z[0, 1], z[0, 2], z[1, 0], z[1, 1], z[1, 2]
     for i in range(x.shape[0]):
@@ -556,53 +560,32 @@ def _second_order_pass_3(b, a, x, y, z):
 
 
 @_jit
-def _iir_pass(b, a, x, y, z):
-    """One pass of the IIR filter (b, a) (a[0] == 1) down the rows of x (m, k), each
-    column its own signal, into y; z (len(b) - 1, k) the delays, advanced in place.
-
-    scipy.signal.lfilter's direct form II transposed with its operations in its order,
-    so the numbers are the same.
-    """
-    if b.shape[0] == 3 and x.shape[1] == 3:
-        _second_order_pass_3(b, a, x, y, z)
-        return
-    order = b.shape[0] - 1
-    for i in range(x.shape[0]):
-        for c in range(x.shape[1]):
-            xi = x[i, c]
-            yi = z[0, c] + b[0] * xi
-            for j in range(order - 1):
-                z[j, c] = z[j + 1, c] + xi * b[j + 1] - yi * a[j + 1]
-            z[order - 1, c] = xi * b[order] - yi * a[order]
-            y[i, c] = yi
-
-
-@_jit
-def filtfilt_odd(b, a, x, padlen, zi):
+def filtfilt_second_order(b, a, x, padlen, zi):
     """scipy.signal.filtfilt(b, a, x, axis=0, padlen=padlen) with its default odd
-    extension, for x (n, k) with 0 < padlen < n and zi = scipy.signal.lfilter_zi(b, a):
-    the same numbers (see _iir_pass), in C order (scipy returns a reversed view, which the
-    stages after it copied twice for their kernels). scipy's lfilter loop is generic; on an
-    hour of (n, 3) samples it takes ~4x as long."""
-    n, k = x.shape
-    ext = np.empty((n + 2 * padlen, k))
+    extension, for a second-order filter (len(b) == len(a) == 3, a[0] == 1), x (n, 3)
+    with 0 < padlen < n and zi = scipy.signal.lfilter_zi(b, a): the same numbers (see
+    _second_order_pass), in C order (scipy returns a reversed view, which the stages after
+    it copied twice for their kernels). scipy's lfilter loop is generic; on an hour of
+    (n, 3) samples it takes ~4x as long."""
+    n = x.shape[0]
+    ext = np.empty((n + 2 * padlen, 3))
     ext[padlen:padlen + n] = x
     for i in range(padlen):
-        for c in range(k):
+        for c in range(3):
             ext[padlen - 1 - i, c] = 2 * x[0, c] - x[i + 1, c]
             ext[padlen + n + i, c] = 2 * x[n - 1, c] - x[n - 2 - i, c]
     forward = np.empty_like(ext)
-    z = np.empty((zi.shape[0], k))
-    for j in range(zi.shape[0]):
-        for c in range(k):
+    z = np.empty((2, 3))
+    for j in range(2):
+        for c in range(3):
             z[j, c] = zi[j] * ext[0, c]
-    _iir_pass(b, a, ext, forward, z)
+    _second_order_pass(b, a, ext, forward, z)
     backward = ext  # the extension is done with: its memory takes the second pass,
     # written back to front so that the result reads front to back
-    for j in range(zi.shape[0]):
-        for c in range(k):
+    for j in range(2):
+        for c in range(3):
             z[j, c] = zi[j] * forward[-1, c]
-    _iir_pass(b, a, forward[::-1], backward[::-1], z)
+    _second_order_pass(b, a, forward[::-1], backward[::-1], z)
     return backward[padlen:padlen + n]
 
 
@@ -617,8 +600,8 @@ def rest_window_flags(acc_g, fast, window, reference_g, var_max_g2):
     instead of seven cumsums over the session.
     """
     n = acc_g.shape[0]
-    running = np.zeros(6)  # per axis: sum of a, sum of a^2 since the first sample
-    history = np.zeros((window, 6))  # the running sums of the last window samples (a ring)
+    running = np.zeros((2, 3))  # sums of a and of a^2 per axis since the first sample
+    history = np.zeros((window, 2, 3))  # the running sums of the last window samples (a ring)
     fast_count = 0
     out = np.empty(n, dtype=np.bool_)
     for i in range(n):
@@ -627,15 +610,15 @@ def rest_window_flags(acc_g, fast, window, reference_g, var_max_g2):
         var = 0.0
         for axis in range(3):
             a = acc_g[i, axis] - reference_g[axis]
-            running[2 * axis] += a
-            running[2 * axis + 1] += a * a
-            total, total2 = running[2 * axis], running[2 * axis + 1]
+            running[0, axis] += a
+            running[1, axis] += a * a
+            total, total2 = running[0, axis], running[1, axis]
             if i >= window:  # less the running sums from before the window
-                total -= history[slot, 2 * axis]
-                total2 -= history[slot, 2 * axis + 1]
+                total -= history[slot, 0, axis]
+                total2 -= history[slot, 1, axis]
+            history[slot, 0, axis], history[slot, 1, axis] = running[0, axis], running[1, axis]
             mean = total / count
             var += total2 / count - mean * mean
-        history[slot] = running
         if fast[i]:
             fast_count += 1
         if i >= window and fast[i - window]:

@@ -68,18 +68,27 @@ def test_fuse_of_a_50_hz_utd_trial_says_it_once(tmp_path, capsys):
         "of the 50-Hz IMU recording (25 Hz); filtering at 24.75 Hz"]
 
 
-@pytest.mark.parametrize("order", [1, 2, 3, 8])
-@pytest.mark.parametrize("columns", [1, 3, 4])
-def test_the_zero_phase_kernel_gives_scipys_filtfilt_bit_for_bit(order, columns):
-    from pipelines.kernels import filtfilt_odd
+@pytest.mark.parametrize("cutoff", [0.02, 0.12, 0.6, 0.99])
+@pytest.mark.parametrize("n", [2, 40, 3000])
+def test_the_zero_phase_kernel_gives_scipys_filtfilt_bit_for_bit(cutoff, n):
+    from pipelines.kernels import filtfilt_second_order
 
-    x = np.random.default_rng(order).normal(size=(2000, columns)).cumsum(axis=0)
-    b, a = sps.butter(order, 0.12)
-    padlen = 3 * len(b)
+    x = np.random.default_rng(n).normal(size=(n, 3)).cumsum(axis=0)
+    b, a = sps.butter(2, cutoff)
+    padlen = min(9, n - 1)  # as the stage pads
     expected = sps.filtfilt(b, a, x, axis=0, padlen=padlen)
-    got = filtfilt_odd(b, a, x, padlen, sps.lfilter_zi(b, a))
+    for kernel in (filtfilt_second_order, filtfilt_second_order.py_func):
+        got = kernel(b, a, x, padlen, sps.lfilter_zi(b, a))
+        assert np.array_equal(got, expected)
+        assert got.flags.c_contiguous
+
+
+@pytest.mark.parametrize("order", [1, 2, 4])
+def test_every_order_filters_as_scipys_filtfilt(order):
+    from pipelines.stages.lowpass import lowpass
+
+    x = np.random.default_rng(order).normal(size=(500, 3))
+    b, a = sps.butter(order, 6.0 / 25.0)
+    expected = sps.filtfilt(b, a, x, axis=0, padlen=3 * len(b))
+    got = lowpass(x, cutoff_hz=6.0, rate_hz=50.0, order=order, causal=False)
     assert np.array_equal(got, expected)
-    assert got.flags.c_contiguous
-    short = x[:40]
-    assert np.array_equal(filtfilt_odd.py_func(b, a, short, padlen, sps.lfilter_zi(b, a)),
-                          sps.filtfilt(b, a, short, axis=0, padlen=padlen))

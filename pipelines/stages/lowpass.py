@@ -60,11 +60,13 @@ def lowpass(x: np.ndarray, *, cutoff_hz: float, rate_hz: float, order: int,
         zi = sps.lfilter_zi(b, a)[:, None] * x[:1]
         return sps.lfilter(b, a, x, axis=0, zi=zi)[0]
     padlen = min(3 * max(len(a), len(b)), x.shape[0] - 1)
-    if x.dtype == np.float64 and x.ndim == 2 and len(a) == len(b) and a[0] == 1.0:
-        from pipelines.kernels import filtfilt_odd
+    if order == 2 and x.dtype == np.float64 and x.ndim == 2 and x.shape[1] == 3 \
+            and a[0] == 1.0:
+        from pipelines.kernels import filtfilt_second_order
 
-        # the same numbers as scipy's filtfilt below, in a quarter of the time
-        return filtfilt_odd(b, a, x, padlen, sps.lfilter_zi(b, a))
+        # the usual case: the same numbers as scipy's filtfilt below, in a quarter of
+        # the time
+        return filtfilt_second_order(b, a, x, padlen, sps.lfilter_zi(b, a))
     return sps.filtfilt(b, a, x, axis=0, padlen=padlen)
 
 
