@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from handfuse_app.rows import all_finite, any_nonzero, norms
 from handfuse_app.errors import DataError, number_text
+from handfuse_app.rows import all_finite, any_nonzero, norms
 from handfuse_app.samples import ImuStream, KinectStream, Trajectory, NOT_TRACKED
 
 IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
