@@ -39,7 +39,7 @@ def _robust_sigma(x: np.ndarray) -> np.ndarray:
     step = max(1, x.shape[0] // 100_000)
     sigma = np.empty(x.shape[1])
     for i in range(x.shape[1]):
-        d = np.diff(x[:, i])[::step].copy()
+        d = x[1::step, i] - x[:-1:step, i]  # np.diff(x[:, i])[::step], only where it is read
         d -= np.median(d)
         sigma[i] = 1.4826 * np.median(np.abs(d, out=d)) / np.sqrt(2.0)
     return sigma
