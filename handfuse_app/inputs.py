@@ -140,12 +140,6 @@ class FusionResult:
         return self.signals.trajectory
 
 
-def resolve_mode(args, pipeline) -> str:
-    if args.mode:
-        return args.mode
-    return "live" if pipeline.name == "live" else "offline"
-
-
 def calibration_from_args(args, recording, *, say=None):
     """The calibration --profile names for the recording's board, else the one `record
     --profile` stored in the session (recorded_calibration); say(text) is given one line

@@ -26,8 +26,8 @@ def summary_line(result, page_pen_share=None) -> str:
         parts.append(f"{why}: gyro bias learnt while moving "
                      f"({np.linalg.norm(learnt):.1f} deg/s)")
     if s.kinect is not None:
-        share = float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0
-        parts.append(f"Kinect tracked {share:.0%}" + _frame_gaps_text(s.kinect.t_s) +
+        parts.append(f"Kinect tracked {tracked_share(s.kinect):.0%}" +
+                     _frame_gaps_text(s.kinect.t_s) +
                      _uncovered_ends_text(s))
     jumped = s.diagnostics.get("kinect_jumped_frames")
     if jumped:
@@ -61,13 +61,17 @@ def summary_values(result, page_pen_share=None) -> dict:
         else:
             latency_ms = float(s.diagnostics.get("latency_s", fit.latency_s)) * 1000
         assumed = bool(s.diagnostics.get("latency_assumed"))
-    tracked = None if s.kinect is None else \
-        (float(np.mean(s.kinect.tracked)) if len(s.kinect) else 0.0)
+    tracked = None if s.kinect is None else tracked_share(s.kinect)
     pen = page_pen_share if s.causal and page_pen_share is not None else \
         pen_share(s.trajectory)
     return {"pipeline": result.pipeline.name, "pipeline_file": pipeline_file(result.pipeline),
             "mode": s.mode, "kinect_latency_ms": latency_ms, "latency_assumed": assumed,
             "alignment_fit": score, "kinect_tracked_share": tracked, "pen_down_share": pen}
+
+
+def tracked_share(kinect) -> float:
+    """The share of a Kinect stream's frames that tracked the joint (0 for no frame)."""
+    return float(np.mean(kinect.tracked)) if len(kinect) else 0.0
 
 
 def pipeline_file(pipeline) -> str | None:

@@ -69,7 +69,8 @@ def test_fitted_png_ink_of_a_sharp_jump_stays_inside_the_margins_where_the_svg_d
     ink_hi_mm = np.array([cols.max() + 1, rows.max() + 1]) * mm_per_px
     # the ink is the centreline widened by half the pen, and anti-aliasing adds a pixel
     slack_mm = spec.ink_width_mm / 2 + mm_per_px
-    assert inside_margins(ink_lo_mm, ink_hi_mm, lay, spec.margin_mm, slack_mm), (ink_lo_mm, ink_hi_mm)
+    assert inside_margins(ink_lo_mm, ink_hi_mm, lay, spec.margin_mm, slack_mm), \
+        (ink_lo_mm, ink_hi_mm)
     # PNG and SVG draw the same curve
     drawn = svg_points_mm(tmp_path / "jump.svg")
     assert np.allclose(ink_lo_mm, drawn.min(axis=0) - spec.ink_width_mm / 2, atol=mm_per_px)

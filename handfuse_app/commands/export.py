@@ -131,7 +131,8 @@ def _run_single(args, options) -> int:
     from handfuse_app.report import summary_line
 
     outputs = {fmt: getattr(args, fmt) for fmt in _OUTPUT_FLAGS if getattr(args, fmt)}
-    for flag in ("out_dir", "jobs", "formats", "summary"):  # before 'no output': --out-dir is one
+    # before 'no output': --out-dir is one
+    for flag in ("out_dir", "jobs", "formats", "summary"):
         if getattr(args, flag) is not None:
             raise UsageError(f"--{flag.replace('_', '-')}: only used with --batch")
     if not outputs:
@@ -203,6 +204,7 @@ def _run_batch(args, options) -> int:
 
     # a bad --pipeline is one error, not one per session
     pipeline = fusion_pipeline(options.pipeline)
+    mode = resolved_mode(pipeline, options.mode)
     if options.profile is not None:  # ... and so is a profile that is not there
         from profiles import store
 
@@ -232,7 +234,7 @@ def _run_batch(args, options) -> int:
     # the sessions' own lines do not say it: was mine.yaml used, offline or live?
     line = (f"batch: {count(len(inputs) + len(bad), 'input')}, "
             f"{len(inputs) - len(summary.failed)} exported, {failed} failed, "
-            f"{pipeline_label(pipeline, resolved_mode(pipeline, options.mode))}, into "
+            f"{pipeline_label(pipeline, mode)}, into "
             f"{out_dir}/ in {summary.wall_s:.2f} s wall")
     if summary.jobs > 1:
         line += (f" with {summary.jobs} worker processes; one process would have needed "
@@ -245,8 +247,7 @@ def _run_batch(args, options) -> int:
         from handfuse_app.batch import summary_rows, write_summary_csv
 
         write_summary_csv(args.summary, summary_rows(
-            inputs, summary.results, bad, pipeline=pipeline,
-            mode=resolved_mode(pipeline, options.mode)))
+            inputs, summary.results, bad, pipeline=pipeline, mode=mode))
         line += f"; the sessions' table in {args.summary}"
     print(line)
     codes = [r.exit_code for r in bad] + [summary.exit_code]

@@ -55,8 +55,8 @@ def add_arguments(parser) -> None:
                              "waited 30, real recordings may have 0)")
     parser.add_argument("--heading-deg", type=float, metavar="DEG",
                         help=f"sensor heading against the Kinect, -{MAX_HEADING_DEG:g} to "
-                             f"{MAX_HEADING_DEG:g} (default: random; 0 lines the sensor's axes up with "
-                             f"the camera's, as the thesis' fixed mapping needs)")
+                             f"{MAX_HEADING_DEG:g} (default: random; 0 lines the sensor's axes "
+                             "up with the camera's, as the thesis' fixed mapping needs)")
     parser.add_argument("--no-imu-errors", action="store_true",
                         help="ideal IMU: no offset, scale, bias, noise or quantisation")
     serve = _serve_module()
