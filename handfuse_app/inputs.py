@@ -326,11 +326,30 @@ def input_warnings(recording, *, live: bool = False) -> list[str]:
     elif recording.kinect is None:
         warnings.append(f"{input_label(recording)}: no Kinect track: positions are IMU dead "
                         "reckoning and drift within seconds (orientation is reliable)")
+    short = _span_mismatch(recording.imu, recording.kinect)
+    if short:
+        warnings.append(short)
     if recording.imu is not None and _gyro_looks_like_rad_s(recording.imu):
         warnings.append(f"{recording.imu.source}: the hand moves but the gyroscope never "
                         "reads 3: it looks like rad/s, and imu.csv wants deg/s (multiply by "
                         "57.2958)")
     return warnings
+
+
+def _span_mismatch(imu, kinect) -> str | None:
+    """Where one stream covers less than half of the other's time: a file cut short or the
+    wrong pair of files (an imu.csv of 0.4 s beside a 12-s kinect.csv was fused over its
+    0.4 s without a word: rows are the IMU's samples)."""
+    if imu is None or kinect is None or len(imu) < 2 or len(kinect) < 2:
+        return None
+    imu_s, kinect_s = imu.t_s[-1] - imu.t_s[0], kinect.t_s[-1] - kinect.t_s[0]
+    shorter, longer = sorted([(imu_s, imu), (kinect_s, kinect)], key=lambda pair: pair[0])
+    if shorter[0] >= 0.5 * longer[0]:
+        return None
+    return (f"{shorter[1].source} spans {shorter[1].t_s[0]:.2f}-{shorter[1].t_s[-1]:.2f} s, "
+            f"{longer[1].source} {longer[1].t_s[0]:.2f}-{longer[1].t_s[-1]:.2f} s: the "
+            "fused track holds only where both run (a file cut short, or not one "
+            "session's pair?)")
 
 
 def _gyro_looks_like_rad_s(imu) -> bool:

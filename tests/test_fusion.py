@@ -341,3 +341,20 @@ def test_a_live_fuse_says_its_pen_share_is_the_causal_rows():
     line = summary_line(result)
     assert re.search(r"; pen down \d+% in the causal rows \(export --mode live gives the "
                      r"page's\)$", line), line
+
+
+def test_a_stream_covering_less_than_half_of_the_other_is_warned_of():
+    """An imu.csv of 0.4 s beside a 12-s kinect.csv (a file cut short, or the wrong pair)
+    was fused over its 0.4 s without a word; a session's own pair is not warned of."""
+    from dataclasses import replace
+
+    from handfuse_app.inputs import input_warnings
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=1)
+    assert not [w for w in input_warnings(rec) if "only where both run" in w]
+    short = replace(rec, imu=rec.imu.slice(slice(0, 80)))
+    said = [w for w in input_warnings(short) if "only where both run" in w]
+    assert len(said) == 1 and said[0].startswith(f"{rec.imu.source} spans 0.00-0.40 s"), said
+    short_kinect = replace(rec, kinect=rec.kinect.slice(slice(0, 60)))
+    assert [w for w in input_warnings(short_kinect) if "only where both run" in w]
