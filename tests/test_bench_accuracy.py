@@ -31,3 +31,23 @@ def test_the_wizard_calibration_is_the_boards_own():
     assert np.abs(found.offset_g - truth.offset_g).max() < 0.001  # g: offsets up to 0.05
     assert np.abs(found.scale - truth.scale).max() < 0.002  # scale errors up to 3 %
     assert not found.gyro_bias_calibrated  # taken from each recording's still start
+
+
+def test_outage_analysis_carries_exactly_and_reproduces_the_live_filter():
+    """bench.live_outage_sources: its integrator is exact for a constant acceleration, and
+    the live filter's own state carried through the outages scores what the live pipeline
+    does (where the live track is not held, the same track): the analysis re-runs that
+    filter, not another."""
+    from bench.live_outage_sources import _carried, _outage_errors, _session
+
+    t_s = np.linspace(0.0, 1.0, 201)
+    acc = np.tile([0.2, -0.1, 0.3], (t_s.size, 1))
+    track = _carried(np.array([1.0, 2.0, 3.0]), np.array([0.1, 0.0, -0.2]), acc, t_s)
+    expected = np.array([1.0, 2.0, 3.0]) + np.outer(t_s, [0.1, 0.0, -0.2]) + 0.5 * np.outer(
+        t_s ** 2, [0.2, -0.1, 0.3])
+    np.testing.assert_allclose(track, expected, atol=1e-12)
+
+    row = _outage_errors(_session(2), None)
+    assert abs(row["filter state"] - row["live"]) < 0.1  # cm
+    # the truth's velocity at the last frame: a real part of the error
+    assert row["true velocity"] < 0.8 * row["filter state"]
