@@ -100,9 +100,26 @@ def test_pen_up_edges_move_to_the_slowest_moment_nearby():
     pen[70:130] = False  # up from 0.7 s to 1.3 s
     out = pen_stage.widen_to_stops(pen, t, speed, max_s=0.4)
     assert np.flatnonzero(~out)[[0, -1]].tolist() == [50, 150]
-    # a stop farther than max_s is out of reach: the edge moves to the slowest sample within
+    # a stop farther than max_s is out of reach: the speed still falls at the end of the
+    # reach, and the edges stay (the hand stops farther on, mostly at a corner of the shape)
     out = pen_stage.widen_to_stops(pen, t, speed, max_s=0.1)
-    assert np.flatnonzero(~out)[[0, -1]].tolist() == [60, 139]
+    assert np.flatnonzero(~out)[[0, -1]].tolist() == [70, 129]
+    # a dip within reach too shallow for a stop is still the slowest moment there
+    dipped = speed - 0.08 * np.exp(-((t - 0.66) / 0.01) ** 2)
+    out = pen_stage.widen_to_stops(pen, t, dipped, max_s=0.1, dip_share=0.3)
+    assert np.flatnonzero(~out)[0] == 66
+
+
+@pytest.mark.parametrize("shape, seed, late_s", [("star", 7, 1.0), ("rectangle", 1, 0.75)])
+def test_the_first_stroke_is_not_cut_to_the_next_corner(shape, seed, late_s):
+    """The first pen-down edge came 0.8 s (star seed 7) and 0.5 s (rectangle seed 1) late by
+    height, where the hand was at full speed; no stop within the 1-s reach, the edge was
+    moved to its end, where the hand was slowing into the first corner, and the page began
+    1.8 and 1.5 s late (a whole side missing)."""
+    rec = simulate_session(shape=shape, seed=seed)
+    traj = fuse(rec).trajectory
+    first_true_s = rec.truth.t_s[np.argmax(rec.truth.pen_down)]
+    assert traj.t_s[np.argmax(traj.pen)] - first_true_s < late_s
 
 
 def test_widening_stops_at_the_first_real_stop_not_at_a_wiggle_or_a_slower_corner():

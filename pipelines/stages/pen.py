@@ -119,8 +119,9 @@ def masked_running_mean(values: np.ndarray, mask: np.ndarray, width: int) -> np.
 def _first_stop(outward: np.ndarray, dip_share: float, phase_factor: float) -> np.ndarray:
     """Per row (speeds from an edge outward): the first local minimum past the edge that is
     at most dip_share of the fastest speed before it, or the slowest sample when there is
-    none (inf marks samples out of reach). A slow phase that goes on past that minimum
-    (speed below phase_factor times it) counts as one stop at its slowest sample."""
+    none, or the edge itself (0) when that is the row's last sample, the end of the reach
+    (inf marks samples out of reach). A slow phase that goes on past that minimum (speed below
+    phase_factor times it) counts as one stop at its slowest sample."""
     mid = outward[:, 1:-1]
     fastest = np.maximum.accumulate(outward, axis=1)[:, 1:-1]
     minimum = (mid <= outward[:, :-2]) & (mid < outward[:, 2:]) & (mid <= dip_share * fastest)
@@ -133,7 +134,12 @@ def _first_stop(outward: np.ndarray, dip_share: float, phase_factor: float) -> n
     phase_end = np.where(ends.any(axis=1), np.argmax(ends, axis=1), outward.shape[1])
     in_phase = (cols >= first[:, None]) & (cols < phase_end[:, None])
     slowest = np.argmin(np.where(in_phase, outward, np.inf), axis=1)
-    return np.where(found, slowest, np.argmin(outward, axis=1))
+    # a speed still falling at the end of the reach is no stop: the hand stops farther on,
+    # mostly at a corner of the shape with the pen on the paper (moved there, the edges
+    # of simulated rectangles, triangles and stars took 1 s of a side off the page)
+    fallback = np.argmin(outward, axis=1)
+    fallback[fallback == outward.shape[1] - 1] = 0
+    return np.where(found, slowest, fallback)
 
 
 def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
@@ -145,7 +151,8 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     stop is a speed minimum at most dip_share of the fastest speed between it and the
     edge; a slow phase going on past it, below phase_factor times its speed, is one stop at
     its slowest), taking at most max_share of the pen-down run on that side (no stroke is
-    swallowed whole)."""
+    swallowed whole). An edge whose speed still falls at max_s, with no stop before,
+    stays."""
     n = pen.size
     starts, ends = _run_bounds(~pen)  # pen-up runs [start, end)
     if n < 3 or starts.size == 0 or max_s <= 0:
