@@ -42,6 +42,14 @@ def test_two_settings_too_high_are_one_line():
     assert "acc_cutoff_hz 1e12 Hz is above" in _run(acc_cutoff_hz=1e12).warnings[0]
 
 
+def test_a_cutoff_just_below_nyquist_is_not_called_above_it():
+    # fuse with acc_cutoff_hz 99.9 on a 200-Hz recording said "99.9 Hz is above the
+    # Nyquist frequency ... (100 Hz)"
+    (line,) = _run(acc_cutoff_hz=24.9).warnings
+    assert line == ("lowpass: acc_cutoff_hz 24.9 Hz is within 1% of the Nyquist frequency of "
+                    "the 50-Hz IMU recording (25 Hz); filtering at 24.75 Hz")
+
+
 @pytest.mark.parametrize("cutoff_hz", [6.0, 24.0, 0.0])
 def test_a_valid_cutoff_is_silent_and_filters_as_before(cutoff_hz):
     out = _run(acc_cutoff_hz=cutoff_hz)

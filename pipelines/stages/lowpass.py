@@ -40,8 +40,12 @@ def _nyquist_warning(cutoffs: list[tuple[str, float, float, str]]) -> str | None
     for name, cutoff_hz, rate_hz, what in cutoffs:
         used_hz = _clamped_cutoff_hz(cutoff_hz, rate_hz) if cutoff_hz > 0 else None
         if used_hz is not None:
-            parts.append(f"{name} {number_text(cutoff_hz)} Hz is above the Nyquist frequency "
-                         f"of the {rate_hz:.4g}-Hz {what} ({0.5 * rate_hz:.4g} Hz); filtering "
+            # 99.9 Hz at 200 Hz is clamped too, but it is not "above" 100 Hz
+            nyquist_hz = 0.5 * rate_hz
+            where = ("above" if cutoff_hz > nyquist_hz else
+                     f"within {100 * (1 - _MAX_NYQUIST_FRACTION):.0f}% of")
+            parts.append(f"{name} {number_text(cutoff_hz)} Hz is {where} the Nyquist frequency "
+                         f"of the {rate_hz:.4g}-Hz {what} ({nyquist_hz:.4g} Hz); filtering "
                          f"at {used_hz:.4g} Hz")
     return "lowpass: " + "; ".join(parts) if parts else None
 
