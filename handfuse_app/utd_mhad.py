@@ -42,7 +42,19 @@ def _load_variable(path: Path, name: str) -> np.ndarray:
                if other in found else "is this a UTD-MHAD file?")
         raise DataError(f"{path}: no variable '{name}' (found: {', '.join(found) or 'none'}); "
                         + why)
-    return np.asarray(content[name], dtype=float)
+    value = np.asarray(content[name])
+    # a string, a cell array or a struct in the variable's place raised ValueError; a
+    # complex one lost its imaginary part without a word
+    if value.dtype.kind not in "iuf":
+        raise DataError(f"{path}: {name} holds {_matlab_kind(value)}, not real numbers; "
+                        "is this a UTD-MHAD file?")
+    return value.astype(float)
+
+
+def _matlab_kind(value: np.ndarray) -> str:
+    kinds = {"U": "text", "S": "text", "c": "complex numbers", "b": "logical values",
+             "O": "a cell array", "V": "a struct"}
+    return kinds.get(value.dtype.kind, f"values of type {value.dtype}")
 
 
 def load_utd(inertial_path, skeleton_path, *, joint_index: int = RIGHT_WRIST_INDEX) -> Recording:

@@ -52,3 +52,30 @@ def test_a_directory_given_as_a_utd_file_is_named_as_one(tmp_path):
     with pytest.raises(DataError) as info:
         load_utd(tmp_path / "sess", tmp_path / "sess")
     assert str(info.value) == f"{tmp_path / 'sess'}: is a directory, not a UTD-MHAD .mat file"
+
+
+def test_a_variable_that_is_not_real_numbers_is_bad_input(tmp_path, capsys):
+    # fuse --utd with d_iner saved as text ended in a ValueError traceback (exit 1); as
+    # complex numbers it was fused from their real parts without a word
+    import numpy as np
+    from scipy.io import savemat
+
+    from handfuse_app.cli import main
+
+    skeleton = tmp_path / "a_skeleton.mat"
+    savemat(skeleton, {"d_skel": np.zeros((20, 3, 40))})
+    for kind, value in [("text", "hello"), ("complex numbers", np.ones((150, 6)) * 1j),
+                        ("a cell array", np.array([[1.0, 2.0], [3.0]], dtype=object))]:
+        inertial = tmp_path / "a_inertial.mat"
+        savemat(inertial, {"d_iner": value})
+        code = main(["fuse", "--utd", str(inertial), str(skeleton),
+                     "--out", str(tmp_path / "t.csv")])
+        err = capsys.readouterr().err
+        assert code == 2
+        assert err == (f"handfuse-capture fuse: {inertial}: d_iner holds {kind}, not real "
+                       "numbers; is this a UTD-MHAD file?\n")
+    savemat(inertial, {"d_iner": np.zeros((150, 6))})
+    savemat(skeleton, {"d_skel": "hello"})
+    assert main(["fuse", "--utd", str(inertial), str(skeleton),
+                 "--out", str(tmp_path / "t.csv")]) == 2
+    assert "d_skel holds text" in capsys.readouterr().err
