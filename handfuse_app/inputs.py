@@ -54,9 +54,31 @@ def load_recording_path(path) -> "Recording":  # noqa: F821
 
         return read_session(path)
     if path.suffix.lower() == ".csv":
-        raise DataError(f"{path}: a single CSV is not a session; use --imu and/or --kinect")
+        raise DataError(f"{path}: a single CSV is not a session; {_single_csv_hint(path)}")
+    if path.suffix.lower() == ".mat":  # as the Try-it trials are named
+        raise DataError(f"{path}: a UTD-MHAD trial is given as --utd INERTIAL.mat "
+                        "SKELETON.mat")
     raise DataError(f"{path}: unknown session format (expected .xdf or a directory with "
                     "imu.csv / kinect.csv)")
+
+
+def _single_csv_hint(path: Path) -> str:
+    """What to give instead: "use --imu and/or --kinect" sent the owner of a fused
+    trajectory on to "missing column(s) ax, ay, ...", as a trajectory is no recording."""
+    from handfuse_app.interchange import csv_kind
+
+    kind = csv_kind(path)
+    if kind in ("imu", "kinect") and (path.parent / "imu.csv").is_file() \
+            and (path.parent / "kinect.csv").is_file():
+        return f"the session is the directory holding it: {path.parent}"
+    if kind == "trajectory":
+        return ("it is a fused trajectory (what fuse and export --csv write): give the "
+                "recording it was fused from")
+    if kind == "imu":
+        return f"use --imu {path} (with --kinect for the Kinect's file)"
+    if kind == "kinect":
+        return f"use --imu imu.csv --kinect {path}"
+    return "use --imu and/or --kinect"
 
 
 def _load_session_dir(path: Path) -> "Recording":  # noqa: F821

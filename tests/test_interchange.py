@@ -68,6 +68,10 @@ def test_round_trip_with_optional_columns(tmp_path):
     # the session's kinect.csv given as --imu: the columns it lacks, and not why
     ("a kinect file", "t,x,y,z,state\n0,0.1,0.2,1.0,2\n",
      "expected t,ax,ay,az,gx,gy,gz); the header is a Kinect file's (t,x,y,z,state)"),
+    # fuse's own output given as --imu: "missing column(s) ax, ..." and nothing more
+    ("a trajectory", "t,x,y,z,qw,qx,qy,qz,pen\n0,0.1,0.2,1.0,1,0,0,0,1\n",
+     "expected t,ax,ay,az,gx,gy,gz); the file is a fused trajectory (what fuse writes), "
+     "not a recording"),
     ("duplicate time", IMU_HEADER + "\n0,0,0,1,0,0,0\n0,0,0,1,0,0,0\n",
      "row 3, column 't': duplicate timestamp 0"),
     ("decreasing time", IMU_HEADER + "\n0.01,0,0,1,0,0,0\n0.005,0,0,1,0,0,0\n",
@@ -272,3 +276,42 @@ def test_trajectory_csv_names_each_columns_unit(tmp_path):
     assert run_cli("fuse", "--imu", imu, "--out", out).returncode == 0
     comment, _ = _columns_comment(out)
     assert "x,y,z m, IMU dead reckoning" in comment and "Kinect camera" not in comment
+
+
+def test_a_single_file_given_as_the_session_is_told_what_to_give(tmp_path, capsys):
+    # "export a9.csv --png a9.png" on fuse's own output said "a single CSV is not a
+    # session; use --imu and/or --kinect", and --imu a9.csv then "missing column(s) ax, ..."
+    from handfuse_app.cli import main
+
+    loose = tmp_path / "loose"
+    loose.mkdir()
+    session = tmp_path / "s1"
+    session.mkdir()
+    files = {loose / "a9.csv": "t,x,y,z,qw,qx,qy,qz,pen\n0,0.1,0.2,1.0,1,0,0,0,1\n",
+             loose / "imu.csv": IMU_HEADER + "\n0,0,0,1,0,0,0\n",
+             loose / "kinect.csv.bak.csv": "t,x,y,z,state\n0,0.1,0.2,1.0,2\n",
+             loose / "other.csv": "a,b\n1,2\n",
+             session / "imu.csv": IMU_HEADER + "\n0,0,0,1,0,0,0\n",
+             session / "kinect.csv": "t,x,y,z,state\n0,0.1,0.2,1.0,2\n",
+             loose / "a9_s1_t1_inertial.mat": "not read"}
+    for path, text in files.items():
+        path.write_text(text)
+    said = {
+        loose / "a9.csv": "it is a fused trajectory (what fuse and export --csv write): give "
+                          "the recording it was fused from",
+        loose / "imu.csv": f"use --imu {loose / 'imu.csv'} (with --kinect for the Kinect's "
+                           "file)",
+        loose / "kinect.csv.bak.csv": f"use --imu imu.csv --kinect "
+                                      f"{loose / 'kinect.csv.bak.csv'}",
+        loose / "other.csv": "use --imu and/or --kinect",
+        session / "kinect.csv": f"the session is the directory holding it: {session}",
+    }
+    for path, hint in said.items():
+        assert main(["export", str(path), "--png", str(tmp_path / "p.png")]) == 2
+        assert capsys.readouterr().err == (f"handfuse-capture export: {path}: a single CSV is "
+                                           f"not a session; {hint}\n")
+    mat = loose / "a9_s1_t1_inertial.mat"
+    assert main(["fuse", str(mat), "--out", str(tmp_path / "t.csv")]) == 2
+    assert capsys.readouterr().err == (f"handfuse-capture fuse: {mat}: a UTD-MHAD trial is "
+                                       "given as --utd INERTIAL.mat SKELETON.mat\n")
+    assert not (tmp_path / "p.png").exists() and not (tmp_path / "t.csv").exists()
