@@ -277,6 +277,14 @@ def test_simulate_serve_pty_link_in_a_missing_directory_is_one_line(capsys, tmp_
         f"handfuse-capture simulate: --pty-link {link}: no directory {link.parent} to put it in"
 
 
+def test_simulate_serve_with_an_empty_lsl_name_is_one_line(capsys):
+    # simulate --serve --lsl-name '' ended in pylsl's RuntimeError traceback ("could not
+    # create stream description object."), exit 1
+    assert _fails(capsys, "simulate", "--serve", "--no-tcp", "--serve-for", "1",
+                  "--lsl-name", "") == \
+        "handfuse-capture simulate: --lsl-name: an LSL stream needs a name (or give --no-lsl)"
+
+
 def test_devices_lsl_wait_is_bounded(capsys):
     for value in ("-1", "61", "nan", "inf"):
         assert _fails(capsys, "devices", "--no-lsl", f"--lsl-wait={value}") == \

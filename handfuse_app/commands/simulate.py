@@ -229,6 +229,9 @@ def _check_mode_flags(args) -> None:
         if args.out:
             raise UsageError("--out: not used with --serve (a served session is not written; "
                              "leave out --serve to write it)")
+        # liblsl refuses an empty name, and said so in a RuntimeError traceback
+        if not getattr(args, "no_lsl", False) and getattr(args, "lsl_name", None) == "":
+            raise UsageError("--lsl-name: an LSL stream needs a name (or give --no-lsl)")
         return
     for flag, dest, default in getattr(args, "_serve_flags", ()):
         if getattr(args, dest) != default:
