@@ -407,3 +407,16 @@ def test_a_truth_file_with_a_byte_order_mark_reads_as_without(session, tmp_path,
     assert "pen-down F1: 1.000" in capsys.readouterr().out
     assert main(["evaluate", str(marked / "truth.csv"), str(session)]) == 2
     assert "is a simulated session's ground truth" in capsys.readouterr().err
+
+
+def test_help_names_every_writer_of_a_trajectory_it_scores(capsys):
+    # the help said "trajectory.csv from fuse", though the README scores export's --csv
+    # and --page-csv as well (evaluate words.csv words in Try it)
+    import pytest
+
+    from handfuse_app.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "TRAJECTORY a trajectory CSV: fuse --out, export --csv or --page-csv" in help_text

@@ -14,8 +14,8 @@ _ROWS = (("all", "RMSE all"), ("pen_down", "RMSE pen down"), ("outage", "RMSE in
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("trajectory", type="path",
-                        metavar="TRAJECTORY", help="trajectory.csv from fuse")
+    parser.add_argument("trajectory", type="path", metavar="TRAJECTORY",
+                        help="a trajectory CSV: fuse --out, export --csv or --page-csv")
     parser.add_argument("truth", type="path", metavar="TRUTH",
                         help="truth.csv, or a simulated session directory (its kinect.csv is "
                              "then used for the baselines)")
