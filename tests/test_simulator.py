@@ -264,6 +264,35 @@ def test_session_dir_round_trip(tmp_path):
         write_session_dir(out, rec)
 
 
+def test_a_damaged_meta_json_is_one_line_naming_it(tmp_path, capsys):
+    # export of a session whose meta.json held a list, was a directory, or whose
+    # plane_normal was not three numbers (with truth.csv not naming one) ended in a
+    # traceback: AttributeError, IsADirectoryError, ValueError
+    from handfuse_app.cli import main
+
+    out = write_session_dir(tmp_path / "s", simulate_session(seed=2, shape="triangle"))
+    meta_path = out / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    truth = out / "truth.csv"
+    truth.write_text("".join(line for line in truth.read_text().splitlines(keepends=True)
+                             if "plane_normal" not in line))
+    cases = [("[]", "not a JSON object ({...}), as the simulator writes"),
+             (json.dumps({**meta, "plane_normal": "x"}),
+              'plane_normal is "x", not three finite numbers'),
+             (json.dumps({**meta, "plane_normal": [0, 0]}),
+              "plane_normal is [0, 0], not three finite numbers"),
+             (None, "cannot read (Is a directory)")]
+    for text, problem in cases:
+        if text is None:
+            meta_path.unlink()
+            meta_path.mkdir()
+        else:
+            meta_path.write_text(text)
+        assert main(["export", str(out), "--png", str(tmp_path / "p.png")]) == 2
+        assert capsys.readouterr().err == f"handfuse-capture export: {meta_path}: {problem}\n"
+    assert not (tmp_path / "p.png").exists()
+
+
 def test_truth_csv_errors_name_the_file(tmp_path):
     bad = tmp_path / "truth.csv"
     bad.write_text("t,x,y\n0,1,2\n")

@@ -163,13 +163,34 @@ def load_session_dir(path) -> Recording:
     if imu is None and kinect is None:
         raise DataError(f"{path}: neither imu.csv nor kinect.csv is in the directory")
     truth = read_truth_csv(path / "truth.csv") if (path / "truth.csv").exists() else None
-    meta = {}
-    if (path / "meta.json").exists():
-        try:
-            meta = json.loads((path / "meta.json").read_text(encoding="utf-8"))
-        except ValueError as exc:
-            raise DataError(f"{path / 'meta.json'}: not valid JSON ({exc})") from exc
+    meta = _read_meta(path / "meta.json") if (path / "meta.json").exists() else {}
     if truth is not None and truth.plane_normal is None and "plane_normal" in meta:
         truth = TruthTrack(truth.t_s, truth.pos_m, truth.pen_down, truth.quat,
-                           np.asarray(meta["plane_normal"], dtype=float))
+                           _meta_normal(path / "meta.json", meta["plane_normal"]))
     return Recording(imu, kinect, truth, meta, name=str(meta.get("name", path.name)))
+
+
+def _read_meta(path: Path) -> dict:
+    """meta.json as the mapping the simulator writes; a list there, or meta.json a
+    directory, ended in a traceback (AttributeError, IsADirectoryError)."""
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise DataError(f"{path}: not valid JSON ({exc})") from exc
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    if not isinstance(meta, dict):
+        raise DataError(f"{path}: not a JSON object ({{...}}), as the simulator writes")
+    return meta
+
+
+def _meta_normal(path: Path, value) -> np.ndarray:
+    try:
+        normal = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        normal = None
+    if normal is None or normal.shape != (3,) or not np.all(np.isfinite(normal)) \
+            or not np.any(normal):
+        raise DataError(f"{path}: plane_normal is {json.dumps(value)[:40]}, not three "
+                        "finite numbers")
+    return normal
