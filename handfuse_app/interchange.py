@@ -94,7 +94,10 @@ def _read_header(path: Path) -> tuple[list[str], int]:
 
 def csv_kind(path) -> str | None:
     """'imu', 'kinect' or 'trajectory' by the columns of the file's header; None for any
-    other CSV, or one that cannot be read (the readers say why)."""
+    other CSV, or one that cannot be read (the readers say why). Only a regular file is
+    looked into: opening a FIFO waits for a writer that may never come."""
+    if not Path(path).is_file():
+        return None
     try:
         names = set(_read_header(Path(path))[0])
     except DataError:

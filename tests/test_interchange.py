@@ -315,3 +315,16 @@ def test_a_single_file_given_as_the_session_is_told_what_to_give(tmp_path, capsy
     assert capsys.readouterr().err == (f"handfuse-capture fuse: {mat}: a UTD-MHAD trial is "
                                        "given as --utd INERTIAL.mat SKELETON.mat\n")
     assert not (tmp_path / "p.png").exists() and not (tmp_path / "t.csv").exists()
+
+
+def test_a_fifo_given_as_the_session_is_not_opened(tmp_path):
+    # the hint for a single CSV read its header: "fuse fifo.csv --out t.csv" then waited
+    # for a writer to the FIFO for ever
+    import os
+
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)
+    result = run_cli("fuse", fifo, "--out", tmp_path / "t.csv", timeout=60)
+    assert result.returncode == 2
+    assert result.stderr == (f"handfuse-capture fuse: {fifo}: a single CSV is not a session; "
+                             "use --imu and/or --kinect\n")
