@@ -57,6 +57,26 @@ def _matlab_kind(value: np.ndarray) -> str:
     return kinds.get(value.dtype.kind, f"values of type {value.dtype}")
 
 
+def _check_magnitudes(inertial_path: Path, inertial: np.ndarray, skeleton_path: Path,
+                      skeleton: np.ndarray) -> None:
+    """The bounds imu.csv and kinect.csv are held to: a trial saved in raw counts or in
+    millimetres was fused without a word, to a page of nothing or metres across."""
+    from handfuse_app.interchange import _ACC_MAX_G, _GYRO_MAX_DPS, _KINECT_MAX_M
+
+    for columns, limit, unit in ((slice(0, 3), _ACC_MAX_G, "g"),
+                                 (slice(3, 6), _GYRO_MAX_DPS, "deg/s")):
+        peak = float(np.max(np.abs(inertial[:, columns])))
+        if peak > limit:
+            what = "acceleration" if unit == "g" else "angular rate"
+            raise DataError(f"{inertial_path}: d_iner {what} reaches {peak:.4g}, not "
+                            f"plausible in {unit} (raw counts?)")
+    with np.errstate(invalid="ignore"):
+        far = np.nanmax(np.abs(skeleton)) if np.any(np.isfinite(skeleton)) else 0.0
+    if far > _KINECT_MAX_M:
+        raise DataError(f"{skeleton_path}: d_skel reaches {far:.4g} m from the camera, not "
+                        "plausible in metres (millimetres?)")
+
+
 def load_utd(inertial_path, skeleton_path, *, joint_index: int = RIGHT_WRIST_INDEX) -> Recording:
     inertial_path, skeleton_path = Path(inertial_path), Path(skeleton_path)
     inertial = _load_variable(inertial_path, "d_iner")
@@ -69,6 +89,7 @@ def load_utd(inertial_path, skeleton_path, *, joint_index: int = RIGHT_WRIST_IND
                         f"({JOINTS}, 3, frames) with at least 4 frames")
     if not np.all(np.isfinite(inertial)):
         raise DataError(f"{inertial_path}: d_iner contains NaN or infinite values")
+    _check_magnitudes(inertial_path, inertial, skeleton_path, skeleton)
     n_imu = inertial.shape[0]
     t_imu = np.arange(n_imu) / IMU_RATE_HZ
     wrist = skeleton[joint_index].T.copy()

@@ -79,3 +79,38 @@ def test_a_variable_that_is_not_real_numbers_is_bad_input(tmp_path, capsys):
     assert main(["fuse", "--utd", str(inertial), str(skeleton),
                  "--out", str(tmp_path / "t.csv")]) == 2
     assert "d_skel holds text" in capsys.readouterr().err
+
+
+def test_a_trial_in_raw_counts_or_millimetres_is_bad_input(tmp_path):
+    # imu.csv and kinect.csv refuse such values; a .mat trial holding them was fused
+    # without a word (accelerations of 2000 "g", a wrist 2 km from the camera)
+    import numpy as np
+    import pytest
+    from scipy.io import savemat
+
+    from handfuse_app.errors import DataError
+    from handfuse_app.utd_mhad import load_utd
+
+    n = 150
+    inertial = np.column_stack([np.tile([0, 0, 1.0], (n, 1)), np.full((n, 3), 20.0)])
+    skeleton = np.zeros((20, 3, 40))
+    skeleton[:, 2, :] = 2.0
+    skeleton[:, :, 5] = np.nan  # a lost frame is no value to judge
+    paths = {name: tmp_path / f"{name}.mat" for name in
+             ("iner", "counts", "spin", "skel", "mm")}
+    savemat(paths["iner"], {"d_iner": inertial})
+    savemat(paths["counts"], {"d_iner": inertial * 2048})
+    savemat(paths["spin"], {"d_iner": inertial * [1, 1, 1, 300, 300, 300]})
+    savemat(paths["skel"], {"d_skel": skeleton})
+    savemat(paths["mm"], {"d_skel": skeleton * 1000})
+    assert len(load_utd(paths["iner"], paths["skel"]).imu.t_s) == n
+    for inertial_name, skeleton_name, message in [
+            ("counts", "skel", "counts.mat: d_iner acceleration reaches 2048, not plausible "
+                               "in g (raw counts?)"),
+            ("spin", "skel", "spin.mat: d_iner angular rate reaches 6000, not plausible in "
+                             "deg/s (raw counts?)"),
+            ("iner", "mm", "mm.mat: d_skel reaches 2000 m from the camera, not plausible in "
+                           "metres (millimetres?)")]:
+        with pytest.raises(DataError) as info:
+            load_utd(paths[inertial_name], paths[skeleton_name])
+        assert str(info.value).endswith(message), str(info.value)
