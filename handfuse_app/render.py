@@ -77,8 +77,8 @@ class PageSpec:
         _check_number("--dpi", self.dpi, *DPI_RANGE)
         portrait_w_mm = PAGE_SIZES_MM[self.page][0]
         _check_number("--margin-mm", self.margin_mm, 0.0, portrait_w_mm / 2 - 1.0,
-                      f" (the {self.page} page is {portrait_w_mm:g} mm wide: the widest margins "
-                      "leave 2 mm to draw on)")
+                      f" (the {self.page} page's short side is {portrait_w_mm:g} mm: the widest "
+                      "margins leave 2 mm to draw on)")
         if not isinstance(self.fit, (bool, np.bool_)):
             raise UsageError(f"--fit: must be true or false, got {self.fit!r}")
         _check_number("--ink-width-mm", self.ink_width_mm, *INK_WIDTH_RANGE_MM)

@@ -112,11 +112,14 @@ def test_bad_spec_values_raise_usage_error_naming_the_option(kwargs, option):
 
 
 def test_the_widest_margin_says_what_it_leaves():
-    # "(a a4 page is 210 mm wide: 1 mm is left to draw on)": margins of 104 mm leave 2 mm
-    with pytest.raises(UsageError) as info:
-        PageSpec(page="a4", margin_mm=1000)
-    assert str(info.value) == ("--margin-mm: must be between 0 and 104 (the a4 page is 210 mm "
-                               "wide: the widest margins leave 2 mm to draw on), got 1000")
+    # "(a a4 page is 210 mm wide: 1 mm is left to draw on)": margins of 104 mm leave 2 mm;
+    # and "210 mm wide" was said of a landscape page too, 297 mm wide
+    for orientation in ("portrait", "landscape"):
+        with pytest.raises(UsageError) as info:
+            PageSpec(page="a4", margin_mm=1000, orientation=orientation)
+        assert str(info.value) == ("--margin-mm: must be between 0 and 104 (the a4 page's "
+                                   "short side is 210 mm: the widest margins leave 2 mm to "
+                                   "draw on), got 1000")
 
 
 def test_a_number_out_of_range_is_quoted_as_typed():
