@@ -629,3 +629,13 @@ def test_an_empty_session_file_and_a_file_as_simulate_out_say_what_they_are(caps
     assert "is a file; a session is written into a new or empty directory" in _fails(
         capsys, "simulate", "--out", str(a_file))
     assert a_file.read_bytes() == b"keep"
+
+
+@pytest.mark.parametrize("note", ["", "  "])
+def test_record_refuses_an_empty_note(capsys, tmp_path, note):
+    # record --note "" recorded a marker 'note: ' (a blank line typed on stdin is skipped)
+    out = tmp_path / "s.xdf"
+    assert _fails(capsys, "record", "--imu", "sim://writing", "--out", str(out),
+                  "--duration", "1", "--quiet", "--no-live", "--note", "start", "--note",
+                  note) == "handfuse-capture record: --note: empty; give the note's text"
+    assert not out.exists()

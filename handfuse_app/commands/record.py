@@ -117,6 +117,8 @@ def _record(args, hand_over_signals) -> int:
     if args.duration is not None and not 0 < args.duration < float("inf"):
         raise UsageError(f"--duration (--duration-s): must be a positive number of seconds, "
                          f"got {args.duration:g} (leave it out to record until Ctrl-C)")
+    if any(not note.strip() for note in args.note):  # it was kept as a marker 'note: '
+        raise UsageError("--note: empty; give the note's text")
     if os.path.lexists(args.out):
         raise UsageError(f"--out {args.out}: already exists; refusing to overwrite it (a "
                          "recording is never overwritten, not even with --force)")
