@@ -26,6 +26,7 @@ import struct
 import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
@@ -739,6 +740,7 @@ def _check_stream_header(info: dict) -> None:
 # still holds one there, while a text file or an image holds none. The bound also keeps
 # refusing a large file that is no session quick.
 _MAGICLESS_HEADER_WITHIN_BYTES = 1 << 20
+_GZIP_MAGIC = b"\x1f\x8b"
 # What repair writes for a file header it could not read (XDF readers expect one first).
 _REPAIRED_FILE_HEADER = {"version": "1.0", "repaired": "1", "original_file_header": "damaged"}
 
@@ -758,6 +760,9 @@ def parse_file(path: str) -> ParsedFile:
     buf = memoryview(data)
     parsed = ParsedFile({}, {}, len(MAGIC), len(data))
     if data[:len(MAGIC)] != MAGIC:
+        if data[:2] == _GZIP_MAGIC:  # .xdfz, as pyxdf reads: it was "not an XDF file"
+            raise DataError(f"{path}: is gzip-compressed XDF; decompress it first: "
+                            f"gunzip -c {path} > {_unzipped_name(path)}")
         if not _holds_a_stream_header(data):
             raise DataError(f"{path}: not an XDF file (no 'XDF:' magic)")
         _note_damage(parsed, buf, 0, len(MAGIC))  # overwritten; the chunks start after it
@@ -781,6 +786,21 @@ def parse_file(path: str) -> ParsedFile:
     _mend_file_start(parsed)  # before _check_samples adds damage inside chunks
     _check_samples(parsed)
     return parsed
+
+
+def _unzipped_name(path) -> str:
+    """Where the decompressed copy of a gzip session could go: a name that is free (the
+    advice must not send a shell's '>' over the file itself or another recording)."""
+    path = Path(path)
+    name = path.name
+    for suffix in (".xdfz", ".xdf.gz", ".gz", ".xdf"):
+        if name.lower().endswith(suffix):
+            name = name[:-len(suffix)]
+            break
+    for candidate in (path.with_name(name + ".xdf"), path.with_name(name + ".unzipped.xdf")):
+        if not os.path.lexists(candidate):
+            return str(candidate)
+    return "NEW.xdf"
 
 
 def _holds_a_stream_header(data: bytes) -> bool:

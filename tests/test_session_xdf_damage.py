@@ -152,6 +152,27 @@ def test_a_file_without_its_magic_is_read_only_if_it_holds_a_session(tmp_path):
                 read(tmp_path / name)
 
 
+def test_a_gzip_compressed_session_is_named_as_one_with_a_free_name_to_unzip_to(tmp_path):
+    """An .xdfz (gzip, as pyxdf reads) was accepted by name and then called "not an XDF
+    file (no 'XDF:' magic)"; the advice must not name a file that is there."""
+    import gzip
+
+    path, _ = _demo(tmp_path)
+    packed = gzip.compress(path.read_bytes())
+    for name, advised in [("a.xdfz", "a.xdf"), ("b.xdf.gz", "b.xdf"),
+                          ("session.xdf", "session.unzipped.xdf")]:
+        (tmp_path / name).write_bytes(packed)
+        for read in (sx.read_session, sx.repair):
+            with pytest.raises(DataError) as info:
+                read(tmp_path / name)
+            assert str(info.value) == (f"{tmp_path / name}: is gzip-compressed XDF; "
+                                       f"decompress it first: gunzip -c {tmp_path / name} > "
+                                       f"{tmp_path / advised}")
+    (tmp_path / "a.xdf").write_bytes(b"")  # taken: the next free name is advised
+    with pytest.raises(DataError, match=r"gunzip -c \S+a\.xdfz > \S+a\.unzipped\.xdf$"):
+        sx.read_session(tmp_path / "a.xdfz")
+
+
 def test_a_damaged_stream_header_costs_that_stream_only(tmp_path):
     """100 bytes zeroed in the Kinect's header lost the Kinect, the markers and most IMU
     samples after it ('left out ... damaged bytes at 11 places')."""
