@@ -104,8 +104,12 @@ def _samples_kind(top: bytes) -> Optional[str]:
     return None
 
 
-def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset()) -> Path:
-    """Refuse an output path that would fail, or destroy something, once written."""
+def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset(),
+                 holds: tuple = ()) -> Path:
+    """Refuse an output path that would fail, or destroy something, once written.
+    ``holds``: (what, suffixes) for check_name, checked before "file exists": a misnamed
+    page.png given --svg was "file exists (use --force ...)", and named so only once
+    --force was added."""
     path = Path(path)
     if path.resolve() in inputs:
         raise UsageError(f"{flag} {path}: is one of the inputs (a recording is never "
@@ -120,6 +124,8 @@ def check_output(flag: str, path, *, force: bool, inputs: set[Path] = frozenset(
                          "with --force)")
     if path.is_dir():
         raise UsageError(f"{flag} {path}: is a directory (give a file name)")
+    if holds:
+        check_name(flag, path, *holds)
     if not path.parent.is_dir():
         if path.parent.exists():
             raise UsageError(f"{flag} {path}: {path.parent} is a file, not a directory")

@@ -299,3 +299,26 @@ def test_a_symlink_loop_is_one_line(tmp_path, where):
     r = subprocess.run(CLI + argv, cwd=REPO, capture_output=True, text=True, timeout=60,
                        stdin=subprocess.DEVNULL)
     _one_line_exit_2(r, looped, "too many levels of symbolic links")
+
+
+@pytest.mark.parametrize("command, flag, name, right", [
+    ("export", "--svg", "page.png", "the file would hold SVG; name it {dir}/page.svg"),
+    ("export", "--csv", "page.png", "the file would hold CSV; name it {dir}/page.csv"),
+    ("fuse", "--out", "fig.png", "the file would hold CSV; name it {dir}/fig.csv"),
+])
+def test_a_misnamed_output_that_exists_is_named_as_misnamed_first(tmp_path, capsys, command,
+                                                                  flag, name, right):
+    # "export S --svg page.png" with page.png there said "file exists (use --force to
+    # overwrite)"; with --force it then said the name was wrong: say that at once
+    from handfuse_app.cli import main
+    from handfuse_app.simulator import simulate_session, write_session_dir
+
+    session = write_session_dir(tmp_path / "s", simulate_session(shape="words", seed=0,
+                                                                 n_words=1))
+    earlier = tmp_path / name
+    earlier.write_bytes(b"an earlier output")
+    for force in ([], ["--force"]):
+        assert main([command, str(session), flag, str(earlier), *force]) == 2
+        assert capsys.readouterr().err == (f"handfuse-capture {command}: {flag} {earlier}: "
+                                           + right.format(dir=tmp_path) + "\n")
+    assert earlier.read_bytes() == b"an earlier output"

@@ -93,7 +93,7 @@ def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
     from pathlib import Path
 
     from handfuse_app.errors import UsageError
-    from handfuse_app.outputs import check_name, check_output
+    from handfuse_app.outputs import check_output
 
     seen = {}
     for fmt, name in outputs.items():
@@ -102,8 +102,8 @@ def _check_outputs(outputs: dict, force: bool, inputs: set) -> None:
         if key in seen:
             raise UsageError(f"{flag} {path}: the same file as {seen[key]}")
         seen[key] = flag
-        check_output(flag, path, force=force, inputs=inputs)
-        check_name(flag, path, _SUFFIXES[fmt][0].lstrip(".").upper(), _SUFFIXES[fmt])
+        check_output(flag, path, force=force, inputs=inputs,
+                     holds=(_SUFFIXES[fmt][0].lstrip(".").upper(), _SUFFIXES[fmt]))
 
 
 def _describe(fmt: str, path: str, report, spec) -> str:
@@ -267,9 +267,10 @@ def _check_summary(path, inputs, force: bool, out_dir) -> None:
         raise UsageError(f"--summary {path}: is an output of session "
                          f"{outputs[path.resolve()]} (give another name)")
     if out_dir.exists() or path.parent.resolve() != out_dir.resolve():
-        check_output("--summary", path, force=force,
+        check_output("--summary", path, force=force, holds=("CSV",),
                      inputs=set().union(*(input_files_of(item.source) for item in inputs)))
-    check_name("--summary", path, "CSV")
+    else:
+        check_name("--summary", path, "CSV")
 
 
 def _worker_count(requested, n_sessions: int) -> int:

@@ -17,15 +17,14 @@ def run(args) -> int:
     from pathlib import Path
 
     from handfuse_app.inputs import fuse_from_args
-    from handfuse_app.outputs import (check_name, check_output, input_files,
-                                      write_trajectory_output)
+    from handfuse_app.outputs import check_output, input_files, write_trajectory_output
     from handfuse_app.report import summary_line
 
     out = Path(args.out)
 
     def check_out():
-        check_output("--out", out, force=args.force, inputs=input_files(args))
-        check_name("--out", out, "CSV")
+        check_output("--out", out, force=args.force, inputs=input_files(args),
+                     holds=("CSV",))
 
     result = fuse_from_args(args, check_outputs=check_out)
     write_trajectory_output(out, result, command="fuse")
