@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 import uuid
 
 import numpy as np
@@ -991,6 +992,36 @@ def test_a_stop_signal_during_the_warm_up_says_nothing_was_recorded(tmp_path, mo
         "recorded")
     assert not out.exists()
     assert {s: signal.getsignal(s) for s in before} == before  # handed back
+
+
+@pytest.mark.parametrize("signum, reason", [
+    (signal.SIGTERM, "terminated (SIGTERM)"), (signal.SIGINT, "interrupted (Ctrl-C)")])
+def test_a_stop_signal_whose_raise_is_swallowed_during_the_warm_up_still_stops(
+        tmp_path, monkeypatch, capsys, signum, reason):
+    # a SIGTERM 2.1 s after 'record' started landed in numba's ctypes callback: Python
+    # printed "Exception ignored on calling ctypes callback function" and the recording
+    # then ran on for ten minutes, until killed
+    import pipelines.live
+    from handfuse_app import cli
+
+    def swallowing_warm_up(**_):
+        try:
+            os.kill(os.getpid(), signum)
+            time.sleep(5)  # the handler raises before this ends
+        except BaseException as exc:  # noqa: BLE001 - as ctypes does with a callback's
+            sys.unraisablehook(types.SimpleNamespace(  # exception: reported, then dropped
+                exc_type=type(exc), exc_value=exc, exc_traceback=exc.__traceback__,
+                err_msg="Exception ignored on calling ctypes callback function", object=None))
+
+    monkeypatch.setattr(pipelines.live, "warm_up", swallowing_warm_up)
+    out = tmp_path / "w.xdf"
+    rc = cli.main(["record", "--imu", "sim://writing?shape=words&seed=3", "--out", str(out),
+                   "--duration", "0.5"])
+    assert rc == 128 + signum
+    assert capsys.readouterr().err.strip() == (
+        f"handfuse-capture record: {reason} before the recording began: nothing was "
+        "recorded")
+    assert not out.exists()
 
 
 def test_a_first_run_at_a_terminal_says_why_it_waits(tmp_path, monkeypatch):

@@ -61,8 +61,31 @@ class _StoppedEarly(BaseException):
         self.signum = signum
 
 
-def _stop_early(reason: str, signum: int) -> None:
-    raise _StoppedEarly(reason, signum)
+class _EarlyStop:
+    """The stop signal handler until the recorder's loop takes over: it raises, and it
+    remembers the signal, as a raise can be swallowed: one landing in a C callback (the
+    warm-up's numba compiling, through ctypes) was printed as "Exception ignored" and the
+    recording then ran on, SIGTERM and all, until killed."""
+
+    def __init__(self):
+        self.stopped: "_StoppedEarly | None" = None
+
+    def __call__(self, reason: str, signum: int) -> None:
+        self.stopped = _StoppedEarly(reason, signum)
+        raise self.stopped
+
+    def check(self) -> None:
+        """Raise the stop that came earlier, if any (called between the start-up's steps)."""
+        if self.stopped is not None:
+            raise self.stopped
+
+    def unraisable_hook(self, previous):
+        """sys.unraisablehook that keeps quiet about a swallowed stop (check() acts on it;
+        its traceback was no part of the one line the stop ends with)."""
+        def hook(unraisable) -> None:
+            if not isinstance(unraisable.exc_value, _StoppedEarly):
+                previous(unraisable)
+        return hook
 
 
 def run(args) -> int:
@@ -71,15 +94,21 @@ def run(args) -> int:
 
     # until the recorder's loop takes them over, SIGTERM and SIGHUP end the command with a
     # word (the warm-up and the devices' opening can take seconds), not silently
-    previous = install_stop_signals(_stop_early)
+    import sys
+
+    early = _EarlyStop()
+    previous = install_stop_signals(early)
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = early.unraisable_hook(previous_hook)
     began = []
 
     def hand_over() -> None:
+        early.check()
         restore_stop_signals(previous)
         began.append(True)
 
     try:
-        return _record(args, hand_over)
+        return _record(args, hand_over, early.check)
     except _StoppedEarly as stopped:
         _say_nothing_recorded(args.out, str(stopped))
         return 128 + stopped.signum  # as the signal's default would have ended it
@@ -90,6 +119,7 @@ def run(args) -> int:
         return EXIT_INTERRUPTED
     finally:
         restore_stop_signals(previous)
+        sys.unraisablehook = previous_hook
 
 
 def _say_nothing_recorded(out: str, reason: str) -> None:
@@ -100,9 +130,9 @@ def _say_nothing_recorded(out: str, reason: str) -> None:
                      f"nothing was recorded{held}\n")
 
 
-def _record(args, hand_over_signals) -> int:
+def _record(args, hand_over_signals, check_stop) -> int:
     """The record command; hand_over_signals() is called just before the recorder's loop
-    installs its own stop signals."""
+    installs its own stop signals; check_stop() raises a stop signalled before then."""
     import io
     import sys
 
@@ -143,6 +173,7 @@ def _record(args, hand_over_signals) -> int:
         # second, their compiling on a machine that has none cached half a minute: before
         # the devices open, or the first read waits for them with the samples piling up
         _warm_up_live_fusion(with_page=bool(args.live_page), quiet=args.quiet)
+        check_stop()
     opened = []
     writer = None
     try:
@@ -154,6 +185,7 @@ def _record(args, hand_over_signals) -> int:
                 imu_opened_s = host_clock_s()
             _named_errors(flag, url, d.open)
             opened.append(d)
+            check_stop()
             for warning in getattr(d, "warnings", ()):  # a replayed file read in part
                 sys.stderr.write(f"warning: {flag} {url}: {warning}\n")
         calibration, profile_desc = _profile(args, drivers[0])
