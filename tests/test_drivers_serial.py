@@ -337,10 +337,55 @@ def test_a_board_that_sends_no_sample_is_told_apart_by_what_came(board, board_do
         board.info_frame = b"\x00\xff" * 500
     if board_does != "nothing":
         feeder = _Feeder(board, b"")
-    d = _open(board, "?open_timeout_s=0.5")
+    # noise that comes while open() waits is refused there (below): this is noise after it
+    d = _open(board, "?open_timeout_s=0" if board_does == "noise" else "?open_timeout_s=0.5")
     try:
         _collect(d, 1, timeout_s=1.0, feeder=feeder)
         assert d.stats.samples == 0
         assert d.silence_hint() == hint.format(port=board.port)
+    finally:
+        d.close()
+
+
+def test_a_port_that_talks_but_never_in_frames_is_refused_on_opening_exit_2(board, tmp_path):
+    # a GPS, a modem, or a line at another baud rate on the port: record ran on for as
+    # long as asked (until Ctrl-C without --duration), storing nothing, then exit 1
+    board.info_frame = b"$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,,*47\r\n" * 20
+    done = threading.Event()
+
+    def answer_every_command():  # each START and INFO is answered with the text above
+        while not done.wait(0.002):
+            board.poll_commands()
+
+    threading.Thread(target=answer_every_command, daemon=True).start()
+    d = MotionNetSerialDriver(DriverUrl.parse(f"motionnet+serial://{board.port}"
+                                              "?open_timeout_s=0.5"))
+    try:
+        with pytest.raises(DeviceNotFoundError) as info:
+            d.open()
+        assert info.value.exit_code == 2
+        assert str(info.value).startswith(f"serial port {board.port}: ")
+        assert "but no MotionNet frame: it is not a MotionNet board, or check the baud " \
+               "rate" in str(info.value)
+        out = tmp_path / "s.xdf"
+        result = run_cli("record", "--imu", f"motionnet+serial://{board.port}", "--out", out,
+                         "--duration", "3", "--no-live")
+    finally:
+        done.set()
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and "no MotionNet frame: it is not a MotionNet board" in lines[0]
+    assert not out.exists()
+
+
+def test_a_board_whose_first_bytes_are_noise_still_opens(board):
+    # a few stray bytes before the INFO answer (a line settling) are no reason to refuse
+    board.info_frame = b"\x00\xff" * 100 + p.encode_info(serial="MN000042")
+    feeder = _Feeder(board, b"".join(_frame(i) for i in range(50)))
+    d = _open(board)
+    try:
+        assert d.info["serial"] == "MN000042"
+        _, seq = _collect(d, 50, feeder=feeder)
+        assert list(seq) == list(range(50))
     finally:
         d.close()

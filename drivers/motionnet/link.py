@@ -12,7 +12,12 @@ from typing import Optional
 from drivers.backoff import Backoff
 from drivers.base import Batch, Driver, DriverUrl, host_clock_s
 from drivers.motionnet.decoder import MotionNetDecoder, concat_imu
-from handfuse_app.errors import DriverError
+from handfuse_app.errors import DeviceNotFoundError, DriverError
+
+
+# bytes without a single frame while open() waits for INFO that make a port no MotionNet
+# board's: a board answers INFO with 22 bytes; a handful of stray bytes is line noise
+_NOT_MOTIONNET_BYTES = 512
 
 
 class LinkLost(Exception):
@@ -75,6 +80,15 @@ class MotionNetLink(Driver):
             batch = self.read(timeout_s=0.05)
             if batch is not None:
                 self._pending.append(batch)
+        parser = self.decoder.parser
+        if parser.frames == 0 and parser.garbage_bytes >= _NOT_MOTIONNET_BYTES:
+            # a port that talks but never in frames (a GPS, a modem, a line at another
+            # rate): the recording would hold nothing however long it ran
+            self.close()
+            raise DeviceNotFoundError(
+                f"{self.describe()}: {parser.garbage_bytes} bytes came in "
+                f"{self.open_timeout_s:g} s but no MotionNet frame: it is not a MotionNet "
+                f"board, or {self._garbled_link_hint()}")
 
     def _lost(self, exc: Exception) -> None:
         now = host_clock_s()
