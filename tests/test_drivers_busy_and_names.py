@@ -10,6 +10,7 @@ device: each as a user met it, on real channels (a pty, loopback TCP, LSL on loc
   replay were filed under 'unknown').
 """
 
+import os
 import uuid
 
 import numpy as np
@@ -303,3 +304,27 @@ def test_calibrating_from_a_replay_files_it_under_the_recorded_board(tmp_path, c
     assert "for device 'SIM9P008'?" in out  # it was 'unknown'
     profile, _ = store.load_profile("frank", tmp_path / "p")
     assert list(profile.devices) == ["SIM9P008"]
+
+
+def test_a_port_the_user_may_not_open_says_which_group_lets_them(board, tmp_path,
+                                                                  monkeypatch):
+    # pyserial's "could not open port P: [Errno 13] Permission denied: 'P'" was passed on
+    # as it came, naming the port twice and not the usual cause (root, running the tests,
+    # passes any permission bits: the refusal is pyserial's own exception)
+    import grp
+
+    import serial
+
+    def refused(port, **_):
+        raise serial.SerialException(13, f"could not open port {port}: [Errno 13] "
+                                         f"Permission denied: '{port}'")
+
+    monkeypatch.setattr(serial, "Serial", refused)
+    group = grp.getgrgid(os.stat(board.port).st_gid).gr_name
+    with pytest.raises(DriverError) as info:
+        _serial(board.port).open()
+    assert info.value.exit_code == 1
+    assert str(info.value) == (
+        f"cannot open serial port {board.port}: permission denied (is your user in the "
+        f"group '{group}' that owns it? sudo usermod -aG {group} $USER adds it; log in "
+        "again after)")

@@ -76,6 +76,13 @@ class MotionNetSerialDriver(MotionNetLink):
             return DriverError(f"cannot open serial port {self.port}: it is in use by another "
                                "program (another 'handfuse-capture record' or 'calibrate'?); "
                                "stop that one, or name another port")
+        if getattr(exc, "errno", None) == errno.EACCES:
+            # pyserial's text repeated the port twice around "[Errno 13] Permission denied"
+            # and said nothing of the usual cause: a user outside the port's group
+            group = _owning_group(self.port)
+            return DriverError(f"cannot open serial port {self.port}: permission denied "
+                               f"(is your user in the group '{group}' that owns it? sudo "
+                               f"usermod -aG {group} $USER adds it; log in again after)")
         not_a_port = _not_a_port(self.port)
         if not_a_port is not None:
             return DeviceNotFoundError(f"{self.port}: {not_a_port} ('handfuse-capture "
@@ -123,6 +130,15 @@ _BUSY_ERRNOS = {errno.EAGAIN, errno.EWOULDBLOCK, errno.EBUSY}
 _NOT_A_PORT = {stat.S_IFREG: "is a regular file", stat.S_IFDIR: "is a directory",
                stat.S_IFIFO: "is a named pipe", stat.S_IFSOCK: "is a socket",
                stat.S_IFCHR: "is a character device that is not a terminal"}
+
+
+def _owning_group(port: str) -> str:
+    """The name of the group that owns the port ('dialout' on most Linux systems)."""
+    try:
+        import grp
+        return grp.getgrgid(os.stat(port).st_gid).gr_name
+    except (ImportError, KeyError, OSError):
+        return "dialout"
 
 
 def _not_a_port(port: str) -> Optional[str]:
