@@ -4,7 +4,8 @@
   out in Bluetooth-like bursts, the device clock runs at its own offset and drift);
 - the Kinect wrist on an LSL outlet of type Mocap (``WristRight_X/_Y/_Z/_Conf``);
 - the same Kinect frames as NDJSON on a loopback TCP server.
-The simulated session loops until Ctrl-C, SIGTERM or ``--serve-for`` seconds.
+The simulated session plays forward and back (no seam where the wrist jumps) until Ctrl-C,
+SIGTERM or ``--serve-for`` seconds.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ import signal
 import socket
 import sys
 import time
+from dataclasses import replace
+from typing import NamedTuple
 
 SIM_DEVICE_DRIFT_PPM = 40.0  # a plausible crystal error, so the clock mapping has work
 LSL_CHANNELS = ("WristRight_X", "WristRight_Y", "WristRight_Z", "WristRight_Conf")
@@ -197,7 +200,14 @@ def run_serve(args) -> int:
     rec = simulated_recording(shape=shape, seed=seed, **options)
     imu, kin = rec.imu, rec.kinect
     t0 = min(imu.t_s[0], kin.t_s[0] if kin is not None else imu.t_s[0])
-    length_s = max(imu.t_s[-1], kin.t_s[-1] if kin is not None else 0) - t0 + 1.0 / 30
+    latency_s = float(rec.meta.get("kinect_latency_s", 0.0))
+    fold_s = float(imu.t_s[-1] - t0)  # the session plays forward to here, then back
+    period_s = 2 * fold_s
+    imu_plan = fold_schedule(imu.t_s - t0, fold_s)
+    # the Kinect is folded at its capture times (its stamps less the latency), so that a
+    # frame played backwards is stamped as late after its capture as one played forwards
+    kin_plan = None if kin is None else fold_schedule(kin.t_s - latency_s - t0, fold_s)
+    gyro_bias_dps = _gyro_bias_dps(rec.meta)
     bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)  # fails first if busy
     source_id = lsl_source_id(args.lsl_name, _session_label(shape, seed, options))
     try:
@@ -220,7 +230,7 @@ def run_serve(args) -> int:
     rng = np.random.default_rng(1)
     device_base_us = int(rng.integers(0, 2**32))  # the board has been on for a while
     start_s = host_clock_s()
-    sent_imu = sent_kin = 0  # samples sent so far (over all loops)
+    sent_imu = sent_kin = 0  # samples sent so far (over all periods)
     next_status_s = start_s
     try:
         while not stopping:
@@ -232,22 +242,22 @@ def run_serve(args) -> int:
             if bridge is not None:
                 bridge.poll()
             # IMU: every sample due by now, as one burst
-            due = _due(imu.t_s - t0, elapsed, length_s)
+            due = _due(imu_plan.t_s, elapsed, period_s)
             if due > sent_imu:
-                idx = np.arange(sent_imu, due)
-                loop, k = np.divmod(idx, len(imu))
-                t_rel = imu.t_s[k] - t0 + loop * length_s
+                t_rel, k, backwards = imu_plan.take(sent_imu, due, period_s)
                 t_us = device_base_us + np.rint(t_rel * 1e6 * (1 + SIM_DEVICE_DRIFT_PPM * 1e-6))
-                board.write(encode_imu_frames(imu.slice(k), first_seq=sent_imu, t_us=t_us))
+                samples = played_imu(imu, k, backwards, gyro_bias_dps=gyro_bias_dps)
+                board.write(encode_imu_frames(samples, first_seq=sent_imu, t_us=t_us))
                 sent_imu = due
             if now >= next_status_s:
                 battery_mv = int(4100 - 2 * elapsed / 60)
                 board.write(p.encode_status(battery_mv=battery_mv, flags=0))
                 next_status_s += 1.0
-            if kin is not None:
-                due = _due(kin.t_s - t0, elapsed, length_s)
+            if kin is not None and elapsed >= latency_s:  # frames come latency after capture
+                due = _due(kin_plan.t_s, elapsed - latency_s, period_s)
                 if due > sent_kin:
-                    _send_kinect(kin, t0, length_s, sent_kin, due, start_s, outlet, bridge)
+                    t_rel, k, _ = kin_plan.take(sent_kin, due, period_s)
+                    _send_kinect(kin, k, t_rel + latency_s, start_s, outlet, bridge)
                     sent_kin = due
             time.sleep(max(0.001, args.burst_ms / 1000.0))
     except KeyboardInterrupt:
@@ -286,20 +296,73 @@ def _simulation_options(args) -> dict:
     return out
 
 
-def _due(t_rel_s, elapsed_s: float, length_s: float) -> int:
-    """How many samples of the looping recording are due after ``elapsed_s``."""
+class FoldPlan(NamedTuple):
+    """One period of a stream played forward and back: the play time of each entry (s,
+    from 0, increasing), the sample it plays, and whether it plays backwards."""
+
+    t_s: "np.ndarray"
+    index: "np.ndarray"
+    backwards: "np.ndarray"
+
+    def take(self, first: int, stop: int, period_s: float):
+        """(play times, sample indices, backwards) of the entries first..stop-1 of the
+        periodic sequence."""
+        import numpy as np
+        loop, i = np.divmod(np.arange(first, stop), len(self.t_s))
+        return self.t_s[i] + loop * period_s, self.index[i], self.backwards[i]
+
+
+def fold_schedule(x_s: np.ndarray, fold_s: float) -> FoldPlan:
+    """A stream at session times ``x_s`` (s from the session's start) played forward up to
+    ``fold_s`` and then backwards to the start, period 2 fold_s, and so on.
+
+    Looped from its end back to its start, a session jumps there (a written line's end to
+    the page's first word: 16-18 cm), and a recording across the seam drew that jump as a
+    straight line; played back and forth, the wrist is where it was, at rest (a session
+    starts and ends at rest). Samples outside [0, fold_s] are left out; one at either
+    fold is played once, not twice in a row."""
     import numpy as np
-    loops, into = divmod(elapsed_s, length_s)
+    x_s = np.asarray(x_s, dtype=float)
+    inside = np.flatnonzero((x_s >= 0) & (x_s <= fold_s))
+    back = inside[(x_s[inside] > 0) & (x_s[inside] < fold_s)][::-1]
+    t_s = np.concatenate([x_s[inside], 2 * fold_s - x_s[back]])
+    backwards = np.concatenate([np.zeros(len(inside), bool), np.ones(len(back), bool)])
+    return FoldPlan(t_s, np.concatenate([inside, back]), backwards)
+
+
+def played_imu(imu, index: np.ndarray, backwards: np.ndarray, *, gyro_bias_dps):
+    """The IMU samples ``index`` as a board moving through them (backwards where marked)
+    would read them: played backwards in time, the specific force reads the same and the
+    rotation turns the other way: the rate is negated, its bias (an offset of the sensor,
+    not of the motion) kept."""
+    import numpy as np
+    out = imu.slice(index)
+    gyro = out.gyro_dps.copy()
+    gyro[backwards] = 2 * np.asarray(gyro_bias_dps) - gyro[backwards]
+    return replace(out, gyro_dps=gyro)
+
+
+def _gyro_bias_dps(meta: dict) -> np.ndarray:
+    """The simulated gyroscope's bias (zero for a session that states none)."""
+    import numpy as np
+    try:
+        return np.asarray(meta["calibration"]["gyroscope"]["bias_dps"], dtype=float)
+    except (KeyError, TypeError):
+        return np.zeros(3)
+
+
+def _due(t_rel_s, elapsed_s: float, period_s: float) -> int:
+    """How many entries of the periodic plan (play times ``t_rel_s`` within one period)
+    are due after ``elapsed_s``."""
+    import numpy as np
+    loops, into = divmod(elapsed_s, period_s)
     return int(loops) * len(t_rel_s) + int(np.searchsorted(t_rel_s, into, side="right"))
 
 
-def _send_kinect(kin, t0, length_s, first, stop, start_s, outlet, bridge) -> None:
+def _send_kinect(kin, index, t_rel, start_s, outlet, bridge) -> None:
     import numpy as np
-    idx = np.arange(first, stop)
-    loop, k = np.divmod(idx, len(kin))
-    t_rel = kin.t_s[k] - t0 + loop * length_s
-    pos = kin.pos_m[k]
-    state = kin.state[k].astype(float)
+    pos = kin.pos_m[index]
+    state = kin.state[index].astype(float)
     if outlet is not None:
         rows = np.column_stack([np.nan_to_num(pos), state / 2.0]).astype(np.float32)
         for row, t in zip(rows, t_rel):

@@ -132,3 +132,50 @@ def test_two_servers_publish_source_ids_their_printed_urls_select(tmp_path):
                 assert kinect.info["source_id"] == f"{name}-{session}"
         with pytest.raises(UsageError, match="2 LSL streams match"):
             open_driver(f"kinect+lsl://?type=Mocap&name={name}").open()
+
+
+# -- the served session's seam ---------------------------------------------------------
+def _tracked_steps_m(path) -> "np.ndarray":
+    """How far the recorded Kinect wrist moved from one tracked frame to the next."""
+    import numpy as np
+    import pyxdf
+
+    streams, _ = pyxdf.load_xdf(str(path), dejitter_timestamps=False)
+    mocap = [s for s in streams if s["info"]["type"][0] == "Mocap"][0]["time_series"]
+    tracked = mocap[mocap[:, 3] > 0, :3]
+    return np.linalg.norm(np.diff(tracked, axis=0), axis=1)
+
+
+def test_a_recording_across_the_served_sessions_end_has_no_jump(tmp_path):
+    # served in a loop, the session jumped from its end back to its start: the wrist 10 cm
+    # in one frame (words seed 3 of 16 s: 20 cm), drawn on the page as a straight line
+    link = tmp_path / "pty"
+    with _server("--shape", "words", "--seed", "3", "--duration-s", "5", "--no-lsl",
+                 "--tcp-port", "0", "--pty-link", str(link)) as (_, urls):
+        out = tmp_path / "s.xdf"
+        result = run_cli("record", "--imu", urls[0], "--kinect", urls[1], "--out", out,
+                         "--duration", "8", "--no-live", "--quiet")
+    assert result.returncode == 0, result.stderr
+    steps_m = _tracked_steps_m(out)
+    assert len(steps_m) > 150  # the 5-s session's end (or start) was played within it
+    assert steps_m.max() < 0.05  # 3 cm at most within the session itself (an outlier)
+
+
+def test_a_session_played_backwards_turns_the_gyroscope_and_keeps_its_bias():
+    import numpy as np
+
+    from drivers.sim import simulated_recording
+
+    rec = simulated_recording(shape="words", seed=3, duration_s=5.0)
+    imu = rec.imu
+    fold_s = float(imu.t_s[-1] - imu.t_s[0])
+    plan = serve.fold_schedule(imu.t_s - imu.t_s[0], fold_s)
+    t_s, index, backwards = plan.take(0, 3 * len(plan.t_s), 2 * fold_s)
+    assert np.allclose(np.diff(t_s), 1 / 200.0)  # one sample period, the folds too
+    assert np.all(np.abs(np.diff(index)) == 1)  # every step to a neighbouring sample
+    bias_dps = np.array(rec.meta["calibration"]["gyroscope"]["bias_dps"])
+    played = serve.played_imu(imu, index, backwards, gyro_bias_dps=bias_dps)
+    assert np.allclose(played.acc_g, imu.acc_g[index])
+    rate_dps = imu.gyro_dps[index] - bias_dps
+    assert np.allclose(played.gyro_dps[~backwards], rate_dps[~backwards] + bias_dps)
+    assert np.allclose(played.gyro_dps[backwards], -rate_dps[backwards] + bias_dps)
