@@ -433,8 +433,16 @@ class Recorder:
         if failure is None:
             self._last_read(end_s)
         self.mark(f"stop: {self._stop_reason}", end_s)
-        self.live.flush(end_s + 1.0)
-        self.live.maybe_render(end_s, force=True)
+        try:
+            self.live.flush(end_s + 1.0)
+            self.live.maybe_render(end_s, force=True)
+        except KeyboardInterrupt:
+            # a second Ctrl-C while the last page was drawn (a second or so, from the whole
+            # session) left the file without its footers: it now gives up only the page
+            if self.live.live_page:
+                self.live.page_failure = "a second Ctrl-C stopped its last redraw"
+            self.status.message("interrupted again: closing the session file without the "
+                                "live view's last update")
         self.status.show(end_s, self.status_text(end_s, start_s), force=True)
         if self.status.tty:
             self.status.emit("\n")

@@ -1166,6 +1166,31 @@ def test_ctrl_c_ends_the_loop_between_polls_and_a_second_interrupts_at_once():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
+def test_a_second_ctrl_c_while_the_last_page_is_drawn_still_closes_the_file(tmp_path):
+    # Ctrl-C twice 50 ms apart during 'record --live-page': the second landed in the last
+    # redraw of the page; the file was left without footers ('interrupted', exit 130)
+    imu = open_driver("sim://writing?shape=words&seed=3&speed=0")
+    imu.open()
+    out = tmp_path / "twice.xdf"
+    status = io.StringIO()
+    rec = Recorder(imu=imu, kinects=[], writer=SessionWriter(str(out)), duration_s=0.3,
+                   status=StatusLine(status), live=False, live_page=str(tmp_path / "p.png"))
+
+    def interrupted_again(now_s, *, force=False):
+        if force:
+            raise KeyboardInterrupt
+
+    rec.live.maybe_render = interrupted_again
+    summary = rec.run()
+    imu.close()
+    assert summary.imu_samples > 0
+    assert not read_session(out).meta["truncated"]
+    assert repair(out).intact
+    assert rec.live.page_failure == "a second Ctrl-C stopped its last redraw"
+    assert "interrupted again: closing the session file without the live view's last " \
+           "update" in status.getvalue()
+
+
 def test_kinect_frames_from_before_the_recording_are_not_stored(tmp_path):
     """An LSL inlet hands over the frames its outlet sent before it was opened: the
     Kinect began 0.64 s before the first IMU sample ('recorded 3.6 s' for --duration 3)."""
