@@ -3,7 +3,8 @@
 - ``sim://writing?shape=rectangle&seed=0[&stream=imu|kinect][&speed=1][&loop=1]``
   ``[&plane=desk][&duration_s=S][&outages=N][&laps=N][&words=N]`` plays a
   simulated writing session (``handfuse_app.simulator.simulate_session``; a small built-in
-  rectangle if that module is absent) in real time. The IMU side is quantised to int16
+  rectangle if that module is absent) in real time; ``loop=1`` plays it forward and back
+  over and over (``back_and_forth``). The IMU side is quantised to int16
   with the typical board scales, encoded as MotionNet v1 frames and decoded by the same
   parser and decoder as the serial / HID drivers. The simulation's parameters take what
   ``handfuse-capture simulate``'s flags of the same meaning take (the same checks).
@@ -14,7 +15,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -88,9 +89,11 @@ class SimDriver(RecordingPlayer):
     def _load(self):
         from handfuse_app.commands.simulate import session_error
         try:
-            return simulated_recording(shape=self.shape, seed=self.seed, **self.options)
+            rec = simulated_recording(shape=self.shape, seed=self.seed, **self.options)
         except KeywordValueError as exc:  # outages that do not fit the session, say
             raise session_error(exc, self.names) from exc
+        # looped from its end to its start the wrist jumps 10-20 cm, drawn as a line
+        return back_and_forth(rec) if self.loop else rec
 
     def _emit(self, batch):
         if self.stream != "imu":
@@ -135,6 +138,73 @@ def encode_imu_frames(imu, *, first_seq: int = 0, t_us: Optional[np.ndarray] = N
                                gyr=tuple(int(v) for v in gyr[i]),
                                mag=tuple(int(v) for v in mag[i]))
     return bytes(out)
+
+
+class FoldPlan(NamedTuple):
+    """One period of a stream played forward and back: the play time of each entry (s,
+    from 0, increasing), the sample it plays, and whether it plays backwards."""
+
+    t_s: np.ndarray
+    index: np.ndarray
+    backwards: np.ndarray
+
+    def take(self, first: int, stop: int, period_s: float):
+        """(play times, sample indices, backwards) of the entries first..stop-1 of the
+        periodic sequence."""
+        loop, i = np.divmod(np.arange(first, stop), len(self.t_s))
+        return self.t_s[i] + loop * period_s, self.index[i], self.backwards[i]
+
+
+def fold_schedule(x_s: np.ndarray, fold_s: float) -> FoldPlan:
+    """A stream at session times ``x_s`` (s from the session's start) played forward up to
+    ``fold_s`` and then backwards to the start, period 2 fold_s, and so on.
+
+    Looped from its end back to its start, a session jumps there (a written line's end to
+    the page's first word: 16-18 cm), and a recording across the seam drew that jump as a
+    straight line; played back and forth, the wrist is where it was, at rest (a session
+    starts and ends at rest). Samples outside [0, fold_s] are left out; one at either
+    fold is played once, not twice in a row."""
+    x_s = np.asarray(x_s, dtype=float)
+    inside = np.flatnonzero((x_s >= 0) & (x_s <= fold_s))
+    back = inside[(x_s[inside] > 0) & (x_s[inside] < fold_s)][::-1]
+    t_s = np.concatenate([x_s[inside], 2 * fold_s - x_s[back]])
+    backwards = np.concatenate([np.zeros(len(inside), bool), np.ones(len(back), bool)])
+    return FoldPlan(t_s, np.concatenate([inside, back]), backwards)
+
+
+def played_imu(imu, index: np.ndarray, backwards: np.ndarray, *, gyro_bias_dps):
+    """The IMU samples ``index`` as a board moving through them (backwards where marked)
+    would read them: played backwards in time, the specific force reads the same and the
+    rotation turns the other way: the rate is negated, its bias (an offset of the sensor,
+    not of the motion) kept."""
+    out = imu.slice(index)
+    gyro = out.gyro_dps.copy()
+    gyro[backwards] = 2 * np.asarray(gyro_bias_dps) - gyro[backwards]
+    return replace(out, gyro_dps=gyro)
+
+
+def gyro_bias_dps(meta: dict) -> np.ndarray:
+    """The simulated gyroscope's bias (zero for a session that states none)."""
+    try:
+        return np.asarray(meta["calibration"]["gyroscope"]["bias_dps"], dtype=float)
+    except (KeyError, TypeError):
+        return np.zeros(3)
+
+
+def back_and_forth(rec):
+    """The recording played forward and then backwards (``fold_schedule``), as one
+    recording twice as long: looped, it repeats with no seam where the wrist jumps."""
+    imu, kin = rec.imu, rec.kinect
+    t0 = min(s.t_s[0] for s in (imu, kin) if s is not None and len(s))
+    fold_s = float(imu.t_s[-1] - t0)
+    plan = fold_schedule(imu.t_s - t0, fold_s)
+    played = played_imu(imu, plan.index, plan.backwards, gyro_bias_dps=gyro_bias_dps(rec.meta))
+    imu = replace(played, t_s=t0 + plan.t_s)
+    if kin is not None:
+        latency_s = float(rec.meta.get("kinect_latency_s", 0.0))
+        plan = fold_schedule(kin.t_s - latency_s - t0, fold_s)  # at capture: latency kept
+        kin = replace(kin.slice(plan.index), t_s=t0 + plan.t_s + latency_s)
+    return replace(rec, imu=imu, kinect=kin, truth=None)
 
 
 def _quantise(values: np.ndarray) -> np.ndarray:

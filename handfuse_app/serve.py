@@ -18,8 +18,6 @@ import signal
 import socket
 import sys
 import time
-from dataclasses import replace
-from typing import NamedTuple
 
 SIM_DEVICE_DRIFT_PPM = 40.0  # a plausible crystal error, so the clock mapping has work
 LSL_CHANNELS = ("WristRight_X", "WristRight_Y", "WristRight_Z", "WristRight_Conf")
@@ -192,7 +190,8 @@ def run_serve(args) -> int:
     from drivers.kinect_lsl import lsl_url
     from drivers.motionnet import protocol as p
     from drivers.motionnet.pty_board import PtyBoard
-    from drivers.sim import encode_imu_frames, simulated_recording
+    from drivers.sim import (encode_imu_frames, fold_schedule, gyro_bias_dps, played_imu,
+                             simulated_recording)
 
     check_serve_args(args)
     shape, seed = getattr(args, "shape", None) or "rectangle", getattr(args, "seed", None) or 0
@@ -207,7 +206,7 @@ def run_serve(args) -> int:
     # the Kinect is folded at its capture times (its stamps less the latency), so that a
     # frame played backwards is stamped as late after its capture as one played forwards
     kin_plan = None if kin is None else fold_schedule(kin.t_s - latency_s - t0, fold_s)
-    gyro_bias_dps = _gyro_bias_dps(rec.meta)
+    bias_dps = gyro_bias_dps(rec.meta)
     bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)  # fails first if busy
     source_id = lsl_source_id(args.lsl_name, _session_label(shape, seed, options))
     try:
@@ -246,7 +245,7 @@ def run_serve(args) -> int:
             if due > sent_imu:
                 t_rel, k, backwards = imu_plan.take(sent_imu, due, period_s)
                 t_us = device_base_us + np.rint(t_rel * 1e6 * (1 + SIM_DEVICE_DRIFT_PPM * 1e-6))
-                samples = played_imu(imu, k, backwards, gyro_bias_dps=gyro_bias_dps)
+                samples = played_imu(imu, k, backwards, gyro_bias_dps=bias_dps)
                 board.write(encode_imu_frames(samples, first_seq=sent_imu, t_us=t_us))
                 sent_imu = due
             if now >= next_status_s:
@@ -294,61 +293,6 @@ def _simulation_options(args) -> dict:
     if getattr(args, "no_imu_errors", False):
         out["imu_errors"] = False
     return out
-
-
-class FoldPlan(NamedTuple):
-    """One period of a stream played forward and back: the play time of each entry (s,
-    from 0, increasing), the sample it plays, and whether it plays backwards."""
-
-    t_s: "np.ndarray"
-    index: "np.ndarray"
-    backwards: "np.ndarray"
-
-    def take(self, first: int, stop: int, period_s: float):
-        """(play times, sample indices, backwards) of the entries first..stop-1 of the
-        periodic sequence."""
-        import numpy as np
-        loop, i = np.divmod(np.arange(first, stop), len(self.t_s))
-        return self.t_s[i] + loop * period_s, self.index[i], self.backwards[i]
-
-
-def fold_schedule(x_s: np.ndarray, fold_s: float) -> FoldPlan:
-    """A stream at session times ``x_s`` (s from the session's start) played forward up to
-    ``fold_s`` and then backwards to the start, period 2 fold_s, and so on.
-
-    Looped from its end back to its start, a session jumps there (a written line's end to
-    the page's first word: 16-18 cm), and a recording across the seam drew that jump as a
-    straight line; played back and forth, the wrist is where it was, at rest (a session
-    starts and ends at rest). Samples outside [0, fold_s] are left out; one at either
-    fold is played once, not twice in a row."""
-    import numpy as np
-    x_s = np.asarray(x_s, dtype=float)
-    inside = np.flatnonzero((x_s >= 0) & (x_s <= fold_s))
-    back = inside[(x_s[inside] > 0) & (x_s[inside] < fold_s)][::-1]
-    t_s = np.concatenate([x_s[inside], 2 * fold_s - x_s[back]])
-    backwards = np.concatenate([np.zeros(len(inside), bool), np.ones(len(back), bool)])
-    return FoldPlan(t_s, np.concatenate([inside, back]), backwards)
-
-
-def played_imu(imu, index: np.ndarray, backwards: np.ndarray, *, gyro_bias_dps):
-    """The IMU samples ``index`` as a board moving through them (backwards where marked)
-    would read them: played backwards in time, the specific force reads the same and the
-    rotation turns the other way: the rate is negated, its bias (an offset of the sensor,
-    not of the motion) kept."""
-    import numpy as np
-    out = imu.slice(index)
-    gyro = out.gyro_dps.copy()
-    gyro[backwards] = 2 * np.asarray(gyro_bias_dps) - gyro[backwards]
-    return replace(out, gyro_dps=gyro)
-
-
-def _gyro_bias_dps(meta: dict) -> np.ndarray:
-    """The simulated gyroscope's bias (zero for a session that states none)."""
-    import numpy as np
-    try:
-        return np.asarray(meta["calibration"]["gyroscope"]["bias_dps"], dtype=float)
-    except (KeyError, TypeError):
-        return np.zeros(3)
 
 
 def _due(t_rel_s, elapsed_s: float, period_s: float) -> int:

@@ -379,6 +379,22 @@ def test_outages_that_do_not_fit_the_session_name_the_url_parameter():
                                "short for that")
 
 
+def test_a_looped_simulation_plays_back_and_forth_without_a_jump():
+    # looped from its end to its start, the wrist jumped 10 cm in one frame (words seed 3
+    # of 5 s; 20 cm for the whole 16-s session), and a page drew it as a straight line
+    url = "sim://writing?shape=words&seed=3&duration_s=5&speed=0&loop=1"
+    got = {}
+    for stream in ("imu", "kinect"):
+        with registry.open_driver(url + f"&stream={stream}") as d:
+            batches = [b for b in (d.read(timeout_s=0.05) for _ in range(6)) if b is not None]
+        got[stream] = batches
+    t_imu = np.concatenate([b.t_s for b in got["imu"]])
+    assert t_imu[-1] - t_imu[0] > 15  # three passes and more: forward, back, forward
+    assert 0 < np.diff(t_imu).min() and np.diff(t_imu).max() < 0.1
+    pos = np.concatenate([b.pos_m[b.state > 0] for b in got["kinect"]])
+    assert np.linalg.norm(np.diff(pos, axis=0), axis=1).max() < 0.05  # 3 cm: an outlier
+
+
 @pytest.mark.parametrize("speed", ["0", "10"])
 def test_a_looped_replay_is_stamped_without_gaps_between_passes(tmp_path, speed):
     with _replay_csv(tmp_path) as url:  # 300 samples, 1.5 s
