@@ -32,6 +32,9 @@ _SELECTING_PARAMS = ("name", "source_id", "hostname")
 #: half a second covers a LAN, and a stream whose first answer was lost answers the next
 #: query LSL sends)
 _SECOND_STREAM_WAIT_S = 0.5
+#: the longest one resolve call waits (a local stream answers within milliseconds, one on
+#: a LAN within LSL's first query wave)
+_RESOLVE_SLICE_S = 1.0
 
 
 class KinectLslDriver(Driver):
@@ -64,7 +67,15 @@ class KinectLslDriver(Driver):
 
     def _resolve(self, pylsl):
         pred = self._predicate()
-        found = pylsl.resolve_bypred(pred, 1, self.resolve_timeout_s)
+        found = []
+        deadline_s = host_clock_s() + self.resolve_timeout_s
+        while not found:
+            # in slices: Python's signal handlers wait for liblsl to return, and a Ctrl-C
+            # or SIGTERM during a 5-s resolve that found nothing was acted on 4.7 s late
+            left_s = deadline_s - host_clock_s()
+            if left_s <= 0:
+                break
+            found = pylsl.resolve_bypred(pred, 1, min(_RESOLVE_SLICE_S, left_s))
         if not found:
             raise DriverError(f"{self.url.text}: no LSL stream with {pred} found within "
                               f"{self.resolve_timeout_s:g} s")

@@ -217,6 +217,32 @@ def test_lsl_missing_wrist_channels_and_missing_stream_are_errors():
         open_driver(f"kinect+lsl://?type=Mocap&name=absent-{name}&timeout_s=0.3").open()
 
 
+class _Stopped(Exception):
+    pass
+
+
+def test_a_signal_during_a_resolve_that_finds_nothing_is_acted_on_soon():
+    # 'record --kinect kinect+lsl://?name=nothere' with Ctrl-C or SIGTERM 3 s in ended
+    # 7.7 s in: Python's handler waited for liblsl's 5-s resolve to return
+    import os
+    import signal
+
+    def stop(*_):
+        raise _Stopped
+
+    previous = signal.signal(signal.SIGUSR1, stop)
+    timer = threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGUSR1))
+    started_s = time.monotonic()
+    try:
+        timer.start()
+        with pytest.raises(_Stopped):
+            open_driver(f"kinect+lsl://?name=absent-{uuid.uuid4().hex[:8]}&timeout_s=6").open()
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGUSR1, previous)
+    assert time.monotonic() - started_s < 3.0  # a slice of the resolve, not all 6 s of it
+
+
 _OUTLET_SCRIPT = ("from drivers.lsl_library import import_pylsl\n"
                   "pylsl = import_pylsl()\n"
                   "pylsl.StreamOutlet(pylsl.StreamInfo('q', 'Mocap', 4, 30, 'float32', 'q'))\n")
