@@ -389,3 +389,33 @@ def test_a_board_whose_first_bytes_are_noise_still_opens(board):
         assert list(seq) == list(range(50))
     finally:
         d.close()
+
+
+def test_a_board_that_restarted_on_a_port_that_stayed_is_started_again(board):
+    # a board reset 4 s in on a USB serial port that stayed waited for START: the
+    # recording got nothing more from it ('connected, nothing sent' to the end)
+    stop = threading.Event()
+
+    def stream():  # 200 Hz while streaming, as the board does after START
+        i = 0
+        while not stop.wait(0.02):
+            board.poll_commands()
+            if board.streaming:
+                board.write(b"".join(_frame(i + k) for k in range(4)))
+                i += 4
+
+    threading.Thread(target=stream, daemon=True).start()
+    d = _open(board)
+    try:
+        assert _collect(d, 40)[0] is not None
+        board.streaming = False  # the reset: it sends nothing until told to START
+        commands_before = len(board.commands)
+        _, seq = _collect(d, 40, timeout_s=8.0)
+        assert len(seq) >= 40  # streaming again
+        assert board.commands[commands_before:] == ["START"]
+        events = [e.text for e in d.drain_events()]
+        assert events == [f"no sample for 2 s on serial port {board.port}: START sent again "
+                          "(a board that restarted waits for it)"]
+    finally:
+        stop.set()
+        d.close()

@@ -20,6 +20,13 @@ from handfuse_app.errors import DeviceNotFoundError, DriverError
 _NOT_MOTIONNET_BYTES = 512
 
 
+# A board silent this long on a link that stayed up is asked to START again (then after
+# twice as long, up to the maximum): one that restarted (a brown-out, a reset; a USB
+# serial port stays) waits for START, and the recording got nothing more from it
+_RESTART_AFTER_S = 2.0
+_RESTART_MAX_S = 30.0
+
+
 class LinkLost(Exception):
     """The transport went away (raised by ``_read_bytes`` / ``_send``)."""
 
@@ -37,6 +44,9 @@ class MotionNetLink(Driver):
         self._backoff = Backoff()
         self._lost_at_s: Optional[float] = None
         self._pending: list = []  # batches read while open() waited for INFO
+        self._samples_seen = 0  # the decoder's sample count at the last check
+        self._restart_wait_s = _RESTART_AFTER_S
+        self._restart_at_s = 0.0  # host time to send START again if still silent
 
     # -- the transport (subclasses) ---------------------------------------------------
     def describe(self) -> str:
@@ -65,6 +75,8 @@ class MotionNetLink(Driver):
             self._disconnect()
             raise DriverError(f"cannot start MotionNet on {self.describe()}: {exc}") from exc
         self._connected = True
+        self._restart_wait_s = _RESTART_AFTER_S
+        self._restart_at_s = host_clock_s() + self._restart_wait_s
 
     @property
     def connected(self) -> bool:
@@ -131,11 +143,33 @@ class MotionNetLink(Driver):
         except LinkLost as exc:
             self._lost(exc)
             return None
-        if not data:
-            return None
-        batch = self.decoder.feed(data, host_clock_s())
-        self._sync_stats()
+        batch = None
+        if data:
+            batch = self.decoder.feed(data, host_clock_s())
+            self._sync_stats()
+        self._restart_if_silent()
         return batch
+
+    def _restart_if_silent(self) -> None:
+        """START again to a board that has sent no sample for a while on a link that
+        stayed up (a streaming board is never sent it)."""
+        now = host_clock_s()
+        if self.decoder.samples != self._samples_seen:
+            self._samples_seen = self.decoder.samples
+            self._restart_wait_s = _RESTART_AFTER_S
+            self._restart_at_s = now + self._restart_wait_s
+            return
+        if now < self._restart_at_s:
+            return
+        try:
+            self._send(b"START\n")
+        except LinkLost as exc:
+            self._lost(exc)
+            return
+        self.mark(f"no sample for {self._restart_wait_s:g} s on {self.describe()}: START "
+                  "sent again (a board that restarted waits for it)", now)
+        self._restart_wait_s = min(2 * self._restart_wait_s, _RESTART_MAX_S)
+        self._restart_at_s = now + self._restart_wait_s
 
     def _sync_stats(self) -> None:
         d = self.decoder
