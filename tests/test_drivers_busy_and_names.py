@@ -328,3 +328,17 @@ def test_a_port_the_user_may_not_open_says_which_group_lets_them(board, tmp_path
         f"cannot open serial port {board.port}: permission denied (is your user in the "
         f"group '{group}' that owns it? sudo usermod -aG {group} $USER adds it; log in "
         "again after)")
+
+
+def test_a_port_named_without_its_directory_is_a_bad_url_that_names_the_right_one(tmp_path):
+    # motionnet+serial://ttyS0 (two slashes) was pyserial's "could not open port ttyS0:
+    # [Errno 2] No such file or directory: 'ttyS0'", exit 1, as if the port had failed
+    name = next((n for n in ("ttyS0", "ttyS1", "tty", "null") if os.path.exists(f"/dev/{n}")))
+    result = run_cli("record", "--imu", f"motionnet+serial://{name}", "--out",
+                     tmp_path / "s.xdf", "--duration", "1", "--no-live", cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.splitlines() == [
+        f"handfuse-capture record: --imu motionnet+serial://{name}: {name}: no such serial "
+        f"port; motionnet+serial:///dev/{name} names /dev/{name} ('handfuse-capture "
+        "devices' lists the ones here)"]
+    assert not (tmp_path / "s.xdf").exists()

@@ -148,7 +148,14 @@ def _not_a_port(port: str) -> Optional[str]:
     try:
         mode = os.stat(port).st_mode
     except FileNotFoundError:
-        return "no such serial port" if port.startswith("/") else None
+        if not (port.startswith("/") or os.name == "posix"):
+            return None  # COM3 is a name, not a path, where it is a port
+        # motionnet+serial://ttyUSB0 (two slashes) names ttyUSB0 in the working directory:
+        # pyserial's "could not open port ttyUSB0: [Errno 2] ..." said nothing of /dev
+        under_dev = os.path.join("/dev", port)
+        if not port.startswith("/") and os.path.exists(under_dev):
+            return f"no such serial port; motionnet+serial://{under_dev} names {under_dev}"
+        return "no such serial port"
     except OSError:
         return None
     kind = stat.S_IFMT(mode)
