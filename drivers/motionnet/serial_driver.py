@@ -144,7 +144,7 @@ def _owning_group(port: str) -> str:
 def _not_a_port(port: str) -> Optional[str]:
     """Why the path a URL names is no serial port at all ("no such serial port", "is a
     regular file, not a serial port"), or None: a device node that failed to open (busy,
-    no permission), or a name that is no path (COM3)."""
+    no permission), or a name that is no path (COM3 on Windows)."""
     try:
         mode = os.stat(port).st_mode
     except FileNotFoundError:
