@@ -1121,7 +1121,9 @@ def test_a_recording_whose_board_goes_silent_says_so_at_the_end(tmp_path):
     writer = SessionWriter(str(tmp_path / "s.xdf"))
     summary = Recorder(imu=GoesSilent(), kinects=[], writer=writer, duration_s=2.6,
                        status=StatusLine(io.StringIO()), live=False).run()
-    assert summary.silent_at_end_s[0] == pytest.approx(2.3, abs=0.15)
+    # the silence is the run's time less the board's 0.3 s, however late the loop stopped
+    # (on a loaded machine it stopped 0.15 s past the 2.6 s asked)
+    assert summary.silent_at_end_s[0] == pytest.approx(summary.elapsed_s - 0.3, abs=0.15)
 
 
 def test_the_status_line_tells_bytes_without_frames_from_silence():
