@@ -632,3 +632,55 @@ def test_every_lift_between_words_is_pen_up_where_the_drift_widened_the_layer():
     assert len(lifts) == 3
     drawn = [round(float(truth.t_s[a]), 2) for a, b in lifts if pen[a:b].mean() > 0.5]
     assert drawn == []
+
+
+def _words_sagging_between_rests(rate_hz=RATE_HZ):
+    """A hand resting 2.5 cm off the page for 2 s, its approach, 12 s of writing along x
+    (4-cm letters up and down y) whose height wanders as the Kinect's slow error does (up
+    through the middle of the line, down at its ends, level over the whole), the lift-off
+    and rest again. Returns t, pos; the page's normal is z, pen-up towards +z."""
+    def smooth(s):
+        return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+
+    start, hover = np.array([0.0, 0.0, 2.0]), np.array([0.0, 0.0, 0.025])
+    s = np.arange(0.0, 12.0, 1.0 / rate_hz) / 12.0
+    wander_m = 0.012 * np.sin(3 * np.pi * (s - 0.5))
+    writing = start + np.column_stack([0.25 * s, 0.04 * np.sin(2 * np.pi * 12.0 * s),
+                                       wander_m])
+    approach = smooth(np.arange(0.0, 0.6, 1.0 / rate_hz) / 0.6)
+    lift = smooth(np.arange(0.0, 0.5, 1.0 / rate_hz) / 0.5)
+    pos = np.concatenate([np.repeat((start + hover)[None], int(2 * rate_hz), axis=0),
+                          start + np.outer(1.0 - approach, hover), writing,
+                          writing[-1] + np.outer(lift, hover),
+                          np.repeat((writing[-1] + hover)[None], int(0.5 * rate_hz), axis=0)])
+    return np.arange(len(pos)) / rate_hz, pos
+
+
+def test_plane_is_fitted_to_all_the_writing_between_the_resting_hand():
+    """The middle half of the session (the default pipeline's fit_middle_share) took a 2-s
+    rest and the approach in, and left the first and last words out: the plane followed
+    the wander of the middle words and tilted 9 degrees, which put the outer words of
+    simulated air-written words 1.5-2.5 cm off it, read as pen up. The writing from the
+    hand's first movement to its last pins the plane down level."""
+    from pipelines.stages.plane import Plane
+
+    t, pos = _words_sagging_between_rests()
+    signals = Signals(None, None, mode="offline", trajectory=Trajectory(t, pos))
+    out = Plane(Plane.Settings(fit_middle_share=0.5)).run(signals)
+    assert out.plane_normal[2] > np.cos(np.deg2rad(2.0))  # level, pen-up side +z
+    old = Plane(Plane.Settings(fit_middle_share=0.5, fit_moving=False)).run(signals)
+    assert abs(old.plane_normal[2]) < np.cos(np.deg2rad(5.0))  # the middle half tilts
+
+
+def test_the_last_air_written_word_is_on_the_page():
+    """Simulated words seed 2 written on an upright plane facing the camera, 3 words: the
+    plane fitted to the middle half of the session tilted 9.7 degrees and the last word
+    (15.05-17.55 s) lay 1.5-2.5 cm off it, pen up but for 0.3 s (pen-down F1 0.89)."""
+    rec = simulate_session(shape="words", seed=2, plane="air", n_words=3)
+    result = fuse(rec)
+    assert result.signals.plane_normal @ rec.truth.plane_normal > np.cos(np.deg2rad(4.0))
+    traj, truth = result.trajectory, rec.truth
+    pen = np.interp(truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+    last = (truth.t_s > 15.1) & (truth.t_s < 17.5)
+    assert truth.pen_down[last].all() and pen[last].mean() > 0.9
+    assert metrics.pen_f1(pen, truth.pen_down) > 0.95

@@ -81,8 +81,9 @@ class Plane:
         inlier_m: float = param(0.03, "points this close to the plane count as on it", above=0)
         fit_middle_share: float = param(1.0, "fit to this share of the samples in the middle "
                                         "of the session (the approach from and return to a "
-                                        "resting hand at the ends would tilt the plane)",
-                                        at_least=0.1, at_most=1.0)
+                                        "resting hand at the ends would tilt the plane) "
+                                        "where fit_moving does not apply or pins no plane "
+                                        "down", at_least=0.1, at_most=1.0)
         # as the axes stage's live_refit_s; a refit every 1e-9 s never came to the end
         live_refit_s: float = param(5.0, "live mode: refit this often, from past samples",
                                     at_least=0.25)
@@ -111,6 +112,16 @@ class Plane:
             "and, for upright writing, an upright one (a wall: normal to the level "
             "direction the writing spreads least along) that the resting hand lies "
             "farthest off (in robust spreads of the writing's heights)")
+        fit_moving: bool = param(True, "offline fit of writing slower than air_speed_mps: "
+                                 "the samples from the hand's first movement to its last "
+                                 "(faster than rest_speed_mps and rest_share of its fast "
+                                 "speed for pen.MIN_MOVEMENT_S) are fitted where they pin a "
+                                 "plane down: the hand resting off the paper is no writing, "
+                                 "and the middle of the session leaves the first and last "
+                                 "words out")
+        rest_speed_mps: float = param(0.03, "offline fit: for the span fitted, the hand "
+                                      "slower than this is resting too (as the pen stage's "
+                                      "rest_speed_mps)", at_least=0)
         rest_share: float = param(0.1, "offline fit: the hand slower than this share of "
                                   "its fast speed before it first moves and after it last "
                                   "moves is resting (as the pen stage's rest_share)", at_least=0)
@@ -167,6 +178,38 @@ class Plane:
         return camera.copy() if planes.rest_contrast(pts @ camera, resting, writing) > fitted \
             else normal
 
+    def _moving_span(self, t_s: np.ndarray, idx: np.ndarray, speed_mps: np.ndarray,
+                     fast_mps: float) -> tuple[int, int] | None:
+        """[start, stop) of the samples from the hand's first movement to its last (speeds
+        sampled at idx): the hand waiting off the paper before and after is no writing,
+        and the middle half of a session, which kept it out, left the first and last
+        words out too. None where fit_moving is off or the hand is not seen resting
+        (nothing tells where the writing starts)."""
+        cfg = self.settings
+        rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
+        if not cfg.fit_moving or idx.size < 2 or rest_mps <= 0:
+            return None
+        step_s = float(np.median(np.diff(t_s[idx])))
+        resting = _resting_hand(speed_mps, rest_mps, step_s)
+        moving = np.flatnonzero(~resting)
+        if moving.size < 3 or moving.size == resting.size:
+            return None
+        return int(idx[moving[0]]), int(idx[moving[-1]]) + 1
+
+    def _middle(self, pos_m: np.ndarray, lo: int, hi: int, share: float
+                ) -> tuple[np.ndarray, tuple]:
+        """(points, their [start, stop) index range): share of the known samples in the
+        middle of pos_m[lo:hi] (a slice when all are known: no copy of an hour)."""
+        known = all_finite(pos_m[lo:hi])
+        rows = None if known.all() else np.flatnonzero(known) + lo
+        n = hi - lo if rows is None else rows.size
+        cut = int(round(0.5 * (1.0 - share) * n))
+        cut = cut if n - 2 * cut >= 3 else 0
+        if rows is None:
+            return pos_m[lo + cut:hi - cut], (lo + cut, hi - cut)
+        span = (int(rows[cut]), int(rows[n - cut - 1]) + 1) if n else (lo, lo)
+        return pos_m[rows[cut:n - cut]], span
+
     def run(self, s: Signals) -> Signals:
         if s.trajectory is None:
             return s
@@ -184,21 +227,22 @@ class Plane:
             guessed = s.diagnostics.get("position_guessed")
             if guessed is not None and guessed.any():
                 pos = np.where(guessed[:, None], np.nan, pos)
-            # the middle share of the known samples (a slice when all are: no copy of an hour)
-            known = all_finite(pos)
-            rows = None if known.all() else np.flatnonzero(known)
-            n = pos.shape[0] if rows is None else rows.size
-            cut = int(round(0.5 * (1.0 - cfg.fit_middle_share) * n))
-            cut = cut if n - 2 * cut >= 3 else 0
-            if rows is None:
-                middle, span = pos[cut:n - cut], (cut, n - cut)
-            else:
-                middle = pos[rows[cut:n - cut]]
-                span = (int(rows[cut]), int(rows[n - cut - 1]) + 1) if n else (0, 0)
-            normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
             idx, speed = pen_stage.sampled_speed_mps(s.trajectory.t_s, pos, cfg.speed_smooth_s)
             fast_mps = pen_stage.fast_speed_mps(speed)
             air = cfg.air_speed_mps > 0 and fast_mps >= cfg.air_speed_mps
+            # an arm drawing in the air raises and drops itself, tens of centimetres:
+            # only the middle of its session is the drawing
+            moving = None if air else self._moving_span(s.trajectory.t_s, idx, speed, fast_mps)
+            if moving is not None:
+                middle, span = self._middle(pos, *moving, share=1.0)
+            if moving is None or not _pins_plane(middle):
+                # too little writing to pin a plane down (a short session): the choice
+                # below between the fit, a level desk and a wall was measured on the
+                # middle of the whole session, and the approach alone tilts a fit of
+                # the moving part (3-s words, live pages 0.86 -> 0.65 median)
+                middle, span = self._middle(pos, 0, pos.shape[0], cfg.fit_middle_share)
+            n = span[1] - span[0]
+            normal, point, _ = planes.fit_plane(middle, inlier_m=cfg.inlier_m)
             if air and n:
                 normal = self._air_normal(pos, span, normal, (idx, speed, fast_mps))
             elif not air and cfg.level_unpinned and not _pins_plane(middle):
