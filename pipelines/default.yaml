@@ -29,7 +29,10 @@ stages:
   - sync: {sigma: robust, inferred_factor: 9.0}
   # [p, v, accelerometer bias] per axis, IMU-driven, jump-gated, RTS-smoothed.
   - kalman: {model: bias, smoother: true}
-  # The middle half of the session: the hand's approach and retreat do not tilt the plane.
+  # The writing from the hand's first movement to its last: the resting hand does not tilt
+  # the plane, and the first and last words are in it (simulated air words, 3 words, seeds
+  # 0-19: lowest pen-down F1 0.89 -> 0.96). The middle half of the session where that does
+  # not pin a plane down, or for an arm drawing in the air.
   - plane: {normal: fit, fit_middle_share: 0.5}
   - pen: {}
   # The pen-down layer's slow height wander (the Kinect's slow error along the plane's
