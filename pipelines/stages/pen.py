@@ -244,6 +244,31 @@ def resting_ends(speed_mps: np.ndarray, rest_speed_mps: float, *,
     return rest
 
 
+# a sweep's path against its reach: the lifts between words and lines of simulated words
+# 1.02-1.1, a word's movement from stop to stop 3-5
+_SWEEP_PATH_FACTOR = 1.5
+
+
+def swept_lifts(height_m: np.ndarray, pos_m: np.ndarray, speed_mps: np.ndarray, *,
+                down_m: float, rest_speed_mps: float, sweep_m: float) -> np.ndarray:
+    """The samples higher than down_m within a sweep: a movement between two stops (slower
+    than rest_speed_mps) that ends at least sweep_m from where it started, nearly straight
+    (its path at most _SWEEP_PATH_FACTOR times that). A pen carried to the next word or
+    line goes there in one straight move, stop to stop, while writing turns back within
+    centimetres (a word's movement: a path 3-5 times its reach); there the hysteresis
+    band's upper threshold is not waited for."""
+    lifted = np.zeros(height_m.size, dtype=bool)
+    if sweep_m <= 0:
+        return lifted
+    starts, stops = _run_bounds(np.isfinite(speed_mps) & (speed_mps >= rest_speed_mps))
+    step_m = np.linalg.norm(np.diff(pos_m, axis=0), axis=1)
+    for a, b in zip(starts, stops):
+        reach_m = np.linalg.norm(pos_m[b - 1] - pos_m[a])
+        if reach_m >= sweep_m and np.nansum(step_m[a:b - 1]) <= _SWEEP_PATH_FACTOR * reach_m:
+            lifted[a:b] = height_m[a:b] > down_m
+    return lifted
+
+
 def sample_step_s(t_s: np.ndarray) -> float:
     """Median sample spacing, from at most ~20k neighbouring pairs."""
     k = max(1, t_s.size // 20_000)
@@ -311,6 +336,10 @@ class Pen:
                                   "than this share of the session's fast (95th "
                                   "percentile) speed (an arm hanging after air drawing "
                                   "still sways at 0.1-0.3 m/s); 0 = off", at_least=0)
+        sweep_m: float = param(0.10, "offline: in a movement from stop to stop that ends "
+                               "this far from its start (a pen carried to the next line) "
+                               "the pen is up wherever higher than down_m; 0 = off",
+                               at_least=0)
         speed_smooth_s: float = param(0.05, "speed is averaged over this long before its "
                                       "minima are looked for", at_least=0)
         min_movement_s: float = param(MIN_MOVEMENT_S, "offline: the resting hand ends only where it "
@@ -414,6 +443,8 @@ class Pen:
             movement = max(1, int(round(cfg.min_movement_s / dt_s)))
             if rest_mps > 0:
                 pen = pen & ~resting_ends(speed, rest_mps, min_moving_samples=movement)
+                pen = pen & ~swept_lifts(height_m, pos_m, speed, down_m=down_m,
+                                         rest_speed_mps=rest_mps, sweep_m=cfg.sweep_m)
             if imu_still is not None and rest_mps > 0:
                 # the IMU still before the hand first moves and after it last does
                 pen = pen & ~resting_ends((~imu_still).astype(float), 0.5,
