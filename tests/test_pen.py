@@ -159,6 +159,35 @@ def test_widening_leaves_part_of_a_short_stroke():
     assert not pen_stage.widen_to_stops(pen, t, speed, max_s=0.5, max_share=1.0).any()
 
 
+def test_an_edge_where_the_hand_has_stopped_stays():
+    """Air words seed 22: the last word's pen-up edge by height came where the hand had
+    stopped (2 cm/s), and widening moved it back 0.5 s to a slow point inside the word."""
+    t = np.arange(300) / 100.0
+    # going back from the pen-up at 2.0 s: the hand stopped there, a slow point at 1.5 s
+    speed = np.interp(t, [0.0, 1.5, 1.75, 2.0, 3.0], [0.2, 0.05, 0.17, 0.02, 0.3])
+    pen = np.ones(300, bool)
+    pen[200:] = False
+    assert np.flatnonzero(~pen_stage.widen_to_stops(pen, t, speed, max_s=1.0))[0] == 150
+    out = pen_stage.widen_to_stops(pen, t, speed, max_s=1.0, stay=speed < 0.03)
+    assert np.flatnonzero(~out)[0] == 200
+
+
+def test_a_straight_sweep_between_stops_lifts_the_pen_below_the_up_threshold():
+    """A 15-cm move from stop to stop whose height peaks between the thresholds is a lift;
+    a word's back-and-forth movement as far and as high stays ink."""
+    t = np.arange(100) / 100.0
+    height = 0.011 * np.sin(np.pi * t)  # peaks between down_m 0.01 and up_m 0.0125
+    speed = np.sin(np.pi * t) + 1e-3
+    straight = np.column_stack([0.15 * t, np.zeros_like(t), np.zeros_like(t)])
+    kw = dict(down_m=0.01, rest_speed_mps=0.03, sweep_m=0.1)
+    lifted = pen_stage.swept_lifts(height, straight, speed, **kw)
+    assert lifted.any() and (lifted == (height > 0.01)).all()
+    turning = straight + np.column_stack([np.zeros_like(t), 0.03 * np.sin(2 * np.pi * 8 * t),
+                                          np.zeros_like(t)])
+    assert not pen_stage.swept_lifts(height, turning, speed, **kw).any()
+    assert not pen_stage.swept_lifts(height, straight, speed, **{**kw, "sweep_m": 0.2}).any()
+
+
 def test_still_hand_before_writing_is_pen_up_even_on_the_plane():
     t, pos, truth = _lifted_writing()
     hover = int(1.6 * RATE_HZ)  # hover and approach, here estimated right on the plane
@@ -632,6 +661,30 @@ def test_every_lift_between_words_is_pen_up_where_the_drift_widened_the_layer():
     assert len(lifts) == 3
     drawn = [round(float(truth.t_s[a]), 2) for a, b in lifts if pen[a:b].mean() > 0.5]
     assert drawn == []
+
+
+def test_a_lift_to_the_next_line_is_pen_up_though_it_rose_less_than_the_up_threshold():
+    """Bench words seed 12: the 1.2-s lift between lines 2 and 3 (11.43-12.64 s, 16 cm in
+    one straight move) peaks 12.2 mm above the detrended layer, against the 12.5-mm up
+    threshold, and was drawn as a line across the page."""
+    rec = simulate_session(shape="words", seed=12)
+    truth = rec.truth
+    traj = fuse(rec).trajectory
+    pen = np.interp(truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+    lift = (truth.t_s > 11.5) & (truth.t_s < 12.6)
+    assert not truth.pen_down[lift].any() and pen[lift].mean() < 0.2
+    assert metrics.stroke_errors(pen, truth.pen_down, truth.t_s) == (0, 0)
+
+
+def test_the_end_of_a_word_where_the_hand_stops_stays_ink():
+    """Air words seed 22, 3 words: the last word's pen-up edge came where the hand had
+    stopped, and widening moved it 0.5 s back into the word (12.93-13.46 s missing)."""
+    rec = simulate_session(shape="words", seed=22, plane="air", n_words=3)
+    truth = rec.truth
+    traj = fuse(rec).trajectory
+    pen = np.interp(truth.t_s, traj.t_s, traj.pen.astype(float)) > 0.5
+    end = (truth.t_s > 12.95) & (truth.t_s < 13.4)
+    assert truth.pen_down[end].all() and pen[end].mean() > 0.9
 
 
 def _words_sagging_between_rests(rate_hz=RATE_HZ):

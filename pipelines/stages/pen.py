@@ -144,7 +144,7 @@ def _first_stop(outward: np.ndarray, dip_share: float, phase_factor: float) -> n
 
 def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
                    max_s: float, max_share: float = 1.0, dip_share: float = 0.5,
-                   phase_factor: float = 1.5) -> np.ndarray:
+                   phase_factor: float = 1.5, stay: np.ndarray | None = None) -> np.ndarray:
     """Move each pen-up edge outward to where the hand next slows down to a stop, at most
     max_s away (the hand slows to put the pen on the paper and to lift it off; the first
     such dip, not the slowest moment, since a corner of the shape can be slower still; a
@@ -152,7 +152,8 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     edge; a slow phase going on past it, below phase_factor times its speed, is one stop at
     its slowest), taking at most max_share of the pen-down run on that side (no stroke is
     swallowed whole). An edge whose speed still falls at max_s, with no stop before,
-    stays."""
+    stays, and so does an edge at a sample where stay is True (the hand already stopped
+    there)."""
     n = pen.size
     starts, ends = _run_bounds(~pen)  # pen-up runs [start, end)
     if n < 3 or starts.size == 0 or max_s <= 0:
@@ -173,10 +174,12 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
         # speeds going back from each start and ahead from each run's last sample
         back = padded[(starts[part] + width)[:, None] - reach]
         back[reach > np.floor(max_share * down_before[part])[:, None]] = np.inf
-        new_starts[part] -= reach[_first_stop(back, dip_share, phase_factor)]
+        moved = reach[_first_stop(back, dip_share, phase_factor)]
+        new_starts[part] -= moved if stay is None else np.where(stay[starts[part]], 0, moved)
         ahead = padded[(ends[part] - 1 + width)[:, None] + reach]
         ahead[reach > np.floor(max_share * down_after[part])[:, None]] = np.inf
-        new_ends[part] += reach[_first_stop(ahead, dip_share, phase_factor)]
+        moved = reach[_first_stop(ahead, dip_share, phase_factor)]
+        new_ends[part] += moved if stay is None else np.where(stay[ends[part] - 1], 0, moved)
     return pen & ~_fill(n, new_starts, new_ends)
 
 
@@ -441,17 +444,23 @@ class Pen:
         if speed is not None:
             rest_mps = max(cfg.rest_speed_mps, cfg.rest_share * fast_mps)
             movement = max(1, int(round(cfg.min_movement_s / dt_s)))
+            resting = np.zeros(pen.size, dtype=bool)
             if rest_mps > 0:
-                pen = pen & ~resting_ends(speed, rest_mps, min_moving_samples=movement)
+                resting |= resting_ends(speed, rest_mps, min_moving_samples=movement)
                 pen = pen & ~swept_lifts(height_m, pos_m, speed, down_m=down_m,
                                          rest_speed_mps=rest_mps, sweep_m=cfg.sweep_m)
             if imu_still is not None and rest_mps > 0:
                 # the IMU still before the hand first moves and after it last does
-                pen = pen & ~resting_ends((~imu_still).astype(float), 0.5,
-                                          min_moving_samples=movement)
+                resting |= resting_ends((~imu_still).astype(float), 0.5,
+                                        min_moving_samples=movement)
+            pen = pen & ~resting
+            # a lift whose height edge finds the hand already stopped, between its
+            # movements, leaves the paper there: widened, it went back to the stroke's
+            # slow point before (air words seed 22 lost 0.5 s of its last word)
+            stopped = (speed < rest_mps) & ~resting if rest_mps > 0 else None
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
                                  max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share,
-                                 phase_factor=cfg.stop_phase_factor)
+                                 phase_factor=cfg.stop_phase_factor, stay=stopped)
         return clean_runs(pen, t_s, min_gap_s=cfg.min_gap_s, min_stroke_s=cfg.min_stroke_s)
 
     def run(self, s: Signals) -> Signals:
