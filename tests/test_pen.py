@@ -172,6 +172,25 @@ def test_an_edge_where_the_hand_has_stopped_stays():
     assert np.flatnonzero(~out)[0] == 200
 
 
+def test_a_stroke_running_into_the_final_rest_is_no_stroke_kept_whole():
+    """Words seed 1 drawn up to 10 s: the hand landed for the third word at 9.6-9.8 s and
+    the page ends with it at rest, pen up; the landing between the lift and the rest was
+    a 12-mm stroke, the share limit keeping it from the stop the hand lands at."""
+    t = np.arange(300) / 100.0
+    # a lift until 2.0 s, the hand slowing down to land and stop at 2.5 s, resting after 2.2
+    speed = np.interp(t, [0.0, 1.5, 2.0, 2.5, 2.6, 3.0], [0.2, 0.3, 0.1, 0.005, 0.01, 0.02])
+    pen = np.ones(300, bool)
+    pen[:200] = False
+    pen[220:] = False
+    kept = pen_stage.widen_to_stops(pen, t, speed, max_s=1.0, max_share=0.4)
+    assert kept[210:220].all()
+    assert not pen_stage.widen_to_stops(pen, t, speed, max_s=1.0, max_share=0.4,
+                                        last_rest=220).any()
+    # the same stroke followed by a lift, not the rest, keeps its part
+    assert pen_stage.widen_to_stops(pen, t, speed, max_s=1.0, max_share=0.4,
+                                    last_rest=250).any()
+
+
 def test_a_straight_sweep_between_stops_lifts_the_pen_below_the_up_threshold():
     """A 15-cm move from stop to stop whose height peaks between the thresholds is a lift;
     a word's back-and-forth movement as far and as high stays ink."""

@@ -144,7 +144,8 @@ def _first_stop(outward: np.ndarray, dip_share: float, phase_factor: float) -> n
 
 def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
                    max_s: float, max_share: float = 1.0, dip_share: float = 0.5,
-                   phase_factor: float = 1.5, stay: np.ndarray | None = None) -> np.ndarray:
+                   phase_factor: float = 1.5, stay: np.ndarray | None = None,
+                   last_rest: int | None = None) -> np.ndarray:
     """Move each pen-up edge outward to where the hand next slows down to a stop, at most
     max_s away (the hand slows to put the pen on the paper and to lift it off; the first
     such dip, not the slowest moment, since a corner of the shape can be slower still; a
@@ -153,7 +154,8 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     its slowest), taking at most max_share of the pen-down run on that side (no stroke is
     swallowed whole). An edge whose speed still falls at max_s, with no stop before,
     stays, and so does an edge at a sample where stay is True (the hand already stopped
-    there)."""
+    there). A run that goes on into the hand's final rest (from sample last_rest) is
+    no stroke kept whole: the hand landing there, as a page drawn mid-session ends."""
     n = pen.size
     starts, ends = _run_bounds(~pen)  # pen-up runs [start, end)
     if n < 3 or starts.size == 0 or max_s <= 0:
@@ -167,6 +169,8 @@ def widen_to_stops(pen: np.ndarray, t_s: np.ndarray, speed_mps: np.ndarray, *,
     # pen-down runs before each start and after each end
     down_before = starts - np.concatenate([[0], ends[:-1]])
     down_after = np.concatenate([starts[1:], [n]]) - ends
+    if last_rest is not None:
+        down_after = np.where(np.concatenate([starts[1:], [n]]) == last_rest, n, down_after)
     new_starts, new_ends = starts.copy(), ends.copy()
     # in blocks of edges: a flickering track has many, and each row is a window of speeds
     for lo in range(0, starts.size, 2048):
@@ -458,9 +462,12 @@ class Pen:
             # movements, leaves the paper there: widened, it went back to the stroke's
             # slow point before (air words seed 22 lost 0.5 s of its last word)
             stopped = (speed < rest_mps) & ~resting if rest_mps > 0 else None
+            last_rest = int(np.flatnonzero(~resting)[-1]) + 1 if resting[-1] and not \
+                resting.all() else None
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
                                  max_share=cfg.stop_max_share, dip_share=cfg.stop_dip_share,
-                                 phase_factor=cfg.stop_phase_factor, stay=stopped)
+                                 phase_factor=cfg.stop_phase_factor, stay=stopped,
+                                 last_rest=last_rest)
         return clean_runs(pen, t_s, min_gap_s=cfg.min_gap_s, min_stroke_s=cfg.min_stroke_s)
 
     def run(self, s: Signals) -> Signals:
