@@ -462,6 +462,8 @@ class Pen:
             # movements, leaves the paper there: widened, it went back to the stroke's
             # slow point before (air words seed 22 lost 0.5 s of its last word)
             stopped = (speed < rest_mps) & ~resting if rest_mps > 0 else None
+            # where the final rest begins: a run ending there is the hand landing (a page
+            # drawn mid-session), no stroke the widening keeps part of
             last_rest = int(np.flatnonzero(~resting)[-1]) + 1 if resting[-1] and not \
                 resting.all() else None
             pen = widen_to_stops(pen, t_s, speed, max_s=cfg.stop_window_s,
