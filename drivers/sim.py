@@ -148,12 +148,6 @@ class FoldPlan(NamedTuple):
     index: np.ndarray
     backwards: np.ndarray
 
-    def take(self, first: int, stop: int, period_s: float):
-        """(play times, sample indices, backwards) of the entries first..stop-1 of the
-        periodic sequence."""
-        loop, i = np.divmod(np.arange(first, stop), len(self.t_s))
-        return self.t_s[i] + loop * period_s, self.index[i], self.backwards[i]
-
 
 def fold_schedule(x_s: np.ndarray, fold_s: float) -> FoldPlan:
     """A stream at session times ``x_s`` (s from the session's start) played forward up to

@@ -190,23 +190,20 @@ def run_serve(args) -> int:
     from drivers.kinect_lsl import lsl_url
     from drivers.motionnet import protocol as p
     from drivers.motionnet.pty_board import PtyBoard
-    from drivers.sim import (encode_imu_frames, fold_schedule, gyro_bias_dps, played_imu,
-                             simulated_recording)
+    from drivers.sim import back_and_forth, encode_imu_frames, simulated_recording
 
     check_serve_args(args)
     shape, seed = getattr(args, "shape", None) or "rectangle", getattr(args, "seed", None) or 0
     options = _simulation_options(args)
     rec = simulated_recording(shape=shape, seed=seed, **options)
+    t0 = min(rec.imu.t_s[0], rec.kinect.t_s[0] if rec.kinect is not None else rec.imu.t_s[0])
+    period_s = 2 * float(rec.imu.t_s[-1] - t0)  # forward to the IMU's end, then back
+    rec = back_and_forth(rec)  # one period, repeated: no seam where the wrist jumps
     imu, kin = rec.imu, rec.kinect
-    t0 = min(imu.t_s[0], kin.t_s[0] if kin is not None else imu.t_s[0])
     latency_s = float(rec.meta.get("kinect_latency_s", 0.0))
-    fold_s = float(imu.t_s[-1] - t0)  # the session plays forward to here, then back
-    period_s = 2 * fold_s
-    imu_plan = fold_schedule(imu.t_s - t0, fold_s)
-    # the Kinect is folded at its capture times (its stamps less the latency), so that a
-    # frame played backwards is stamped as late after its capture as one played forwards
-    kin_plan = None if kin is None else fold_schedule(kin.t_s - latency_s - t0, fold_s)
-    bias_dps = gyro_bias_dps(rec.meta)
+    imu_t_s = imu.t_s - t0
+    # a frame is due at its capture time (its stamp less the latency) plus the latency
+    kin_t_s = None if kin is None else kin.t_s - latency_s - t0
     bridge = None if args.no_tcp else _TcpBridge(args.tcp_port)  # fails first if busy
     source_id = lsl_source_id(args.lsl_name, _session_label(shape, seed, options))
     try:
@@ -241,21 +238,20 @@ def run_serve(args) -> int:
             if bridge is not None:
                 bridge.poll()
             # IMU: every sample due by now, as one burst
-            due = _due(imu_plan.t_s, elapsed, period_s)
+            due = _due(imu_t_s, elapsed, period_s)
             if due > sent_imu:
-                t_rel, k, backwards = imu_plan.take(sent_imu, due, period_s)
+                t_rel, k = _periodic(imu_t_s, sent_imu, due, period_s)
                 t_us = device_base_us + np.rint(t_rel * 1e6 * (1 + SIM_DEVICE_DRIFT_PPM * 1e-6))
-                samples = played_imu(imu, k, backwards, gyro_bias_dps=bias_dps)
-                board.write(encode_imu_frames(samples, first_seq=sent_imu, t_us=t_us))
+                board.write(encode_imu_frames(imu.slice(k), first_seq=sent_imu, t_us=t_us))
                 sent_imu = due
             if now >= next_status_s:
                 battery_mv = int(4100 - 2 * elapsed / 60)
                 board.write(p.encode_status(battery_mv=battery_mv, flags=0))
                 next_status_s += 1.0
             if kin is not None and elapsed >= latency_s:  # frames come latency after capture
-                due = _due(kin_plan.t_s, elapsed - latency_s, period_s)
+                due = _due(kin_t_s, elapsed - latency_s, period_s)
                 if due > sent_kin:
-                    t_rel, k, _ = kin_plan.take(sent_kin, due, period_s)
+                    t_rel, k = _periodic(kin_t_s, sent_kin, due, period_s)
                     _send_kinect(kin, k, t_rel + latency_s, start_s, outlet, bridge)
                     sent_kin = due
             time.sleep(max(0.001, args.burst_ms / 1000.0))
@@ -296,11 +292,19 @@ def _simulation_options(args) -> dict:
 
 
 def _due(t_rel_s, elapsed_s: float, period_s: float) -> int:
-    """How many entries of the periodic plan (play times ``t_rel_s`` within one period)
+    """How many entries of the stream (play times ``t_rel_s`` within one period, repeated)
     are due after ``elapsed_s``."""
     import numpy as np
     loops, into = divmod(elapsed_s, period_s)
     return int(loops) * len(t_rel_s) + int(np.searchsorted(t_rel_s, into, side="right"))
+
+
+def _periodic(t_rel_s, first: int, stop: int, period_s: float):
+    """(play times, indices) of the entries first..stop-1 of the stream t_rel_s repeated
+    every period_s."""
+    import numpy as np
+    loop, k = np.divmod(np.arange(first, stop), len(t_rel_s))
+    return t_rel_s[k] + loop * period_s, k
 
 
 def _send_kinect(kin, index, t_rel, start_s, outlet, bridge) -> None:

@@ -164,17 +164,20 @@ def test_a_recording_across_the_served_sessions_end_has_no_jump(tmp_path):
 def test_a_session_played_backwards_turns_the_gyroscope_and_keeps_its_bias():
     import numpy as np
 
-    from drivers.sim import fold_schedule, played_imu, simulated_recording
+    from drivers.sim import back_and_forth, fold_schedule, simulated_recording
+    from handfuse_app.serve import _periodic
 
     rec = simulated_recording(shape="words", seed=3, duration_s=5.0)
     imu = rec.imu
     fold_s = float(imu.t_s[-1] - imu.t_s[0])
+    played = back_and_forth(rec).imu
+    # served over and over: one sample period everywhere, at the folds and the repeats too
+    t_s, _ = _periodic(played.t_s - imu.t_s[0], 0, 3 * len(played), 2 * fold_s)
+    assert np.allclose(np.diff(t_s), 1 / 200.0)
     plan = fold_schedule(imu.t_s - imu.t_s[0], fold_s)
-    t_s, index, backwards = plan.take(0, 3 * len(plan.t_s), 2 * fold_s)
-    assert np.allclose(np.diff(t_s), 1 / 200.0)  # one sample period, the folds too
+    index, backwards = plan.index, plan.backwards
     assert np.all(np.abs(np.diff(index)) == 1)  # every step to a neighbouring sample
     bias_dps = np.array(rec.meta["calibration"]["gyroscope"]["bias_dps"])
-    played = played_imu(imu, index, backwards, gyro_bias_dps=bias_dps)
     assert np.allclose(played.acc_g, imu.acc_g[index])
     rate_dps = imu.gyro_dps[index] - bias_dps
     assert np.allclose(played.gyro_dps[~backwards], rate_dps[~backwards] + bias_dps)
