@@ -264,16 +264,18 @@ def swept_lifts(height_m: np.ndarray, pos_m: np.ndarray, speed_mps: np.ndarray, 
     line goes there in one straight move, stop to stop, while writing turns back within
     centimetres (a word's movement: a path 3-5 times its reach); there the hysteresis
     band's upper threshold is not waited for."""
-    lifted = np.zeros(height_m.size, dtype=bool)
-    if sweep_m <= 0:
-        return lifted
+    n = height_m.size
     starts, stops = _run_bounds(np.isfinite(speed_mps) & (speed_mps >= rest_speed_mps))
-    step_m = np.linalg.norm(np.diff(pos_m, axis=0), axis=1)
-    for a, b in zip(starts, stops):
-        reach_m = np.linalg.norm(pos_m[b - 1] - pos_m[a])
-        if reach_m >= sweep_m and np.nansum(step_m[a:b - 1]) <= _SWEEP_PATH_FACTOR * reach_m:
-            lifted[a:b] = height_m[a:b] > down_m
-    return lifted
+    if sweep_m <= 0 or starts.size == 0:
+        return np.zeros(n, dtype=bool)
+    reach_m = np.linalg.norm(pos_m[stops - 1] - pos_m[starts], axis=1)
+    # the path from the first sample to each one: a movement's path is a difference of two
+    # (an hour holds thousands of movements)
+    path_to_m = np.concatenate([[0.0], np.nancumsum(np.linalg.norm(np.diff(pos_m, axis=0),
+                                                                   axis=1))])
+    path_m = path_to_m[stops - 1] - path_to_m[starts]
+    swept = (reach_m >= sweep_m) & (path_m <= _SWEEP_PATH_FACTOR * reach_m)
+    return _fill(n, starts[swept], stops[swept]) & (height_m > down_m)
 
 
 def sample_step_s(t_s: np.ndarray) -> float:
