@@ -54,8 +54,7 @@ def _live_filter_states(rec, calibration):
             cfg = step.settings
             break
         s = step.run(s)
-    var = np.where(np.isfinite(s.kinect_var_m2) & ~np.isfinite(s.kinect_on_imu_m), np.inf,
-                   s.kinect_var_m2)
+    var = kalman.measured_variances(s.kinect_on_imu_m, s.kinect_var_m2)
     inputs = kalman.bias_filter_inputs(s.imu.t_s, s.acc_kinect_mps2, s.kinect_on_imu_m, var,
                                        s.kinect_lead_s, cfg, causal=True,
                                        gyro_bias_unknown=kalman.gyro_bias_unknown_mask(s))
@@ -64,15 +63,12 @@ def _live_filter_states(rec, calibration):
     return inputs, xs
 
 
-def _truth_derivatives(truth, t_s):
-    """The true position, velocity and acceleration on the clock t_s."""
+def _truth_derivatives(truth):
+    """The true velocity and acceleration on the truth's clock."""
     from scipy.signal import savgol_filter
 
     dt_s = float(np.median(np.diff(truth.t_s)))
-    vel = savgol_filter(truth.pos_m, 9, 3, deriv=1, delta=dt_s, axis=0)
-    acc = savgol_filter(truth.pos_m, 9, 3, deriv=2, delta=dt_s, axis=0)
-    return (_on(t_s, truth.t_s, truth.pos_m), _on(t_s, truth.t_s, vel),
-            _on(t_s, truth.t_s, acc))
+    return tuple(savgol_filter(truth.pos_m, 9, 3, deriv=d, delta=dt_s, axis=0) for d in (1, 2))
 
 
 def _carried(p, v, acc_mps2, t_s):
@@ -97,7 +93,8 @@ def _outage_errors(rec, calibration) -> dict:
     truth = rec.truth
     inputs, xs = _live_filter_states(rec, calibration)
     t = inputs.t_s
-    true_p, true_v, true_a = _truth_derivatives(truth, t)
+    vel_mps, acc_mps2 = _truth_derivatives(truth)
+    true_p, true_v, true_a = (_on(t, truth.t_s, x) for x in (truth.pos_m, vel_mps, acc_mps2))
     measured = np.isfinite(inputs.var_m2[:, 0])
     carried = {name: np.full((t.size, 3), np.nan) for name in _CARRIES}
     intervals = metrics.outage_intervals(rec.kinect)
@@ -119,24 +116,22 @@ def _outage_errors(rec, calibration) -> dict:
            "live": _rmse_cm(_on(truth.t_s, live.t_s, live.pos_m), truth.pos_m, mask)}
     for name, track in carried.items():
         row[name] = _rmse_cm(_on(truth.t_s, t, np.nan_to_num(track)), truth.pos_m, mask)
-    row.update(_velocity_errors(t, xs[:, :, 1], truth, measured))
+    row.update(_velocity_errors(t, xs[:, :, 1], truth.t_s, vel_mps, measured))
     return row
 
 
-def _velocity_errors(t_s, vel_mps, truth, measured) -> dict:
+def _velocity_errors(t_s, vel_mps, truth_t_s, true_v, measured) -> dict:
     """The filter's velocity against the truth's after the first 10 s, where the Kinect is
     seen: RMS cm/s as it is, at the shift that fits best (and that shift), and below
     _SLOW_HZ."""
-    from scipy.signal import butter, savgol_filter, sosfiltfilt
+    from scipy.signal import butter, sosfiltfilt
 
-    dt_s = float(np.median(np.diff(truth.t_s)))
-    true_v = savgol_filter(truth.pos_m, 9, 3, deriv=1, delta=dt_s, axis=0)
     seen = (t_s > t_s[0] + 10.0) & measured
-    rms = [np.sqrt(np.mean(np.sum((vel_mps[seen] - _on(t_s[seen] - shift, truth.t_s,
+    rms = [np.sqrt(np.mean(np.sum((vel_mps[seen] - _on(t_s[seen] - shift, truth_t_s,
                                                       true_v)) ** 2, axis=1)))
            for shift in _SHIFTS_S]
     later = t_s > t_s[0] + 10.0
-    error = vel_mps[later] - _on(t_s[later], truth.t_s, true_v)
+    error = vel_mps[later] - _on(t_s[later], truth_t_s, true_v)
     sos = butter(4, _SLOW_HZ, fs=1.0 / float(np.median(np.diff(t_s))), output="sos")
     slow = sosfiltfilt(sos, error, axis=0)
     best = int(np.argmin(rms))

@@ -230,6 +230,13 @@ def live_filter(args: BiasFilterArgs, acc_earth_mps2, aligned_from, cfg):
     return tuple(np.concatenate([a, b]) for a, b in zip(head[:4], tail[:4]))
 
 
+def measured_variances(pos_m: np.ndarray, var_m2: np.ndarray) -> np.ndarray:
+    """var_m2, infinite where the position is not finite: the filters read a position only
+    where its variance is finite."""
+    unusable = np.isfinite(var_m2) & ~np.isfinite(pos_m)
+    return np.where(unusable, np.inf, var_m2) if unusable.any() else var_m2
+
+
 def bias_walk(cfg, n: int, gyro_bias_unknown=None) -> np.ndarray:
     """(n,) the accelerometer bias's random walk per sample: bias_sigma_mps2_per_sqrt_s
     where the gyro bias is being learnt (gyro_bias_unknown, None: everywhere), else
@@ -408,11 +415,8 @@ class Kalman:
             pos = np.zeros((n, 3))
             var = np.full((n, 3), np.inf)
         else:
-            # the filters read a position only where its variance is finite
-            pos, var = s.kinect_on_imu_m, s.kinect_var_m2
-            unusable = np.isfinite(var) & ~np.isfinite(pos)
-            if unusable.any():
-                var = np.where(unusable, np.inf, var)
+            pos, var = s.kinect_on_imu_m, measured_variances(s.kinect_on_imu_m,
+                                                             s.kinect_var_m2)
         if self.settings.model == "thesis":
             return self._thesis(s, acc, pos, var)
         return self._bias(s, acc, pos, var)
