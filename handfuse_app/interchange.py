@@ -92,6 +92,10 @@ def _read_header(path: Path) -> tuple[list[str], int]:
     return header, header_line
 
 
+# a trajectory has t,x,y,z too, as kinect.csv does: its pen column tells them apart
+_TRAJECTORY_MARK = TRAJECTORY_COLUMNS + ("pen",)
+
+
 def csv_kind(path) -> str | None:
     """'imu', 'kinect' or 'trajectory' by the columns of the file's header; None for any
     other CSV, or one that cannot be read (the readers say why). Only a regular file is
@@ -102,8 +106,7 @@ def csv_kind(path) -> str | None:
         names = set(_read_header(Path(path))[0])
     except DataError:
         return None
-    # a trajectory has t,x,y,z too, as kinect.csv does: its pen column tells them apart
-    for kind, columns in (("trajectory", TRAJECTORY_COLUMNS + ("pen",)),
+    for kind, columns in (("trajectory", _TRAJECTORY_MARK),
                           ("imu", IMU_COLUMNS), ("kinect", KINECT_COLUMNS)):
         if set(columns) <= names:
             return kind
@@ -167,7 +170,7 @@ def _header_hint(header: list[str], missing: list[str]) -> str:
     for kind, columns in (("an IMU file's", IMU_COLUMNS), ("a Kinect file's", KINECT_COLUMNS)):
         if set(columns) <= names and not set(missing) <= names:
             hints.append(f"the header is {kind} ({','.join(columns)})")
-    if set(TRAJECTORY_COLUMNS + ("pen",)) <= names and "pen" not in missing:
+    if set(_TRAJECTORY_MARK) <= names and "pen" not in missing:
         hints.append("the file is a fused trajectory (what fuse writes), not a recording")
     return "".join(f"; {hint}" for hint in hints)
 
