@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import ndimage
 
+from handfuse_app.rows import norms
 from pipelines import limits, planes
 from pipelines.engine import param, stage
 from pipelines.signals import Signals
@@ -268,11 +269,10 @@ def swept_lifts(height_m: np.ndarray, pos_m: np.ndarray, speed_mps: np.ndarray, 
     starts, stops = _run_bounds(np.isfinite(speed_mps) & (speed_mps >= rest_speed_mps))
     if sweep_m <= 0 or starts.size == 0:
         return np.zeros(n, dtype=bool)
-    reach_m = np.linalg.norm(pos_m[stops - 1] - pos_m[starts], axis=1)
+    reach_m = norms(pos_m[stops - 1] - pos_m[starts])
     # the path from the first sample to each one: a movement's path is a difference of two
     # (an hour holds thousands of movements)
-    path_to_m = np.concatenate([[0.0], np.nancumsum(np.linalg.norm(np.diff(pos_m, axis=0),
-                                                                   axis=1))])
+    path_to_m = np.concatenate([[0.0], np.nancumsum(norms(np.diff(pos_m, axis=0)))])
     path_m = path_to_m[stops - 1] - path_to_m[starts]
     swept = (reach_m >= sweep_m) & (path_m <= _SWEEP_PATH_FACTOR * reach_m)
     return _fill(n, starts[swept], stops[swept]) & (height_m > down_m)
