@@ -182,6 +182,7 @@ class JobResult:
     warnings: tuple = ()
     calibration: str = ""  # which calibration was applied, as export says it; "" for none
     values: dict = field(default_factory=dict)  # report.summary_values, and the line itself
+    skipped: bool = False  # a glob's match that is no session: noted, not a failure
 
 
 def _is_session_dir(path: Path) -> bool:
@@ -213,7 +214,9 @@ def _sessions_below(folder: Path) -> list[Path]:
 
 
 def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], list[JobResult]]:
-    """Expand directories and globs into sessions; what is not a session becomes a failure.
+    """Expand directories and globs into sessions; what is not a session becomes a failure,
+    or where a glob matched it, a skipped input (exit status 0: "$U/*" over a UTD-MHAD
+    folder failed the batch on its Skeleton_joint_order.txt).
 
     A directory that is not itself a session stands for the sessions in it and below it.
     A UTD-MHAD `_skeleton.mat` stands for its trial (exported once, from the pair).
@@ -227,14 +230,20 @@ def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], lis
         if not matches or not matches[0].exists():
             bad.append(JobResult(pattern, False, "no such file or directory", EXIT_BAD_INPUT))
             continue
+        globbed = glob.has_magic(pattern)
+
+        def refuse(path: Path, message: str) -> JobResult:
+            if globbed:
+                return JobResult(str(path), False, message, 0, skipped=True)
+            return JobResult(str(path), False, message, EXIT_BAD_INPUT)
+
         expanded = []
         for path in matches:
             if path.is_dir() and not _is_session_dir(path):
                 inside = _sessions_below(path)
                 if not inside:
-                    bad.append(JobResult(str(path), False, "directory holds no sessions "
-                                         "(imu.csv/kinect.csv, .xdf or *_inertial.mat)",
-                                         EXIT_BAD_INPUT))
+                    bad.append(refuse(path, "directory holds no sessions "
+                                      "(imu.csv/kinect.csv, .xdf or *_inertial.mat)"))
                 expanded.extend(inside)
             else:
                 expanded.append(path)
@@ -252,9 +261,8 @@ def collect_inputs(patterns, *, formats, out_dir) -> tuple[list[BatchInput], lis
             seen.add(key)
             kind = _classify(path)
             if kind is None:
-                bad.append(JobResult(str(path), False, "not a session (a directory with "
-                                     "imu.csv/kinect.csv, an .xdf file or a UTD-MHAD "
-                                     "*_inertial.mat)", EXIT_BAD_INPUT))
+                bad.append(refuse(path, "not a session (a directory with imu.csv/kinect.csv, "
+                                  "an .xdf file or a UTD-MHAD *_inertial.mat)"))
                 continue
             found.append((kind[0], str(path), kind[1]))
     inputs = []
@@ -475,7 +483,8 @@ def summary_rows(inputs: list[BatchInput], results, bad, *, pipeline, mode: str)
         source = item.source if item is not None else result.name
         truth = Path(source) / "truth.csv"
         row = {"name": result.name if item is not None else "", "source": source,
-               "status": "ok" if result.ok else "failed", "exit_code": result.exit_code,
+               "status": "ok" if result.ok else "skipped" if result.skipped else "failed",
+               "exit_code": result.exit_code,
                "error": "" if result.ok else result.message,
                "outputs": ";".join(item.outputs.values()) if item and result.ok else "",
                "truth": source if truth.is_file() else "",

@@ -193,6 +193,32 @@ def test_collect_inputs_names_and_skips(tmp_path):
                                            str(tmp_path / "notes.txt")]
 
 
+def test_a_glob_skips_what_is_no_session_and_names_it(sessions, tmp_path):
+    """"$U/*" over a UTD-MHAD folder counted its Skeleton_joint_order.txt as a failed
+    session (exit 2, "1 failed"); a glob's match that is no session is now skipped, said
+    on one line, and left out of the exit status. Named on its own, it is still refused."""
+    folder = tmp_path / "study"
+    shutil.copytree(sessions / "sim1", folder / "sim1")
+    (folder / "Skeleton_joint_order.txt").write_text("1 head\n")
+    (folder / "empty").mkdir()
+    out = tmp_path / "pages"
+    summary = tmp_path / "table.csv"
+    done = run_cli("export", "--batch", f"{folder}/*", "--out-dir", out, "--formats", "csv",
+                   "--summary", summary)
+    assert done.returncode == 0, done.stderr
+    notes = [ln for ln in done.stderr.splitlines() if ln.startswith("skipped ")]
+    assert len(notes) == 2 and any("Skeleton_joint_order.txt: not a session" in ln
+                                   for ln in notes), done.stderr
+    assert "handfuse-capture export:" not in done.stderr
+    assert "3 inputs, 1 exported, 0 failed, 2 skipped (no session)" in done.stdout
+    assert (out / "sim1.csv").is_file()
+    rows = summary.read_text().splitlines()
+    assert sum(",skipped," in row for row in rows) == 2 and sum(",ok," in row for row in rows) == 1
+    named = run_cli("export", "--batch", folder / "sim1", folder / "Skeleton_joint_order.txt",
+                    "--out-dir", tmp_path / "named", "--formats", "csv")
+    assert named.returncode == 2 and "1 failed" in named.stdout
+
+
 def test_a_directory_stands_for_the_sessions_at_any_depth(tmp_path):
     """recs/p1/s1.xdf and recs/p2/s1.xdf were skipped without a word ('4 inputs, 4
     exported'), and one level deeper the folder 'holds no sessions'."""

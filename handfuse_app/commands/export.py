@@ -223,6 +223,8 @@ def _run_batch(args, options) -> int:
             for warning in result.warnings:
                 named = warning.startswith(f"{result.name}: ")  # not 'r6e: r6e: no Kinect'
                 sys.stderr.write(f"warning: {'' if named else result.name + ': '}{warning}\n")
+        elif result.skipped:
+            sys.stderr.write(f"skipped {result.name}: {result.message}\n")
         else:
             sys.stderr.write(f"handfuse-capture export: {result.name}: {result.message}\n")
 
@@ -230,10 +232,12 @@ def _run_batch(args, options) -> int:
         report(result)
     summary = run_batch(inputs, options, jobs=_worker_count(args.jobs, len(inputs)),
                         on_result=report)
-    failed = len(summary.failed) + len(bad)
+    skipped = sum(result.skipped for result in bad)
+    failed = len(summary.failed) + len(bad) - skipped
     # the sessions' own lines do not say it: was mine.yaml used, offline or live?
     line = (f"batch: {count(len(inputs) + len(bad), 'input')}, "
             f"{len(inputs) - len(summary.failed)} exported, {failed} failed, "
+            + (f"{skipped} skipped (no session), " if skipped else "") +
             f"{pipeline_label(pipeline, mode)}, into "
             f"{out_dir}/ in {summary.wall_s:.2f} s wall")
     if summary.jobs > 1:
