@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -113,19 +114,52 @@ def csv_kind(path) -> str | None:
     return None
 
 
+# From this much text on, the compiled parser (handfuse_app.csv_numbers) reads the rows;
+# below it numpy's reader is quicker than importing numba for it (0.5-0.9 s)
+_COMPILED_PARSER_BYTES = 8_000_000
+
+
+def _compiled_parser_pays(n_bytes: int) -> bool:
+    """Whether to read n_bytes of rows with the compiled parser: a long file, or any once
+    numba is loaded (a session's kinect.csv after its long imu.csv)."""
+    return n_bytes >= _COMPILED_PARSER_BYTES or "numba" in sys.modules
+
+
+def _data_bytes(path: Path, header_line: int) -> memoryview | None:
+    """The file's bytes after its first header_line lines (None: it has no more)."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    start = 0
+    for _ in range(header_line):
+        start = data.find(b"\n", start) + 1
+        if start == 0:
+            return None
+    return memoryview(data)[start:]  # not a copy of an hour's 54 MB
+
+
 def _fast_file_matrix(path: Path, header_line: int, index: dict[str, int],
                       width: int) -> np.ndarray | None:
-    """The data rows read straight from the file by numpy's C reader (no text copy of a
-    long recording in Python); None when anything is irregular."""
+    """The data rows read straight from the file by the compiled parser, or where it gives
+    up, by numpy's C reader (no text copy of a long recording in Python); None when
+    anything is irregular."""
     import warnings
 
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "no data": the careful parser says it in words
-            table = np.loadtxt(path, delimiter=",", ndmin=2, dtype=float, comments=None,
-                               skiprows=header_line, encoding="utf-8-sig")
-    except (ValueError, UnicodeDecodeError, OSError):
-        return None
+    table = None
+    if _compiled_parser_pays(path.stat().st_size):
+        from handfuse_app.csv_numbers import parse_rows
+
+        data = _data_bytes(path, header_line)
+        table = parse_rows(data, width) if data else None
+    if table is None:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "no data": the careful parser says it
+                table = np.loadtxt(path, delimiter=",", ndmin=2, dtype=float, comments=None,
+                                   skiprows=header_line, encoding="utf-8-sig")
+        except (ValueError, UnicodeDecodeError, OSError):
+            return None
     if table.shape[0] == 0 or table.shape[1] != width:
         return None
     out = table[:, list(index.values())] if list(index.values()) != list(range(width)) \
@@ -181,6 +215,12 @@ def _fast_matrix(body: str, index: dict[str, int], width: int,
     row-by-row parser runs and names the bad row)."""
     if not body.strip():
         return None
+    if _compiled_parser_pays(len(body)):
+        from handfuse_app.csv_numbers import parse_rows
+
+        table = parse_rows(body.encode("utf-8"), width, empty_as_nan=bool(allow_empty))
+        if table is not None:
+            return _checked_columns(table, index, allow_empty)
     if allow_empty:  # empty cells read as NaN
         body = body.replace(",,", ",nan,").replace(",,", ",nan,").replace(",\n", ",nan\n")
         if body.endswith(","):
@@ -192,6 +232,12 @@ def _fast_matrix(body: str, index: dict[str, int], width: int,
         return None
     if table.shape[1] != width:
         return None
+    return _checked_columns(table, index, allow_empty)
+
+
+def _checked_columns(table: np.ndarray, index: dict[str, int],
+                     allow_empty: tuple[str, ...]) -> np.ndarray | None:
+    """The named columns of table, or None where one that must be is not finite."""
     out = table[:, [index[name] for name in index]]
     empty_ok = [name in allow_empty for name in index]
     finite = np.isfinite(out)
