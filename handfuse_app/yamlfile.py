@@ -56,7 +56,7 @@ def item_lines(path: Path, key: str) -> tuple:
     import yaml
 
     try:
-        root = yaml.compose(Path(path).read_text(encoding="utf-8"), Loader=yaml.SafeLoader)
+        root = yaml.compose(Path(path).read_text(encoding="utf-8"), Loader=_safe_loader())
     except (OSError, UnicodeDecodeError, yaml.YAMLError):
         return ()
     if not isinstance(root, yaml.MappingNode):
@@ -74,6 +74,14 @@ class _DuplicateKey(Exception):
         self.key, self.line = key, line
 
 
+def _safe_loader():
+    """libyaml's SafeLoader where PyYAML was built with it: the pure-Python one took 35 ms
+    for each read of a 40-line pipeline file, twice per fusion (load_yaml, item_lines)."""
+    import yaml
+
+    return getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 @lru_cache(maxsize=None)
 def _strict_loader():
     """yaml.SafeLoader that refuses a key given twice in one mapping: safe_load keeps the
@@ -81,7 +89,7 @@ def _strict_loader():
     Built on first use: yaml is not imported for --help."""
     import yaml
 
-    class StrictSafeLoader(yaml.SafeLoader):
+    class StrictSafeLoader(_safe_loader()):
         def construct_mapping(self, node, deep=False):
             seen = set()
             for key_node, _ in node.value:
