@@ -131,6 +131,11 @@ class Driver(abc.ABC):
         None where the driver cannot tell. The recorder's status line says which."""
         return None
 
+    def pose_asked(self, number: int) -> None:
+        """The calibration wizard now asks for its pose ``number`` (1-based): at the start,
+        after each capture, again after a refusal, and again for a pose being redone. A real
+        board ignores it (its person reads the prompt); a simulated one plays that person."""
+
     def silence_hint(self) -> str:
         """What to check when the device sent no sample at all, as one clause ("check that
         the board is switched on ..."); "" where the driver has nothing to suggest."""

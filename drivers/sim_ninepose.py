@@ -1,5 +1,9 @@
 """``sim://nine-pose``: a simulated MotionNet that goes through the calibration poses itself.
 
+It plays the person holding the board: it follows its own script of poses, but when the
+wizard asks for a pose again that was captured before (a redo), it puts the board back in
+that pose and goes on from there, as a person reading the prompt would.
+
 Query parameters: ``seed`` (int, the sensor's errors and the noise), ``speed`` (time
 factor, 1 = real time), ``repeat`` (1-based pose number the simulated user takes twice in a
 row, so a wizard must refuse it), ``hold`` / ``move`` (seconds per pose and per move),
@@ -19,8 +23,8 @@ import numpy as np
 
 from drivers.base import Driver, DriverUrl, host_clock_s
 from handfuse_app.calibration.simulate import (ACC_LSB_PER_G, EXTRA_UPS, GYRO_LSB_PER_DPS,
-                                               RATE_HZ, nine_pose_ups, random_sensor_errors,
-                                               simulate_session)
+                                               RATE_HZ, nine_pose_ups, place_poses, pose_track,
+                                               random_sensor_errors, sensor_readings)
 from handfuse_app.errors import UsageError
 from handfuse_app.samples import ImuStream
 
@@ -52,6 +56,8 @@ class NinePoseDriver(Driver):
         self._session: Optional[ImuStream] = None
         self._next = 0
         self._opened_s = 0.0
+        self._asked = 0  # the pose number the wizard asked for last
+        self._captured_in: dict[int, int] = {}  # pose number -> script entry it was taken in
 
     @property
     def info(self) -> dict:
@@ -61,10 +67,49 @@ class NinePoseDriver(Driver):
 
     def open(self) -> None:
         self._opened_s = host_clock_s()
-        self._session = simulate_session(
-            errors=self.truth, ups=nine_pose_ups(repeat=self.repeat, extra=self.extra),
-            seed=self.seed + 1, hold_s=self.hold_s, move_s=self.move_s, t0_s=self._opened_s)
+        self._ups = nine_pose_ups(repeat=self.repeat, extra=self.extra)
+        self._rng = np.random.default_rng(self.seed + 1)
+        self._waypoints = place_poses(self._ups, rng=self._rng)
+        track = pose_track(self._waypoints, self._ups, hold_s=self.hold_s, move_s=self.move_s,
+                           rate_hz=RATE_HZ)
+        self._session = sensor_readings(track, errors=self.truth, rng=self._rng,
+                                        t0_s=self._opened_s)
+        self._rotations = track.rotations
+        self._hold_start = track.hold_start  # sample index where each script entry's hold begins
+        self._hold_entry = np.arange(len(self._ups))
         self._next = 0
+        self._asked, self._captured_in = 0, {}
+
+    def pose_asked(self, number: int) -> None:
+        if self._session is None:
+            return
+        if 0 < self._asked < number:  # pose _asked was just captured, in the pose held now
+            held = np.searchsorted(self._hold_start, self._next - 1, side="right") - 1
+            self._captured_in[self._asked] = int(self._hold_entry[max(held, 0)])
+        elif number < self._asked and number in self._captured_in:  # a redo
+            self._return_to(self._captured_in[number])
+        self._asked = number
+
+    def _return_to(self, entry: int) -> None:
+        """From the samples not yet read on: move back to script entry ``entry``, hold it
+        and go on with the script after it (a board still in that pose just stays)."""
+        from scipy.spatial.transform import Rotation
+
+        now = self._next
+        track = pose_track(self._waypoints[entry:], self._ups[entry:], hold_s=self.hold_s,
+                           move_s=self.move_s, rate_hz=RATE_HZ, start=self._rotations[now - 1])
+        rest = sensor_readings(track, errors=self.truth, rng=self._rng,
+                               t0_s=self._opened_s + now / RATE_HZ, seq0=now)
+        done = self._session.slice(slice(0, now))
+        self._session = ImuStream(
+            np.concatenate([done.t_s, rest.t_s]), np.vstack([done.acc_g, rest.acc_g]),
+            np.vstack([done.gyro_dps, rest.gyro_dps]), seq=np.concatenate([done.seq, rest.seq]),
+            source=done.source)
+        self._rotations = Rotation.concatenate([self._rotations[:now], track.rotations])
+        begun = self._hold_start < now
+        self._hold_start = np.concatenate([self._hold_start[begun], now + track.hold_start])
+        self._hold_entry = np.concatenate([self._hold_entry[begun],
+                                           np.arange(entry, len(self._ups))])
 
     def _due(self) -> int:
         """Index one past the last sample whose simulated time has come."""

@@ -17,6 +17,7 @@ import drivers.sim_ninepose as sim
 from drivers.base import DriverUrl
 from handfuse_app.calibration.assess import assess
 from handfuse_app.calibration.console import Console
+from handfuse_app.calibration.poses import PLANNED_POSES, angle_deg
 from handfuse_app.calibration.wizard import Wizard, WizardSettings
 from handfuse_app.errors import DriverError, UsageError
 from profiles import store
@@ -215,3 +216,44 @@ def test_a_pose_other_than_the_one_asked_for_is_kept_and_said(clock, monkeypatch
         "(asked for face up: kept, as any distinct pose serves the fit)." in text, text
     third = text.split("Pose 3 captured: saw ")[1].split("\n")[0]
     assert "asked for" not in third  # from the third on, what was asked
+
+
+class _TypingConsole(Console):
+    """A user who types each line once the (virtual) clock reaches its time."""
+
+    def __init__(self, clock, typed):
+        self.out = io.StringIO()
+        super().__init__(stdin=io.StringIO(""), stdout=self.out)
+        self.clock, self.typed = clock, list(typed)
+
+    def poll_line(self):
+        if self.typed and self.clock.now_s >= self.typed[0][0]:
+            return self.typed.pop(0)[1]
+        return None
+
+
+def _sim_s(clock, seconds, speed):
+    """The virtual host time at which the simulated board (opened at once) reaches ``seconds``."""
+    return clock.now_s + seconds / speed
+
+
+@pytest.mark.parametrize("typed_at_s, typed", [
+    ((25.0,), ("r",)),  # pose 3 redone when the board has gone on to pose 4's place
+    ((41.0, 41.5), ("r", "r")),  # poses 5 and 4 redone while pose 6 is being taken
+])
+def test_a_redo_takes_the_redone_pose_again_not_the_boards_next_one(clock, typed_at_s, typed):
+    """Pose 3 redone once the board had moved on: the simulated board went on with its own
+    script, so 'Pose 3 captured: saw left edge up ... (asked for right edge up: kept...)',
+    every later pose one off, and the fit lost pose 3's orientation."""
+    # poses held 6 s, 2 s between them: pose k held from 8 (k - 1) s, captured 4 s in
+    driver = _driver("seed=3&speed=5")
+    console = _TypingConsole(clock, zip([_sim_s(clock, t, 5) for t in typed_at_s], typed))
+    with driver:
+        captures = Wizard(driver, console=console).run()
+    text = console.out.getvalue()
+    assert text.count("discarded; take it again.") == len(typed), text
+    assert "asked for" not in text, text
+    assert len(captures) == 9
+    for capture, pose in zip(captures, PLANNED_POSES):
+        assert angle_deg(capture.up, pose.up_body) < 10.0, text
+    assert assess(captures).ok

@@ -72,6 +72,12 @@ class Wizard:
         text = PLANNED_POSES[k].instruction if k < len(PLANNED_POSES) else _ANY_POSE
         return f"Pose {k + 1} of {self.settings.poses}: {text}"
 
+    def _ask(self) -> None:
+        """Prompt for the next pose, and tell the driver which pose that is: as with a real
+        board, where the person holding it reads the prompt."""
+        self.console.say(self._instruction())
+        self.driver.pose_asked(len(self.taken) + 1)
+
     def _asked_up(self):
         """The up the next pose's instruction asks for (None past the planned poses)."""
         k = len(self.taken)
@@ -99,7 +105,7 @@ class Wizard:
                 self.console.say(f"Pose {len(self.taken) + 1} discarded; take it again.")
             else:
                 self.console.say("No pose taken yet, nothing to redo.")
-            self.console.say(self._instruction())
+            self._ask()
             self._state = WAIT_STILL
         elif word:
             self.console.say("Type r + Enter to redo the last pose, q + Enter to quit.")
@@ -113,7 +119,7 @@ class Wizard:
                          "captured once the sensor is still.")
         self.console.say("Type r + Enter to redo the last pose, q + Enter to quit "
                          "(nothing is saved).")
-        self.console.say(self._instruction())
+        self._ask()
         self._state, capture_start_s, last_up = WAIT_STILL, 0.0, None
         while len(self.taken) < settings.poses:
             line = self.console.poll_line()
@@ -143,7 +149,7 @@ class Wizard:
                         f"pose {near[0] + 1}, already taken; poses closer than "
                         f"{settings.min_separation_deg:.0f} deg add nothing to the fit. "
                         "Move the sensor on.")
-                    self.console.say(self._instruction())
+                    self._ask()
                     self._state, last_up = WAIT_MOVE, up
                 else:
                     self._state, capture_start_s = CAPTURE, window_start_s
@@ -174,7 +180,7 @@ class Wizard:
                                      f"samples){other}.")
                     self._state, last_up = WAIT_MOVE, capture.up
                     if len(self.taken) < settings.poses:
-                        self.console.say(self._instruction())
+                        self._ask()
             elif self._state == WAIT_MOVE:
                 if not still or angle_deg(up, last_up) >= settings.min_separation_deg:
                     self._state = WAIT_STILL
