@@ -359,3 +359,24 @@ def test_a_selector_with_nothing_after_its_mark_or_a_file_suffix_is_refused(sele
         store.parse_selector(selector)
     assert str(info.value) == message
     assert store.parse_selector("carol@MN1#2") == ("carol", "MN1", "2")
+
+
+class _TerminalAtEnd:
+    """A terminal on which the user presses Ctrl-D at the question (input() reads no line)."""
+
+    def isatty(self):
+        return True
+
+    def readline(self):
+        return ""
+
+
+def test_ctrl_d_at_the_delete_question_keeps_the_profile(tmp_path, capsys, monkeypatch):
+    """Ctrl-D at 'delete profile ...? [y/N]' was a traceback (EOFError)."""
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
+                          directory=tmp_path)
+    monkeypatch.setattr("sys.stdin", _TerminalAtEnd())
+    assert main(["profile", "delete", "alice", "--profiles-dir", str(tmp_path)]) == 1
+    captured = capsys.readouterr()
+    assert "profile 'alice' kept" in captured.out and captured.err == ""
+    assert (tmp_path / "alice.yaml").exists()

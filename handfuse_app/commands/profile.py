@@ -75,7 +75,11 @@ def _delete_confirmed(store, directory, name: str) -> bool:
     if not sys.stdin.isatty():
         raise UsageError(f"profile delete {name}: would delete {what} ({entry.path}); give "
                          "--yes to confirm (no terminal to ask at)")
-    answer = input(f"delete profile '{name}', {what} ({entry.path})? [y/N] ")
+    try:
+        answer = input(f"delete profile '{name}', {what} ({entry.path})? [y/N] ")
+    except EOFError:  # Ctrl-D: no answer is no (it was a traceback)
+        print()
+        return False
     return answer.strip().lower() in ("y", "yes")
 
 
