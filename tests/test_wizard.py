@@ -257,3 +257,26 @@ def test_a_redo_takes_the_redone_pose_again_not_the_boards_next_one(clock, typed
     for capture, pose in zip(captures, PLANNED_POSES):
         assert angle_deg(capture.up, pose.up_body) < 10.0, text
     assert assess(captures).ok
+
+
+def test_ctrl_d_during_the_poses_leaves_the_save_question_to_the_user():
+    """Ctrl-D pressed during the poses ended the console's input for good: r and q were no
+    longer read, and after nine poses 'Save this calibration ...? [y/N] Nothing saved.'
+    without waiting for an answer."""
+    master, slave = pty.openpty()
+    with os.fdopen(slave, "rb", buffering=0) as terminal:
+        console = Console(stdin=terminal, stdout=io.StringIO())
+
+        def typed(data):
+            os.write(master, data)
+            assert select.select([terminal], [], [], 10.0)[0]  # guards a hang only
+
+        typed(b"\x04")  # Ctrl-D on an empty line: the terminal reads no bytes
+        assert console.poll_line() == ""  # an empty line, which the wizard ignores
+        typed(b"q\n")
+        assert console.poll_line() == "q"
+        typed(b"y\n")
+        assert console.ask("Save? [y/N] ") == "y"
+        typed(b"\x04")  # Ctrl-D at the question itself: no answer, so no
+        assert console.ask("Save? [y/N] ") == ""
+    os.close(master)

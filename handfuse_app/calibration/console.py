@@ -79,6 +79,10 @@ class Console:
             chunk = os.read(self._fd, 4096)
             if chunk:
                 self._pending += chunk
+            elif os.isatty(self._fd):
+                # Ctrl-D at a terminal ends the line typed so far, not the input: taken as
+                # the end, one pressed during the poses answered the save question unasked
+                self._pending += b"\n"
             else:
                 self._eof = True
 
