@@ -56,6 +56,24 @@ def _not_a_file(path: Path, given_by: str) -> Path:
     return path
 
 
+def check_can_save(directory: Path) -> Path:
+    """A UsageError for a profile directory no file can be made in, nor the directory itself
+    (/proc/x, a read-only disk; root passes the permission bits): found when saving, it came
+    after the wizard's poses and lost the fit. Probed with a temporary file in the directory,
+    or in the nearest one above it that exists, where write_profile makes it."""
+    existing = next(p for p in (directory, *directory.parents) if p.exists())
+    try:
+        handle, probe = tempfile.mkstemp(prefix=".handfuse-probe.", dir=existing)
+    except OSError as exc:
+        what = ("no profile can be saved there" if existing == directory else
+                f"cannot be made in {existing}")
+        raise UsageError(f"profile directory {directory}: {what} "
+                         f"({exc.strerror or exc})") from exc
+    os.close(handle)
+    os.unlink(probe)
+    return directory
+
+
 def check_name(name: str) -> str:
     if not isinstance(name, str) or not _NAME.match(name):
         raise UsageError(f"profile name {name!r}: use letters, digits, '_', '.', '-' "

@@ -408,3 +408,22 @@ def test_a_name_differing_only_in_case_from_a_profile_is_refused(tmp_path, capsy
                                  f"'{twin}' exists, and names that differ only in case are one "
                                  f"file on macOS and Windows: use '{twin}' or another name\n")
     assert sorted(p.name for p in directory.iterdir()) == before
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc (no file "
+                    "can be made there, even by root)")
+def test_a_profile_directory_that_cannot_be_made_is_refused_before_the_poses(
+        tmp_path, capsys, monkeypatch):
+    """--profiles-dir /proc/x/profiles: the wizard took all nine poses, then
+    '/proc/x/profiles/alice.yaml: cannot write the profile file', the fit lost."""
+    import drivers.registry
+
+    def poses_began(url):
+        raise AssertionError(f"{url} opened: the poses began")
+
+    monkeypatch.setattr(drivers.registry, "open_driver", poses_began)
+    assert main(["calibrate", "--device", "sim://nine-pose", "--profile", "alice", "--yes",
+                 "--profiles-dir", "/proc/x/profiles"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("handfuse-capture calibrate: profile directory /proc/x/profiles: cannot be "
+                   "made in /proc (No such file or directory)\n")

@@ -80,6 +80,7 @@ def run(args) -> int:
                          "the sensor still; fewer samples leave too much noise in the fit)")
     directory = store.profiles_directory(args.profiles_dir)
     store.check_no_case_twin(args.profile, directory)  # before the poses, not after them
+    store.check_can_save(directory)
     # a damaged profile the calibration would be added to is named before the poses: after
     # them the fit was lost ("carol.yaml: damaged profile" once all nine were captured)
     entry = store.find_profile(args.profile, directory)
