@@ -166,7 +166,8 @@ def load_profile(name: str, directory: Path) -> tuple[Profile, ProfileEntry]:
 
 def write_profile(profile: Profile, directory: Path) -> Path:
     """Write ``<directory>/<name>.yaml`` atomically: a temporary file in the same directory,
-    flushed to disk, then renamed over the old one, so a crash never leaves half a profile."""
+    flushed to disk, then renamed over the old one, so a crash never leaves half a profile.
+    A symbolic link's target is written; the link stays."""
     import yaml
 
     check_name(profile.name)
@@ -181,14 +182,17 @@ def write_profile(profile: Profile, directory: Path) -> Path:
                           width=100)
     # Refuse to write what we could not read back.
     parse_profile(yaml.safe_load(text), source=str(target), expected_name=profile.name)
+    # a profile linked to a file kept elsewhere (a synced folder) is replaced there: renamed
+    # over the link, the new calibration went into a file of its own, the kept one left old
+    written = target.resolve() if target.is_symlink() else target
     handle, tmp_name = tempfile.mkstemp(prefix=f".{profile.name}.", suffix=".tmp",
-                                        dir=directory)
+                                        dir=written.parent)
     try:
         with os.fdopen(handle, "w", encoding="utf-8") as out:
             out.write(text)
             out.flush()
             os.fsync(out.fileno())
-        os.replace(tmp_name, target)
+        os.replace(tmp_name, written)
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)
         raise

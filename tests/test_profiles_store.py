@@ -380,3 +380,20 @@ def test_ctrl_d_at_the_delete_question_keeps_the_profile(tmp_path, capsys, monke
     captured = capsys.readouterr()
     assert "profile 'alice' kept" in captured.out and captured.err == ""
     assert (tmp_path / "alice.yaml").exists()
+
+
+def test_a_calibration_added_to_a_linked_profile_goes_into_the_linked_file(tmp_path):
+    """A profile kept in another folder behind a symbolic link: calibrate replaced the link
+    with a file of its own, the kept file left without the new calibration."""
+    kept = tmp_path / "synced" / "alice.yaml"
+    kept.parent.mkdir()
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T00:00:00Z"),
+                          directory=kept.parent)
+    profiles = tmp_path / "profiles"
+    profiles.mkdir()
+    (profiles / "alice.yaml").symlink_to(kept)
+    store.add_calibration("alice", serial="MN2", record=_record("2026-12-02T00:00:00Z"),
+                          directory=profiles)
+    assert (profiles / "alice.yaml").is_symlink()
+    assert set(store.read_profile_file(kept).devices) == {"MN1", "MN2"}
+    assert sorted(p.name for p in profiles.iterdir()) == ["alice.yaml"]  # no temporary left
