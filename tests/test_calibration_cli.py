@@ -427,3 +427,17 @@ def test_a_profile_directory_that_cannot_be_made_is_refused_before_the_poses(
     err = capsys.readouterr().err
     assert err == ("handfuse-capture calibrate: profile directory /proc/x/profiles: cannot be "
                    "made in /proc (No such file or directory)\n")
+
+
+@pytest.mark.parametrize("lsb_per_g, reads", [("2048", "0.000487 g"), ("0.05", "20 g")])
+def test_a_sensitivity_that_does_not_give_1_g_names_the_flag(tmp_path, capsys, lsb_per_g,
+                                                             reads):
+    """--acc-lsb-per-g 2048 on readings already in g: 'found 0 distinct static poses; the
+    fit needs at least 6 (hold each orientation still for a few seconds)'."""
+    _, path = _session_csv(tmp_path, 16)  # in g
+    code = main(["calibrate", "--from", str(path), "--profile", "sim", "--yes",
+                 "--acc-lsb-per-g", lsb_per_g, "--profiles-dir", str(tmp_path / "p")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert err.startswith(f"handfuse-capture calibrate: --acc-lsb-per-g {lsb_per_g}: {path} "
+                          f"then reads a median |a| of {reads}, not about 1 g"), err

@@ -216,6 +216,13 @@ def load_calibration_source(path, *, acc_lsb_per_g: float | None = None,
     median_norm = float(np.median(np.linalg.norm(imu.acc_g, axis=1)))
     if acc_lsb_per_g is not None:
         acc_factor = 1.0 / acc_lsb_per_g
+        # a wrong sensitivity scales the noise past the stillness test too: 'found 0 distinct
+        # static poses ... (hold each orientation still ...)' blamed the poses, not the flag
+        median_g = median_norm * acc_factor
+        if not 0.5 < median_g < 2.0:
+            raise UsageError(f"--acc-lsb-per-g {number_text(acc_lsb_per_g)}: {path} then "
+                             f"reads a median |a| of {number_text(median_g, 3)} g, not about "
+                             f"1 g (its median is {number_text(median_norm, 4)} as recorded)")
     elif 7.0 < median_norm < 13.0:
         acc_factor = 1.0 / G_MS2
         notes.append(f"accelerometer looks like m/s^2 (median |a| = {median_norm:.2f}); "
