@@ -109,14 +109,24 @@ def _bound_problem(settings) -> tuple[str, str] | None:
 
 
 def _as_yaml(value: Any) -> str:
-    """A value quoted back as the YAML file spells it: true, not Python's True."""
+    """A value quoted back as the YAML file spells it: true, not Python's True; 2020-01-01,
+    not datetime.date(2020, 1, 1). Long text and lists are cut short: a pasted list of
+    100,000 numbers made a 690-kB error line, nested aliases a MemoryError traceback."""
+    import datetime
+    import reprlib
+
     if isinstance(value, bool):
         return "true" if value else "false"
     if value is None:
         return "null"
     if isinstance(value, float) and "e" in repr(value):  # 2.0 stays 2.0: not a whole number
         return number_text(value)
-    return repr(value)
+    if isinstance(value, (datetime.date, datetime.datetime)):
+        return value.isoformat()
+    short = reprlib.Repr()
+    short.maxstring = short.maxother = 60
+    short.maxlevel = 2
+    return short.repr(value)
 
 
 def _check_value(value: Any, kind: Any, where: str) -> Any:
@@ -125,7 +135,8 @@ def _check_value(value: Any, kind: Any, where: str) -> Any:
     if origin is Literal:
         choices = get_args(kind)
         if value not in choices:
-            raise ConfigError(f"{where}: {value!r} is not one of {', '.join(map(repr, choices))}")
+            raise ConfigError(f"{where}: {_as_yaml(value)} is not one of "
+                              f"{', '.join(map(repr, choices))}")
         return value
     if origin is typing.Union:
         options = get_args(kind)
@@ -180,7 +191,7 @@ def build_settings(cls: type, raw: Any, where: str):
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
-        raise ConfigError(f"{where}: expected a mapping of parameters, got {raw!r}")
+        raise ConfigError(f"{where}: expected a mapping of parameters, got {_as_yaml(raw)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(raw) - set(fields), key=str)  # YAML keys may be numbers too

@@ -373,3 +373,22 @@ def test_bound_messages_quote_the_value_and_none_reads_as_null(tmp_path):
         stage = load_pipeline(str(path)).stages[0]
         assert stage.settings.beta_gyro_known_rad_per_s is None
     assert "beta_gyro_known_rad_per_s = none [" in describe_stages()
+
+
+def test_a_long_or_odd_bad_value_is_quoted_short_as_the_file_spells_it(tmp_path):
+    """A pasted list of 100,000 numbers made a 690-kB error line; aliases nested 25 deep a
+    MemoryError traceback; a date read back as datetime.date(2020, 1, 1)."""
+    numbers = ", ".join(str(i) for i in range(100_000))
+    path = _write(tmp_path, f"schema: 1\nstages:\n  - lowpass: {{order: [{numbers}]}}\n")
+    with pytest.raises(ConfigError, match=r"lowpass\.order: expected a whole number, got "
+                                          r"\[0, 1, 2, 3, 4, 5, \.\.\.\]$"):
+        load_pipeline(path)
+    aliases = "".join(f", &a{i} [*a{i - 1}, *a{i - 1}]" for i in range(1, 25))
+    path = _write(tmp_path, f"schema: 1\nstages:\n  - lowpass: {{order: [&a0 [x, x]{aliases}]}}\n")
+    with pytest.raises(ConfigError) as info:
+        load_pipeline(path)
+    assert len(str(info.value)) < 300
+    path = _write(tmp_path, "schema: 1\nstages:\n  - lowpass: {acc_cutoff_hz: 2020-01-01}\n")
+    with pytest.raises(ConfigError, match=r"expected a number, got 2020-01-01$"):
+        load_pipeline(path)
+
