@@ -31,6 +31,8 @@ def load_yaml(path: Path, *, what: str = "file"):
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: {what} is not valid YAML{_yaml_problem(exc, text)}") \
             from exc
+    except RecursionError as exc:  # thousands of nested brackets: a traceback from the parser
+        raise ConfigError(f"{path}: {what} is not valid YAML: nested too deeply") from exc
 
 
 def _yaml_problem(exc, text: str) -> str:

@@ -392,3 +392,12 @@ def test_a_long_or_odd_bad_value_is_quoted_short_as_the_file_spells_it(tmp_path)
     with pytest.raises(ConfigError, match=r"expected a number, got 2020-01-01$"):
         load_pipeline(path)
 
+
+def test_a_pipeline_nested_thousands_deep_is_a_config_error(tmp_path):
+    """A RecursionError traceback from the YAML parser before."""
+    path = _write(tmp_path, "schema: 1\nstages:\n  - lowpass: {order: " + "[" * 5000 +
+                  "]" * 5000 + "}\n")
+    done = run_cli("pipelines", path)
+    assert done.returncode == 2
+    assert done.stderr.splitlines() == [
+        f"handfuse-capture pipelines: {path}: pipeline is not valid YAML: nested too deeply"]
