@@ -20,11 +20,12 @@ def summary_line(result, page_pen_share=None) -> str:
     elif "alignment_blocks" in s.diagnostics:  # live: no block found a usable fit
         parts.append("no IMU-to-Kinect alignment: the IMU was not used for position")
     learnt = s.diagnostics.get("gyro_bias_learnt_dps")
-    if s.gyro_bias_unknown_from is not None and learnt is not None:
+    if s.gyro_bias_unknown_from is not None and s.quat is not None:
         # worth knowing: a second of stillness before writing gives a better live track
         why = s.diagnostics.get("gyro_bias_unknown") or "no still start"
         parts.append(f"{why}: gyro bias learnt while moving "
-                     f"({np.linalg.norm(learnt):.1f} deg/s)")
+                     f"({np.linalg.norm(learnt):.1f} deg/s)" if learnt is not None else
+                     f"{why}: gyro bias not corrected (madgwick: gyro_bias_gain_rad_per_s2 0)")
     if s.kinect is not None:
         parts.append(f"Kinect tracked {tracked_share(s.kinect):.0%}" +
                      _frame_gaps_text(s.kinect.t_s) +

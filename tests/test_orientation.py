@@ -237,6 +237,23 @@ def test_the_summary_says_why_the_gyro_bias_was_learnt(tmp_path):
     assert "no still start: gyro bias learnt while moving" in summary_line(fuse(still))
 
 
+def test_the_summary_says_a_gyro_bias_nothing_learnt_was_left_in(tmp_path):
+    """With the learning gain 0 the bias stays in the gyroscope: the summary said 'gyro
+    bias learnt while moving (0.0 deg/s)'."""
+    from handfuse_app.inputs import fuse
+    from handfuse_app.report import summary_line
+    from handfuse_app.simulator import simulate_session
+    from pipelines.engine import PRESET_DIR
+
+    pipeline = tmp_path / "no-learning.yaml"
+    pipeline.write_text((PRESET_DIR / "default.yaml").read_text().replace(
+        "gyro_bias_gain_rad_per_s2: 0.05", "gyro_bias_gain_rad_per_s2: 0"))
+    still = simulate_session(shape="words", seed=1, n_words=1, static_start_s=0.0)
+    line = summary_line(fuse(still, pipeline_name=str(pipeline)))
+    assert "no still start: gyro bias not corrected (madgwick: gyro_bias_gain_rad_per_s2 0)" \
+        in line and "learnt" not in line
+
+
 def _still_then_turning(bias_dps=(2.0, -1.5, 0.5), still_s=2.0, rate_hz=200.0, seed=0):
     """A sensor resting tilted 10 degrees for still_s, then turning about up at 30 deg/s;
     the gyro reads its rate plus bias_dps, both sensors a little noise."""

@@ -197,5 +197,7 @@ class Madgwick:
             beta[moving], bias_gain[moving])
         if still:
             quat = np.concatenate([resting, quat])
+        # None where nothing was learnt (gain 0): the summary said 'learnt while moving
+        # (0.0 deg/s)' of a bias left in
         return replace(s, quat=quat, diagnostics=s.with_diagnostics(
-            gyro_bias_learnt_dps=np.degrees(bias_rads)))
+            gyro_bias_learnt_dps=np.degrees(bias_rads) if bias_gain.any() else None))
