@@ -314,6 +314,7 @@ class ParsedStream:
     v_parts: list = field(default_factory=list)
     clock_offsets: list = field(default_factory=list)
     parts: list = field(default_factory=list)  # _Part: where each t_parts entry came from
+    header_end: int = 0  # the byte its header chunk ends at: no sample of it comes before
 
     @property
     def type(self) -> str:
@@ -703,7 +704,7 @@ def _take_chunk(head: _Head, pos: int, buf: memoryview, parsed: ParsedFile) -> b
             info = info if isinstance(info, dict) else {}
             if head.tag == TAG_STREAM_HEADER:
                 _check_stream_header(info)
-                streams[sid] = ParsedStream(sid, info)
+                streams[sid] = ParsedStream(sid, info, header_end=head.end)
             else:
                 streams[sid].footer = info
         elif head.tag == TAG_CLOCK_OFFSET:
@@ -901,9 +902,10 @@ def _check_samples(parsed: ParsedFile) -> None:
         if clean and numeric:  # joined once here, not again by the caller
             s.t_parts, s.v_parts = [t], [v]
     rates = {sid: _rate_hz(s) for sid, s in parsed.streams.items()}
+    headers = {sid: s.header_end for sid, s in parsed.streams.items()}
     for event in parsed.damage:
         if event.lost_s is None:
-            event.lost_s = _gap_at(event.offset, bounds, rates)
+            event.lost_s = _gap_at(event.offset, bounds, rates, headers)
 
 
 # an IMU reading always has these (the magnetometer may be NaN: absent)
@@ -944,15 +946,20 @@ def _drop_implausible(sid: int, s: ParsedStream, damage: list) -> None:
     damage.sort(key=lambda d: d.offset)
 
 
-def _gap_at(offset: int, bounds: dict, rates: dict) -> float:
+def _gap_at(offset: int, bounds: dict, rates: dict, headers: dict) -> float:
     """Seconds of samples skipped bytes held: the widest gap they left in any stream
-    (from the newest stamp before them to the next one, less one sample period)."""
+    (from the newest stamp before them to the next one, less one sample period; where
+    they held a stream's first samples, from the session's first stamp to its first)."""
+    starts = [t[0] for _, _, t in bounds.values() if t.size]
     lost = 0.0
     for sid, (ends, counts, t) in bounds.items():
         k = bisect.bisect_right(ends, offset)
         before = int(counts[k - 1]) if k else 0
         if rates[sid] > 0 and 0 < before < t.size:
             lost = max(lost, float(t[before] - t[before - 1]) - 1.0 / rates[sid])
+        elif rates[sid] > 0 and before == 0 < t.size and offset >= headers[sid]:
+            # its first chunk lost (0.34 s of IMU samples read 'about 0.000 s lost')
+            lost = max(lost, float(t[0] - min(starts)))
     return max(lost, 0.0)
 
 

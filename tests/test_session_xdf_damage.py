@@ -238,3 +238,15 @@ def test_repair_of_damage_alone_does_not_speak_of_closing_no_stream(tmp_path, ca
     assert main(["repair", str(path)]) == 0
     out = capsys.readouterr().out
     assert "damaged bytes at" in out and "closed 0" not in out and "()" not in out, out
+
+
+def test_a_streams_first_chunk_damaged_counts_its_seconds(tmp_path):
+    """The IMU's first 50 samples (0.25 s) damaged read 'about 0.000 s of samples lost':
+    no stamp of the stream came before them."""
+    path, chunks = _demo(tmp_path)
+    first = next(i for i, c in enumerate(chunks) if c.tag == sx.TAG_SAMPLES and c.sid == 1)
+    _overwrite(path, chunks[first].start, b"\xee" * 12)
+    expected = _survivors(chunks, {first})
+    assert expected.counts["MotionNet"] == 350
+    warning, _ = _assert_recovered(path, expected)
+    assert "about 0.250 s of samples lost" in warning, warning
