@@ -99,6 +99,9 @@ def load_utd(inertial_path, skeleton_path, *, joint_index: int = RIGHT_WRIST_IND
     lost = ~np.all(np.isfinite(wrist), axis=1) | np.all(wrist == 0, axis=1)
     state[lost] = 0
     wrist[lost] = np.nan
+    if lost.all():  # as kinect.csv: fused, the track sat at the camera, 0 0 0, exit 0
+        raise DataError(f"{skeleton_path}: no frame tracks the right wrist (joint "
+                        f"{joint_index + 1}: every one NaN or 0 0 0)")
     imu = ImuStream(t_imu, inertial[:, :3].copy(), inertial[:, 3:].copy(),
                     source=str(inertial_path))
     kinect = KinectStream(t_kinect, wrist, state, source=str(skeleton_path))

@@ -114,3 +114,26 @@ def test_a_trial_in_raw_counts_or_millimetres_is_bad_input(tmp_path):
         with pytest.raises(DataError) as info:
             load_utd(paths[inertial_name], paths[skeleton_name])
         assert str(info.value).endswith(message), str(info.value)
+
+
+def test_a_skeleton_that_never_tracks_the_wrist_is_bad_input(tmp_path, capsys):
+    # kinect.csv with every row state 0 is refused; such a trial (every wrist frame NaN or
+    # 0 0 0) was fused to a track sitting at the camera, 0 0 0, exit 0
+    import numpy as np
+    from scipy.io import savemat
+
+    from handfuse_app.cli import main
+
+    inertial = tmp_path / "a_inertial.mat"
+    skeleton = tmp_path / "a_skeleton.mat"
+    savemat(inertial, {"d_iner": np.column_stack([np.tile([0, 0, 1.0], (150, 1)),
+                                                  np.zeros((150, 3))])})
+    frames = np.ones((20, 3, 40))
+    frames[10] = np.nan
+    frames[10, :, :5] = 0.0
+    savemat(skeleton, {"d_skel": frames})
+    out = tmp_path / "t.csv"
+    assert main(["fuse", "--utd", str(inertial), str(skeleton), "--out", str(out)]) == 2
+    assert capsys.readouterr().err == (f"handfuse-capture fuse: {skeleton}: no frame tracks "
+                                       "the right wrist (joint 11: every one NaN or 0 0 0)\n")
+    assert not out.exists()
