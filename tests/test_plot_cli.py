@@ -192,3 +192,29 @@ def test_the_kinect_is_drawn_where_its_frames_were_taken(tmp_path, monkeypatch):
     t0 = result.trajectory.t_s[0]
     np.testing.assert_allclose(drawn["kinect_t_s"], rec.kinect.t_s - latency_s - t0)
     assert drawn["kinect_label"] == f"Kinect (taken {latency_s * 1000:.0f} ms before its stamps)"
+
+
+def test_no_imu_only_curve_is_drawn_where_the_summary_says_none_is(tmp_path, monkeypatch):
+    """An IMU at rest beside a moving Kinect finds no alignment: the line said 'no IMU-only
+    curve', and the figure drew a flat green 'IMU-only' line at the first Kinect position."""
+    from dataclasses import replace
+
+    from handfuse_app import plotting
+    from handfuse_app.commands.plot import figure_text, write_comparison
+    from handfuse_app.inputs import fuse
+    from handfuse_app.simulator import simulate_session
+
+    rec = simulate_session(shape="words", seed=1, n_words=1)
+    n = len(rec.imu)
+    still = replace(rec.imu, acc_g=np.tile([0.0, 0.0, 1.0], (n, 1)), gyro_dps=np.zeros((n, 3)))
+    result = fuse(replace(rec, imu=still))
+    drawn = {}
+
+    def plot_comparison(path, **kwargs):
+        drawn.update(kwargs)
+        return {"imu_clipped": False}
+
+    monkeypatch.setattr(plotting, "plot_comparison", plot_comparison)
+    facts = write_comparison(tmp_path / "fig.png", result)
+    assert "no IMU-only curve" in figure_text(facts, live=False)
+    assert drawn["imu_only_m"] is None

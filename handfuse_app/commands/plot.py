@@ -49,6 +49,10 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
     kinect = signals.kinect
     # without a Kinect the fused track is the IMU's dead reckoning: one curve, not two
     imu_only = deadreckon.from_signals(signals) if kinect is not None else None
+    acc = signals.acc_kinect_mps2
+    flat = kinect is not None and (acc is None or not np.any(np.nan_to_num(acc)))
+    if flat:  # no alignment: the 'IMU-only' curve was a flat line the summary said was not drawn
+        imu_only = None
     if imu_only is not None and len(imu_only) != len(traj):
         # the trajectory is not on the IMU clock (e.g. a Kinect-rate output): resample
         imu_t = signals.imu.t_s
@@ -85,8 +89,6 @@ def write_comparison(path, result, *, title: str | None = None) -> dict:
         truth_t_s=None if truth is None else truth.t_s - t0,
         truth_m=None if truth is None else truth.pos_m,
         title=title if title is not None else f"{recording.name}: {pipeline_text(result)}")
-    acc = signals.acc_kinect_mps2
-    flat = kinect is not None and (acc is None or not np.any(np.nan_to_num(acc)))
     # live, the IMU-only curve starts where the alignment began (None: from the start)
     drawn = np.flatnonzero(np.all(np.isfinite(imu_only), axis=1)) if imu_only is not None \
         else np.zeros(0, int)
