@@ -394,10 +394,28 @@ def test_a_long_or_odd_bad_value_is_quoted_short_as_the_file_spells_it(tmp_path)
 
 
 def test_a_pipeline_nested_thousands_deep_is_a_config_error(tmp_path):
-    """A RecursionError traceback from the YAML parser before."""
+    """A RecursionError traceback from the pure-Python YAML parser before; libyaml's
+    refuses the depth itself ('exceeded maximum nesting depth')."""
     path = _write(tmp_path, "schema: 1\nstages:\n  - lowpass: {order: " + "[" * 5000 +
                   "]" * 5000 + "}\n")
     done = run_cli("pipelines", path)
     assert done.returncode == 2
-    assert done.stderr.splitlines() == [
-        f"handfuse-capture pipelines: {path}: pipeline is not valid YAML: nested too deeply"]
+    [line] = done.stderr.splitlines()
+    assert line.startswith(f"handfuse-capture pipelines: {path}: pipeline is not valid YAML")
+    assert "nest" in line
+
+
+def test_the_pure_python_yaml_parser_nested_too_deeply_is_a_config_error(tmp_path,
+                                                                        monkeypatch):
+    """Where PyYAML has no libyaml, its own parser recursed into a RecursionError."""
+    from handfuse_app import yamlfile
+
+    monkeypatch.setattr(yamlfile, "_safe_loader", lambda: yaml.SafeLoader)
+    yamlfile._strict_loader.cache_clear()
+    path = _write(tmp_path, "schema: 1\nstages:\n  - lowpass: {order: " + "[" * 5000 +
+                  "]" * 5000 + "}\n")
+    try:
+        with pytest.raises(ConfigError, match="pipeline is not valid YAML: nested too deeply"):
+            load_pipeline(path)
+    finally:
+        yamlfile._strict_loader.cache_clear()
