@@ -8,6 +8,10 @@ from pathlib import Path
 from handfuse_app.errors import ConfigError
 
 
+# a pipeline or profile is a few kB; past this a file is something else
+_MAX_YAML_BYTES = 10_000_000
+
+
 def load_yaml(path: Path, *, what: str = "file"):
     """``yaml.safe_load`` of a file, refusing a key given twice; unreadable or invalid YAML
     is a ConfigError.
@@ -16,8 +20,16 @@ def load_yaml(path: Path, *, what: str = "file"):
     """
     import yaml
 
+    path = Path(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        # read at most that much: /dev/zero named by mistake was read until memory ran out
+        # (a pipe, as from <(...), is read as a file is)
+        with open(path, "rb") as f:
+            data = f.read(_MAX_YAML_BYTES + 1)
+        if len(data) > _MAX_YAML_BYTES:
+            raise ConfigError(f"{path}: too large for a {what} file (over "
+                              f"{_MAX_YAML_BYTES // 1_000_000} MB)")
+        text = data.decode("utf-8")
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read {what} ({exc.strerror or exc})") from exc
     except UnicodeDecodeError as exc:  # a binary file, or text saved in another encoding

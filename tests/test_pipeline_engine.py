@@ -419,3 +419,11 @@ def test_the_pure_python_yaml_parser_nested_too_deeply_is_a_config_error(tmp_pat
             load_pipeline(path)
     finally:
         yamlfile._strict_loader.cache_clear()
+
+
+def test_a_device_named_as_the_pipeline_is_not_read_for_ever():
+    """/dev/zero given as the pipeline was read until the process was killed for memory."""
+    done = run_cli("pipelines", "/dev/zero")
+    assert done.returncode == 2
+    assert done.stderr.splitlines() == [
+        "handfuse-capture pipelines: /dev/zero: too large for a pipeline file (over 10 MB)"]
