@@ -163,6 +163,11 @@ def _settle_pipeline(args) -> None:
 _FUSING_COMMANDS = ("fuse", "export", "plot", "demo")
 
 
+# what a Ctrl-C leaves, where a user would wonder (a calibration saves only once it is
+# accepted, atomically: "interrupted" alone left them looking for a half-written profile)
+_INTERRUPTED_NOTES = {"calibrate": ": nothing saved"}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -181,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"handfuse-capture {args.command}: {one_line(exc)}\n")
         return exc.exit_code
     except KeyboardInterrupt:
-        sys.stderr.write("interrupted\n")
+        sys.stderr.write(f"interrupted{_INTERRUPTED_NOTES.get(args.command, '')}\n")
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_FAILURE

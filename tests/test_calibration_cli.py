@@ -441,3 +441,24 @@ def test_a_sensitivity_that_does_not_give_1_g_names_the_flag(tmp_path, capsys, l
     assert code == 2 and len(err.splitlines()) == 1, err
     assert err.startswith(f"handfuse-capture calibrate: --acc-lsb-per-g {lsb_per_g}: {path} "
                           f"then reads a median |a| of {reads}, not about 1 g"), err
+
+
+def test_ctrl_c_during_the_poses_says_nothing_was_saved(tmp_path):
+    """'interrupted' alone left a user looking for a half-written profile."""
+    import signal
+    import subprocess
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "handfuse_app", "calibrate", "--device", "sim://nine-pose",
+         "--yes", "--profile", "alice", "--profiles-dir", str(tmp_path / "profiles")],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    line = ""
+    while "Pose 1" not in line and time.monotonic() < deadline:  # the wizard is under way
+        line = proc.stdout.readline()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err.splitlines()[-1] == "interrupted: nothing saved"
+    assert not (tmp_path / "profiles" / "alice.yaml").exists()
