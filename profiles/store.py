@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -188,6 +189,8 @@ def write_profile(profile: Profile, directory: Path) -> Path:
     handle, tmp_name = tempfile.mkstemp(prefix=f".{profile.name}.", suffix=".tmp",
                                         dir=written.parent)
     try:
+        if written.exists():  # its mode kept: a 0644 profile came back 0600 (mkstemp's)
+            os.chmod(handle, stat.S_IMODE(written.stat().st_mode))
         with os.fdopen(handle, "w", encoding="utf-8") as out:
             out.write(text)
             out.flush()

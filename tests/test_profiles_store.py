@@ -397,3 +397,13 @@ def test_a_calibration_added_to_a_linked_profile_goes_into_the_linked_file(tmp_p
     assert (profiles / "alice.yaml").is_symlink()
     assert set(store.read_profile_file(kept).devices) == {"MN1", "MN2"}
     assert sorted(p.name for p in profiles.iterdir()) == ["alice.yaml"]  # no temporary left
+
+
+def test_a_profile_keeps_its_file_mode_when_a_calibration_is_added(tmp_path):
+    """A 0644 profile (shared in a lab) came back 0600, the temporary file's mode."""
+    path = store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T10:00:00Z",
+                                                                       0.01), directory=tmp_path)
+    path.chmod(0o644)
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-02T10:00:00Z", 0.02),
+                          directory=tmp_path)
+    assert path.stat().st_mode & 0o777 == 0o644
