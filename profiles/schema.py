@@ -147,13 +147,15 @@ class _Checker:
             self.fail(key, "contains a value that is not finite")
         return arr
 
-    def number(self, value, key: str, *, integer: bool = False) -> float:
+    def number(self, value, key: str, *, integer: bool = False, at_least=None) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(key, f"expected a number, got {value!r}")
         if integer and not isinstance(value, int):
             self.fail(key, f"expected a whole number, got {value!r}")
         if not math.isfinite(value):
             self.fail(key, "is not finite")
+        if at_least is not None and value < at_least:
+            self.fail(key, f"is {value}, expected at least {at_least}")
         return value
 
     def text(self, value, key: str) -> str:
@@ -195,11 +197,12 @@ def _parse_record(check: _Checker, raw, key: str) -> CalibrationRecord:
     model = check.text(rec.get("model", "frosio9"), f"{key}.model")
     if model not in MODELS:
         check.fail(f"{key}.model", f"unknown model {model!r} (known: {', '.join(MODELS)})")
-    poses = check.number(rec.get("poses", 0), f"{key}.poses", integer=True)
-    residual = check.number(rec.get("residual_mg", float("nan")), f"{key}.residual_mg") \
-        if "residual_mg" in rec else float("nan")
-    before = check.number(rec["residual_before_mg"], f"{key}.residual_before_mg") \
-        if "residual_before_mg" in rec else float("nan")
+    # a count and RMS values: a hand edit to -3 poses or -5 mg was shown as if measured
+    poses = check.number(rec.get("poses", 0), f"{key}.poses", integer=True, at_least=0)
+    residual = check.number(rec.get("residual_mg", float("nan")), f"{key}.residual_mg",
+                            at_least=0) if "residual_mg" in rec else float("nan")
+    before = check.number(rec["residual_before_mg"], f"{key}.residual_before_mg",
+                          at_least=0) if "residual_before_mg" in rec else float("nan")
     source = check.text(rec.get("source", ""), f"{key}.source")
     scale = 0.5 * (scale + scale.T)
     return CalibrationRecord(date=date, calibration=ImuCalibration(offset_g, scale, bias_dps),
@@ -233,6 +236,8 @@ def parse_profile(data, *, source: str, expected_name: str | None = None) -> Pro
         key = f"devices.{serial}"
         if not isinstance(serial, str) or not serial:
             check.fail(key, "device serial must be a non-empty string")
+        if "#" in serial or "@" in serial:  # NAME@SERIAL#N could never name it
+            check.fail(key, "a device serial has no '#' or '@' in it")
         if not isinstance(records, list) or not records:
             check.fail(key, "expected a non-empty list of calibrations")
         parsed = [_parse_record(check, r, f"{key}[{i}]") for i, r in enumerate(records)]
