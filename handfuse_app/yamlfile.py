@@ -40,11 +40,26 @@ def load_yaml(path: Path, *, what: str = "file"):
     except _DuplicateKey as exc:
         raise ConfigError(f"{path}: line {exc.line}: '{exc.key}' is given twice in one "
                           "mapping") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: {what} is not valid YAML{_yaml_problem(exc, text)}") \
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise ConfigError(f"{path}: {what} is not valid YAML{_invalid_yaml(exc, text)}") \
             from exc
-    except RecursionError as exc:  # thousands of nested brackets: a traceback from the parser
-        raise ConfigError(f"{path}: {what} is not valid YAML: nested too deeply") from exc
+
+
+def _invalid_yaml(exc, text: str) -> str:
+    """_yaml_problem in the pure-Python parser's words, which say more than libyaml's ('but
+    found the end of the file', not 'did not find expected node content'): a file that
+    does not parse is read again by it; thousands of nested brackets, past its recursion
+    limit, are 'nested too deeply' (a RecursionError traceback before)."""
+    import yaml
+
+    if _safe_loader() is not yaml.SafeLoader:
+        try:
+            yaml.load(text, Loader=_strict_loader(pure_python=True))  # noqa: S506
+        except (yaml.YAMLError, RecursionError, _DuplicateKey) as pure:
+            exc = pure
+    if isinstance(exc, RecursionError):
+        return ": nested too deeply"
+    return _yaml_problem(exc, text) if isinstance(exc, yaml.YAMLError) else ""
 
 
 def _yaml_problem(exc, text: str) -> str:
@@ -97,13 +112,14 @@ def _safe_loader():
 
 
 @lru_cache(maxsize=None)
-def _strict_loader():
+def _strict_loader(pure_python: bool = False):
     """yaml.SafeLoader that refuses a key given twice in one mapping: safe_load keeps the
     last silently, so a pasted ``beta_rad_per_s`` would override the one the user edited.
-    Built on first use: yaml is not imported for --help."""
+    libyaml's (_safe_loader) unless pure_python. Built on first use: yaml is not imported
+    for --help."""
     import yaml
 
-    class StrictSafeLoader(_safe_loader()):
+    class StrictSafeLoader(yaml.SafeLoader if pure_python else _safe_loader()):
         def construct_mapping(self, node, deep=False):
             seen = set()
             for key_node, _ in node.value:

@@ -27,8 +27,11 @@ stages:
   - latency: {}
   # Kinect noise estimated robustly from the whole track; variance from tracking state.
   - sync: {sigma: robust, inferred_factor: 9.0}
-  # [p, v, accelerometer bias] per axis, IMU-driven, jump-gated, RTS-smoothed.
-  - kalman: {model: bias, smoother: true}
+  # [p, v, accelerometer bias] per axis, IMU-driven, jump-gated, RTS-smoothed. The IMU's
+  # acceleration trusted more than the stage's defaults (0.5 m/s^2 + 15 % of |a|): inside
+  # simulated 1-s outages 0.184x -> 0.177x hold (seeds 45-89; fitted on 0-44: 0.165x ->
+  # 0.158x), UTD-MHAD 0.4-s gaps 0.665x -> 0.617x cubic, pen-down 0.588x -> 0.585x hold.
+  - kalman: {model: bias, smoother: true, acc_sigma_mps2: 0.2, acc_sigma_fraction: 0.2}
   # The writing from the hand's first movement to its last: the resting hand does not tilt
   # the plane, and the first and last words are in it (simulated air words, 3 words, seeds
   # 0-19: lowest pen-down F1 0.89 -> 0.96). The middle half of the session where that does

@@ -394,15 +394,13 @@ def test_a_long_or_odd_bad_value_is_quoted_short_as_the_file_spells_it(tmp_path)
 
 
 def test_a_pipeline_nested_thousands_deep_is_a_config_error(tmp_path):
-    """A RecursionError traceback from the pure-Python YAML parser before; libyaml's
-    refuses the depth itself ('exceeded maximum nesting depth')."""
+    """A RecursionError traceback from the YAML parser before."""
     path = _write(tmp_path, "schema: 1\nstages:\n  - lowpass: {order: " + "[" * 5000 +
                   "]" * 5000 + "}\n")
     done = run_cli("pipelines", path)
     assert done.returncode == 2
-    [line] = done.stderr.splitlines()
-    assert line.startswith(f"handfuse-capture pipelines: {path}: pipeline is not valid YAML")
-    assert "nest" in line
+    assert done.stderr.splitlines() == [
+        f"handfuse-capture pipelines: {path}: pipeline is not valid YAML: nested too deeply"]
 
 
 def test_the_pure_python_yaml_parser_nested_too_deeply_is_a_config_error(tmp_path,
