@@ -297,7 +297,9 @@ def test_a_session_recorded_from_a_replay_keeps_the_boards_serial(tmp_path, caps
 def test_calibrating_from_a_replay_files_it_under_the_recorded_board(tmp_path, capsys):
     from profiles import store
     session = _session(tmp_path / "np.xdf", imu_rows=_nine_poses(8), serial="SIM9P008")
-    code = main(["calibrate", "--device", f"replay://{session}?speed=200", "--profile",
+    # at 200x a 10-ms stall of a loaded machine was 2 s of the recording: the wizard's
+    # first capture "moved" and every pose after it came one pose late (1 run in 9)
+    code = main(["calibrate", "--device", f"replay://{session}?speed=50", "--profile",
                  "frank", "--yes", "--profiles-dir", str(tmp_path / "p")])
     out = capsys.readouterr().out
     assert code == 0, out
