@@ -28,10 +28,11 @@ stages:
   # Kinect noise estimated robustly from the whole track; variance from tracking state.
   - sync: {sigma: robust, inferred_factor: 9.0}
   # [p, v, accelerometer bias] per axis, IMU-driven, jump-gated, RTS-smoothed. The IMU's
-  # acceleration trusted more than the stage's defaults (0.5 m/s^2 + 15 % of |a|): inside
-  # simulated 1-s outages 0.184x -> 0.177x hold (seeds 45-89; fitted on 0-44: 0.165x ->
-  # 0.158x), UTD-MHAD 0.4-s gaps 0.665x -> 0.617x cubic, pen-down 0.588x -> 0.585x hold.
-  - kalman: {model: bias, smoother: true, acc_sigma_mps2: 0.2, acc_sigma_fraction: 0.2}
+  # acceleration trusted more than the stage's defaults say (0.5 m/s^2 + 15 % of |a|, bias
+  # walk 0.05): inside the bench's 1-s outages 0.177x -> 0.171x hold, UTD-MHAD's 0.4-s gaps
+  # 0.665x -> 0.619x cubic, pen-down samples 0.588x -> 0.585x hold (docs/accuracy.md).
+  - kalman: {model: bias, smoother: true, acc_sigma_mps2: 0.2, acc_sigma_fraction: 0.2,
+             bias_sigma_mps2_per_sqrt_s: 0.03}
   # The writing from the hand's first movement to its last: the resting hand does not tilt
   # the plane, and the first and last words are in it (simulated air words, 3 words, seeds
   # 0-19: lowest pen-down F1 0.89 -> 0.96). The middle half of the session where that does
