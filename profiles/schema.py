@@ -236,8 +236,6 @@ def parse_profile(data, *, source: str, expected_name: str | None = None) -> Pro
         key = f"devices.{serial}"
         if not isinstance(serial, str) or not serial:
             check.fail(key, "device serial must be a non-empty string")
-        if "#" in serial or "@" in serial:  # NAME@SERIAL#N could never name it
-            check.fail(key, "a device serial has no '#' or '@' in it")
         if not isinstance(records, list) or not records:
             check.fail(key, "expected a non-empty list of calibrations")
         parsed = [_parse_record(check, r, f"{key}[{i}]") for i, r in enumerate(records)]

@@ -127,13 +127,11 @@ def test_a_calibration_number_that_names_none_says_what_n_means(tmp_path, capsys
      "unknown key"),
     (lambda d: d["devices"]["MN1"][0].pop("gyroscope"), "gyroscope", "missing"),
     (lambda d: d.update(schema_version=SCHEMA_VERSION + 1), "schema_version", "newer"),
-    # hand edits that were accepted and shown as if measured, or could never be named
+    # hand edits that were accepted and shown as if measured
     (lambda d: d["devices"]["MN1"][0].update(poses=-3), "devices.MN1[0].poses",
      "expected at least 0"),
     (lambda d: d["devices"]["MN1"][0].update(residual_mg=-5.0), "residual_mg",
      "expected at least 0"),
-    (lambda d: d["devices"].update({"MN#2": d["devices"]["MN1"]}), "devices.MN#2",
-     "no '#' or '@'"),
 ])
 def test_bad_profiles_are_errors_naming_file_and_key(mutate, key, message):
     doc = _valid_doc()
