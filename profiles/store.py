@@ -13,6 +13,7 @@ import os
 import re
 import stat
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -220,14 +221,37 @@ def add_calibration(name: str, *, serial: str, record: CalibrationRecord,
     """Append a calibration for a board to a user profile (created if new); older ones stay."""
     check_not_bundled(name)
     check_no_case_twin(name, directory)
-    entry = find_profile(name, directory)
-    if entry is not None:
-        profile = read_profile_file(entry.path, expected_name=name)
-    else:
-        profile = Profile(name=name)
-    devices = dict(profile.devices)
-    devices[serial] = tuple(devices.get(serial, ())) + (record,)
-    return write_profile(replace(profile, devices=devices), directory)
+    with _profile_lock(name, directory):
+        entry = find_profile(name, directory)
+        if entry is not None:
+            profile = read_profile_file(entry.path, expected_name=name)
+        else:
+            profile = Profile(name=name)
+        devices = dict(profile.devices)
+        devices[serial] = tuple(devices.get(serial, ())) + (record,)
+        return write_profile(replace(profile, devices=devices), directory)
+
+
+@contextmanager
+def _profile_lock(name: str, directory: Path):
+    """Held while a profile is read, added to and written back: two calibrations saved to
+    one profile at once (two boards in a lab) each read the old file, and the second write
+    dropped the first's calibration. An advisory lock on a file beside the profile; where
+    the system has none (Windows) nothing is locked."""
+    try:
+        import fcntl
+
+        directory.mkdir(parents=True, exist_ok=True)
+        lock = open(directory / f".{name}.lock", "a")
+    except (ImportError, OSError):  # no lock to be had: write_profile says why it cannot write
+        yield
+        return
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def delete_profile(name: str, directory: Path) -> Path:

@@ -412,3 +412,34 @@ def test_a_profile_keeps_its_file_mode_when_a_calibration_is_added(tmp_path):
     store.add_calibration("alice", serial="MN1", record=_record("2026-12-02T10:00:00Z", 0.02),
                           directory=tmp_path)
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+def test_two_calibrations_saved_to_one_profile_at_once_are_both_kept(tmp_path, monkeypatch):
+    """Each save read the old file and wrote it back with its own calibration added: saved
+    at the same moment, the second write dropped the first's."""
+    import multiprocessing
+    import time
+
+    read = store.read_profile_file
+
+    def slow_read(*args, **kwargs):  # widens the window between reading and writing
+        profile = read(*args, **kwargs)
+        time.sleep(0.3)
+        return profile
+
+    monkeypatch.setattr(store, "read_profile_file", slow_read)
+    store.add_calibration("alice", serial="MN1", record=_record("2026-12-01T10:00:00Z", 0.01),
+                          directory=tmp_path)
+    context = multiprocessing.get_context("fork")
+    savers = [context.Process(target=store.add_calibration, args=("alice",),
+                              kwargs={"serial": "MN1", "directory": tmp_path,
+                                      "record": _record(f"2026-12-0{day}T10:00:00Z", 0.01)})
+              for day in (2, 3, 4)]
+    for saver in savers:
+        saver.start()
+    for saver in savers:
+        saver.join(timeout=30)
+        assert saver.exitcode == 0
+    profile, _ = store.load_profile("alice", tmp_path)
+    assert [r.date[:10] for r in profile.devices["MN1"]] == [
+        "2026-12-01", "2026-12-02", "2026-12-03", "2026-12-04"]
