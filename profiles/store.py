@@ -221,7 +221,7 @@ def add_calibration(name: str, *, serial: str, record: CalibrationRecord,
     """Append a calibration for a board to a user profile (created if new); older ones stay."""
     check_not_bundled(name)
     check_no_case_twin(name, directory)
-    with _profile_lock(name, directory):
+    with _profile_lock(directory):
         entry = find_profile(name, directory)
         if entry is not None:
             profile = read_profile_file(entry.path, expected_name=name)
@@ -233,25 +233,25 @@ def add_calibration(name: str, *, serial: str, record: CalibrationRecord,
 
 
 @contextmanager
-def _profile_lock(name: str, directory: Path):
+def _profile_lock(directory: Path):
     """Held while a profile is read, added to and written back: two calibrations saved to
     one profile at once (two boards in a lab) each read the old file, and the second write
-    dropped the first's calibration. An advisory lock on a file beside the profile; where
-    the system has none (Windows) nothing is locked."""
+    dropped the first's calibration. An advisory lock on the profiles directory itself (no
+    lock file left among the profiles); where the system has none (Windows) nothing is
+    locked."""
     try:
         import fcntl
 
         directory.mkdir(parents=True, exist_ok=True)
-        lock = open(directory / f".{name}.lock", "a")
+        handle = os.open(directory, os.O_RDONLY)
     except (ImportError, OSError):  # no lock to be had: write_profile says why it cannot write
         yield
         return
-    with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(handle)  # and with it the lock
 
 
 def delete_profile(name: str, directory: Path) -> Path:
