@@ -44,22 +44,21 @@ def _parse(buf, width, empty_as_nan, out, powers):
                 i += 1
             mantissa = 0
             digits = 0
-            point_shift = 0
-            while i < n and _ZERO <= buf[i] <= _NINE:
-                mantissa = mantissa * 10 + (buf[i] - _ZERO)
-                digits += 1
-                i += 1
-                if mantissa > _MAX_EXACT_MANTISSA:
-                    return -1
-            if i < n and buf[i] == _POINT:
-                i += 1
-                while i < n and _ZERO <= buf[i] <= _NINE:
-                    mantissa = mantissa * 10 + (buf[i] - _ZERO)
+            point_shift = 0  # digits after the point
+            seen_point = False
+            while i < n:
+                c = buf[i]
+                if _ZERO <= c <= _NINE:
+                    mantissa = mantissa * 10 + (c - _ZERO)
                     digits += 1
-                    point_shift += 1
-                    i += 1
+                    point_shift += seen_point
                     if mantissa > _MAX_EXACT_MANTISSA:
                         return -1
+                elif c == _POINT and not seen_point:
+                    seen_point = True
+                else:
+                    break
+                i += 1
             exponent = 0
             if digits > 0 and i < n and (buf[i] == _E_LOWER or buf[i] == _E_UPPER):
                 i += 1
