@@ -185,12 +185,19 @@ def gyro_bias_dps(meta: dict) -> np.ndarray:
         return np.zeros(3)
 
 
+def fold_span_s(rec) -> tuple[float, float]:
+    """(t0, fold_s) of back_and_forth: where the recording's streams start, and how long
+    it plays forward from there (to the IMU's last sample) before it turns back; one
+    period is 2 fold_s."""
+    t0 = min(s.t_s[0] for s in (rec.imu, rec.kinect) if s is not None and len(s))
+    return float(t0), float(rec.imu.t_s[-1] - t0)
+
+
 def back_and_forth(rec):
     """The recording played forward and then backwards (``fold_schedule``), as one
     recording twice as long: looped, it repeats with no seam where the wrist jumps."""
     imu, kin = rec.imu, rec.kinect
-    t0 = min(s.t_s[0] for s in (imu, kin) if s is not None and len(s))
-    fold_s = float(imu.t_s[-1] - t0)
+    t0, fold_s = fold_span_s(rec)
     plan = fold_schedule(imu.t_s - t0, fold_s)
     played = played_imu(imu, plan.index, plan.backwards, gyro_bias_dps=gyro_bias_dps(rec.meta))
     imu = replace(played, t_s=t0 + plan.t_s)

@@ -190,14 +190,14 @@ def run_serve(args) -> int:
     from drivers.kinect_lsl import lsl_url
     from drivers.motionnet import protocol as p
     from drivers.motionnet.pty_board import PtyBoard
-    from drivers.sim import back_and_forth, encode_imu_frames, simulated_recording
+    from drivers.sim import back_and_forth, encode_imu_frames, fold_span_s, simulated_recording
 
     check_serve_args(args)
     shape, seed = getattr(args, "shape", None) or "rectangle", getattr(args, "seed", None) or 0
     options = _simulation_options(args)
     rec = simulated_recording(shape=shape, seed=seed, **options)
-    t0 = min(rec.imu.t_s[0], rec.kinect.t_s[0] if rec.kinect is not None else rec.imu.t_s[0])
-    period_s = 2 * float(rec.imu.t_s[-1] - t0)  # forward to the IMU's end, then back
+    t0, fold_s = fold_span_s(rec)
+    period_s = 2 * fold_s  # forward to the IMU's end, then back
     rec = back_and_forth(rec)  # one period, repeated: no seam where the wrist jumps
     imu, kin = rec.imu, rec.kinect
     latency_s = float(rec.meta.get("kinect_latency_s", 0.0))
